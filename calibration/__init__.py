@@ -1,0 +1,1 @@
+"""calibration package of the RAVEN II twin testbed."""

@@ -1,0 +1,1 @@
+"""detectors package of the RAVEN II twin testbed."""

@@ -1,0 +1,1 @@
+"""experiments package of the RAVEN II twin testbed."""

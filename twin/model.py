@@ -1,0 +1,131 @@
+"""Build the MuJoCo twin from models/raven2.xml for a load condition and parameter set.
+
+The MJCF is edited through PyMJCF (dm_control.mjcf): payload per load, timestep, cable
+scales, and, for batched replay, the in-engine RAVEN servo actuators. ``Twin`` wraps the
+compiled model and data with named indices, so callers never juggle addresses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from dm_control import mjcf
+
+from twin.kinematics import HOME
+from twin.params import LOADS, TwinParams
+from twin.transmission import DAC_SOFT_CLIP, GEARBOX, JOINTS, MOTORS, N_JOINTS, NM_PER_COUNT, joints_to_motors
+
+MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "raven2.xml"
+CABLES: tuple[str, ...] = tuple(f"{j}_cable" for j in JOINTS)
+PAYLOAD_RADIUS = 0.006  #: m, the payload sphere of the MJCF
+
+
+def check_load(load: str) -> tuple[float, bool]:
+    """(payload kg, holds still) for a load name, or a clear error."""
+    if load not in LOADS:
+        raise ValueError(f"unknown load {load!r}: expected one of {', '.join(LOADS)}")
+    return LOADS[load]
+
+
+def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_in_engine: bool = False) -> mjcf.RootElement:
+    """The twin's MJCF element tree for ``load``, edited from models/raven2.xml."""
+    params = params or TwinParams()
+    payload_kg, _ = check_load(load)
+    root = mjcf.from_path(str(MODEL_PATH))
+    root.option.timestep = params.timestep
+    _ = params.substeps  # validates the timestep
+    if payload_kg > 0:
+        inertia = 0.4 * payload_kg * PAYLOAD_RADIUS**2
+        payload = root.find("body", "payload")
+        payload.inertial.mass = payload_kg
+        payload.inertial.diaginertia = [inertia] * 3
+    for cable in CABLES:
+        tendon = root.find("tendon", cable)
+        stiffness = tendon.stiffness if tendon.stiffness is not None else tendon.dclass.tendon.stiffness
+        damping = tendon.damping if tendon.damping is not None else tendon.dclass.tendon.damping
+        tendon.stiffness = float(np.atleast_1d(stiffness)[0]) * params.cable_stiffness_scale
+        tendon.damping = float(np.atleast_1d(damping)[0]) * params.cable_damping_scale
+    if servo_in_engine:
+        g = params.gains
+        for k, motor in enumerate(MOTORS):
+            clip = DAC_SOFT_CLIP[k] * NM_PER_COUNT[k]
+            # F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N: the RAVEN PD in capstan Nm.
+            root.actuator.add(
+                "general", name=f"{JOINTS[k]}_servo", joint=motor, gear=[1.0 / GEARBOX[k]],
+                gainprm=[g.kp[k]], biastype="affine", biasprm=[0.0, -g.kp[k] * GEARBOX[k], -g.kd[k] * GEARBOX[k]],
+                forcelimited=True, forcerange=[-clip, clip],
+            )
+    for act in list(root.find_all("actuator")):
+        root.sensor.add("actuatorfrc", name=f"{act.name}_force", actuator=act)
+    return root
+
+
+def compile_mjcf(root: mjcf.RootElement) -> mujoco.MjModel:
+    """Compile an element tree to a MjModel."""
+    return mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+
+
+@dataclass
+class Twin:
+    """The compiled twin: model, data and named addresses for one load condition."""
+
+    load: str = "unloaded"
+    params: TwinParams = field(default_factory=TwinParams)
+    servo_in_engine: bool = False
+
+    def __post_init__(self) -> None:
+        self.model = compile_mjcf(build_mjcf(self.load, self.params, self.servo_in_engine))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINTS]
+        rid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in MOTORS]
+        self.qpos_link = np.array([m.jnt_qposadr[i] for i in jid])
+        self.qpos_rotor = np.array([m.jnt_qposadr[i] for i in rid])
+        self.dof_link = np.array([m.jnt_dofadr[i] for i in jid])
+        self.dof_rotor = np.array([m.jnt_dofadr[i] for i in rid])
+        self.act_motor = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{j}_motor") for j in JOINTS])
+        self.act_servo = (
+            np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{j}_servo") for j in JOINTS])
+            if self.servo_in_engine else np.array([], int)
+        )
+        self.tendon = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, c) for c in CABLES])
+        self.tip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")
+        self.springlength0 = m.tendon_lengthspring[self.tendon].copy()
+        self.holds_still = check_load(self.load)[1]
+        self.nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per 1 ms control tick."""
+        return self.params.substeps
+
+    def set_pose(self, q: np.ndarray = HOME) -> None:
+        """Put links at q (7,) at rest, rotors where the rigid coupling puts them."""
+        q = np.asarray(q, float)
+        if q.shape != (N_JOINTS,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"pose must be {N_JOINTS} finite joint values, got {q}")
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self.qpos_link] = q
+        self.data.qpos[self.qpos_rotor] = joints_to_motors(q)
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_creep(self, shift: np.ndarray) -> None:
+        """Shift each cable's rest length (dead band) by ``shift`` (7,) metres."""
+        self.model.tendon_lengthspring[self.tendon] = self.springlength0 + np.asarray(shift)[:, None]
+
+    def get_state(self) -> np.ndarray:
+        """Full physics state (time, qpos, qvel, act, ...) as a flat array."""
+        out = np.empty(self.nstate)
+        mujoco.mj_getState(self.model, self.data, out, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        return out
+
+    def link_positions(self) -> np.ndarray:
+        """True link positions (7,), rad or m."""
+        return self.data.qpos[self.qpos_link].copy()
+
+    def rotor_positions(self) -> np.ndarray:
+        """True rotor shaft angles (7,), rad."""
+        return self.data.qpos[self.qpos_rotor].copy()

@@ -1,0 +1,97 @@
+"""Parameters of the twin that calibration may change, with the facts' values as defaults.
+
+Everything here is configuration (frozen dataclasses); fitted values live in a small
+versioned JSON file that calibration writes and ``TwinParams.load`` reads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from twin.transmission import N_JOINTS
+
+#: RAVEN gains (facts section 3): capstan Nm per motor rad, Nm s per motor rad, Nm per rad s.
+KP_FACTS = (0.30, 0.30, 0.15, 0.09, 0.05, 0.05, 0.05)
+KD_FACTS = (0.008, 0.008, 0.012, 0.001, 0.0, 0.0, 0.0)
+KI_FACTS = (0.0, 0.0, 0.0, 0.05, 0.05, 0.05, 0.05)
+
+
+@dataclass(frozen=True)
+class ServoGains:
+    """Motor-space PID gains of the RAVEN controller, one per motor (capstan Nm per motor rad).
+
+    ``velocity_feedforward`` scales the desired motor velocity in the D term,
+    KD * (ff * mvel_d - mvel): 0 is the law stated in the facts (KD * (0 - mvel)); the RAVEN
+    source computes KD * (mvel_d - mvel), i.e. 1. Calibration decides which the data support.
+    """
+
+    kp: tuple[float, ...] = KP_FACTS
+    kd: tuple[float, ...] = KD_FACTS
+    ki: tuple[float, ...] = KI_FACTS
+    velocity_feedforward: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd", "ki"):
+            v = getattr(self, name)
+            if len(v) != N_JOINTS or not all(np.isfinite(v)) or min(v) < 0:
+                raise ValueError(f"ServoGains.{name}: expected {N_JOINTS} finite gains >= 0, got {v}")
+
+
+#: Load conditions of the public recordings: payload at the tool (kg), and whether the arm
+#: holds still (the ``idle`` control recordings).
+LOADS: dict[str, tuple[float, bool]] = {"idle": (0.0, True), "unloaded": (0.0, False), "500g": (0.5, False)}
+
+
+@dataclass(frozen=True)
+class CreepParams:
+    """Load-driven cable creep: each cable's rest length grows at ``rate * tension``.
+
+    ``rate`` is in m of rest length per (N s) per cable (shoulder, elbow, insertion, four
+    tool cables). The default shoulder rate is a placeholder chosen so that a 500 g session
+    drifts by roughly the published 0.8 deg of J1 in six hours; calibration refits it.
+    """
+
+    rate: tuple[float, ...] = (2.0e-8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    update_period: float = 1.0  #: s between rest-length updates (creep is hours-slow)
+
+
+@dataclass(frozen=True)
+class TwinParams:
+    """All tunable parameters of the twin (SI units)."""
+
+    timestep: float = 1e-3  #: physics step, s; the 1 kHz control tick is a whole number of them
+    gains: ServoGains = field(default_factory=ServoGains)
+    creep: CreepParams = field(default_factory=CreepParams)
+    cable_stiffness_scale: float = 1.0  #: multiplies every cable stiffness of the MJCF
+    cable_damping_scale: float = 1.0  #: multiplies every cable damping of the MJCF
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per 1 ms control tick."""
+        n = round(1e-3 / self.timestep)
+        if n < 1 or abs(n * self.timestep - 1e-3) > 1e-12:
+            raise ValueError(f"timestep {self.timestep} s must divide the 1 ms control tick")
+        return n
+
+    def to_json(self) -> str:
+        """Serialise to JSON (with a format version)."""
+        return json.dumps({"version": 1, **dataclasses.asdict(self)}, indent=2)
+
+    @classmethod
+    def load(cls, path: str | Path) -> TwinParams:
+        """Read parameters written by ``to_json``; unknown or missing keys are an error."""
+        raw = json.loads(Path(path).read_text())
+        if raw.pop("version", None) != 1:
+            raise ValueError(f"{path}: expected a twin parameter file with version 1")
+        try:
+            gains = ServoGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.pop("gains").items()})
+            creep_raw = raw.pop("creep")
+            creep = CreepParams(rate=tuple(creep_raw["rate"]), update_period=creep_raw["update_period"])
+            return cls(gains=gains, creep=creep, **raw)
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: bad twin parameter file: {exc}") from exc

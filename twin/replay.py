@@ -1,0 +1,237 @@
+"""Closed-loop replay of master commands through the twin, with or without an injection.
+
+Two engines that must agree (tests/test_replay.py):
+- ``run_reference``: a Python loop over ``mj_step`` with the full RAVEN control path of
+  twin.control (quantised encoders, first-difference velocity, gravity compensation at the
+  reported joints, DAC quantisation and soft clip).
+- ``run_batched``: many trials in C through ``mujoco.rollout``, threads across trials, with
+  the RAVEN PD inside the engine as position actuators (twin.model). Precomputed per tick:
+  the set point, gravity compensation at the *desired* pose and velocity feed-forward folded
+  into the servo reference (so the soft clip applies to their sum, as on the robot), a C-loop
+  injection folded in as ctrl' = ctrl - dm - (kd/kp) d(dm)/dt, a torque injection on the plain
+  motor actuators. It leaves out encoder and DAC quantisation inside the loop, the integral
+  term (tool joints only) and evaluates velocity exactly instead of by first difference.
+Both return a ``RawRun``; twin.trial turns it into telemetry.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from twin.commands import Commands
+from twin.control import TICK, Controller, dac_write
+from twin.injection import Injection
+from twin.kinematics import gravity_torque
+from twin.model import Twin
+from twin.transmission import NM_PER_COUNT, joint_forces_to_capstan, joints_to_motors, motors_to_joints, quantise_motor
+
+SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
+BATCH_CHUNK_S = 10.0  #: s of rollout per call when creep is off (bounds memory)
+
+
+class SimulationError(RuntimeError):
+    """The simulation diverged (NaN state, a MuJoCo warning, a reset)."""
+
+
+@dataclass(frozen=True)
+class RawRun:
+    """Per-tick record of one run (n ticks at 1 kHz, time 0 at the first command).
+
+    q_link, q_rotor: true positions at the start of each tick (rad, m); jpos_d: the set
+    point the servo used (with an A injection); tau_ctrl: the controller's capstan torque as
+    written without a torque injection (Nm); tau_written: what reached the motors (Nm);
+    dac: the counts written; creep: each cable's rest-length shift at the end (m).
+    """
+
+    time: np.ndarray
+    q_link: np.ndarray
+    q_rotor: np.ndarray
+    jpos_d: np.ndarray
+    tau_ctrl: np.ndarray
+    tau_written: np.ndarray
+    dac: np.ndarray
+    creep: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Per-tick inputs of a run including the settle prefix."""
+
+    time: np.ndarray  # s, negative during settling
+    jpos_d: np.ndarray  # set point incl. A
+    torque: np.ndarray  # B, capstan Nm
+    loop_offset: np.ndarray  # C-loop joint offsets the controller sees
+    settle: int
+
+
+def _plan(commands: Commands, injection: Injection | None, settle_s: float) -> _Plan:
+    settle = int(round(settle_s / TICK))
+    q = np.vstack([np.repeat(commands.jpos_d[:1], settle, axis=0), commands.jpos_d])
+    time = (np.arange(len(q)) - settle) * TICK
+    zero = np.zeros_like(q)
+    a = b = c = zero
+    if injection is not None:
+        offsets = injection.joint_offsets(np.where(time >= 0, time, -1.0))
+        if injection.point == "A":
+            a = offsets
+        elif injection.point == "B":
+            b = offsets
+        elif injection.point == "C-loop":
+            c = offsets
+    return _Plan(time, q + a, b, c, settle)
+
+
+def _tension(model: mujoco.MjModel, data: mujoco.MjData, tendons: np.ndarray) -> np.ndarray:
+    """Spring tension per cable (N, positive when stretched past the dead band)."""
+    length = data.ten_length[tendons]
+    lo, hi = model.tendon_lengthspring[tendons].T
+    stretch = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
+    return model.tendon_stiffness[tendons] * stretch
+
+
+def _check(twin: Twin, data: mujoco.MjData, t_expected: float, where: str) -> None:
+    if not np.all(np.isfinite(data.qpos)) or not np.all(np.isfinite(data.qvel)):
+        raise SimulationError(f"{where}: NaN in the state at t = {t_expected:.3f} s")
+    if abs(data.time - t_expected) > 1e-6:
+        raise SimulationError(f"{where}: MuJoCo reset the simulation near t = {t_expected:.3f} s (unstable)")
+    for i, w in enumerate(data.warning):
+        if w.number:
+            raise SimulationError(
+                f"{where}: MuJoCo warning {mujoco.mjtWarning(i).name} at t = {t_expected:.3f} s (unstable simulation)"
+            )
+
+
+def run_reference(twin: Twin, commands: Commands, injection: Injection | None = None, settle_s: float = SETTLE_S) -> RawRun:
+    """Replay ``commands`` through the full RAVEN control path in a Python loop over mj_step."""
+    if twin.servo_in_engine:
+        raise ValueError("run_reference needs a Twin built with servo_in_engine=False")
+    plan = _plan(commands, injection, settle_s)
+    model, data = twin.model, twin.data
+    twin.set_pose(commands.jpos_d[0])
+    twin.set_creep(np.zeros(7))
+    ctrl = Controller(twin.params.gains)
+    creep_rate = np.asarray(twin.params.creep.rate)
+    creep_every = int(round(twin.params.creep.update_period / TICK))
+    creep = np.zeros(7)
+    n_all, sub = len(plan.time), twin.substeps
+    q_link = np.empty((n_all, 7))
+    q_rotor = np.empty((n_all, 7))
+    tau_ctrl = np.empty((n_all, 7))
+    tau_written = np.empty((n_all, 7))
+    dac = np.empty((n_all, 7), np.int64)
+    inject_b = injection is not None and injection.point == "B"
+    t0 = data.time
+    for k in range(n_all):
+        q_link[k] = data.qpos[twin.qpos_link]
+        q_rotor[k] = data.qpos[twin.qpos_rotor]
+        mpos = quantise_motor(q_rotor[k])
+        jpos = motors_to_joints(mpos) + plan.loop_offset[k]
+        tau = ctrl.torque(joints_to_motors(jpos), jpos, joints_to_motors(plan.jpos_d[k]))
+        _, tau_ctrl[k] = dac_write(tau)
+        dac[k], tau_written[k] = dac_write(tau, plan.torque[k]) if inject_b else (np.round(tau_ctrl[k] / NM_PER_COUNT), tau_ctrl[k])
+        data.ctrl[twin.act_motor] = tau_written[k]
+        for _ in range(sub):
+            mujoco.mj_step(model, data)
+        _check(twin, data, t0 + (k + 1) * TICK, "reference replay")
+        if creep_rate.any() and (k + 1) % creep_every == 0:
+            creep += creep_rate * _tension(model, data, twin.tendon) * twin.params.creep.update_period
+            twin.set_creep(creep)
+    keep = slice(plan.settle, None)
+    return RawRun(plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep)
+
+
+def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
+    """(n, nu) controls for the in-engine servo and the plain motors."""
+    g = twin.params.gains
+    kp, kd = np.asarray(g.kp), np.asarray(g.kd)
+    if np.any(kp <= 0):
+        raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
+    mpos_d = joints_to_motors(plan.jpos_d)
+    mvel_d = np.vstack([np.zeros((1, 7)), np.diff(mpos_d, axis=0) / TICK])
+    dm = joints_to_motors(plan.loop_offset)
+    dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
+    feedforward = joint_forces_to_capstan(gravity_torque(plan.jpos_d)) + kd * g.velocity_feedforward * mvel_d
+    ctrl = np.zeros((len(plan.time), twin.model.nu))
+    ctrl[:, twin.act_servo] = mpos_d + feedforward / kp - dm - (kd / kp) * dm_vel
+    ctrl[:, twin.act_motor] = plan.torque
+    return ctrl
+
+
+def run_batched(
+    twin: Twin,
+    trials: list[tuple[Commands, Injection | None]],
+    threads: int | None = None,
+    settle_s: float = SETTLE_S,
+) -> list[RawRun]:
+    """Replay many trials of equal length through ``mujoco.rollout`` across threads."""
+    if not twin.servo_in_engine:
+        raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
+    if not trials:
+        return []
+    lengths = {c.n for c, _ in trials}
+    if len(lengths) != 1:
+        raise ValueError(f"run_batched needs trials of equal length, got lengths {sorted(lengths)} ticks")
+    threads = threads or os.cpu_count() or 1
+    model, sub = twin.model, twin.substeps
+    plans = [_plan(c, inj, settle_s) for c, inj in trials]
+    ctrls = np.stack([_servo_controls(twin, p) for p in plans])
+    states = []
+    for c, _ in trials:
+        twin.set_pose(c.jpos_d[0])
+        twin.set_creep(np.zeros(7))
+        states.append(twin.get_state())
+    state0 = np.stack(states)
+    creep_rate = np.asarray(twin.params.creep.rate)
+    creeping = bool(creep_rate.any())
+    chunk = int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
+    models = [copy.copy(model) for _ in trials] if creeping else model
+    datas = [mujoco.MjData(model) for _ in range(min(threads, len(trials)))]
+    scratch = mujoco.MjData(model)
+    creep = np.zeros((len(trials), 7))
+    n_all = len(plans[0].time)
+    qadr = 1 + np.concatenate([twin.qpos_link, twin.qpos_rotor])
+    force_adr = {
+        kind: np.array([model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, f"{model.actuator(int(a)).name}_force")] for a in acts])
+        for kind, acts in (("servo", twin.act_servo), ("motor", twin.act_motor))
+    }
+    q = np.empty((len(trials), n_all, 14))
+    f_servo = np.empty((len(trials), n_all, 7))
+    f_motor = np.empty((len(trials), n_all, 7))
+    time_adr = 0
+    for start in range(0, n_all, chunk):
+        stop = min(n_all, start + chunk)
+        control = np.repeat(ctrls[:, start:stop], sub, axis=1)
+        state, sens = rollout.rollout(models, datas, state0, control)
+        q[:, start] = state0[:, qadr]
+        q[:, start + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - start - 1, qadr]
+        f_servo[:, start:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
+        f_motor[:, start:stop] = sens[:, ::sub][:, :, force_adr["motor"]]
+        state0 = state[:, -1].copy()
+        times = state[:, -1, time_adr]
+        bad = ~np.isfinite(state).all(axis=(1, 2)) | (np.abs(times - stop * sub * model.opt.timestep) > 1e-6)
+        if bad.any():
+            raise SimulationError(
+                f"batched replay: trial {int(np.argmax(bad))} diverged (NaN state or a MuJoCo reset) before "
+                f"t = {plans[0].time[stop - 1]:.3f} s"
+            )
+        if creeping:
+            for i in range(len(trials)):
+                mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+                mujoco.mj_fwdPosition(models[i], scratch)
+                creep[i] += creep_rate * _tension(models[i], scratch, twin.tendon) * twin.params.creep.update_period
+                models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
+    runs = []
+    for i, p in enumerate(plans):
+        keep = slice(p.settle, None)
+        tau_c = f_servo[i, keep]
+        tau_w = tau_c + f_motor[i, keep]
+        runs.append(
+            RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c, tau_w, np.round(tau_w / NM_PER_COUNT).astype(np.int64), creep[i])
+        )
+    return runs

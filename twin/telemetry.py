@@ -1,0 +1,84 @@
+"""Telemetry: what the RAVEN software publishes, in SI units, and its resampling.
+
+``Telemetry`` is the one type shared by the twin, the log reader and the detectors. Joint
+arrays are (n, 7) in the twin's joint order (twin.transmission.JOINTS): rad, insertion m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from twin.transmission import N_JOINTS
+
+#: Default log rate (rows per second) of the public recordings.
+LOG_RATE_HZ = 660.0
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One arm's telemetry; every array has the same first dimension n.
+
+    time s; jpos, jpos_d reported and desired joints (rad, m); mpos, mpos_d motor angles
+    (rad); mvel motor velocity (rad/s); jvel joint velocity (rad/s, m/s); tau commanded
+    capstan torque (Nm); dac DAC counts; enc external encoders J1, J2 (rad) and J3 (m);
+    tip the end effector in frame 0 (m; in twin output the true simulated tip, in a log the
+    ``pos`` field).
+    """
+
+    time: np.ndarray
+    jpos: np.ndarray
+    jpos_d: np.ndarray
+    mpos: np.ndarray
+    mpos_d: np.ndarray
+    mvel: np.ndarray
+    jvel: np.ndarray
+    tau: np.ndarray
+    dac: np.ndarray
+    enc: np.ndarray
+    tip: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.time)
+        widths = {"enc": 3, "tip": 3, "time": None}
+        for f in fields(self):
+            arr = getattr(self, f.name)
+            want = widths.get(f.name, N_JOINTS)
+            shape = (n,) if want is None else (n, want)
+            if np.shape(arr) != shape:
+                raise ValueError(f"telemetry field {f.name}: expected shape {shape}, got {np.shape(arr)}")
+        if n > 1 and np.any(np.diff(self.time) <= 0):
+            row = int(np.argmax(np.diff(self.time) <= 0)) + 1
+            raise ValueError(f"telemetry time does not increase at sample {row}")
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean sample rate from the timestamps, Hz."""
+        if len(self.time) < 2:
+            raise ValueError("telemetry with fewer than two samples has no rate")
+        return (len(self.time) - 1) / (self.time[-1] - self.time[0])
+
+    def take(self, index: np.ndarray | slice) -> Telemetry:
+        """The samples at ``index`` (an index array or slice)."""
+        return replace(self, **{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    def decimate(self, factor: int) -> Telemetry:
+        """Every ``factor``-th sample, no anti-alias filter (the paper's log -> 132 Hz step)."""
+        if factor < 1:
+            raise ValueError(f"decimation factor must be >= 1, got {factor}")
+        return self.take(slice(0, None, factor))
+
+
+def resample_hold(tel: Telemetry, rate_hz: float = LOG_RATE_HZ) -> Telemetry:
+    """Resample to ``rate_hz`` like a logger subscribing to the 1 kHz stream: each row takes
+    the latest published sample (sample-and-hold, no interpolation)."""
+    if not np.isfinite(rate_hz) or rate_hz <= 0 or rate_hz > tel.rate_hz * (1 + 1e-9):
+        raise ValueError(f"log rate must be in (0, {tel.rate_hz:.6g}] Hz, got {rate_hz}")
+    t = tel.time[0] + np.arange(int(np.floor((tel.time[-1] - tel.time[0]) * rate_hz + 1e-9)) + 1) / rate_hz
+    idx = np.searchsorted(tel.time, t + 1e-12, side="right") - 1
+    out = tel.take(idx)
+    return replace(out, time=t)

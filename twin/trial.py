@@ -1,0 +1,160 @@
+"""Trials: clean and attacked replays from the same commands, their telemetry and deviation.
+
+The realised deviation is measured from the simulation (DESIGN.md): the reported-joint
+deviation the injection caused (rad, also given in deg), the tip displacement that
+deviation means at the pose from the Jacobian (mm), and the true tip displacement (mm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.commands import Commands
+from twin.control import TICK
+from twin.injection import Injection
+from twin.kinematics import tip_mm_per_unit, tip_position
+from twin.model import Twin
+from twin.params import TwinParams
+from twin.replay import RawRun, run_batched, run_reference
+from twin.telemetry import Telemetry
+from twin.transmission import joints_to_motors, motors_to_joints, quantise_external, quantise_motor
+
+ENGINES = ("reference", "batched")
+
+
+def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_logging: str = "execution") -> Telemetry:
+    """1 kHz telemetry of a run as the RAVEN software would publish it.
+
+    Reported joints come from 4000-cpr motor encoders through the rigid coupling (cable
+    stretch is invisible in them); a C or C-loop injection is added to them. ``torque_logging``
+    ``execution`` logs the torque written to the DAC (a torque injection shows), ``controller``
+    the controller's own value.
+    """
+    if torque_logging not in ("execution", "controller"):
+        raise ValueError(f"torque_logging {torque_logging!r}: expected 'execution' or 'controller'")
+    mpos = quantise_motor(raw.q_rotor)
+    jpos = motors_to_joints(mpos)
+    if injection is not None and injection.point in ("C", "C-loop"):
+        jpos = jpos + injection.joint_offsets(raw.time)
+    mvel = np.vstack([np.zeros((1, 7)), np.diff(mpos, axis=0) / TICK])
+    return Telemetry(
+        time=raw.time.copy(),
+        jpos=jpos,
+        jpos_d=raw.jpos_d.copy(),
+        mpos=mpos,
+        mpos_d=joints_to_motors(raw.jpos_d),
+        mvel=mvel,
+        jvel=motors_to_joints(mvel),
+        tau=raw.tau_written.copy() if torque_logging == "execution" else raw.tau_ctrl.copy(),
+        dac=raw.dac.copy(),
+        enc=quantise_external(raw.q_link[:, :3]),
+        tip=tip_position(raw.q_link),
+    )
+
+
+@dataclass(frozen=True)
+class Deviation:
+    """What an injection did, measured over the corrupted span (from onset to the end).
+
+    ``reported`` is the peak |deviation| of the reported joint (RMS for noise), in joint
+    units (rad or m); ``reported_deg`` the same in degrees (rotary joints; NaN on insertion);
+    ``tip_mm`` that deviation at the tip from the Jacobian at the onset pose; ``physical_tip_mm``
+    the peak (RMS for noise) true tip displacement between the attacked and clean runs.
+    """
+
+    reported: float
+    reported_deg: float
+    tip_mm: float
+    physical_tip_mm: float
+
+
+def measure_deviation(clean: Telemetry, attacked: Telemetry, injection: Injection) -> Deviation:
+    """Measure the realised deviation of ``injection`` from a clean/attacked pair."""
+    span = clean.time >= injection.onset
+    if not span.any():
+        raise ValueError(f"injection onset {injection.onset} s is after the end of the trial ({clean.time[-1]:.3f} s)")
+    j = injection.joint
+    dq = (attacked.jpos[span, j] - clean.jpos[span, j])
+    dtip = np.linalg.norm(attacked.tip[span] - clean.tip[span], axis=1) * 1000.0
+    reduce = (lambda x: float(np.sqrt(np.mean(x**2)))) if injection.pattern == "noise" else (lambda x: float(np.max(np.abs(x))))
+    reported = reduce(dq)
+    pose = clean.jpos[np.argmax(span)]
+    return Deviation(
+        reported=reported,
+        reported_deg=float(np.degrees(reported)) if j != 2 else float("nan"),
+        tip_mm=float(tip_mm_per_unit(pose)[j] * reported),
+        physical_tip_mm=reduce(dtip),
+    )
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """Clean and attacked telemetry (1 kHz) of one trial, and the realised deviation."""
+
+    clean: Telemetry
+    attacked: Telemetry
+    injection: Injection | None
+    deviation: Deviation | None
+    clean_run: RawRun
+    attacked_run: RawRun
+
+
+def run_trials(
+    commands: list[Commands] | Commands,
+    injections: list[Injection | None],
+    load: str = "unloaded",
+    params: TwinParams | None = None,
+    engine: str = "batched",
+    threads: int | None = None,
+    torque_logging: str = "execution",
+) -> list[TrialResult]:
+    """Run one trial per injection (with a clean twin of each) on the same commands.
+
+    ``commands`` is one set shared by all trials or one per trial. A clean run is simulated
+    once per distinct command set. The simulation is deterministic: the same inputs give the
+    same numbers.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
+    params = params or TwinParams()
+    cmds = [commands] * len(injections) if isinstance(commands, Commands) else list(commands)
+    if len(cmds) != len(injections):
+        raise ValueError(f"{len(cmds)} command sets for {len(injections)} injections")
+    distinct: list[Commands] = []
+    for c in cmds:
+        if not any(c is d for d in distinct):
+            distinct.append(c)
+    jobs = [(c, None) for c in distinct] + [(c, inj) for c, inj in zip(cmds, injections) if inj is not None]
+    if engine == "batched":
+        twin = Twin(load, params, servo_in_engine=True)
+        runs = run_batched(twin, jobs, threads)
+    else:
+        twin = Twin(load, params)
+        runs = [run_reference(twin, c, inj) for c, inj in jobs]
+    clean_runs = {id(c): r for c, r in zip(distinct, runs)}
+    attacked = iter(runs[len(distinct):])
+    out = []
+    for c, inj in zip(cmds, injections):
+        clean_run = clean_runs[id(c)]
+        clean = telemetry_from_run(clean_run, None, torque_logging)
+        if inj is None:
+            out.append(TrialResult(clean, clean, None, None, clean_run, clean_run))
+            continue
+        run = next(attacked)
+        tel = telemetry_from_run(run, inj, torque_logging)
+        out.append(TrialResult(clean, tel, inj, measure_deviation(clean, tel, inj), clean_run, run))
+    return out
+
+
+def run_trial(
+    commands: Commands,
+    injection: Injection | None = None,
+    load: str = "unloaded",
+    params: TwinParams | None = None,
+    engine: str = "reference",
+    torque_logging: str = "execution",
+) -> TrialResult:
+    """One trial: clean and attacked runs of ``commands`` (see ``run_trials``)."""
+    return run_trials(commands, [injection], load, params, engine, torque_logging=torque_logging)[0]
