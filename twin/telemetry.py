@@ -23,8 +23,9 @@ class Telemetry:
     time s; jpos, jpos_d reported and desired joints (rad, m); mpos, mpos_d motor angles
     (rad); mvel motor velocity (rad/s); jvel joint velocity (rad/s, m/s); tau commanded
     capstan torque (Nm); dac DAC counts; enc external encoders J1, J2 (rad) and J3 (m);
-    tip the end effector in frame 0 (m; in twin output the true simulated tip, in a log the
-    ``pos`` field).
+    tip the end effector in frame 0 as the software reports it (the log's ``pos`` field: FK of
+    the encoder-derived joints, before an observation-path injection edits jpos), m. The true
+    simulated tip lives with the raw run (twin.replay.RawRun.q_link).
     """
 
     time: np.ndarray

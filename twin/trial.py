@@ -36,6 +36,7 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
         raise ValueError(f"torque_logging {torque_logging!r}: expected 'execution' or 'controller'")
     mpos = quantise_motor(raw.q_rotor)
     jpos = motors_to_joints(mpos)
+    tip = tip_position(jpos)  # the software's pos field, computed before a C injection edits jpos
     if injection is not None and injection.point in ("C", "C-loop"):
         jpos = jpos + injection.joint_offsets(raw.time)
     mvel = np.vstack([np.zeros((1, 7)), np.diff(mpos, axis=0) / TICK])
@@ -50,7 +51,7 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
         tau=raw.tau_written.copy() if torque_logging == "execution" else raw.tau_ctrl.copy(),
         dac=raw.dac.copy(),
         enc=quantise_external(raw.q_link[:, :3]),
-        tip=tip_position(raw.q_link),
+        tip=tip,
     )
 
 
@@ -70,14 +71,17 @@ class Deviation:
     physical_tip_mm: float
 
 
-def measure_deviation(clean: Telemetry, attacked: Telemetry, injection: Injection) -> Deviation:
+def measure_deviation(
+    clean: Telemetry, attacked: Telemetry, injection: Injection, clean_run: RawRun, attacked_run: RawRun
+) -> Deviation:
     """Measure the realised deviation of ``injection`` from a clean/attacked pair."""
     span = clean.time >= injection.onset
     if not span.any():
         raise ValueError(f"injection onset {injection.onset} s is after the end of the trial ({clean.time[-1]:.3f} s)")
     j = injection.joint
     dq = (attacked.jpos[span, j] - clean.jpos[span, j])
-    dtip = np.linalg.norm(attacked.tip[span] - clean.tip[span], axis=1) * 1000.0
+    true_tip = tip_position(attacked_run.q_link[span]) - tip_position(clean_run.q_link[span])
+    dtip = np.linalg.norm(true_tip, axis=1) * 1000.0
     reduce = (lambda x: float(np.sqrt(np.mean(x**2)))) if injection.pattern == "noise" else (lambda x: float(np.max(np.abs(x))))
     reported = reduce(dq)
     pose = clean.jpos[np.argmax(span)]
@@ -144,7 +148,7 @@ def run_trials(
             continue
         run = next(attacked)
         tel = telemetry_from_run(run, inj, torque_logging)
-        out.append(TrialResult(clean, tel, inj, measure_deviation(clean, tel, inj), clean_run, run))
+        out.append(TrialResult(clean, tel, inj, measure_deviation(clean, tel, inj, clean_run, run), clean_run, run))
     return out
 
 
