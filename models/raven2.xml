@@ -167,50 +167,50 @@
   <tendon>
     <!-- Shoulder: ke 720000 N, be 4000 -> 1.44e6 N/m, 8000 N s/m. -->
     <fixed name="shoulder_cable" class="big_cable" stiffness="1.44e6" damping="8000">
-      <joint joint="shoulder_rotor" coef="4.632653e-4"/>
-      <joint joint="shoulder" coef="-0.0630967"/>
+      <joint joint="shoulder_rotor" coef="0.0004632653061"/>
+      <joint joint="shoulder" coef="-0.06309673469"/>
     </fixed>
     <!-- Elbow: wraps the shoulder (0.14545). ke 176000, be 1380. -->
     <fixed name="elbow_cable" class="big_cable" stiffness="3.52e5" damping="2760">
-      <joint joint="elbow_rotor" coef="4.632653e-4"/>
-      <joint joint="elbow" coef="-0.0562960"/>
-      <joint joint="shoulder" coef="-0.00818825"/>
+      <joint joint="elbow_rotor" coef="0.0004632653061"/>
+      <joint joint="elbow" coef="-0.056296"/>
+      <joint joint="shoulder" coef="-0.0081882532"/>
     </fixed>
     <!-- Insertion: couples to shoulder and elbow. ke 9250, be 400. -->
     <fixed name="insertion_cable" class="big_cable" stiffness="18500" damping="800">
-      <joint joint="insertion_rotor" coef="4.632653e-4"/>
-      <joint joint="insertion" coef="-1.0000045"/>
-      <joint joint="shoulder" coef="-0.00779744"/>
-      <joint joint="elbow" coef="-0.00807744"/>
+      <joint joint="insertion_rotor" coef="0.0004632653061"/>
+      <joint joint="insertion" coef="-1.00000449"/>
+      <joint joint="shoulder" coef="-0.007797435009"/>
+      <joint joint="elbow" coef="-0.008077436266"/>
     </fixed>
     <!-- Tool cables pay out with the carriage one for one (m_ins / 2.9087). -->
     <fixed name="roll_cable" class="tool_cable">
-      <joint joint="roll_rotor" coef="1.347500e-3"/>
-      <joint joint="roll" coef="-0.00726976"/>
-      <joint joint="insertion" coef="-1.0000046"/>
-      <joint joint="shoulder" coef="-0.00779744"/>
-      <joint joint="elbow" coef="-0.00807744"/>
+      <joint joint="roll_rotor" coef="0.0013475"/>
+      <joint joint="roll" coef="-0.0072697625"/>
+      <joint joint="insertion" coef="-1.000004641"/>
+      <joint joint="shoulder" coef="-0.00779743619"/>
+      <joint joint="elbow" coef="-0.008077437489"/>
     </fixed>
     <fixed name="wrist_cable" class="tool_cable">
-      <joint joint="wrist_rotor" coef="1.347500e-3"/>
-      <joint joint="wrist" coef="-0.0121167"/>
-      <joint joint="insertion" coef="-1.0000046"/>
-      <joint joint="shoulder" coef="-0.00779744"/>
-      <joint joint="elbow" coef="-0.00807744"/>
+      <joint joint="wrist_rotor" coef="0.0013475"/>
+      <joint joint="wrist" coef="-0.01211672"/>
+      <joint joint="insertion" coef="-1.000004641"/>
+      <joint joint="shoulder" coef="-0.00779743619"/>
+      <joint joint="elbow" coef="-0.008077437489"/>
     </fixed>
     <fixed name="jaw_1_cable" class="tool_cable">
-      <joint joint="jaw_1_rotor" coef="1.347500e-3"/>
-      <joint joint="jaw_1" coef="-0.0121167"/>
-      <joint joint="insertion" coef="-1.0000046"/>
-      <joint joint="shoulder" coef="-0.00779744"/>
-      <joint joint="elbow" coef="-0.00807744"/>
+      <joint joint="jaw_1_rotor" coef="0.0013475"/>
+      <joint joint="jaw_1" coef="-0.01211672"/>
+      <joint joint="insertion" coef="-1.000004641"/>
+      <joint joint="shoulder" coef="-0.00779743619"/>
+      <joint joint="elbow" coef="-0.008077437489"/>
     </fixed>
     <fixed name="jaw_2_cable" class="tool_cable">
-      <joint joint="jaw_2_rotor" coef="1.347500e-3"/>
-      <joint joint="jaw_2" coef="-0.0121167"/>
-      <joint joint="insertion" coef="-1.0000046"/>
-      <joint joint="shoulder" coef="-0.00779744"/>
-      <joint joint="elbow" coef="-0.00807744"/>
+      <joint joint="jaw_2_rotor" coef="0.0013475"/>
+      <joint joint="jaw_2" coef="-0.01211672"/>
+      <joint joint="insertion" coef="-1.000004641"/>
+      <joint joint="shoulder" coef="-0.00779743619"/>
+      <joint joint="elbow" coef="-0.008077437489"/>
     </fixed>
   </tendon>
 
@@ -219,13 +219,13 @@
        twin.model adds *_servo actuators (the in-engine RAVEN PD, from the gains in use) for
        batched replay; the *_motor ones then carry gravity feed-forward and torque injection. -->
   <actuator>
-    <motor name="shoulder_motor" joint="shoulder_rotor" gear="0.0816327"/>
-    <motor name="elbow_motor" joint="elbow_rotor" gear="0.0816327"/>
-    <motor name="insertion_motor" joint="insertion_rotor" gear="0.0816327"/>
-    <motor name="roll_motor" joint="roll_rotor" gear="0.269231"/>
-    <motor name="wrist_motor" joint="wrist_rotor" gear="0.269231"/>
-    <motor name="jaw_1_motor" joint="jaw_1_rotor" gear="0.269231"/>
-    <motor name="jaw_2_motor" joint="jaw_2_rotor" gear="0.269231"/>
+    <motor name="shoulder_motor" joint="shoulder_rotor" gear="0.08163265306"/>
+    <motor name="elbow_motor" joint="elbow_rotor" gear="0.08163265306"/>
+    <motor name="insertion_motor" joint="insertion_rotor" gear="0.08163265306"/>
+    <motor name="roll_motor" joint="roll_rotor" gear="0.2692307692"/>
+    <motor name="wrist_motor" joint="wrist_rotor" gear="0.2692307692"/>
+    <motor name="jaw_1_motor" joint="jaw_1_rotor" gear="0.2692307692"/>
+    <motor name="jaw_2_motor" joint="jaw_2_rotor" gear="0.2692307692"/>
   </actuator>
 
   <sensor>

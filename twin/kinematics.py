@@ -42,12 +42,12 @@ def _dh(alpha: float, a: float, theta: np.ndarray, d: np.ndarray) -> np.ndarray:
     return t
 
 
-def frames(q: np.ndarray) -> np.ndarray:
-    """Frames 1..6 in frame 0 for joints q (..., 7): shape (..., 6, 4, 4)."""
+def frames(q: np.ndarray, upto: int = 6) -> np.ndarray:
+    """Frames 1..``upto`` in frame 0 for joints q (..., 7): shape (..., upto, 4, 4)."""
     q = np.asarray(q, float)
     out = []
     acc = np.broadcast_to(np.eye(4), q.shape[:-1] + (4, 4))
-    for alpha, a, th0, d0, j, kind in DH_ROWS:
+    for alpha, a, th0, d0, j, kind in DH_ROWS[:upto]:
         qj = q[..., j] if j is not None else np.zeros(q.shape[:-1])
         theta = th0 + (qj if kind == "revolute" else 0.0)
         d = d0 + (qj if kind == "prismatic" else 0.0)
@@ -66,12 +66,13 @@ def tip_pose(q: np.ndarray) -> np.ndarray:
     return frames(q)[..., 5, :, :]
 
 
-def point_jacobian(q: np.ndarray, link: int, point_local: np.ndarray) -> np.ndarray:
+def point_jacobian(q: np.ndarray, link: int, point_local: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
     """Jacobian d p / d q of a point fixed in frame ``link`` (1-based DH frame), (..., 3, 7).
 
     Revolute joint k contributes z_k x (p - o_k); the prismatic insertion contributes z_3.
+    ``f`` may pass ``frames(q)`` when it is already computed.
     """
-    f = frames(q)
+    f = frames(q, upto=link) if f is None else f
     p_local = np.append(np.asarray(point_local, float), 1.0)
     p = (f[..., link - 1, :, :] @ p_local)[..., :3]
     jac = np.zeros(np.shape(q)[:-1] + (3, 7))
@@ -114,7 +115,8 @@ def gravity_torque(
     """
     q = np.asarray(q, float)
     out = np.zeros(q.shape)
+    f = frames(q, upto=len(masses))
     for link, (m, com) in enumerate(zip(masses, coms), start=1):
-        jac = point_jacobian(q, link, np.asarray(com))
+        jac = point_jacobian(q, link, np.asarray(com), f)
         out -= m * np.einsum("...ij,i->...j", jac, GRAVITY)
     return out

@@ -52,10 +52,22 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
         g = params.gains
         for k, motor in enumerate(MOTORS):
             clip = DAC_SOFT_CLIP[k] * NM_PER_COUNT[k]
-            # F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N: the RAVEN PD in capstan Nm.
+            name, n = JOINTS[k], GEARBOX[k]
+            if g.ki[k] > 0:
+                # MuJoCo's PID plugin: F = kp e + kd de/dt + ki int(e), e = ctrl - l, l = q / N, so
+                # ctrl is mpos_d / N and each gain is the RAVEN gain times N.
+                instance = root.extension.add("plugin", plugin="mujoco.pid").add("instance", name=f"{name}_pid")
+                for key, value in (("kp", g.kp[k] * n), ("ki", g.ki[k] * n), ("kd", g.kd[k] * n)):
+                    instance.add("config", key=key, value=f"{value:.12g}")
+                root.actuator.add(
+                    "plugin", name=f"{name}_servo", joint=motor, plugin="mujoco.pid", instance=f"{name}_pid",
+                    actdim=1, gear=[1.0 / n], forcelimited=True, forcerange=[-clip, clip],
+                )
+                continue
+            # F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N: the RAVEN PD in capstan Nm, ctrl = mpos_d.
             root.actuator.add(
-                "general", name=f"{JOINTS[k]}_servo", joint=motor, gear=[1.0 / GEARBOX[k]],
-                gainprm=[g.kp[k]], biastype="affine", biasprm=[0.0, -g.kp[k] * GEARBOX[k], -g.kd[k] * GEARBOX[k]],
+                "general", name=f"{name}_servo", joint=motor, gear=[1.0 / n],
+                gainprm=[g.kp[k]], biastype="affine", biasprm=[0.0, -g.kp[k] * n, -g.kd[k] * n],
                 forcelimited=True, forcerange=[-clip, clip],
             )
     for act in list(root.find_all("actuator")):
@@ -91,6 +103,8 @@ class Twin:
             np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{j}_servo") for j in JOINTS])
             if self.servo_in_engine else np.array([], int)
         )
+        #: Motors whose in-engine servo is MuJoCo's PID plugin (those with an integral term).
+        self.servo_is_pid = np.asarray(self.params.gains.ki) > 0 if self.servo_in_engine else np.zeros(N_JOINTS, bool)
         self.tendon = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, c) for c in CABLES])
         self.tip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")
         self.springlength0 = m.tendon_lengthspring[self.tendon].copy()

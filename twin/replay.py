@@ -9,8 +9,9 @@ Two engines that must agree (tests/test_replay.py):
   the set point, gravity compensation at the *desired* pose and velocity feed-forward folded
   into the servo reference (so the soft clip applies to their sum, as on the robot), a C-loop
   injection folded in as ctrl' = ctrl - dm - (kd/kp) d(dm)/dt, a torque injection on the plain
-  motor actuators. It leaves out encoder and DAC quantisation inside the loop, the integral
-  term (tool joints only) and evaluates velocity exactly instead of by first difference.
+  motor actuators. Motors with an integral term (the tool) use MuJoCo's PID actuator plugin.
+  It leaves out encoder and DAC quantisation inside the loop and evaluates velocity exactly
+  instead of by first difference.
 Both return a ``RawRun``; twin.trial turns it into telemetry.
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -29,7 +31,7 @@ from twin.control import TICK, Controller, dac_write
 from twin.injection import Injection
 from twin.kinematics import gravity_torque
 from twin.model import Twin
-from twin.transmission import NM_PER_COUNT, joint_forces_to_capstan, joints_to_motors, motors_to_joints, quantise_motor
+from twin.transmission import GEARBOX, NM_PER_COUNT, joint_forces_to_capstan, joints_to_motors, motors_to_joints, quantise_motor
 
 SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
 BATCH_CHUNK_S = 10.0  #: s of rollout per call when creep is off (bounds memory)
@@ -134,7 +136,10 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
         jpos = motors_to_joints(mpos) + plan.loop_offset[k]
         tau = ctrl.torque(joints_to_motors(jpos), jpos, joints_to_motors(plan.jpos_d[k]))
         _, tau_ctrl[k] = dac_write(tau)
-        dac[k], tau_written[k] = dac_write(tau, plan.torque[k]) if inject_b else (np.round(tau_ctrl[k] / NM_PER_COUNT), tau_ctrl[k])
+        if inject_b:
+            dac[k], tau_written[k] = dac_write(tau, plan.torque[k])
+        else:
+            dac[k], tau_written[k] = np.round(tau_ctrl[k] / NM_PER_COUNT), tau_ctrl[k]
         data.ctrl[twin.act_motor] = tau_written[k]
         for _ in range(sub):
             mujoco.mj_step(model, data)
@@ -143,7 +148,9 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
             creep += creep_rate * _tension(model, data, twin.tendon) * twin.params.creep.update_period
             twin.set_creep(creep)
     keep = slice(plan.settle, None)
-    return RawRun(plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep)
+    return RawRun(
+        plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep
+    )
 
 
 def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
@@ -158,8 +165,12 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
     feedforward = joint_forces_to_capstan(gravity_torque(plan.jpos_d)) + kd * g.velocity_feedforward * mvel_d
     ctrl = np.zeros((len(plan.time), twin.model.nu))
-    ctrl[:, twin.act_servo] = mpos_d + feedforward / kp - dm - (kd / kp) * dm_vel
-    ctrl[:, twin.act_motor] = plan.torque
+    reference = mpos_d - dm - (kd / kp) * dm_vel
+    pid = twin.servo_is_pid
+    # Affine servos take the feed-forward inside the reference, so the soft clip bounds the sum;
+    # PID-plugin servos would integrate it, so their feed-forward goes to the plain motor.
+    ctrl[:, twin.act_servo] = np.where(pid, reference / GEARBOX, reference + feedforward / kp)
+    ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward, 0.0)
     return ctrl
 
 
@@ -168,8 +179,12 @@ def run_batched(
     trials: list[tuple[Commands, Injection | None]],
     threads: int | None = None,
     settle_s: float = SETTLE_S,
+    progress: Callable[[int], None] | None = None,
 ) -> list[RawRun]:
-    """Replay many trials of equal length through ``mujoco.rollout`` across threads."""
+    """Replay many trials of equal length through ``mujoco.rollout`` across threads.
+
+    ``progress`` is called with the number of ticks (per trial) finished after each chunk.
+    """
     if not twin.servo_in_engine:
         raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
     if not trials:
@@ -197,29 +212,31 @@ def run_batched(
     n_all = len(plans[0].time)
     qadr = 1 + np.concatenate([twin.qpos_link, twin.qpos_rotor])
     force_adr = {
-        kind: np.array([model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, f"{model.actuator(int(a)).name}_force")] for a in acts])
+        kind: np.array([model.sensor(f"{model.actuator(int(a)).name}_force").adr[0] for a in acts])
         for kind, acts in (("servo", twin.act_servo), ("motor", twin.act_motor))
     }
     q = np.empty((len(trials), n_all, 14))
     f_servo = np.empty((len(trials), n_all, 7))
     f_motor = np.empty((len(trials), n_all, 7))
-    time_adr = 0
     for start in range(0, n_all, chunk):
         stop = min(n_all, start + chunk)
         control = np.repeat(ctrls[:, start:stop], sub, axis=1)
-        state, sens = rollout.rollout(models, datas, state0, control)
+        state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
         q[:, start] = state0[:, qadr]
         q[:, start + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - start - 1, qadr]
         f_servo[:, start:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
         f_motor[:, start:stop] = sens[:, ::sub][:, :, force_adr["motor"]]
         state0 = state[:, -1].copy()
-        times = state[:, -1, time_adr]
-        bad = ~np.isfinite(state).all(axis=(1, 2)) | (np.abs(times - stop * sub * model.opt.timestep) > 1e-6)
+        expected = (start * sub + 1 + np.arange(state.shape[1])) * model.opt.timestep
+        bad = ~np.isfinite(state).all(axis=2) | (np.abs(state[:, :, 0] - expected) > 1e-6)
         if bad.any():
+            trial, step = np.argwhere(bad)[0]
             raise SimulationError(
-                f"batched replay: trial {int(np.argmax(bad))} diverged (NaN state or a MuJoCo reset) before "
-                f"t = {plans[0].time[stop - 1]:.3f} s"
+                f"batched replay: trial {trial} diverged (NaN state or a MuJoCo reset, unstable simulation) at "
+                f"t = {plans[trial].time[start] + (step + 1) * model.opt.timestep:.4f} s"
             )
+        if progress is not None:
+            progress(stop - start)
         if creeping:
             for i in range(len(trials)):
                 mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
@@ -232,6 +249,7 @@ def run_batched(
         tau_c = f_servo[i, keep]
         tau_w = tau_c + f_motor[i, keep]
         runs.append(
-            RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c, tau_w, np.round(tau_w / NM_PER_COUNT).astype(np.int64), creep[i])
+            RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c, tau_w,
+                   np.round(tau_w / NM_PER_COUNT).astype(np.int64), creep[i])
         )
     return runs

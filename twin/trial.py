@@ -7,6 +7,7 @@ deviation means at the pose from the Jacobian (mm), and the true tip displacemen
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,12 +114,13 @@ def run_trials(
     engine: str = "batched",
     threads: int | None = None,
     torque_logging: str = "execution",
+    progress: Callable[[int], None] | None = None,
 ) -> list[TrialResult]:
     """Run one trial per injection (with a clean twin of each) on the same commands.
 
     ``commands`` is one set shared by all trials or one per trial. A clean run is simulated
     once per distinct command set. The simulation is deterministic: the same inputs give the
-    same numbers.
+    same numbers. ``progress`` (batched engine) gets the ticks finished per chunk.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
@@ -133,7 +135,7 @@ def run_trials(
     jobs = [(c, None) for c in distinct] + [(c, inj) for c, inj in zip(cmds, injections) if inj is not None]
     if engine == "batched":
         twin = Twin(load, params, servo_in_engine=True)
-        runs = run_batched(twin, jobs, threads)
+        runs = run_batched(twin, jobs, threads, progress=progress)
     else:
         twin = Twin(load, params)
         runs = [run_reference(twin, c, inj) for c, inj in jobs]
@@ -159,6 +161,7 @@ def run_trial(
     params: TwinParams | None = None,
     engine: str = "reference",
     torque_logging: str = "execution",
+    progress: Callable[[int], None] | None = None,
 ) -> TrialResult:
     """One trial: clean and attacked runs of ``commands`` (see ``run_trials``)."""
-    return run_trials(commands, [injection], load, params, engine, torque_logging=torque_logging)[0]
+    return run_trials(commands, [injection], load, params, engine, torque_logging=torque_logging, progress=progress)[0]

@@ -1,0 +1,75 @@
+"""Master-command generators: ranges, speeds, spectra, determinism, bad input."""
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from twin.commands import (
+    RECORDED_HIGH,
+    RECORDED_LOW,
+    SPEED_HIGH,
+    Commands,
+    from_time_series,
+    hold,
+    sweep,
+    teleop,
+)
+from twin.kinematics import HOME
+
+
+@pytest.mark.parametrize("make", [sweep, teleop])
+def test_generators_stay_in_the_recorded_ranges_and_are_deterministic(make):
+    c = make(60.0, seed=3)
+    q = c.jpos_d[:, :3]
+    assert np.all(q >= RECORDED_LOW - 1e-9) and np.all(q <= RECORDED_HIGH + 1e-9)
+    np.testing.assert_array_equal(c.jpos_d, make(60.0, seed=3).jpos_d)
+    assert not np.array_equal(c.jpos_d, make(60.0, seed=4).jpos_d)
+
+
+def test_sweep_moves_every_positioning_joint_at_recorded_speeds_with_pauses():
+    c = sweep(120.0, seed=1)
+    v = np.abs(np.diff(c.jpos_d[:, :3], axis=0)) * 1000
+    assert np.all(v.max(axis=0) <= SPEED_HIGH * 1.001)
+    assert np.all(v.max(axis=0) > 0.3 * SPEED_HIGH)  # every joint moves
+    still = np.all(v < 1e-9, axis=1).astype(int)
+    starts = np.flatnonzero(np.diff(still) == 1)
+    ends = np.flatnonzero(np.diff(still) == -1)
+    pauses = [e - s for s, e in zip(starts, ends[ends > starts[0]])]
+    assert len(pauses) >= 3 and min(pauses) >= 190  # pauses of 0.2-1 s between moves
+
+
+def test_teleop_is_band_limited_with_tremor_and_pauses():
+    c = teleop(60.0, seed=0, tremor_deg=0.02)
+    x = c.jpos_d[:, 0]
+    f, p = signal.welch(x - x.mean(), fs=1000, nperseg=8192)
+    low, tremor, between = p[f < 3].sum(), p[(f > 8) & (f < 12)].sum(), p[(f > 4) & (f < 7)].mean()
+    assert low > 100 * tremor  # a few hertz carries the motion
+    assert p[(f > 8) & (f < 12)].mean() > 3 * between  # a tremor peak at 8-12 Hz
+    v = np.abs(np.diff(c.jpos_d[:, :3], axis=0)).sum(axis=1)
+    assert np.mean(v < 0.05 * np.median(v)) > 0.02  # pauses
+
+
+def test_hold_and_time_series_replay():
+    c = hold(0.5)
+    assert c.n == 500 and np.all(c.jpos_d == HOME)
+    t = np.array([0.0, 0.01, 0.02])
+    q = np.tile(HOME, (3, 1))
+    q[:, 0] += [0, 0.01, 0.02]
+    r = from_time_series(t, q, "test")
+    assert r.n == 21 and np.isclose(r.jpos_d[10, 0], HOME[0] + 0.01)
+    with pytest.raises(ValueError, match="sample 2"):
+        from_time_series(np.array([0.0, 0.0, 0.1]), q, "bad")
+
+
+def test_bad_commands_are_refused_with_the_tick_and_joint():
+    q = np.tile(HOME, (10, 1))
+    q[4, 1] = np.nan
+    with pytest.raises(ValueError, match="tick 4 joint elbow"):
+        Commands(q, "x")
+    q[4, 1] = 3.0
+    with pytest.raises(ValueError, match=r"elbow .* tick 4 .*limits"):
+        Commands(q, "x")
+    with pytest.raises(ValueError, match=r"\(n >= 2, 7\)"):
+        Commands(np.zeros((10, 6)), "x")
+    with pytest.raises(ValueError, match="positive number of seconds"):
+        sweep(-1.0)

@@ -1,0 +1,60 @@
+"""Injection patterns as DESIGN.md defines them."""
+
+import numpy as np
+import pytest
+
+from twin.injection import Injection, servo_joint_stiffness, torque_for_deviation
+from twin.params import ServoGains
+
+t = np.arange(0, 2, 1e-3)
+
+
+def test_step_holds_the_magnitude_from_onset():
+    p = Injection("A", "step", 0, 0.01, 0.5).profile(t)
+    assert np.all(p[t < 0.5] == 0) and np.all(p[t >= 0.5] == 0.01)
+
+
+def test_ramp_reaches_the_magnitude_at_the_window_end():
+    inj = Injection("C", "ramp", 1, 0.02, 0.5, end=0.727)
+    p = inj.profile(t)
+    assert np.all(p[t < 0.5] == 0)
+    assert p[np.searchsorted(t, 0.727)] == pytest.approx(0.02, rel=1e-3)
+    assert np.all(np.diff(p[t >= 0.5]) > 0)
+
+
+def test_noise_rms_over_the_corrupted_span_is_the_magnitude():
+    inj = Injection("C", "noise", 0, 0.003, 0.5, seed=2)
+    p = inj.profile(t)
+    assert np.all(p[t < 0.5] == 0)
+    assert np.sqrt(np.mean(p[t >= 0.5] ** 2)) == pytest.approx(0.003, rel=1e-12)
+    assert abs(np.mean(p[t >= 0.5])) < 0.001
+    np.testing.assert_array_equal(p, inj.profile(t))
+    assert not np.array_equal(p, Injection("C", "noise", 0, 0.003, 0.5, seed=3).profile(t))
+
+
+def test_joint_offsets_touch_one_joint():
+    off = Injection("A", "step", 2, 0.001, 0.0).joint_offsets(t)
+    assert off.shape == (len(t), 7) and np.all(off[:, [0, 1, 3, 4, 5, 6]] == 0)
+
+
+def test_torque_for_deviation_uses_the_servo_stiffness():
+    g = ServoGains()
+    assert servo_joint_stiffness(0, g) == pytest.approx(0.30 * 136.20)
+    assert torque_for_deviation(0, np.radians(1), g) == pytest.approx(0.30 * 136.20 * np.radians(1))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"point": "D"}, "injection point"),
+        ({"pattern": "sine"}, "pattern"),
+        ({"joint": 7}, "joint 7"),
+        ({"magnitude": float("nan")}, "finite"),
+        ({"onset": -1.0}, "onset"),
+        ({"pattern": "ramp"}, "ramp needs end"),
+    ],
+)
+def test_bad_injections_say_what_is_wrong(kwargs, match):
+    args = {"point": "A", "pattern": "step", "joint": 0, "magnitude": 0.01, "onset": 0.5} | kwargs
+    with pytest.raises(ValueError, match=match):
+        Injection(**args)

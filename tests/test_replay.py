@@ -1,0 +1,142 @@
+"""The replay engines: stability, agreement, determinism, and what each injection does."""
+
+import numpy as np
+import pytest
+
+from twin.commands import hold, sweep, teleop
+from twin.control import EStop
+from twin.injection import Injection, torque_for_deviation
+from twin.model import Twin
+from twin.params import CreepParams, ServoGains, TwinParams
+from twin.replay import SimulationError, run_batched, run_reference
+from twin.trial import run_trial, run_trials, telemetry_from_run
+
+DEG = np.pi / 180
+
+
+@pytest.fixture(scope="module")
+def agreement():
+    commands = teleop(3.0, seed=2)
+    m = 0.1 * DEG
+    injections = [
+        None,
+        Injection("A", "ramp", 0, m, 1.0, 1.227),
+        Injection("B", "step", 1, torque_for_deviation(1, m, ServoGains()), 1.0),
+        Injection("C", "noise", 0, m, 1.0, seed=3),
+        Injection("C-loop", "step", 0, m, 1.0),
+    ]
+    return run_trials(commands, injections, engine="reference"), run_trials(commands, injections, engine="batched")
+
+
+def test_batched_engine_agrees_with_the_reference_loop(agreement):
+    # Stated tolerance: on every joint the RMS difference of reported positions is under a tenth
+    # of the reference's RMS tracking error, and J1/J2 never differ by more than 0.01 deg
+    # (15 motor-encoder counts of J1), J3 by more than 25 um.
+    for ref, bat in zip(*agreement):
+        diff = bat.attacked.jpos - ref.attacked.jpos
+        track = ref.attacked.jpos_d - ref.attacked.jpos
+        rms = lambda x: np.sqrt(np.mean(x**2, axis=0))  # noqa: E731
+        assert np.all(rms(diff) < 0.1 * rms(track)), (ref.injection, rms(diff), rms(track))
+        assert np.abs(diff[:, :2]).max() < 0.01 * DEG
+        assert np.abs(diff[:, 2]).max() < 25e-6
+        if ref.deviation is not None:
+            assert bat.deviation.reported == pytest.approx(ref.deviation.reported, rel=0.1)
+
+
+def test_same_inputs_give_the_same_numbers():
+    c = sweep(1.0, seed=4)
+    inj = Injection("C-loop", "noise", 0, 0.05 * DEG, 0.4, seed=9)
+    a, b = run_trial(c, inj, engine="batched"), run_trial(c, inj, engine="batched")
+    np.testing.assert_array_equal(a.attacked.jpos, b.attacked.jpos)
+    r1 = run_reference(Twin(), c, inj)
+    r2 = run_reference(Twin(), c, inj)
+    np.testing.assert_array_equal(r1.q_link, r2.q_link)
+
+
+def test_torque_injection_moves_the_arm_and_the_servo_pushes_back():
+    m = 0.2 * DEG
+    result = run_trial(hold(1.5), Injection("B", "step", 0, torque_for_deviation(0, m, ServoGains()), 0.5), engine="batched")
+    t = result.clean.time
+    moved = (result.attacked_run.q_link[:, 0] - result.clean_run.q_link[:, 0])[t > 1.3]
+    assert np.all(moved > 0.8 * m) and np.all(moved < 1.1 * m)  # static deviation against the servo
+    logged = result.attacked.tau[:, 0] - result.clean.tau[:, 0]
+    peak = np.abs(logged[(t > 0.5) & (t < 0.6)]).max()
+    late = np.abs(logged[t > 1.3]).max()
+    assert late < 0.2 * peak  # the PD has taken the injected torque back over
+
+
+def test_observation_injection_changes_only_the_log():
+    m = 0.2 * DEG
+    result = run_trial(hold(1.0), Injection("C", "step", 0, m, 0.5), engine="batched")
+    np.testing.assert_array_equal(result.attacked_run.q_link, result.clean_run.q_link)
+    np.testing.assert_array_equal(result.attacked.tau, result.clean.tau)
+    after = result.clean.time >= 0.5
+    np.testing.assert_allclose((result.attacked.jpos - result.clean.jpos)[after, 0], m)
+    assert result.deviation.physical_tip_mm == 0.0
+    assert result.deviation.tip_mm > 0.2
+
+
+def test_c_in_the_loop_moves_the_arm_the_opposite_way():
+    m = 0.2 * DEG
+    result = run_trial(hold(1.5), Injection("C-loop", "step", 0, m, 0.5), engine="batched")
+    t = result.clean.time
+    moved = (result.attacked_run.q_link[:, 0] - result.clean_run.q_link[:, 0])[t > 1.3]
+    assert np.all(moved < -0.8 * m)
+    reported = (result.attacked.jpos[:, 0] - result.clean.jpos[:, 0])[t > 1.3]
+    assert np.abs(reported).max() < 0.1 * m  # the controller believes it is where it should be
+
+
+def test_desired_pose_injection_realised_deviation_comes_from_the_simulation():
+    m = 0.1 * DEG
+    result = run_trial(hold(1.0), Injection("A", "step", 1, m, 0.5), engine="batched")
+    dev = result.deviation
+    assert 0.8 * m < dev.reported < 1.05 * m  # the servo's reach, not the injected number
+    assert dev.reported != pytest.approx(m, rel=1e-6)
+    assert dev.physical_tip_mm > 0
+
+
+def test_cable_stretch_shows_between_encoder_and_reported_joints():
+    twin = Twin("500g")
+    raw = run_reference(twin, hold(1.0))
+    tel = telemetry_from_run(raw)
+    tension = -twin.model.tendon_stiffness[twin.tendon[0]] * (twin.data.ten_length[twin.tendon[0]]
+                                                             - twin.model.tendon_lengthspring[twin.tendon[0], 0])
+    predicted = tension / twin.model.tendon_stiffness[twin.tendon[0]] / 0.0630967
+    predicted += 5e-7 / 0.0630967  # the dead band the cable crossed
+    measured = np.mean(tel.enc[-200:, 0] - tel.jpos[-200:, 0])
+    # external (80000 cpr) and motor (4000 cpr x 136) quantisation: 0.0045 + 0.0007 deg
+    assert abs(measured - predicted) < 0.006 * DEG
+    assert raw.q_link[-1, 0] - tel.jpos[-1, 0] == pytest.approx(predicted, abs=0.0007 * DEG)
+
+
+def test_creep_drifts_encoder_against_reported_and_engines_agree():
+    params = TwinParams(creep=CreepParams(rate=(2e-5, 0, 0, 0, 0, 0, 0), update_period=0.1))
+    c = hold(2.0)
+    ref = telemetry_from_run(run_reference(Twin("500g", params), c))
+    bat = telemetry_from_run(run_batched(Twin("500g", params, servo_in_engine=True), [(c, None)])[0])
+    for tel in (ref, bat):
+        e1 = tel.enc[:, 0] - tel.jpos[:, 0]
+        assert e1[-100:].mean() - e1[:100].mean() > 0.01 * DEG
+    assert abs(ref.enc[-1, 0] - bat.enc[-1, 0]) < 0.005 * DEG
+
+
+def test_a_diverging_simulation_is_an_error_not_a_result():
+    params = TwinParams(cable_stiffness_scale=1e4, cable_damping_scale=0.0)
+    with pytest.raises(SimulationError, match="unstable"):
+        run_reference(Twin("unloaded", params), hold(0.2))
+    with pytest.raises(SimulationError, match="diverged"):
+        run_batched(Twin("unloaded", params, servo_in_engine=True), [(hold(0.2), None)])
+
+
+def test_a_huge_torque_injection_trips_the_estop():
+    with pytest.raises(EStop):
+        run_reference(Twin(), hold(0.3), Injection("B", "step", 0, 10.0, 0.1))
+
+
+def test_engines_refuse_the_wrong_model():
+    with pytest.raises(ValueError, match="servo_in_engine"):
+        run_reference(Twin(servo_in_engine=True), hold(0.1))
+    with pytest.raises(ValueError, match="servo_in_engine"):
+        run_batched(Twin(), [(hold(0.1), None)])
+    with pytest.raises(ValueError, match="equal length"):
+        run_batched(Twin(servo_in_engine=True), [(hold(0.1), None), (hold(0.2), None)])
