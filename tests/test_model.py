@@ -7,6 +7,7 @@ from dm_control import mjcf
 
 from twin.kinematics import HOME, LOWER, UPPER, tip_mm_per_unit, tip_position
 from twin.model import MODEL_PATH, Twin, build_mjcf
+from twin.params import TwinParams
 from twin.transmission import JOINTS, MOTORS, cable_coefficients
 
 CHECK_POSE = np.array([np.radians(30), np.radians(90), 0.40, 0.0, 0.0, 0.0, 0.0])
@@ -106,7 +107,21 @@ def test_everything_is_named_and_collisions_are_off():
 
 
 def test_bad_timestep_is_refused():
-    from twin.params import TwinParams
-
     with pytest.raises(ValueError, match="divide the 1 ms"):
         build_mjcf("unloaded", TwinParams(timestep=0.0007))
+
+
+def test_halving_the_timestep_changes_reported_telemetry_by_under_a_tenth_of_the_tracking_error():
+    from twin.commands import sweep
+    from twin.replay import run_batched
+    from twin.trial import telemetry_from_run
+
+    c = sweep(10.0, seed=3)
+    tel = {}
+    for dt in (1e-3, 5e-4):
+        twin = Twin("500g", TwinParams(timestep=dt), servo_in_engine=True)
+        tel[dt] = telemetry_from_run(run_batched(twin, [(c, None)])[0])
+    rms = lambda x: np.sqrt(np.mean(x**2, axis=0))  # noqa: E731
+    track = rms(tel[1e-3].jpos_d - tel[1e-3].jpos)[:3]
+    change = rms(tel[5e-4].jpos - tel[1e-3].jpos)[:3]
+    assert np.all(change < 0.1 * track), (change, track)
