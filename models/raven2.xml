@@ -45,8 +45,10 @@
         <geom type="cylinder" size="0.012 0.02" mass="0.001" rgba="0.2 0.2 0.25 1"/>
       </default>
       <default class="tool_rotor">
-        <!-- RE30 rotor, 34.5 g cm^2 (datasheet), not in the facts: a starting value. -->
-        <joint type="hinge" axis="0 0 1" limited="false" armature="3.45e-6" damping="2.0e-6"/>
+        <!-- RE30 rotor, 34.5 g cm^2 (datasheet), not in the facts: a starting value. The damping
+             (drive and pulley losses, chosen) gives the rotor-cable mode a damping ratio near 0.5;
+             the RAVEN tool servos have no D term, and without it the tool rang for seconds. -->
+        <joint type="hinge" axis="0 0 1" limited="false" armature="3.45e-6" damping="3e-4"/>
         <geom type="cylinder" size="0.008 0.015" mass="0.001" rgba="0.2 0.2 0.25 1"/>
       </default>
       <default class="big_cable">
@@ -89,13 +91,13 @@
 
           <!-- Tool shaft: d4 = -0.47 m, theta4 = roll. Shaft mass 0.03 kg (AMBF). -->
           <body name="tool_shaft" pos="0 0 -0.47">
-            <joint name="roll" class="link_hinge" range="-182 182" armature="2e-5" damping="1e-5"/>
+            <joint name="roll" class="link_hinge" range="-182 182" armature="2e-5" damping="4e-3"/>
             <inertial pos="0 0 0.235" mass="0.03" diaginertia="5.5e-4 5.5e-4 1e-7"/>
             <geom type="cylinder" fromto="0 0 0 0 0 0.47" size="0.0042" rgba="0.7 0.7 0.75 1"/>
 
             <!-- Wrist: alpha4 = 90 deg, theta5 = J5 - 90 deg. 5 g (AMBF). -->
             <body name="wrist_link" euler="90 0 -90">
-              <joint name="wrist" class="link_hinge" range="-70 70" armature="2e-5" damping="1e-5"/>
+              <joint name="wrist" class="link_hinge" range="-70 70" armature="2e-5" damping="4e-3"/>
               <inertial pos="0.0065 0 0" mass="0.005" diaginertia="1e-7 1e-7 1e-7"/>
               <geom type="capsule" fromto="0 0 0 0.013 0 0" size="0.003"/>
               <site name="wrist_point"/>
@@ -109,12 +111,12 @@
                   <geom name="payload" type="sphere" size="0.006" mass="0" rgba="0.2 0.4 0.9 0.6"/>
                 </body>
                 <body name="jaw_1_link">
-                  <joint name="jaw_1" class="link_hinge" range="-105 105" armature="2e-5" damping="1e-5"/>
+                  <joint name="jaw_1" class="link_hinge" range="-105 105" armature="2e-5" damping="4e-3"/>
                   <inertial pos="0.005 0 0" mass="0.005" diaginertia="1e-7 1e-7 1e-7"/>
                   <geom type="box" pos="0.005 0 0.001" size="0.005 0.0015 0.0008"/>
                 </body>
                 <body name="jaw_2_link">
-                  <joint name="jaw_2" class="link_hinge" range="-105 105" armature="2e-5" damping="1e-5"/>
+                  <joint name="jaw_2" class="link_hinge" range="-105 105" armature="2e-5" damping="4e-3"/>
                   <inertial pos="0.005 0 0" mass="0.005" diaginertia="1e-7 1e-7 1e-7"/>
                   <geom type="box" pos="0.005 0 -0.001" size="0.005 0.0015 0.0008"/>
                 </body>

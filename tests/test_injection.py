@@ -19,7 +19,9 @@ def test_ramp_reaches_the_magnitude_at_the_window_end():
     p = inj.profile(t)
     assert np.all(p[t < 0.5] == 0)
     assert p[np.searchsorted(t, 0.727)] == pytest.approx(0.02, rel=1e-3)
-    assert np.all(np.diff(p[t >= 0.5]) > 0)
+    rising = (t >= 0.5) & (t <= 0.727)
+    assert np.all(np.diff(p[rising]) > 0)
+    assert np.all(p[t >= 0.727] == pytest.approx(0.02, rel=1e-3))  # holds after the end
 
 
 def test_noise_rms_over_the_corrupted_span_is_the_magnitude():

@@ -4,7 +4,8 @@ Points: ``A`` adds the pattern to the desired joint position; ``B`` adds a capst
 the motor command after the safety clip; ``C`` adds it to the reported joint position (the
 log only); ``C-loop`` also feeds the corrupted position to the controller.
 Patterns, with onset t0: ``step`` holds m from t0; ``ramp`` grows linearly from t0 and is m at
-``end``; ``noise`` adds i.i.d. Gaussian samples from t0, scaled so the RMS over the corrupted
+``end`` and holds m after it (the paper's ramp is only ever looked at up to the window's end,
+where the two agree); ``noise`` adds i.i.d. Gaussian samples from t0, scaled so the RMS over the corrupted
 span is exactly m. Magnitudes are in joint units (rad, or m on insertion) for A/C, capstan Nm
 for B.
 """
@@ -56,7 +57,7 @@ class Injection:
         if self.pattern == "step":
             out[on] = self.magnitude
         elif self.pattern == "ramp":
-            out[on] = self.magnitude * (time[on] - self.onset) / (self.end - self.onset)
+            out[on] = self.magnitude * np.minimum((time[on] - self.onset) / (self.end - self.onset), 1.0)
         else:
             n = int(on.sum())
             if n:

@@ -1,0 +1,300 @@
+"""Rerun recordings of a trial: the arm, clean and attacked tip paths, deviation, telemetry, scores.
+
+Everything lies on one timeline, ``sim_time`` (s, trial time: 0 at the first command). Entity
+tree (3D in metres, frame 0 = the RCM, x up):
+
+- ``world/arm/<link>``: each URDF link's pose (Transform3D, from the URDF's forward kinematics
+  of the attacked run's *true* link positions), with its URDF visuals logged once beneath it
+  (``.../boxes``, ``.../cylinders``, ``.../spheres``); ``world/arm/skeleton`` a line strip through
+  the joint origins to the tip; ``world/clean_arm/skeleton`` the same for the clean run.
+- ``world/tip_path/clean`` and ``world/tip_path/attacked``: the complete true tip paths (static
+  line strips); ``world/tip/clean`` and ``world/tip/attacked``: the current tip (points).
+- ``plots/deviation_mm``: true tip distance attacked vs clean (mm).
+- ``plots/jpos/J1_deg``, ``J2_deg``, ``J3_mm``: reported jpos (``reported``), desired jpos_d
+  (``desired``) and the clean run's reported jpos (``clean``); ``plots/tau/J1_Nm`` .. ``J3_Nm``:
+  the logged capstan torque (``logged``, ``clean``); ``plots/injection/<joint>_<unit>``: the
+  injected pattern.
+- ``plots/scores/<name>``, ``plots/alarms/<name>`` and ``events/...`` text events.
+
+Series are sent column-wise (``send_columns``) so a 60 s trial records in well under a second.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+import yourdfpy
+from scipy.spatial.transform import Rotation
+
+from twin.injection import Injection
+from twin.kinematics import tip_position
+from twin.transmission import JOINTS
+from twin.trial import TrialResult
+from twin.urdf import ROOT_LINK, TIP_LINK, URDF_PATH
+
+TIMELINE = "sim_time"
+APPLICATION_ID = "raven2_twin"
+PLOT_RATE_HZ = 200.0  #: Hz, rate of the telemetry and deviation series
+CLEAN_COLOR = (60, 180, 75)
+ATTACKED_COLOR = (230, 25, 75)
+DESIRED_COLOR = (128, 128, 128)
+ALARM_COLOR = (255, 140, 0)
+_PLOT_JOINTS = ((0, "J1_deg", np.degrees), (1, "J2_deg", np.degrees), (2, "J3_mm", lambda x: 1000.0 * np.asarray(x)))
+
+
+def _every(time: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices that downsample samples at ``time`` (s) to about ``rate_hz`` (never upsample)."""
+    if not np.isfinite(rate_hz) or rate_hz <= 0:
+        raise ValueError(f"rate must be a positive number of Hz, got {rate_hz}")
+    if len(time) < 2:
+        return np.arange(len(time))
+    src = (len(time) - 1) / (time[-1] - time[0])
+    return np.arange(0, len(time), max(1, round(src / rate_hz)))
+
+
+def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) about unit ``axis`` by ``angle`` (n,) rad."""
+    x, y, z = axis / np.linalg.norm(axis)
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+def link_poses(robot: yourdfpy.URDF, q: np.ndarray) -> dict[str, np.ndarray]:
+    """Pose (n, 4, 4) in the root link of every URDF link for joint rows q (n, 7) in twin order (rad, m).
+
+    Vectorised forward kinematics over the URDF's joints (origin, then motion about/along the
+    axis); agrees with yourdfpy's ``get_transform`` (tests/test_recording.py).
+    """
+    q = np.atleast_2d(np.asarray(q, float))
+    n = len(q)
+    poses = {robot.base_link: np.broadcast_to(np.eye(4), (n, 4, 4))}
+    pending = list(robot.robot.joints)
+    while pending:
+        ready = [j for j in pending if j.parent in poses]
+        if not ready:
+            raise ValueError(f"URDF joints {[j.name for j in pending]} do not hang from {robot.base_link}")
+        for joint in ready:
+            motion = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+            axis = np.asarray(joint.axis if joint.axis is not None else (1.0, 0.0, 0.0), float)
+            if joint.type in ("revolute", "continuous"):
+                motion[:, :3, :3] = _axis_rotation(axis, q[:, JOINTS.index(joint.name)])
+            elif joint.type == "prismatic":
+                motion[:, :3, 3] = axis[None, :] * q[:, JOINTS.index(joint.name), None]
+            elif joint.type != "fixed":
+                raise ValueError(f"URDF joint {joint.name}: type {joint.type} is not supported")
+            origin = joint.origin if joint.origin is not None else np.eye(4)
+            poses[joint.child] = poses[joint.parent] @ origin @ motion
+            pending.remove(joint)
+    return poses
+
+
+def _chain(robot: yourdfpy.URDF, link: str) -> list[str]:
+    """Links from the root to ``link``."""
+    parent_of = {j.child: j.parent for j in robot.robot.joints}
+    out = [link]
+    while out[-1] != robot.base_link:
+        out.append(parent_of[out[-1]])
+    return out[::-1]
+
+
+def _rgba(robot: yourdfpy.URDF, visual: yourdfpy.Visual) -> tuple[int, int, int, int]:
+    mat = visual.material
+    color = mat.color if mat is not None else None
+    if mat is not None and color is None:
+        color = next((m.color for m in robot.robot.materials if m.name == mat.name), None)
+    rgba = color.rgba if color is not None else (0.7, 0.7, 0.7, 1.0)
+    return tuple(int(round(255 * c)) for c in rgba)
+
+
+def _log_link_visuals(rec: rr.RecordingStream, robot: yourdfpy.URDF, link: str, entity: str) -> None:
+    """The link's URDF visual primitives, static, in the link frame."""
+    shapes: dict[str, list[tuple]] = {"boxes": [], "cylinders": [], "spheres": []}
+    for visual in robot.link_map[link].visuals:
+        origin = visual.origin if visual.origin is not None else np.eye(4)
+        center, quat = origin[:3, 3], Rotation.from_matrix(origin[:3, :3]).as_quat()  # x, y, z, w
+        g, color = visual.geometry, _rgba(robot, visual)
+        if g.box is not None:
+            shapes["boxes"].append((center, quat, np.asarray(g.box.size) / 2, color))
+        elif g.cylinder is not None:
+            shapes["cylinders"].append((center, quat, (g.cylinder.length, g.cylinder.radius), color))
+        elif g.sphere is not None:
+            shapes["spheres"].append((center, quat, g.sphere.radius, color))
+    fill = rr.components.FillMode.Solid
+    if shapes["boxes"]:
+        c, qt, h, col = zip(*shapes["boxes"])
+        rec.log(f"{entity}/boxes", rr.Boxes3D(centers=c, quaternions=qt, half_sizes=h, colors=col, fill_mode=fill), static=True)
+    if shapes["cylinders"]:
+        c, qt, lr, col = zip(*shapes["cylinders"])
+        lengths, radii = zip(*lr)
+        rec.log(
+            f"{entity}/cylinders",
+            rr.Cylinders3D(centers=c, quaternions=qt, lengths=lengths, radii=radii, colors=col, fill_mode=fill),
+            static=True,
+        )
+    if shapes["spheres"]:
+        c, _, r, col = zip(*shapes["spheres"])
+        rec.log(
+            f"{entity}/spheres",
+            rr.Ellipsoids3D(centers=c, half_sizes=[(x, x, x) for x in r], colors=col, fill_mode=fill),
+            static=True,
+        )
+
+
+def _send(rec: rr.RecordingStream, entity: str, time: np.ndarray, columns: rr.ComponentColumnList) -> None:
+    rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(time, float))], columns=columns)
+
+
+def _series(rec: rr.RecordingStream, entity: str, time: np.ndarray, values: np.ndarray, name: str, color: tuple) -> None:
+    """One scalar series (static style + column-wise values)."""
+    rec.log(entity, rr.SeriesLines(names=name, colors=[color]), static=True)
+    _send(rec, entity, time, rr.Scalars.columns(scalars=np.asarray(values, float)))
+
+
+def _log_arm(
+    rec: rr.RecordingStream, robot: yourdfpy.URDF, time: np.ndarray, q_link: np.ndarray, clean_q: np.ndarray | None
+) -> None:
+    poses = link_poses(robot, q_link)
+    for link, pose in poses.items():
+        if link == robot.base_link:
+            continue
+        entity = f"world/arm/{link}"
+        quat = Rotation.from_matrix(pose[:, :3, :3]).as_quat()
+        _send(rec, entity, time, rr.Transform3D.columns(translation=pose[:, :3, 3], quaternion=quat))
+        _log_link_visuals(rec, robot, link, entity)
+    rec.log(f"world/arm/{TIP_LINK}/axes", rr.TransformAxes3D(0.01), static=True)
+    chain = _chain(robot, TIP_LINK)
+    for entity, qs, color in (("world/arm/skeleton", q_link, ATTACKED_COLOR), ("world/clean_arm/skeleton", clean_q, CLEAN_COLOR)):
+        if qs is None:
+            continue
+        p = link_poses(robot, qs) if qs is not q_link else poses
+        strips = np.stack([p[link][:, :3, 3] for link in chain], axis=1)
+        rec.log(entity, rr.LineStrips3D.from_fields(colors=[color], radii=0.0015), static=True)
+        _send(rec, entity, time, rr.LineStrips3D.columns(strips=list(strips)))
+
+
+def _log_tip_paths(rec: rr.RecordingStream, result: TrialResult, frames: np.ndarray, path_idx: np.ndarray) -> None:
+    time = result.attacked_run.time
+    runs = [("clean", result.clean_run.q_link, CLEAN_COLOR)]
+    if result.injection is not None:
+        runs.append(("attacked", result.attacked_run.q_link, ATTACKED_COLOR))
+    for name, q, color in runs:
+        tip = tip_position(q)
+        rec.log(f"world/tip_path/{name}", rr.LineStrips3D([tip[path_idx]], colors=[color], radii=0.0004), static=True)
+        rec.log(f"world/tip/{name}", rr.Points3D.from_fields(colors=[color], radii=0.002), static=True)
+        _send(rec, f"world/tip/{name}", time[frames], rr.Points3D.columns(positions=tip[frames]))
+
+
+def _log_telemetry(rec: rr.RecordingStream, result: TrialResult, idx: np.ndarray) -> None:
+    att, clean = result.attacked, result.clean
+    t = att.time[idx]
+    dev = tip_position(result.attacked_run.q_link[idx]) - tip_position(result.clean_run.q_link[idx])
+    dev_mm = 1000.0 * np.linalg.norm(dev, axis=1)
+    _series(rec, "plots/deviation_mm", t, dev_mm, "true tip deviation (mm)", ATTACKED_COLOR)
+    for j, label, conv in _PLOT_JOINTS:
+        _series(rec, f"plots/jpos/{label}/reported", t, conv(att.jpos[idx, j]), "reported", ATTACKED_COLOR)
+        _series(rec, f"plots/jpos/{label}/desired", t, conv(att.jpos_d[idx, j]), "desired", DESIRED_COLOR)
+        _series(rec, f"plots/tau/J{j + 1}_Nm/logged", t, att.tau[idx, j], "logged", ATTACKED_COLOR)
+        if result.injection is not None:
+            _series(rec, f"plots/jpos/{label}/clean", t, conv(clean.jpos[idx, j]), "clean", CLEAN_COLOR)
+            _series(rec, f"plots/tau/J{j + 1}_Nm/clean", t, clean.tau[idx, j], "clean", CLEAN_COLOR)
+
+
+def _injection_label(inj: Injection) -> tuple[str, float]:
+    """(plot unit suffix, factor from the injection's units) for an injection."""
+    if inj.point == "B":
+        return "Nm", 1.0
+    return ("mm", 1000.0) if inj.joint == 2 else ("deg", float(np.degrees(1.0)))
+
+
+def _log_injection(rec: rr.RecordingStream, result: TrialResult, idx: np.ndarray) -> None:
+    inj = result.injection
+    if inj is None:
+        return
+    t = result.attacked.time[idx]
+    unit, factor = _injection_label(inj)
+    label = f"{inj.point} {inj.pattern}"
+    _series(rec, f"plots/injection/J{inj.joint + 1}_{unit}", t, factor * inj.profile(t), label, ATTACKED_COLOR)
+    text = f"injection {label} on {JOINTS[inj.joint]}: {factor * inj.magnitude:.4g} {unit} from {inj.onset:.3f} s"
+    dev = result.deviation
+    if dev is not None:
+        reported = f"{1000.0 * dev.reported:.4g} mm" if inj.joint == 2 else f"{np.degrees(dev.reported):.4g} deg"
+        text += f" (realised: reported {reported}, tip {dev.tip_mm:.4g} mm, true tip {dev.physical_tip_mm:.4g} mm)"
+    _send(rec, "events/injection", [inj.onset], rr.TextLog.columns(text=[text], level=["WARN"]))
+
+
+def _log_scores(
+    rec: rr.RecordingStream,
+    scores: Mapping[str, tuple[np.ndarray, np.ndarray]] | None,
+    alarms: Mapping[str, np.ndarray] | None,
+) -> None:
+    for name, (times, values) in (scores or {}).items():
+        times, values = np.asarray(times, float), np.asarray(values, float)
+        if times.shape != values.shape or times.ndim != 1:
+            raise ValueError(f"scores {name!r}: times {times.shape} and scores {values.shape} must be equal 1-d arrays")
+        _series(rec, f"plots/scores/{rr.escape_entity_path_part(name)}", times, values, name, DESIRED_COLOR)
+    for name, times in (alarms or {}).items():
+        times = np.sort(np.asarray(times, float).ravel())
+        part = rr.escape_entity_path_part(name)
+        style = rr.SeriesPoints(names=f"{name} alarm", colors=[ALARM_COLOR], marker_sizes=[4.0])
+        rec.log(f"plots/alarms/{part}", style, static=True)
+        if len(times):
+            _send(rec, f"plots/alarms/{part}", times, rr.Scalars.columns(scalars=np.ones(len(times))))
+            text = [f"{name}: alarm at {t:.3f} s" for t in times]
+            _send(rec, f"events/alarms/{part}", times, rr.TextLog.columns(text=text, level=["WARN"] * len(times)))
+
+
+def _blueprint(result: TrialResult, scores: Mapping | None, alarms: Mapping | None) -> rrb.Blueprint:
+    plots = [rrb.TimeSeriesView(origin="plots/deviation_mm", name="true tip deviation (mm)")]
+    plots += [rrb.TimeSeriesView(origin=f"plots/jpos/{label}", name=f"jpos {label}") for _, label, _ in _PLOT_JOINTS]
+    plots.append(rrb.TimeSeriesView(origin="plots/tau", name="tau (capstan Nm)"))
+    if result.injection is not None:
+        plots.append(rrb.TimeSeriesView(origin="plots/injection", name="injected pattern"))
+    if scores or alarms:
+        plots.append(rrb.TimeSeriesView(origin="plots", contents=["plots/scores/**", "plots/alarms/**"], name="detector scores"))
+    scene = rrb.Vertical(rrb.Spatial3DView(origin="world", name="arm (m)"), rrb.TextLogView(origin="events"))
+    return rrb.Blueprint(rrb.Horizontal(scene, rrb.Vertical(*plots)), collapse_panels=True)
+
+
+def record_trial(
+    path: str | Path,
+    result: TrialResult,
+    rate_hz: float = 50.0,
+    scores: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    alarms: dict[str, np.ndarray] | None = None,
+) -> Path:
+    """Write a headless rerun recording (.rrd) of ``result`` to ``path``; returns the path.
+
+    The arm and current tips are logged at ``rate_hz`` (Hz, downsampled from the 1 kHz run),
+    the deviation (mm) and telemetry (J1, J2 deg; J3 mm; tau capstan Nm) at ``PLOT_RATE_HZ``.
+    ``scores`` maps a detector name to (times s, scores); ``alarms`` a name to alarm times (s),
+    both on the trial's time axis. 3D positions are in metres in frame 0 (the RCM).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    robot = yourdfpy.URDF.load(str(URDF_PATH), load_meshes=False, build_scene_graph=True, load_collision_meshes=False)
+    if robot.base_link != ROOT_LINK:
+        raise ValueError(f"{URDF_PATH}: root link {robot.base_link!r}, expected {ROOT_LINK!r}")
+    time = result.attacked_run.time
+    frames = _every(time, rate_hz)
+    plot_idx = _every(time, PLOT_RATE_HZ)
+    rec = rr.RecordingStream(APPLICATION_ID)
+    rec.save(path, default_blueprint=_blueprint(result, scores, alarms))  # before logging: everything goes to the file
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    try:
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_X_UP, static=True)
+        clean_q = result.clean_run.q_link[frames] if result.injection is not None else None
+        _log_arm(rec, robot, time[frames], result.attacked_run.q_link[frames], clean_q)
+        _log_tip_paths(rec, result, frames, plot_idx)
+        _log_telemetry(rec, result, plot_idx)
+        _log_injection(rec, result, plot_idx)
+        _log_scores(rec, scores, alarms)
+        rec.flush()
+    finally:
+        rec.disconnect()  # closes the file and writes its footer
+    return path
