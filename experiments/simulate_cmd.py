@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from twin.commands import Commands, from_time_series, hold, sweep, teleop
+from twin.commands import Commands, from_log, hold, sweep, teleop
 from twin.injection import PATTERNS, POINTS, Injection, torque_for_deviation
 from twin.params import LOADS, TwinParams
 from twin.replay import SETTLE_S
@@ -37,7 +37,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--clean-out", type=Path, default=None, help="with --inject: also write the clean twin's log here")
     p.add_argument("--log-rate", type=float, default=LOG_RATE_HZ, help=f"log rows per second (default {LOG_RATE_HZ:g})")
     p.add_argument("--engine", choices=ENGINES, default="batched", help="replay engine (default batched)")
-    p.add_argument("--params", type=Path, default=None, help="twin parameter file (JSON from calibration)")
+    p.add_argument("--params", type=Path, default=None,
+                   help="twin parameter file (JSON from calibrate; default: the shipped models/raven2_params.json)")
     p.add_argument("--inject", choices=POINTS, default=None, help="injection point")
     p.add_argument("--pattern", choices=PATTERNS, default="step")
     p.add_argument("--joint", default="1", help=f"joint to inject: 1-7 or a name ({', '.join(JOINTS)}); default 1")
@@ -80,12 +81,7 @@ def make_commands(spec: str | None, duration: float, load: str, seed: int) -> Co
     path = Path(spec)
     if not path.exists():
         raise UsageError(f"--commands {spec!r}: not a generator ({', '.join(GENERATORS)}) and no such file")
-    from twin.logformat import read_log
-
-    tel = read_log(path)
-    cmd = from_time_series(tel.time - tel.time[0], tel.jpos_d, f"log {path}")
-    n = min(cmd.n, int(round(duration * 1000)))
-    return Commands(cmd.jpos_d[:n], cmd.source)
+    return from_log(path, duration)
 
 
 def make_injection(args: argparse.Namespace, params: TwinParams, duration: float) -> Injection | None:
@@ -137,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not np.isfinite(args.duration) or args.duration <= 0:
         raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
-    params = TwinParams.load(args.params) if args.params else TwinParams()
+    params = TwinParams.load(args.params) if args.params else TwinParams.default()
     commands = make_commands(args.commands, args.duration, args.load, args.seed)
     injection = make_injection(args, params, commands.duration)
     with tqdm(total=int(round((commands.duration + SETTLE_S) * 1000)), unit="tick", unit_scale=True,

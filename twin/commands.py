@@ -8,6 +8,7 @@ and pauses); and replay of the ``jpos_d`` columns of a 252-column log.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy import signal
@@ -80,12 +81,23 @@ def _min_jerk(s: np.ndarray) -> np.ndarray:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
-def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME) -> Commands:
+def _tremor(n: int, rng: np.random.Generator, tremor_deg: float) -> np.ndarray:
+    """(n, 3) physiological tremor: band-passed 8-12 Hz noise of ``tremor_deg`` RMS on J1, J2 and
+    the same arc at 0.07 m depth on J3 (m)."""
+    band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=RATE_HZ, output="sos")
+    tremor = signal.sosfiltfilt(band, rng.standard_normal((n, 3)), axis=0)
+    tremor *= (tremor_deg * _DEG) / np.maximum(tremor.std(axis=0), 1e-12)
+    tremor[:, 2] *= 0.07
+    return tremor
+
+
+def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = 0.01) -> Commands:
     """Point-to-point moves of J1-J3 in random directions within the recorded ranges and speeds.
 
     Each move goes to a random target in the recorded ranges along a minimum-jerk profile
     whose peak speed lies in the recorded speed range for each joint, then pauses 0.2-1 s.
-    Tool joints hold their start values.
+    The operator's hand adds tremor (``tremor_deg`` RMS, 8-12 Hz; 0 for none). Tool joints
+    hold their start values.
     """
     n = _ticks(duration)
     rng = np.random.default_rng(seed)
@@ -107,7 +119,9 @@ def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME) -> Commands:
         pause = int(rng.uniform(0.2, 1.0) * RATE_HZ)
         q[k : k + pause, :3] = cur
         k += pause
-    return Commands(q, f"sweep(seed={seed})")
+    if tremor_deg > 0:
+        q[:, :3] += _tremor(n, rng, tremor_deg)
+    return Commands(np.clip(q, LOWER, UPPER), f"sweep(seed={seed})")
 
 
 def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = 0.01) -> Commands:
@@ -121,7 +135,6 @@ def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg:
     n = _ticks(duration)
     rng = np.random.default_rng(seed)
     lowpass = signal.butter(4, 2.0, fs=RATE_HZ, output="sos")
-    band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=RATE_HZ, output="sos")
     vel = signal.sosfiltfilt(lowpass, rng.standard_normal((n, 3)), axis=0)
     vel *= (SPEED_HIGH / 3) / np.maximum(vel.std(axis=0), 1e-12)
     gate = np.ones(n)
@@ -135,9 +148,7 @@ def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg:
     path = np.asarray(start, float)[:3] + np.cumsum(vel * gate[:, None], axis=0) / RATE_HZ
     low, span = RECORDED_LOW, RECORDED_HIGH - RECORDED_LOW
     path = low + span - np.abs(np.mod(path - low, 2 * span) - span)  # fold into range
-    tremor = signal.sosfiltfilt(band, rng.standard_normal((n, 3)), axis=0)
-    tremor *= (tremor_deg * _DEG) / np.maximum(tremor.std(axis=0), 1e-12)
-    tremor[:, 2] *= 0.07  # arc length at the tip for the prismatic joint
+    tremor = _tremor(n, rng, tremor_deg)
     q = np.tile(np.asarray(start, float), (n, 1))
     q[:, :3] = path + tremor * gate[:, None]
     slow = signal.sosfiltfilt(lowpass, rng.standard_normal((n, N_JOINTS - 3)), axis=0)
@@ -155,3 +166,15 @@ def from_time_series(time: np.ndarray, jpos_d: np.ndarray, source: str) -> Comma
     grid = time[0] + np.arange(int(np.floor((time[-1] - time[0]) * RATE_HZ)) + 1) / RATE_HZ
     q = np.column_stack([np.interp(grid, time, jpos_d[:, j]) for j in range(N_JOINTS)])
     return Commands(q, source)
+
+
+def from_log(path: str | Path, duration: float | None = None) -> Commands:
+    """Replay the ``jpos_d`` columns of a 252-column log (its own timestamps, rebased to 0),
+    resampled to 1 kHz; at most ``duration`` s of it."""
+    from twin.dataset import read_log_cached
+
+    tel = read_log_cached(path, columns=["jpos_d"])
+    cmd = from_time_series(tel.time - tel.time[0], tel.jpos_d, f"log {path}")
+    if duration is None:
+        return cmd
+    return Commands(cmd.jpos_d[: max(2, int(round(duration * RATE_HZ)))], cmd.source)

@@ -124,7 +124,7 @@ def run_trials(
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
-    params = params or TwinParams()
+    params = params or TwinParams.default()
     cmds = [commands] * len(injections) if isinstance(commands, Commands) else list(commands)
     if len(cmds) != len(injections):
         raise ValueError(f"{len(cmds)} command sets for {len(injections)} injections")
@@ -159,7 +159,7 @@ def run_trial(
     injection: Injection | None = None,
     load: str = "unloaded",
     params: TwinParams | None = None,
-    engine: str = "reference",
+    engine: str = "batched",
     torque_logging: str = "execution",
     progress: Callable[[int], None] | None = None,
 ) -> TrialResult:

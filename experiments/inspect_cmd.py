@@ -1,0 +1,235 @@
+"""``raven2-twin inspect PATH [--json FILE]``: what a 252-column log (or a folder of them) holds.
+
+For a file: row count, duration, row rate from the timestamps, per-field ranges (degrees for
+rotary joints and motor angles, m for insertion, mm for the tip, Nm, DAC counts) and three
+consistency checks: reported and desired joints within the software limits; reported J1-J3
+against the external encoders (correlation, judged only where the joint moved at least
+MIN_CORRELATION_RANGE, mean offset, largest difference); the logged tip (pos) against forward
+kinematics of the reported joints (largest error, mm). For a folder: one line per discovered
+session. Exit status 0, or 2 with the error on a bad file or folder
+(1 with ``--strict`` when a check fails).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.atomic import write_text
+from twin.dataset import DatasetLayoutError, discover, read_log_cached_with_report
+from twin.kinematics import LOWER, UPPER, tip_position
+from twin.logformat import MAX_GAP_S, LogFormatError, read_log_with_report
+from twin.telemetry import Telemetry
+from twin.transmission import JOINTS, POSITIONING
+
+#: Largest |FK(reported joints) - logged tip| that passes, mm.
+TIP_TOLERANCE_MM = 1.0
+#: Smallest correlation of reported J1-J3 with the external encoders that passes.
+MIN_ENCODER_CORRELATION = 0.99
+#: Smallest range of motion (deg on J1, J2; mm on J3) for the correlation to be judged.
+MIN_CORRELATION_RANGE = (1.0, 1.0, 5.0)
+#: Joint-limit tolerance (rad or m) for rounding at the boundary.
+LIMIT_TOLERANCE = 1e-9
+
+_DEG = 180.0 / np.pi
+#: Field -> (display unit per joint column, scale per column) for the range table.
+_JOINT_UNITS = ["deg", "deg", "m", "deg", "deg", "deg", "deg"]
+_JOINT_SCALE = np.array([_DEG, _DEG, 1.0, _DEG, _DEG, _DEG, _DEG])
+
+
+def _display(tel: Telemetry) -> dict[str, tuple[list[str], list[str], np.ndarray]]:
+    """Field -> (column names, units, values in display units)."""
+    motors = [f"{j}_motor" for j in JOINTS]
+    return {
+        "jpos": (list(JOINTS), _JOINT_UNITS, tel.jpos * _JOINT_SCALE),
+        "jpos_d": (list(JOINTS), _JOINT_UNITS, tel.jpos_d * _JOINT_SCALE),
+        "jvel": (list(JOINTS), [u + "/s" for u in _JOINT_UNITS], tel.jvel * _JOINT_SCALE),
+        "mpos": (motors, ["deg"] * 7, tel.mpos * _DEG),
+        "mpos_d": (motors, ["deg"] * 7, tel.mpos_d * _DEG),
+        "mvel": (motors, ["deg/s"] * 7, tel.mvel * _DEG),
+        "tau": (motors, ["Nm"] * 7, tel.tau),
+        "dac": (motors, ["counts"] * 7, np.asarray(tel.dac, float)),
+        "enc": (["J1", "J2", "J3"], ["deg", "deg", "m"], tel.enc * _JOINT_SCALE[:3]),
+        "tip": (["x", "y", "z"], ["mm"] * 3, tel.tip * 1000.0),
+    }
+
+
+def _limits_check(tel: Telemetry) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in ("jpos", "jpos_d"):
+        q = getattr(tel, name)
+        outside = (q < LOWER - LIMIT_TOLERANCE) | (q > UPPER + LIMIT_TOLERANCE)
+        per_joint = {j: int(outside[:, k].sum()) for k, j in enumerate(JOINTS)}
+        out[name] = {"samples_outside": per_joint, "pass": not outside.any()}
+    out["pass"] = all(out[n]["pass"] for n in ("jpos", "jpos_d"))
+    return out
+
+
+def _encoder_check(tel: Telemetry) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    verdicts = []
+    for k in POSITIONING:
+        rep, enc = tel.jpos[:, k], tel.enc[:, k]
+        scale, unit = (1000.0, "mm") if k == 2 else (_DEG, "deg")
+        diff = (enc - rep) * scale
+        r = float(np.corrcoef(rep, enc)[0, 1]) if rep.std() > 0 and enc.std() > 0 else None
+        moved = float(np.ptp(rep) * scale)
+        ok = None if r is None or moved < MIN_CORRELATION_RANGE[k] else r >= MIN_ENCODER_CORRELATION
+        verdicts.append(ok)
+        out[JOINTS[k]] = {
+            "correlation": r,
+            "range_of_motion": moved,
+            "mean_offset": float(diff.mean()),
+            "max_abs_difference": float(np.abs(diff).max()),
+            "unit": unit,
+            "pass": ok,
+        }
+    judged = [v for v in verdicts if v is not None]
+    out["pass"] = all(judged) if judged else None
+    return out
+
+
+def _tip_check(tel: Telemetry) -> dict[str, Any]:
+    err = np.linalg.norm(tip_position(tel.jpos) - tel.tip, axis=1) * 1000.0
+    return {"max_error_mm": float(err.max()), "mean_error_mm": float(err.mean()), "pass": bool(err.max() <= TIP_TOLERANCE_MM)}
+
+
+def inspect_file(
+    path: Path | str, max_gap_s: float | None = MAX_GAP_S, tolerate_truncated_last_row: bool = False, cached: bool = False
+) -> dict[str, Any]:
+    """Summary of one log as a JSON-ready dict (rate from timestamps, ranges, checks)."""
+    reader = read_log_cached_with_report if cached else read_log_with_report
+    tel, report = reader(path, max_gap_s=max_gap_s, tolerate_truncated_last_row=tolerate_truncated_last_row)
+    dt = np.diff(tel.time)
+    ranges = {}
+    for name, (cols, units, values) in _display(tel).items():
+        ranges[name] = {
+            c: {"min": float(values[:, k].min()), "max": float(values[:, k].max()), "unit": u}
+            for k, (c, u) in enumerate(zip(cols, units))
+        }
+    checks = {"limits": _limits_check(tel), "encoders": _encoder_check(tel), "tip_fk": _tip_check(tel)}
+    return {
+        "file": str(report.path),
+        "bytes": report.bytes,
+        "rows": report.rows,
+        "dropped_rows": report.dropped_rows,
+        "dropped_reason": report.dropped_reason,
+        "start_s": float(tel.time[0]),
+        "duration_s": float(tel.time[-1] - tel.time[0]),
+        "rate_hz": float(tel.rate_hz) if len(tel) > 1 else None,
+        "median_interval_s": float(np.median(dt)) if len(dt) else None,
+        "max_interval_s": float(dt.max()) if len(dt) else None,
+        "ranges": ranges,
+        "checks": checks,
+        "pass": all(c["pass"] is not False for c in checks.values()),
+    }
+
+
+def _verdict(ok: bool | None) -> str:
+    return "n/a" if ok is None else ("ok" if ok else "FAIL")
+
+
+def format_file_summary(s: dict[str, Any]) -> str:
+    """The summary of ``inspect_file`` as a readable table."""
+    rate = "n/a" if s["rate_hz"] is None else f"{s['rate_hz']:.3f} Hz"
+    dropped = f" ({s['dropped_rows']} dropped: {s['dropped_reason']})" if s["dropped_rows"] else ""
+    lines = [
+        f"file      {s['file']}",
+        f"size      {s['bytes'] / 1e6:.1f} MB, {s['rows']} rows{dropped}",
+        f"duration  {s['duration_s']:.3f} s from t = {s['start_s']:.6f} s",
+        f"rate      {rate} (from timestamps; median interval {1e3 * (s['median_interval_s'] or 0):.3f} ms, "
+        f"max {1e3 * (s['max_interval_s'] or 0):.3f} ms)",
+        "",
+        f"{'field':<8} {'column':<16} {'min':>14} {'max':>14}  unit",
+    ]
+    for name, cols in s["ranges"].items():
+        for col, r in cols.items():
+            lines.append(f"{name:<8} {col:<16} {r['min']:>14.6g} {r['max']:>14.6g}  {r['unit']}")
+    c = s["checks"]
+    lines += ["", "checks"]
+    for name in ("jpos", "jpos_d"):
+        bad = {j: n for j, n in c["limits"][name]["samples_outside"].items() if n}
+        outside = f" (outside: {bad})" if bad else ""
+        lines.append(f"  {name} within software limits: {_verdict(c['limits'][name]['pass'])}{outside}")
+    for j in (JOINTS[k] for k in POSITIONING):
+        e = c["encoders"][j]
+        r = "n/a (constant)" if e["correlation"] is None else f"{e['correlation']:.6f}"
+        why = f" (moved {e['range_of_motion']:.3g} {e['unit']}: too little to judge)" if e["pass"] is None else ""
+        lines.append(
+            f"  {j} reported vs external encoder: r = {r}, mean offset {e['mean_offset']:.4g} {e['unit']}, "
+            f"max |diff| {e['max_abs_difference']:.4g} {e['unit']}: {_verdict(e['pass'])}{why}"
+        )
+    t = c["tip_fk"]
+    lines.append(
+        f"  tip FK(jpos) vs pos: max error {t['max_error_mm']:.4g} mm (mean {t['mean_error_mm']:.4g}): {_verdict(t['pass'])}"
+    )
+    return "\n".join(lines)
+
+
+def inspect_folder(path: Path | str) -> list[dict[str, Any]]:
+    """One dict per discovered session: name, kind, condition, files, hours, bytes."""
+    return [
+        {
+            "name": s.name,
+            "kind": s.kind,
+            "condition": s.condition,
+            "files": [str(f) for f in s.files],
+            "hours": list(s.hours),
+            "bytes": s.bytes,
+        }
+        for s in discover(path)
+    ]
+
+
+def format_folder_summary(sessions: list[dict[str, Any]]) -> str:
+    """One readable line per session."""
+    lines = []
+    for s in sessions:
+        hours = f" hours {s['hours'][0]}-{s['hours'][-1]}" if s["hours"] else ""
+        files = f"{len(s['files']):>2} file(s) {s['bytes'] / 1e6:>9.1f} MB"
+        lines.append(f"{s['name']:<60} {s['kind']:<20} {s['condition'] or '-':<24} {files}{hours}")
+    return "\n".join(lines)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``inspect`` on an argparse subparsers object."""
+    p = subparsers.add_parser("inspect", help="summarise a 252-column log or a folder of recordings", description=__doc__)
+    p.add_argument("path", type=Path, help="a log file or a folder laid out like the Dryad deposit")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the summary as JSON")
+    p.add_argument(
+        "--max-gap", type=float, default=MAX_GAP_S, help=f"largest allowed row interval, s (default {MAX_GAP_S}; 0: no limit)"
+    )
+    p.add_argument("--tolerate-truncated", action="store_true", help="drop a truncated last row instead of failing")
+    p.add_argument("--cache", action="store_true", help="read through the NPZ cache beside the file")
+    p.add_argument("--strict", action="store_true", help="exit 1 when a consistency check fails")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``inspect``; returns the exit status."""
+    try:
+        if args.path.is_dir():
+            summary: Any = inspect_folder(args.path)
+            print(format_folder_summary(summary))
+            ok = True
+        else:
+            summary = inspect_file(
+                args.path,
+                max_gap_s=args.max_gap if args.max_gap and args.max_gap > 0 else None,
+                tolerate_truncated_last_row=args.tolerate_truncated,
+                cached=args.cache,
+            )
+            print(format_file_summary(summary))
+            ok = summary["pass"]
+    except (LogFormatError, DatasetLayoutError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json is not None:
+        write_text(args.json, json.dumps(summary, indent=2) + "\n")
+    return 1 if args.strict and not ok else 0
