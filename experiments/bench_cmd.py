@@ -37,7 +37,7 @@ def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
 def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0) -> dict:
     """Measure the figures of the README's benchmark table (see ``add_parser``)."""
     threads = threads or os.cpu_count() or 1
-    params = TwinParams()
+    params = TwinParams.default()
     step_rate = mj_step_rate(load)
     trials = 4 * threads
     cmds = [sweep(seconds, seed=i) for i in range(trials)]

@@ -27,7 +27,7 @@ def test_generators_stay_in_the_recorded_ranges_and_are_deterministic(make):
 
 
 def test_sweep_moves_every_positioning_joint_at_recorded_speeds_with_pauses():
-    c = sweep(120.0, seed=1)
+    c = sweep(120.0, seed=1, tremor_deg=0.0)
     v = np.abs(np.diff(c.jpos_d[:, :3], axis=0)) * 1000
     assert np.all(v.max(axis=0) <= SPEED_HIGH * 1.001)
     assert np.all(v.max(axis=0) > 0.3 * SPEED_HIGH)  # every joint moves

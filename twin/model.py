@@ -32,7 +32,7 @@ def check_load(load: str) -> tuple[float, bool]:
 
 def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_in_engine: bool = False) -> mjcf.RootElement:
     """The twin's MJCF element tree for ``load``, edited from models/raven2.xml."""
-    params = params or TwinParams()
+    params = params or TwinParams.default()
     payload_kg, _ = check_load(load)
     root = mjcf.from_path(str(MODEL_PATH))
     root.option.timestep = params.timestep
@@ -48,6 +48,12 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
         damping = tendon.damping if tendon.damping is not None else tendon.dclass.tendon.damping
         tendon.stiffness = float(np.atleast_1d(stiffness)[0]) * params.cable_stiffness_scale
         tendon.damping = float(np.atleast_1d(damping)[0]) * params.cable_damping_scale
+    for k in range(3):
+        for name in (JOINTS[k], MOTORS[k]):
+            joint = root.find("joint", name)
+            joint.frictionloss = float(np.ravel(joint.frictionloss)[0]) * params.friction_scale[k]
+        link = root.find("joint", JOINTS[k])
+        link.damping = float(np.ravel(link.damping)[0]) * params.viscous_scale[k]
     if servo_in_engine:
         g = params.gains
         for k, motor in enumerate(MOTORS):
@@ -85,7 +91,7 @@ class Twin:
     """The compiled twin: model, data and named addresses for one load condition."""
 
     load: str = "unloaded"
-    params: TwinParams = field(default_factory=TwinParams)
+    params: TwinParams = field(default_factory=TwinParams.default)
     servo_in_engine: bool = False
 
     def __post_init__(self) -> None:

@@ -60,15 +60,26 @@ class CreepParams:
     update_period: float = 1.0  #: s between rest-length updates (creep is hours-slow)
 
 
+#: The shipped calibration (written by ``raven2-twin calibrate --write-params``), beside the model.
+DEFAULT_PARAMS_PATH = Path(__file__).resolve().parents[1] / "models" / "raven2_params.json"
+
+
 @dataclass(frozen=True)
 class TwinParams:
-    """All tunable parameters of the twin (SI units)."""
+    """All tunable parameters of the twin (SI units). ``TwinParams()`` holds the facts' values;
+    ``TwinParams.default()`` the shipped calibration."""
 
     timestep: float = 1e-3  #: physics step, s; the 1 kHz control tick is a whole number of them
     gains: ServoGains = field(default_factory=ServoGains)
     creep: CreepParams = field(default_factory=CreepParams)
     cable_stiffness_scale: float = 1.0  #: multiplies every cable stiffness of the MJCF
     cable_damping_scale: float = 1.0  #: multiplies every cable damping of the MJCF
+    #: multiplies the Coulomb friction (frictionloss) of J1, J2, J3 and of each one's motor
+    friction_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: multiplies the viscous damping of the J1, J2, J3 links (MJCF: 0.00505, 0.00245, 0.0053)
+    viscous_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: what calibration found and how (hypothesis, fitted log rate, cost); not used by the physics
+    calibration: dict = field(default_factory=dict, compare=False)
 
     @property
     def substeps(self) -> int:
@@ -83,6 +94,12 @@ class TwinParams:
         return json.dumps({"version": 1, **dataclasses.asdict(self)}, indent=2)
 
     @classmethod
+    def default(cls) -> TwinParams:
+        """The shipped calibrated parameters (models/raven2_params.json), or the facts' values
+        if that file is absent."""
+        return cls.load(DEFAULT_PARAMS_PATH) if DEFAULT_PARAMS_PATH.exists() else cls()
+
+    @classmethod
     def load(cls, path: str | Path) -> TwinParams:
         """Read parameters written by ``to_json``; unknown or missing keys are an error."""
         raw = json.loads(Path(path).read_text())
@@ -92,6 +109,7 @@ class TwinParams:
             gains = ServoGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.pop("gains").items()})
             creep_raw = raw.pop("creep")
             creep = CreepParams(rate=tuple(creep_raw["rate"]), update_period=creep_raw["update_period"])
-            return cls(gains=gains, creep=creep, **raw)
+            rest = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
+            return cls(gains=gains, creep=creep, **rest)
         except (KeyError, TypeError) as exc:
             raise ValueError(f"{path}: bad twin parameter file: {exc}") from exc
