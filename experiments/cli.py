@@ -12,7 +12,14 @@ import os
 import sys
 
 #: Subcommand modules, each with add_parser(subparsers) setting ``func``.
-SUBCOMMANDS = ("experiments.simulate_cmd", "experiments.bench_cmd", "experiments.inspect_cmd", "experiments.bench_io")
+SUBCOMMANDS = (
+    "experiments.simulate_cmd",
+    "experiments.bench_cmd",
+    "experiments.inspect_cmd",
+    "experiments.bench_io",
+    "experiments.identify_cmd",
+    "experiments.calibrate_cmd",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,285 @@
+"""Servo identification from telemetry: lead, ARX, DC gain, ETFE, validation tests, torque fit.
+
+Works on any ``Telemetry`` at its own log rate (the twin's or the robot's). Positioning joints
+J1-J3 only. Everything is in frames of the log rate unless a name says otherwise; positions
+are SI (rad, m). The ARX form is the paper's:
+
+    y[t] = sum_{i=1..na} a_i y[t-i] + sum_{j=0..nb} b_j u[t-d-j],  u = jpos_d, y = jpos.
+
+Validation follows Ljung (System Identification, ch. 16): residual whiteness and residual-input
+independence, each a portmanteau test at the 1 % level over ``VALIDATION_LAGS`` lags.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import signal, stats
+
+from twin.telemetry import Telemetry
+
+DETECTOR_RATE_HZ = 132.0  #: rate of the torque-to-motion fit (the detectors' rate)
+VALIDATION_LAGS = 25  #: lags of the whiteness and cross-correlation tests
+MIN_FRAMES = 2000  #: shortest log the identification accepts (3 s at 660 Hz)
+MOTION_SD_MIN = {0: np.radians(0.05), 1: np.radians(0.05), 2: 0.5e-3}  #: a joint "moves" above this SD of jpos_d
+
+
+class IdentificationError(ValueError):
+    """The data cannot support the identification asked for."""
+
+
+@dataclass(frozen=True)
+class ArxFit:
+    """An ARX model y[t] = sum a_i y[t-i] + sum b_j u[t-d-j] and its held-out quality."""
+
+    na: int
+    nb: int
+    delay: int
+    a: tuple[float, ...]
+    b: tuple[float, ...]
+    r2_position: float
+    r2_displacement: float
+
+    @property
+    def dc_gain(self) -> float:
+        """sum(b) / (1 - sum(a))."""
+        return float(np.sum(self.b) / (1.0 - np.sum(self.a)))
+
+    def predict(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """One-step-ahead predictions for t = start..n-1 (start = max(na, delay + nb))."""
+        phi = _regressors(y, u, self.na, self.nb, self.delay)
+        return phi @ np.concatenate([self.a, self.b])
+
+    def step_response(self, frames: int = 400) -> np.ndarray:
+        """Response to a unit step of u at frame 0, from rest."""
+        y = np.zeros(frames)
+        u = np.ones(frames)
+        for t in range(frames):
+            acc = sum(self.a[i] * y[t - 1 - i] for i in range(self.na) if t - 1 - i >= 0)
+            acc += sum(self.b[j] * u[t - self.delay - j] for j in range(self.nb + 1) if t - self.delay - j >= 0)
+            y[t] = acc
+        return y
+
+    def rise90_frames(self, frames: int = 2000) -> int | None:
+        """Frames from the step until the response first reaches 90 % of the DC gain."""
+        y = self.step_response(frames)
+        hit = np.flatnonzero(y >= 0.9 * self.dc_gain)
+        return int(hit[0]) if len(hit) else None
+
+    def frequency_response(self, f_hz: np.ndarray, rate_hz: float) -> np.ndarray:
+        """Complex response B(z) z^-d / A(z) at frequencies ``f_hz``."""
+        z = np.exp(1j * 2 * np.pi * np.asarray(f_hz) / rate_hz)
+        num = sum(b * z ** (-(self.delay + j)) for j, b in enumerate(self.b))
+        den = 1 - sum(a * z ** (-(i + 1)) for i, a in enumerate(self.a))
+        return num / den
+
+
+def _regressors(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -> np.ndarray:
+    start = max(na, delay + nb)
+    n = len(y)
+    cols = [y[start - i : n - i] for i in range(1, na + 1)]
+    cols += [u[start - delay - j : n - delay - j] for j in range(nb + 1)]
+    return np.column_stack(cols)
+
+
+def _r2(actual: np.ndarray, predicted: np.ndarray) -> float:
+    ss = np.sum((actual - actual.mean()) ** 2)
+    return float(1 - np.sum((actual - predicted) ** 2) / ss) if ss > 0 else float("nan")
+
+
+def fit_arx(train: list[tuple[np.ndarray, np.ndarray]], na: int, nb: int, delay: int) -> np.ndarray:
+    """Least-squares ARX coefficients (a..., b...) over several (y, u) segments."""
+    phi = np.vstack([_regressors(y, u, na, nb, delay) for y, u in train])
+    start = max(na, delay + nb)
+    target = np.concatenate([y[start:] for y, _ in train])
+    # Positions sit far from zero; centring the columns would change the model, so scale only.
+    scale = np.maximum(np.abs(phi).max(axis=0), 1e-12)
+    theta, *_ = np.linalg.lstsq(phi / scale, target, rcond=None)
+    return theta / scale
+
+
+def evaluate_arx(theta: np.ndarray, na: int, nb: int, delay: int, held_out: list[tuple[np.ndarray, np.ndarray]]) -> ArxFit:
+    """Held-out R^2 of one-step predictions, on positions and on per-frame displacements."""
+    start = max(na, delay + nb)
+    pred = np.concatenate([_regressors(y, u, na, nb, delay) @ theta for y, u in held_out])
+    actual = np.concatenate([y[start:] for y, _ in held_out])
+    prev = np.concatenate([y[start - 1 : -1] for y, _ in held_out])
+    return ArxFit(na, nb, delay, tuple(theta[:na]), tuple(theta[na:]), _r2(actual, pred), _r2(actual - prev, pred - prev))
+
+
+def select_arx(
+    train: list[tuple[np.ndarray, np.ndarray]],
+    held_out: list[tuple[np.ndarray, np.ndarray]],
+    orders: tuple[range, range, range] = (range(1, 9), range(0, 7), range(0, 11)),
+) -> ArxFit:
+    """Orders and delay that maximise the held-out displacement R^2 (ties: fewest parameters)."""
+    best: ArxFit | None = None
+    for na in orders[0]:
+        for nb in orders[1]:
+            for delay in orders[2]:
+                fit = evaluate_arx(fit_arx(train, na, nb, delay), na, nb, delay, held_out)
+                if best is None or fit.r2_displacement > best.r2_displacement + 1e-6:
+                    best = fit
+    assert best is not None
+    return best
+
+
+def fixed_arx(train: list[tuple[np.ndarray, np.ndarray]], held_out: list[tuple[np.ndarray, np.ndarray]],
+              na: int = 6, nb: int = 4, delay: int | None = None) -> ArxFit:
+    """ARX of fixed orders (the paper's na=6, nb=4); the delay chosen on held-out data if None."""
+    delays = range(0, 11) if delay is None else [delay]
+    fits = [evaluate_arx(fit_arx(train, na, nb, d), na, nb, d, held_out) for d in delays]
+    return max(fits, key=lambda f: f.r2_displacement)
+
+
+def lead_frames(u: np.ndarray, y: np.ndarray, max_lag: int = 60) -> tuple[int, float]:
+    """Lead of u over y (frames) at the cross-correlation peak of their per-frame displacements,
+    and the reduction of the tracking-residual SD that aligning by it brings (fraction)."""
+    du, dy = np.diff(u), np.diff(y)
+    du, dy = du - du.mean(), dy - dy.mean()
+    n = len(du)
+    cc = [np.dot(du[: n - lag], dy[lag:]) / (n - lag) for lag in range(max_lag + 1)]
+    lag = int(np.argmax(cc))
+    before = np.std(u - y)
+    after = np.std(u[: len(u) - lag] - y[lag:]) if lag else before
+    return lag, float(1 - after / before) if before > 0 else float("nan")
+
+
+def portmanteau(x: np.ndarray, z: np.ndarray | None = None, lags: int = VALIDATION_LAGS) -> tuple[float, bool]:
+    """Ljung-Box style test: autocorrelation of x (or cross-correlation of x with z) at lags
+    1..``lags``; returns (p-value, passes at the 1 % level)."""
+    x = (x - x.mean()) / (x.std() or 1.0)
+    n = len(x)
+    if z is None:
+        r = np.array([np.dot(x[:-k], x[k:]) / n for k in range(1, lags + 1)])
+        q = n * (n + 2) * np.sum(r**2 / (n - np.arange(1, lags + 1)))
+        dof = lags
+    else:
+        z = (z - z.mean()) / (z.std() or 1.0)
+        r = np.array([np.dot(z[: n - k], x[k:]) / n for k in range(0, lags + 1)])
+        q = n * np.sum(r**2)
+        dof = lags + 1
+    p = float(stats.chi2.sf(q, dof))
+    return p, p > 0.01
+
+
+def etfe(u: np.ndarray, y: np.ndarray, rate_hz: float, f_hz: tuple[float, ...] = (1.0, 10.0)) -> dict[str, float]:
+    """Empirical transfer function |Pyu / Puu| (Welch) and coherence at frequencies ``f_hz``."""
+    nper = int(min(len(u) // 4, 8 * rate_hz))
+    f, puu = signal.welch(u, fs=rate_hz, nperseg=nper, detrend="linear")
+    _, puy = signal.csd(u, y, fs=rate_hz, nperseg=nper, detrend="linear")
+    _, coh = signal.coherence(u, y, fs=rate_hz, nperseg=nper, detrend="linear")
+    out = {}
+    for fq in f_hz:
+        k = int(np.argmin(np.abs(f - fq)))
+        out[f"etfe_mag_{fq:g}hz"] = float(np.abs(puy[k] / puu[k]))
+        out[f"coherence_{fq:g}hz"] = float(coh[k])
+        out[f"freq_{fq:g}hz"] = float(f[k])
+    return out
+
+
+@dataclass(frozen=True)
+class TorqueMotionFit:
+    """Next per-frame displacement against torque at 132 Hz: dq[t+1] = slope * tau[t] + intercept."""
+
+    slope: float
+    intercept: float
+    r2: float
+    residual_sd: float
+
+
+def torque_motion(segments: list[tuple[np.ndarray, np.ndarray]]) -> TorqueMotionFit:
+    """Least-squares fit of the paper's torque-to-motion relation on 132 Hz (jpos, tau) segments.
+
+    The displacement dq[t+1] = q[t+1] - q[t] is paired with tau[t]; segments are not joined.
+    """
+    dq = np.concatenate([np.diff(q) for q, _ in segments])
+    x = np.concatenate([tau[:-1] for _, tau in segments])
+    a, b = np.polyfit(x, dq, 1)
+    res = dq - (a * x + b)
+    return TorqueMotionFit(float(a), float(b), _r2(dq, a * x + b), float(res.std()))
+
+
+def decimation_factor(rate_hz: float, target_hz: float = DETECTOR_RATE_HZ) -> int:
+    """Integer factor that takes the log rate to ``target_hz`` (e.g. 660 -> 132: 5)."""
+    factor = rate_hz / target_hz
+    if abs(factor - round(factor)) > 0.02 or round(factor) < 1:
+        raise IdentificationError(f"log rate {rate_hz:.2f} Hz is not an integer multiple of {target_hz:g} Hz")
+    return int(round(factor))
+
+
+def split_sessions(sessions: list[Telemetry], fraction: float = 0.7) -> tuple[list[Telemetry], list[Telemetry]]:
+    """Train / held-out split by session; with one session, its first ``fraction`` and the rest
+    (the only split a single log allows: stated in the output)."""
+    if len(sessions) >= 2:
+        cut = max(1, int(round(len(sessions) * fraction)))
+        cut = min(cut, len(sessions) - 1)
+        return sessions[:cut], sessions[cut:]
+    tel = sessions[0]
+    n = int(len(tel) * fraction)
+    return [tel.take(slice(0, n))], [tel.take(slice(n, None))]
+
+
+def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, decimate: int | None = None) -> dict:
+    """Identify J1-J3 from sessions at one log rate; the keys of ``raven2-twin identify``.
+
+    With ``na``/``nb`` given (default: the paper's 6 and 4) the orders are fixed and only the
+    delay is chosen on held-out data; with None both are chosen on held-out data. The torque
+    fit runs on the log decimated by ``decimate`` (default: the factor to 132 Hz).
+    """
+    if not sessions:
+        raise IdentificationError("no sessions to identify")
+    rates = [s.rate_hz for s in sessions]
+    if max(rates) - min(rates) > 0.01 * max(rates):
+        raise IdentificationError(f"sessions have different log rates: {', '.join(f'{r:.1f}' for r in rates)} Hz")
+    frames = sum(len(s) for s in sessions)
+    if frames < MIN_FRAMES:
+        raise IdentificationError(f"{frames} frames is too short to identify (need at least {MIN_FRAMES})")
+    rate = float(np.mean(rates))
+    train, held = split_sessions(sessions)
+    factor = decimation_factor(rate) if decimate is None else decimate
+    joints = []
+    for j in range(3):
+        u_all = np.concatenate([s.jpos_d[:, j] for s in sessions])
+        entry: dict = {"joint": j + 1}
+        if np.std(u_all) < MOTION_SD_MIN[j]:
+            entry["status"] = "not identifiable: the joint's command does not move (SD below " \
+                              f"{MOTION_SD_MIN[j]:.3g}); no ARX, lead or gain is reported"
+            joints.append(entry)
+            continue
+        leads = [lead_frames(s.jpos_d[:, j], s.jpos[:, j]) for s in sessions]
+        weights = np.array([len(s) for s in sessions], float)
+        entry["lead_frames"] = int(np.round(np.average([lag for lag, _ in leads], weights=weights)))
+        entry["lead_residual_reduction"] = float(np.average([r for _, r in leads], weights=weights))
+        tr = [(s.jpos[:, j], s.jpos_d[:, j]) for s in train]
+        ho = [(s.jpos[:, j], s.jpos_d[:, j]) for s in held]
+        fit = select_arx(tr, ho) if na is None or nb is None else fixed_arx(tr, ho, na, nb)
+        rise = fit.rise90_frames()
+        entry["arx"] = {"na": fit.na, "nb": fit.nb, "delay": fit.delay, "r2_position": fit.r2_position,
+                        "r2_displacement": fit.r2_displacement, "dc_gain": fit.dc_gain,
+                        "dc_gain_step": float(fit.step_response(4000)[-1]), "rise90_frames": rise,
+                        "a": list(fit.a), "b": list(fit.b)}
+        u_h = np.concatenate([s.jpos_d[:, j] for s in held])
+        y_h = np.concatenate([s.jpos[:, j] for s in held])
+        spectra = etfe(u_h, y_h, rate)
+        h = fit.frequency_response(np.array([1.0, 10.0]), rate)
+        entry["etfe"] = {"arx_mag_1hz": float(abs(h[0])), "arx_mag_10hz": float(abs(h[1])),
+                         "etfe_mag_1hz": spectra["etfe_mag_1hz"], "etfe_mag_10hz": spectra["etfe_mag_10hz"],
+                         "coherence_1hz": spectra["coherence_1hz"], "coherence_10hz": spectra["coherence_10hz"]}
+        res = np.concatenate([y[max(fit.na, fit.delay + fit.nb):] - fit.predict(y, u) for y, u in ho])
+        u_res = np.concatenate([np.diff(u)[max(fit.na, fit.delay + fit.nb) - 1:] for _, u in ho])
+        p_white, white = portmanteau(res)
+        p_cross, cross = portmanteau(res, u_res)
+        entry["whiteness_ok"] = bool(white)
+        entry["whiteness_p"] = p_white
+        entry["input_independence_ok"] = bool(cross)
+        entry["input_independence_p"] = p_cross
+        dec = [s.decimate(factor) for s in sessions]
+        tm = torque_motion([(d.jpos[:, j], d.tau[:, j]) for d in dec])
+        entry["torque_motion"] = asdict(tm)
+        entry["status"] = "ok" if white and cross else "ARX failed validation: do not trust it"
+        joints.append(entry)
+    return {"rate_hz": rate, "frames": int(frames), "torque_fit_rate_hz": rate / factor, "sessions": len(sessions),
+            "split": "by session" if len(sessions) >= 2 else "single log: first 70 % / last 30 %",
+            "joints": joints}

@@ -1,0 +1,47 @@
+"""The published signatures of real RAVEN II telemetry (facts section 6) and their tolerances.
+
+Frames are at the rate the paper assumed for the log (660 Hz) unless a name says 132 Hz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Signature:
+    """One signature of one joint: its published value and the tolerance calibration must meet."""
+
+    name: str
+    joint: int  #: 1-3
+    target: float
+    tolerance: float
+
+
+#: (key, per-joint targets J1..J3, tolerance)
+_TABLE: tuple[tuple[str, tuple[float, float, float], float], ...] = (
+    ("lead_frames", (4, 4, 6), 1.0),
+    ("lead_residual_reduction", (0.545, 0.571, 0.697), 0.10),
+    ("rise90_frames", (12, 6, 17), 3.0),
+    ("dc_gain", (1.012, 0.997, 1.001), 0.02),
+    ("torque_motion_r2", (0.56, 0.76, 0.81), 0.10),
+)
+PUBLISHED: tuple[Signature, ...] = tuple(
+    Signature(name, j + 1, values[j], tol) for name, values, tol in _TABLE for j in range(3)
+)
+#: The paper's ARX orders.
+PAPER_NA, PAPER_NB = 6, 4
+
+
+def signatures_of(identification: dict) -> dict[tuple[str, int], float | None]:
+    """The signature values of an ``identify`` result, keyed by (name, joint); None if missing."""
+    out: dict[tuple[str, int], float | None] = {}
+    for entry in identification["joints"]:
+        j = entry["joint"]
+        arx = entry.get("arx", {})
+        out[("lead_frames", j)] = entry.get("lead_frames")
+        out[("lead_residual_reduction", j)] = entry.get("lead_residual_reduction")
+        out[("rise90_frames", j)] = arx.get("rise90_frames")
+        out[("dc_gain", j)] = arx.get("dc_gain")
+        out[("torque_motion_r2", j)] = entry.get("torque_motion", {}).get("r2")
+    return out

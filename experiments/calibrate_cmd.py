@@ -1,0 +1,91 @@
+"""``raven2-twin calibrate``: fit the twin to published signatures or to a folder of logs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from tqdm import tqdm
+
+from calibration.fit import HYPOTHESES, Hypothesis, calibration_commands, fit, targets_from_data
+from calibration.targets import PUBLISHED
+from twin.atomic import write_text
+from twin.commands import Commands, from_log
+from twin.params import DEFAULT_PARAMS_PATH, TwinParams
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register the ``calibrate`` subcommand."""
+    p = subparsers.add_parser("calibrate", help="fit the twin's free parameters to telemetry signatures")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--targets", choices=["published"], default="published", help="fit to the published signatures")
+    src.add_argument("--data", type=Path, default=None, help="a 252-column log or a folder of them: fit to their signatures, "
+                     "replaying their jpos_d")
+    p.add_argument("--hypothesis", choices=[*HYPOTHESES, "all"], default="all", help="which explanation(s) to fit")
+    p.add_argument("--max-evals", type=int, default=150, help="twin evaluations per hypothesis (the budget; default 150)")
+    p.add_argument("--sessions", type=int, default=3, help="calibration sessions (published targets; default 3)")
+    p.add_argument("--duration", type=float, default=40.0, help="seconds per calibration session (default 40)")
+    p.add_argument("--json", type=Path, required=True, help="write the fit report here")
+    p.add_argument("--write-params", type=Path, default=None, help="write the best parameters here (the shipped "
+                   f"default is {DEFAULT_PARAMS_PATH.parent.name}/{DEFAULT_PARAMS_PATH.name})")
+    p.set_defaults(func=run)
+
+
+def _data(path: Path) -> tuple[list[Commands], tuple, float]:
+    from twin.dataset import read_log_cached
+
+    files = sorted(path.rglob("*.csv")) if path.is_dir() else [path]
+    if not files:
+        raise ValueError(f"{path}: no .csv logs found")
+    sessions = [read_log_cached(f) for f in files]
+    commands = [from_log(f) for f in files]
+    return commands, targets_from_data(sessions), float(sessions[0].rate_hz)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fit, print the table per hypothesis, write the report (and the best parameters)."""
+    if args.max_evals < 1:
+        raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
+    names = list(HYPOTHESES) if args.hypothesis == "all" else [args.hypothesis]
+    if args.data is not None:
+        commands, targets, rate = _data(args.data)
+        # The data's rate is read from its timestamps: the log-timing hypothesis has nothing to fit.
+        hypotheses = [Hypothesis(h.name, tuple(p for p in h.parameters if p[0] != "log_rate_hz"))
+                      for h in (HYPOTHESES[n] for n in names) if h.name != "log-timing" or len(names) == 1]
+        base = TwinParams()
+        source = f"data {args.data} ({rate:.1f} Hz)"
+    else:
+        commands, targets, base = calibration_commands(args.sessions, args.duration), PUBLISHED, TwinParams()
+        source = "published"
+        hypotheses = [HYPOTHESES[n] for n in names]
+    report = {"source": source, "sessions": len(commands), "hypotheses": []}
+    results = []
+    for hyp in hypotheses:
+        with tqdm(total=args.max_evals, desc=f"fit {hyp.name}", unit="eval", disable=None) as bar:
+            def tick(n: int, c: float, bar: tqdm = bar) -> None:
+                bar.update(1)
+                bar.set_postfix(cost=f"{c:.1f}")
+
+            result = fit(hyp, commands, base, targets, args.max_evals, progress=tick)
+        results.append(result)
+        print(f"\nhypothesis {hyp.name}: cost {result.cost:.2f} after {result.evaluations} evaluations, "
+              f"{result.seconds:.0f} s; values {json.dumps({k: round(v, 4) for k, v in result.values.items()})}")
+        print(f"{'signature':<26}{'joint':>5}{'target':>9}{'twin':>9}{'diff':>9}{'tol':>7}  within")
+        for r in result.rows:
+            twin = "-" if r["twin"] is None else f"{r['twin']:.3f}"
+            diff = "-" if r["difference"] is None else f"{r['difference']:+.3f}"
+            print(f"{r['signature']:<26}{r['joint']:>5}{r['target']:>9.3f}{twin:>9}{diff:>9}"
+                  f"{r['tolerance']:>7.3f}  {r['within']}")
+        report["hypotheses"].append({"hypothesis": result.hypothesis, "values": result.values, "cost": result.cost,
+                                     "evaluations": result.evaluations, "seconds": result.seconds,
+                                     "log_rate_hz": result.log_rate_hz, "table": result.rows,
+                                     "all_within": all(r["within"] for r in result.rows)})
+    best = min(results, key=lambda r: r.cost)
+    report["best"] = best.hypothesis
+    print(f"\nbest: {best.hypothesis} (cost {best.cost:.2f}); "
+          f"{sum(r['within'] for r in best.rows)}/{len(best.rows)} signatures within tolerance")
+    write_text(args.json, json.dumps(report, indent=2))
+    if args.write_params is not None:
+        write_text(args.write_params, best.params.to_json() + "\n")
+    return 0
