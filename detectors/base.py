@@ -1,0 +1,129 @@
+"""The detector interfaces: window-scale ``Detector`` and session-scale ``SessionDetector``.
+
+Style: the constructor takes configuration only (keyword arguments, kept as a frozen
+``config`` dataclass that nothing mutates); ``fit`` learns and stores fitted state in
+attributes with a trailing underscore; ``score`` scores (higher = more likely attacked).
+Saved models are written atomically (twin.atomic) and carry their configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar, Self
+
+import numpy as np
+
+from detectors.windows import WindowSet
+from twin.atomic import write_text
+
+if TYPE_CHECKING:
+    from detectors.slow_path import ChunkPoints
+
+#: Version of the JSON model files written by ``Detector.save``.
+FORMAT_VERSION = 1
+
+
+class NotFittedError(RuntimeError):
+    """A detector was used before ``fit``."""
+
+
+class _Configured:
+    """Configuration from keyword arguments into a frozen dataclass; the fitted flag."""
+
+    #: The frozen dataclass of this detector's configuration.
+    config_type: ClassVar[type]
+
+    def __init__(self, **config: Any) -> None:
+        self.config = self.config_type(**config)
+
+    @property
+    def is_fitted(self) -> bool:
+        """Whether ``fit`` (or ``load``) has set the fitted state."""
+        return bool(getattr(self, "fitted_", False))
+
+    def _check_fitted(self) -> None:
+        if not self.is_fitted:
+            raise NotFittedError(f"{type(self).__name__} is not fitted: call fit() or load() first")
+
+
+class Detector(_Configured, ABC):
+    """A window-scale detector: fit on clean (or labelled) training windows, score windows."""
+
+    @abstractmethod
+    def fit(self, train: WindowSet) -> Self:
+        """Learn from training windows (training sessions only) and return self."""
+
+    @abstractmethod
+    def score(self, windows: WindowSet) -> np.ndarray:
+        """One score per window (n,), higher = more likely attacked."""
+
+    @abstractmethod
+    def _state(self) -> dict[str, Any]:
+        """Fitted state as JSON-serialisable values."""
+
+    @abstractmethod
+    def _restore(self, state: dict[str, Any]) -> None:
+        """Set fitted state from ``_state``'s output."""
+
+    def save(self, path: str | Path) -> Path:
+        """Write configuration and fitted state to ``path`` (JSON, atomically)."""
+        self._check_fitted()
+        doc = {
+            "format": FORMAT_VERSION,
+            "detector": type(self).__name__,
+            "config": dataclasses.asdict(self.config),
+            "state": self._state(),
+        }
+        self._write(Path(path), doc)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Self:
+        """Read a model written by ``save``; the file must hold this detector type."""
+        doc = cls._read(Path(path))
+        check_header(doc, cls, path)
+        det = cls(**doc["config"])
+        det._restore(doc["state"])
+        det.fitted_ = True
+        return det
+
+    @staticmethod
+    def _write(path: Path, doc: dict[str, Any]) -> None:
+        """Store ``doc`` at ``path`` atomically (JSON; a detector with tensors overrides this)."""
+        write_text(path, json.dumps(doc, indent=1))
+
+    @staticmethod
+    def _read(path: Path) -> dict[str, Any]:
+        """Inverse of ``_write``."""
+        return json.loads(path.read_text())
+
+
+def check_header(doc: dict[str, Any], cls: type, path: str | Path) -> None:
+    """Raise ValueError unless ``doc`` is a saved ``cls`` of the current format."""
+    if doc.get("format") != FORMAT_VERSION or doc.get("detector") != cls.__name__:
+        raise ValueError(
+            f"{path}: expected a {cls.__name__} model of format {FORMAT_VERSION}, "
+            f"got {doc.get('detector')!r} format {doc.get('format')!r}"
+        )
+
+
+class SessionDetector(_Configured, ABC):
+    """A session-scale detector: fit on a session's first chunks, test its later chunks.
+
+    ``points`` are one session's chunk points (detectors.slow_path.ChunkPoints).
+    """
+
+    @abstractmethod
+    def fit(self, points: ChunkPoints) -> Self:
+        """Learn from the calibration chunks of one session and return self."""
+
+    @abstractmethod
+    def statistic(self, points: ChunkPoints) -> float:
+        """The test statistic of the later chunks (higher = more likely attacked)."""
+
+    @abstractmethod
+    def alarm(self, points: ChunkPoints) -> bool:
+        """Whether the later chunks raise an alarm."""
