@@ -140,3 +140,42 @@ def test_engines_refuse_the_wrong_model():
         run_batched(Twin(), [(hold(0.1), None)])
     with pytest.raises(ValueError, match="equal length"):
         run_batched(Twin(servo_in_engine=True), [(hold(0.1), None), (hold(0.2), None)])
+
+
+def test_interpolated_gravity_feedforward_is_exact_to_a_fraction_of_a_dac_count():
+    from twin.kinematics import gravity_torque
+    from twin.replay import gravity_feedforward
+    from twin.transmission import NM_PER_COUNT, joint_forces_to_capstan
+
+    q = sweep(20.0, seed=5).jpos_d.copy()
+    q[10_003:, 1] += 1.0 * DEG  # an A step between two knots
+    exact = joint_forces_to_capstan(gravity_torque(q))
+    err = np.abs(gravity_feedforward(q) - exact)
+    assert np.all(err.max(axis=0) < 0.5 * NM_PER_COUNT)
+
+
+def test_gravity_compensation_matches_mujoco_for_the_same_masses():
+    import mujoco
+
+    from twin.kinematics import CONTROLLER_LINK_COM, gravity_torque
+    from twin.model import build_mjcf, compile_mjcf
+
+    root = build_mjcf("unloaded")
+    masses = {}
+    for body in root.find_all("body"):
+        if body.inertial is not None:
+            if body.name not in ("shoulder_link", "elbow_link", "insertion_link"):
+                body.inertial.mass = 1e-9  # only links 1-3 carry mass, as in the controller's model
+            masses[body.name] = float(body.inertial.mass)
+    model = compile_mjcf(root)
+    data = mujoco.MjData(model)
+    twin = Twin("unloaded")
+    rng = np.random.default_rng(0)
+    plant = (masses["shoulder_link"], masses["elbow_link"], masses["insertion_link"])
+    for _ in range(10):
+        q = rng.uniform([0.1, 0.9, 0.3, 0, 0, 0, 0], [1.4, 2.2, 0.5, 0, 0, 0, 0])
+        data.qpos[twin.qpos_link] = q
+        data.qpos[twin.qpos_rotor] = 0
+        mujoco.mj_forward(model, data)
+        np.testing.assert_allclose(gravity_torque(q, plant, CONTROLLER_LINK_COM)[:3], data.qfrc_bias[twin.dof_link[:3]],
+                                   atol=1e-6)

@@ -45,15 +45,14 @@ def _dh(alpha: float, a: float, theta: np.ndarray, d: np.ndarray) -> np.ndarray:
 def frames(q: np.ndarray, upto: int = 6) -> np.ndarray:
     """Frames 1..``upto`` in frame 0 for joints q (..., 7): shape (..., upto, 4, 4)."""
     q = np.asarray(q, float)
-    out = []
-    acc = np.broadcast_to(np.eye(4), q.shape[:-1] + (4, 4))
-    for alpha, a, th0, d0, j, kind in DH_ROWS[:upto]:
+    out = np.empty(q.shape[:-1] + (upto, 4, 4))
+    for i, (alpha, a, th0, d0, j, kind) in enumerate(DH_ROWS[:upto]):
         qj = q[..., j] if j is not None else np.zeros(q.shape[:-1])
         theta = th0 + (qj if kind == "revolute" else 0.0)
         d = d0 + (qj if kind == "prismatic" else 0.0)
-        acc = acc @ _dh(alpha, a, theta, d)
-        out.append(acc)
-    return np.stack(out, axis=-3)
+        step = _dh(alpha, a, theta, d)
+        out[..., i, :, :] = step if i == 0 else out[..., i - 1, :, :] @ step
+    return out
 
 
 def tip_position(q: np.ndarray) -> np.ndarray:
@@ -111,12 +110,23 @@ def gravity_torque(
 ) -> np.ndarray:
     """Joint forces (..., 7) that hold links 1..3 against gravity (Nm, N on insertion).
 
-    This is the RAVEN gravity compensation: tau_g = -sum_i J_com_i^T m_i g.
+    This is the RAVEN gravity compensation, tau_g = -sum_i J_com_i^T m_i g, evaluated per
+    joint k as -z_k . (sum_{i >= k} m_i (c_i - o_k) x g) for revolute joints and
+    -z_k . (sum_{i >= k} m_i g) for the prismatic one (c_i the COM of link i, o_k the origin of
+    frame k): the same sum without building Jacobians, since the batched engine evaluates it
+    at every tick of every trial.
     """
     q = np.asarray(q, float)
-    out = np.zeros(q.shape)
     f = frames(q, upto=len(masses))
-    for link, (m, com) in enumerate(zip(masses, coms), start=1):
-        jac = point_jacobian(q, link, np.asarray(com), f)
-        out -= m * np.einsum("...ij,i->...j", jac, GRAVITY)
+    m = np.asarray(masses, float)
+    com = np.stack([(f[..., i, :3, :3] @ np.asarray(c)) + f[..., i, :3, 3] for i, c in enumerate(coms)], axis=-2)
+    out = np.zeros(q.shape)
+    for k, (_, _, _, _, j, kind) in enumerate(DH_ROWS[: len(masses)]):
+        z = f[..., k, :3, 2]
+        outer = slice(k, len(masses))
+        if kind == "prismatic":
+            out[..., j] = -np.einsum("...i,i->...", z, m[outer].sum() * GRAVITY)
+        else:
+            moment = np.einsum("i,...ij->...j", m[outer], com[..., outer, :] - f[..., k, None, :3, 3])
+            out[..., j] = -np.einsum("...i,...i->...", z, np.cross(moment, GRAVITY))
     return out

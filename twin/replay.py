@@ -153,6 +153,23 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     )
 
 
+GRAVITY_EVERY = 5  #: ticks between exact gravity evaluations in the batched engine
+JUMP = 1e-4  #: rad (or m) per tick above which a set-point change counts as a jump (10x the recorded speeds)
+
+
+def gravity_feedforward(jpos_d: np.ndarray, every: int = GRAVITY_EVERY) -> np.ndarray:
+    """Capstan gravity compensation (n, 7) at the desired poses, evaluated every ``every`` ticks,
+    at the last, and on both sides of every jump (a set-point change above ``JUMP`` in one tick:
+    a step or noise injection), linearly interpolated between. At the recorded speeds this is
+    exact to a hundredth of a DAC count (2.7e-4 Nm); tests/test_replay.py holds it to half."""
+    n = len(jpos_d)
+    jumps = np.flatnonzero(np.any(np.abs(np.diff(jpos_d, axis=0)) > JUMP, axis=1))
+    knots = np.unique(np.r_[np.arange(0, n, every), n - 1, jumps, jumps + 1])
+    g = joint_forces_to_capstan(gravity_torque(jpos_d[knots]))
+    ticks = np.arange(n)
+    return np.column_stack([np.interp(ticks, knots, g[:, k]) for k in range(g.shape[1])])
+
+
 def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     """(n, nu) controls for the in-engine servo and the plain motors."""
     g = twin.params.gains
@@ -163,7 +180,7 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     mvel_d = np.vstack([np.zeros((1, 7)), np.diff(mpos_d, axis=0) / TICK])
     dm = joints_to_motors(plan.loop_offset)
     dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
-    feedforward = joint_forces_to_capstan(gravity_torque(plan.jpos_d)) + kd * g.velocity_feedforward * mvel_d
+    feedforward = gravity_feedforward(plan.jpos_d) + kd * g.velocity_feedforward * mvel_d
     ctrl = np.zeros((len(plan.time), twin.model.nu))
     reference = mpos_d - dm - (kd / kp) * dm_vel
     pid = twin.servo_is_pid
@@ -220,7 +237,7 @@ def run_batched(
     f_motor = np.empty((len(trials), n_all, 7))
     for start in range(0, n_all, chunk):
         stop = min(n_all, start + chunk)
-        control = np.repeat(ctrls[:, start:stop], sub, axis=1)
+        control = ctrls[:, start:stop] if sub == 1 else np.repeat(ctrls[:, start:stop], sub, axis=1)
         state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
         q[:, start] = state0[:, qadr]
         q[:, start + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - start - 1, qadr]
