@@ -1,0 +1,83 @@
+"""The command line end to end on small budgets, and its errors on bad arguments."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.cli import main
+from twin.logformat import read_log
+
+
+def test_simulate_with_injection_writes_log_clean_log_recording_and_summary(tmp_path, capsys):
+    out, clean, rrd, summary = (tmp_path / n for n in ("a.csv", "c.csv", "a.rrd", "s.json"))
+    code = main(["simulate", "--commands", "teleop", "--duration", "2", "--load", "unloaded", "--out", str(out),
+                 "--clean-out", str(clean), "--rrd", str(rrd), "--json", str(summary), "--inject", "C-loop",
+                 "--pattern", "step", "--joint", "1", "--magnitude-deg", "0.2", "--onset", "1.0"])
+    assert code == 0
+    attacked, reference = read_log(out), read_log(clean)
+    assert attacked.rate_hz == pytest.approx(660.0, rel=1e-6)
+    after = attacked.time - attacked.time[0] > 1.0
+    assert np.degrees(np.abs(attacked.jpos[after, 0] - reference.jpos[after, 0])).max() == pytest.approx(0.2, abs=0.01)
+    info = json.loads(summary.read_text())
+    assert info["deviation"]["reported_deg"] == pytest.approx(0.2, rel=1e-6)
+    assert info["deviation"]["physical_tip_mm"] > 0.1
+    assert rrd.stat().st_size > 10_000
+
+
+def test_simulate_replays_a_log_and_idle_holds_still(tmp_path):
+    first = tmp_path / "first.csv"
+    assert main(["simulate", "--duration", "1.5", "--out", str(first)]) == 0
+    again = tmp_path / "again.csv"
+    assert main(["simulate", "--commands", str(first), "--duration", "1.0", "--out", str(again)]) == 0
+    a, b = read_log(first), read_log(again)
+    n = len(b)
+    assert np.abs(a.jpos_d[:n, :3] - b.jpos_d[:, :3]).max() < 1e-3  # same desired path, resampled
+    idle = tmp_path / "idle.csv"
+    assert main(["simulate", "--load", "idle", "--duration", "1", "--out", str(idle)]) == 0
+    assert np.ptp(read_log(idle).jpos_d, axis=0).max() == 0.0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--load", "idle", "--commands", "sweep"], "holds still"),
+        (["--inject", "A"], "needs a magnitude"),
+        (["--inject", "A", "--joint", "3", "--magnitude-deg", "1"], "prismatic"),
+        (["--inject", "A", "--magnitude-nm", "0.1"], "torque injections"),
+        (["--inject", "A", "--joint", "9", "--magnitude-deg", "1"], "--joint"),
+        (["--inject", "C", "--magnitude-deg", "1", "--onset", "50"], "--onset"),
+        (["--commands", "nowhere.csv"], "no such file"),
+        (["--duration", "-1"], "positive"),
+    ],
+)
+def test_simulate_bad_arguments_exit_2_with_a_message(tmp_path, capsys, args, message):
+    code = main(["simulate", "--duration", "1", "--out", str(tmp_path / "x.csv"), *args])
+    assert code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
+    log = tmp_path / "s.csv"
+    assert main(["simulate", "--commands", "teleop", "--duration", "8", "--load", "unloaded", "--out", str(log)]) == 0
+    ident = tmp_path / "ident.json"
+    assert main(["identify", str(log), "--json", str(ident)]) == 0
+    result = json.loads(ident.read_text())
+    assert result["rate_hz"] == pytest.approx(660.0, rel=1e-6)
+    assert [j["joint"] for j in result["joints"]] == [1, 2, 3]
+    report, params = tmp_path / "cal.json", tmp_path / "params.json"
+    assert main(["calibrate", "--targets", "published", "--hypothesis", "log-timing", "--max-evals", "2",
+                 "--sessions", "1", "--duration", "20", "--json", str(report), "--write-params", str(params)]) == 0
+    cal = json.loads(report.read_text())
+    assert cal["best"] == "log-timing" and cal["hypotheses"][0]["evaluations"] <= 2
+    assert len(cal["hypotheses"][0]["table"]) == 15
+    from twin.params import TwinParams
+
+    assert TwinParams.load(params).calibration["hypothesis"] == "log-timing"
+
+
+def test_inspect_a_bad_file_exits_non_zero(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1,2,3\n")
+    assert main(["inspect", str(bad)]) != 0
+    assert "bad.csv" in capsys.readouterr().err
