@@ -12,7 +12,7 @@ friction scales, which no source pins down:
   to the D term (RAVEN's own ``errVel = mvel_d - mvel``), scaled by a fitted
   ``velocity_feedforward``.
 
-Each is fitted by Nelder-Mead (scipy.optimize) on the same twin sessions (same commands,
+Each is fitted by differential evolution or Nelder-Mead (scipy.optimize) on the same twin sessions (same commands,
 same seeds: a deterministic objective), every evaluation a batched rollout of all sessions
 through ``mujoco.rollout`` followed by ``calibration.identify``. The cost is the sum of
 squared signature misses in units of their tolerances.
@@ -36,6 +36,7 @@ from twin.telemetry import LOG_RATE_HZ, Telemetry, resample_hold
 from twin.trial import run_trials
 
 PAPER_DECIMATION = 5  #: the paper's log -> detector decimation (660 -> 132 Hz)
+OPTIMIZERS = ("differential-evolution", "nelder-mead")
 
 
 @dataclass(frozen=True)
@@ -118,8 +119,10 @@ def fit(
     load: str = "unloaded",
     threads: int | None = None,
     progress: Callable[[int, float], None] | None = None,
+    optimizer: str = "differential-evolution",
+    seed: int = 0,
 ) -> FitResult:
-    """Fit one hypothesis by bounded Nelder-Mead; at most ``max_evals`` twin evaluations."""
+    """Fit one hypothesis; about ``max_evals`` twin evaluations (the best one seen is kept)."""
     base = base or TwinParams()
     names = [p[0] for p in hypothesis.parameters]
     x0 = np.array([p[1] for p in hypothesis.parameters])
@@ -129,6 +132,8 @@ def fit(
 
     def evaluate(x: np.ndarray) -> float:
         key = tuple(np.round(x, 10))
+        if key not in cache and len(cache) >= max_evals:
+            return 1e12  # over budget: the optimiser may ask, the twin is not run
         if key not in cache:
             params, rate = apply(dict(zip(names, x)), base)
             try:
@@ -140,17 +145,28 @@ def fit(
                 progress(len(cache), cache[key][0])
         return cache[key][0]
 
-    steps = np.array([0.3 * (hi - lo) for lo, hi in bounds])
-    simplex = np.vstack([x0] + [np.clip(x0 + np.eye(len(x0))[i] * steps[i] * (1 if x0[i] + steps[i] <= bounds[i][1] else -1),
-                                        *bounds[i]) for i in range(len(x0))])
-    res = optimize.minimize(evaluate, x0, method="Nelder-Mead", bounds=bounds,
-                            options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-3})
+    if optimizer == "nelder-mead":
+        steps = np.array([0.3 * (hi - lo) for lo, hi in bounds])
+        simplex = np.vstack([x0] + [np.clip(x0 + np.eye(len(x0))[i] * steps[i] * (1 if x0[i] + steps[i] <= bounds[i][1] else -1),
+                                            *bounds[i]) for i in range(len(x0))])
+        res = optimize.minimize(evaluate, x0, method="Nelder-Mead", bounds=bounds,
+                                options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-3})
+        message = f"Nelder-Mead ({res.message})"
+    elif optimizer == "differential-evolution":
+        # The signatures are integers (frames) or noisy: a population search copes with the steps.
+        popsize = 5
+        generations = max(0, max_evals // (popsize * len(x0)) - 1)
+        res = optimize.differential_evolution(evaluate, bounds, x0=x0, popsize=popsize, maxiter=generations, seed=seed,
+                                              polish=False, tol=0.0, init="sobol" if len(x0) > 1 else "latinhypercube")
+        message = f"differential evolution, {generations} generations of {popsize * len(x0)} ({res.message})"
+    else:
+        raise ValueError(f"optimizer {optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
     best_key = min(cache, key=lambda k: cache[k][0])
     values = dict(zip(names, map(float, best_key)))
     params, rate = apply(values, base)
     best_cost, best_sig = cache[best_key]
     calibration = {"hypothesis": hypothesis.name, "values": values, "cost": best_cost, "log_rate_hz": rate,
-                   "targets": "published", "evaluations": len(cache), "optimizer": f"Nelder-Mead ({res.message})"}
+                   "targets": "published", "evaluations": len(cache), "optimizer": message}
     params = dataclasses.replace(params, calibration=calibration)
     return FitResult(hypothesis.name, values, best_cost, len(cache), time.perf_counter() - t0, table(best_sig, targets),
                      params, rate)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from calibration.fit import HYPOTHESES, Hypothesis, calibration_commands, fit, targets_from_data
+from calibration.fit import HYPOTHESES, OPTIMIZERS, Hypothesis, calibration_commands, fit, targets_from_data
 from calibration.targets import PUBLISHED
 from twin.atomic import write_text
 from twin.commands import Commands, from_log
@@ -23,9 +23,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--data", type=Path, default=None, help="a 252-column log or a folder of them: fit to their signatures, "
                      "replaying their jpos_d")
     p.add_argument("--hypothesis", choices=[*HYPOTHESES, "all"], default="all", help="which explanation(s) to fit")
+    p.add_argument("--optimizer", choices=OPTIMIZERS, default=OPTIMIZERS[0])
     p.add_argument("--max-evals", type=int, default=150, help="twin evaluations per hypothesis (the budget; default 150)")
     p.add_argument("--sessions", type=int, default=3, help="calibration sessions (published targets; default 3)")
     p.add_argument("--duration", type=float, default=40.0, help="seconds per calibration session (default 40)")
+    p.add_argument("--no-creep", action="store_true", help="skip the session-scale creep fit")
     p.add_argument("--json", type=Path, required=True, help="write the fit report here")
     p.add_argument("--write-params", type=Path, default=None, help="write the best parameters here (the shipped "
                    f"default is {DEFAULT_PARAMS_PATH.parent.name}/{DEFAULT_PARAMS_PATH.name})")
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(1)
                 bar.set_postfix(cost=f"{c:.1f}")
 
-            result = fit(hyp, commands, base, targets, args.max_evals, progress=tick)
+            result = fit(hyp, commands, base, targets, args.max_evals, progress=tick, optimizer=args.optimizer)
         results.append(result)
         print(f"\nhypothesis {hyp.name}: cost {result.cost:.2f} after {result.evaluations} evaluations, "
               f"{result.seconds:.0f} s; values {json.dumps({k: round(v, 4) for k, v in result.values.items()})}")
@@ -85,7 +87,37 @@ def run(args: argparse.Namespace) -> int:
     report["best"] = best.hypothesis
     print(f"\nbest: {best.hypothesis} (cost {best.cost:.2f}); "
           f"{sum(r['within'] for r in best.rows)}/{len(best.rows)} signatures within tolerance")
+    params = best.params
+    if not args.no_creep:
+        params, report["creep"] = _fit_creep(params)
     write_text(args.json, json.dumps(report, indent=2))
     if args.write_params is not None:
-        write_text(args.write_params, best.params.to_json() + "\n")
+        write_text(args.write_params, params.to_json() + "\n")
     return 0
+
+
+def _fit_creep(params: TwinParams) -> tuple[TwinParams, dict]:
+    """Fit the shoulder-cable creep rate to the published 500 g drift; report every load's drift."""
+    import dataclasses
+    import tempfile
+    import time
+
+    from calibration.creep import PROBE_RATE, PUBLISHED_DRIFT_DEG_PER_S, e1_slope, fit_creep_rate
+    from twin.params import CreepParams
+
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        fitted = fit_creep_rate(tmp, params)
+        probe = dataclasses.replace(params, creep=CreepParams(rate=(PROBE_RATE, 0, 0, 0, 0, 0, 0)))
+        slopes = {load: e1_slope(probe, load, f"{tmp}/{load}") * fitted["rate"] / PROBE_RATE for load in ("idle", "unloaded")}
+    slopes["500g"] = PUBLISHED_DRIFT_DEG_PER_S
+    out = {"rate_m_per_N_s": fitted["rate"], "linearity_at_2x": fitted["linearity"],
+           "deg_per_hour": {k: v * 3600 for k, v in slopes.items()},
+           "six_hour_drift_deg": {k: v * 6 * 3600 for k, v in slopes.items()},
+           "ratio_500g_to_idle": slopes["500g"] / slopes["idle"] if slopes["idle"] > 0 else None,
+           "published": "0.800 deg in six hours at 500 g; 3.9 to 6.4 times the idle control",
+           "seconds": time.perf_counter() - t0}
+    print(f"creep: rate {fitted['rate']:.3g} m/(N s); six-hour J1 drift "
+          + ", ".join(f"{k} {v:.3f} deg" for k, v in out["six_hour_drift_deg"].items())
+          + (f"; 500g/idle {out['ratio_500g_to_idle']:.1f}x" if out["ratio_500g_to_idle"] else ""))
+    return fitted["params"], out

@@ -19,6 +19,7 @@ SUBCOMMANDS = (
     "experiments.bench_io",
     "experiments.identify_cmd",
     "experiments.calibrate_cmd",
+    "experiments.session_cmd",
 )
 
 

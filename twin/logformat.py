@@ -34,6 +34,7 @@ Only those columns are validated (a bad value in an unread column passes).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import warnings
@@ -209,8 +210,9 @@ _IS_INT = _int_columns()
 _SCHEMA = pa.schema([(n, pa.int64() if _IS_INT[i] else pa.float64()) for i, n in enumerate(COLUMN_NAMES)])
 
 
-def _batch(tel: Telemetry, lo: int, hi: int, t0: float) -> pa.RecordBatch:
-    """Rows lo..hi of ``tel`` as one record batch of the 252 columns."""
+def _batch(tel: Telemetry, lo: int, hi: int, t0: float, seq0: int = 0) -> pa.RecordBatch:
+    """Rows lo..hi of ``tel`` as one record batch of the 252 columns (``seq0`` rows precede them
+    in the file)."""
     m = hi - lo
     f = np.zeros((N_COLUMNS, m))
     k = np.zeros((N_COLUMNS, m), np.int64)
@@ -238,12 +240,63 @@ def _batch(tel: Telemetry, lo: int, hi: int, t0: float) -> pa.RecordBatch:
     f[LAYOUT["grasp_d"][0]] = si_to_log(tel.jpos_d[lo:hi, 5] + tel.jpos_d[lo:hi, 6])
     k[LAYOUT["runlevel"][0]] = RUNLEVEL
     k[LAYOUT["sublevel"][0]] = SUBLEVEL
-    k[LAYOUT["last_seq"][0]] = np.arange(lo + 1, hi + 1)
+    k[LAYOUT["last_seq"][0]] = np.arange(seq0 + lo + 1, seq0 + hi + 1)
     k[LAYOUT["type"][0]], k[LAYOUT["type"][0] + 1] = ARM_TYPE
     k[LAYOUT["encVals"][0] + _SLOTS] = np.rint(np.asarray(tel.mpos[lo:hi], float) * (MOTOR_ENCODER_CPR / (2 * math.pi))).T
     k[LAYOUT["dac_val"][0] + _SLOTS] = np.rint(np.asarray(tel.dac[lo:hi], float)).T
     arrays = [pa.array(k[i]) if _IS_INT[i] else pa.array(f[i]) for i in range(N_COLUMNS)]
     return pa.RecordBatch.from_arrays(arrays, schema=_SCHEMA)
+
+
+class LogWriter:
+    """Append telemetry to one 252-column log; the file appears, complete, when the writer
+    closes without an error (twin.atomic), so an interrupted job never leaves half a log.
+
+    Column 0 counts from the first appended sample; last_seq runs on across appends. Use as a
+    context manager: ``with LogWriter(path) as log: log.append(tel)``.
+    """
+
+    def __init__(self, path: Path | str, chunk_rows: int = WRITE_CHUNK_ROWS) -> None:
+        self.path = Path(path)
+        self.chunk_rows = chunk_rows
+        self.rows = 0
+        self._t0: float | None = None
+        self._last_t = -math.inf
+        self._stack: contextlib.ExitStack | None = None
+        self._writer: pacsv.CSVWriter | None = None
+
+    def __enter__(self) -> LogWriter:
+        stack = contextlib.ExitStack()
+        tmp = stack.enter_context(atomic_path(self.path))
+        sink = stack.enter_context(pa.OSFile(str(tmp), "wb"))
+        self._writer = stack.enter_context(pacsv.CSVWriter(sink, _SCHEMA, write_options=pacsv.WriteOptions(include_header=False)))
+        self._stack = stack
+        return self
+
+    def append(self, tel: Telemetry) -> None:
+        """Append samples; their time must continue the file's."""
+        if self._writer is None:
+            raise RuntimeError(f"{self.path}: LogWriter.append outside its with-block")
+        if len(tel) == 0:
+            return
+        bad = [f for f in FIELDS if not np.all(np.isfinite(np.asarray(getattr(tel, f), float)))]
+        if bad:
+            raise ValueError(f"{self.path}: telemetry has non-finite values in {', '.join(bad)}")
+        if tel.time[0] <= self._last_t:
+            raise ValueError(f"{self.path}: appended time {tel.time[0]:.6f} s does not follow {self._last_t:.6f} s")
+        if self._t0 is None:
+            self._t0 = float(tel.time[0])
+        for lo in range(0, len(tel), self.chunk_rows):
+            self._writer.write_batch(_batch(tel, lo, min(len(tel), lo + self.chunk_rows), self._t0, self.rows))
+        self.rows += len(tel)
+        self._last_t = float(tel.time[-1])
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._stack is not None
+        if exc[0] is None and self.rows == 0:
+            self._stack.__exit__(ValueError, ValueError("empty"), None)
+            raise ValueError(f"{self.path}: refusing to write a log with no samples")
+        self._stack.__exit__(*exc)
 
 
 def write_log(path: Path | str, tel: Telemetry, chunk_rows: int = WRITE_CHUNK_ROWS) -> Path:
@@ -258,18 +311,8 @@ def write_log(path: Path | str, tel: Telemetry, chunk_rows: int = WRITE_CHUNK_RO
     path = Path(path)
     if len(tel) == 0:
         raise ValueError(f"{path}: refusing to write a log with no samples")
-    bad = [f for f in FIELDS if not np.all(np.isfinite(np.asarray(getattr(tel, f), float)))]
-    if bad:
-        raise ValueError(f"{path}: telemetry has non-finite values in {', '.join(bad)}")
-    t0 = float(tel.time[0])
-    options = pacsv.WriteOptions(include_header=False)
-    with (
-        atomic_path(path) as tmp,
-        pa.OSFile(str(tmp), "wb") as sink,
-        pacsv.CSVWriter(sink, _SCHEMA, write_options=options) as writer,
-    ):
-        for lo in range(0, len(tel), chunk_rows):
-            writer.write_batch(_batch(tel, lo, min(len(tel), lo + chunk_rows), t0))
+    with LogWriter(path, chunk_rows) as log:
+        log.append(tel)
     return path
 
 

@@ -48,7 +48,8 @@ class RawRun:
     q_link, q_rotor: true positions at the start of each tick (rad, m); jpos_d: the set
     point the servo used (with an A injection); tau_ctrl: the controller's capstan torque as
     written without a torque injection (Nm); tau_written: what reached the motors (Nm);
-    dac: the counts written; creep: each cable's rest-length shift at the end (m).
+    dac: the counts written; creep: each cable's rest-length shift at the end (m);
+    final_state: the full physics state at the end (to continue the run), when the engine keeps it.
     """
 
     time: np.ndarray
@@ -59,6 +60,7 @@ class RawRun:
     tau_written: np.ndarray
     dac: np.ndarray
     creep: np.ndarray
+    final_state: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -197,10 +199,14 @@ def run_batched(
     threads: int | None = None,
     settle_s: float = SETTLE_S,
     progress: Callable[[int], None] | None = None,
+    start: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> list[RawRun]:
     """Replay many trials of equal length through ``mujoco.rollout`` across threads.
 
     ``progress`` is called with the number of ticks (per trial) finished after each chunk.
+    ``start`` continues earlier runs: per trial the full physics state and cable creep shift
+    (``RawRun.final_state``, ``RawRun.creep``) to begin from instead of resting at the first
+    command (pass ``settle_s=0`` with it).
     """
     if not twin.servo_in_engine:
         raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
@@ -213,19 +219,27 @@ def run_batched(
     model, sub = twin.model, twin.substeps
     plans = [_plan(c, inj, settle_s) for c, inj in trials]
     ctrls = np.stack([_servo_controls(twin, p) for p in plans])
+    if start is not None and len(start) != len(trials):
+        raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
     states = []
     for c, _ in trials:
         twin.set_pose(c.jpos_d[0])
         twin.set_creep(np.zeros(7))
         states.append(twin.get_state())
-    state0 = np.stack(states)
+    state0 = np.stack(states) if start is None else np.stack([np.asarray(st, float) for st, _ in start])
+    if state0.shape[1] != twin.nstate:
+        raise ValueError(f"run_batched: start states have {state0.shape[1]} values, the model's state has {twin.nstate}")
+    creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
     creep_rate = np.asarray(twin.params.creep.rate)
-    creeping = bool(creep_rate.any())
+    creeping = bool(creep_rate.any()) or bool(creep.any())
     chunk = int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
     models = [copy.copy(model) for _ in trials] if creeping else model
+    if creeping:
+        for i, m in enumerate(models):
+            m.tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
     datas = [mujoco.MjData(model) for _ in range(min(threads, len(trials)))]
     scratch = mujoco.MjData(model)
-    creep = np.zeros((len(trials), 7))
+    t_init = state0[:, 0].copy()
     n_all = len(plans[0].time)
     qadr = 1 + np.concatenate([twin.qpos_link, twin.qpos_rotor])
     force_adr = {
@@ -235,30 +249,30 @@ def run_batched(
     q = np.empty((len(trials), n_all, 14))
     f_servo = np.empty((len(trials), n_all, 7))
     f_motor = np.empty((len(trials), n_all, 7))
-    for start in range(0, n_all, chunk):
-        stop = min(n_all, start + chunk)
-        control = ctrls[:, start:stop] if sub == 1 else np.repeat(ctrls[:, start:stop], sub, axis=1)
+    for first in range(0, n_all, chunk):
+        stop = min(n_all, first + chunk)
+        control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
         state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
-        q[:, start] = state0[:, qadr]
-        q[:, start + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - start - 1, qadr]
-        f_servo[:, start:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
-        f_motor[:, start:stop] = sens[:, ::sub][:, :, force_adr["motor"]]
+        q[:, first] = state0[:, qadr]
+        q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
+        f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
+        f_motor[:, first:stop] = sens[:, ::sub][:, :, force_adr["motor"]]
         state0 = state[:, -1].copy()
-        expected = (start * sub + 1 + np.arange(state.shape[1])) * model.opt.timestep
+        expected = t_init[:, None] + (first * sub + 1 + np.arange(state.shape[1])) * model.opt.timestep
         bad = ~np.isfinite(state).all(axis=2) | (np.abs(state[:, :, 0] - expected) > 1e-6)
         if bad.any():
             trial, step = np.argwhere(bad)[0]
             raise SimulationError(
                 f"batched replay: trial {trial} diverged (NaN state or a MuJoCo reset, unstable simulation) at "
-                f"t = {plans[trial].time[start] + (step + 1) * model.opt.timestep:.4f} s"
+                f"t = {plans[trial].time[first] + (step + 1) * model.opt.timestep:.4f} s of the run"
             )
         if progress is not None:
-            progress(stop - start)
+            progress(stop - first)
         if creeping:
             for i in range(len(trials)):
                 mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
                 mujoco.mj_fwdPosition(models[i], scratch)
-                creep[i] += creep_rate * _tension(models[i], scratch, twin.tendon) * twin.params.creep.update_period
+                creep[i] += creep_rate * _tension(models[i], scratch, twin.tendon) * (stop - first) * TICK
                 models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
     runs = []
     for i, p in enumerate(plans):
@@ -267,6 +281,6 @@ def run_batched(
         tau_w = tau_c + f_motor[i, keep]
         runs.append(
             RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c, tau_w,
-                   np.round(tau_w / NM_PER_COUNT).astype(np.int64), creep[i])
+                   np.round(tau_w / NM_PER_COUNT).astype(np.int64), creep[i].copy(), state0[i].copy())
         )
     return runs

@@ -74,12 +74,19 @@ class Telemetry:
         return self.take(slice(0, None, factor))
 
 
-def resample_hold(tel: Telemetry, rate_hz: float = LOG_RATE_HZ) -> Telemetry:
+def resample_hold(tel: Telemetry, rate_hz: float = LOG_RATE_HZ, origin: float | None = None) -> Telemetry:
     """Resample to ``rate_hz`` like a logger subscribing to the 1 kHz stream: each row takes
-    the latest published sample (sample-and-hold, no interpolation)."""
+    the latest published sample (sample-and-hold, no interpolation).
+
+    Rows fall on ``origin + k / rate_hz`` (default origin: the first sample), so consecutive
+    pieces of one stream resampled with the same origin join into one regular log.
+    """
     if not np.isfinite(rate_hz) or rate_hz <= 0 or rate_hz > tel.rate_hz * (1 + 1e-9):
         raise ValueError(f"log rate must be in (0, {tel.rate_hz:.6g}] Hz, got {rate_hz}")
-    t = tel.time[0] + np.arange(int(np.floor((tel.time[-1] - tel.time[0]) * rate_hz + 1e-9)) + 1) / rate_hz
-    idx = np.searchsorted(tel.time, t + 1e-12, side="right") - 1
+    origin = tel.time[0] if origin is None else origin
+    k0 = int(np.ceil((tel.time[0] - origin) * rate_hz - 1e-6))
+    k1 = int(np.floor((tel.time[-1] - origin) * rate_hz + 1e-6))
+    t = origin + np.arange(k0, k1 + 1) / rate_hz
+    idx = np.searchsorted(tel.time, t + 1e-9, side="right") - 1
     out = tel.take(idx)
     return replace(out, time=t)

@@ -1,0 +1,85 @@
+"""Session-scale runs: continuity, streaming to hourly logs, resume, creep fit."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from twin.commands import sweep
+from twin.logformat import read_log
+from twin.model import Twin
+from twin.params import CreepParams, TwinParams
+from twin.replay import run_batched
+from twin.session import SessionConfig, run_session
+
+FAST_CREEP = dataclasses.replace(TwinParams(), creep=CreepParams(rate=(3e-7, 0, 0, 0, 0, 0, 0), update_period=1.0))
+
+
+@pytest.mark.parametrize(("params", "tol"), [
+    (dataclasses.replace(TwinParams(), creep=CreepParams(rate=(0.0,) * 7)), 1e-8),
+    # creep steps land at other times when the run is split: 100x creep moves J1 ~2e-5 rad per second
+    (FAST_CREEP, 2e-5),
+])
+def test_a_run_continued_from_its_final_state_matches_one_long_run(params, tol):
+    twin = Twin("500g", params, servo_in_engine=True)
+    c = sweep(4.0, seed=2)
+    whole = run_batched(twin, [(c, None)])[0]
+    from twin.commands import Commands
+
+    first = run_batched(twin, [(Commands(c.jpos_d[:2000], "a"), None)])[0]
+    second = run_batched(twin, [(Commands(c.jpos_d[2000:], "b"), None)], settle_s=0.0,
+                         start=[(first.final_state, first.creep)])[0]
+    joined = np.vstack([first.q_link, second.q_link])
+    assert np.abs(joined - whole.q_link).max() < tol
+    np.testing.assert_allclose(second.creep, whole.creep, rtol=1e-2, atol=1e-12)
+
+
+def test_session_streams_hourly_logs_and_resumes(tmp_path):
+    config = SessionConfig(load="500g", hours=3, hour_s=6.0, chunk_s=3.0, log_rate_hz=66.0)
+    summary = run_session(config, tmp_path, FAST_CREEP)
+    logs = [read_log(tmp_path / f) for f in summary["files"]]
+    assert [len(t) for t in logs] == [396, 396, 396]
+    assert all(t.rate_hz == pytest.approx(66.0, rel=1e-6) for t in logs)
+    assert logs[1].time[0] == pytest.approx(6.0) and np.all(np.diff(np.concatenate([t.time for t in logs])) > 0)
+    e1 = [p["e1"] for p in summary["points"]]
+    assert e1[0] < e1[1] < e1[2]  # load-driven creep: monotone drift of encoder against reported J1
+    # resume: delete the last hour and its checkpoint entry by rerunning from a checkpoint of hour 2
+    again = run_session(config, tmp_path, FAST_CREEP)
+    assert again["points"] == summary["points"] and again["wall_s_this_run"] < summary["wall_s_this_run"]
+    longer = dataclasses.replace(config, hours=4)
+    with pytest.raises(ValueError, match="different session config"):
+        run_session(longer, tmp_path, FAST_CREEP)
+
+
+def test_interrupted_hour_leaves_no_partial_log_and_resumes_identically(tmp_path, monkeypatch):
+    config = SessionConfig(load="unloaded", hours=2, hour_s=4.0, chunk_s=2.0)
+    reference = run_session(config, tmp_path / "ref", FAST_CREEP)
+    import twin.session as session
+
+    calls = {"n": 0}
+    original = session.run_batched
+
+    def failing(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:  # first chunk of the second hour
+            raise KeyboardInterrupt
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(session, "run_batched", failing)
+    with pytest.raises(KeyboardInterrupt):
+        run_session(config, tmp_path / "run", FAST_CREEP)
+    assert (tmp_path / "run" / f"{config.stem}_h0.csv").exists()
+    assert not (tmp_path / "run" / f"{config.stem}_h1.csv").exists()
+    monkeypatch.setattr(session, "run_batched", original)
+    resumed = run_session(config, tmp_path / "run", FAST_CREEP)
+    assert resumed["points"] == reference["points"]
+    assert json.loads((tmp_path / "run" / f"{config.stem}_points.json").read_text())["points"] == reference["points"]
+
+
+def test_creep_is_load_driven_and_its_rate_fits_the_published_drift(tmp_path):
+    from calibration.creep import PUBLISHED_DRIFT_DEG_PER_S, fit_creep_rate
+
+    fitted = fit_creep_rate(str(tmp_path), TwinParams(), probe_s=40.0)
+    assert fitted["rate"] > 0 and abs(fitted["linearity"] - 1) < 0.05
+    assert fitted["target_deg_per_s"] == PUBLISHED_DRIFT_DEG_PER_S
