@@ -133,10 +133,16 @@ def fixed_arx(train: list[tuple[np.ndarray, np.ndarray]], held_out: list[tuple[n
     return max(fits, key=lambda f: f.r2_displacement)
 
 
-def lead_frames(u: np.ndarray, y: np.ndarray, max_lag: int = 60) -> tuple[int, float]:
-    """Lead of u over y (frames) at the cross-correlation peak of their per-frame displacements,
-    and the reduction of the tracking-residual SD that aligning by it brings (fraction)."""
-    du, dy = np.diff(u), np.diff(y)
+def lead_frames(u: np.ndarray, y: np.ndarray, time: np.ndarray | None = None, max_lag: int = 60) -> tuple[int, float]:
+    """Lead of u over y (frames) at the cross-correlation peak of their velocities, and the
+    reduction of the tracking-residual SD that aligning by it brings (fraction).
+
+    Velocities are per-frame displacements over the frames' own time steps (``time``, s): a log
+    resampled from the 1 kHz stream has rows 1 or 2 ms apart, and raw displacements would carry
+    that pattern into both signals and into their correlation.
+    """
+    dt = np.diff(time) if time is not None else 1.0
+    du, dy = np.diff(u) / dt, np.diff(y) / dt
     du, dy = du - du.mean(), dy - dy.mean()
     n = len(du)
     cc = [np.dot(du[: n - lag], dy[lag:]) / (n - lag) for lag in range(max_lag + 1)]
@@ -248,7 +254,7 @@ def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, 
                               f"{MOTION_SD_MIN[j]:.3g}); no ARX, lead or gain is reported"
             joints.append(entry)
             continue
-        leads = [lead_frames(s.jpos_d[:, j], s.jpos[:, j]) for s in sessions]
+        leads = [lead_frames(s.jpos_d[:, j], s.jpos[:, j], s.time) for s in sessions]
         weights = np.array([len(s) for s in sessions], float)
         entry["lead_frames"] = int(np.round(np.average([lag for lag, _ in leads], weights=weights)))
         entry["lead_residual_reduction"] = float(np.average([r for _, r in leads], weights=weights))

@@ -53,7 +53,9 @@ def chunk_points(tel: Telemetry, chunk_s: float = CHUNK_S, session: int | str = 
     if not chunk_s > 0:
         raise ValueError(f"chunk length must be > 0 s, got {chunk_s}")
     dt = 1.0 / tel.rate_hz
-    n_chunks = int(np.floor((tel.time[-1] - tel.time[0] + dt) / chunk_s + 1e-9))
+    # rows resampled from the 1 kHz stream carry their ticks' stamps, up to 1 ms before the
+    # logging instant: a chunk counts as whole if its last row is within 1.5 row periods of its end
+    n_chunks = int(np.floor((tel.time[-1] - tel.time[0] + 1.5 * dt) / chunk_s + 1e-9))
     if n_chunks < 1:
         raise ValueError(f"telemetry of {tel.time[-1] - tel.time[0] + dt:.6g} s holds no whole chunk of {chunk_s:g} s")
     k = np.floor((tel.time - tel.time[0]) / chunk_s + 1e-9).astype(np.int64)

@@ -16,7 +16,7 @@ def test_simulate_with_injection_writes_log_clean_log_recording_and_summary(tmp_
                  "--pattern", "step", "--joint", "1", "--magnitude-deg", "0.2", "--onset", "1.0"])
     assert code == 0
     attacked, reference = read_log(out), read_log(clean)
-    assert attacked.rate_hz == pytest.approx(660.0, rel=1e-6)
+    assert attacked.rate_hz == pytest.approx(660.0, rel=1e-3)
     after = attacked.time - attacked.time[0] > 1.0
     assert np.degrees(np.abs(attacked.jpos[after, 0] - reference.jpos[after, 0])).max() == pytest.approx(0.2, abs=0.01)
     info = json.loads(summary.read_text())
@@ -63,7 +63,7 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     ident = tmp_path / "ident.json"
     assert main(["identify", str(log), "--json", str(ident)]) == 0
     result = json.loads(ident.read_text())
-    assert result["rate_hz"] == pytest.approx(660.0, rel=1e-6)
+    assert result["rate_hz"] == pytest.approx(660.0, rel=1e-3)
     assert [j["joint"] for j in result["joints"]] == [1, 2, 3]
     report, params = tmp_path / "cal.json", tmp_path / "params.json"
     assert main(["calibrate", "--targets", "published", "--hypothesis", "log-timing", "--max-evals", "2",

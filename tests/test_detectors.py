@@ -136,7 +136,7 @@ def test_windows_have_the_paper_channels_in_si_units():
     f = tel.decimate(5)
     assert w.x.shape[1:] == (WINDOW, 19) and w.x.dtype == np.float32 and len(CHANNELS) == 19
     assert w.aux.shape[1:] == (WINDOW, len(AUX_CHANNELS))
-    assert np.all(np.diff(w.t_start) == pytest.approx(7 / FRAME_HZ))
+    assert np.all(np.diff(w.t_start) == pytest.approx(7 / FRAME_HZ, abs=1.1e-3))  # rows carry 1 kHz tick stamps
     k = 3
     s = 7 * k
     np.testing.assert_allclose(w.x[k, :, [LOG_SLOT[j] for j in range(7)]].T, f.jpos[s : s + WINDOW], rtol=1e-6, atol=1e-7)

@@ -117,7 +117,7 @@ def test_twin_session_round_trip(session: Telemetry, session_log: Path) -> None:
     back, report = read_log_with_report(session_log)
     assert_same(session, back)
     assert report.rows == len(session) and report.dropped_rows == 0
-    assert back.rate_hz == pytest.approx(660.0, rel=1e-9)
+    assert back.rate_hz == pytest.approx(660.0, rel=1e-3)
 
 
 def test_written_columns_have_the_log_units(session: Telemetry, session_log: Path) -> None:
@@ -156,7 +156,7 @@ def test_columns_subset_and_rate_from_timestamps(session: Telemetry, tmp_path: P
     slow = resample_hold(session, 150.0)
     path = write_log(tmp_path / "slow.csv", slow)
     tel = read_log(path, columns=["jpos", "tau"])
-    assert tel.rate_hz == pytest.approx(150.0, rel=1e-9)
+    assert tel.rate_hz == pytest.approx(slow.rate_hz, rel=1e-12) and tel.rate_hz == pytest.approx(150.0, rel=1e-3)
     np.testing.assert_allclose(tel.jpos, slow.jpos, rtol=RTOL)
     np.testing.assert_array_equal(tel.tau, slow.tau)
     assert np.isnan(tel.mpos).all() and np.isnan(tel.enc).all()
@@ -435,9 +435,9 @@ def test_inspect_a_file(session_log: Path, tmp_path: Path, capsys: pytest.Captur
     out = tmp_path / "summary.json"
     assert inspect_cmd.run(_parse(["inspect", str(session_log), "--json", str(out)])) == 0
     text = capsys.readouterr().out
-    assert "660.000 Hz" in text and "tip FK(jpos) vs pos" in text
+    assert re.search(r"660\.\d{3} Hz", text) and "tip FK(jpos) vs pos" in text
     s = json.loads(out.read_text())
-    assert s["rows"] == 1320 and s["rate_hz"] == pytest.approx(660.0)
+    assert s["rows"] == 1320 and s["rate_hz"] == pytest.approx(660.0, rel=1e-3)
     assert s["checks"]["tip_fk"]["max_error_mm"] < 1e-6 and s["checks"]["limits"]["pass"]
     shoulder = s["checks"]["encoders"]["shoulder"]
     assert shoulder["correlation"] > 0.99 and shoulder["max_abs_difference"] < 0.1

@@ -40,7 +40,7 @@ def test_session_streams_hourly_logs_and_resumes(tmp_path):
     summary = run_session(config, tmp_path, FAST_CREEP)
     logs = [read_log(tmp_path / f) for f in summary["files"]]
     assert [len(t) for t in logs] == [396, 396, 396]
-    assert all(t.rate_hz == pytest.approx(66.0, rel=1e-6) for t in logs)
+    assert all(t.rate_hz == pytest.approx(66.0, rel=1e-3) for t in logs)
     assert logs[1].time[0] == pytest.approx(6.0) and np.all(np.diff(np.concatenate([t.time for t in logs])) > 0)
     e1 = [p["e1"] for p in summary["points"]]
     assert e1[0] < e1[1] < e1[2]  # load-driven creep: monotone drift of encoder against reported J1

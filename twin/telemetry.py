@@ -75,11 +75,13 @@ class Telemetry:
 
 
 def resample_hold(tel: Telemetry, rate_hz: float = LOG_RATE_HZ, origin: float | None = None) -> Telemetry:
-    """Resample to ``rate_hz`` like a logger subscribing to the 1 kHz stream: each row takes
-    the latest published sample (sample-and-hold, no interpolation).
+    """Resample to ``rate_hz`` like a logger subscribing to the 1 kHz stream: at each logging
+    instant ``origin + k / rate_hz`` (default origin: the first sample) the row is the latest
+    published sample, with that sample's own timestamp, as a logger writes a message's stamp.
 
-    Rows fall on ``origin + k / rate_hz`` (default origin: the first sample), so consecutive
-    pieces of one stream resampled with the same origin join into one regular log.
+    At 660 Hz from 1 kHz the rows are 1 or 2 ms apart (a pattern that repeats every 33 rows),
+    660 per second on average. Consecutive pieces of one stream resampled with the same origin
+    join into one log.
     """
     if not np.isfinite(rate_hz) or rate_hz <= 0 or rate_hz > tel.rate_hz * (1 + 1e-9):
         raise ValueError(f"log rate must be in (0, {tel.rate_hz:.6g}] Hz, got {rate_hz}")
@@ -88,5 +90,4 @@ def resample_hold(tel: Telemetry, rate_hz: float = LOG_RATE_HZ, origin: float | 
     k1 = int(np.floor((tel.time[-1] - origin) * rate_hz + 1e-6))
     t = origin + np.arange(k0, k1 + 1) / rate_hz
     idx = np.searchsorted(tel.time, t + 1e-9, side="right") - 1
-    out = tel.take(idx)
-    return replace(out, time=t)
+    return tel.take(idx)
