@@ -8,6 +8,8 @@ friction scales, which no source pins down:
 
 - ``log-timing``: the log's rows are not 660 per second; the published frame counts are read
   at a fitted ``log_rate_hz`` (the facts' gains and law unchanged).
+- ``log-timing+gains``: as ``log-timing``, and the rig ran other derivative gains: a fitted
+  scale of KD per positioning joint (``kd_scale_j1`` .. ``_j3``).
 - ``feedforward``: the rows are 660 per second and the rig's servo adds the desired velocity
   to the D term (RAVEN's own ``errVel = mvel_d - mvel``), scaled by a fitted
   ``velocity_feedforward``.
@@ -52,6 +54,11 @@ HYPOTHESES: dict[str, Hypothesis] = {
         ("log_rate_hz", 150.0, 60.0, 700.0),
         ("friction_j1", 0.3, 0.0, 2.0), ("friction_j2", 0.3, 0.0, 2.0), ("friction_j3", 0.3, 0.0, 2.0),
     )),
+    "log-timing+gains": Hypothesis("log-timing+gains", (
+        ("log_rate_hz", 150.0, 60.0, 700.0),
+        ("friction_j1", 0.5, 0.0, 2.0), ("friction_j2", 0.5, 0.0, 2.0), ("friction_j3", 0.5, 0.0, 2.0),
+        ("kd_scale_j1", 1.0, 0.2, 3.0), ("kd_scale_j2", 1.0, 0.2, 3.0), ("kd_scale_j3", 1.0, 0.2, 3.0),
+    )),
     "feedforward": Hypothesis("feedforward", (
         ("velocity_feedforward", 0.8, 0.0, 1.0),
         ("friction_j1", 0.3, 0.0, 2.0), ("friction_j2", 0.3, 0.0, 2.0), ("friction_j3", 0.3, 0.0, 2.0),
@@ -62,8 +69,9 @@ HYPOTHESES: dict[str, Hypothesis] = {
 def apply(values: dict[str, float], base: TwinParams) -> tuple[TwinParams, float]:
     """Twin parameters and log rate for named parameter values."""
     friction = tuple(values.get(f"friction_j{j}", base.friction_scale[j - 1]) for j in (1, 2, 3))
-    gains = dataclasses.replace(base.gains, velocity_feedforward=values.get("velocity_feedforward",
-                                                                             base.gains.velocity_feedforward))
+    kd = tuple(k * values.get(f"kd_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kd))
+    gains = dataclasses.replace(base.gains, kd=kd, velocity_feedforward=values.get("velocity_feedforward",
+                                                                                   base.gains.velocity_feedforward))
     params = dataclasses.replace(base, friction_scale=friction, gains=gains)
     return params, float(values.get("log_rate_hz", LOG_RATE_HZ))
 
