@@ -118,9 +118,10 @@ def run_trials(
 ) -> list[TrialResult]:
     """Run one trial per injection (with a clean twin of each) on the same commands.
 
-    ``commands`` is one set shared by all trials or one per trial. A clean run is simulated
-    once per distinct command set. The simulation is deterministic: the same inputs give the
-    same numbers. ``progress`` (batched engine) gets the ticks finished per chunk.
+    ``commands`` is one set shared by all trials or one per trial (of any lengths: the batched
+    engine runs each length as one batch). A clean run is simulated once per distinct command
+    set. The simulation is deterministic: the same inputs give the same numbers. ``progress``
+    (batched engine) gets the ticks finished per chunk.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
@@ -135,7 +136,11 @@ def run_trials(
     jobs = [(c, None) for c in distinct] + [(c, inj) for c, inj in zip(cmds, injections) if inj is not None]
     if engine == "batched":
         twin = Twin(load, params, servo_in_engine=True)
-        runs = run_batched(twin, jobs, threads, progress=progress)
+        runs: list[RawRun] = [None] * len(jobs)  # type: ignore[list-item]
+        for n in sorted({c.n for c, _ in jobs}):  # rollout batches trials of one length
+            group = [i for i, (c, _) in enumerate(jobs) if c.n == n]
+            for i, run in zip(group, run_batched(twin, [jobs[i] for i in group], threads, progress=progress)):
+                runs[i] = run
     else:
         twin = Twin(load, params)
         runs = [run_reference(twin, c, inj) for c, inj in jobs]
