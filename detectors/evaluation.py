@@ -23,7 +23,7 @@ import numpy as np
 from scipy.stats import rankdata
 
 from detectors.base import Detector
-from detectors.windows import WINDOW_S, WindowSet, difference_channel, position_channel
+from detectors.windows import FRAME_HZ, WINDOW_S, WindowSet, difference_channel, position_channel
 from twin.transmission import POSITIONING
 
 #: The paper's alarm budgets, alarms per procedure hour.
@@ -160,7 +160,9 @@ def decisions_per_hour(window_s: float = WINDOW_S) -> float:
 
 def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, window_s: float = WINDOW_S) -> np.ndarray:
     """Indices of a greedy set of non-overlapping windows per session (each starts at least
-    ``window_s`` after the previous kept one), so the kept scores are separate decisions."""
+    ``window_s`` after the previous kept one, less half a 132 Hz frame), so the kept scores are
+    separate decisions. The slack absorbs stamp jitter: logged rows carry their 1 kHz sample's
+    stamp, so windows 30 frames apart can be stamped a millisecond under ``window_s`` apart."""
     sessions = np.asarray(session).tolist()
     t = np.asarray(t_start, float)
     if len(sessions) != len(t):
@@ -169,7 +171,7 @@ def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, window_s: flo
     last: dict[object, float] = {}
     for i in sorted(range(len(t)), key=lambda k: (str(sessions[k]), t[k])):
         s = sessions[i]
-        if s not in last or t[i] >= last[s] + window_s - 1e-9:
+        if s not in last or t[i] >= last[s] + window_s - 0.5 / FRAME_HZ:
             keep.append(i)
             last[s] = float(t[i])
     return np.sort(np.asarray(keep, dtype=np.int64))

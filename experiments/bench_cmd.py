@@ -34,8 +34,11 @@ def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
     return nstep / (time.perf_counter() - t)
 
 
-def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0) -> dict:
-    """Measure the figures of the README's benchmark table (see ``add_parser``)."""
+def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0,
+              detector_latency: bool = True) -> dict:
+    """Measure the figures of the README's benchmark table (see ``add_parser``); with
+    ``detector_latency`` also the fast path's single-thread batch-1 inference p50/p99 (ms),
+    eager PyTorch beside the faster variants, measured in the same run."""
     threads = threads or os.cpu_count() or 1
     params = TwinParams.default()
     step_rate = mj_step_rate(load)
@@ -52,6 +55,9 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     t = time.perf_counter()
     run_reference(ref_twin, py_cmd)
     py_wall = time.perf_counter() - t
+    from experiments.latency import lstm_latency
+
+    latency = lstm_latency() if detector_latency else None
     substeps = params.substeps
     batched = ticks / wall
     limit = step_rate * threads / substeps
@@ -67,6 +73,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,
+        "detector_latency": latency,
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
                    f"mujoco {mujoco.__version__}",
     }
@@ -79,12 +86,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--load", default="500g")
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per batched trial (default 10)")
     p.add_argument("--threads", type=int, default=None, help="threads for the batched engine (default: all cores)")
+    p.add_argument("--no-latency", action="store_true", help="skip the detector inference latency")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and print (and optionally save) the figures."""
-    figures = benchmark(args.load, args.seconds, args.threads)
+    figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency)
     text = json.dumps(figures, indent=2)
     print(text)
     if args.json is not None:

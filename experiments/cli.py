@@ -20,6 +20,7 @@ SUBCOMMANDS = (
     "experiments.identify_cmd",
     "experiments.calibrate_cmd",
     "experiments.session_cmd",
+    "experiments.floors_cmd",
 )
 
 

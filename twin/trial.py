@@ -133,7 +133,9 @@ def run_trials(
     for c in cmds:
         if not any(c is d for d in distinct):
             distinct.append(c)
-    jobs = [(c, None) for c in distinct] + [(c, inj) for c, inj in zip(cmds, injections) if inj is not None]
+    # a C injection edits only the log: its physics is the clean run's, so it is not simulated again
+    simulated = [(c, inj) for c, inj in zip(cmds, injections) if inj is not None and inj.point != "C"]
+    jobs = [(c, None) for c in distinct] + simulated
     if engine == "batched":
         twin = Twin(load, params, servo_in_engine=True)
         runs: list[RawRun] = [None] * len(jobs)  # type: ignore[list-item]
@@ -153,7 +155,7 @@ def run_trials(
         if inj is None:
             out.append(TrialResult(clean, clean, None, None, clean_run, clean_run))
             continue
-        run = next(attacked)
+        run = clean_run if inj.point == "C" else next(attacked)
         tel = telemetry_from_run(run, inj, torque_logging)
         out.append(TrialResult(clean, tel, inj, measure_deviation(clean, tel, inj, clean_run, run), clean_run, run))
     return out
