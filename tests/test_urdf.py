@@ -9,13 +9,14 @@ import yourdfpy
 
 from twin.kinematics import LOWER, UPPER, tip_position
 from twin.model import Twin
+from twin.params import TwinParams
 from twin.transmission import JOINTS
 from twin.urdf import LINK_BODIES, ROOT_LINK, TIP_LINK, URDF_PATH, mat_to_rpy, quat_to_rpy, rpy_to_mat, urdf_text, write_urdf
 
 
 @pytest.fixture(scope="module")
 def twin() -> Twin:
-    return Twin(load="unloaded")
+    return Twin(load="unloaded", params=TwinParams())
 
 
 @pytest.fixture(scope="module")

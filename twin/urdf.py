@@ -89,8 +89,10 @@ def _origin(pos: np.ndarray, quat: np.ndarray) -> str:
 
 def _model() -> mujoco.MjModel:
     from twin.model import Twin  # deferred: building the twin pulls in dm_control
+    from twin.params import TwinParams
 
-    return Twin(load="unloaded").model
+    # the MJCF's own values (TwinParams()), so calibration does not rewrite the URDF
+    return Twin(load="unloaded", params=TwinParams()).model
 
 
 def _model_name(model: mujoco.MjModel) -> str:
