@@ -168,6 +168,13 @@ def linear_drift(points: ChunkPoints, total: float, start_chunk: int) -> np.ndar
     return np.where(steps > 0, total * steps / (k - start_chunk), 0.0)
 
 
+def _check_attacker(rho: float, slope: float) -> None:
+    if not 0 <= rho <= 1:
+        raise ValueError(f"fidelity rho must be in [0, 1], got {rho}")
+    if slope == 0:
+        raise ValueError("the attacker's slope estimate must be non-zero")
+
+
 def adaptive_attack(points: ChunkPoints, delta_e1: np.ndarray, slope: float, rho: float) -> ChunkPoints:
     """Chunk points after an attacker writes a drift to reported J1 and compensates d.
 
@@ -176,10 +183,7 @@ def adaptive_attack(points: ChunkPoints, delta_e1: np.ndarray, slope: float, rho
     estimate of a) to the pair difference. rho = 0 is the plain drift; rho = 1 with the true a
     leaves the residual unchanged.
     """
-    if not 0 <= rho <= 1:
-        raise ValueError(f"fidelity rho must be in [0, 1], got {rho}")
-    if slope == 0:
-        raise ValueError("the attacker's slope estimate must be non-zero")
+    _check_attacker(rho, slope)
     delta = np.asarray(delta_e1, float)
     if delta.shape != (len(points),):
         raise ValueError(f"delta_e1 must have one value per chunk ({len(points)}), got {delta.shape}")
@@ -189,10 +193,7 @@ def adaptive_attack(points: ChunkPoints, delta_e1: np.ndarray, slope: float, rho
 def adaptive_attack_telemetry(tel: Telemetry, delta_e1: np.ndarray, slope: float, rho: float) -> Telemetry:
     """The same attack on telemetry: reported J1 -= delta_e1 (rad, per sample) and the roll
     motor's reported position += rho delta_e1 / slope (motor rad), so d moves by that much."""
-    if not 0 <= rho <= 1:
-        raise ValueError(f"fidelity rho must be in [0, 1], got {rho}")
-    if slope == 0:
-        raise ValueError("the attacker's slope estimate must be non-zero")
+    _check_attacker(rho, slope)
     delta = np.asarray(delta_e1, float)
     if delta.shape != (len(tel),):
         raise ValueError(f"delta_e1 must have one value per sample ({len(tel)}), got {delta.shape}")

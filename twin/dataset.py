@@ -15,17 +15,18 @@ beside it, keyed on the file's size, mtime_ns, ``READER_VERSION`` and the read o
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import re
 import warnings
-from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from twin.atomic import atomic_path
-from twin.logformat import FIELD_COLUMNS, FIELDS, MAX_GAP_S, READ_CHUNK_ROWS, READER_VERSION, LogReport, read_log_with_report
+from twin.logformat import FIELD_COLUMNS, FIELDS, READER_VERSION, LogReport, read_log_with_report, warn_dropped
 from twin.telemetry import Telemetry
 
 #: Record folder name pattern -> session kind. The condition is the pattern's group, if any.
@@ -195,18 +196,21 @@ def _store(folder: Path, key: str, tel: Telemetry, report: LogReport) -> None:
             old.unlink(missing_ok=True)
 
 
-def read_log_cached_with_report(
-    path: Path | str,
-    columns: Iterable[str] | None = None,
-    chunk_rows: int = READ_CHUNK_ROWS,
-    tolerate_truncated_last_row: bool = False,
-    max_gap_s: float | None = MAX_GAP_S,
-    check_units: bool = True,
-) -> tuple[Telemetry, LogReport]:
-    """``read_log_with_report`` through the cache (see ``read_log_cached``)."""
+#: The reader's options (bound once: the cache key is built from their values with defaults).
+_READ_OPTIONS = inspect.signature(read_log_with_report)
+
+
+def read_log_cached_with_report(path: Path | str, **options: Any) -> tuple[Telemetry, LogReport]:
+    """``read_log_with_report`` through the cache (see ``read_log_cached``); same options."""
     path = Path(path)
-    want = None if columns is None else list(dict.fromkeys(columns))
-    key = cache_key(path, columns=want, tolerate=tolerate_truncated_last_row, max_gap_s=max_gap_s, check_units=check_units)
+    bound = _READ_OPTIONS.bind(path, **options)
+    bound.apply_defaults()
+    opts = dict(bound.arguments)
+    del opts["path"], opts["chunk_rows"]  # how the file is read in blocks does not change the result
+    if opts["columns"] is not None:
+        opts["columns"] = list(dict.fromkeys(opts["columns"]))
+        options = {**options, "columns": opts["columns"]}
+    key = cache_key(path, **opts)
     folder = cache_folder(path)
     entry = folder / f"{key}.npz"
     if entry.is_file():
@@ -214,7 +218,7 @@ def read_log_cached_with_report(
             return _load(entry, path)
         except (OSError, ValueError, KeyError) as exc:
             warnings.warn(f"{entry}: unreadable cache entry ({exc}); reading the log again", stacklevel=2)
-    tel, report = read_log_with_report(path, want, chunk_rows, tolerate_truncated_last_row, max_gap_s, check_units)
+    tel, report = read_log_with_report(path, **options)
     try:
         _store(folder, key, tel, report)
     except OSError as exc:
@@ -222,22 +226,14 @@ def read_log_cached_with_report(
     return tel, report
 
 
-def read_log_cached(
-    path: Path | str,
-    columns: Iterable[str] | None = None,
-    chunk_rows: int = READ_CHUNK_ROWS,
-    tolerate_truncated_last_row: bool = False,
-    max_gap_s: float | None = MAX_GAP_S,
-    check_units: bool = True,
-) -> Telemetry:
-    """``twin.logformat.read_log`` with an NPZ cache beside the file (SI telemetry).
+def read_log_cached(path: Path | str, **options: Any) -> Telemetry:
+    """``twin.logformat.read_log`` with an NPZ cache beside the file (SI telemetry); same options.
 
     The first read parses the CSV and stores the result atomically in
     ``<file>.raven-cache/<size>-<mtime_ns>-v<READER_VERSION>-<options hash>.npz``; later reads
     with the same options load it. Editing the file or bumping READER_VERSION invalidates it.
     A dropped truncated row is warned about on every read, cached or not.
     """
-    tel, report = read_log_cached_with_report(path, columns, chunk_rows, tolerate_truncated_last_row, max_gap_s, check_units)
-    if report.dropped_rows:
-        warnings.warn(f"{report.path}: dropped {report.dropped_rows} row(s): {report.dropped_reason}", stacklevel=2)
+    tel, report = read_log_cached_with_report(path, **options)
+    warn_dropped(report)
     return tel

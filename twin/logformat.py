@@ -41,6 +41,7 @@ import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -591,14 +592,7 @@ def read_log_with_report(
     return Telemetry(**out), report
 
 
-def read_log(
-    path: Path | str,
-    columns: Iterable[str] | None = None,
-    chunk_rows: int = READ_CHUNK_ROWS,
-    tolerate_truncated_last_row: bool = False,
-    max_gap_s: float | None = MAX_GAP_S,
-    check_units: bool = True,
-) -> Telemetry:
+def read_log(path: Path | str, **options: Any) -> Telemetry:
     """Read a 252-column log as SI ``Telemetry`` (joints (n, 7) in twin order via LOG_SLOT).
 
     ``columns``: the Telemetry fields to read (default all); the others come back NaN-filled
@@ -612,7 +606,12 @@ def read_log(
     unless ``tolerate_truncated_last_row``: then it is dropped with a warning, and
     ``read_log_with_report`` says so in ``LogReport.dropped_rows``.
     """
-    tel, report = read_log_with_report(path, columns, chunk_rows, tolerate_truncated_last_row, max_gap_s, check_units)
-    if report.dropped_rows:
-        warnings.warn(f"{report.path}: dropped {report.dropped_rows} row(s): {report.dropped_reason}", stacklevel=2)
+    tel, report = read_log_with_report(path, **options)
+    warn_dropped(report)
     return tel
+
+
+def warn_dropped(report: LogReport) -> None:
+    """Warn (never silently) when a read dropped rows."""
+    if report.dropped_rows:
+        warnings.warn(f"{report.path}: dropped {report.dropped_rows} row(s): {report.dropped_reason}", stacklevel=3)
