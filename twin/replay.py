@@ -151,7 +151,8 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
             twin.set_creep(creep)
     keep = slice(plan.settle, None)
     return RawRun(
-        plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep
+        plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep,
+        twin.get_state(),
     )
 
 
