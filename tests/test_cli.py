@@ -81,3 +81,13 @@ def test_inspect_a_bad_file_exits_non_zero(tmp_path, capsys):
     bad.write_text("1,2,3\n")
     assert main(["inspect", str(bad)]) != 0
     assert "bad.csv" in capsys.readouterr().err
+
+
+def test_session_command_writes_hourly_logs_and_runs_the_slow_path(tmp_path, capsys):
+    out, summary = tmp_path / "sessions", tmp_path / "s.json"
+    assert main(["session", "--load", "500g", "--hours", "4", "--hour-s", "2", "--chunk-s", "1", "--out", str(out),
+                 "--json", str(summary)]) == 0
+    assert sorted(p.name for p in out.glob("*.csv")) == [f"twin_time_decay_500gload_h{h}.csv" for h in range(4)]
+    report = json.loads(summary.read_text())[0]
+    assert len(report["points"]) == 4 and set(report["slow_path"]) >= {"slope", "statistic_deg", "alarm"}
+    assert "slow path" in capsys.readouterr().out
