@@ -28,6 +28,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sessions", type=int, default=3, help="calibration sessions (published targets; default 3)")
     p.add_argument("--duration", type=float, default=40.0, help="seconds per calibration session (default 40)")
     p.add_argument("--no-creep", action="store_true", help="skip the session-scale creep fit")
+    p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
+                   help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
     p.add_argument("--json", type=Path, required=True, help="write the fit report here")
     p.add_argument("--write-params", type=Path, default=None, help="write the best parameters here (the shipped "
                    f"default is {DEFAULT_PARAMS_PATH.parent.name}/{DEFAULT_PARAMS_PATH.name})")
@@ -49,6 +51,13 @@ def run(args: argparse.Namespace) -> int:
     """Fit, print the table per hypothesis, write the report (and the best parameters)."""
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
+    if args.creep_only is not None:
+        params, creep = _fit_creep(TwinParams.load(args.creep_only))
+        report = {"source": f"creep only, servo parameters of {args.creep_only}", "creep": creep}
+        write_text(args.json, json.dumps(report, indent=2))
+        if args.write_params is not None:
+            write_text(args.write_params, params.to_json() + "\n")
+        return 0
     names = list(HYPOTHESES) if args.hypothesis == "all" else [args.hypothesis]
     if args.data is not None:
         commands, targets, rate = _data(args.data)
@@ -98,18 +107,17 @@ def run(args: argparse.Namespace) -> int:
 
 def _fit_creep(params: TwinParams) -> tuple[TwinParams, dict]:
     """Fit the shoulder-cable creep rate to the published 500 g drift; report every load's drift."""
-    import dataclasses
     import tempfile
     import time
 
-    from calibration.creep import PROBE_RATE, PUBLISHED_DRIFT_DEG_PER_S, e1_slope, fit_creep_rate
-    from twin.params import CreepParams
+    from calibration.creep import PUBLISHED_DRIFT_DEG_PER_S, e1_slope, fit_creep_rate, with_rate
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         fitted = fit_creep_rate(tmp, params)
-        probe = dataclasses.replace(params, creep=CreepParams(rate=(PROBE_RATE, 0, 0, 0, 0, 0, 0)))
-        slopes = {load: e1_slope(probe, load, f"{tmp}/{load}") * fitted["rate"] / PROBE_RATE for load in ("idle", "unloaded")}
+        probe = with_rate(params, fitted["probe_rate"])
+        slopes = {load: e1_slope(probe, load, f"{tmp}/{load}") * fitted["rate"] / fitted["probe_rate"]
+                  for load in ("idle", "unloaded")}
     slopes["500g"] = PUBLISHED_DRIFT_DEG_PER_S
     out = {"rate_m_per_N_s": fitted["rate"], "linearity_at_2x": fitted["linearity"],
            "deg_per_hour": {k: v * 3600 for k, v in slopes.items()},

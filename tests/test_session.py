@@ -80,6 +80,6 @@ def test_interrupted_hour_leaves_no_partial_log_and_resumes_identically(tmp_path
 def test_creep_is_load_driven_and_its_rate_fits_the_published_drift(tmp_path):
     from calibration.creep import PUBLISHED_DRIFT_DEG_PER_S, fit_creep_rate
 
-    fitted = fit_creep_rate(str(tmp_path), TwinParams(), probe_s=40.0)
+    fitted = fit_creep_rate(str(tmp_path), TwinParams(), hour_s=10.0)
     assert fitted["rate"] > 0 and abs(fitted["linearity"] - 1) < 0.05
     assert fitted["target_deg_per_s"] == PUBLISHED_DRIFT_DEG_PER_S
