@@ -28,6 +28,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sessions", type=int, default=3, help="calibration sessions (published targets; default 3)")
     p.add_argument("--duration", type=float, default=40.0, help="seconds per calibration session (default 40)")
     p.add_argument("--no-creep", action="store_true", help="skip the session-scale creep fit")
+    p.add_argument("--creep-hour-s", type=float, default=3600.0,
+                   help="length of the creep probe's 'hours', s (default 3600: the default session's own hours)")
     p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
                    help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
     p.add_argument("--json", type=Path, required=True, help="write the fit report here")
@@ -52,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
     if args.creep_only is not None:
-        params, creep = _fit_creep(TwinParams.load(args.creep_only))
+        params, creep = _fit_creep(TwinParams.load(args.creep_only), args.creep_hour_s)
         report = {"source": f"creep only, servo parameters of {args.creep_only}", "creep": creep}
         write_text(args.json, json.dumps(report, indent=2))
         if args.write_params is not None:
@@ -98,14 +100,14 @@ def run(args: argparse.Namespace) -> int:
           f"{sum(r['within'] for r in best.rows)}/{len(best.rows)} signatures within tolerance")
     params = best.params
     if not args.no_creep:
-        params, report["creep"] = _fit_creep(params)
+        params, report["creep"] = _fit_creep(params, args.creep_hour_s)
     write_text(args.json, json.dumps(report, indent=2))
     if args.write_params is not None:
         write_text(args.write_params, params.to_json() + "\n")
     return 0
 
 
-def _fit_creep(params: TwinParams) -> tuple[TwinParams, dict]:
+def _fit_creep(params: TwinParams, hour_s: float = 3600.0) -> tuple[TwinParams, dict]:
     """Fit the shoulder-cable creep rate to the published 500 g drift; report every load's drift."""
     import tempfile
     import time
@@ -114,9 +116,9 @@ def _fit_creep(params: TwinParams) -> tuple[TwinParams, dict]:
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        fitted = fit_creep_rate(tmp, params)
+        fitted = fit_creep_rate(tmp, params, hour_s=hour_s)
         probe = with_rate(params, fitted["probe_rate"])
-        slopes = {load: e1_slope(probe, load, f"{tmp}/{load}") * fitted["rate"] / fitted["probe_rate"]
+        slopes = {load: e1_slope(probe, load, f"{tmp}/{load}", hour_s=hour_s) * fitted["rate"] / fitted["probe_rate"]
                   for load in ("idle", "unloaded")}
     slopes["500g"] = PUBLISHED_DRIFT_DEG_PER_S
     out = {"rate_m_per_N_s": fitted["rate"], "linearity_at_2x": fitted["linearity"],

@@ -67,13 +67,19 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     assert [j["joint"] for j in result["joints"]] == [1, 2, 3]
     report, params = tmp_path / "cal.json", tmp_path / "params.json"
     assert main(["calibrate", "--targets", "published", "--hypothesis", "log-timing", "--max-evals", "2",
-                 "--sessions", "1", "--duration", "20", "--json", str(report), "--write-params", str(params)]) == 0
+                 "--sessions", "1", "--duration", "20", "--creep-hour-s", "10", "--json", str(report),
+                 "--write-params", str(params)]) == 0
     cal = json.loads(report.read_text())
     assert cal["best"] == "log-timing" and cal["hypotheses"][0]["evaluations"] <= 2
     assert len(cal["hypotheses"][0]["table"]) == 15
     from twin.params import TwinParams
 
-    assert TwinParams.load(params).calibration["hypothesis"] == "log-timing"
+    fitted = TwinParams.load(params)
+    assert fitted.calibration["hypothesis"] == "log-timing"
+    assert fitted.creep.rate[0] == pytest.approx(cal["creep"]["rate_m_per_N_s"]) and fitted.creep.rate[0] > 0
+    creep = tmp_path / "creep.json"
+    assert main(["calibrate", "--creep-only", str(params), "--creep-hour-s", "10", "--json", str(creep)]) == 0
+    assert json.loads(creep.read_text())["creep"]["rate_m_per_N_s"] == pytest.approx(fitted.creep.rate[0], rel=1e-9)
 
 
 def test_inspect_a_bad_file_exits_non_zero(tmp_path, capsys):

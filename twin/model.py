@@ -76,6 +76,11 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
                 gainprm=[g.kp[k]], biastype="affine", biasprm=[0.0, -g.kp[k] * n, -g.kd[k] * n],
                 forcelimited=True, forcerange=[-clip, clip],
             )
+    if servo_in_engine:
+        # batched replay reads positions from the rollout state: sensors it does not read would
+        # only cost time (about 6 % of the step), so its compiled variant keeps the force sensors
+        for sensor in list(root.sensor.all_children()):
+            sensor.remove()
     for act in list(root.find_all("actuator")):
         root.sensor.add("actuatorfrc", name=f"{act.name}_force", actuator=act)
     return root
