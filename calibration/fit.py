@@ -69,8 +69,9 @@ HYPOTHESES: dict[str, Hypothesis] = {
 def apply(values: dict[str, float], base: TwinParams) -> tuple[TwinParams, float]:
     """Twin parameters and log rate for named parameter values."""
     friction = tuple(values.get(f"friction_j{j}", base.friction_scale[j - 1]) for j in (1, 2, 3))
+    kp = tuple(k * values.get(f"kp_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kp))
     kd = tuple(k * values.get(f"kd_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kd))
-    gains = dataclasses.replace(base.gains, kd=kd, velocity_feedforward=values.get("velocity_feedforward",
+    gains = dataclasses.replace(base.gains, kp=kp, kd=kd, velocity_feedforward=values.get("velocity_feedforward",
                                                                                    base.gains.velocity_feedforward))
     params = dataclasses.replace(base, friction_scale=friction, gains=gains)
     return params, float(values.get("log_rate_hz", LOG_RATE_HZ))

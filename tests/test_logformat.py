@@ -164,6 +164,19 @@ def test_columns_subset_and_rate_from_timestamps(session: Telemetry, tmp_path: P
         read_log(path, columns=["jpos", "nope"])
 
 
+def test_resampled_pieces_join_into_the_whole_log(session: Telemetry) -> None:
+    """A 1 kHz stream cut anywhere (here at 37 and 1234 ms, not multiples of the 660 Hz
+    pattern) and resampled piece by piece with one origin gives the rows of the whole."""
+    stream = run_trial(sweep(2.0, seed=0), None, engine="batched").clean
+    whole = resample_hold(stream, 660.0, origin=0.0)
+    cuts = [0, 37, 1234, len(stream)]
+    pieces = [resample_hold(stream.take(slice(a, b)), 660.0, origin=0.0) for a, b in itertools.pairwise(cuts)]
+    joined = np.concatenate([p.time for p in pieces])
+    np.testing.assert_array_equal(joined, whole.time)
+    np.testing.assert_array_equal(np.concatenate([p.jpos for p in pieces]), whole.jpos)
+    assert np.all(np.diff(joined) > 0) and np.diff(joined).max() <= 0.002 + 1e-12
+
+
 def test_small_chunks_give_the_same_result(session: Telemetry, session_log: Path) -> None:
     assert_same(session, read_log(session_log, chunk_rows=7))
 

@@ -1,5 +1,7 @@
 """The replay engines: stability, agreement, determinism, and what each injection does."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -179,3 +181,19 @@ def test_gravity_compensation_matches_mujoco_for_the_same_masses():
         mujoco.mj_forward(model, data)
         np.testing.assert_allclose(gravity_torque(q, plant, CONTROLLER_LINK_COM)[:3], data.qfrc_bias[twin.dof_link[:3]],
                                    atol=1e-6)
+
+
+def test_pid_motors_controller_torque_includes_their_feedforward():
+    """The batched engine sends a PID-plugin motor's feed-forward through the plain motor; its
+    tau_ctrl must still carry it, as the reference loop's does (before the fix the roll motor's
+    controller torque differed by 55 % of its RMS with velocity feed-forward on)."""
+    base = TwinParams()
+    params = dataclasses.replace(base, gains=dataclasses.replace(base.gains, velocity_feedforward=0.8))
+    commands = teleop(3.0, seed=2)
+    ref = run_reference(Twin(params=params), commands)
+    bat = run_batched(Twin(params=params, servo_in_engine=True), [(commands, None)])[0]
+    rms = lambda x: np.sqrt(np.mean(x**2, axis=0))  # noqa: E731
+    tool = slice(3, 7)  # the motors with an integral term
+    ratio = rms(bat.tau_ctrl - ref.tau_ctrl)[tool] / rms(ref.tau_ctrl)[tool]
+    assert np.all(ratio < 0.15), ratio
+    np.testing.assert_allclose(bat.tau_written, bat.tau_ctrl, atol=1e-12)  # no torque injection here

@@ -185,12 +185,14 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
     feedforward = gravity_feedforward(plan.jpos_d) + kd * g.velocity_feedforward * mvel_d
     ctrl = np.zeros((len(plan.time), twin.model.nu))
-    reference = mpos_d - dm - (kd / kp) * dm_vel
     pid = twin.servo_is_pid
-    # Affine servos take the feed-forward inside the reference, so the soft clip bounds the sum;
-    # PID-plugin servos would integrate it, so their feed-forward goes to the plain motor.
-    ctrl[:, twin.act_servo] = np.where(pid, reference / GEARBOX, reference + feedforward / kp)
-    ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward, 0.0)
+    # Affine servos take the feed-forward and the C-loop offset's derivative (-KD d(dm)/dt)
+    # inside the reference, so the soft clip bounds the sum. PID-plugin servos would integrate
+    # both, so for them the reference is the offset position only and the rest goes to the
+    # plain motor (their tau_ctrl adds it back, see run_batched).
+    affine_ref = mpos_d - dm + (feedforward - kd * dm_vel) / kp
+    ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, affine_ref)
+    ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
     return ctrl
 
 
@@ -278,8 +280,8 @@ def run_batched(
     runs = []
     for i, p in enumerate(plans):
         keep = slice(p.settle, None)
-        tau_c = f_servo[i, keep]
-        tau_w = tau_c + f_motor[i, keep]
+        tau_w = f_servo[i, keep] + f_motor[i, keep]
+        tau_c = tau_w - p.torque[keep]  # the motor actuators carry B and the PID servos' feed-forward
         runs.append(
             RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c, tau_w,
                    np.round(tau_w / NM_PER_COUNT).astype(np.int64), creep[i].copy(), state0[i].copy())

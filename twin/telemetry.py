@@ -86,8 +86,11 @@ def resample_hold(tel: Telemetry, rate_hz: float = LOG_RATE_HZ, origin: float | 
     if not np.isfinite(rate_hz) or rate_hz <= 0 or rate_hz > tel.rate_hz * (1 + 1e-9):
         raise ValueError(f"log rate must be in (0, {tel.rate_hz:.6g}] Hz, got {rate_hz}")
     origin = tel.time[0] if origin is None else origin
+    # The piece owns the instants from its first sample up to (not including) the sample that
+    # would follow its last: consecutive pieces cut anywhere share no instant and miss none.
+    t_next = tel.time[-1] + 1.0 / tel.rate_hz
     k0 = int(np.ceil((tel.time[0] - origin) * rate_hz - 1e-6))
-    k1 = int(np.floor((tel.time[-1] - origin) * rate_hz + 1e-6))
+    k1 = int(np.ceil((t_next - origin) * rate_hz - 1e-6)) - 1
     t = origin + np.arange(k0, k1 + 1) / rate_hz
-    idx = np.searchsorted(tel.time, t + 1e-9, side="right") - 1
+    idx = np.clip(np.searchsorted(tel.time, t + 1e-9, side="right") - 1, 0, len(tel) - 1)
     return tel.take(idx)
