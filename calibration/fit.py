@@ -13,6 +13,15 @@ friction scales, which no source pins down:
 - ``feedforward``: the rows are 660 per second and the rig's servo adds the desired velocity
   to the D term (RAVEN's own ``errVel = mvel_d - mvel``), scaled by a fitted
   ``velocity_feedforward``.
+- ``delay+gains``: as ``log-timing``, and the log's jpos_d is not the servo's set point: the
+  servo acts on it a fitted ``setpoint_delay_ms`` later (whole ms); joint 1 keeps the facts'
+  gains and anchors the timing, joints 2 and 3 ran other gains on the rig (``kp_scale_j2``,
+  ``kd_scale_j2``, ``kp_scale_j3``, ``kd_scale_j3``).
+
+The ``staged`` optimiser uses the near-independence of the joints' signatures: first a
+differential evolution of the shared parameters and joint 1's own against joint 1's
+signatures only, then, with those frozen, one Latin-hypercube sample of all the other joints'
+parameters at once, each joint taking the sample that best meets its own signatures.
 
 Each is fitted by differential evolution or Nelder-Mead (scipy.optimize) on the same twin sessions (same commands,
 same seeds: a deterministic objective), every evaluation a batched rollout of all sessions
@@ -28,7 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, stats
 
 from calibration.identify import IdentificationError, identify
 from calibration.targets import PAPER_NA, PAPER_NB, PUBLISHED, Signature, signatures_of
@@ -38,15 +47,17 @@ from twin.telemetry import LOG_RATE_HZ, Telemetry, resample_hold
 from twin.trial import run_trials
 
 PAPER_DECIMATION = 5  #: the paper's log -> detector decimation (660 -> 132 Hz)
-OPTIMIZERS = ("differential-evolution", "nelder-mead")
+OPTIMIZERS = ("differential-evolution", "nelder-mead", "staged")
 
 
 @dataclass(frozen=True)
 class Hypothesis:
-    """A named explanation with its free parameters (name, start, lower, upper)."""
+    """A named explanation with its free parameters (name, start, lower, upper) and the
+    optimiser that suits them."""
 
     name: str
     parameters: tuple[tuple[str, float, float, float], ...]
+    optimizer: str = "differential-evolution"
 
 
 HYPOTHESES: dict[str, Hypothesis] = {
@@ -59,6 +70,11 @@ HYPOTHESES: dict[str, Hypothesis] = {
         ("friction_j1", 0.5, 0.0, 2.0), ("friction_j2", 0.5, 0.0, 2.0), ("friction_j3", 0.5, 0.0, 2.0),
         ("kd_scale_j1", 1.0, 0.2, 3.0), ("kd_scale_j2", 1.0, 0.2, 3.0), ("kd_scale_j3", 1.0, 0.2, 3.0),
     )),
+    "delay+gains": Hypothesis("delay+gains", (
+        ("log_rate_hz", 100.0, 60.0, 250.0), ("setpoint_delay_ms", 8.0, 0.0, 40.0), ("friction_j1", 1.0, 0.0, 2.5),
+        ("friction_j2", 1.0, 0.0, 2.5), ("kp_scale_j2", 2.0, 0.5, 6.0), ("kd_scale_j2", 1.0, 0.2, 3.0),
+        ("friction_j3", 1.0, 0.0, 2.5), ("kp_scale_j3", 2.0, 0.5, 6.0), ("kd_scale_j3", 1.0, 0.2, 3.0),
+    ), optimizer="staged"),
     "feedforward": Hypothesis("feedforward", (
         ("velocity_feedforward", 0.8, 0.0, 1.0),
         ("friction_j1", 0.3, 0.0, 2.0), ("friction_j2", 0.3, 0.0, 2.0), ("friction_j3", 0.3, 0.0, 2.0),
@@ -71,8 +87,9 @@ def apply(values: dict[str, float], base: TwinParams) -> tuple[TwinParams, float
     friction = tuple(values.get(f"friction_j{j}", base.friction_scale[j - 1]) for j in (1, 2, 3))
     kp = tuple(k * values.get(f"kp_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kp))
     kd = tuple(k * values.get(f"kd_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kd))
-    gains = dataclasses.replace(base.gains, kp=kp, kd=kd, velocity_feedforward=values.get("velocity_feedforward",
-                                                                                   base.gains.velocity_feedforward))
+    delay = round(values["setpoint_delay_ms"]) * 1e-3 if "setpoint_delay_ms" in values else base.gains.setpoint_delay
+    gains = dataclasses.replace(base.gains, kp=kp, kd=kd, setpoint_delay=delay,
+                                velocity_feedforward=values.get("velocity_feedforward", base.gains.velocity_feedforward))
     params = dataclasses.replace(base, friction_scale=friction, gains=gains)
     return params, float(values.get("log_rate_hz", LOG_RATE_HZ))
 
@@ -119,6 +136,93 @@ class FitResult:
     log_rate_hz: float
 
 
+def _joint_of(name: str) -> int | None:
+    """The joint a parameter belongs to (``..._j2`` -> 2), None for a shared one."""
+    return int(name[-1]) if name[-3:-1] == "_j" and name[-1].isdigit() else None
+
+
+class _Objective:
+    """Cost of named parameter values: one twin evaluation each, cached, within a budget."""
+
+    def __init__(self, names: list[str], base: TwinParams, commands: list[Commands], targets: tuple[Signature, ...],
+                 max_evals: int, load: str, threads: int | None, progress: Callable[[int, float], None] | None) -> None:
+        self.names, self.base, self.commands, self.targets = names, base, commands, targets
+        self.max_evals, self.load, self.threads, self.progress = max_evals, load, threads, progress
+        self.cache: dict[tuple[float, ...], tuple[float, dict]] = {}
+
+    def signatures(self, x: np.ndarray) -> dict | None:
+        """Signatures at ``x`` (a vector over ``names``), None when over budget."""
+        key = tuple(np.round(np.asarray(x, float), 10))
+        if key not in self.cache:
+            if len(self.cache) >= self.max_evals:
+                return None
+            params, rate = apply(dict(zip(self.names, key)), self.base)
+            try:
+                sig = twin_signatures(params, rate, self.commands, self.load, self.threads)
+            except IdentificationError:
+                sig = {}
+            self.cache[key] = (cost(sig, self.targets), sig)
+            if self.progress is not None:
+                self.progress(len(self.cache), self.cache[key][0])
+        return self.cache[key][1]
+
+    def __call__(self, x: np.ndarray, targets: tuple[Signature, ...] | None = None) -> float:
+        sig = self.signatures(x)
+        return 1e12 if sig is None else cost(sig, self.targets if targets is None else targets)
+
+
+def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, float]], seed: int) -> tuple[np.ndarray, str]:
+    """Stage 1: differential evolution of the shared and joint-1 parameters on joint 1's
+    signatures (a third of the budget). Stage 2: a Sobol sample of the other joints'
+    parameters (the rest of the budget), each joint keeping its own best sample."""
+    joints = [_joint_of(n) for n in objective.names]
+    first = [i for i, j in enumerate(joints) if j in (None, 1)]
+    later = sorted({j for j in joints if j not in (None, 1)})
+    budget = objective.max_evals
+    if later and budget < 3:
+        raise ValueError(f"staged fit: a budget of {budget} evaluations is too small for two stages (at least 3)")
+    stage1 = max(1, budget // 3) if later else budget
+    j1 = tuple(t for t in objective.targets if t.joint == 1)
+    x = np.array(x0, float)
+
+    def at_first(z: np.ndarray) -> np.ndarray:
+        out = x.copy()
+        out[first] = z
+        return out
+
+    popsize = 5
+    generations = max(0, stage1 // (popsize * len(first)) - 1)
+    optimize.differential_evolution(lambda z: objective(at_first(z), j1), [bounds[i] for i in first], x0=x[first],
+                                    popsize=popsize, maxiter=generations, seed=seed, polish=False, tol=0.0,
+                                    init="sobol" if len(first) > 1 else "latinhypercube")
+    stage1_keys = list(objective.cache)
+    best1 = min(stage1_keys, key=lambda k: cost(objective.cache[k][1], j1))
+    x[first] = np.asarray(best1)[first]
+    message = f"staged: differential evolution of {len(first)} parameters on joint 1 ({len(stage1_keys)} evaluations)"
+    if not later:
+        return x, message
+    rest = [i for i, j in enumerate(joints) if j in later]
+    n_sample = max(0, budget - len(objective.cache) - 2)  # the start and the combination take one each
+    unit = stats.qmc.LatinHypercube(len(rest), seed=seed).random(n_sample)
+    lo, hi = np.array([bounds[i][0] for i in rest]), np.array([bounds[i][1] for i in rest])
+    samples = np.vstack([x[rest], lo + unit * (hi - lo)])
+    tried = []
+    for row in samples:
+        cand = x.copy()
+        cand[rest] = row
+        if objective.signatures(cand) is None:
+            break
+        tried.append(cand)
+    for j in later:
+        own = tuple(t for t in objective.targets if t.joint == j)
+        idx = [i for i in rest if joints[i] == j]
+        best = min(tried, key=lambda c: objective(c, own))
+        x[idx] = best[idx]
+    if objective.signatures(x) is None:  # the combination itself: the budget's last evaluation
+        raise ValueError(f"staged fit: a budget of {budget} evaluations is too small for two stages")
+    return x, message + f", then a Latin-hypercube sample of {len(rest)} parameters of joints {later} ({len(tried)} evaluations)"
+
+
 def fit(
     hypothesis: Hypothesis,
     commands: list[Commands],
@@ -128,49 +232,39 @@ def fit(
     load: str = "unloaded",
     threads: int | None = None,
     progress: Callable[[int, float], None] | None = None,
-    optimizer: str = "differential-evolution",
+    optimizer: str | None = None,
     seed: int = 0,
 ) -> FitResult:
-    """Fit one hypothesis; about ``max_evals`` twin evaluations (the best one seen is kept)."""
+    """Fit one hypothesis; about ``max_evals`` twin evaluations (the best one seen is kept,
+    except under ``staged``, which keeps its per-joint combination)."""
     base = base or TwinParams()
+    optimizer = optimizer or hypothesis.optimizer
     names = [p[0] for p in hypothesis.parameters]
     x0 = np.array([p[1] for p in hypothesis.parameters])
     bounds = [(p[2], p[3]) for p in hypothesis.parameters]
-    cache: dict[tuple[float, ...], tuple[float, dict]] = {}
+    objective = _Objective(names, base, commands, targets, max_evals, load, threads, progress)
     t0 = time.perf_counter()
-
-    def evaluate(x: np.ndarray) -> float:
-        key = tuple(np.round(x, 10))
-        if key not in cache and len(cache) >= max_evals:
-            return 1e12  # over budget: the optimiser may ask, the twin is not run
-        if key not in cache:
-            params, rate = apply(dict(zip(names, x)), base)
-            try:
-                sig = twin_signatures(params, rate, commands, load, threads)
-            except IdentificationError:
-                sig = {}
-            cache[key] = (cost(sig, targets), sig)
-            if progress is not None:
-                progress(len(cache), cache[key][0])
-        return cache[key][0]
-
+    best_x = None
     if optimizer == "nelder-mead":
         steps = np.array([0.3 * (hi - lo) for lo, hi in bounds])
         simplex = np.vstack([x0] + [np.clip(x0 + np.eye(len(x0))[i] * steps[i] * (1 if x0[i] + steps[i] <= bounds[i][1] else -1),
                                             *bounds[i]) for i in range(len(x0))])
-        res = optimize.minimize(evaluate, x0, method="Nelder-Mead", bounds=bounds,
+        res = optimize.minimize(objective, x0, method="Nelder-Mead", bounds=bounds,
                                 options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-3})
         message = f"Nelder-Mead ({res.message})"
     elif optimizer == "differential-evolution":
         # The signatures are integers (frames) or noisy: a population search copes with the steps.
         popsize = 5
         generations = max(0, max_evals // (popsize * len(x0)) - 1)
-        res = optimize.differential_evolution(evaluate, bounds, x0=x0, popsize=popsize, maxiter=generations, seed=seed,
+        res = optimize.differential_evolution(objective, bounds, x0=x0, popsize=popsize, maxiter=generations, seed=seed,
                                               polish=False, tol=0.0, init="sobol" if len(x0) > 1 else "latinhypercube")
         message = f"differential evolution, {generations} generations of {popsize * len(x0)} ({res.message})"
+    elif optimizer == "staged":
+        best_x, message = _staged(objective, x0, bounds, seed)
     else:
         raise ValueError(f"optimizer {optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
-    best_key = min(cache, key=lambda k: cache[k][0])
+    cache = objective.cache
+    best_key = tuple(np.round(best_x, 10)) if best_x is not None else min(cache, key=lambda k: cache[k][0])
     values = dict(zip(names, map(float, best_key)))
     params, rate = apply(values, base)
     best_cost, best_sig = cache[best_key]
@@ -181,7 +275,18 @@ def fit(
                      params, rate)
 
 
-def calibration_commands(sessions: int = 3, duration: float = 40.0, seed: int = 100) -> list[Commands]:
+def held_out(result: FitResult, commands: list[Commands], targets: tuple[Signature, ...] = PUBLISHED,
+             load: str = "unloaded", threads: int | None = None) -> list[dict]:
+    """The fitted twin's signature table on sessions the fit never saw (other command seeds):
+    what the fit holds beyond the command realisation it was tuned on."""
+    return table(twin_signatures(result.params, result.log_rate_hz, commands, load, threads), targets)
+
+
+#: Command seeds of the sessions a fit is checked on (never fitted).
+HELD_OUT_SEED = 1100
+
+
+def calibration_commands(sessions: int = 6, duration: float = 60.0, seed: int = 100) -> list[Commands]:
     """The twin sessions calibration drives: sweeps like the public calibration recordings."""
     return [sweep(duration, seed=seed + i) for i in range(sessions)]
 

@@ -8,7 +8,16 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from calibration.fit import HYPOTHESES, OPTIMIZERS, Hypothesis, calibration_commands, fit, targets_from_data
+from calibration.fit import (
+    HELD_OUT_SEED,
+    HYPOTHESES,
+    OPTIMIZERS,
+    Hypothesis,
+    calibration_commands,
+    fit,
+    held_out,
+    targets_from_data,
+)
 from calibration.targets import PUBLISHED
 from twin.atomic import write_text
 from twin.commands import Commands, from_log
@@ -23,10 +32,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--data", type=Path, default=None, help="a 252-column log or a folder of them: fit to their signatures, "
                      "replaying their jpos_d")
     p.add_argument("--hypothesis", choices=[*HYPOTHESES, "all"], default="all", help="which explanation(s) to fit")
-    p.add_argument("--optimizer", choices=OPTIMIZERS, default=OPTIMIZERS[0])
+    p.add_argument("--optimizer", choices=OPTIMIZERS, default=None,
+                   help="default: each hypothesis's own (staged for delay+gains, else differential evolution)")
     p.add_argument("--max-evals", type=int, default=150, help="twin evaluations per hypothesis (the budget; default 150)")
-    p.add_argument("--sessions", type=int, default=3, help="calibration sessions (published targets; default 3)")
-    p.add_argument("--duration", type=float, default=40.0, help="seconds per calibration session (default 40)")
+    p.add_argument("--sessions", type=int, default=6, help="calibration sessions (published targets; default 6)")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds per calibration session (default 60)")
     p.add_argument("--no-creep", action="store_true", help="skip the session-scale creep fit")
     p.add_argument("--creep-hour-s", type=float, default=3600.0,
                    help="length of the creep probe's 'hours', s (default 3600: the default session's own hours)")
@@ -72,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         commands, targets, base = calibration_commands(args.sessions, args.duration), PUBLISHED, TwinParams()
         source = "published"
         hypotheses = [HYPOTHESES[n] for n in names]
+    check = None if args.data is not None else calibration_commands(args.sessions, args.duration, HELD_OUT_SEED)
     report = {"source": source, "sessions": len(commands), "hypotheses": []}
     results = []
     for hyp in hypotheses:
@@ -84,16 +95,16 @@ def run(args: argparse.Namespace) -> int:
         results.append(result)
         print(f"\nhypothesis {hyp.name}: cost {result.cost:.2f} after {result.evaluations} evaluations, "
               f"{result.seconds:.0f} s; values {json.dumps({k: round(v, 4) for k, v in result.values.items()})}")
-        print(f"{'signature':<26}{'joint':>5}{'target':>9}{'twin':>9}{'diff':>9}{'tol':>7}  within")
-        for r in result.rows:
-            twin = "-" if r["twin"] is None else f"{r['twin']:.3f}"
-            diff = "-" if r["difference"] is None else f"{r['difference']:+.3f}"
-            print(f"{r['signature']:<26}{r['joint']:>5}{r['target']:>9.3f}{twin:>9}{diff:>9}"
-                  f"{r['tolerance']:>7.3f}  {r['within']}")
+        checked = held_out(result, check, targets) if check is not None else None
+        _print_table(result.rows, checked)
         report["hypotheses"].append({"hypothesis": result.hypothesis, "values": result.values, "cost": result.cost,
                                      "evaluations": result.evaluations, "seconds": result.seconds,
+                                     "optimizer": result.params.calibration.get("optimizer"),
                                      "log_rate_hz": result.log_rate_hz, "table": result.rows,
-                                     "all_within": all(r["within"] for r in result.rows)})
+                                     "all_within": all(r["within"] for r in result.rows),
+                                     "held_out_seed": None if check is None else HELD_OUT_SEED,
+                                     "held_out_table": checked,
+                                     "held_out_within": None if checked is None else sum(r["within"] for r in checked)})
     best = min(results, key=lambda r: r.cost)
     report["best"] = best.hypothesis
     print(f"\nbest: {best.hypothesis} (cost {best.cost:.2f}); "
@@ -105,6 +116,24 @@ def run(args: argparse.Namespace) -> int:
     if args.write_params is not None:
         write_text(args.write_params, params.to_json() + "\n")
     return 0
+
+
+def _print_table(rows: list[dict], checked: list[dict] | None) -> None:
+    """The signature table: target, fitted twin, difference, tolerance, and the held-out check."""
+    extra = f"{'held-out':>10}  within" if checked is not None else ""
+    print(f"{'signature':<26}{'joint':>5}{'target':>9}{'twin':>9}{'diff':>9}{'tol':>7}  within{extra}")
+    for i, r in enumerate(rows):
+        twin = "-" if r["twin"] is None else f"{r['twin']:.3f}"
+        diff = "-" if r["difference"] is None else f"{r['difference']:+.3f}"
+        line = (f"{r['signature']:<26}{r['joint']:>5}{r['target']:>9.3f}{twin:>9}{diff:>9}{r['tolerance']:>7.3f}"
+                f"  {r['within']!s:<6}")
+        if checked is not None:
+            c = checked[i]
+            line += f"{'-' if c['twin'] is None else format(c['twin'], '.3f'):>10}  {c['within']}"
+        print(line)
+    if checked is not None:
+        print(f"within tolerance: fitted {sum(r['within'] for r in rows)}/{len(rows)}, "
+              f"held-out sessions {sum(c['within'] for c in checked)}/{len(checked)}")
 
 
 def _fit_creep(params: TwinParams, hour_s: float = 3600.0) -> tuple[TwinParams, dict]:

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twin.commands import hold, sweep, teleop
+from twin.commands import Commands, hold, sweep, teleop
 from twin.control import EStop
 from twin.injection import Injection, torque_for_deviation
 from twin.model import Twin
@@ -197,3 +197,38 @@ def test_pid_motors_controller_torque_includes_their_feedforward():
     ratio = rms(bat.tau_ctrl - ref.tau_ctrl)[tool] / rms(ref.tau_ctrl)[tool]
     assert np.all(ratio < 0.15), ratio
     np.testing.assert_allclose(bat.tau_written, bat.tau_ctrl, atol=1e-12)  # no torque injection here
+
+
+def _delayed(delay_s: float) -> TwinParams:
+    base = TwinParams()
+    return dataclasses.replace(base, gains=dataclasses.replace(base.gains, setpoint_delay=delay_s))
+
+
+def test_setpoint_delay_shifts_what_the_servo_acts_on_not_what_is_logged():
+    commands = teleop(2.0, seed=4)
+    d = 7  # ticks
+    shifted = Commands(np.vstack([np.repeat(commands.jpos_d[:1], d, axis=0), commands.jpos_d[:-d]]), "shifted")
+    delayed = run_batched(Twin(params=_delayed(d * 1e-3), servo_in_engine=True), [(commands, None)])[0]
+    plain = run_batched(Twin(params=TwinParams(), servo_in_engine=True), [(shifted, None)])[0]
+    np.testing.assert_array_equal(delayed.jpos_d, commands.jpos_d)  # the log keeps the undelayed pose
+    np.testing.assert_allclose(delayed.q_link, plain.q_link, atol=1e-12)
+    ref = run_reference(Twin(params=_delayed(d * 1e-3)), commands)
+    assert np.abs(ref.q_link[:, :2] - delayed.q_link[:, :2]).max() < 0.01 * DEG
+    with pytest.raises(ValueError, match="whole number of 1 ms ticks"):
+        _delayed(0.0015)
+
+
+def test_a_continued_run_with_its_history_equals_the_whole_run():
+    twin = Twin(params=_delayed(5e-3), servo_in_engine=True)
+    commands = teleop(2.0, seed=5)
+    whole = run_batched(twin, [(commands, None)])[0]
+    cut = 1237
+    first = run_batched(twin, [(Commands(commands.jpos_d[:cut], "a"), None)])[0]
+    rest = run_batched(twin, [(Commands(commands.jpos_d[cut:], "b"), None)], settle_s=0.0,
+                       start=[(first.final_state, first.creep)], history=[commands.jpos_d[:cut]])[0]
+    joined = np.vstack([first.q_link, rest.q_link])
+    # 7.5e-7 rad is what continuing costs with no delay at all (gravity knots move with the cut)
+    assert np.abs(joined - whole.q_link).max() < 2e-6
+    forgetful = run_batched(twin, [(Commands(commands.jpos_d[cut:], "b"), None)], settle_s=0.0,
+                            start=[(first.final_state, first.creep)])[0]
+    assert np.abs(np.vstack([first.q_link, forgetful.q_link]) - whole.q_link).max() > 1e-5

@@ -34,12 +34,24 @@ class ServoGains:
     kd: tuple[float, ...] = KD_FACTS
     ki: tuple[float, ...] = KI_FACTS
     velocity_feedforward: float = 0.0
+    #: s from the logged desired pose (the log's jpos_d) to the servo acting on it: 0 when the
+    #: log's jpos_d is the servo's set point; a whole number of 1 ms ticks
+    setpoint_delay: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd", "ki"):
             v = getattr(self, name)
             if len(v) != N_JOINTS or not all(np.isfinite(v)) or min(v) < 0:
                 raise ValueError(f"ServoGains.{name}: expected {N_JOINTS} finite gains >= 0, got {v}")
+        ticks = self.setpoint_delay / 1e-3
+        if not np.isfinite(ticks) or ticks < 0 or abs(ticks - round(ticks)) > 1e-9:
+            raise ValueError(f"ServoGains.setpoint_delay: expected a whole number of 1 ms ticks >= 0 s, "
+                             f"got {self.setpoint_delay}")
+
+    @property
+    def setpoint_delay_ticks(self) -> int:
+        """The set-point delay in 1 kHz control ticks."""
+        return int(round(self.setpoint_delay / 1e-3))
 
 
 #: Load conditions of the public recordings: payload at the tool (kg), and whether the arm

@@ -45,9 +45,10 @@ class SimulationError(RuntimeError):
 class RawRun:
     """Per-tick record of one run (n ticks at 1 kHz, time 0 at the first command).
 
-    q_link, q_rotor: true positions at the start of each tick (rad, m); jpos_d: the set
-    point the servo used (with an A injection); tau_ctrl: the controller's capstan torque as
-    written without a torque injection (Nm); tau_written: what reached the motors (Nm);
+    q_link, q_rotor: true positions at the start of each tick (rad, m); jpos_d: the desired
+    pose as logged (with an A injection; the servo acts on it ``setpoint_delay`` later);
+    tau_ctrl: the controller's capstan torque as written without a torque injection (Nm);
+    tau_written: what reached the motors (Nm);
     dac: the counts written; creep: each cable's rest-length shift at the end (m);
     final_state: the full physics state at the end (to continue the run), when the engine keeps it.
     """
@@ -68,13 +69,17 @@ class _Plan:
     """Per-tick inputs of a run including the settle prefix."""
 
     time: np.ndarray  # s, negative during settling
-    jpos_d: np.ndarray  # set point incl. A
+    jpos_d: np.ndarray  # desired pose as logged, incl. A
+    setpoint: np.ndarray  # what the servo acts on: jpos_d delayed by the gains' setpoint_delay
     torque: np.ndarray  # B, capstan Nm
     loop_offset: np.ndarray  # C-loop joint offsets the controller sees
     settle: int
 
 
-def _plan(commands: Commands, injection: Injection | None, settle_s: float) -> _Plan:
+def _plan(commands: Commands, injection: Injection | None, settle_s: float, delay_ticks: int = 0,
+          history: np.ndarray | None = None) -> _Plan:
+    """``history``: the logged desired poses of the ticks before these commands (a continued
+    run), from which the first ``delay_ticks`` set points come; else the first pose is held."""
     settle = int(round(settle_s / TICK))
     q = np.vstack([np.repeat(commands.jpos_d[:1], settle, axis=0), commands.jpos_d])
     time = (np.arange(len(q)) - settle) * TICK
@@ -88,7 +93,17 @@ def _plan(commands: Commands, injection: Injection | None, settle_s: float) -> _
             b = offsets
         elif injection.point == "C-loop":
             c = offsets
-    return _Plan(time, q + a, b, c, settle)
+    logged = q + a
+    if delay_ticks == 0:
+        setpoint = logged
+    else:
+        before = np.repeat(logged[:1], delay_ticks, axis=0)
+        if history is not None and len(history):
+            h = np.asarray(history, float)[-delay_ticks:]
+            before[delay_ticks - len(h):] = h
+            before[: delay_ticks - len(h)] = h[0]
+        setpoint = np.vstack([before, logged])[: len(logged)]
+    return _Plan(time, logged, setpoint, b, c, settle)
 
 
 def _tension(model: mujoco.MjModel, data: mujoco.MjData, tendons: np.ndarray) -> np.ndarray:
@@ -115,7 +130,7 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     """Replay ``commands`` through the full RAVEN control path in a Python loop over mj_step."""
     if twin.servo_in_engine:
         raise ValueError("run_reference needs a Twin built with servo_in_engine=False")
-    plan = _plan(commands, injection, settle_s)
+    plan = _plan(commands, injection, settle_s, twin.params.gains.setpoint_delay_ticks)
     model, data = twin.model, twin.data
     twin.set_pose(commands.jpos_d[0])
     twin.set_creep(np.zeros(7))
@@ -136,7 +151,7 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
         q_rotor[k] = data.qpos[twin.qpos_rotor]
         mpos = quantise_motor(q_rotor[k])
         jpos = motors_to_joints(mpos) + plan.loop_offset[k]
-        tau = ctrl.torque(joints_to_motors(jpos), jpos, joints_to_motors(plan.jpos_d[k]))
+        tau = ctrl.torque(joints_to_motors(jpos), jpos, joints_to_motors(plan.setpoint[k]))
         _, tau_ctrl[k] = dac_write(tau)
         if inject_b:
             dac[k], tau_written[k] = dac_write(tau, plan.torque[k])
@@ -179,11 +194,11 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     kp, kd = np.asarray(g.kp), np.asarray(g.kd)
     if np.any(kp <= 0):
         raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
-    mpos_d = joints_to_motors(plan.jpos_d)
+    mpos_d = joints_to_motors(plan.setpoint)
     mvel_d = np.vstack([np.zeros((1, 7)), np.diff(mpos_d, axis=0) / TICK])
     dm = joints_to_motors(plan.loop_offset)
     dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
-    feedforward = gravity_feedforward(plan.jpos_d) + kd * g.velocity_feedforward * mvel_d
+    feedforward = gravity_feedforward(plan.setpoint) + kd * g.velocity_feedforward * mvel_d
     ctrl = np.zeros((len(plan.time), twin.model.nu))
     pid = twin.servo_is_pid
     # Affine servos take the feed-forward and the C-loop offset's derivative (-KD d(dm)/dt)
@@ -203,13 +218,15 @@ def run_batched(
     settle_s: float = SETTLE_S,
     progress: Callable[[int], None] | None = None,
     start: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    history: list[np.ndarray] | None = None,
 ) -> list[RawRun]:
     """Replay many trials of equal length through ``mujoco.rollout`` across threads.
 
     ``progress`` is called with the number of ticks (per trial) finished after each chunk.
     ``start`` continues earlier runs: per trial the full physics state and cable creep shift
     (``RawRun.final_state``, ``RawRun.creep``) to begin from instead of resting at the first
-    command (pass ``settle_s=0`` with it).
+    command (pass ``settle_s=0`` with it). ``history`` gives, per continued trial, the desired
+    poses (m, 7) logged before it, which a servo with a set-point delay is still acting on.
     """
     if not twin.servo_in_engine:
         raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
@@ -220,7 +237,10 @@ def run_batched(
         raise ValueError(f"run_batched needs trials of equal length, got lengths {sorted(lengths)} ticks")
     threads = threads or os.cpu_count() or 1
     model, sub = twin.model, twin.substeps
-    plans = [_plan(c, inj, settle_s) for c, inj in trials]
+    if history is not None and len(history) != len(trials):
+        raise ValueError(f"run_batched: {len(history)} histories for {len(trials)} trials")
+    delay = twin.params.gains.setpoint_delay_ticks
+    plans = [_plan(c, inj, settle_s, delay, None if history is None else history[i]) for i, (c, inj) in enumerate(trials)]
     ctrls = np.stack([_servo_controls(twin, p) for p in plans])
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")

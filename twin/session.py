@@ -110,12 +110,15 @@ def run_session(
     checkpoint = out / f"{config.stem}.checkpoint.npz"
     twin = Twin(config.load, params, servo_in_engine=True)
     hour0, state, creep, pose, points = 0, None, np.zeros(7), HOME.copy(), []
+    delay = params.gains.setpoint_delay_ticks
+    history = HOME[None].copy()  # the last logged desired poses, which a delayed servo still acts on
     if checkpoint.exists():
         saved = np.load(checkpoint, allow_pickle=False)
         if str(saved["key"]) != key:
             raise ValueError(f"{checkpoint}: written for a different session config or twin parameters; "
                              "use another output folder or delete it")
         hour0, state, creep, pose = int(saved["next_hour"]), saved["state"], saved["creep"], saved["pose"]
+        history = saved["history"]
         points = [HourPoint(**p) for p in json.loads(str(saved["points"]))]
     started = time.perf_counter()
     n_chunk = int(round(config.chunk_s * 1000))
@@ -127,7 +130,8 @@ def run_session(
                 chunk = Commands(commands.jpos_d[k : k + n_chunk], commands.source)
                 first = state is None
                 run = run_batched(twin, [(chunk, None)], threads=1, settle_s=SETTLE_S if first else 0.0,
-                                  start=None if first else [(state, creep)])[0]
+                                  start=None if first else [(state, creep)], history=None if first else [history])[0]
+                history = np.vstack([history, chunk.jpos_d])[-max(delay, 1):]
                 state, creep = run.final_state, run.creep
                 tel = telemetry_from_run(run)
                 tel = dataclasses.replace(tel, time=tel.time + hour * config.hour_s + k / 1000.0)
@@ -143,7 +147,7 @@ def run_session(
         points.append(HourPoint(hour, float(sums[0] / sums[3]), float(mean_d),
                                 float(np.sqrt(max(sums[2] / sums[3] - mean_d**2, 0.0))), int(sums[3])))
         with atomic_path(checkpoint) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, key=key, next_hour=hour + 1, state=state, creep=creep, pose=pose,
+            np.savez(fh, key=key, next_hour=hour + 1, state=state, creep=creep, pose=pose, history=history,
                      points=json.dumps([dataclasses.asdict(p) for p in points]))
     summary = {"config": dataclasses.asdict(config), "key": key, "creep_m": [float(c) for c in creep],
                "points": [dataclasses.asdict(p) for p in points],
