@@ -120,6 +120,12 @@ def test_creep_drifts_encoder_against_reported_and_engines_agree():
         e1 = tel.enc[:, 0] - tel.jpos[:, 0]
         assert e1[-100:].mean() - e1[:100].mean() > 0.01 * DEG
     assert abs(ref.enc[-1, 0] - bat.enc[-1, 0]) < 0.005 * DEG
+    # a run ending mid-period: both engines credit the last partial period (the reference loop
+    # dropped it, 2.2 % of this run's creep)
+    moving = sweep(2.05, seed=1)
+    a = run_reference(Twin("500g", params), moving).creep[0]
+    b = run_batched(Twin("500g", params, servo_in_engine=True), [(moving, None)])[0].creep[0]
+    assert abs(a - b) < 0.01 * abs(b)
 
 
 def test_a_diverging_simulation_is_an_error_not_a_result():

@@ -161,8 +161,13 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
         for _ in range(sub):
             mujoco.mj_step(model, data)
         _check(twin, data, t0 + (k + 1) * TICK, "reference replay")
-        if creep_rate.any() and (k + 1) % creep_every == 0:
-            creep += creep_rate * _tension(model, data, twin.tendon) * twin.params.creep.update_period
+        last = k + 1 == n_all
+        if creep_rate.any() and ((k + 1) % creep_every == 0 or last):
+            # tension at the present pose (mj_step leaves ten_length at the step's start), and
+            # the final partial period credited, as the batched engine does
+            mujoco.mj_fwdPosition(model, data)
+            span = ((k + 1) % creep_every or creep_every) * TICK
+            creep += creep_rate * _tension(model, data, twin.tendon) * span
             twin.set_creep(creep)
     keep = slice(plan.settle, None)
     return RawRun(
