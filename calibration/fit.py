@@ -14,9 +14,10 @@ friction scales, which no source pins down:
   to the D term (RAVEN's own ``errVel = mvel_d - mvel``), scaled by a fitted
   ``velocity_feedforward``.
 - ``delay+gains``: as ``log-timing``, and the log's jpos_d is not the servo's set point: the
-  servo acts on it a fitted ``setpoint_delay_ms`` later (whole ms); joint 1 keeps the facts'
-  gains and anchors the timing, joints 2 and 3 ran other gains on the rig (``kp_scale_j2``,
-  ``kd_scale_j2``, ``kp_scale_j3``, ``kd_scale_j3``).
+  servo acts on it a fitted ``setpoint_delay_ms`` later (whole ms); and the rig ran other gains
+  (``kp_scale_jN``, ``kd_scale_jN`` per positioning joint). Joint 1's torque-to-motion R^2
+  moves with its friction only (not with its gains), and at the friction that gives the
+  published 0.56 the facts' gains are too slow for its rise: joint 1 needs its own gains too.
 
 The ``staged`` optimiser uses the near-independence of the joints' signatures: first a
 differential evolution of the shared parameters and joint 1's own against joint 1's
@@ -71,7 +72,8 @@ HYPOTHESES: dict[str, Hypothesis] = {
         ("kd_scale_j1", 1.0, 0.2, 3.0), ("kd_scale_j2", 1.0, 0.2, 3.0), ("kd_scale_j3", 1.0, 0.2, 3.0),
     )),
     "delay+gains": Hypothesis("delay+gains", (
-        ("log_rate_hz", 100.0, 60.0, 250.0), ("setpoint_delay_ms", 8.0, 0.0, 40.0), ("friction_j1", 1.0, 0.0, 2.5),
+        ("log_rate_hz", 80.0, 60.0, 250.0), ("setpoint_delay_ms", 25.0, 0.0, 60.0),
+        ("friction_j1", 1.5, 0.0, 3.0), ("kp_scale_j1", 1.5, 0.5, 6.0), ("kd_scale_j1", 1.0, 0.2, 3.0),
         ("friction_j2", 1.0, 0.0, 2.5), ("kp_scale_j2", 2.0, 0.5, 6.0), ("kd_scale_j2", 1.0, 0.2, 3.0),
         ("friction_j3", 1.0, 0.0, 2.5), ("kp_scale_j3", 2.0, 0.5, 6.0), ("kd_scale_j3", 1.0, 0.2, 3.0),
     ), optimizer="staged"),
@@ -85,12 +87,13 @@ HYPOTHESES: dict[str, Hypothesis] = {
 def apply(values: dict[str, float], base: TwinParams) -> tuple[TwinParams, float]:
     """Twin parameters and log rate for named parameter values."""
     friction = tuple(values.get(f"friction_j{j}", base.friction_scale[j - 1]) for j in (1, 2, 3))
+    viscous = tuple(values.get(f"viscous_j{j}", base.viscous_scale[j - 1]) for j in (1, 2, 3))
     kp = tuple(k * values.get(f"kp_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kp))
     kd = tuple(k * values.get(f"kd_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kd))
     delay = round(values["setpoint_delay_ms"]) * 1e-3 if "setpoint_delay_ms" in values else base.gains.setpoint_delay
     gains = dataclasses.replace(base.gains, kp=kp, kd=kd, setpoint_delay=delay,
                                 velocity_feedforward=values.get("velocity_feedforward", base.gains.velocity_feedforward))
-    params = dataclasses.replace(base, friction_scale=friction, gains=gains)
+    params = dataclasses.replace(base, friction_scale=friction, viscous_scale=viscous, gains=gains)
     return params, float(values.get("log_rate_hz", LOG_RATE_HZ))
 
 
@@ -173,7 +176,7 @@ class _Objective:
 
 def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, float]], seed: int) -> tuple[np.ndarray, str]:
     """Stage 1: differential evolution of the shared and joint-1 parameters on joint 1's
-    signatures (a third of the budget). Stage 2: a Sobol sample of the other joints'
+    signatures (the budget's share by dimension). Stage 2: a Sobol sample of the other joints'
     parameters (the rest of the budget), each joint keeping its own best sample."""
     joints = [_joint_of(n) for n in objective.names]
     first = [i for i, j in enumerate(joints) if j in (None, 1)]
@@ -181,7 +184,8 @@ def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, flo
     budget = objective.max_evals
     if later and budget < 3:
         raise ValueError(f"staged fit: a budget of {budget} evaluations is too small for two stages (at least 3)")
-    stage1 = max(1, budget // 3) if later else budget
+    n_rest = sum(j in later for j in joints)
+    stage1 = max(1, budget * len(first) // (len(first) + n_rest)) if later else budget  # split by dimension
     j1 = tuple(t for t in objective.targets if t.joint == 1)
     x = np.array(x0, float)
 
@@ -275,11 +279,32 @@ def fit(
                      params, rate)
 
 
-def held_out(result: FitResult, commands: list[Commands], targets: tuple[Signature, ...] = PUBLISHED,
-             load: str = "unloaded", threads: int | None = None) -> list[dict]:
-    """The fitted twin's signature table on sessions the fit never saw (other command seeds):
-    what the fit holds beyond the command realisation it was tuned on."""
-    return table(twin_signatures(result.params, result.log_rate_hz, commands, load, threads), targets)
+def held_out(params: TwinParams, log_rate_hz: float, command_sets: list[list[Commands]],
+             targets: tuple[Signature, ...] = PUBLISHED, load: str = "unloaded", threads: int | None = None) -> list[dict]:
+    """The twin's signatures (``params`` logged at ``log_rate_hz``) on command sets a fit never
+    saw (other seeds), per
+    signature: each set's value, their mean and SD, the mean's difference from the target and
+    whether the mean is within tolerance, and the fraction of sets within tolerance. The
+    spread is the signature's own estimation noise at this amount of data."""
+    per_set = [twin_signatures(params, log_rate_hz, c, load, threads) for c in command_sets]
+    rows = []
+    for s in targets:
+        raw = [sig.get((s.name, s.joint)) for sig in per_set]
+        v = np.array([np.nan if x is None else x for x in raw], float)
+        ok = np.isfinite(v)
+        mean = float(v[ok].mean()) if ok.any() else None
+        sd = float(v[ok].std(ddof=1)) if ok.sum() > 1 else None
+        rows.append({"signature": s.name, "joint": s.joint, "target": s.target,
+                     "values": [None if x is None else float(x) for x in raw],
+                     "mean": mean, "sd": sd, "difference": None if mean is None else mean - s.target,
+                     "tolerance": s.tolerance, "within": mean is not None and abs(mean - s.target) <= s.tolerance,
+                     "fraction_within": float(np.mean(ok & (np.abs(v - s.target) <= s.tolerance)))})
+    return rows
+
+
+def held_out_commands(sets: int, sessions: int, duration: float) -> list[list[Commands]]:
+    """``sets`` command sets like the fit's, from seeds the fit never uses."""
+    return [calibration_commands(sessions, duration, HELD_OUT_SEED + 100 * k) for k in range(sets)]
 
 
 #: Command seeds of the sessions a fit is checked on (never fitted).

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,10 +13,10 @@ from calibration.fit import (
     HELD_OUT_SEED,
     HYPOTHESES,
     OPTIMIZERS,
-    Hypothesis,
     calibration_commands,
     fit,
     held_out,
+    held_out_commands,
     targets_from_data,
 )
 from calibration.targets import PUBLISHED
@@ -37,9 +38,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-evals", type=int, default=150, help="twin evaluations per hypothesis (the budget; default 150)")
     p.add_argument("--sessions", type=int, default=6, help="calibration sessions (published targets; default 6)")
     p.add_argument("--duration", type=float, default=60.0, help="seconds per calibration session (default 60)")
+    p.add_argument("--held-out-sets", type=int, default=4, help="command sets of other seeds the fit is checked on "
+                   "(published targets; default 4, 0 skips): their mean and spread per signature")
     p.add_argument("--no-creep", action="store_true", help="skip the session-scale creep fit")
     p.add_argument("--creep-hour-s", type=float, default=3600.0,
                    help="length of the creep probe's 'hours', s (default 3600: the default session's own hours)")
+    p.add_argument("--check", type=Path, default=None, metavar="PARAMS",
+                   help="fit nothing: the signature table of PARAMS (e.g. models/raven2_params.json) on the fit's "
+                   "command set and the held-out sets")
     p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
                    help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
     p.add_argument("--json", type=Path, required=True, help="write the fit report here")
@@ -70,11 +76,13 @@ def run(args: argparse.Namespace) -> int:
         if args.write_params is not None:
             write_text(args.write_params, params.to_json() + "\n")
         return 0
+    if args.check is not None:
+        return _check(args)
     names = list(HYPOTHESES) if args.hypothesis == "all" else [args.hypothesis]
     if args.data is not None:
         commands, targets, rate = _data(args.data)
         # The data's rate is read from its timestamps: the log-timing hypothesis has nothing to fit.
-        hypotheses = [Hypothesis(h.name, tuple(p for p in h.parameters if p[0] != "log_rate_hz"))
+        hypotheses = [dataclasses.replace(h, parameters=tuple(p for p in h.parameters if p[0] != "log_rate_hz"))
                       for h in (HYPOTHESES[n] for n in names) if h.name != "log-timing" or len(names) == 1]
         base = TwinParams()
         source = f"data {args.data} ({rate:.1f} Hz)"
@@ -82,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
         commands, targets, base = calibration_commands(args.sessions, args.duration), PUBLISHED, TwinParams()
         source = "published"
         hypotheses = [HYPOTHESES[n] for n in names]
-    check = None if args.data is not None else calibration_commands(args.sessions, args.duration, HELD_OUT_SEED)
+    check = None if args.data is not None or args.held_out_sets < 1 else \
+        held_out_commands(args.held_out_sets, args.sessions, args.duration)
     report = {"source": source, "sessions": len(commands), "hypotheses": []}
     results = []
     for hyp in hypotheses:
@@ -95,14 +104,15 @@ def run(args: argparse.Namespace) -> int:
         results.append(result)
         print(f"\nhypothesis {hyp.name}: cost {result.cost:.2f} after {result.evaluations} evaluations, "
               f"{result.seconds:.0f} s; values {json.dumps({k: round(v, 4) for k, v in result.values.items()})}")
-        checked = held_out(result, check, targets) if check is not None else None
+        checked = held_out(result.params, result.log_rate_hz, check, targets) if check is not None else None
         _print_table(result.rows, checked)
         report["hypotheses"].append({"hypothesis": result.hypothesis, "values": result.values, "cost": result.cost,
                                      "evaluations": result.evaluations, "seconds": result.seconds,
                                      "optimizer": result.params.calibration.get("optimizer"),
                                      "log_rate_hz": result.log_rate_hz, "table": result.rows,
                                      "all_within": all(r["within"] for r in result.rows),
-                                     "held_out_seed": None if check is None else HELD_OUT_SEED,
+                                     "held_out_seeds": None if check is None else
+                                     [HELD_OUT_SEED + 100 * k for k in range(args.held_out_sets)],
                                      "held_out_table": checked,
                                      "held_out_within": None if checked is None else sum(r["within"] for r in checked)})
     best = min(results, key=lambda r: r.cost)
@@ -118,22 +128,41 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check(args: argparse.Namespace) -> int:
+    """``--check PARAMS``: the signatures of given parameters, at the log rate they were fitted at."""
+    from calibration.fit import table, twin_signatures
+    from twin.telemetry import LOG_RATE_HZ
+
+    params = TwinParams.load(args.check)
+    rate = float(params.calibration.get("log_rate_hz", LOG_RATE_HZ))
+    rows = table(twin_signatures(params, rate, calibration_commands(args.sessions, args.duration)), PUBLISHED)
+    checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration)) \
+        if args.held_out_sets > 0 else None
+    print(f"check {args.check} ({params.calibration.get('hypothesis', 'no calibration record')}, log rate {rate:.2f} Hz)")
+    _print_table(rows, checked)
+    write_text(args.json, json.dumps({"source": f"check {args.check}", "log_rate_hz": rate, "sessions": args.sessions,
+                                      "duration_s": args.duration, "table": rows, "held_out_table": checked,
+                                      "held_out_seeds": [HELD_OUT_SEED + 100 * k for k in range(args.held_out_sets)]},
+                                     indent=2))
+    return 0
+
+
 def _print_table(rows: list[dict], checked: list[dict] | None) -> None:
-    """The signature table: target, fitted twin, difference, tolerance, and the held-out check."""
-    extra = f"{'held-out':>10}  within" if checked is not None else ""
+    """The signature table: target, fitted twin, difference, tolerance, and the held-out sets'
+    mean +- SD with the fraction of sets within tolerance."""
+    extra = f"{'held-out mean':>15}{'sd':>7}  within  sets" if checked is not None else ""
     print(f"{'signature':<26}{'joint':>5}{'target':>9}{'twin':>9}{'diff':>9}{'tol':>7}  within{extra}")
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
     for i, r in enumerate(rows):
-        twin = "-" if r["twin"] is None else f"{r['twin']:.3f}"
-        diff = "-" if r["difference"] is None else f"{r['difference']:+.3f}"
-        line = (f"{r['signature']:<26}{r['joint']:>5}{r['target']:>9.3f}{twin:>9}{diff:>9}{r['tolerance']:>7.3f}"
-                f"  {r['within']!s:<6}")
+        line = (f"{r['signature']:<26}{r['joint']:>5}{r['target']:>9.3f}{fmt(r['twin'], '.3f'):>9}"
+                f"{fmt(r['difference'], '+.3f'):>9}{r['tolerance']:>7.3f}  {r['within']!s:<6}")
         if checked is not None:
             c = checked[i]
-            line += f"{'-' if c['twin'] is None else format(c['twin'], '.3f'):>10}  {c['within']}"
+            line += f"{fmt(c['mean'], '.3f'):>15}{fmt(c['sd'], '.3f'):>7}  {c['within']!s:<6}{c['fraction_within']:>6.2f}"
         print(line)
     if checked is not None:
-        print(f"within tolerance: fitted {sum(r['within'] for r in rows)}/{len(rows)}, "
-              f"held-out sessions {sum(c['within'] for c in checked)}/{len(checked)}")
+        print(f"within tolerance: fitted {sum(r['within'] for r in rows)}/{len(rows)}, held-out mean "
+              f"{sum(c['within'] for c in checked)}/{len(checked)}")
 
 
 def _fit_creep(params: TwinParams, hour_s: float = 3600.0) -> tuple[TwinParams, dict]:

@@ -77,6 +77,12 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     fitted = TwinParams.load(params)
     assert fitted.calibration["hypothesis"] == "log-timing"
     assert fitted.creep.rate[0] == pytest.approx(cal["creep"]["rate_m_per_N_s"]) and fitted.creep.rate[0] > 0
+    check = tmp_path / "check.json"
+    assert main(["calibrate", "--check", str(params), "--sessions", "1", "--duration", "12", "--held-out-sets", "2",
+                 "--json", str(check)]) == 0
+    checked = json.loads(check.read_text())
+    assert checked["log_rate_hz"] == pytest.approx(fitted.calibration["log_rate_hz"])
+    assert len(checked["table"]) == 15 and all(len(r["values"]) == 2 for r in checked["held_out_table"])
     creep = tmp_path / "creep.json"
     assert main(["calibrate", "--creep-only", str(params), "--creep-hour-s", "10", "--json", str(creep)]) == 0
     assert json.loads(creep.read_text())["creep"]["rate_m_per_N_s"] == pytest.approx(fitted.creep.rate[0], rel=1e-9)

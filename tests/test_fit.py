@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from calibration.fit import HYPOTHESES, apply, calibration_commands, fit, held_out
+from calibration.fit import HYPOTHESES, apply, calibration_commands, fit, held_out, held_out_commands
 from calibration.targets import PUBLISHED
 from twin.params import TwinParams
 
@@ -29,9 +29,14 @@ def test_staged_fit_keeps_its_budget_and_bounds_and_reports_held_out_sessions():
         assert lo <= result.values[name] <= hi, name
     assert result.params.gains.setpoint_delay_ticks == round(result.values["setpoint_delay_ms"])
     assert len(result.rows) == len(PUBLISHED)
-    checked = held_out(result, calibration_commands(1, 12.0, seed=7))
+    checked = held_out(result.params, result.log_rate_hz, held_out_commands(2, 1, 12.0))
     assert [(r["signature"], r["joint"]) for r in checked] == [(s.name, s.joint) for s in PUBLISHED]
-    assert any(r["twin"] != c["twin"] for r, c in zip(result.rows, checked))  # other commands, other numbers
+    assert any(r["values"][0] != r["values"][1] for r in checked)  # other commands, other numbers
+    for r in checked:
+        v = [x for x in r["values"] if x is not None]
+        if len(v) == 2:
+            assert r["mean"] == pytest.approx(np.mean(v)) and r["sd"] == pytest.approx(np.std(v, ddof=1))
+            assert r["fraction_within"] == np.mean([abs(x - r["target"]) <= r["tolerance"] for x in v])
     with pytest.raises(ValueError, match="too small for two stages"):
         fit(hyp, commands, max_evals=1)
     assert np.isfinite(result.cost)
