@@ -311,7 +311,7 @@ def held_out_commands(sets: int, sessions: int, duration: float) -> list[list[Co
 HELD_OUT_SEED = 1100
 
 
-def calibration_commands(sessions: int = 6, duration: float = 60.0, seed: int = 100) -> list[Commands]:
+def calibration_commands(sessions: int = 12, duration: float = 60.0, seed: int = 100) -> list[Commands]:
     """The twin sessions calibration drives: sweeps like the public calibration recordings."""
     return [sweep(duration, seed=seed + i) for i in range(sessions)]
 

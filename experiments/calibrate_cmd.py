@@ -36,7 +36,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--optimizer", choices=OPTIMIZERS, default=None,
                    help="default: each hypothesis's own (staged for delay+gains, else differential evolution)")
     p.add_argument("--max-evals", type=int, default=150, help="twin evaluations per hypothesis (the budget; default 150)")
-    p.add_argument("--sessions", type=int, default=6, help="calibration sessions (published targets; default 6)")
+    p.add_argument("--sessions", type=int, default=12, help="calibration sessions (published targets; default 12)")
     p.add_argument("--duration", type=float, default=60.0, help="seconds per calibration session (default 60)")
     p.add_argument("--held-out-sets", type=int, default=4, help="command sets of other seeds the fit is checked on "
                    "(published targets; default 4, 0 skips): their mean and spread per signature")
@@ -140,7 +140,8 @@ def _check(args: argparse.Namespace) -> int:
         if args.held_out_sets > 0 else None
     print(f"check {args.check} ({params.calibration.get('hypothesis', 'no calibration record')}, log rate {rate:.2f} Hz)")
     _print_table(rows, checked)
-    write_text(args.json, json.dumps({"source": f"check {args.check}", "log_rate_hz": rate, "sessions": args.sessions,
+    write_text(args.json, json.dumps({"source": f"check {args.check}", "calibration": params.calibration,
+                                      "log_rate_hz": rate, "sessions": args.sessions,
                                       "duration_s": args.duration, "table": rows, "held_out_table": checked,
                                       "held_out_seeds": [HELD_OUT_SEED + 100 * k for k in range(args.held_out_sets)]},
                                      indent=2))

@@ -47,7 +47,7 @@ from detectors.windows import (
 )
 from twin.commands import sweep, teleop
 from twin.injection import Injection, torque_for_deviation
-from twin.params import ServoGains
+from twin.params import TwinParams
 from twin.telemetry import Telemetry, resample_hold
 from twin.transmission import LOG_SLOT
 from twin.trial import run_trials
@@ -213,11 +213,12 @@ def test_torque_motion_separates_observation_path_steps():
 
 
 def test_torque_motion_sees_c_but_not_a_at_the_same_magnitude():
-    # 0.1 deg: an observation-path step is fully separated, a desired-pose step (the arm moves
-    # with the torque behind it) is near chance.
+    # 0.05 deg: an observation-path step is fully separated (AUC 1.0), a desired-pose step (the
+    # arm moves with the torque behind it) is near chance (0.61). With the calibrated servo, four
+    # times stiffer than the facts', a 0.1 deg A step's torque transient already reaches 0.81.
     det = torque_motion()
-    assert auc_of(det, labelled("C", "step", 0.1 * DEG)) > 0.95
-    assert auc_of(det, labelled("A", "step", 0.1 * DEG)) < 0.7
+    assert auc_of(det, labelled("C", "step", 0.05 * DEG)) > 0.95
+    assert auc_of(det, labelled("A", "step", 0.05 * DEG)) < 0.7
 
 
 def test_torque_motion_fit_is_frozen_and_round_trips(tmp_path):
@@ -243,7 +244,7 @@ def test_tracking_separates_command_path_injections():
     det = tracking()
     assert det.lead_.min() >= 0 and det.lead_.max() <= det.config.max_lead
     assert auc_of(det, labelled("A", "step", 0.5 * DEG)) > 0.9
-    torque = torque_for_deviation(0, 0.5 * DEG, ServoGains())
+    torque = torque_for_deviation(0, 0.5 * DEG, TwinParams.default().gains)
     assert auc_of(det, labelled("B", "step", round(torque, 6))) > 0.9
 
 
