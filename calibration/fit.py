@@ -33,6 +33,7 @@ squared signature misses in units of their tolerances.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -148,8 +149,10 @@ class _Objective:
     """Cost of named parameter values: one twin evaluation each, cached, within a budget."""
 
     def __init__(self, names: list[str], base: TwinParams, commands: list[Commands], targets: tuple[Signature, ...],
-                 max_evals: int, load: str, threads: int | None, progress: Callable[[int, float], None] | None) -> None:
+                 max_evals: int, load: str, threads: int | None, progress: Callable[[int, float], None] | None,
+                 fixed: dict[str, float] | None = None) -> None:
         self.names, self.base, self.commands, self.targets = names, base, commands, targets
+        self.fixed = dict(fixed or {})
         self.max_evals, self.load, self.threads, self.progress = max_evals, load, threads, progress
         self.cache: dict[tuple[float, ...], tuple[float, dict]] = {}
 
@@ -159,7 +162,7 @@ class _Objective:
         if key not in self.cache:
             if len(self.cache) >= self.max_evals:
                 return None
-            params, rate = apply(dict(zip(self.names, key)), self.base)
+            params, rate = apply({**self.fixed, **dict(zip(self.names, key))}, self.base)
             try:
                 sig = twin_signatures(params, rate, self.commands, self.load, self.threads)
             except IdentificationError:
@@ -174,17 +177,29 @@ class _Objective:
         return 1e12 if sig is None else cost(sig, self.targets if targets is None else targets)
 
 
+def _population(popsize: int, n: int) -> int:
+    """Differential evolution's population: scipy rounds a Sobol initialisation of
+    ``popsize * n`` members up to a power of two."""
+    return 2 ** math.ceil(math.log2(popsize * n)) if n > 1 else popsize * n
+
+
 def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, float]], seed: int) -> tuple[np.ndarray, str]:
     """Stage 1: differential evolution of the shared and joint-1 parameters on joint 1's
-    signatures (the budget's share by dimension). Stage 2: a Sobol sample of the other joints'
+    signatures, its generations sized from the budget's share by dimension (its Sobol
+    population is rounded up to a power of two, so it may take more: 128 of the shipped fit's
+    240 against a share of 109). Stage 2: a Latin-hypercube sample of the other joints'
     parameters (the rest of the budget), each joint keeping its own best sample."""
     joints = [_joint_of(n) for n in objective.names]
     first = [i for i, j in enumerate(joints) if j in (None, 1)]
     later = sorted({j for j in joints if j not in (None, 1)})
     budget = objective.max_evals
-    if later and budget < 3:
-        raise ValueError(f"staged fit: a budget of {budget} evaluations is too small for two stages (at least 3)")
     n_rest = sum(j in later for j in joints)
+    # stage 1 may overrun its share (see above) but always leaves stage 2 two samples per
+    # parameter plus the start and the combination
+    cap = budget - (2 * n_rest + 2 if later else 0)
+    if cap < 1:
+        raise ValueError(f"staged fit: a budget of {budget} evaluations is too small for two stages "
+                         f"(at least {2 * n_rest + 3})")
     stage1 = max(1, budget * len(first) // (len(first) + n_rest)) if later else budget  # split by dimension
     j1 = tuple(t for t in objective.targets if t.joint == 1)
     x = np.array(x0, float)
@@ -196,7 +211,11 @@ def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, flo
 
     popsize = 5
     generations = max(0, stage1 // (popsize * len(first)) - 1)
-    optimize.differential_evolution(lambda z: objective(at_first(z), j1), [bounds[i] for i in first], x0=x[first],
+    def stage1_cost(z: np.ndarray) -> float:
+        key = tuple(np.round(at_first(z), 10))
+        return 1e12 if key not in objective.cache and len(objective.cache) >= cap else objective(at_first(z), j1)
+
+    optimize.differential_evolution(stage1_cost, [bounds[i] for i in first], x0=x[first],
                                     popsize=popsize, maxiter=generations, seed=seed, polish=False, tol=0.0,
                                     init="sobol" if len(first) > 1 else "latinhypercube")
     stage1_keys = list(objective.cache)
@@ -217,13 +236,15 @@ def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, flo
         if objective.signatures(cand) is None:
             break
         tried.append(cand)
+    if len(tried) < 2:
+        raise ValueError(f"staged fit: a budget of {budget} evaluations leaves stage 2 no sample (stage 1's population "
+                         f"took {len(stage1_keys)}); raise --max-evals")
     for j in later:
         own = tuple(t for t in objective.targets if t.joint == j)
         idx = [i for i in rest if joints[i] == j]
         best = min(tried, key=lambda c: objective(c, own))
         x[idx] = best[idx]
-    if objective.signatures(x) is None:  # the combination itself: the budget's last evaluation
-        raise ValueError(f"staged fit: a budget of {budget} evaluations is too small for two stages")
+    objective.signatures(x)  # the combination (cached when it is a sample; a slot is kept for it)
     return x, message + f", then a Latin-hypercube sample of {len(rest)} parameters of joints {later} ({len(tried)} evaluations)"
 
 
@@ -238,15 +259,17 @@ def fit(
     progress: Callable[[int, float], None] | None = None,
     optimizer: str | None = None,
     seed: int = 0,
+    fixed: dict[str, float] | None = None,
 ) -> FitResult:
     """Fit one hypothesis; about ``max_evals`` twin evaluations (the best one seen is kept,
-    except under ``staged``, which keeps its per-joint combination)."""
+    except under ``staged``, which keeps its per-joint combination). ``fixed``: named values
+    held constant (e.g. the measured ``log_rate_hz`` of real logs)."""
     base = base or TwinParams()
     optimizer = optimizer or hypothesis.optimizer
     names = [p[0] for p in hypothesis.parameters]
     x0 = np.array([p[1] for p in hypothesis.parameters])
     bounds = [(p[2], p[3]) for p in hypothesis.parameters]
-    objective = _Objective(names, base, commands, targets, max_evals, load, threads, progress)
+    objective = _Objective(names, base, commands, targets, max_evals, load, threads, progress, fixed)
     t0 = time.perf_counter()
     best_x = None
     if optimizer == "nelder-mead":
@@ -262,7 +285,8 @@ def fit(
         generations = max(0, max_evals // (popsize * len(x0)) - 1)
         res = optimize.differential_evolution(objective, bounds, x0=x0, popsize=popsize, maxiter=generations, seed=seed,
                                               polish=False, tol=0.0, init="sobol" if len(x0) > 1 else "latinhypercube")
-        message = f"differential evolution, {generations} generations of {popsize * len(x0)} ({res.message})"
+        message = (f"differential evolution, {generations} generations of {_population(popsize, len(x0))} "
+                   f"({res.message}; {len(objective.cache)} evaluations)")
     elif optimizer == "staged":
         best_x, message = _staged(objective, x0, bounds, seed)
     else:
@@ -270,7 +294,7 @@ def fit(
     cache = objective.cache
     best_key = tuple(np.round(best_x, 10)) if best_x is not None else min(cache, key=lambda k: cache[k][0])
     values = dict(zip(names, map(float, best_key)))
-    params, rate = apply(values, base)
+    params, rate = apply({**(fixed or {}), **values}, base)
     best_cost, best_sig = cache[best_key]
     calibration = {"hypothesis": hypothesis.name, "values": values, "cost": best_cost, "log_rate_hz": rate,
                    "targets": "published", "evaluations": len(cache), "optimizer": message}
@@ -286,7 +310,12 @@ def held_out(params: TwinParams, log_rate_hz: float, command_sets: list[list[Com
     signature: each set's value, their mean and SD, the mean's difference from the target and
     whether the mean is within tolerance, and the fraction of sets within tolerance. The
     spread is the signature's own estimation noise at this amount of data."""
-    per_set = [twin_signatures(params, log_rate_hz, c, load, threads) for c in command_sets]
+    per_set = []
+    for c in command_sets:
+        try:
+            per_set.append(twin_signatures(params, log_rate_hz, c, load, threads))
+        except IdentificationError:
+            per_set.append({})  # this set's signatures are missing, not the whole check
     rows = []
     for s in targets:
         raw = [sig.get((s.name, s.joint)) for sig in per_set]
@@ -304,6 +333,8 @@ def held_out(params: TwinParams, log_rate_hz: float, command_sets: list[list[Com
 
 def held_out_commands(sets: int, sessions: int, duration: float) -> list[list[Commands]]:
     """``sets`` command sets like the fit's, from seeds the fit never uses."""
+    if sessions > 100:
+        raise ValueError(f"held-out command sets are 100 seeds apart: at most 100 sessions per set, got {sessions}")
     return [calibration_commands(sessions, duration, HELD_OUT_SEED + 100 * k) for k in range(sets)]
 
 

@@ -85,10 +85,12 @@ def run(args: argparse.Namespace) -> int:
         hypotheses = [dataclasses.replace(h, parameters=tuple(p for p in h.parameters if p[0] != "log_rate_hz"))
                       for h in (HYPOTHESES[n] for n in names) if h.name != "log-timing" or len(names) == 1]
         base = TwinParams()
+        fixed = {"log_rate_hz": rate}  # the twin is logged at the data's own rate
         source = f"data {args.data} ({rate:.1f} Hz)"
     else:
         commands, targets, base = calibration_commands(args.sessions, args.duration), PUBLISHED, TwinParams()
         source = "published"
+        fixed = {}
         hypotheses = [HYPOTHESES[n] for n in names]
     check = None if args.data is not None or args.held_out_sets < 1 else \
         held_out_commands(args.held_out_sets, args.sessions, args.duration)
@@ -100,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(1)
                 bar.set_postfix(cost=f"{c:.1f}")
 
-            result = fit(hyp, commands, base, targets, args.max_evals, progress=tick, optimizer=args.optimizer)
+            result = fit(hyp, commands, base, targets, args.max_evals, progress=tick, optimizer=args.optimizer,
+                         fixed=fixed)
         results.append(result)
         print(f"\nhypothesis {hyp.name}: cost {result.cost:.2f} after {result.evaluations} evaluations, "
               f"{result.seconds:.0f} s; values {json.dumps({k: round(v, 4) for k, v in result.values.items()})}")

@@ -103,3 +103,15 @@ def test_session_command_writes_hourly_logs_and_runs_the_slow_path(tmp_path, cap
     report = json.loads(summary.read_text())[0]
     assert len(report["points"]) == 4 and set(report["slow_path"]) >= {"slope", "statistic_deg", "alarm"}
     assert "slow path" in capsys.readouterr().out
+
+
+def test_calibrate_on_logs_logs_the_twin_at_the_logs_own_rate(tmp_path):
+    log = tmp_path / "slow.csv"
+    assert main(["simulate", "--commands", "sweep", "--duration", "16", "--load", "unloaded", "--log-rate", "150",
+                 "--out", str(log)]) == 0
+    report = tmp_path / "cal.json"
+    assert main(["calibrate", "--data", str(log), "--hypothesis", "log-timing", "--max-evals", "2", "--no-creep",
+                 "--json", str(report)]) == 0
+    cal = json.loads(report.read_text())
+    assert "150.0 Hz" in cal["source"]
+    assert cal["hypotheses"][0]["log_rate_hz"] == pytest.approx(150.0, rel=1e-3)  # not the 660 Hz default

@@ -22,8 +22,11 @@ def test_named_values_map_to_the_twin_parameters_they_name():
 def test_staged_fit_keeps_its_budget_and_bounds_and_reports_held_out_sessions():
     hyp = HYPOTHESES["delay+gains"]
     commands = calibration_commands(1, 12.0)
-    result = fit(hyp, commands, max_evals=10)
-    assert result.evaluations <= 10
+    result = fit(hyp, commands, max_evals=24)
+    assert result.evaluations <= 24
+    # stage 1's Sobol population (32) would take the whole budget; it is capped so stage 2 samples
+    assert "Latin-hypercube sample of 6 parameters of joints [2, 3] (" in result.params.calibration["optimizer"]
+    assert int(result.params.calibration["optimizer"].rsplit("(", 1)[1].split()[0]) >= 12
     assert "staged" in result.params.calibration["optimizer"]
     for name, _, lo, hi in hyp.parameters:
         assert lo <= result.values[name] <= hi, name
@@ -38,5 +41,5 @@ def test_staged_fit_keeps_its_budget_and_bounds_and_reports_held_out_sessions():
             assert r["mean"] == pytest.approx(np.mean(v)) and r["sd"] == pytest.approx(np.std(v, ddof=1))
             assert r["fraction_within"] == np.mean([abs(x - r["target"]) <= r["tolerance"] for x in v])
     with pytest.raises(ValueError, match="too small for two stages"):
-        fit(hyp, commands, max_evals=1)
+        fit(hyp, commands, max_evals=14)
     assert np.isfinite(result.cost)

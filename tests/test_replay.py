@@ -226,8 +226,13 @@ def test_setpoint_delay_shifts_what_the_servo_acts_on_not_what_is_logged():
         _delayed(0.0015)
 
 
-def test_a_continued_run_with_its_history_equals_the_whole_run():
-    twin = Twin(params=_delayed(5e-3), servo_in_engine=True)
+@pytest.mark.parametrize("feedforward", [0.0, 0.8])
+def test_a_continued_run_with_its_history_equals_the_whole_run(feedforward):
+    # with velocity feed-forward the continued run's first desired velocity comes from the
+    # history too (it was 0: a 0.08 Nm torque spike at the cut, 9e-5 rad off the whole run)
+    params = _delayed(5e-3)
+    params = dataclasses.replace(params, gains=dataclasses.replace(params.gains, velocity_feedforward=feedforward))
+    twin = Twin(params=params, servo_in_engine=True)
     commands = teleop(2.0, seed=5)
     whole = run_batched(twin, [(commands, None)])[0]
     cut = 1237

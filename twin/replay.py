@@ -74,6 +74,7 @@ class _Plan:
     torque: np.ndarray  # B, capstan Nm
     loop_offset: np.ndarray  # C-loop joint offsets the controller sees
     settle: int
+    previous: np.ndarray | None = None  # set point of the tick before a continued run's first
 
 
 def _plan(commands: Commands, injection: Injection | None, settle_s: float, delay_ticks: int = 0,
@@ -94,16 +95,14 @@ def _plan(commands: Commands, injection: Injection | None, settle_s: float, dela
         elif injection.point == "C-loop":
             c = offsets
     logged = q + a
-    if delay_ticks == 0:
-        setpoint = logged
-    else:
-        before = np.repeat(logged[:1], delay_ticks, axis=0)
-        if history is not None and len(history):
-            h = np.asarray(history, float)[-delay_ticks:]
-            before[delay_ticks - len(h):] = h
-            before[: delay_ticks - len(h)] = h[0]
-        setpoint = np.vstack([before, logged])[: len(logged)]
-    return _Plan(time, logged, setpoint, b, c, settle)
+    continued = history is not None and len(history) > 0
+    h = np.asarray(history, float) if continued else logged[:1]
+    # at least delay + 1 earlier poses (the oldest repeated): the delayed set points and the one
+    # before the first tick, from which a continued run's first desired velocity comes
+    ext = np.vstack([np.repeat(h[:1], max(0, delay_ticks + 1 - len(h)), axis=0), h, logged])
+    first = len(ext) - len(logged) - delay_ticks
+    setpoint = ext[first : first + len(logged)]
+    return _Plan(time, logged, setpoint, b, c, settle, ext[first - 1] if continued else None)
 
 
 def _tension(model: mujoco.MjModel, data: mujoco.MjData, tendons: np.ndarray) -> np.ndarray:
@@ -200,7 +199,8 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     if np.any(kp <= 0):
         raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
     mpos_d = joints_to_motors(plan.setpoint)
-    mvel_d = np.vstack([np.zeros((1, 7)), np.diff(mpos_d, axis=0) / TICK])
+    before = mpos_d[:1] if plan.previous is None else joints_to_motors(plan.previous[None])
+    mvel_d = np.diff(np.vstack([before, mpos_d]), axis=0) / TICK
     dm = joints_to_motors(plan.loop_offset)
     dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
     feedforward = gravity_feedforward(plan.setpoint) + kd * g.velocity_feedforward * mvel_d

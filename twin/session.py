@@ -111,7 +111,7 @@ def run_session(
     twin = Twin(config.load, params, servo_in_engine=True)
     hour0, state, creep, pose, points = 0, None, np.zeros(7), HOME.copy(), []
     delay = params.gains.setpoint_delay_ticks
-    history = HOME[None].copy()  # the last logged desired poses, which a delayed servo still acts on
+    history = None  # the last logged desired poses, which a delayed servo still acts on
     if checkpoint.exists():
         saved = np.load(checkpoint, allow_pickle=False)
         if str(saved["key"]) != key:
@@ -131,7 +131,7 @@ def run_session(
                 first = state is None
                 run = run_batched(twin, [(chunk, None)], threads=1, settle_s=SETTLE_S if first else 0.0,
                                   start=None if first else [(state, creep)], history=None if first else [history])[0]
-                history = np.vstack([history, chunk.jpos_d])[-max(delay, 1):]
+                history = (chunk.jpos_d if first else np.vstack([history, chunk.jpos_d]))[-(delay + 1):]
                 state, creep = run.final_state, run.creep
                 tel = telemetry_from_run(run)
                 tel = dataclasses.replace(tel, time=tel.time + hour * config.hour_s + k / 1000.0)
