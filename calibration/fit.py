@@ -88,13 +88,12 @@ HYPOTHESES: dict[str, Hypothesis] = {
 def apply(values: dict[str, float], base: TwinParams) -> tuple[TwinParams, float]:
     """Twin parameters and log rate for named parameter values."""
     friction = tuple(values.get(f"friction_j{j}", base.friction_scale[j - 1]) for j in (1, 2, 3))
-    viscous = tuple(values.get(f"viscous_j{j}", base.viscous_scale[j - 1]) for j in (1, 2, 3))
     kp = tuple(k * values.get(f"kp_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kp))
     kd = tuple(k * values.get(f"kd_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kd))
     delay = round(values["setpoint_delay_ms"]) * 1e-3 if "setpoint_delay_ms" in values else base.gains.setpoint_delay
     gains = dataclasses.replace(base.gains, kp=kp, kd=kd, setpoint_delay=delay,
                                 velocity_feedforward=values.get("velocity_feedforward", base.gains.velocity_feedforward))
-    params = dataclasses.replace(base, friction_scale=friction, viscous_scale=viscous, gains=gains)
+    params = dataclasses.replace(base, friction_scale=friction, gains=gains)
     return params, float(values.get("log_rate_hz", LOG_RATE_HZ))
 
 
@@ -115,12 +114,17 @@ def cost(signatures: dict[tuple[str, int], float | None], targets: tuple[Signatu
     return float(total)
 
 
+def _within(value: float | None, s: Signature) -> bool:
+    """Whether a signature value is present, finite and within its tolerance of the target."""
+    return value is not None and bool(np.isfinite(value)) and abs(value - s.target) <= s.tolerance
+
+
 def table(signatures: dict[tuple[str, int], float | None], targets: tuple[Signature, ...] = PUBLISHED) -> list[dict]:
     """Rows of target, twin value, difference and whether it is within tolerance."""
     rows = []
     for s in targets:
         v = signatures.get((s.name, s.joint))
-        ok = v is not None and np.isfinite(v) and abs(v - s.target) <= s.tolerance
+        ok = _within(v, s)
         rows.append({"signature": s.name, "joint": s.joint, "target": s.target, "twin": v,
                      "difference": None if v is None else v - s.target, "tolerance": s.tolerance, "within": bool(ok)})
     return rows
@@ -156,11 +160,12 @@ class _Objective:
         self.max_evals, self.load, self.threads, self.progress = max_evals, load, threads, progress
         self.cache: dict[tuple[float, ...], tuple[float, dict]] = {}
 
-    def signatures(self, x: np.ndarray) -> dict | None:
-        """Signatures at ``x`` (a vector over ``names``), None when over budget."""
+    def signatures(self, x: np.ndarray, limit: int | None = None) -> dict | None:
+        """Signatures at ``x`` (a vector over ``names``), None when over budget (``max_evals``,
+        or ``limit`` evaluations in all when that is smaller)."""
         key = tuple(np.round(np.asarray(x, float), 10))
         if key not in self.cache:
-            if len(self.cache) >= self.max_evals:
+            if len(self.cache) >= min(self.max_evals, limit or self.max_evals):
                 return None
             params, rate = apply({**self.fixed, **dict(zip(self.names, key))}, self.base)
             try:
@@ -172,8 +177,8 @@ class _Objective:
                 self.progress(len(self.cache), self.cache[key][0])
         return self.cache[key][1]
 
-    def __call__(self, x: np.ndarray, targets: tuple[Signature, ...] | None = None) -> float:
-        sig = self.signatures(x)
+    def __call__(self, x: np.ndarray, targets: tuple[Signature, ...] | None = None, limit: int | None = None) -> float:
+        sig = self.signatures(x, limit)
         return 1e12 if sig is None else cost(sig, self.targets if targets is None else targets)
 
 
@@ -211,11 +216,7 @@ def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, flo
 
     popsize = 5
     generations = max(0, stage1 // (popsize * len(first)) - 1)
-    def stage1_cost(z: np.ndarray) -> float:
-        key = tuple(np.round(at_first(z), 10))
-        return 1e12 if key not in objective.cache and len(objective.cache) >= cap else objective(at_first(z), j1)
-
-    optimize.differential_evolution(stage1_cost, [bounds[i] for i in first], x0=x[first],
+    optimize.differential_evolution(lambda z: objective(at_first(z), j1, cap), [bounds[i] for i in first], x0=x[first],
                                     popsize=popsize, maxiter=generations, seed=seed, polish=False, tol=0.0,
                                     init="sobol" if len(first) > 1 else "latinhypercube")
     stage1_keys = list(objective.cache)
@@ -326,8 +327,8 @@ def held_out(params: TwinParams, log_rate_hz: float, command_sets: list[list[Com
         rows.append({"signature": s.name, "joint": s.joint, "target": s.target,
                      "values": [None if x is None else float(x) for x in raw],
                      "mean": mean, "sd": sd, "difference": None if mean is None else mean - s.target,
-                     "tolerance": s.tolerance, "within": mean is not None and abs(mean - s.target) <= s.tolerance,
-                     "fraction_within": float(np.mean(ok & (np.abs(v - s.target) <= s.tolerance)))})
+                     "tolerance": s.tolerance, "within": _within(mean, s),
+                     "fraction_within": float(np.mean([_within(x, s) for x in v]))})
     return rows
 
 
@@ -335,7 +336,12 @@ def held_out_commands(sets: int, sessions: int, duration: float) -> list[list[Co
     """``sets`` command sets like the fit's, from seeds the fit never uses."""
     if sessions > 100:
         raise ValueError(f"held-out command sets are 100 seeds apart: at most 100 sessions per set, got {sessions}")
-    return [calibration_commands(sessions, duration, HELD_OUT_SEED + 100 * k) for k in range(sets)]
+    return [calibration_commands(sessions, duration, seed) for seed in held_out_seeds(sets)]
+
+
+def held_out_seeds(sets: int) -> list[int]:
+    """First command seed of each held-out set (a set's sessions take the seeds after it)."""
+    return [HELD_OUT_SEED + 100 * k for k in range(sets)]
 
 
 #: Command seeds of the sessions a fit is checked on (never fitted).

@@ -10,13 +10,13 @@ from pathlib import Path
 from tqdm import tqdm
 
 from calibration.fit import (
-    HELD_OUT_SEED,
     HYPOTHESES,
     OPTIMIZERS,
     calibration_commands,
     fit,
     held_out,
     held_out_commands,
+    held_out_seeds,
     targets_from_data,
 )
 from calibration.targets import PUBLISHED
@@ -114,8 +114,7 @@ def run(args: argparse.Namespace) -> int:
                                      "optimizer": result.params.calibration.get("optimizer"),
                                      "log_rate_hz": result.log_rate_hz, "table": result.rows,
                                      "all_within": all(r["within"] for r in result.rows),
-                                     "held_out_seeds": None if check is None else
-                                     [HELD_OUT_SEED + 100 * k for k in range(args.held_out_sets)],
+                                     "held_out_seeds": None if check is None else held_out_seeds(args.held_out_sets),
                                      "held_out_table": checked,
                                      "held_out_within": None if checked is None else sum(r["within"] for r in checked)})
     best = min(results, key=lambda r: r.cost)
@@ -146,7 +145,7 @@ def _check(args: argparse.Namespace) -> int:
     write_text(args.json, json.dumps({"source": f"check {args.check}", "calibration": params.calibration,
                                       "log_rate_hz": rate, "sessions": args.sessions,
                                       "duration_s": args.duration, "table": rows, "held_out_table": checked,
-                                      "held_out_seeds": [HELD_OUT_SEED + 100 * k for k in range(args.held_out_sets)]},
+                                      "held_out_seeds": held_out_seeds(args.held_out_sets)},
                                      indent=2))
     return 0
 

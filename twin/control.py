@@ -12,10 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.kinematics import gravity_torque
-from twin.params import ServoGains
+from twin.params import TICK, ServoGains
 from twin.transmission import DAC_ESTOP, DAC_SOFT_CLIP, NM_PER_COUNT, joint_forces_to_capstan
-
-TICK = 1e-3  #: s, RAVEN control period
 
 
 class EStop(RuntimeError):

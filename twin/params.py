@@ -15,6 +15,8 @@ import numpy as np
 
 from twin.transmission import N_JOINTS
 
+TICK = 1e-3  #: s, the RAVEN control period (1 kHz); twin.control and the engines use this one
+
 #: RAVEN gains (facts section 3): capstan Nm per motor rad, Nm s per motor rad, Nm per rad s.
 KP_FACTS = (0.30, 0.30, 0.15, 0.09, 0.05, 0.05, 0.05)
 KD_FACTS = (0.008, 0.008, 0.012, 0.001, 0.0, 0.0, 0.0)
@@ -43,7 +45,7 @@ class ServoGains:
             v = getattr(self, name)
             if len(v) != N_JOINTS or not all(np.isfinite(v)) or min(v) < 0:
                 raise ValueError(f"ServoGains.{name}: expected {N_JOINTS} finite gains >= 0, got {v}")
-        ticks = self.setpoint_delay / 1e-3
+        ticks = self.setpoint_delay / TICK
         if not np.isfinite(ticks) or ticks < 0 or abs(ticks - round(ticks)) > 1e-9:
             raise ValueError(f"ServoGains.setpoint_delay: expected a whole number of 1 ms ticks >= 0 s, "
                              f"got {self.setpoint_delay}")
@@ -51,7 +53,7 @@ class ServoGains:
     @property
     def setpoint_delay_ticks(self) -> int:
         """The set-point delay in 1 kHz control ticks."""
-        return int(round(self.setpoint_delay / 1e-3))
+        return int(round(self.setpoint_delay / TICK))
 
 
 #: Load conditions of the public recordings: payload at the tool (kg), and whether the arm
@@ -96,8 +98,8 @@ class TwinParams:
     @property
     def substeps(self) -> int:
         """Physics steps per 1 ms control tick."""
-        n = round(1e-3 / self.timestep)
-        if n < 1 or abs(n * self.timestep - 1e-3) > 1e-12:
+        n = round(TICK / self.timestep)
+        if n < 1 or abs(n * self.timestep - TICK) > 1e-12:
             raise ValueError(f"timestep {self.timestep} s must divide the 1 ms control tick")
         return n
 
