@@ -113,8 +113,9 @@ def test_cable_stretch_shows_between_encoder_and_reported_joints():
     assert raw.q_link[-1, 0] - tel.jpos[-1, 0] == pytest.approx(predicted, abs=0.0007 * DEG)
 
 
-def test_creep_drifts_encoder_against_reported_and_engines_agree():
-    params = TwinParams(creep=CreepParams(rate=(2e-5, 0, 0, 0, 0, 0, 0), update_period=0.1))
+@pytest.mark.parametrize("exponent", [1.0, 1.8])
+def test_creep_drifts_encoder_against_reported_and_engines_agree(exponent):
+    params = TwinParams(creep=CreepParams(rate=(2e-5, 0, 0, 0, 0, 0, 0), update_period=0.1, exponent=exponent))
     c = hold(2.0)
     ref = telemetry_from_run(run_reference(Twin("500g", params), c))
     bat = telemetry_from_run(run_batched(Twin("500g", params, servo_in_engine=True), [(c, None)])[0])
@@ -127,7 +128,9 @@ def test_creep_drifts_encoder_against_reported_and_engines_agree():
     moving = sweep(2.05, seed=1)
     a = run_reference(Twin("500g", params), moving).creep[0]
     b = run_batched(Twin("500g", params, servo_in_engine=True), [(moving, None)])[0].creep[0]
-    assert abs(a - b) < 0.01 * abs(b)
+    # the engines' tensions differ by their quantisation; Norton's law multiplies that relative
+    # difference by its exponent
+    assert abs(a - b) < 0.01 * exponent * abs(b)
 
 
 def test_a_diverging_simulation_is_an_error_not_a_result():

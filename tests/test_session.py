@@ -1,6 +1,7 @@
 """Session-scale runs: continuity, streaming to hourly logs, resume, creep fit."""
 
 import dataclasses
+import itertools
 import json
 
 import numpy as np
@@ -83,3 +84,16 @@ def test_creep_is_load_driven_and_its_rate_fits_the_published_drift(tmp_path):
     fitted = fit_creep_rate(str(tmp_path), TwinParams(), hour_s=10.0)
     assert fitted["rate"] > 0 and abs(fitted["linearity"] - 1) < 0.05
     assert fitted["target_deg_per_s"] == PUBLISHED_DRIFT_DEG_PER_S
+
+
+def test_creep_exponent_search_reaches_the_published_load_ratio(tmp_path):
+    from calibration.creep import PUBLISHED_LOAD_RATIO, fit_creep_exponent
+
+    found = fit_creep_exponent(str(tmp_path), TwinParams(), hour_s=10.0)
+    lo, hi = PUBLISHED_LOAD_RATIO
+    assert found["target_ratio"] == pytest.approx((lo * hi) ** 0.5)
+    assert lo <= found["ratio"] <= hi and 1.0 <= found["exponent"] <= 3.0
+    tried = sorted(found["search"], key=lambda e: e["exponent"])
+    assert len(tried) >= 2 and all(a["ratio"] < b["ratio"] for a, b in itertools.pairwise(tried))  # steeper law, higher ratio
+    with pytest.raises(ValueError, match="below"):
+        fit_creep_exponent(str(tmp_path / "x"), TwinParams(), hour_s=10.0, ratio=(400.0, 500.0), bracket=(1.0, 1.5))

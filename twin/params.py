@@ -61,17 +61,39 @@ class ServoGains:
 LOADS: dict[str, tuple[float, bool]] = {"idle": (0.0, True), "unloaded": (0.0, False), "500g": (0.5, False)}
 
 
+#: N, the tension at which the creep law's ``rate`` is stated (Norton's law with a reference
+#: stress): about the shoulder cable's median |tension| on the 500 g sweeps, so a probe's
+#: drift stays near its design value for any exponent.
+CREEP_REFERENCE_TENSION = 10.0
+
+
 @dataclass(frozen=True)
 class CreepParams:
-    """Load-driven cable creep: each cable's rest length grows at ``rate * tension``.
+    """Load-driven cable creep (Norton's power law): each cable's rest length grows at
+    ``rate * T_ref * sign(T) * |T / T_ref| ** exponent`` m/s under tension T (N), with
+    T_ref = ``CREEP_REFERENCE_TENSION``.
 
     ``rate`` is in m of rest length per (N s) per cable (shoulder, elbow, insertion, four
-    tool cables). The default shoulder rate is a placeholder chosen so that a 500 g session
-    drifts by roughly the published 0.8 deg of J1 in six hours; calibration refits it.
+    tool cables), the linear law's rate at the reference tension. ``exponent`` 1 is linear
+    creep; above 1 high tensions creep disproportionately (the published 500 g drift is 3.9 to
+    6.4 times the idle control's, which a linear law on the twin's tensions gives as 2.1).
+    The default shoulder rate is a placeholder chosen so that a 500 g session drifts by roughly
+    the published 0.8 deg of J1 in six hours; calibration refits rate and exponent.
     """
 
     rate: tuple[float, ...] = (2.0e-8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     update_period: float = 1.0  #: s between rest-length updates (creep is hours-slow)
+    exponent: float = 1.0  #: Norton exponent (dimensionless, >= 1)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.exponent) and 1.0 <= self.exponent <= 5.0):
+            raise ValueError(f"creep exponent must lie in [1, 5], got {self.exponent}")
+
+    def elongation_rate(self, tension: np.ndarray) -> np.ndarray:
+        """Rest-length growth rate (m/s) per cable under ``tension`` (N), both engines' law."""
+        t = np.asarray(tension, float)
+        ref = CREEP_REFERENCE_TENSION
+        return np.asarray(self.rate) * ref * np.sign(t) * np.abs(t / ref) ** self.exponent
 
 
 #: The shipped calibration (written by ``raven2-twin calibrate --write-params``), beside the model.
@@ -122,7 +144,8 @@ class TwinParams:
         try:
             gains = ServoGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.pop("gains").items()})
             creep_raw = raw.pop("creep")
-            creep = CreepParams(rate=tuple(creep_raw["rate"]), update_period=creep_raw["update_period"])
+            creep = CreepParams(rate=tuple(creep_raw["rate"]), update_period=creep_raw["update_period"],
+                                exponent=float(creep_raw.get("exponent", 1.0)))  # files before it: linear
             rest = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
             return cls(gains=gains, creep=creep, **rest)
         except (KeyError, TypeError) as exc:

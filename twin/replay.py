@@ -166,7 +166,7 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
             # the final partial period credited, as the batched engine does
             mujoco.mj_fwdPosition(model, data)
             span = ((k + 1) % creep_every or creep_every) * TICK
-            creep += creep_rate * _tension(model, data, twin.tendon) * span
+            creep += twin.params.creep.elongation_rate(_tension(model, data, twin.tendon)) * span
             twin.set_creep(creep)
     keep = slice(plan.settle, None)
     return RawRun(
@@ -300,7 +300,7 @@ def run_batched(
             for i in range(len(trials)):
                 mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
                 mujoco.mj_fwdPosition(models[i], scratch)
-                creep[i] += creep_rate * _tension(models[i], scratch, twin.tendon) * (stop - first) * TICK
+                creep[i] += twin.params.creep.elongation_rate(_tension(models[i], scratch, twin.tendon)) * (stop - first) * TICK
                 models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
     runs = []
     for i, p in enumerate(plans):
