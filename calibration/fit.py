@@ -199,6 +199,9 @@ def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, flo
     later = sorted({j for j in joints if j not in (None, 1)})
     budget = objective.max_evals
     n_rest = sum(j in later for j in joints)
+    if not first:  # a refinement of other joints only (``refinement``): no stage 1
+        return _stage2(objective, np.array(x0, float), bounds, seed, joints, later,
+                       "staged: no shared or joint-1 parameter free")
     # stage 1 may overrun its share (see above) but always leaves stage 2 two samples per
     # parameter plus the start and the combination
     cap = budget - (2 * n_rest + 2 if later else 0)
@@ -225,6 +228,14 @@ def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, flo
     message = f"staged: differential evolution of {len(first)} parameters on joint 1 ({len(stage1_keys)} evaluations)"
     if not later:
         return x, message
+    return _stage2(objective, x, bounds, seed, joints, later, message)
+
+
+def _stage2(objective: _Objective, x: np.ndarray, bounds: list[tuple[float, float]], seed: int,
+            joints: list[int | None], later: list[int], message: str) -> tuple[np.ndarray, str]:
+    """The staged fit's second stage: a Latin-hypercube sample of joints ``later``'s
+    parameters around the frozen rest of ``x``, each joint keeping its own best sample."""
+    budget = objective.max_evals
     rest = [i for i, j in enumerate(joints) if j in later]
     n_sample = max(0, budget - len(objective.cache) - 2)  # the start and the combination take one each
     unit = stats.qmc.LatinHypercube(len(rest), seed=seed).random(n_sample)
@@ -238,8 +249,8 @@ def _staged(objective: _Objective, x0: np.ndarray, bounds: list[tuple[float, flo
             break
         tried.append(cand)
     if len(tried) < 2:
-        raise ValueError(f"staged fit: a budget of {budget} evaluations leaves stage 2 no sample (stage 1's population "
-                         f"took {len(stage1_keys)}); raise --max-evals")
+        raise ValueError(f"staged fit: a budget of {budget} evaluations leaves stage 2 no sample (stage 1 "
+                         f"took {len(objective.cache) - len(tried)}); raise --max-evals")
     for j in later:
         own = tuple(t for t in objective.targets if t.joint == j)
         idx = [i for i in rest if joints[i] == j]
@@ -297,11 +308,38 @@ def fit(
     values = dict(zip(names, map(float, best_key)))
     params, rate = apply({**(fixed or {}), **values}, base)
     best_cost, best_sig = cache[best_key]
-    calibration = {"hypothesis": hypothesis.name, "values": values, "cost": best_cost, "log_rate_hz": rate,
-                   "targets": "published", "evaluations": len(cache), "optimizer": message}
+    calibration = {"hypothesis": hypothesis.name, "values": {**(fixed or {}), **values}, "cost": best_cost,
+                   "log_rate_hz": rate, "targets": "published", "evaluations": len(cache), "optimizer": message}
+    if fixed:
+        calibration["fixed"] = sorted(fixed)
     params = dataclasses.replace(params, calibration=calibration)
     return FitResult(hypothesis.name, values, best_cost, len(cache), time.perf_counter() - t0, table(best_sig, targets),
                      params, rate)
+
+
+def refinement(hypothesis: Hypothesis, params: TwinParams, free: list[str]) -> tuple[Hypothesis, dict[str, float]]:
+    """Refit only ``free`` parameters of a fitted file: the hypothesis restricted to them,
+    each started at ``params``'s recorded value, and every other recorded value held fixed.
+    ``params`` must carry a calibration record of ``hypothesis``."""
+    record = params.calibration or {}
+    if record.get("hypothesis") != hypothesis.name:
+        raise ValueError(f"refine: the parameters were fitted under {record.get('hypothesis')!r}, "
+                         f"not {hypothesis.name!r}")
+    values = dict(record.get("values", {}))
+    known = [p[0] for p in hypothesis.parameters]
+    missing = [n for n in known if n not in values]
+    if missing:
+        raise ValueError(f"refine: the parameters' calibration record lacks {', '.join(missing)}")
+    unknown = [n for n in free if n not in known]
+    if unknown or not free:
+        raise ValueError(f"refine: free parameters {unknown or free!r} are not parameters of {hypothesis.name!r} "
+                         f"(expected some of {', '.join(known)})")
+    restricted = tuple((n, float(values[n]), lo, hi) for n, _, lo, hi in hypothesis.parameters if n in free)
+    for n, v, lo, hi in restricted:
+        if not lo <= v <= hi:
+            raise ValueError(f"refine: {n} = {v} lies outside its bounds [{lo}, {hi}]")
+    fixed = {n: float(values[n]) for n in known if n not in free}
+    return dataclasses.replace(hypothesis, parameters=restricted), fixed
 
 
 def held_out(params: TwinParams, log_rate_hz: float, command_sets: list[list[Commands]],

@@ -17,6 +17,7 @@ from calibration.fit import (
     held_out,
     held_out_commands,
     held_out_seeds,
+    refinement,
     targets_from_data,
 )
 from calibration.targets import PUBLISHED
@@ -43,11 +44,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-creep", action="store_true", help="skip the session-scale creep fit")
     p.add_argument("--creep-hour-s", type=float, default=3600.0,
                    help="length of the creep probe's 'hours', s (default 3600: the default session's own hours)")
+    p.add_argument("--creep-exponent", type=float, default=None, metavar="N",
+                   help="hold the creep law's Norton exponent at N (1: linear) instead of fitting it to the published "
+                   "500 g / idle drift ratio")
     p.add_argument("--check", type=Path, default=None, metavar="PARAMS",
                    help="fit nothing: the signature table of PARAMS (e.g. models/raven2_params.json) on the fit's "
                    "command set and the held-out sets")
+    p.add_argument("--scan-gains", type=int, default=None, choices=(1, 2, 3), metavar="JOINT",
+                   help="with --check: also that joint's signatures on the fit's command set with its KP and KD both "
+                   "multiplied by each of --scales (same KD/KP lag, a stiffer servo): a what-if, fits nothing")
+    p.add_argument("--scales", default="1,2,3,4", help="with --scan-gains: comma-separated factors (default 1,2,3,4)")
     p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
                    help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
+    p.add_argument("--refine", type=Path, default=None, metavar="PARAMS",
+                   help="start from the fitted values recorded in PARAMS and refit only --free, holding the rest "
+                   "(published targets; the hypothesis is PARAMS's own)")
+    p.add_argument("--free", default=None, metavar="NAMES",
+                   help="with --refine: comma-separated parameter names to refit (e.g. friction_j2,kp_scale_j2)")
     p.add_argument("--json", type=Path, required=True, help="write the fit report here")
     p.add_argument("--write-params", type=Path, default=None, help="write the best parameters here (the shipped "
                    f"default is {DEFAULT_PARAMS_PATH.parent.name}/{DEFAULT_PARAMS_PATH.name})")
@@ -70,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
     if args.creep_only is not None:
-        params, creep = _fit_creep(TwinParams.load(args.creep_only), args.creep_hour_s)
+        params, creep = _fit_creep(TwinParams.load(args.creep_only), args.creep_hour_s, args.creep_exponent)
         report = {"source": f"creep only, servo parameters of {args.creep_only}", "creep": creep}
         write_text(args.json, json.dumps(report, indent=2))
         if args.write_params is not None:
@@ -78,8 +91,21 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.check is not None:
         return _check(args)
+    if (args.refine is None) != (args.free is None):
+        raise ValueError("--refine PARAMS and --free NAMES go together")
     names = list(HYPOTHESES) if args.hypothesis == "all" else [args.hypothesis]
-    if args.data is not None:
+    if args.refine is not None:
+        if args.data is not None:
+            raise ValueError("--refine refits a fit to the published signatures; it does not take --data")
+        start = TwinParams.load(args.refine)
+        name = start.calibration.get("hypothesis") if args.hypothesis == "all" else args.hypothesis
+        if name not in HYPOTHESES:
+            raise ValueError(f"{args.refine}: no calibration record of a known hypothesis (found {name!r})")
+        hyp, fixed = refinement(HYPOTHESES[name], start, [n.strip() for n in args.free.split(",") if n.strip()])
+        commands, targets, base = calibration_commands(args.sessions, args.duration), PUBLISHED, TwinParams()
+        hypotheses = [hyp]
+        source = f"published; refine {', '.join(p[0] for p in hyp.parameters)} of {args.refine}"
+    elif args.data is not None:
         commands, targets, rate = _data(args.data)
         # The data's rate is read from its timestamps: the log-timing hypothesis has nothing to fit.
         hypotheses = [dataclasses.replace(h, parameters=tuple(p for p in h.parameters if p[0] != "log_rate_hz"))
@@ -123,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
           f"{sum(r['within'] for r in best.rows)}/{len(best.rows)} signatures within tolerance")
     params = best.params
     if not args.no_creep:
-        params, report["creep"] = _fit_creep(params, args.creep_hour_s)
+        params, report["creep"] = _fit_creep(params, args.creep_hour_s, args.creep_exponent)
     write_text(args.json, json.dumps(report, indent=2))
     if args.write_params is not None:
         write_text(args.write_params, params.to_json() + "\n")
@@ -142,12 +168,33 @@ def _check(args: argparse.Namespace) -> int:
         if args.held_out_sets > 0 else None
     print(f"check {args.check} ({params.calibration.get('hypothesis', 'no calibration record')}, log rate {rate:.2f} Hz)")
     _print_table(rows, checked)
-    write_text(args.json, json.dumps({"source": f"check {args.check}", "calibration": params.calibration,
-                                      "log_rate_hz": rate, "sessions": args.sessions,
-                                      "duration_s": args.duration, "table": rows, "held_out_table": checked,
-                                      "held_out_seeds": held_out_seeds(args.held_out_sets)},
-                                     indent=2))
+    report = {"source": f"check {args.check}", "calibration": params.calibration, "log_rate_hz": rate,
+              "sessions": args.sessions, "duration_s": args.duration, "table": rows, "held_out_table": checked,
+              "held_out_seeds": held_out_seeds(args.held_out_sets)}
+    if args.scan_gains is not None:
+        report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, [float(x) for x in args.scales.split(",")],
+                                          calibration_commands(args.sessions, args.duration))
+    write_text(args.json, json.dumps(report, indent=2))
     return 0
+
+
+def _scan_gains(params: TwinParams, rate: float, joint: int, scales: list[float], commands: list[Commands]) -> dict:
+    """Joint ``joint``'s signatures with its KP and KD both multiplied by each scale."""
+    from calibration.fit import table, twin_signatures
+
+    rows = []
+    print(f"\njoint {joint}: KP and KD x scale (fit's command set)")
+    print(f"{'scale':>6}" + "".join(f"{s.name:>26}" for s in PUBLISHED if s.joint == joint))
+    for scale in scales:
+        kp, kd = list(params.gains.kp), list(params.gains.kd)
+        kp[joint - 1] *= scale
+        kd[joint - 1] *= scale
+        scaled = dataclasses.replace(params, gains=dataclasses.replace(params.gains, kp=tuple(kp), kd=tuple(kd)))
+        own = [r for r in table(twin_signatures(scaled, rate, commands), PUBLISHED) if r["joint"] == joint]
+        rows.append({"scale": scale, "kp": kp[joint - 1], "kd": kd[joint - 1], "table": own})
+        print(f"{scale:>6.2f}" + "".join(f"{'-' if r['twin'] is None else format(r['twin'], '.3f'):>20}"
+                                         f"{'' if r['within'] else ' (out)':>6}" for r in own))
+    return {"joint": joint, "rows": rows}
 
 
 def _print_table(rows: list[dict], checked: list[dict] | None) -> None:
@@ -168,27 +215,42 @@ def _print_table(rows: list[dict], checked: list[dict] | None) -> None:
               f"{sum(c['within'] for c in checked)}/{len(checked)}")
 
 
-def _fit_creep(params: TwinParams, hour_s: float = 3600.0) -> tuple[TwinParams, dict]:
-    """Fit the shoulder-cable creep rate to the published 500 g drift; report every load's drift."""
+def _fit_creep(params: TwinParams, hour_s: float = 3600.0, exponent: float | None = None) -> tuple[TwinParams, dict]:
+    """Fit the shoulder-cable creep law to the published 500 g drift (rate) and 500 g / idle
+    ratio (Norton exponent, unless ``exponent`` fixes it); report every load's drift."""
     import tempfile
     import time
 
-    from calibration.creep import PUBLISHED_DRIFT_DEG_PER_S, e1_slope, fit_creep_rate, with_rate
+    from calibration.creep import (
+        PUBLISHED_DRIFT_DEG_PER_S,
+        e1_slope,
+        fit_creep_exponent,
+        fit_creep_rate,
+        with_exponent,
+        with_rate,
+    )
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        fitted = fit_creep_rate(tmp, params, hour_s=hour_s)
+        search = None if exponent is not None else fit_creep_exponent(tmp, params, hour_s)
+        params = with_exponent(params, search["exponent"] if search is not None else exponent)
+        known = search["probe_slopes"] if search is not None else {}
+        fitted = fit_creep_rate(tmp, params, hour_s=hour_s, slope=known.get("500g"))
         probe = with_rate(params, fitted["probe_rate"])
-        slopes = {load: e1_slope(probe, load, f"{tmp}/{load}", hour_s=hour_s) * fitted["rate"] / fitted["probe_rate"]
+        slopes = {load: known[load] if load in known else e1_slope(probe, load, f"{tmp}/{load}", hour_s=hour_s)
                   for load in ("idle", "unloaded")}
+    slopes = {load: v * fitted["rate"] / fitted["probe_rate"] for load, v in slopes.items()}
     slopes["500g"] = PUBLISHED_DRIFT_DEG_PER_S
-    out = {"rate_m_per_N_s": fitted["rate"], "linearity_at_2x": fitted["linearity"],
+    out = {"rate_m_per_N_s": fitted["rate"], "exponent": params.creep.exponent,
+           "exponent_search": None if search is None else
+           [{"exponent": e["exponent"], "ratio_500g_to_idle": e["ratio"]} for e in search["search"]],
+           "linearity_at_2x": fitted["linearity"],
            "deg_per_hour": {k: v * 3600 for k, v in slopes.items()},
            "six_hour_drift_deg": {k: v * 6 * 3600 for k, v in slopes.items()},
            "ratio_500g_to_idle": slopes["500g"] / slopes["idle"] if slopes["idle"] > 0 else None,
            "published": "0.800 deg in six hours at 500 g; 3.9 to 6.4 times the idle control",
            "seconds": time.perf_counter() - t0}
-    print(f"creep: rate {fitted['rate']:.3g} m/(N s); six-hour J1 drift "
+    print(f"creep: rate {fitted['rate']:.3g} m/(N s) at {params.creep.exponent:.3f}; six-hour J1 drift "
           + ", ".join(f"{k} {v:.3f} deg" for k, v in out["six_hour_drift_deg"].items())
           + (f"; 500g/idle {out['ratio_500g_to_idle']:.1f}x" if out["ratio_500g_to_idle"] else ""))
     return fitted["params"], out

@@ -79,10 +79,23 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     assert fitted.creep.rate[0] == pytest.approx(cal["creep"]["rate_m_per_N_s"]) and fitted.creep.rate[0] > 0
     check = tmp_path / "check.json"
     assert main(["calibrate", "--check", str(params), "--sessions", "1", "--duration", "12", "--held-out-sets", "2",
-                 "--json", str(check)]) == 0
+                 "--scan-gains", "3", "--scales", "1,2", "--json", str(check)]) == 0
     checked = json.loads(check.read_text())
+    scan = checked["gain_scan"]["rows"]
+    assert [r["scale"] for r in scan] == [1.0, 2.0] and scan[1]["kd"] == pytest.approx(2 * scan[0]["kd"])
+    assert scan[0]["table"] == [r for r in checked["table"] if r["joint"] == 3]  # scale 1 is the check itself
+    assert scan[1]["table"] != scan[0]["table"]
     assert checked["log_rate_hz"] == pytest.approx(fitted.calibration["log_rate_hz"])
     assert len(checked["table"]) == 15 and all(len(r["values"]) == 2 for r in checked["held_out_table"])
+    refined, refined_params = tmp_path / "refine.json", tmp_path / "refined.json"
+    assert main(["calibrate", "--refine", str(params), "--free", "friction_j2", "--max-evals", "2", "--sessions", "1",
+                 "--duration", "20", "--held-out-sets", "0", "--no-creep", "--json", str(refined),
+                 "--write-params", str(refined_params)]) == 0
+    again = TwinParams.load(refined_params).calibration
+    assert again["hypothesis"] == "log-timing" and again["evaluations"] <= 2 and "friction_j2" not in again["fixed"]
+    assert {k: v for k, v in again["values"].items() if k != "friction_j2"} == \
+        {k: v for k, v in fitted.calibration["values"].items() if k != "friction_j2"}
+    assert main(["calibrate", "--refine", str(params), "--json", str(refined)]) == 2  # --free missing
     creep = tmp_path / "creep.json"
     assert main(["calibrate", "--creep-only", str(params), "--creep-hour-s", "10", "--json", str(creep)]) == 0
     assert json.loads(creep.read_text())["creep"]["rate_m_per_N_s"] == pytest.approx(fitted.creep.rate[0], rel=1e-9)

@@ -1,9 +1,11 @@
 """The calibration fit: hypotheses map to twin parameters, the staged optimiser keeps its budget."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from calibration.fit import HYPOTHESES, apply, calibration_commands, fit, held_out, held_out_commands
+from calibration.fit import HYPOTHESES, apply, calibration_commands, fit, held_out, held_out_commands, refinement
 from calibration.targets import PUBLISHED
 from twin.params import TwinParams
 
@@ -43,3 +45,49 @@ def test_staged_fit_keeps_its_budget_and_bounds_and_reports_held_out_sessions():
     with pytest.raises(ValueError, match="too small for two stages"):
         fit(hyp, commands, max_evals=14)
     assert np.isfinite(result.cost)
+
+
+def _fitted(values: dict[str, float], hypothesis: str = "delay+gains") -> TwinParams:
+    return dataclasses.replace(TwinParams(), calibration={"hypothesis": hypothesis, "values": values})
+
+
+def test_refinement_starts_free_parameters_at_the_file_and_holds_the_rest():
+    hyp = HYPOTHESES["delay+gains"]
+    values = {name: (lo + hi) / 3 for name, _, lo, hi in hyp.parameters}
+    restricted, fixed = refinement(hyp, _fitted(values), ["kd_scale_j2", "friction_j2"])
+    # the hypothesis's order, not the caller's; bounds unchanged
+    assert [p[0] for p in restricted.parameters] == ["friction_j2", "kd_scale_j2"]
+    assert all(p[1] == values[p[0]] for p in restricted.parameters)
+    bounds = {p[0]: p[2:] for p in hyp.parameters}
+    assert all(p[2:] == bounds[p[0]] for p in restricted.parameters)
+    assert set(fixed) == {p[0] for p in hyp.parameters} - {"friction_j2", "kd_scale_j2"}
+    assert all(fixed[n] == values[n] for n in fixed)
+    with pytest.raises(ValueError, match="not parameters of"):
+        refinement(hyp, _fitted(values), ["cable_stiffness"])
+    with pytest.raises(ValueError, match="not parameters of"):
+        refinement(hyp, _fitted(values), [])
+    with pytest.raises(ValueError, match="fitted under 'log-timing'"):
+        refinement(hyp, _fitted(values, "log-timing"), ["friction_j2"])
+    with pytest.raises(ValueError, match="lacks kd_scale_j3"):
+        refinement(hyp, _fitted({k: v for k, v in values.items() if k != "kd_scale_j3"}), ["friction_j2"])
+    with pytest.raises(ValueError, match="outside its bounds"):
+        refinement(hyp, _fitted({**values, "friction_j2": 9.0}), ["friction_j2"])
+
+
+def test_staged_refinement_of_one_later_joint_skips_stage_one_and_keeps_the_fixed_values():
+    hyp = HYPOTHESES["delay+gains"]
+    values = {name: start for name, start, _, _ in hyp.parameters}
+    values.update(log_rate_hz=170.0, setpoint_delay_ms=2.0, kp_scale_j1=4.0, kd_scale_j1=1.8, friction_j1=1.8)
+    restricted, fixed = refinement(hyp, _fitted(values), ["friction_j2", "kp_scale_j2"])
+    result = fit(restricted, calibration_commands(1, 12.0), max_evals=6, fixed=fixed)
+    assert result.evaluations <= 6
+    assert result.params.calibration["optimizer"].startswith("staged: no shared or joint-1 parameter free, then a "
+                                                             "Latin-hypercube sample of 2 parameters of joints [2]")
+    facts = TwinParams().gains
+    assert result.params.gains.kp[0] == pytest.approx(4.0 * facts.kp[0])
+    assert result.params.gains.kd[2] == pytest.approx(values["kd_scale_j3"] * facts.kd[2])
+    assert result.params.gains.setpoint_delay_ticks == 2 and result.log_rate_hz == 170.0
+    record = result.params.calibration
+    assert set(record["values"]) == {p[0] for p in hyp.parameters} and record["fixed"] == sorted(fixed)
+    assert record["values"]["friction_j3"] == values["friction_j3"]
+    assert result.params.friction_scale[1] == pytest.approx(record["values"]["friction_j2"])
