@@ -82,6 +82,15 @@ def run(args: argparse.Namespace) -> int:
     """Fit, print the table per hypothesis, write the report (and the best parameters)."""
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
+    if args.scan_gains is not None and args.check is None:
+        raise ValueError("--scan-gains is a what-if on a parameter file: it needs --check PARAMS")
+    try:
+        scales = [float(x) for x in args.scales.split(",")]
+    except ValueError:
+        raise ValueError(f"--scales: expected comma-separated numbers, got {args.scales!r}") from None
+    if not scales or not all(x > 0 for x in scales):
+        raise ValueError(f"--scales: expected positive factors, got {args.scales!r}")
+    args.scales = scales
     if args.creep_only is not None:
         params, creep = _fit_creep(TwinParams.load(args.creep_only), args.creep_hour_s, args.creep_exponent)
         report = {"source": f"creep only, servo parameters of {args.creep_only}", "creep": creep}
@@ -172,7 +181,7 @@ def _check(args: argparse.Namespace) -> int:
               "sessions": args.sessions, "duration_s": args.duration, "table": rows, "held_out_table": checked,
               "held_out_seeds": held_out_seeds(args.held_out_sets)}
     if args.scan_gains is not None:
-        report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, [float(x) for x in args.scales.split(",")],
+        report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, args.scales,
                                           calibration_commands(args.sessions, args.duration))
     write_text(args.json, json.dumps(report, indent=2))
     return 0

@@ -96,6 +96,8 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     assert {k: v for k, v in again["values"].items() if k != "friction_j2"} == \
         {k: v for k, v in fitted.calibration["values"].items() if k != "friction_j2"}
     assert main(["calibrate", "--refine", str(params), "--json", str(refined)]) == 2  # --free missing
+    assert main(["calibrate", "--scan-gains", "3", "--json", str(refined)]) == 2  # no --check
+    assert main(["calibrate", "--check", str(params), "--scan-gains", "3", "--scales", "1,x", "--json", str(refined)]) == 2
     creep = tmp_path / "creep.json"
     assert main(["calibrate", "--creep-only", str(params), "--creep-hour-s", "10", "--json", str(creep)]) == 0
     assert json.loads(creep.read_text())["creep"]["rate_m_per_N_s"] == pytest.approx(fitted.creep.rate[0], rel=1e-9)
