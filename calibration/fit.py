@@ -43,7 +43,7 @@ from scipy import optimize, stats
 
 from calibration.identify import IdentificationError, identify
 from calibration.targets import PAPER_NA, PAPER_NB, PUBLISHED, Signature, signatures_of
-from twin.commands import Commands, sweep
+from twin.commands import TREMOR_DEG, Commands, sweep
 from twin.params import TwinParams
 from twin.telemetry import LOG_RATE_HZ, Telemetry, resample_hold
 from twin.trial import run_trials
@@ -370,11 +370,12 @@ def held_out(params: TwinParams, log_rate_hz: float, command_sets: list[list[Com
     return rows
 
 
-def held_out_commands(sets: int, sessions: int, duration: float) -> list[list[Commands]]:
+def held_out_commands(sets: int, sessions: int, duration: float,
+                      tremor_deg: float = TREMOR_DEG) -> list[list[Commands]]:
     """``sets`` command sets like the fit's, from seeds the fit never uses."""
     if sessions > 100:
         raise ValueError(f"held-out command sets are 100 seeds apart: at most 100 sessions per set, got {sessions}")
-    return [calibration_commands(sessions, duration, seed) for seed in held_out_seeds(sets)]
+    return [calibration_commands(sessions, duration, seed, tremor_deg) for seed in held_out_seeds(sets)]
 
 
 def held_out_seeds(sets: int) -> list[int]:
@@ -386,9 +387,13 @@ def held_out_seeds(sets: int) -> list[int]:
 HELD_OUT_SEED = 1100
 
 
-def calibration_commands(sessions: int = 12, duration: float = 60.0, seed: int = 100) -> list[Commands]:
-    """The twin sessions calibration drives: sweeps like the public calibration recordings."""
-    return [sweep(duration, seed=seed + i) for i in range(sessions)]
+def calibration_commands(sessions: int = 12, duration: float = 60.0, seed: int = 100,
+                         tremor_deg: float = TREMOR_DEG) -> list[Commands]:
+    """The twin sessions calibration drives: sweeps like the public calibration recordings,
+    with the operator's 8-12 Hz tremor of ``tremor_deg`` RMS. The lead signature leans on that
+    tremor: on smooth sweeps the velocity cross-correlation locks onto the friction-delayed
+    onsets of moves instead (README, Calibration)."""
+    return [sweep(duration, seed=seed + i, tremor_deg=tremor_deg) for i in range(sessions)]
 
 
 def targets_from_data(sessions: list[Telemetry]) -> tuple[Signature, ...]:

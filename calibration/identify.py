@@ -284,7 +284,13 @@ def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, 
         dec = [s.decimate(factor) for s in sessions]
         tm = torque_motion([(d.jpos[:, j], d.tau[:, j]) for d in dec])
         entry["torque_motion"] = asdict(tm)
-        entry["status"] = "ok" if white and cross else "ARX failed validation: do not trust it"
+        # a lead that makes the aligned residual worse is not a servo lag (on smooth commands the
+        # velocity cross-correlation can lock onto friction-delayed move onsets instead)
+        entry["lead_ok"] = bool(entry["lead_residual_reduction"] > 0)
+        problems = ([] if white and cross else ["ARX failed validation: do not trust it"]) + \
+            ([] if entry["lead_ok"] else ["aligning by the lead increases the tracking residual: the lead is not a "
+                                          "servo lag on this motion"])
+        entry["status"] = "; ".join(problems) or "ok"
         joints.append(entry)
     return {"rate_hz": rate, "frames": int(frames), "torque_fit_rate_hz": rate / factor, "sessions": len(sessions),
             "split": "by session" if len(sessions) >= 2 else "single log: first 70 % / last 30 %",

@@ -7,6 +7,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from calibration.fit import (
@@ -22,7 +23,7 @@ from calibration.fit import (
 )
 from calibration.targets import PUBLISHED
 from twin.atomic import write_text
-from twin.commands import Commands, from_log
+from twin.commands import TREMOR_DEG, Commands, from_log
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 
 
@@ -39,6 +40,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-evals", type=int, default=150, help="twin evaluations per hypothesis (the budget; default 150)")
     p.add_argument("--sessions", type=int, default=12, help="calibration sessions (published targets; default 12)")
     p.add_argument("--duration", type=float, default=60.0, help="seconds per calibration session (default 60)")
+    p.add_argument("--tremor-deg", type=float, default=TREMOR_DEG,
+                   help=f"8-12 Hz tremor RMS of the calibration sweeps, deg (default {TREMOR_DEG}; the lead signature "
+                   "depends on it)")
     p.add_argument("--held-out-sets", type=int, default=4, help="command sets of other seeds the fit is checked on "
                    "(published targets; default 4, 0 skips): their mean and spread per signature")
     p.add_argument("--no-creep", action="store_true", help="skip the session-scale creep fit")
@@ -67,6 +71,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _commands(args: argparse.Namespace) -> list[Commands]:
+    """The fit's command set of published-target mode: sweeps with the chosen tremor."""
+    return calibration_commands(args.sessions, args.duration, tremor_deg=args.tremor_deg)
+
+
 def _data(path: Path) -> tuple[list[Commands], tuple, float]:
     from twin.dataset import read_log_cached
 
@@ -82,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     """Fit, print the table per hypothesis, write the report (and the best parameters)."""
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
+    if not (np.isfinite(args.tremor_deg) and 0 <= args.tremor_deg <= 1):
+        raise ValueError(f"--tremor-deg: expected 0 to 1 deg RMS, got {args.tremor_deg}")
     if args.scan_gains is not None and args.check is None:
         raise ValueError("--scan-gains is a what-if on a parameter file: it needs --check PARAMS")
     try:
@@ -111,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         if name not in HYPOTHESES:
             raise ValueError(f"{args.refine}: no calibration record of a known hypothesis (found {name!r})")
         hyp, fixed = refinement(HYPOTHESES[name], start, [n.strip() for n in args.free.split(",") if n.strip()])
-        commands, targets, base = calibration_commands(args.sessions, args.duration), PUBLISHED, TwinParams()
+        commands, targets, base = _commands(args), PUBLISHED, TwinParams()
         hypotheses = [hyp]
         source = f"published; refine {', '.join(p[0] for p in hyp.parameters)} of {args.refine}"
     elif args.data is not None:
@@ -123,13 +134,14 @@ def run(args: argparse.Namespace) -> int:
         fixed = {"log_rate_hz": rate}  # the twin is logged at the data's own rate
         source = f"data {args.data} ({rate:.1f} Hz)"
     else:
-        commands, targets, base = calibration_commands(args.sessions, args.duration), PUBLISHED, TwinParams()
+        commands, targets, base = _commands(args), PUBLISHED, TwinParams()
         source = "published"
         fixed = {}
         hypotheses = [HYPOTHESES[n] for n in names]
     check = None if args.data is not None or args.held_out_sets < 1 else \
-        held_out_commands(args.held_out_sets, args.sessions, args.duration)
-    report = {"source": source, "sessions": len(commands), "hypotheses": []}
+        held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg)
+    report = {"source": source, "sessions": len(commands), "hypotheses": [],
+              "tremor_deg": None if args.data is not None else args.tremor_deg}
     results = []
     for hyp in hypotheses:
         with tqdm(total=args.max_evals, desc=f"fit {hyp.name}", unit="eval", disable=None) as bar:
@@ -172,17 +184,18 @@ def _check(args: argparse.Namespace) -> int:
 
     params = TwinParams.load(args.check)
     rate = float(params.calibration.get("log_rate_hz", LOG_RATE_HZ))
-    rows = table(twin_signatures(params, rate, calibration_commands(args.sessions, args.duration)), PUBLISHED)
-    checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration)) \
+    rows = table(twin_signatures(params, rate, _commands(args)), PUBLISHED)
+    checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg)) \
         if args.held_out_sets > 0 else None
     print(f"check {args.check} ({params.calibration.get('hypothesis', 'no calibration record')}, log rate {rate:.2f} Hz)")
     _print_table(rows, checked)
     report = {"source": f"check {args.check}", "calibration": params.calibration, "log_rate_hz": rate,
-              "sessions": args.sessions, "duration_s": args.duration, "table": rows, "held_out_table": checked,
+              "sessions": args.sessions, "duration_s": args.duration, "tremor_deg": args.tremor_deg,
+              "table": rows, "held_out_table": checked,
               "held_out_seeds": held_out_seeds(args.held_out_sets)}
     if args.scan_gains is not None:
         report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, args.scales,
-                                          calibration_commands(args.sessions, args.duration))
+                                          _commands(args))
     write_text(args.json, json.dumps(report, indent=2))
     return 0
 

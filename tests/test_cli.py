@@ -81,6 +81,7 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     assert main(["calibrate", "--check", str(params), "--sessions", "1", "--duration", "12", "--held-out-sets", "2",
                  "--scan-gains", "3", "--scales", "1,2", "--json", str(check)]) == 0
     checked = json.loads(check.read_text())
+    assert checked["tremor_deg"] == 0.01
     scan = checked["gain_scan"]["rows"]
     assert [r["scale"] for r in scan] == [1.0, 2.0] and scan[1]["kd"] == pytest.approx(2 * scan[0]["kd"])
     assert scan[0]["table"] == [r for r in checked["table"] if r["joint"] == 3]  # scale 1 is the check itself
@@ -97,6 +98,7 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
         {k: v for k, v in fitted.calibration["values"].items() if k != "friction_j2"}
     assert main(["calibrate", "--refine", str(params), "--json", str(refined)]) == 2  # --free missing
     assert main(["calibrate", "--scan-gains", "3", "--json", str(refined)]) == 2  # no --check
+    assert main(["calibrate", "--check", str(params), "--tremor-deg", "-0.1", "--json", str(refined)]) == 2
     assert main(["calibrate", "--check", str(params), "--scan-gains", "3", "--scales", "1,x", "--json", str(refined)]) == 2
     creep = tmp_path / "creep.json"
     assert main(["calibrate", "--creep-only", str(params), "--creep-hour-s", "10", "--json", str(creep)]) == 0

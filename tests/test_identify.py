@@ -120,3 +120,22 @@ def test_bad_input_is_refused_or_flagged():
         identify([])
     with pytest.raises(IdentificationError, match="integer multiple"):
         identify([resample_hold(run_trials(teleop(5.0, seed=1), [None])[0].clean, 500.0)])
+
+
+def test_a_lead_that_worsens_the_aligned_residual_is_flagged():
+    # The shipped (frictional) twin on tremor-free sweeps: the velocity cross-correlation locks
+    # onto friction-delayed move onsets, and aligning by that "lead" makes the residual worse.
+    from twin.commands import sweep
+
+    params = TwinParams.default()
+    rate = params.calibration["log_rate_hz"]
+    out = {}
+    for tremor in (0.0, 0.01):
+        runs = run_trials([sweep(30.0, seed=100 + i, tremor_deg=tremor) for i in range(2)], [None] * 2, params=params)
+        out[tremor] = identify([resample_hold(r.clean, rate) for r in runs], decimate=5)["joints"]  # the paper's x5
+    smooth, shaky = out[0.0], out[0.01]
+    assert any(e["lead_residual_reduction"] < 0 for e in smooth)
+    for e in smooth + shaky:
+        assert e["lead_ok"] == (e["lead_residual_reduction"] > 0)
+        assert ("lead is not a servo lag" in e["status"]) == (not e["lead_ok"])
+    assert all(e["lead_ok"] for e in shaky)

@@ -91,7 +91,11 @@ def _tremor(n: int, rng: np.random.Generator, tremor_deg: float) -> np.ndarray:
     return tremor
 
 
-def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = 0.01) -> Commands:
+#: deg RMS, the default 8-12 Hz tremor of the operator's hand on generated commands (a choice, not in the facts).
+TREMOR_DEG = 0.01
+
+
+def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = TREMOR_DEG) -> Commands:
     """Point-to-point moves of J1-J3 in random directions within the recorded ranges and speeds.
 
     Each move goes to a random target in the recorded ranges along a minimum-jerk profile
@@ -124,7 +128,7 @@ def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: 
     return Commands(np.clip(q, LOWER, UPPER), f"sweep(seed={seed})")
 
 
-def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = 0.01) -> Commands:
+def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = TREMOR_DEG) -> Commands:
     """Surgeon-like motion: band-limited (< ~2 Hz) velocity with pauses, plus 8-12 Hz tremor.
 
     Velocity per positioning joint is low-passed Gaussian noise with an RMS a third of the
