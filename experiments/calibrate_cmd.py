@@ -184,7 +184,8 @@ def _check(args: argparse.Namespace) -> int:
 
     params = TwinParams.load(args.check)
     rate = float(params.calibration.get("log_rate_hz", LOG_RATE_HZ))
-    rows = table(twin_signatures(params, rate, _commands(args)), PUBLISHED)
+    commands = _commands(args)
+    rows = table(twin_signatures(params, rate, commands), PUBLISHED)
     checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg)) \
         if args.held_out_sets > 0 else None
     print(f"check {args.check} ({params.calibration.get('hypothesis', 'no calibration record')}, log rate {rate:.2f} Hz)")
@@ -194,26 +195,22 @@ def _check(args: argparse.Namespace) -> int:
               "table": rows, "held_out_table": checked,
               "held_out_seeds": held_out_seeds(args.held_out_sets)}
     if args.scan_gains is not None:
-        report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, args.scales,
-                                          _commands(args))
+        report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, args.scales, commands)
     write_text(args.json, json.dumps(report, indent=2))
     return 0
 
 
 def _scan_gains(params: TwinParams, rate: float, joint: int, scales: list[float], commands: list[Commands]) -> dict:
     """Joint ``joint``'s signatures with its KP and KD both multiplied by each scale."""
-    from calibration.fit import table, twin_signatures
+    from calibration.fit import apply, table, twin_signatures
 
     rows = []
     print(f"\njoint {joint}: KP and KD x scale (fit's command set)")
     print(f"{'scale':>6}" + "".join(f"{s.name:>26}" for s in PUBLISHED if s.joint == joint))
     for scale in scales:
-        kp, kd = list(params.gains.kp), list(params.gains.kd)
-        kp[joint - 1] *= scale
-        kd[joint - 1] *= scale
-        scaled = dataclasses.replace(params, gains=dataclasses.replace(params.gains, kp=tuple(kp), kd=tuple(kd)))
+        scaled, _ = apply({f"kp_scale_j{joint}": scale, f"kd_scale_j{joint}": scale}, params)
         own = [r for r in table(twin_signatures(scaled, rate, commands), PUBLISHED) if r["joint"] == joint]
-        rows.append({"scale": scale, "kp": kp[joint - 1], "kd": kd[joint - 1], "table": own})
+        rows.append({"scale": scale, "kp": scaled.gains.kp[joint - 1], "kd": scaled.gains.kd[joint - 1], "table": own})
         print(f"{scale:>6.2f}" + "".join(f"{'-' if r['twin'] is None else format(r['twin'], '.3f'):>20}"
                                          f"{'' if r['within'] else ' (out)':>6}" for r in own))
     return {"joint": joint, "rows": rows}
