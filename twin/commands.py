@@ -1,7 +1,7 @@
 """Master commands: desired joint positions jpos_d at the 1 kHz control rate.
 
-Generators: ``hold`` (the arm holds still), ``sweep`` (moves in different directions like
-the public calibration recordings), ``teleop`` (band-limited surgeon motion with tremor
+Generators: ``hold`` (the arm holds still), ``sweep`` (all positioning joints back and forth
+across the ranges and at the speeds of the public calibration recordings), ``teleop`` (band-limited surgeon motion with tremor
 and pauses); and replay of the ``jpos_d`` columns of a 252-column log.
 """
 
@@ -24,6 +24,9 @@ RECORDED_HIGH = np.array([60 * _DEG, 110 * _DEG, 0.42])
 #: Speeds seen in those recordings (rad/s, rad/s, m/s).
 SPEED_LOW = np.array([1.0 * _DEG, 1.5 * _DEG, 2.5e-3])
 SPEED_HIGH = np.array([3.0 * _DEG, 4.0 * _DEG, 7.0e-3])
+#: Duration range of one sweep move, s (a choice: long enough to reach the recorded speeds over
+#: a few degrees, short enough that a 20 s sweep has several moves).
+SWEEP_MOVE_S = (1.5, 4.0)
 
 
 @dataclass(frozen=True)
@@ -96,28 +99,34 @@ TREMOR_DEG = 0.01
 
 
 def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = TREMOR_DEG) -> Commands:
-    """Point-to-point moves of J1-J3 in random directions within the recorded ranges and speeds.
+    """Back-and-forth moves of J1-J3 together across the recorded ranges at recorded speeds.
 
-    Each move goes to a random target in the recorded ranges along a minimum-jerk profile
-    whose peak speed lies in the recorded speed range for each joint, then pauses 0.2-1 s.
-    The operator's hand adds tremor (``tremor_deg`` RMS, 8-12 Hz; 0 for none). Tool joints
-    hold their start values.
+    Every move moves all three positioning joints along a minimum-jerk profile of one duration
+    (``SWEEP_MOVE_S`` s); each joint's distance is drawn so that its peak speed lies in the
+    recorded speed range (``SPEED_LOW``-``SPEED_HIGH``: 1-3 deg/s J1, 1.5-4 deg/s J2, 2.5-7 mm/s
+    J3), in its current direction, which reverses at the end of the recorded range
+    (``RECORDED_LOW``-``RECORDED_HIGH``: 20-60 deg, 55-110 deg, 0.33-0.42 m). So every joint
+    moves from the first move on, and a 60 s sweep covers about two thirds of each range (seeds
+    0-9: 66-77 %). Moves are separated by pauses of 0.2-1 s. The operator's hand
+    adds tremor (``tremor_deg`` RMS, 8-12 Hz; 0 for none). Tool joints hold their start values.
     """
     n = _ticks(duration)
     rng = np.random.default_rng(seed)
     q = np.tile(np.asarray(start, float), (n, 1))
-    k, cur = 0, q[0, :3].copy()
+    cur = q[0, :3].copy()
+    mid = (RECORDED_LOW + RECORDED_HIGH) / 2
+    direction = np.where(cur == mid, rng.choice([-1.0, 1.0], 3), np.sign(mid - cur))
+    k = 0
     while k < n:
-        target = rng.uniform(RECORDED_LOW, RECORDED_HIGH)
-        moving = rng.random(3) < 0.6
-        if not moving.any():
-            moving[rng.integers(3)] = True
-        target = np.where(moving, target, cur)
-        speed = rng.uniform(SPEED_LOW, SPEED_HIGH)
-        # minimum jerk peaks at 1.875 x the mean speed
-        length = int(np.ceil(RATE_HZ * np.max(1.875 * np.abs(target - cur) / speed)))
-        seg = _min_jerk(np.linspace(0, 1, max(length, 2)))[:, None]
-        end = min(n, k + len(seg))
+        length = int(np.ceil(rng.uniform(*SWEEP_MOVE_S) * RATE_HZ))
+        # minimum jerk peaks at 1.875 x the mean speed: distance = peak speed x duration / 1.875
+        distance = rng.uniform(SPEED_LOW, SPEED_HIGH) * (length / RATE_HZ) / 1.875
+        target = cur + direction * distance
+        beyond = ((target > RECORDED_HIGH) & (direction > 0)) | ((target < RECORDED_LOW) & (direction < 0))
+        direction = np.where(beyond, -direction, direction)
+        target = np.where(beyond, cur + direction * distance, target)
+        seg = _min_jerk(np.linspace(0, 1, length))[:, None]
+        end = min(n, k + length)
         q[k:end, :3] = cur + seg[: end - k] * (target - cur)
         k, cur = end, target
         pause = int(rng.uniform(0.2, 1.0) * RATE_HZ)
