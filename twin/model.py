@@ -54,6 +54,14 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
             joint.frictionloss = float(np.ravel(joint.frictionloss)[0]) * params.friction_scale[k]
         link = root.find("joint", JOINTS[k])
         link.damping = float(np.ravel(link.damping)[0]) * params.viscous_scale[k]
+        rotor = root.find("joint", MOTORS[k])
+        armature = rotor.armature if rotor.armature is not None else rotor.dclass.joint.armature
+        rotor.armature = float(np.ravel(armature)[0]) * params.rotor_inertia_scale[k]
+        rotor.frictionloss = float(np.ravel(rotor.frictionloss)[0]) * params.motor_friction_scale[k]
+        rotor.damping = float(np.ravel(rotor.damping)[0]) * params.motor_viscous_scale[k]
+        cable = root.find("tendon", CABLES[k])
+        cable.stiffness = float(np.ravel(cable.stiffness)[0]) * params.cable_stiffness_scales[k]
+        cable.damping = float(np.ravel(cable.damping)[0]) * params.cable_damping_scales[k]
     if servo_in_engine:
         g = params.gains
         for k, motor in enumerate(MOTORS):

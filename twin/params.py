@@ -114,6 +114,20 @@ class TwinParams:
     friction_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     #: multiplies the viscous damping of the J1, J2, J3 links (MJCF: 0.00505, 0.00245, 0.0053)
     viscous_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: plant of the positioning motors (shoulder, elbow, insertion), fitted to the real 1 kHz
+    #: recordings (calibration.plantfit); each multiplies the MJCF's value: rotor inertia on the
+    #: shaft (armature 1.8972e-6 kg m^2), motor Coulomb friction (frictionloss, on top of
+    #: friction_scale) and motor viscous damping, and each positioning cable's stiffness and damping
+    #: (on top of the cable_*_scale above)
+    rotor_inertia_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    motor_friction_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    motor_viscous_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    cable_stiffness_scales: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    cable_damping_scales: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: capstan Nm per DAC count of the recorded robot's amplifiers over NM_PER_COUNT (facts s.3),
+    #: used where recorded DAC counts drive the twin (calibration.realcheck); the closed-loop
+    #: engines write torque through NM_PER_COUNT
+    dac_gain_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     #: what calibration found and how (hypothesis, fitted log rate, cost); not used by the physics
     calibration: dict = field(default_factory=dict, compare=False)
 
