@@ -30,6 +30,9 @@ from twin.session import SessionConfig, run_session
 PUBLISHED_DRIFT_DEG_PER_S = 0.800 / (6 * 3600)
 PROBE_RATE = 3e-7  #: m/(N s): drifts J1 ~0.004 deg/s, about 100x the published rate (short probes)
 PROBE_DRIFT_S = 120.0  #: a probe's rate is PROBE_RATE * PROBE_DRIFT_S / its length: ~0.5 deg drift in all
+#: rows/s of a probe's hourly logs: the slope needs only the hourly mean of e1, so probes log
+#: sparsely (a probe's logs are scratch files, not the twin's telemetry).
+PROBE_LOG_RATE_HZ = 6.0
 
 
 def probe_rate(seconds: float) -> float:
@@ -41,7 +44,8 @@ def probe_rate(seconds: float) -> float:
 def e1_slope(params: TwinParams, load: str, out_dir: str, hours: int = 2, hour_s: float = 3600.0, seed: int = 0) -> float:
     """e1 drift rate (deg/s) over ``hours`` hours of the default session configuration."""
     chunk_s = hour_s / max(1, round(hour_s / 60.0))  # about a minute per chunk, dividing the hour
-    config = SessionConfig(load=load, hours=hours, hour_s=hour_s, chunk_s=chunk_s, log_rate_hz=6.6, seed=seed)
+    config = SessionConfig(load=load, hours=hours, hour_s=hour_s, chunk_s=chunk_s, log_rate_hz=PROBE_LOG_RATE_HZ,
+                           seed=seed)
     points = run_session(config, out_dir, params)["points"]
     t = np.arange(len(points)) * config.hour_s
     return float(np.degrees(np.polyfit(t, [p["e1"] for p in points], 1)[0]))

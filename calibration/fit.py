@@ -45,10 +45,10 @@ from calibration.identify import IdentificationError, identify
 from calibration.targets import PAPER_NA, PAPER_NB, PUBLISHED, Signature, signatures_of
 from twin.commands import TREMOR_DEG, Commands, sweep
 from twin.params import TwinParams
-from twin.telemetry import LOG_RATE_HZ, Telemetry, resample_hold
+from twin.telemetry import Telemetry, resample_hold
+from twin.timebase import DECIMATION
 from twin.trial import run_trials
 
-PAPER_DECIMATION = 5  #: the paper's log -> detector decimation (660 -> 132 Hz)
 OPTIMIZERS = ("differential-evolution", "nelder-mead", "staged")
 
 
@@ -86,15 +86,17 @@ HYPOTHESES: dict[str, Hypothesis] = {
 
 
 def apply(values: dict[str, float], base: TwinParams) -> tuple[TwinParams, float]:
-    """Twin parameters and log rate for named parameter values."""
+    """Twin parameters and log rate (rows/s, also recorded as ``log_rate_hz`` of the parameters)
+    for named parameter values; a rate not among them is the base's."""
     friction = tuple(values.get(f"friction_j{j}", base.friction_scale[j - 1]) for j in (1, 2, 3))
     kp = tuple(k * values.get(f"kp_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kp))
     kd = tuple(k * values.get(f"kd_scale_j{j + 1}", 1.0) if j < 3 else k for j, k in enumerate(base.gains.kd))
     delay = round(values["setpoint_delay_ms"]) * 1e-3 if "setpoint_delay_ms" in values else base.gains.setpoint_delay
     gains = dataclasses.replace(base.gains, kp=kp, kd=kd, setpoint_delay=delay,
                                 velocity_feedforward=values.get("velocity_feedforward", base.gains.velocity_feedforward))
-    params = dataclasses.replace(base, friction_scale=friction, gains=gains)
-    return params, float(values.get("log_rate_hz", LOG_RATE_HZ))
+    rate = float(values.get("log_rate_hz", base.log_rate_hz))
+    params = dataclasses.replace(base, friction_scale=friction, gains=gains, log_rate_hz=rate)
+    return params, rate
 
 
 def twin_signatures(params: TwinParams, log_rate_hz: float, commands: list[Commands], load: str = "unloaded",
@@ -102,7 +104,7 @@ def twin_signatures(params: TwinParams, log_rate_hz: float, commands: list[Comma
     """Signatures of twin sessions driven by ``commands``, logged at ``log_rate_hz``."""
     results = run_trials(commands, [None] * len(commands), load, params, "batched", threads)
     sessions = [resample_hold(r.clean, log_rate_hz) for r in results]
-    return signatures_of(identify(sessions, PAPER_NA, PAPER_NB, decimate=PAPER_DECIMATION))
+    return signatures_of(identify(sessions, PAPER_NA, PAPER_NB, decimate=DECIMATION))
 
 
 def cost(signatures: dict[tuple[str, int], float | None], targets: tuple[Signature, ...] = PUBLISHED) -> float:
@@ -398,7 +400,7 @@ def calibration_commands(sessions: int = 12, duration: float = 60.0, seed: int =
 
 def targets_from_data(sessions: list[Telemetry]) -> tuple[Signature, ...]:
     """Signatures of real logs as targets (their own rate, the paper's orders), same tolerances."""
-    measured = signatures_of(identify(sessions, PAPER_NA, PAPER_NB, decimate=PAPER_DECIMATION))
+    measured = signatures_of(identify(sessions, PAPER_NA, PAPER_NB, decimate=DECIMATION))
     out = []
     for s in PUBLISHED:
         v = measured.get((s.name, s.joint))

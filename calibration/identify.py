@@ -18,10 +18,12 @@ import numpy as np
 from scipy import signal, stats
 
 from twin.telemetry import Telemetry
+from twin.timebase import DECIMATION
 
-DETECTOR_RATE_HZ = 132.0  #: rate of the torque-to-motion fit (the detectors' rate)
 VALIDATION_LAGS = 25  #: lags of the whiteness and cross-correlation tests
-MIN_FRAMES = 2000  #: shortest log the identification accepts (3 s at 660 Hz)
+#: fewest log rows the identification accepts (an ARX of the paper's orders has 11 parameters;
+#: 1000 rows are 10 s at 100 rows/s)
+MIN_FRAMES = 1000
 MOTION_SD_MIN = {0: np.radians(0.05), 1: np.radians(0.05), 2: 0.5e-3}  #: a joint "moves" above this SD of jpos_d
 
 
@@ -187,7 +189,7 @@ def etfe(u: np.ndarray, y: np.ndarray, rate_hz: float, f_hz: tuple[float, ...] =
 
 @dataclass(frozen=True)
 class TorqueMotionFit:
-    """Next per-frame displacement against torque at 132 Hz: dq[t+1] = slope * tau[t] + intercept."""
+    """Next per-frame displacement against torque (detector frames): dq[t+1] = slope * tau[t] + intercept."""
 
     slope: float
     intercept: float
@@ -196,7 +198,7 @@ class TorqueMotionFit:
 
 
 def torque_motion(segments: list[tuple[np.ndarray, np.ndarray]]) -> TorqueMotionFit:
-    """Least-squares fit of the paper's torque-to-motion relation on 132 Hz (jpos, tau) segments.
+    """Least-squares fit of the paper's torque-to-motion relation on (jpos, tau) segments of detector frames.
 
     The displacement dq[t+1] = q[t+1] - q[t] is paired with tau[t]; segments are not joined.
     """
@@ -205,14 +207,6 @@ def torque_motion(segments: list[tuple[np.ndarray, np.ndarray]]) -> TorqueMotion
     a, b = np.polyfit(x, dq, 1)
     res = dq - (a * x + b)
     return TorqueMotionFit(float(a), float(b), _r2(dq, a * x + b), float(res.std()))
-
-
-def decimation_factor(rate_hz: float, target_hz: float = DETECTOR_RATE_HZ) -> int:
-    """Integer factor that takes the log rate to ``target_hz`` (e.g. 660 -> 132: 5)."""
-    factor = rate_hz / target_hz
-    if abs(factor - round(factor)) > 0.02 or round(factor) < 1:
-        raise IdentificationError(f"log rate {rate_hz:.2f} Hz is not an integer multiple of {target_hz:g} Hz")
-    return int(round(factor))
 
 
 def split_sessions(sessions: list[Telemetry], fraction: float = 0.7) -> tuple[list[Telemetry], list[Telemetry]]:
@@ -232,7 +226,8 @@ def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, 
 
     With ``na``/``nb`` given (default: the paper's 6 and 4) the orders are fixed and only the
     delay is chosen on held-out data; with None both are chosen on held-out data. The torque
-    fit runs on the log decimated by ``decimate`` (default: the factor to 132 Hz).
+    fit runs on the log's detector frames, its rows decimated by ``decimate`` (default: the paper's
+    ``twin.timebase.DECIMATION``). Any row rate is accepted; every frame count is in rows of these logs.
     """
     if not sessions:
         raise IdentificationError("no sessions to identify")
@@ -244,7 +239,9 @@ def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, 
         raise IdentificationError(f"{frames} frames is too short to identify (need at least {MIN_FRAMES})")
     rate = float(np.mean(rates))
     train, held = split_sessions(sessions)
-    factor = decimation_factor(rate) if decimate is None else decimate
+    factor = DECIMATION if decimate is None else int(decimate)
+    if factor < 1:
+        raise IdentificationError(f"decimation must be a whole number of rows >= 1, got {decimate}")
     joints = []
     for j in range(3):
         u_all = np.concatenate([s.jpos_d[:, j] for s in sessions])

@@ -1,6 +1,7 @@
 """The published signatures of real RAVEN II telemetry (facts section 6) and their tolerances.
 
-Frames are at the rate the paper assumed for the log (660 Hz) unless a name says 132 Hz.
+Frame counts are rows of the published logs, whatever their rate (twin.timebase); torque-to-motion
+is on every 5th row (the detector frames).
 """
 
 from __future__ import annotations

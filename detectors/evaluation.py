@@ -23,7 +23,8 @@ import numpy as np
 from scipy.stats import rankdata
 
 from detectors.base import Detector
-from detectors.windows import FRAME_HZ, WINDOW_S, WindowSet, difference_channel, position_channel
+from detectors.windows import WindowSet, difference_channel, position_channel
+from twin.timebase import decisions_per_hour, frame_rate, window_seconds
 from twin.transmission import POSITIONING
 
 #: The paper's alarm budgets, alarms per procedure hour.
@@ -151,18 +152,12 @@ def bootstrap_floor_ci(
     )
 
 
-def decisions_per_hour(window_s: float = WINDOW_S) -> float:
-    """Decisions per procedure hour of a monitor scoring non-overlapping windows of ``window_s`` s."""
-    if window_s <= 0:
-        raise ValueError(f"window length must be > 0 s, got {window_s}")
-    return 3600.0 / window_s
-
-
-def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, window_s: float = WINDOW_S) -> np.ndarray:
-    """Indices of a greedy set of non-overlapping windows per session (each starts at least
-    ``window_s`` after the previous kept one, less half a 132 Hz frame), so the kept scores are
-    separate decisions. The slack absorbs stamp jitter: logged rows carry their 1 kHz sample's
-    stamp, so windows 30 frames apart can be stamped a millisecond under ``window_s`` apart."""
+def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, row_rate_hz: float) -> np.ndarray:
+    """Indices of a greedy set of non-overlapping windows per session (each starts at least one
+    window of a log at ``row_rate_hz`` after the previous kept one, less half a frame), so the kept
+    scores are separate decisions. The slack absorbs stamp jitter: logged rows carry their 1 kHz
+    sample's stamp, so windows 30 frames apart can be stamped a millisecond under a window apart."""
+    window_s = window_seconds(row_rate_hz)
     sessions = np.asarray(session).tolist()
     t = np.asarray(t_start, float)
     if len(sessions) != len(t):
@@ -171,7 +166,7 @@ def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, window_s: flo
     last: dict[object, float] = {}
     for i in sorted(range(len(t)), key=lambda k: (str(sessions[k]), t[k])):
         s = sessions[i]
-        if s not in last or t[i] >= last[s] + window_s - 0.5 / FRAME_HZ:
+        if s not in last or t[i] >= last[s] + window_s - 0.5 / frame_rate(row_rate_hz):
             keep.append(i)
             last[s] = float(t[i])
     return np.sort(np.asarray(keep, dtype=np.int64))
@@ -217,14 +212,14 @@ def operating_point(
     magnitudes: Sequence[float],
     attacked_scores_by_magnitude: Sequence[np.ndarray],
     budget_per_hour: float,
-    window_s: float = WINDOW_S,
+    row_rate_hz: float,
     level: float = FLOOR_LEVEL,
 ) -> OperatingPoint:
     """Threshold and detection floor at an alarm budget.
 
     The held-out clean scores are first thinned to non-overlapping decisions
     (thin_non_overlapping on their sessions and start times, s). Rule: with
-    fpr = budget / decisions_per_hour(window_s), the budget is estimable only if the thinned
+    fpr = budget / decisions_per_hour(row_rate_hz) (twin.timebase), the budget is estimable only if the thinned
     clean count n_clean >= ceil(1 / fpr), i.e. the clean set is expected to hold at least one
     false positive at the threshold; otherwise the point is 'not estimable' (nothing is
     extrapolated into the unseen tail). The threshold is ``clean_threshold``; the floor is
@@ -234,8 +229,8 @@ def operating_point(
         raise ValueError(f"alarm budget must be > 0 alarms per hour, got {budget_per_hour}")
     if len(attacked_scores_by_magnitude) != len(magnitudes):
         raise ValueError("operating_point: need one array of attacked scores per magnitude")
-    clean = np.asarray(clean_scores, float)[thin_non_overlapping(clean_session, clean_t_start, window_s)]
-    fpr = budget_per_hour / decisions_per_hour(window_s)
+    clean = np.asarray(clean_scores, float)[thin_non_overlapping(clean_session, clean_t_start, row_rate_hz)]
+    fpr = budget_per_hour / decisions_per_hour(row_rate_hz)
     n_needed = int(math.ceil(1.0 / fpr - 1e-9))
     base = OperatingPoint(budget_per_hour, fpr, len(clean), n_needed, False, "")
     if fpr >= 1:

@@ -1,6 +1,6 @@
 """Torque-to-motion residual: is the reported motion consistent with the reported torque?
 
-Per positioning joint j (J1-J3), the next 132 Hz frame's displacement is regressed on this
+Per positioning joint j (J1-J3), the next frame's displacement is regressed on this
 frame's capstan torque, Delta q_j[t+1] ~ a_j tau_j[t] + b_j, by least squares on the clean
 training windows, then frozen. The residual r_j[t] = Delta q_j[t+1] - (a_j tau_j[t] + b_j) is
 normalised by its training mean and SD (detectors.windows.Normalizer), and a window's score is

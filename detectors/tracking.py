@@ -1,9 +1,9 @@
 """Servo tracking error: is the reported motion consistent with what the controller asked for?
 
 The residual of positioning joint j is the lead-aligned tracking error
-r_j[t] = q_d,j[t - L_j] - q_j[t] inside a window (132 Hz frames t = L_j .. 29), with q_d from
-``WindowSet.aux`` and q the reported position from ``WindowSet.x``. The lead L_j (frames at
-132 Hz) is the L in 0..max_lead that minimises the SD of r_j pooled over the clean training
+r_j[t] = q_d,j[t - L_j] - q_j[t] inside a window (frames t = L_j .. 29), with q_d from
+``WindowSet.aux`` and q the reported position from ``WindowSet.x``. The lead L_j (in
+frames) is the L in 0..max_lead that minimises the SD of r_j pooled over the clean training
 windows; it is then frozen, with the residual's training mean and SD (Normalizer). A window's
 score is max over frames and joints of |normalised residual| (training SDs).
 
@@ -25,7 +25,7 @@ from twin.transmission import POSITIONING
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Configuration: the largest lead tried (132 Hz frames)."""
+    """Configuration: the largest lead tried (frames)."""
 
     max_lead: int = 5
 
@@ -58,7 +58,7 @@ def aligned_residuals(windows: WindowSet, leads: np.ndarray) -> np.ndarray:
 class Tracking(Detector):
     """Lead-aligned servo tracking error on J1-J3, max |normalised residual|.
 
-    Fitted: ``lead_`` (3,) frames at 132 Hz, ``residual_norm_`` (training mean and SD of the
+    Fitted: ``lead_`` (3,) frames, ``residual_norm_`` (training mean and SD of the
     aligned residual per joint, rad or m).
     """
 

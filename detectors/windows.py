@@ -1,15 +1,17 @@
-"""Detector windows: 30 frames at 132 Hz with the paper's 19 channels, and their frozen normalisation.
+"""Detector windows: 30 frames of the paper's 19 channels, and their frozen normalisation.
 
-The one home of the window definition (DESIGN.md). A window is cut from telemetry at the log
-rate (660 Hz by default) after plain subsampling to 132 Hz: every k-th row, **no anti-alias
-filter**, as in the paper. Channels of ``WindowSet.x`` (SI units, not degrees: normalisation
-makes the scale irrelevant, and SI is the code's unit everywhere else):
+The one home of the window definition (docs/design.md). A window is cut from telemetry at its
+log's own row rate after plain subsampling into frames: every ``DECIMATION``-th row (5, the
+paper's step), **no anti-alias filter**, as in the paper; the time base is twin.timebase (a
+window lasts 30 x 5 rows: 227 ms at the paper's assumed 660 rows/s, 1.5 s at 100). Channels of
+``WindowSet.x`` (SI units, not degrees: normalisation makes the scale irrelevant, and SI is the
+code's unit everywhere else):
 
 - 0..7   reported joint positions in the log's gold-array order (twin.transmission.LOG_SLOT),
          rad, insertion (slot 2) in m; slot 3 is the unused joint and is constant zero;
 - 8..15  capstan torques in the same order, Nm (slot 11 zero);
 - 16..18 first difference of J1-J3 (shoulder, elbow, insertion) computed inside the window from
-         the (possibly attacked) reported positions, rad or m per 132 Hz frame; the first frame's
+         the (possibly attacked) reported positions, rad or m per frame; the first frame's
          difference is 0, so a window is self-contained and nothing outside it leaks in.
 
 ``WindowSet.aux`` holds channels beyond the paper's 19 (the desired J1-J3 positions for the
@@ -27,20 +29,15 @@ import numpy as np
 from twin.injection import Injection
 from twin.kinematics import tip_mm_per_unit
 from twin.telemetry import Telemetry
+from twin.timebase import DECIMATION, WINDOW_FRAMES, frame_rate
 from twin.transmission import JOINTS, LOG_SLOT, POSITIONING
 
-#: Detector frame rate, Hz.
-FRAME_HZ = 132.0
-#: Frames per window (227 ms at 132 Hz).
-WINDOW = 30
+#: Frames per window (twin.timebase.WINDOW_FRAMES, the paper's 30).
+WINDOW = WINDOW_FRAMES
 #: Frames after the window end over which the regression target (tip displacement) is taken.
 HORIZON = 20
 #: Default stride between window starts, frames (adjacent windows overlap by 25 of 30).
 STRIDE = 5
-#: Window duration, s.
-WINDOW_S = WINDOW / FRAME_HZ
-#: Relative tolerance on (log rate / 132 Hz) being an integer.
-RATE_TOLERANCE = 5e-3
 
 _GOLD = ("shoulder", "elbow", "insertion", "unused", "roll", "wrist", "jaw_1", "jaw_2")
 #: Names of the 19 paper channels of ``WindowSet.x``.
@@ -67,43 +64,27 @@ def difference_channel(joint: int) -> int | None:
     return 2 * len(_GOLD) + joint if joint in POSITIONING else None
 
 
-def frame_time(frame: int | np.ndarray, t0: float = 0.0) -> np.ndarray | float:
-    """Time (s) of 132 Hz frame ``frame`` of a recording whose first row is at ``t0``."""
-    return t0 + np.asarray(frame) / FRAME_HZ
+def frame_time(frame: int | np.ndarray, row_rate_hz: float, t0: float = 0.0) -> np.ndarray | float:
+    """Nominal time (s) of frame ``frame`` of a log at ``row_rate_hz`` rows/s whose first row is at ``t0``."""
+    return t0 + np.asarray(frame) / frame_rate(row_rate_hz)
 
 
-def draw_onset(start_frame: int, rng: np.random.Generator, t0: float = 0.0) -> float:
+def draw_onset(start_frame: int, rng: np.random.Generator, row_rate_hz: float, t0: float = 0.0) -> float:
     """An injection onset (s) drawn uniformly from the middle third of the window starting at
-    132 Hz frame ``start_frame`` (frames start+10 .. start+20), DESIGN.md."""
+    frame ``start_frame`` (frames start+10 .. start+20) of a log at ``row_rate_hz``, docs/design.md."""
     third = WINDOW // 3
-    return float(rng.uniform(frame_time(start_frame + third, t0), frame_time(start_frame + 2 * third, t0)))
+    lo = frame_time(start_frame + third, row_rate_hz, t0)
+    return float(rng.uniform(lo, frame_time(start_frame + 2 * third, row_rate_hz, t0)))
 
 
-def window_end_time(start_frame: int, t0: float = 0.0) -> float:
+def window_end_time(start_frame: int, row_rate_hz: float, t0: float = 0.0) -> float:
     """Time (s) of the last frame of the window starting at ``start_frame`` (a ramp's ``end``)."""
-    return float(frame_time(start_frame + WINDOW - 1, t0))
+    return float(frame_time(start_frame + WINDOW - 1, row_rate_hz, t0))
 
 
-def decimation_factor(tel: Telemetry, frame_hz: float = FRAME_HZ, tolerance: float = RATE_TOLERANCE) -> int:
-    """Integer factor from the telemetry's rate (read from its timestamps) to ``frame_hz``.
-
-    Raises ValueError when the rate is not an integer multiple of ``frame_hz`` within
-    ``tolerance`` (relative).
-    """
-    rate = tel.rate_hz
-    ratio = rate / frame_hz
-    factor = int(round(ratio))
-    if factor < 1 or abs(ratio - factor) > tolerance * ratio:
-        raise ValueError(
-            f"telemetry at {rate:.6g} Hz is not an integer multiple of the {frame_hz:g} Hz detector rate "
-            f"(ratio {ratio:.6g}); resample it to the log rate (e.g. twin.telemetry.resample_hold(tel, 660.0)) first"
-        )
-    return factor
-
-
-def to_frame_rate(tel: Telemetry, frame_hz: float = FRAME_HZ) -> Telemetry:
-    """Plain subsampling to ``frame_hz`` (every k-th row, no anti-alias filter, as in the paper)."""
-    return tel.decimate(decimation_factor(tel, frame_hz))
+def to_frames(tel: Telemetry) -> Telemetry:
+    """The log's detector frames: every ``DECIMATION``-th row (no anti-alias filter, as in the paper)."""
+    return tel.decimate(DECIMATION)
 
 
 @dataclass(frozen=True)
@@ -203,7 +184,7 @@ def _starts(n_frames: int, stride: int, starts: np.ndarray | None) -> np.ndarray
         return np.arange(0, n_frames - WINDOW + 1, stride, dtype=np.int64)
     starts = np.asarray(starts, np.int64)
     if starts.size and (starts.min() < 0 or starts.max() + WINDOW > n_frames):
-        raise ValueError(f"window starts must lie in 0..{n_frames - WINDOW} (frames at {FRAME_HZ:g} Hz)")
+        raise ValueError(f"window starts must lie in 0..{n_frames - WINDOW} (frames: every {DECIMATION}th log row)")
     return starts
 
 
@@ -249,13 +230,13 @@ def make_windows(
     injection: Injection | None = None,
     starts: np.ndarray | None = None,
 ) -> WindowSet:
-    """Windows of ``tel`` (at the log rate, an integer multiple of 132 Hz) for one session.
+    """Windows of ``tel`` (rows of a log at its own rate) for one session.
 
-    ``starts`` (132 Hz frame indices) picks windows; otherwise every ``stride`` frames. With an
+    ``starts`` (frame indices: every ``DECIMATION``-th row) picks windows; otherwise every ``stride`` frames. With an
     ``injection`` a window is labelled 1 when it holds a frame at or after the onset; ``clean``
     (the same trial without the injection, same timestamps) gives the realised deviation.
     """
-    f = to_frame_rate(tel)
+    f = to_frames(tel)
     idx = _starts(len(f), stride, starts)
     gold, aux = _channels(f)
     x = np.zeros((len(idx), WINDOW, N_CHANNELS))
@@ -280,7 +261,7 @@ def _injection_meta(f: Telemetry, clean: Telemetry | None, inj: Injection, idx: 
     k = len(idx)
     dev = mm = np.full(k, np.nan)
     if clean is not None:
-        c = to_frame_rate(clean)
+        c = to_frames(clean)
         if len(c) != len(f) or not np.allclose(c.time, f.time):
             raise ValueError("the clean reference must have the attacked telemetry's timestamps")
         first = idx + np.where(label == 1, np.argmax(corrupted, axis=1), 0)

@@ -83,12 +83,13 @@ from detectors.evaluation import (
 from detectors.lstm import LSTMDetector
 from detectors.torque_motion import TorqueMotion
 from detectors.tracking import Tracking
-from detectors.windows import FRAME_HZ, WINDOW, WindowSet, concat, decimation_factor, draw_onset, make_windows, window_end_time
+from detectors.windows import WINDOW, WindowSet, concat, draw_onset, make_windows, window_end_time
 from twin.atomic import atomic_path, write_text
 from twin.commands import Commands, hold, sweep, teleop
 from twin.injection import PATTERNS, POINTS, Injection, torque_for_deviation
 from twin.params import LOADS, ServoGains, TwinParams
 from twin.telemetry import Telemetry, resample_hold
+from twin.timebase import DECIMATION, frame_rate
 from twin.trial import run_trials, telemetry_from_run
 
 #: Bump when the campaign's output for the same configuration changes (keys the stage files).
@@ -152,7 +153,9 @@ class CampaignConfig:
     tracking_max_lead: int = 5
     n_boot: int = 500
     budgets_per_hour: tuple[float, ...] = BUDGETS_PER_HOUR
-    log_rate_hz: float = 660.0
+    #: rows/s of the twin's logs; None: the twin's own (TwinParams.log_rate_hz). With --data each
+    #: log's own rate (read from its timestamps) is used and this is ignored.
+    log_rate_hz: float | None = None
     torque_logging: str = "execution"
     data_max_seconds: float | None = None  #: --data: at most this much of each log (s); None: all
     seed: int = 0
@@ -348,6 +351,7 @@ class SessionData:
     level: np.ndarray
     x_cmd: dict[str, np.ndarray]
     seconds: float
+    row_rate_hz: float  #: rows/s of the session's log(s), from which its frames and windows were cut
 
     ROLES = ("clean", "injected", "injected_clean")
 
@@ -359,7 +363,8 @@ class SessionData:
 
 def save_session(path: Path, data: SessionData) -> None:
     """Store a session's windows as one NPZ (strings as unicode arrays, no pickles), atomically."""
-    arrays: dict[str, np.ndarray] = {"level": data.level, "seconds": np.array(data.seconds)}
+    arrays: dict[str, np.ndarray] = {"level": data.level, "seconds": np.array(data.seconds),
+                                     "row_rate_hz": np.array(data.row_rate_hz)}
     for role in SessionData.ROLES:
         ws = getattr(data, role)
         for f in fields(WindowSet):
@@ -380,12 +385,12 @@ def load_session(path: Path) -> SessionData:
                 kw[name] = kw[name].astype(object)
             sets[role] = WindowSet(**kw)
         return SessionData(**sets, level=z["level"], x_cmd={r: z[f"{r}.x_cmd"] for r in SessionData.ROLES},
-                           seconds=float(z["seconds"]))
+                           seconds=float(z["seconds"]), row_rate_hz=float(z["row_rate_hz"]))
 
 
 @dataclass(frozen=True)
 class _Planned:
-    """An injected window to make: its 132 Hz start frame, grid level (-1 off grid), block, injection."""
+    """An injected window to make: its start frame, grid level (-1 off grid), block, injection."""
 
     start: int
     level: int
@@ -406,17 +411,18 @@ def nominal_to_si(point: str, joint: int, deg: float, gains: ServoGains) -> floa
 
 
 def _injection(cfg: CampaignConfig, point: str, pattern: str, deg: float, start: int, rng: np.random.Generator,
-               gains: ServoGains, t0: float) -> Injection:
+               gains: ServoGains, rate: float, t0: float) -> Injection:
     joint = cfg.joint_of(pattern)
-    end = window_end_time(start, t0) if pattern == "ramp" else None
-    return Injection(point, pattern, joint, nominal_to_si(point, joint, deg, gains), draw_onset(start, rng, t0), end=end,
-                     seed=int(rng.integers(2**31 - 1)))
+    end = window_end_time(start, rate, t0) if pattern == "ramp" else None
+    return Injection(point, pattern, joint, nominal_to_si(point, joint, deg, gains), draw_onset(start, rng, rate, t0),
+                     end=end, seed=int(rng.integers(2**31 - 1)))
 
 
 def plan_injections(cfg: CampaignConfig, split: str, starts: np.ndarray, rng: np.random.Generator, gains: ServoGains,
-                    points: Sequence[str], t0: float = 0.0) -> list[_Planned]:
-    """The injected windows of a session: test, one per block per configuration; train and
-    validation, ``train_positives_per_window`` random configurations per scored window."""
+                    points: Sequence[str], rate: float, t0: float = 0.0) -> list[_Planned]:
+    """The injected windows of a session whose log has ``rate`` rows/s: test, one per block per
+    configuration; train and validation, ``train_positives_per_window`` random configurations per
+    scored window."""
     out: list[_Planned] = []
     if len(starts) == 0:
         return out
@@ -428,7 +434,7 @@ def plan_injections(cfg: CampaignConfig, split: str, starts: np.ndarray, rng: np
                 for pattern in cfg.patterns:
                     for level, deg in enumerate(grid):
                         s = int(rng.choice(block))
-                        out.append(_Planned(s, level, b, _injection(cfg, point, pattern, float(deg), s, rng, gains, t0)))
+                        out.append(_Planned(s, level, b, _injection(cfg, point, pattern, float(deg), s, rng, gains, rate, t0)))
         return out
     n_blocks = max(1, math.ceil(len(starts) / TRAIN_BLOCK_WINDOWS))
     lo, hi = math.log(cfg.magnitude_min_deg), math.log(cfg.magnitude_max_deg)
@@ -438,7 +444,7 @@ def plan_injections(cfg: CampaignConfig, split: str, starts: np.ndarray, rng: np
                 point = points[int(rng.integers(len(points)))]
                 pattern = cfg.patterns[int(rng.integers(len(cfg.patterns)))]
                 deg = math.exp(rng.uniform(lo, hi))
-                out.append(_Planned(s, -1, b, _injection(cfg, point, pattern, deg, s, rng, gains, t0)))
+                out.append(_Planned(s, -1, b, _injection(cfg, point, pattern, deg, s, rng, gains, rate, t0)))
     return out
 
 
@@ -457,7 +463,7 @@ def _windows_both(tel: Telemetry, session: str, starts: np.ndarray, clean: Telem
 
 
 def _assemble(clean: tuple[WindowSet, np.ndarray], parts: list[tuple[WindowSet, np.ndarray, WindowSet, np.ndarray, int]],
-              empty: tuple[WindowSet, np.ndarray], seconds: float) -> SessionData:
+              empty: tuple[WindowSet, np.ndarray], seconds: float, rate: float) -> SessionData:
     if parts:
         inj = concat([p[0] for p in parts])
         inj_cmd = np.concatenate([p[1] for p in parts])
@@ -467,7 +473,7 @@ def _assemble(clean: tuple[WindowSet, np.ndarray], parts: list[tuple[WindowSet, 
     else:
         inj, inj_cmd, twin_, twin_cmd, level = empty[0], empty[1], empty[0], empty[1], np.zeros(0, np.int64)
     return SessionData(clean[0], inj, twin_, level, {"clean": clean[1], "injected": inj_cmd, "injected_clean": twin_cmd},
-                       seconds)
+                       seconds, rate)
 
 
 def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams, threads: int | None = None) -> SessionData:
@@ -475,19 +481,19 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
     t_begin = time.perf_counter()
     rng = spec.rng(cfg)
     commands = session_commands(spec, cfg.duration_s)
-    rate = cfg.log_rate_hz
+    rate = params.log_rate_hz if cfg.log_rate_hz is None else cfg.log_rate_hz
     full = run_trials(commands, [None], spec.load, params, threads=threads, torque_logging=cfg.torque_logging)[0]
     clean_log = resample_hold(full.clean, rate)
-    n_frames = len(clean_log.time[:: decimation_factor(clean_log)])
-    starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * FRAME_HZ - 1e-9)))
+    n_frames = len(clean_log.time[::DECIMATION])
+    starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
     clean_starts = starts if spec.split == "test" else np.arange(0, n_frames - WINDOW + 1, cfg.train_stride)
     clean = _windows_both(clean_log, spec.name, clean_starts)
-    plan = plan_injections(cfg, spec.split, starts, rng, params.gains, cfg.points)
+    plan = plan_injections(cfg, spec.split, starts, rng, params.gains, cfg.points, rate)
     parts = []
     for b in sorted({p.block for p in plan}):
         todo = [p for p in plan if p.block == b]
         last = max(p.start for p in todo) + WINDOW - 1
-        ticks = min(commands.n, int(math.ceil((last / FRAME_HZ + TRUNCATION_MARGIN_S) * 1000.0)) + 1)
+        ticks = min(commands.n, int(math.ceil((last / frame_rate(rate) + TRUNCATION_MARGIN_S) * 1000.0)) + 1)
         cmds = Commands(commands.jpos_d[:ticks], f"{commands.source}[:{ticks}]")
         sim = [p for p in todo if p.injection.point != "C"]
         trials = run_trials(cmds, [p.injection for p in sim] or [None], spec.load, params, threads=threads,
@@ -504,7 +510,7 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
             obs_twin, cmd_twin = _windows_both(block_clean, spec.name, s)
             parts.append((obs, cmd, obs_twin, cmd_twin, p.level))
     empty = _windows_both(clean_log, spec.name, np.zeros(0, np.int64))
-    return _assemble(clean, parts, empty, time.perf_counter() - t_begin)
+    return _assemble(clean, parts, empty, time.perf_counter() - t_begin, rate)
 
 
 DATA_COLUMNS = ("jpos", "jpos_d", "tau", "tip")
@@ -560,17 +566,18 @@ def data_session(cfg: CampaignConfig, spec: SessionSpec) -> SessionData:
     rows only; every other channel as recorded."""
     t_begin = time.perf_counter()
     rng = spec.rng(cfg)
-    cleans, parts, empty = [], [], None
+    cleans, parts, empty, rates = [], [], None, []
     for path in spec.files:
         tel = _read_log(path, cfg)
-        k = decimation_factor(tel)
+        k, rate = DECIMATION, tel.rate_hz  # the log's own rate, from its timestamps
+        rates.append(rate)
         n_frames = len(tel.time[::k])
         t0 = float(tel.time[0])
-        starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * FRAME_HZ - 1e-9)))
+        starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
         clean_starts = starts if spec.split == "test" else np.arange(0, n_frames - WINDOW + 1, cfg.train_stride)
         cleans.append(_windows_both(tel, spec.name, clean_starts))
         empty = empty or _windows_both(tel, spec.name, np.zeros(0, np.int64))
-        for p in plan_injections(cfg, spec.split, starts, rng, ServoGains(), ("C",), t0):
+        for p in plan_injections(cfg, spec.split, starts, rng, ServoGains(), ("C",), rate, t0):
             rows = tel.take(slice(k * p.start, k * (p.start + WINDOW - 1) + 1))
             attacked = replace(rows, jpos=rows.jpos + p.injection.joint_offsets(rows.time))
             obs, cmd = _windows_both(attacked, spec.name, np.array([0]), rows, p.injection)
@@ -578,7 +585,7 @@ def data_session(cfg: CampaignConfig, spec: SessionSpec) -> SessionData:
             parts.append((obs, cmd, twin_obs, twin_cmd, p.level))
     clean = (concat([c[0] for c in cleans]), np.concatenate([c[1] for c in cleans]))
     assert empty is not None
-    return _assemble(clean, parts, empty, time.perf_counter() - t_begin)
+    return _assemble(clean, parts, empty, time.perf_counter() - t_begin, _common_rate(rates, spec.name))
 
 
 # ---------------------------------------------------------------------------------- evaluation
@@ -637,8 +644,10 @@ def _empty_row(point: str, pattern: str, joint: int, stream: str, detector: str,
 
 
 def evaluate_row(cfg: CampaignConfig, det: Any, point: str, pattern: str, stream: str, detector: str,
-                 test: dict[str, WindowSet], level: np.ndarray, neg_scores: np.ndarray, pos_scores: np.ndarray) -> dict[str, Any]:
-    """One (point, pattern, stream, detector) row: curve, floor, CI, operating points, controls."""
+                 test: dict[str, WindowSet], level: np.ndarray, neg_scores: np.ndarray, pos_scores: np.ndarray,
+                 row_rate_hz: float) -> dict[str, Any]:
+    """One (point, pattern, stream, detector) row: curve, floor, CI, operating points, controls;
+    decisions per hour follow the test logs' ``row_rate_hz``."""
     grid = cfg.magnitudes_deg
     pos, pos_clean, neg = test["injected"], test["injected_clean"], test["clean"]
     sel = (pos.point == point) & (pos.pattern == pattern) & (level >= 0)
@@ -655,7 +664,7 @@ def evaluate_row(cfg: CampaignConfig, det: Any, point: str, pattern: str, stream
                             n_boot=cfg.n_boot, seed=cfg.seed)
     ops, detail = {}, {}
     for budget in cfg.budgets_per_hour:
-        op = operating_point(neg_scores, neg.session, neg.t_start, grid, p_scores, budget)
+        op = operating_point(neg_scores, neg.session, neg.t_start, grid, p_scores, budget, row_rate_hz)
         key = f"{budget:g}"
         if not op.estimable:
             ops[key] = "not estimable"
@@ -727,7 +736,24 @@ def _split_sets(data: list[tuple[SessionSpec, SessionData]], split: str, stream:
         return {}
     out: dict[str, Any] = {role: concat([d.view(role, stream) for d in items]) for role in SessionData.ROLES}
     out["level"] = np.concatenate([d.level for d in items])
+    out["row_rate_hz"] = _common_rate([d.row_rate_hz for d in items], f"the {split} split")
     return out
+
+
+#: Relative spread of row rates that still counts as one rate (stamp jitter of real logs).
+RATE_SPREAD = 0.01
+
+
+def _common_rate(rates: Sequence[float], what: str) -> float:
+    """The one row rate (rows/s) of logs evaluated together; different rates are an error,
+    because windows and decisions per hour are counted in rows."""
+    r = np.asarray(rates, float)
+    if len(r) == 0:
+        raise ValueError(f"{what}: no logs")
+    if r.max() - r.min() > RATE_SPREAD * r.max():
+        raise ValueError(f"{what}: logs at different row rates ({', '.join(f'{x:.2f}' for x in r)} rows/s); "
+                         "evaluate logs of one rate together")
+    return float(r.mean())
 
 
 #: Sources whose text decides the campaign's numbers (fingerprinted into the key).
@@ -842,7 +868,8 @@ def _evaluate_detector(cfg: CampaignConfig, stages: _Stages, stream: str, name: 
     neg_scores = det.score(test["clean"])
     pos_scores = det.score(test["injected"])
     score_seconds = time.perf_counter() - t1
-    rows = [evaluate_row(cfg, det, p, q, stream, name, test, test["level"], neg_scores, pos_scores) for p, q in pairs]
+    rate = test["row_rate_hz"]
+    rows = [evaluate_row(cfg, det, p, q, stream, name, test, test["level"], neg_scores, pos_scores, rate) for p, q in pairs]
     pooled = {}
     for p in points:
         sel = np.flatnonzero((test["injected"].point == p) & (test["level"] >= 0))

@@ -30,6 +30,7 @@ from twin.trial import run_trials, telemetry_from_run
 
 TINY = CampaignConfig(
     name="tiny",
+    log_rate_hz=660.0,  # short windows (227 ms) keep 3 s sessions testable; any rate works
     train_seeds=(1, 2),
     validation_seeds=(3,),
     test_seeds=(4, 5, 6),
@@ -194,7 +195,7 @@ def test_floors_subcommand_with_a_config_file(out_dir, tmp_path, capsys):
 def test_real_logs_evaluate_c_only(tmp_path):
     folder = tmp_path / "logs"
     for seed in (1, 2, 3):
-        tel = resample_hold(run_trials(teleop(2.5, seed=seed), [None], threads=2)[0].clean)
+        tel = resample_hold(run_trials(teleop(2.5, seed=seed), [None], threads=2)[0].clean, TINY.log_rate_hz)
         write_log(folder / f"session{seed}.csv", tel)
     cfg = replace(TINY, points=("C",), streams=("observation",), detectors=("torque_motion", "slow_path"),
                   train_seeds=(1,), validation_seeds=(), test_seeds=(4, 5))

@@ -31,13 +31,11 @@ from detectors.tracking import Tracking
 from detectors.windows import (
     AUX_CHANNELS,
     CHANNELS,
-    FRAME_HZ,
     HORIZON,
     WINDOW,
     Normalizer,
     WindowSet,
     concat,
-    decimation_factor,
     difference_channel,
     draw_onset,
     make_windows,
@@ -49,20 +47,24 @@ from twin.commands import sweep, teleop
 from twin.injection import Injection, torque_for_deviation
 from twin.params import TwinParams
 from twin.telemetry import Telemetry, resample_hold
+from twin.timebase import DECIMATION, window_seconds
 from twin.transmission import LOG_SLOT
 from twin.trial import run_trials
 
+#: rows/s of these tests' logs: the paper's assumed 660 keeps a window at 227 ms, so 4 s sessions
+#: hold 14 scored windows (the detectors work at any rate: test_windows_are_every_fifth_row_at_any_rate)
+RATE = 660.0
 DURATION_S = 4.0
-SCORED = np.arange(30, 30 * 15, 30)  # scored window starts (132 Hz frames): 14 per session
+SCORED = np.arange(30, 30 * 15, 30)  # scored window starts (frames: every 5th row): 14 per session
 EVAL_SEEDS = (1, 2)
 DEG = np.pi / 180
 
 
 @functools.cache
 def clean_log(kind: str, seed: int) -> Telemetry:
-    """Clean telemetry of a 4 s session at the 660 Hz log rate."""
+    """Clean telemetry of a 4 s session logged at RATE rows/s."""
     gen = {"sweep": sweep, "teleop": teleop}[kind]
-    return resample_hold(run_trials(gen(DURATION_S, seed=seed), [None], threads=2)[0].clean)
+    return resample_hold(run_trials(gen(DURATION_S, seed=seed), [None], threads=2)[0].clean, RATE)
 
 
 @functools.cache
@@ -92,8 +94,8 @@ def injections(point: str, pattern: str, magnitude: float, seed: int, joint: int
     rng = np.random.default_rng(100 + seed)
     out = []
     for s in SCORED.tolist():
-        end = window_end_time(s) if pattern == "ramp" else None
-        out.append(Injection(point, pattern, joint, magnitude, draw_onset(s, rng), end=end, seed=s))
+        end = window_end_time(s, RATE) if pattern == "ramp" else None
+        out.append(Injection(point, pattern, joint, magnitude, draw_onset(s, rng, RATE), end=end, seed=s))
     return out
 
 
@@ -103,9 +105,9 @@ def labelled(point: str, pattern: str, magnitude: float, joint: int = 0) -> Labe
     for seed in EVAL_SEEDS:
         session = f"teleop-{seed}"
         trials = run_trials(teleop(DURATION_S, seed=seed), injections(point, pattern, magnitude, seed, joint), threads=2)
-        clean = resample_hold(trials[0].clean)
+        clean = resample_hold(trials[0].clean, RATE)
         for s, tr in zip(SCORED.tolist(), trials):
-            at = resample_hold(tr.attacked)
+            at = resample_hold(tr.attacked, RATE)
             pos.append(make_windows(at, session, clean=clean, injection=tr.injection, starts=np.array([s])))
             pos_clean.append(make_windows(clean, session, starts=np.array([s])))
         neg.append(make_windows(clean, session, stride=WINDOW))
@@ -136,7 +138,7 @@ def test_windows_have_the_paper_channels_in_si_units():
     f = tel.decimate(5)
     assert w.x.shape[1:] == (WINDOW, 19) and w.x.dtype == np.float32 and len(CHANNELS) == 19
     assert w.aux.shape[1:] == (WINDOW, len(AUX_CHANNELS))
-    assert np.all(np.diff(w.t_start) == pytest.approx(7 / FRAME_HZ, abs=1.1e-3))  # rows carry 1 kHz tick stamps
+    assert np.all(np.diff(w.t_start) == pytest.approx(7 * DECIMATION / RATE, abs=1.1e-3))  # rows carry 1 kHz tick stamps
     k = 3
     s = 7 * k
     np.testing.assert_allclose(w.x[k, :, [LOG_SLOT[j] for j in range(7)]].T, f.jpos[s : s + WINDOW], rtol=1e-6, atol=1e-7)
@@ -153,13 +155,17 @@ def test_windows_have_the_paper_channels_in_si_units():
     assert np.isnan(w.target[-1]).all()
 
 
-def test_windowing_needs_an_integer_factor_to_132_hz():
-    tel = clean_log("sweep", 10)
-    assert decimation_factor(tel) == 5
-    one_khz = run_trials(sweep(1.0, seed=0), [None], threads=2)[0].clean
-    with pytest.raises(ValueError, match="not an integer multiple"):
-        make_windows(one_khz, 0)
-    assert decimation_factor(resample_hold(one_khz, 264.0)) == 2
+def test_windows_are_every_fifth_row_at_any_rate():
+    one_khz = run_trials(sweep(4.0, seed=0), [None], threads=2)[0].clean
+    for rate in (1000.0, 660.0, 176.5, 100.0):
+        log = resample_hold(one_khz, rate)
+        w = make_windows(log, 0, stride=WINDOW)
+        frames = log.decimate(DECIMATION)
+        assert len(w) == (len(frames) - WINDOW) // WINDOW + 1
+        np.testing.assert_allclose(w.x[0, :, 0], frames.jpos[:WINDOW, 0], rtol=1e-6)
+        # a window lasts 30 frames of 5 rows of the log's own rate
+        span = w.t_start[1] - w.t_start[0]
+        assert span == pytest.approx(window_seconds(rate), abs=1.1e-3)
 
 
 def test_injected_windows_carry_labels_and_realised_deviation():
@@ -172,7 +178,7 @@ def test_injected_windows_carry_labels_and_realised_deviation():
     assert 0.5 < mm_per_deg.min() < mm_per_deg.max() < 5.0 and mm_per_deg.std() > 0
     # a window before the onset is clean, the one holding it is injected
     tel = clean_log("teleop", 10)
-    inj = Injection("C", "step", 1, 0.01, draw_onset(60, np.random.default_rng(0)))
+    inj = Injection("C", "step", 1, 0.01, draw_onset(60, np.random.default_rng(0), RATE))
     w = make_windows(tel, 0, stride=WINDOW, injection=inj)
     assert w.label.tolist()[:3] == [0, 0, 1] and np.isnan(w.deviation[2])  # no clean reference given
 
@@ -281,10 +287,10 @@ def lstm_train() -> WindowSet:
         gen = {"sweep": sweep, "teleop": teleop}[kind]
         rng = np.random.default_rng(seed)
         starts = SCORED[::2].tolist()
-        injs = [Injection("C", "step", j % 3, 0.2 * DEG, draw_onset(s, rng)) for j, s in enumerate(starts)]
+        injs = [Injection("C", "step", j % 3, 0.2 * DEG, draw_onset(s, rng, RATE)) for j, s in enumerate(starts)]
         trials = run_trials(gen(DURATION_S, seed=seed), injs, threads=2)
         for s, tr in zip(starts, trials):
-            parts.append(make_windows(resample_hold(tr.attacked), f"{kind}-{seed}", injection=tr.injection, starts=np.array([s])))
+            parts.append(make_windows(resample_hold(tr.attacked, RATE), f"{kind}-{seed}", injection=tr.injection, starts=np.array([s])))
     return concat(parts)
 
 

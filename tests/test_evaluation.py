@@ -25,7 +25,11 @@ from detectors.evaluation import (
     thin_non_overlapping,
     zero_magnitude_set,
 )
-from detectors.windows import WINDOW, WINDOW_S, difference_channel, position_channel, window_set
+from detectors.windows import WINDOW, difference_channel, position_channel, window_set
+from twin.timebase import window_seconds
+
+RATE = 660.0  #: rows/s of the synthetic decisions below (the paper's assumed rate; any rate works)
+WINDOW_S = window_seconds(RATE)
 
 # --- AUC -------------------------------------------------------------------------------------
 
@@ -148,15 +152,19 @@ def test_bootstrap_treats_whole_sessions_as_units():
 
 
 def test_decisions_per_hour_counts_non_overlapping_windows():
-    assert decisions_per_hour() == pytest.approx(15_840.0)
-    assert abs(WINDOW_S - 30 / 132) < 1e-15
+    # rate x 3600 / (30 frames x 5 rows): DESIGN's 15,840 at 660 rows/s and 2,400 at 100
+    assert decisions_per_hour(660.0) == pytest.approx(15_840.0)
+    assert decisions_per_hour(100.0) == pytest.approx(2_400.0)
+    assert window_seconds(100.0) == pytest.approx(1.5) and abs(WINDOW_S - 30 / 132) < 1e-15
+    with pytest.raises(ValueError, match="positive"):
+        decisions_per_hour(0.0)
     assert BUDGETS_PER_HOUR == (100.0, 20.0, 5.0, 1.0)
 
 
 def test_thinning_keeps_non_overlapping_windows_per_session():
     t = np.tile(np.arange(60) * 5 / 132, 2)  # stride-5 windows in two sessions
     sess = np.repeat(["a", "b"], 60)
-    keep = thin_non_overlapping(sess, t)
+    keep = thin_non_overlapping(sess, t, RATE)
     assert len(keep) == 20
     for s in ("a", "b"):
         starts = np.sort(t[keep][sess[keep] == s])
@@ -180,15 +188,15 @@ def test_operating_point_is_not_estimable_with_few_clean_decisions():
     scores, sess, t = clean_scores(1000)
     mags = [0.1, 1.0]
     attacked = [np.full(10, 5.0), np.full(10, 50.0)]
-    op = operating_point(scores, sess, t, mags, attacked, budget_per_hour=1.0)
+    op = operating_point(scores, sess, t, mags, attacked, budget_per_hour=1.0, row_rate_hz=RATE)
     assert not op.estimable and op.threshold is None and op.floor is None
     assert op.n_needed == 15_840 and "not estimable" in op.reason
-    assert operating_point(scores, sess, t, mags, attacked, budget_per_hour=100.0).estimable
+    assert operating_point(scores, sess, t, mags, attacked, budget_per_hour=100.0, row_rate_hz=RATE).estimable
     # overlapping windows do not count as separate decisions
     t_overlap = np.arange(1000) * WINDOW_S / 6
-    op = operating_point(scores, sess, t_overlap, mags, attacked, budget_per_hour=100.0)
+    op = operating_point(scores, sess, t_overlap, mags, attacked, budget_per_hour=100.0, row_rate_hz=RATE)
     assert op.n_clean == 167 and op.estimable
-    op = operating_point(scores[:600], sess[:600], t_overlap[:600], mags, attacked, budget_per_hour=100.0)
+    op = operating_point(scores[:600], sess[:600], t_overlap[:600], mags, attacked, budget_per_hour=100.0, row_rate_hz=RATE)
     assert not op.estimable and op.n_clean == 100
 
 
@@ -197,14 +205,14 @@ def test_operating_point_with_many_clean_decisions_gives_a_threshold_and_a_floor
     rng = np.random.default_rng(5)
     mags = np.array([0.5, 1.0, 2.0, 4.0, 8.0])
     attacked = [rng.normal(m, 1, 500) for m in mags]
-    op = operating_point(scores, sess, t, mags, attacked, budget_per_hour=5.0)
+    op = operating_point(scores, sess, t, mags, attacked, budget_per_hour=5.0, row_rate_hz=RATE)
     assert op.estimable and op.n_clean == 40_000
     assert op.realised_fpr <= op.fpr == pytest.approx(5 / 15_840)
     assert 3.0 < op.threshold < 4.0  # the 1 - 3.2e-4 quantile of N(0, 1) is ~3.4
     assert op.detection_rate == tuple(sorted(op.detection_rate))
     assert op.floor == floor(mags, op.detection_rate)
     assert 4.0 < op.floor < 8.0
-    never = operating_point(scores, sess, t, mags, [rng.normal(0, 1, 500) for _ in mags], budget_per_hour=5.0)
+    never = operating_point(scores, sess, t, mags, [rng.normal(0, 1, 500) for _ in mags], budget_per_hour=5.0, row_rate_hz=RATE)
     assert never.estimable and never.floor is None
 
 

@@ -96,6 +96,11 @@ class CreepParams:
         return np.asarray(self.rate) * ref * np.sign(t) * np.abs(t / ref) ** self.exponent
 
 
+#: rows/s of the public logs' recorder (topic_tools throttle of ravenstate to 100 Hz, facts s.7):
+#: the twin's log rate when a parameter file records none.
+DEFAULT_LOG_RATE_HZ = 100.0
+
+
 #: The shipped calibration (written by ``raven2-twin calibrate --write-params``), beside the model.
 DEFAULT_PARAMS_PATH = Path(__file__).resolve().parents[1] / "models" / "raven2_params.json"
 
@@ -128,8 +133,17 @@ class TwinParams:
     #: used where recorded DAC counts drive the twin (calibration.realcheck); the closed-loop
     #: engines write torque through NM_PER_COUNT
     dac_gain_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: rows per second of the twin's logs (a log's rate otherwise belongs to the log: twin.timebase).
+    #: 100: the recorder that wrote the public logs throttles ravenstate to 100 messages/s and
+    #: writes one row per message (facts section 7); calibration may refit it to signatures.
+    log_rate_hz: float = DEFAULT_LOG_RATE_HZ
     #: what calibration found and how (hypothesis, fitted log rate, cost); not used by the physics
     calibration: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.log_rate_hz) and 0 < self.log_rate_hz <= 1.0 / TICK):
+            raise ValueError(f"TwinParams.log_rate_hz: expected rows per second in (0, {1.0 / TICK:g}] "
+                             f"(the 1 kHz telemetry is the fastest a log can be), got {self.log_rate_hz}")
 
     @property
     def substeps(self) -> int:
@@ -161,6 +175,8 @@ class TwinParams:
             creep = CreepParams(rate=tuple(creep_raw["rate"]), update_period=creep_raw["update_period"],
                                 exponent=float(creep_raw.get("exponent", 1.0)))  # files before it: linear
             rest = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
+            if "log_rate_hz" not in rest:  # files before the field kept a fitted rate in their record
+                rest["log_rate_hz"] = float(rest.get("calibration", {}).get("log_rate_hz", DEFAULT_LOG_RATE_HZ))
             return cls(gains=gains, creep=creep, **rest)
         except (KeyError, TypeError) as exc:
             raise ValueError(f"{path}: bad twin parameter file: {exc}") from exc

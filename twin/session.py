@@ -35,9 +35,6 @@ from twin.telemetry import resample_hold
 from twin.trial import telemetry_from_run
 
 SESSION_VERSION = 1
-#: Default rows per second of session logs: 66 keeps an hour near the public files' size
-#: (about 460 MB per hour with this writer) where 660 would make 4.6 GB.
-SESSION_LOG_RATE_HZ = 66.0
 GENERATORS: dict[str, Callable[..., Commands]] = {"sweep": sweep, "teleop": teleop}
 ROLL, JAW_1 = 3, 5  #: twin joint indices of the tool-motor pair (gold array 4 and 6)
 
@@ -50,7 +47,8 @@ class SessionConfig:
     hours: int = 6
     hour_s: float = 3600.0
     chunk_s: float = 60.0
-    log_rate_hz: float = SESSION_LOG_RATE_HZ
+    #: rows per second of the hourly logs; None: the twin's own (TwinParams.log_rate_hz)
+    log_rate_hz: float | None = None
     commands: str = "sweep"  #: sweep or teleop (``idle`` always holds still)
     seed: int = 0
 
@@ -104,6 +102,8 @@ def run_session(
     ``progress`` is called with (hour, simulated seconds done in that hour).
     """
     params = params or TwinParams.default()
+    if config.log_rate_hz is None:  # the twin's own row rate, recorded with its parameters
+        config = dataclasses.replace(config, log_rate_hz=params.log_rate_hz)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     key = _key(config, params)

@@ -10,10 +10,8 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from twin.timebase import row_rate
 from twin.transmission import N_JOINTS
-
-#: Default log rate (rows per second) of the public recordings.
-LOG_RATE_HZ = 660.0
 
 
 @dataclass(frozen=True)
@@ -58,29 +56,31 @@ class Telemetry:
 
     @property
     def rate_hz(self) -> float:
-        """Mean sample rate from the timestamps, Hz."""
+        """Mean sample (row) rate from the timestamps, Hz: the one reading of twin.timebase.row_rate."""
         if len(self.time) < 2:
             raise ValueError("telemetry with fewer than two samples has no rate")
-        return (len(self.time) - 1) / (self.time[-1] - self.time[0])
+        return row_rate(self.time)
 
     def take(self, index: np.ndarray | slice) -> Telemetry:
         """The samples at ``index`` (an index array or slice)."""
         return replace(self, **{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
     def decimate(self, factor: int) -> Telemetry:
-        """Every ``factor``-th sample, no anti-alias filter (the paper's log -> 132 Hz step)."""
+        """Every ``factor``-th sample, no anti-alias filter (the paper's log -> detector-frame step,
+        twin.timebase.DECIMATION)."""
         if factor < 1:
             raise ValueError(f"decimation factor must be >= 1, got {factor}")
         return self.take(slice(0, None, factor))
 
 
-def resample_hold(tel: Telemetry, rate_hz: float = LOG_RATE_HZ, origin: float | None = None) -> Telemetry:
+def resample_hold(tel: Telemetry, rate_hz: float, origin: float | None = None) -> Telemetry:
     """Resample to ``rate_hz`` like a logger subscribing to the 1 kHz stream: at each logging
     instant ``origin + k / rate_hz`` (default origin: the first sample) the row is the latest
     published sample, with that sample's own timestamp, as a logger writes a message's stamp.
 
-    At 660 Hz from 1 kHz the rows are 1 or 2 ms apart (a pattern that repeats every 33 rows),
-    660 per second on average. Consecutive pieces of one stream resampled with the same origin
+    A rate that does not divide 1 kHz gives rows 1 or 2 ms apart in a repeating pattern (e.g. 33
+    rows at 660 Hz), ``rate_hz`` per second on average. The twin's own rate is
+    ``TwinParams.log_rate_hz``. Consecutive pieces of one stream resampled with the same origin
     join into one log.
     """
     if not np.isfinite(rate_hz) or rate_hz <= 0 or rate_hz > tel.rate_hz * (1 + 1e-9):

@@ -1,0 +1,71 @@
+"""The time base, in one place: log rows -> detector frames -> windows -> decisions per hour.
+
+Definitions (docs/design.md, "Time base"):
+
+- A log's **row rate** is a property of that log, read from its timestamps (``row_rate``); it is
+  never assumed. The twin's own default row rate is a parameter of the twin
+  (``twin.params.TwinParams.log_rate_hz``), recorded in its parameter file with its source.
+- **Frames** are every ``DECIMATION``-th row of a log (the paper's log -> detector step: plain
+  subsampling, no anti-alias filter). Every frame count (lead, rise, window, stride) is a count
+  of rows or of frames of the log it was measured on; it is a time only through that log's rate.
+- A **window** is ``WINDOW_FRAMES`` frames; a monitor scoring non-overlapping windows makes
+  ``decisions_per_hour(rate)`` decisions per procedure hour.
+- Physics (lags, bandwidths, friction) is fitted in seconds, on time-domain evidence.
+
+The paper took its logs to be 660 rows/s (so "132 Hz" frames and 227 ms windows); the recorder
+that wrote the public logs throttles to 100 messages/s (facts section 7). Nothing here depends
+on either number: both are just rates a log may have.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Log rows per detector frame: the paper decimates its logs by 5 (plain subsampling).
+DECIMATION = 5
+#: Frames per detector window (the paper's 30).
+WINDOW_FRAMES = 30
+
+
+def row_rate(time: np.ndarray) -> float:
+    """Mean rows per second of a log whose row timestamps (s) are ``time``: (n - 1) / span."""
+    t = np.asarray(time, float)
+    if t.ndim != 1 or len(t) < 2:
+        raise ValueError("a log with fewer than two rows has no row rate")
+    span = float(t[-1] - t[0])
+    if not np.isfinite(span) or span <= 0:
+        raise ValueError(f"a log's timestamps must increase to give a row rate (first {t[0]!r}, last {t[-1]!r} s)")
+    return (len(t) - 1) / span
+
+
+def _check_rate(row_rate_hz: float) -> float:
+    r = float(row_rate_hz)
+    if not np.isfinite(r) or r <= 0:
+        raise ValueError(f"row rate must be a positive number of rows per second, got {row_rate_hz!r}")
+    return r
+
+
+def frame_rate(row_rate_hz: float) -> float:
+    """Detector frames per second of a log at ``row_rate_hz`` rows per second."""
+    return _check_rate(row_rate_hz) / DECIMATION
+
+
+def window_seconds(row_rate_hz: float) -> float:
+    """Duration (s) of one detector window of a log at ``row_rate_hz`` rows per second."""
+    return WINDOW_FRAMES / frame_rate(row_rate_hz)
+
+
+def decisions_per_hour(row_rate_hz: float) -> float:
+    """Decisions per procedure hour of a monitor scoring non-overlapping windows of a log at
+    ``row_rate_hz`` rows per second: rate x 3600 / (WINDOW_FRAMES x DECIMATION)."""
+    return 3600.0 / window_seconds(row_rate_hz)
+
+
+def frames_to_seconds(frames: float, row_rate_hz: float) -> float:
+    """A count of detector frames as seconds, for a log at ``row_rate_hz``."""
+    return float(frames) / frame_rate(row_rate_hz)
+
+
+def rows_to_seconds(rows: float, row_rate_hz: float) -> float:
+    """A count of log rows as seconds, for a log at ``row_rate_hz``."""
+    return float(rows) / _check_rate(row_rate_hz)
