@@ -42,9 +42,9 @@ import numpy as np
 from scipy import optimize, stats
 
 from calibration.identify import IdentificationError, identify
-from calibration.targets import PAPER_NA, PAPER_NB, PUBLISHED, Signature, signatures_of
+from calibration.targets import ABSOLUTE, PAPER_NA, PAPER_NB, PAPER_RATE_HZ, PUBLISHED, Signature, signatures_of
 from twin.commands import TREMOR_DEG, Commands, sweep
-from twin.params import TwinParams
+from twin.params import DEFAULT_LOG_RATE_HZ, TwinParams
 from twin.telemetry import Telemetry, resample_hold
 from twin.timebase import DECIMATION
 from twin.trial import run_trials
@@ -396,6 +396,64 @@ def calibration_commands(sessions: int = 12, duration: float = 60.0, seed: int =
     tremor: on smooth sweeps the velocity cross-correlation locks onto the friction-delayed
     onsets of moves instead (README, Calibration)."""
     return [sweep(duration, seed=seed + i, tremor_deg=tremor_deg) for i in range(sessions)]
+
+
+#: Row rates (rows/s) of the misfit profile: 50 to 700 log-spaced, with the recorder's rate
+#: (DEFAULT_LOG_RATE_HZ, facts s.7) and the paper's assumed rate (PAPER_RATE_HZ) on the grid.
+PROFILE_RATES: tuple[float, ...] = tuple(sorted({*(float(r) for r in np.geomspace(50.0, 700.0, 23).round(1)),
+                                                 DEFAULT_LOG_RATE_HZ, PAPER_RATE_HZ}))
+#: Every signature a row-rate fit reads: the frame-count signatures and the two absolute SDs.
+RATE_TARGETS: tuple[Signature, ...] = PUBLISHED + ABSOLUTE
+
+
+def clean_telemetry(params: TwinParams, commands: list[Commands], load: str = "unloaded",
+                    threads: int | None = None) -> list[Telemetry]:
+    """The 1 kHz clean telemetry of twin sessions driven by ``commands`` (batched engine)."""
+    return [r.clean for r in run_trials(commands, [None] * len(commands), load, params, "batched", threads)]
+
+
+def rate_profile(telemetry: list[Telemetry], rates: tuple[float, ...] = PROFILE_RATES,
+                 targets: tuple[Signature, ...] = RATE_TARGETS) -> list[dict]:
+    """The signatures' misfit as a function of the log's row rate, the physics held.
+
+    ``telemetry``: 1 kHz sessions (``clean_telemetry``), simulated once: the row rate is how the
+    telemetry is logged, not the physics. Each is logged at every rate in ``rates``; each row has
+    the rate, the cost (sum of squared misses in tolerance units), how many signatures are within
+    tolerance, and the table.
+    """
+    rows = []
+    for rate in rates:
+        try:
+            sig = signatures_of(identify([resample_hold(t, rate) for t in telemetry], PAPER_NA, PAPER_NB,
+                                         decimate=DECIMATION))
+        except IdentificationError as exc:
+            rows.append({"rate_hz": float(rate), "cost": None, "within": 0, "of": len(targets), "error": str(exc)})
+            continue
+        t = table(sig, targets)
+        rows.append({"rate_hz": float(rate), "cost": cost(sig, targets), "within": sum(r["within"] for r in t),
+                     "of": len(targets), "table": t})
+    return rows
+
+
+def best_rate(profile: list[dict], refine: Callable[[tuple[float, ...]], list[dict]] | None = None,
+              step_hz: float = 1.0) -> tuple[float, list[dict]]:
+    """The row rate of least cost on ``profile``; with ``refine`` (a function giving profile rows
+    for given rates), the neighbourhood between the best grid rate's neighbours is profiled again
+    every ``step_hz`` rows/s and the least-cost rate of both is returned with the fine rows.
+
+    The cost is a step function of the rate (frame counts are integers), so a fine grid search
+    is used rather than a derivative-based optimiser."""
+    ok = [r for r in profile if r["cost"] is not None]
+    if not ok:
+        raise ValueError("rate profile: no rate gave signatures")
+    i = min(range(len(ok)), key=lambda k: ok[k]["cost"])
+    if refine is None:
+        return ok[i]["rate_hz"], []
+    lo = ok[max(i - 1, 0)]["rate_hz"]
+    hi = ok[min(i + 1, len(ok) - 1)]["rate_hz"]
+    fine = refine(tuple(float(x) for x in np.arange(np.ceil(lo), np.floor(hi) + 1e-9, step_hz)))
+    both = ok + [r for r in fine if r["cost"] is not None]
+    return min(both, key=lambda r: r["cost"])["rate_hz"], fine
 
 
 def targets_from_data(sessions: list[Telemetry]) -> tuple[Signature, ...]:

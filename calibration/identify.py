@@ -194,7 +194,8 @@ class TorqueMotionFit:
     slope: float
     intercept: float
     r2: float
-    residual_sd: float
+    residual_sd: float  #: SD of dq[t+1] - (slope tau[t] + intercept), joint units per frame
+    displacement_sd: float = float("nan")  #: SD of the per-frame displacement dq itself, joint units
 
 
 def torque_motion(segments: list[tuple[np.ndarray, np.ndarray]]) -> TorqueMotionFit:
@@ -206,7 +207,7 @@ def torque_motion(segments: list[tuple[np.ndarray, np.ndarray]]) -> TorqueMotion
     x = np.concatenate([tau[:-1] for _, tau in segments])
     a, b = np.polyfit(x, dq, 1)
     res = dq - (a * x + b)
-    return TorqueMotionFit(float(a), float(b), _r2(dq, a * x + b), float(res.std()))
+    return TorqueMotionFit(float(a), float(b), _r2(dq, a * x + b), float(res.std()), float(dq.std()))
 
 
 def split_sessions(sessions: list[Telemetry], fraction: float = 0.7) -> tuple[list[Telemetry], list[Telemetry]]:

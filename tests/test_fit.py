@@ -91,3 +91,24 @@ def test_staged_refinement_of_one_later_joint_skips_stage_one_and_keeps_the_fixe
     assert set(record["values"]) == {p[0] for p in hyp.parameters} and record["fixed"] == sorted(fixed)
     assert record["values"]["friction_j3"] == values["friction_j3"]
     assert result.params.friction_scale[1] == pytest.approx(record["values"]["friction_j2"])
+
+
+def test_rate_profile_reads_one_simulation_at_every_row_rate():
+    """Frame counts are rows of the log: the same physics logged twice as fast has leads and
+    rises twice as long (within a frame or two of rounding), DC gains unchanged; the fine search
+    returns a rate of least cost."""
+    from calibration.fit import RATE_TARGETS, best_rate, clean_telemetry, rate_profile
+
+    tel = clean_telemetry(TwinParams(), calibration_commands(2, 20.0, seed=7))
+    prof = rate_profile(tel, rates=(60.0, 120.0, 240.0))
+    assert [r["rate_hz"] for r in prof] == [60.0, 120.0, 240.0]
+    by = {r["rate_hz"]: {(t["signature"], t["joint"]): t["twin"] for t in r["table"]} for r in prof}
+    assert all(r["of"] == len(RATE_TARGETS) and r["cost"] > 0 for r in prof)
+    for j in (1, 2):
+        lead60, lead240 = by[60.0][("lead_frames", j)], by[240.0][("lead_frames", j)]
+        assert abs(lead240 - 4 * lead60) <= 4, (j, lead60, lead240)
+        assert by[60.0][("dc_gain", j)] == pytest.approx(by[240.0][("dc_gain", j)], abs=0.01)
+    # per-frame displacement shrinks with the frame interval
+    assert by[240.0][("displacement_sd", 1)] < 0.5 * by[60.0][("displacement_sd", 1)]
+    rate, fine = best_rate(prof, lambda rates: rate_profile(tel, rates=rates[::20]), step_hz=1.0)
+    assert rate == min([*prof, *fine], key=lambda r: r["cost"])["rate_hz"] and fine
