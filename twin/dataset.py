@@ -8,8 +8,11 @@ CSV logs, possibly nested one level by unzipping) to sessions:
 - ``record_3_time_decay_{idle,unloaded,500gload}``: one condition = one session whose files
   are the hourly logs ``*_h0`` .. ``*_h5`` in hour order.
 
-The cache keeps the SI telemetry of a log as an uncompressed NPZ in ``<file>.raven-cache/``
-beside it, keyed on the file's size, mtime_ns, ``READER_VERSION`` and the read options.
+The cache keeps the SI telemetry of a log as an uncompressed NPZ in one cache directory
+(``default_cache_dir``: ``$RAVEN2_TWIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/raven2-twin``, else
+``~/.cache/raven2-twin``; or the ``cache_dir`` a caller passes), in a folder per log named after the
+log and a hash of its absolute path, keyed on the file's size, mtime_ns, ``READER_VERSION`` and the
+read options. Nothing is written beside the log unless ``cache_dir`` is its own folder.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
+import os
 import re
 import warnings
 from dataclasses import dataclass
@@ -38,8 +42,10 @@ RECORD_KINDS: tuple[tuple[re.Pattern[str], str], ...] = (
 )
 #: Suffix of a log file (case-insensitive).
 LOG_SUFFIX = ".csv"
-#: Suffix of the cache folder beside a log.
+#: Suffix of a log's cache folder (older versions put it beside the log; discovery skips those).
 CACHE_SUFFIX = ".raven-cache"
+#: Environment variable that overrides the default cache directory.
+CACHE_ENV = "RAVEN2_TWIN_CACHE_DIR"
 _HOUR = re.compile(r"_h(\d+)(?!.*_h\d)")
 
 
@@ -150,10 +156,22 @@ def discover(root: Path | str) -> tuple[Session, ...]:
 # ------------------------------------------------------------------------------------ cache
 
 
-def cache_folder(path: Path | str) -> Path:
-    """The cache folder beside a log: ``<file>.raven-cache``."""
+def default_cache_dir() -> Path:
+    """The user's cache directory for log caches: ``$RAVEN2_TWIN_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/raven2-twin``, else ``~/.cache/raven2-twin`` (not created here)."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "raven2-twin"
+
+
+def cache_folder(path: Path | str, cache_dir: Path | str | None = None) -> Path:
+    """A log's cache folder: ``<cache_dir>/<file name>-<hash of its absolute path>.raven-cache``
+    (``cache_dir`` default: ``default_cache_dir()``)."""
     path = Path(path)
-    return path.with_name(path.name + CACHE_SUFFIX)
+    root = default_cache_dir() if cache_dir is None else Path(cache_dir)
+    digest = hashlib.sha1(str(path.expanduser().resolve()).encode()).hexdigest()[:16]
+    return root / f"{path.name}-{digest}{CACHE_SUFFIX}"
 
 
 def cache_key(path: Path | str, **options: object) -> str:
@@ -200,8 +218,10 @@ def _store(folder: Path, key: str, tel: Telemetry, report: LogReport) -> None:
 _READ_OPTIONS = inspect.signature(read_log_with_report)
 
 
-def read_log_cached_with_report(path: Path | str, **options: Any) -> tuple[Telemetry, LogReport]:
-    """``read_log_with_report`` through the cache (see ``read_log_cached``); same options."""
+def read_log_cached_with_report(
+    path: Path | str, cache_dir: Path | str | None = None, **options: Any
+) -> tuple[Telemetry, LogReport]:
+    """``read_log_with_report`` through the cache in ``cache_dir`` (see ``read_log_cached``); same options."""
     path = Path(path)
     bound = _READ_OPTIONS.bind(path, **options)
     bound.apply_defaults()
@@ -211,7 +231,7 @@ def read_log_cached_with_report(path: Path | str, **options: Any) -> tuple[Telem
         opts["columns"] = list(dict.fromkeys(opts["columns"]))
         options = {**options, "columns": opts["columns"]}
     key = cache_key(path, **opts)
-    folder = cache_folder(path)
+    folder = cache_folder(path, cache_dir)
     entry = folder / f"{key}.npz"
     if entry.is_file():
         try:
@@ -226,14 +246,15 @@ def read_log_cached_with_report(path: Path | str, **options: Any) -> tuple[Telem
     return tel, report
 
 
-def read_log_cached(path: Path | str, **options: Any) -> Telemetry:
-    """``twin.logformat.read_log`` with an NPZ cache beside the file (SI telemetry); same options.
+def read_log_cached(path: Path | str, cache_dir: Path | str | None = None, **options: Any) -> Telemetry:
+    """``twin.logformat.read_log`` with an NPZ cache (SI telemetry) in ``cache_dir``; same options.
 
     The first read parses the CSV and stores the result atomically in
-    ``<file>.raven-cache/<size>-<mtime_ns>-v<READER_VERSION>-<options hash>.npz``; later reads
-    with the same options load it. Editing the file or bumping READER_VERSION invalidates it.
-    A dropped truncated row is warned about on every read, cached or not.
+    ``cache_folder(path, cache_dir)/<size>-<mtime_ns>-v<READER_VERSION>-<options hash>.npz``
+    (``cache_dir`` default: ``default_cache_dir()``, never the log's folder unless passed); later
+    reads with the same options load it. Editing the file or bumping READER_VERSION invalidates
+    it. A dropped truncated row is warned about on every read, cached or not.
     """
-    tel, report = read_log_cached_with_report(path, **options)
+    tel, report = read_log_cached_with_report(path, cache_dir, **options)
     warn_dropped(report)
     return tel
