@@ -1,27 +1,50 @@
-"""``raven2-twin bench``: throughput of the twin (physics, batched engine, reference loop)."""
+"""``raven2-twin bench``: throughput of the twin (physics, batched engine, reference loop), the
+detector's inference latency and the command line's start-up time (``cli_help_s``)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
+import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
-import mujoco
 import numpy as np
-from mujoco import rollout
 
-from twin.atomic import write_text
-from twin.commands import sweep
-from twin.model import Twin
-from twin.params import TwinParams
-from twin.replay import SETTLE_S, run_batched, run_reference
+from experiments.cli import add_mkdir_option, check_output, json_text, write_json
+from twin.params import LOADS, TwinParams
+
+_REPO = Path(__file__).resolve().parents[1]
+
+
+def cli_help_seconds(repeats: int = 5) -> dict:
+    """Wall time (s) of ``raven2-twin --help`` and ``raven2-twin simulate --help``, each in a fresh
+    Python process (``python -m experiments.cli``, the entry point's code): median and max of
+    ``repeats`` runs, start-up of the interpreter included."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(_REPO), os.environ.get("PYTHONPATH", "")])))
+    out = {}
+    for key, argv in (("cli_help_s", ["--help"]), ("cli_simulate_help_s", ["simulate", "--help"])):
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "experiments.cli", *argv], check=True, capture_output=True, env=env)
+            times.append(time.perf_counter() - t)
+        out[key] = statistics.median(times)
+        out[key[:-2] + "_max_s"] = max(times)
+    out["cli_repeats"] = repeats
+    return out
 
 
 def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
     """Raw single-thread ``mj_step`` rate of the model (steps/s), stepped in C by rollout."""
+    import mujoco
+    from mujoco import rollout
+
+    from twin.model import Twin
+
     twin = Twin(load)
     twin.set_pose()
     state0 = twin.get_state()[None]
@@ -38,7 +61,14 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
               detector_latency: bool = True) -> dict:
     """Measure the figures of the README's benchmark table (see ``add_parser``); with
     ``detector_latency`` also the fast path's single-thread batch-1 inference p50/p99 (ms),
-    eager PyTorch beside the faster variants, measured in the same run."""
+    eager PyTorch beside the faster variants, measured in the same run; and the command line's
+    start-up (``cli_help_seconds``)."""
+    import mujoco
+
+    from twin.commands import sweep
+    from twin.model import Twin
+    from twin.replay import SETTLE_S, run_batched, run_reference
+
     threads = threads or os.cpu_count() or 1
     params = TwinParams.default()
     step_rate = mj_step_rate(load)
@@ -74,6 +104,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "trial_seconds": seconds,
         "load": load,
         "detector_latency": latency,
+        **cli_help_seconds(),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
                    f"mujoco {mujoco.__version__}",
     }
@@ -81,20 +112,32 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``bench`` subcommand."""
-    p = subparsers.add_parser("bench", help="measure twin throughput (physics, batched engine, reference loop)")
-    p.add_argument("--json", type=Path, default=None, help="write the figures as JSON")
-    p.add_argument("--load", default="500g")
-    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per batched trial (default 10)")
+    p = subparsers.add_parser("bench", help="measure twin throughput, detector latency and command-line start-up")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE.json", help="also write the figures as JSON (default: none)")
+    p.add_argument("--load", choices=list(LOADS), default="500g", help="load condition of the benchmark trials (default 500g)")
+    p.add_argument("--seconds", type=float, default=10.0, metavar="S",
+                   help="simulated seconds per batched trial (default 10)")
     p.add_argument("--threads", type=int, default=None, help="threads for the batched engine (default: all cores)")
-    p.add_argument("--no-latency", action="store_true", help="skip the detector inference latency")
+    p.add_argument("--no-latency", action="store_true", help="skip the detector inference latency (default: measure it)")
+    p.add_argument("--cli-only", action="store_true",
+                   help="measure only the command line's start-up (cli_help_s, a few seconds; default: everything)")
+    add_mkdir_option(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and print (and optionally save) the figures."""
-    figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency)
-    text = json.dumps(figures, indent=2)
-    print(text)
+    check_output(args.json, "--json", args.mkdir)
+    if not (np.isfinite(args.seconds) and args.seconds > 0):
+        raise ValueError(f"--seconds must be a positive number of seconds, got {args.seconds}")
+    if args.threads is not None and args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    if args.cli_only:
+        figures = {**cli_help_seconds(), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+                   f"python {platform.python_version()}"}
+    else:
+        figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency)
+    print(json_text(figures), end="")
     if args.json is not None:
-        write_text(args.json, text + "\n")
+        write_json(args.json, figures)
     return 0

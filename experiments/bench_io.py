@@ -1,16 +1,15 @@
-"""``raven2-twin bench-io TARGET [--json FILE]``: read throughput of the 252-column log reader.
+"""raven2-twin bench-io TARGET [--json FILE]: read throughput of the 252-column log reader.
 
 TARGET is a log file, or a size in MB: then a log of at least that size is generated from twin
-telemetry (a short simulated sweep at 660 Hz, tiled with shifted times and a small
+telemetry (a short simulated sweep at 660 rows/s, tiled with shifted times and a small
 per-copy perturbation) and kept for reuse. Measured on the same file, page cache warm:
-``read_log`` (no cache), ``read_log_cached`` building its cache, ``read_log_cached`` again
+read_log (no cache), read_log_cached building its cache, read_log_cached again
 (from the cache), and pandas.read_csv of the same columns (C engine, and the pyarrow engine).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import shutil
@@ -23,9 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.atomic import write_text
-from twin.dataset import cache_folder, read_log_cached
-from twin.logformat import FIELD_COLUMNS, FIELDS, read_log, write_log
+from experiments.cli import UsageError, add_mkdir_option, check_output, fail, write_json
 from twin.telemetry import Telemetry, resample_hold
 
 #: Simulated seconds of the session that is tiled into a benchmark log.
@@ -47,6 +44,8 @@ def base_session(seed: int = 0) -> Telemetry:
 
 def tile(tel: Telemetry, copies: int, seed: int = 0) -> Telemetry:
     """``copies`` back-to-back copies of ``tel`` with continuing times and a small per-copy offset."""
+    from twin.logformat import FIELDS
+
     n = len(tel)
     idx = np.tile(np.arange(n), copies)
     rng = np.random.default_rng(seed)
@@ -62,6 +61,8 @@ def tile(tel: Telemetry, copies: int, seed: int = 0) -> Telemetry:
 
 def make_bench_log(path: Path | str, size_mb: float, seed: int = 0) -> Path:
     """Write a log of at least ``size_mb`` MB (1e6 bytes) at ``path`` from tiled twin telemetry."""
+    from twin.logformat import write_log
+
     path = Path(path)
     base = base_session(seed)
     probe = write_log(path, base)
@@ -101,14 +102,19 @@ def bench_read(
     json_path: Path | str | None = None,
     workdir: Path | str | None = None,
     memory: bool = True,
+    cache_dir: Path | str | None = None,
 ) -> dict[str, Any]:
     """Read throughput (MB/s, rows/s) of read_log, its cache and pandas on one log; returns a dict.
 
     ``path_or_size_mb``: an existing log, or a size in MB to generate (reused from ``workdir``,
     default a folder in the system temp dir). ``memory``: also measure the peak RSS increase of
-    an uncached read in a fresh process (MB). Written to ``json_path`` if given.
+    an uncached read in a fresh process (MB). ``cache_dir``: the read cache's folder (default:
+    the user's cache folder; the log's entry is removed first). Written to ``json_path`` if given.
     """
     import pandas as pd
+
+    from twin.dataset import cache_folder, read_log_cached
+    from twin.logformat import FIELD_COLUMNS, FIELDS, read_log
 
     if isinstance(path_or_size_mb, (int, float)) and not isinstance(path_or_size_mb, bool):
         size_mb = float(path_or_size_mb)
@@ -121,7 +127,7 @@ def bench_read(
     else:
         path, generated_s = Path(path_or_size_mb), 0.0
     size = path.stat().st_size
-    shutil.rmtree(cache_folder(path), ignore_errors=True)
+    shutil.rmtree(cache_folder(path, cache_dir), ignore_errors=True)
     used = sorted({c for f in FIELDS for c in FIELD_COLUMNS[f]})
 
     results: dict[str, dict[str, float]] = {}
@@ -135,9 +141,9 @@ def bench_read(
     t, tel = _timed(lambda: read_log(path))
     rows = len(tel)
     record("read_log", t, rows)
-    t, _ = _timed(lambda: read_log_cached(path))
+    t, _ = _timed(lambda: read_log_cached(path, cache_dir))
     record("read_log_cached_build", t, rows)
-    t, cached = _timed(lambda: read_log_cached(path))
+    t, cached = _timed(lambda: read_log_cached(path, cache_dir))
     record("read_log_cached_hit", t, rows)
     if not np.array_equal(cached.jpos, tel.jpos):
         raise AssertionError("cached telemetry differs from the parsed telemetry")
@@ -160,7 +166,7 @@ def bench_read(
         "peak_rss_mb_read_log": _peak_rss_mb(path) if memory else None,
     }
     if json_path is not None:
-        write_text(json_path, json.dumps(out, indent=2) + "\n")
+        write_json(json_path, out)
     return out
 
 
@@ -182,11 +188,17 @@ def format_bench(res: dict[str, Any]) -> str:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``bench-io`` on an argparse subparsers object."""
-    p = subparsers.add_parser("bench-io", help="measure read throughput of the 252-column log reader", description=__doc__)
-    p.add_argument("target", help="a log file, or a size in MB of a log to generate (e.g. 200)")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the result as JSON")
-    p.add_argument("--workdir", type=Path, default=None, help="where a generated log is kept")
-    p.add_argument("--no-memory", action="store_true", help="skip the peak-memory measurement")
+    p = subparsers.add_parser("bench-io", help="measure 252-column log read throughput with and without the cache",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("target", metavar="TARGET", help="a log file, or a size in MB of a log to generate (e.g. 200)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE.json", help="also write the result as JSON (default: none)")
+    p.add_argument("--workdir", type=Path, default=None, metavar="DIR",
+                   help="where a generated log is kept (default: raven2-twin-bench in the system temp folder)")
+    p.add_argument("--cache-dir", type=Path, default=None, metavar="DIR",
+                   help="folder of the read cache (default: $RAVEN2_TWIN_CACHE_DIR, else $XDG_CACHE_HOME/raven2-twin, "
+                   "else ~/.cache/raven2-twin)")
+    p.add_argument("--no-memory", action="store_true", help="skip the peak-memory measurement (default: measure it)")
+    add_mkdir_option(p)
     p.set_defaults(func=run)
     return p
 
@@ -194,18 +206,20 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def run(args: argparse.Namespace) -> int:
     """Run ``bench-io``; returns the exit status."""
     target: Path | float
-    if Path(args.target).exists():
-        target = Path(args.target)
-    else:
-        try:
-            target = float(args.target)
-        except ValueError:
-            print(f"error: {args.target}: no such file, and not a size in MB", file=sys.stderr)
-            return 2
     try:
-        res = bench_read(target, args.json, args.workdir, memory=not args.no_memory)
+        check_output(args.json, "--json", getattr(args, "mkdir", False))
+        if Path(args.target).exists():
+            target = Path(args.target)
+        else:
+            try:
+                target = float(args.target)
+            except ValueError:
+                raise UsageError(f"{args.target}: no such file, and not a size in MB") from None
+            if not (math.isfinite(target) and target > 0):
+                raise UsageError(f"{args.target}: expected a positive size in MB")
+        res = bench_read(target, args.json, args.workdir, memory=not args.no_memory,
+                         cache_dir=getattr(args, "cache_dir", None))
     except (OSError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail("bench-io", exc)
     print(format_bench(res))
     return 0

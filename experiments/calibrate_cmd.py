@@ -6,25 +6,22 @@ import argparse
 import dataclasses
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from tqdm import tqdm
 
-from calibration.fit import (
-    HYPOTHESES,
-    OPTIMIZERS,
-    calibration_commands,
-    fit,
-    held_out,
-    held_out_commands,
-    held_out_seeds,
-    refinement,
-    targets_from_data,
-)
 from calibration.targets import PUBLISHED
+from experiments.cli import add_mkdir_option, check_input, check_output, source_constant, write_json
 from twin.atomic import write_text
-from twin.commands import TREMOR_DEG, Commands, from_log
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
+
+if TYPE_CHECKING:
+    from twin.commands import Commands
+
+# Read from their modules' source so that the parser imports neither scipy nor mujoco.
+HYPOTHESIS_NAMES: tuple[str, ...] = source_constant("calibration.fit", "HYPOTHESES")  #: keys of HYPOTHESES
+OPTIMIZERS: tuple[str, ...] = source_constant("calibration.fit", "OPTIMIZERS")
+TREMOR_DEG: float = source_constant("twin.commands", "TREMOR_DEG")  #: deg RMS
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -34,7 +31,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--targets", choices=["published"], default="published", help="fit to the published signatures")
     src.add_argument("--data", type=Path, default=None, help="a 252-column log or a folder of them: fit to their signatures, "
                      "replaying their jpos_d")
-    p.add_argument("--hypothesis", choices=[*HYPOTHESES, "all"], default="all", help="which explanation(s) to fit")
+    p.add_argument("--hypothesis", choices=[*HYPOTHESIS_NAMES, "all"], default="all",
+                   help="which explanation(s) to fit (default all)")
     p.add_argument("--optimizer", choices=OPTIMIZERS, default=None,
                    help="default: each hypothesis's own (staged for delay+gains, else differential evolution)")
     p.add_argument("--max-evals", type=int, default=150, help="twin evaluations per hypothesis (the budget; default 150)")
@@ -57,7 +55,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scan-gains", type=int, default=None, choices=(1, 2, 3), metavar="JOINT",
                    help="with --check: also that joint's signatures on the fit's command set with its KP and KD both "
                    "multiplied by each of --scales (same KD/KP lag, a stiffer servo): a what-if, fits nothing")
-    p.add_argument("--scales", default="1,2,3,4", help="with --scan-gains: comma-separated factors (default 1,2,3,4)")
+    p.add_argument("--scales", default="1,2,3,4", help="with --scan-gains: comma-separated positive factors "
+                   "(default 1,2,3,4)")
     p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
                    help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
     p.add_argument("--refine", type=Path, default=None, metavar="PARAMS",
@@ -65,18 +64,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "(published targets; the hypothesis is PARAMS's own)")
     p.add_argument("--free", default=None, metavar="NAMES",
                    help="with --refine: comma-separated parameter names to refit (e.g. friction_j2,kp_scale_j2)")
-    p.add_argument("--json", type=Path, required=True, help="write the fit report here")
-    p.add_argument("--write-params", type=Path, default=None, help="write the best parameters here (the shipped "
-                   f"default is {DEFAULT_PARAMS_PATH.parent.name}/{DEFAULT_PARAMS_PATH.name})")
+    p.add_argument("--json", type=Path, required=True, metavar="FILE.json", help="write the fit report here (required)")
+    p.add_argument("--write-params", type=Path, default=None, metavar="FILE.json",
+                   help="write the best parameters here (default: not written; the shipped parameters are "
+                   f"{DEFAULT_PARAMS_PATH.parent.name}/{DEFAULT_PARAMS_PATH.name})")
+    add_mkdir_option(p)
     p.set_defaults(func=run)
 
 
 def _commands(args: argparse.Namespace) -> list[Commands]:
     """The fit's command set of published-target mode: sweeps with the chosen tremor."""
+    from calibration.fit import calibration_commands
+
     return calibration_commands(args.sessions, args.duration, tremor_deg=args.tremor_deg)
 
 
 def _data(path: Path) -> tuple[list[Commands], tuple, float]:
+    from calibration.fit import targets_from_data
+    from twin.commands import from_log
     from twin.dataset import read_log_cached
 
     files = sorted(path.rglob("*.csv")) if path.is_dir() else [path]
@@ -89,6 +94,24 @@ def _data(path: Path) -> tuple[list[Commands], tuple, float]:
 
 def run(args: argparse.Namespace) -> int:
     """Fit, print the table per hypothesis, write the report (and the best parameters)."""
+    from tqdm import tqdm
+
+    from calibration.fit import HYPOTHESES, fit, held_out, held_out_commands, held_out_seeds, refinement
+
+    check_output(args.json, "--json", args.mkdir)
+    check_output(args.write_params, "--write-params", args.mkdir)
+    for path, flag in ((args.data, "--data"), (args.check, "--check"), (args.creep_only, "--creep-only"),
+                       (args.refine, "--refine")):
+        if path is not None:
+            check_input(path, flag, folder_ok=flag == "--data")
+    if args.sessions < 1:
+        raise ValueError(f"--sessions must be >= 1, got {args.sessions}")
+    if not (np.isfinite(args.duration) and args.duration > 0):
+        raise ValueError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if args.held_out_sets < 0:
+        raise ValueError(f"--held-out-sets must be >= 0, got {args.held_out_sets}")
+    if args.scales != "1,2,3,4" and args.scan_gains is None:
+        raise ValueError("--scales is for --scan-gains: it would do nothing")
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
     if not (np.isfinite(args.tremor_deg) and 0 <= args.tremor_deg <= 1):
@@ -105,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     if args.creep_only is not None:
         params, creep = _fit_creep(TwinParams.load(args.creep_only), args.creep_hour_s, args.creep_exponent)
         report = {"source": f"creep only, servo parameters of {args.creep_only}", "creep": creep}
-        write_text(args.json, json.dumps(report, indent=2))
+        write_json(args.json, report)
         if args.write_params is not None:
             write_text(args.write_params, params.to_json() + "\n")
         return 0
@@ -171,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     params = best.params
     if not args.no_creep:
         params, report["creep"] = _fit_creep(params, args.creep_hour_s, args.creep_exponent)
-    write_text(args.json, json.dumps(report, indent=2))
+    write_json(args.json, report)
     if args.write_params is not None:
         write_text(args.write_params, params.to_json() + "\n")
     return 0
@@ -179,11 +202,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     """``--check PARAMS``: the signatures of given parameters, at the log rate they were fitted at."""
-    from calibration.fit import table, twin_signatures
-    from twin.telemetry import LOG_RATE_HZ
-
+    from calibration.fit import held_out, held_out_commands, held_out_seeds, table, twin_signatures
     params = TwinParams.load(args.check)
-    rate = float(params.calibration.get("log_rate_hz", LOG_RATE_HZ))
+    rate = params.log_rate_hz
     commands = _commands(args)
     rows = table(twin_signatures(params, rate, commands), PUBLISHED)
     checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg)) \
@@ -196,7 +217,7 @@ def _check(args: argparse.Namespace) -> int:
               "held_out_seeds": held_out_seeds(args.held_out_sets)}
     if args.scan_gains is not None:
         report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, args.scales, commands)
-    write_text(args.json, json.dumps(report, indent=2))
+    write_json(args.json, report)
     return 0
 
 

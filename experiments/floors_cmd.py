@@ -9,37 +9,66 @@ is evaluated, injected analytically into jpos as the paper did; A, B and C-loop 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from experiments.campaign import CampaignConfig, format_table, run_campaign
-from twin.atomic import write_text
-from twin.params import TwinParams
+from experiments.cli import add_mkdir_option, check_input, check_output, check_output_folder, plain, write_json
 
 #: Default folder of the campaign's stage files.
 DEFAULT_OUT = Path("campaign-out")
 
+#: What each preset costs, as known: measured figures name their source; the rest are labelled.
+PRESET_COST = (
+    "Expected cost on the development machine (x86_64, 2 cores, no GPU): "
+    "--quick: 179 s wall (data generation 133 s, each LSTM about 20 s), measured for the README's "
+    "floors table (results/floors_quick.json, shipped v3 calibration, before the issue-14 sweep); peak "
+    "memory not measured (an estimate: well under 2 GB, 18 sessions of 10 s). "
+    "Full preset (the default): not measured here; an estimate from its size (40 sessions of 30 s, 12 "
+    "magnitudes, 10 injected windows per test session): tens of minutes and a few GB."
+)
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``floors`` subcommand."""
-    p = subparsers.add_parser("floors", help="attack campaign: detection floors, operating points, negative controls")
+    p = subparsers.add_parser("floors", help="attack campaign: detection floors, operating points, negative controls",
+                              description=plain(__doc__) + "\n" + PRESET_COST,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     which = p.add_mutually_exclusive_group()
-    which.add_argument("--quick", action="store_true", help="the quick preset (minutes on 2 cores)")
-    which.add_argument("--config", type=Path, default=None, help="campaign configuration (JSON, CampaignConfig.dump)")
-    p.add_argument("--data", type=Path, default=None,
-                   help="folder of real 252-column logs to use as the benign sessions (point C only, analytic injection)")
-    p.add_argument("--json", type=Path, required=True, help="write the report here")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT,
+    which.add_argument("--quick", action="store_true",
+                       help="the quick preset: 18 sessions of 10 s, 8 magnitudes (measured: 179 s wall on 2 cores; see "
+                       "below)")
+    which.add_argument("--config", type=Path, default=None, metavar="FILE.json",
+                       help="campaign configuration (JSON, CampaignConfig.dump; default: the full preset)")
+    p.add_argument("--data", type=Path, default=None, metavar="DIR",
+                   help="folder of real 252-column logs to use as the benign sessions (point C only, analytic "
+                   "injection; default: twin sessions)")
+    p.add_argument("--json", type=Path, required=True, metavar="FILE.json", help="write the report here (required)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                    help=f"folder for stage files; a rerun with the same configuration resumes (default {DEFAULT_OUT})")
-    p.add_argument("--params", type=Path, default=None, help="twin parameter file (default: the shipped calibration)")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
+                   help="twin parameter file (default: the shipped calibration)")
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all cores)")
-    p.add_argument("--write-config", type=Path, default=None, help="also write the configuration used as JSON")
+    p.add_argument("--write-config", type=Path, default=None, metavar="FILE.json",
+                   help="also write the configuration used as JSON (default: not written)")
+    add_mkdir_option(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the campaign, write the JSON report and print the tables."""
+    for path, flag in ((args.config, "--config"), (args.params, "--params")):
+        if path is not None:
+            check_input(path, flag)
+    if args.data is not None:
+        check_input(args.data, "--data", folder_ok=True)
+    check_output(args.json, "--json", args.mkdir)
+    check_output(args.write_config, "--write-config", args.mkdir)
+    check_output_folder(args.out, "--out", args.mkdir)
+    if args.threads is not None and args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    from experiments.campaign import CampaignConfig, format_table, run_campaign
+    from twin.params import TwinParams
+
     if args.config is not None:
         cfg = CampaignConfig.load(args.config)
     else:
@@ -49,6 +78,6 @@ def run(args: argparse.Namespace) -> int:
     params = TwinParams.load(args.params) if args.params is not None else None
     report = run_campaign(cfg, args.out, data=args.data, threads=args.threads, params=params,
                           log=lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
-    write_text(args.json, json.dumps(report, indent=1) + "\n")
+    write_json(args.json, report, indent=1)
     print(format_table(report))
     return 0

@@ -3,29 +3,32 @@
 For a file: row count, duration, row rate from the timestamps, per-field ranges (degrees for
 rotary joints and motor angles, m for insertion, mm for the tip, Nm, DAC counts) and three
 consistency checks: reported and desired joints within the software limits; reported J1-J3
-against the external encoders (correlation, judged only where the joint moved at least
-MIN_CORRELATION_RANGE, mean offset, largest difference); the logged tip (pos) against forward
-kinematics of the reported joints (largest error, mm). For a folder: one line per discovered
-session. Exit status 0, or 2 with the error on a bad file or folder
-(1 with ``--strict`` when a check fails).
+against the external encoders (correlation, judged only where the joint moved at least 1 deg
+on J1, J2 or 5 mm on J3; mean offset, largest difference); the logged tip (pos) against
+forward kinematics of the reported joints (largest error, mm). For a folder: one line per
+discovered session.
+
+Exit status: 0 when every check passes (or cannot be judged), 1 when a check fails (0 with
+--lenient), 2 with the error on a bad file or folder.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from twin.atomic import write_text
-from twin.dataset import DatasetLayoutError, discover, read_log_cached_with_report
+from experiments.cli import EXIT_CHECK_FAILED, add_mkdir_option, check_output, fail, plain, source_constant, write_json
 from twin.kinematics import LOWER, UPPER, tip_position
-from twin.logformat import MAX_GAP_S, LogFormatError, read_log_with_report
-from twin.telemetry import Telemetry
 from twin.transmission import JOINTS, POSITIONING
+
+if TYPE_CHECKING:
+    from twin.telemetry import Telemetry
+
+#: Largest allowed row interval by default, s (twin.logformat.MAX_GAP_S, read without importing pyarrow).
+MAX_GAP_S: float = source_constant("twin.logformat", "MAX_GAP_S")
 
 #: Largest |FK(reported joints) - logged tip| that passes, mm.
 TIP_TOLERANCE_MM = 1.0
@@ -100,11 +103,19 @@ def _tip_check(tel: Telemetry) -> dict[str, Any]:
 
 
 def inspect_file(
-    path: Path | str, max_gap_s: float | None = MAX_GAP_S, tolerate_truncated_last_row: bool = False, cached: bool = False
+    path: Path | str,
+    max_gap_s: float | None = MAX_GAP_S,
+    tolerate_truncated_last_row: bool = False,
+    cached: bool = False,
+    cache_dir: Path | str | None = None,
 ) -> dict[str, Any]:
-    """Summary of one log as a JSON-ready dict (rate from timestamps, ranges, checks)."""
-    reader = read_log_cached_with_report if cached else read_log_with_report
-    tel, report = reader(path, max_gap_s=max_gap_s, tolerate_truncated_last_row=tolerate_truncated_last_row)
+    """Summary of one log as a JSON-ready dict (rate from timestamps, ranges, checks); with
+    ``cached`` read through the cache in ``cache_dir`` (default: the user's cache folder)."""
+    from twin.dataset import read_log_cached_with_report
+    from twin.logformat import read_log_with_report
+
+    options = {"max_gap_s": max_gap_s, "tolerate_truncated_last_row": tolerate_truncated_last_row}
+    tel, report = read_log_cached_with_report(path, cache_dir, **options) if cached else read_log_with_report(path, **options)
     dt = np.diff(tel.time)
     ranges = {}
     for name, (cols, units, values) in _display(tel).items():
@@ -173,6 +184,8 @@ def format_file_summary(s: dict[str, Any]) -> str:
 
 def inspect_folder(path: Path | str) -> list[dict[str, Any]]:
     """One dict per discovered session: name, kind, condition, files, hours, bytes."""
+    from twin.dataset import discover
+
     return [
         {
             "name": s.name,
@@ -198,22 +211,34 @@ def format_folder_summary(sessions: list[dict[str, Any]]) -> str:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``inspect`` on an argparse subparsers object."""
-    p = subparsers.add_parser("inspect", help="summarise a 252-column log or a folder of recordings", description=__doc__)
-    p.add_argument("path", type=Path, help="a log file or a folder laid out like the Dryad deposit")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the summary as JSON")
-    p.add_argument(
-        "--max-gap", type=float, default=MAX_GAP_S, help=f"largest allowed row interval, s (default {MAX_GAP_S}; 0: no limit)"
-    )
-    p.add_argument("--tolerate-truncated", action="store_true", help="drop a truncated last row instead of failing")
-    p.add_argument("--cache", action="store_true", help="read through the NPZ cache beside the file")
-    p.add_argument("--strict", action="store_true", help="exit 1 when a consistency check fails")
+    p = subparsers.add_parser("inspect", help="summarise a 252-column log or a folder of recordings; exit 1 on a failed check",
+                              description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("path", type=Path, metavar="PATH", help="a log file, or a folder laid out like the Dryad deposit")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE.json", help="also write the summary as JSON (default: none)")
+    p.add_argument("--max-gap", type=float, default=MAX_GAP_S, metavar="S",
+                   help=f"largest allowed row interval, s (default {MAX_GAP_S}; 0: no limit)")
+    p.add_argument("--tolerate-truncated", action="store_true",
+                   help="drop a truncated last row (with a warning) instead of failing (default: fail)")
+    p.add_argument("--cache", action="store_true", help="read through the read cache (default: parse the CSV)")
+    p.add_argument("--cache-dir", type=Path, default=None, metavar="DIR",
+                   help="with --cache: folder of the cache (default: $RAVEN2_TWIN_CACHE_DIR, else "
+                   "$XDG_CACHE_HOME/raven2-twin, else ~/.cache/raven2-twin)")
+    p.add_argument("--lenient", action="store_true",
+                   help="exit 0 even when a consistency check fails (default: exit 1)")
+    add_mkdir_option(p)
     p.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``inspect``; returns the exit status."""
+    """Run ``inspect``; returns the exit status (0 pass, 1 a failed check, 2 a bad input)."""
+    from twin.dataset import DatasetLayoutError
+    from twin.logformat import LogFormatError
+
     try:
+        check_output(args.json, "--json", getattr(args, "mkdir", False))
+        if not args.path.exists():
+            raise FileNotFoundError(2, "No such file or folder", str(args.path))
         if args.path.is_dir():
             summary: Any = inspect_folder(args.path)
             print(format_folder_summary(summary))
@@ -224,12 +249,15 @@ def run(args: argparse.Namespace) -> int:
                 max_gap_s=args.max_gap if args.max_gap and args.max_gap > 0 else None,
                 tolerate_truncated_last_row=args.tolerate_truncated,
                 cached=args.cache,
+                cache_dir=getattr(args, "cache_dir", None),
             )
             print(format_file_summary(summary))
             ok = summary["pass"]
-    except (LogFormatError, DatasetLayoutError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except (LogFormatError, DatasetLayoutError, ValueError, OSError) as exc:
+        return fail("inspect", exc)
     if args.json is not None:
-        write_text(args.json, json.dumps(summary, indent=2) + "\n")
-    return 1 if args.strict and not ok else 0
+        write_json(args.json, summary)
+    if not ok:
+        print("inspect: a consistency check FAILED (see above)" + ("; --lenient: exit 0" if args.lenient else ""))
+        return 0 if args.lenient else EXIT_CHECK_FAILED
+    return 0

@@ -3,34 +3,49 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from experiments.cli import add_mkdir_option, check_input, check_output, check_output_folder, source_constant, write_json
 from twin.params import LOADS, TwinParams
-from twin.session import GENERATORS, SESSION_LOG_RATE_HZ, SessionConfig, run_session
+
+if TYPE_CHECKING:
+    from twin.session import SessionConfig
+
+#: Command generators of a session (keys of twin.session.GENERATORS, read without importing mujoco).
+GENERATORS: tuple[str, ...] = source_constant("twin.session", "GENERATORS")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``session`` subcommand."""
     p = subparsers.add_parser("session", help="simulate hour-scale sessions as hourly 252-column logs (resumable)")
-    p.add_argument("--load", choices=[*LOADS, "all"], default="all")
-    p.add_argument("--hours", type=int, default=6)
-    p.add_argument("--hour-s", type=float, default=3600.0, help="seconds per 'hour' file (default 3600; smaller for trials)")
-    p.add_argument("--chunk-s", type=float, default=60.0, help="seconds simulated per chunk (memory bound)")
-    p.add_argument("--log-rate", type=float, default=SESSION_LOG_RATE_HZ,
-                   help=f"log rows per second (default {SESSION_LOG_RATE_HZ:g})")
-    p.add_argument("--commands", choices=list(GENERATORS), default="sweep")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--params", type=Path, default=None, help="twin parameter file (default: the shipped calibration)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (a rerun resumes there)")
+    p.add_argument("--load", choices=[*LOADS, "all"], default="all",
+                   help="load condition, or all three in parallel processes (default all; idle: the arm holds still)")
+    p.add_argument("--hours", type=int, default=6, help="number of hourly log files per load (default 6)")
+    p.add_argument("--hour-s", type=float, default=3600.0, metavar="S",
+                   help="seconds per 'hour' file (default 3600; smaller for trials)")
+    p.add_argument("--chunk-s", type=float, default=60.0, metavar="S",
+                   help="seconds simulated per chunk, bounds memory (default 60)")
+    p.add_argument("--log-rate", type=float, default=None,
+                   help="log rows per second (default: the twin's own, log_rate_hz of the parameter file)")
+    p.add_argument("--commands", choices=list(GENERATORS), default="sweep",
+                   help="command generator of the moving loads (default sweep; idle holds still)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the command generator and noise (default 0)")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
+                   help="twin parameter file (default: the shipped calibration)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (required; a rerun resumes there)")
     p.add_argument("--workers", type=int, default=None, help="processes for --load all (default: cores)")
-    p.add_argument("--json", type=Path, default=None, help="write every session's summary (hourly points, slow path)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE.json",
+                   help="also write every session's summary (hourly points, slow path) as JSON (default: none)")
+    add_mkdir_option(p)
     p.set_defaults(func=run)
 
 
 def _one(config: SessionConfig, out: Path, params_path: Path | None) -> dict:
+    from twin.session import run_session
+
     params = TwinParams.load(params_path) if params_path else TwinParams.default()
     return run_session(config, out, params)
 
@@ -55,6 +70,16 @@ def slow_path_report(summary: dict, n_fit: int = 3) -> dict | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the sessions, one process per load, and print each one's drift."""
+    from twin.session import SessionConfig
+
+    check_output_folder(args.out, "--out", args.mkdir)
+    check_output(args.json, "--json", args.mkdir)
+    if args.params is not None:
+        check_input(args.params, "--params")
+    if args.hours < 1:
+        raise ValueError(f"--hours must be >= 1, got {args.hours}")
+    if args.load == "idle" and args.commands != "sweep":
+        raise ValueError(f"--commands {args.commands} with --load idle would do nothing: the idle arm holds still")
     loads = list(LOADS) if args.load == "all" else [args.load]
     configs = [SessionConfig(load, args.hours, args.hour_s, args.chunk_s, args.log_rate, args.commands, args.seed)
                for load in loads]
@@ -75,9 +100,8 @@ def run(args: argparse.Namespace) -> int:
                   f"b = {sp['intercept_deg']:.4f} deg, statistic {sp['statistic_deg']:.4f} deg "
                   f"vs threshold {sp['threshold_deg']:.4f} deg: "
                   f"{'ALARM' if sp['alarm'] else 'no alarm'}")
-    print(json.dumps({"out": str(args.out), "files": [f for s in summaries for f in s["files"]]}))
+    files = [f for s in summaries for f in s["files"]]
+    print(f"{len(files)} hourly log(s) in {args.out}" + (f"; summary: {args.json}" if args.json is not None else ""))
     if args.json is not None:
-        from twin.atomic import write_text
-
-        write_text(args.json, json.dumps(summaries, indent=2))
+        write_json(args.json, summaries)
     return 0

@@ -1,59 +1,85 @@
-"""``raven2-twin simulate``: one session through the twin, written as a 252-column log."""
+"""``raven2-twin simulate``: one session through the twin, written as a 252-column log.
+
+Prints a short summary (with ``--inject``: the realised deviation, the peak |deviation| over the
+corrupted span, RMS for the noise pattern); ``--json FILE`` writes it with its units. Inputs
+the robot could not execute are refused (exit 2): an injected torque that could pass the DAC's
+e-stop level, a deviation that leaves the joint's software limits, injection options without
+``--inject``. The top level imports nothing heavy (``raven2-twin simulate --help`` is fast).
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from tqdm import tqdm
 
-from twin.commands import Commands, from_log, hold, sweep, teleop
+from experiments.cli import UsageError, add_mkdir_option, check_output, plain, source_constant, write_json
 from twin.injection import PATTERNS, POINTS, Injection, torque_for_deviation
+from twin.kinematics import LOWER, UPPER
 from twin.params import LOADS, TwinParams
-from twin.replay import SETTLE_S
-from twin.telemetry import LOG_RATE_HZ, resample_hold
-from twin.transmission import JOINTS
-from twin.trial import ENGINES, TrialResult, run_trial
+from twin.timebase import window_seconds
+from twin.transmission import DAC_ESTOP, DAC_SOFT_CLIP, JOINTS, NM_PER_COUNT
+
+if TYPE_CHECKING:
+    from twin.commands import Commands
+    from twin.trial import TrialResult
 
 GENERATORS = ("sweep", "teleop", "hold")
-WINDOW_S = 30 / 132.0  #: the detectors' window (30 frames at 132 Hz), s
-
-
-class UsageError(ValueError):
-    """A bad command-line argument, with a message for the user."""
+#: The replay engines (twin.trial.ENGINES, read from its source without importing mujoco).
+ENGINES: tuple[str, ...] = source_constant("twin.trial", "ENGINES")
+#: Options that only mean something with --inject: (attribute, flag).
+INJECTION_OPTIONS = (("pattern", "--pattern"), ("joint", "--joint"), ("magnitude_deg", "--magnitude-deg"),
+                     ("magnitude_mm", "--magnitude-mm"), ("magnitude_nm", "--magnitude-nm"), ("onset", "--onset"),
+                     ("ramp_end", "--ramp-end"), ("clean_out", "--clean-out"))
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``simulate`` subcommand."""
-    p = subparsers.add_parser("simulate", help="simulate a session (optionally with an injection) and write its log")
-    p.add_argument("--commands", default=None, help="sweep, teleop, hold, or PATH.csv (jpos_d of a 252-column log); "
-                   "default: sweep, or hold for --load idle")
-    p.add_argument("--duration", type=float, default=60.0, help="session length, s (default 60)")
-    p.add_argument("--load", choices=list(LOADS), default="500g", help="load condition (default 500g)")
+    p = subparsers.add_parser("simulate", help="simulate a session (optionally with an injection) and write its log",
+                              description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--commands", default=None, metavar="{sweep,teleop,hold,PATH.csv}",
+                   help="master commands: a generator, or the jpos_d of a 252-column log (replayed at its own "
+                   "timestamps); default: sweep, or hold for --load idle")
+    p.add_argument("--duration", type=float, default=60.0, metavar="S", help="session length, s (default 60)")
+    p.add_argument("--load", choices=list(LOADS), default="500g",
+                   help="load condition (default 500g; idle: the arm holds still)")
     p.add_argument("--seed", type=int, default=0, help="seed of the command generator and noise (default 0)")
-    p.add_argument("--out", type=Path, default=Path("session.csv"), help="252-column log to write (default session.csv)")
-    p.add_argument("--clean-out", type=Path, default=None, help="with --inject: also write the clean twin's log here")
-    p.add_argument("--log-rate", type=float, default=LOG_RATE_HZ, help=f"log rows per second (default {LOG_RATE_HZ:g})")
+    p.add_argument("--out", type=Path, default=Path("session.csv"), metavar="FILE.csv",
+                   help="252-column log to write (the attacked twin's with --inject; default session.csv)")
+    p.add_argument("--clean-out", type=Path, default=None, metavar="FILE.csv",
+                   help="with --inject: also write the clean twin's log here (default: not written)")
+    p.add_argument("--log-rate", type=float, default=None, metavar="HZ",
+                   help="log rows per second, in (0, 1000] (default: the twin's own, log_rate_hz of the parameter file)")
     p.add_argument("--engine", choices=ENGINES, default="batched", help="replay engine (default batched)")
-    p.add_argument("--params", type=Path, default=None,
+    p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (JSON from calibrate; default: the shipped models/raven2_params.json)")
-    p.add_argument("--inject", choices=POINTS, default=None, help="injection point")
-    p.add_argument("--pattern", choices=PATTERNS, default="step")
-    p.add_argument("--joint", default="1", help=f"joint to inject: 1-7 or a name ({', '.join(JOINTS)}); default 1")
+    p.add_argument("--inject", choices=POINTS, default=None,
+                   help="injection point: A desired pose, B motor torque, C reported pose (log only), C-loop reported "
+                   "pose fed back to the controller (default: none, a clean session)")
+    p.add_argument("--pattern", choices=PATTERNS, default=None,
+                   help="with --inject: step (holds the magnitude), ramp (reaches it at --ramp-end), noise (Gaussian "
+                   "of that RMS); default step")
+    p.add_argument("--joint", default=None, help=f"with --inject: joint 1-7 or a name ({', '.join(JOINTS)}); default 1")
     mag = p.add_mutually_exclusive_group()
-    mag.add_argument("--magnitude-deg", type=float, help="deviation in deg (rotary joints); for B the torque whose "
-                     "static deviation against the servo's stiffness is this")
-    mag.add_argument("--magnitude-mm", type=float, help="deviation in mm (insertion joint)")
-    mag.add_argument("--magnitude-nm", type=float, help="B only: capstan torque in Nm")
-    p.add_argument("--onset", type=float, default=None, help="injection onset, s (default: mid-session)")
-    p.add_argument("--ramp-end", type=float, default=None, help="time a ramp reaches the magnitude, s "
-                   f"(default onset + one detector window, {WINDOW_S * 1000:.0f} ms)")
+    mag.add_argument("--magnitude-deg", type=float, metavar="DEG",
+                     help="with --inject: deviation, deg (rotary joints); for B the torque whose static deviation "
+                     "against the servo's stiffness is this")
+    mag.add_argument("--magnitude-mm", type=float, metavar="MM", help="with --inject: deviation, mm (insertion joint)")
+    mag.add_argument("--magnitude-nm", type=float, metavar="NM", help="with --inject B: capstan torque, Nm")
+    p.add_argument("--onset", type=float, default=None, metavar="S",
+                   help="with --inject: injection onset, s from the start (default: mid-session)")
+    p.add_argument("--ramp-end", type=float, default=None, metavar="S",
+                   help="with --pattern ramp: time the ramp reaches the magnitude, s (default onset + one detector "
+                   "window at the log's rate: 30 frames of 5 rows)")
     p.add_argument("--torque-logging", choices=("execution", "controller"), default="execution",
                    help="log the torque written to the DAC (execution, default) or the controller's value")
-    p.add_argument("--rrd", type=Path, default=None, help="also write a rerun recording")
-    p.add_argument("--json", type=Path, default=None, help="write a summary (deviation, files) as JSON")
+    p.add_argument("--rrd", type=Path, default=None, metavar="FILE.rrd",
+                   help="also write a rerun recording (default: none)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE.json",
+                   help="also write the summary (deviation, files, units) as JSON (default: none)")
+    add_mkdir_option(p)
     p.set_defaults(func=run)
 
 
@@ -68,6 +94,8 @@ def parse_joint(text: str) -> int:
 
 def make_commands(spec: str | None, duration: float, load: str, seed: int) -> Commands:
     """Commands from a generator name or a log path."""
+    from twin.commands import from_log, hold, sweep, teleop
+
     holds_still = LOADS[load][1]
     spec = spec or ("hold" if holds_still else "sweep")
     if holds_still and spec != "hold":
@@ -79,16 +107,69 @@ def make_commands(spec: str | None, duration: float, load: str, seed: int) -> Co
     if spec == "hold":
         return hold(duration)
     path = Path(spec)
-    if not path.exists():
+    if not path.is_file():
         raise UsageError(f"--commands {spec!r}: not a generator ({', '.join(GENERATORS)}) and no such file")
     return from_log(path, duration)
 
 
+def check_injection_options(args: argparse.Namespace) -> None:
+    """Refuse injection options without ``--inject`` and ``--ramp-end`` without a ramp: they would do nothing."""
+    if args.inject is None:
+        given = [flag for attr, flag in INJECTION_OPTIONS if getattr(args, attr) is not None]
+        if given:
+            raise UsageError(f"{', '.join(given)} without --inject would do nothing: add --inject "
+                             f"{{{','.join(POINTS)}}} or drop {'them' if len(given) > 1 else 'it'}")
+    elif args.ramp_end is not None and args.pattern != "ramp":
+        raise UsageError(f"--ramp-end is for --pattern ramp (got --pattern {args.pattern or 'step'}): it would do nothing")
+
+
+def _unit(joint: int) -> tuple[str, float]:
+    """Display unit of a joint and its SI-to-display factor (deg for rotary joints, mm on insertion)."""
+    return ("mm", 1000.0) if joint == 2 else ("deg", float(np.degrees(1.0)))
+
+
+def check_physical(injection: Injection, commands: Commands, params: TwinParams) -> None:
+    """Refuse an injection the robot cannot execute.
+
+    B: the injected torque added to the controller's soft-clipped DAC command could pass the
+    e-stop level (twin.transmission.DAC_ESTOP), so at most (DAC_ESTOP - DAC_SOFT_CLIP) counts
+    may be injected. Every point: the joint displaced by the pattern's largest value (for B the
+    static deviation of that torque against the servo's stiffness) must stay inside its software
+    limits (twin.kinematics.LOWER/UPPER) over the injected span of the desired path.
+    """
+    j = injection.joint
+    unit, scale = _unit(j)
+    profile = injection.profile(commands.time)
+    if injection.point == "B":
+        room = (DAC_ESTOP - DAC_SOFT_CLIP[j]) * NM_PER_COUNT[j]
+        peak = float(np.abs(profile).max())
+        if peak > room:
+            raise UsageError(
+                f"--inject B on {JOINTS[j]}: {peak:.4g} Nm at the capstan is {peak / NM_PER_COUNT[j]:,.0f} DAC counts; "
+                f"with the controller's soft clip of {DAC_SOFT_CLIP[j]} counts the command would pass the DAC "
+                f"e-stop level of {DAC_ESTOP} counts: expected at most {room:.4g} Nm "
+                f"({room / torque_for_deviation(j, 1.0, params.gains) * scale:.4g} {unit} of static deviation)")
+        profile = profile / torque_for_deviation(j, 1.0, params.gains)
+    moved = commands.jpos_d[:, j] + profile
+    on = commands.time >= injection.onset
+    low, high = LOWER[j], UPPER[j]
+    bad = on & ((moved < low) | (moved > high))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise UsageError(
+            f"--inject {injection.point} on {JOINTS[j]}: a deviation of {profile[k] * scale:+.4g} {unit} at "
+            f"t = {commands.time[k]:.3f} s moves the joint from {commands.jpos_d[k, j] * scale:.4g} to "
+            f"{moved[k] * scale:.4g} {unit}, outside its software limits [{low * scale:.4g}, {high * scale:.4g}] {unit}: "
+            f"expected a magnitude that keeps the joint inside them")
+
+
 def make_injection(args: argparse.Namespace, params: TwinParams, duration: float) -> Injection | None:
-    """The injection the arguments ask for, magnitudes converted to SI."""
+    """The injection the arguments ask for, magnitudes converted to SI (rad, m, or Nm for B)."""
+    check_injection_options(args)
     if args.inject is None:
         return None
-    joint = parse_joint(args.joint)
+    joint = parse_joint(args.joint or "1")
+    pattern = args.pattern or "step"
     onset = duration / 2 if args.onset is None else args.onset
     if not 0 <= onset < duration:
         raise UsageError(f"--onset {onset} s must lie in the session [0, {duration}) s")
@@ -106,49 +187,110 @@ def make_injection(args: argparse.Namespace, params: TwinParams, duration: float
         magnitude = np.radians(args.magnitude_deg)
     else:
         raise UsageError("--inject needs a magnitude: --magnitude-deg, --magnitude-mm or (B) --magnitude-nm")
+    if not np.isfinite(magnitude):
+        raise UsageError("the magnitude must be a finite number")
     if args.inject == "B" and args.magnitude_nm is None:
         magnitude = torque_for_deviation(joint, magnitude, params.gains)
     end = None
-    if args.pattern == "ramp":
-        end = onset + WINDOW_S if args.ramp_end is None else args.ramp_end
-    return Injection(args.inject, args.pattern, joint, float(magnitude), onset, end, seed=args.seed)
+    if pattern == "ramp":
+        end = onset + window_seconds(log_rate(args, params)) if args.ramp_end is None else args.ramp_end
+        if not (np.isfinite(end) and onset < end <= duration):
+            raise UsageError(f"--ramp-end {end} s must lie after the onset ({onset} s) and within the session "
+                             f"({duration} s)")
+    return Injection(args.inject, pattern, joint, float(magnitude), onset, end, seed=args.seed)
+
+
+#: Units of the summary's numbers (keys without a unit suffix).
+SUMMARY_UNITS = {
+    "injection.magnitude": "rad (rotary joints), m (insertion), Nm at the capstan (point B)",
+    "deviation.reported": "rad (rotary joints) or m (insertion): peak |attacked - clean| of the reported joint over "
+                          "the corrupted span, RMS for the noise pattern",
+    "deviation.tip_mm": "mm at the tip, from the Jacobian at the onset pose (peak, RMS for noise)",
+    "deviation.physical_tip_mm": "mm, true simulated tip displacement (peak, RMS for noise)",
+}
 
 
 def summary(result: TrialResult) -> dict:
-    """A JSON-ready summary of a trial."""
+    """A JSON-ready summary of a trial; units in the keys or in ``units``."""
     out: dict = {"duration_s": float(result.clean.time[-1])}
     if result.injection is not None:
         inj, dev = result.injection, result.deviation
         out["injection"] = {"point": inj.point, "pattern": inj.pattern, "joint": JOINTS[inj.joint],
-                            "magnitude_si": inj.magnitude, "onset_s": inj.onset, "end_s": inj.end}
-        out["deviation"] = {"reported_si": dev.reported, "reported_deg": dev.reported_deg, "tip_mm": dev.tip_mm,
-                            "physical_tip_mm": dev.physical_tip_mm}
+                            "magnitude": inj.magnitude, "onset_s": inj.onset, "end_s": inj.end}
+        statistic = "rms" if inj.pattern == "noise" else "peak"
+        rotary = inj.joint != 2
+        out["deviation"] = {"statistic": statistic, "reported": dev.reported,
+                            "reported_deg": dev.reported_deg if rotary else None,
+                            "reported_mm": None if rotary else dev.reported * 1000.0,
+                            "tip_mm": dev.tip_mm, "physical_tip_mm": dev.physical_tip_mm}
+        out["null_reasons"] = {"/deviation/reported_mm" if rotary else "/deviation/reported_deg":
+                               "rotary joint: see reported_deg" if rotary else "insertion is prismatic: see reported_mm"}
+        out["units"] = SUMMARY_UNITS
     return out
+
+
+def format_summary(info: dict) -> str:
+    """The summary as a few readable lines."""
+    lines = [f"simulated {info['duration_s']:.3f} s of {info['commands']} at load {info['load']}"]
+    if "injection" in info:
+        inj, dev = info["injection"], info["deviation"]
+        j = JOINTS.index(inj["joint"])
+        unit, scale = _unit(j)
+        mag = f"{inj['magnitude']:.4g} Nm" if inj["point"] == "B" else f"{inj['magnitude'] * scale:.4g} {unit}"
+        ramp = f", reaching it at {inj['end_s']:.3f} s" if inj["end_s"] is not None else ""
+        lines.append(f"injection {inj['point']} {inj['pattern']} on {inj['joint']}: {mag} from {inj['onset_s']:.3f} s{ramp}")
+        what = "RMS" if dev["statistic"] == "rms" else "peak"
+        lines.append(f"realised deviation ({what} over the corrupted span): reported {inj['joint']} "
+                     f"{dev['reported'] * scale:.4g} {unit}; tip {dev['tip_mm']:.4g} mm (Jacobian), "
+                     f"{dev['physical_tip_mm']:.4g} mm (true)")
+    for name, path in info["files"].items():
+        lines.append(f"wrote {name}: {path}")
+    return "\n".join(lines)
+
+
+def log_rate(args: argparse.Namespace, params: TwinParams) -> float:
+    """Rows per second of the logs to write: ``--log-rate``, else the twin's own."""
+    rate = params.log_rate_hz if args.log_rate is None else float(args.log_rate)
+    if not (np.isfinite(rate) and 0 < rate <= 1000.0):
+        raise UsageError(f"--log-rate must be rows per second in (0, 1000] (the telemetry is 1 kHz), got {rate}")
+    return rate
 
 
 def run(args: argparse.Namespace) -> int:
     """Simulate, write the log (and clean log, recording, summary)."""
-    from twin.atomic import write_text
+    from tqdm import tqdm
+
     from twin.logformat import write_log
+    from twin.replay import SETTLE_S
+    from twin.telemetry import resample_hold
+    from twin.trial import run_trial
 
     if not np.isfinite(args.duration) or args.duration <= 0:
         raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
+    check_injection_options(args)
+    for path, flag in ((args.out, "--out"), (args.clean_out, "--clean-out"), (args.rrd, "--rrd"), (args.json, "--json")):
+        check_output(path, flag, args.mkdir)
+    if args.params is not None and not args.params.is_file():
+        raise UsageError(f"--params {args.params}: no such file")
     params = TwinParams.load(args.params) if args.params else TwinParams.default()
+    rate = log_rate(args, params)
     commands = make_commands(args.commands, args.duration, args.load, args.seed)
     injection = make_injection(args, params, commands.duration)
+    if injection is not None:
+        check_physical(injection, commands, params)
     with tqdm(total=int(round((commands.duration + SETTLE_S) * 1000)), unit="tick", unit_scale=True,
               desc=f"simulate {commands.source}", disable=None) as bar:
         result = run_trial(commands, injection, args.load, params, args.engine, args.torque_logging,
                            progress=bar.update if args.engine == "batched" else None)
-    written = {"log": str(write_log(args.out, resample_hold(result.attacked, args.log_rate)))}
+    written = {"log": str(write_log(args.out, resample_hold(result.attacked, rate)))}
     if args.clean_out is not None and injection is not None:
-        written["clean_log"] = str(write_log(args.clean_out, resample_hold(result.clean, args.log_rate)))
+        written["clean_log"] = str(write_log(args.clean_out, resample_hold(result.clean, rate)))
     if args.rrd is not None:
         from experiments.recording import record_trial
 
         written["rrd"] = str(record_trial(args.rrd, result))
-    info = {**summary(result), "files": written, "load": args.load, "commands": commands.source}
-    print(json.dumps(info, indent=2))
+    info = {**summary(result), "files": written, "load": args.load, "commands": commands.source, "log_rate_hz": rate}
+    print(format_summary(info))
     if args.json is not None:
-        write_text(args.json, json.dumps(info, indent=2))
+        write_json(args.json, info)
     return 0

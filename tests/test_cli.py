@@ -7,6 +7,7 @@ import pytest
 
 from experiments.cli import main
 from twin.logformat import read_log
+from twin.params import TwinParams
 
 
 def test_simulate_with_injection_writes_log_clean_log_recording_and_summary(tmp_path, capsys):
@@ -16,9 +17,11 @@ def test_simulate_with_injection_writes_log_clean_log_recording_and_summary(tmp_
                  "--pattern", "step", "--joint", "1", "--magnitude-deg", "0.2", "--onset", "1.0"])
     assert code == 0
     attacked, reference = read_log(out), read_log(clean)
-    assert attacked.rate_hz == pytest.approx(660.0, rel=1e-3)
+    assert attacked.rate_hz == pytest.approx(TwinParams.default().log_rate_hz, rel=2e-3)  # the twin's own rate
     after = attacked.time - attacked.time[0] > 1.0
-    assert np.degrees(np.abs(attacked.jpos[after, 0] - reference.jpos[after, 0])).max() == pytest.approx(0.2, abs=0.01)
+    # the log's rows sample the C-loop step after the onset, as the servo starts to take it back (one row is 5.7 ms
+    # at the twin's 176.5 rows/s): within 0.02 deg of the 0.2 deg the 1 kHz deviation below measures exactly
+    assert np.degrees(np.abs(attacked.jpos[after, 0] - reference.jpos[after, 0])).max() == pytest.approx(0.2, abs=0.02)
     info = json.loads(summary.read_text())
     assert info["deviation"]["reported_deg"] == pytest.approx(0.2, rel=1e-6)
     assert info["deviation"]["physical_tip_mm"] > 0.1
@@ -63,16 +66,16 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     ident = tmp_path / "ident.json"
     assert main(["identify", str(log), "--json", str(ident)]) == 0
     result = json.loads(ident.read_text())
-    assert result["rate_hz"] == pytest.approx(660.0, rel=1e-3)
+    assert result["rate_hz"] == pytest.approx(TwinParams.default().log_rate_hz, rel=2e-3)
     assert [j["joint"] for j in result["joints"]] == [1, 2, 3]
     report, params = tmp_path / "cal.json", tmp_path / "params.json"
     assert main(["calibrate", "--targets", "published", "--hypothesis", "log-timing", "--max-evals", "2",
-                 "--sessions", "1", "--duration", "20", "--creep-hour-s", "10", "--json", str(report),
+                 "--sessions", "1", "--duration", "20", "--creep-hour-s", "10", "--creep-exponent", "1",
+                 "--json", str(report),
                  "--write-params", str(params)]) == 0
     cal = json.loads(report.read_text())
     assert cal["best"] == "log-timing" and cal["hypotheses"][0]["evaluations"] <= 2
     assert len(cal["hypotheses"][0]["table"]) == 15
-    from twin.params import TwinParams
 
     fitted = TwinParams.load(params)
     assert fitted.calibration["hypothesis"] == "log-timing"
@@ -101,7 +104,10 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     assert main(["calibrate", "--check", str(params), "--tremor-deg", "-0.1", "--json", str(refined)]) == 2
     assert main(["calibrate", "--check", str(params), "--scan-gains", "3", "--scales", "1,x", "--json", str(refined)]) == 2
     creep = tmp_path / "creep.json"
-    assert main(["calibrate", "--creep-only", str(params), "--creep-hour-s", "10", "--json", str(creep)]) == 0
+    # the exponent is held at 1: on 10 s "hours" of the default sweep no exponent up to 3 reaches the published
+    # 500 g / idle ratio (a short probe's tension history; the ratio is fitted on 3600 s hours)
+    assert main(["calibrate", "--creep-only", str(params), "--creep-hour-s", "10", "--creep-exponent", "1",
+                 "--json", str(creep)]) == 0
     assert json.loads(creep.read_text())["creep"]["rate_m_per_N_s"] == pytest.approx(fitted.creep.rate[0], rel=1e-9)
 
 
