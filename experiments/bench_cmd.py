@@ -133,6 +133,12 @@ def run(args: argparse.Namespace) -> int:
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
     if args.cli_only:
+        ignored = [flag for flag, given in (("--load", args.load != "500g"), ("--seconds", args.seconds != 10.0),
+                                            ("--threads", args.threads is not None), ("--no-latency", args.no_latency))
+                   if given]
+        if ignored:
+            raise ValueError(f"{', '.join(ignored)} with --cli-only would do nothing: drop "
+                             f"{'them' if len(ignored) > 1 else 'it'} or --cli-only")
         figures = {**cli_help_seconds(), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                    f"python {platform.python_version()}"}
     else:

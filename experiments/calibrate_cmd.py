@@ -57,6 +57,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "multiplied by each of --scales (same KD/KP lag, a stiffer servo): a what-if, fits nothing")
     p.add_argument("--scales", default="1,2,3,4", help="with --scan-gains: comma-separated positive factors "
                    "(default 1,2,3,4)")
+    p.add_argument("--profile-rate", type=Path, default=None, metavar="PARAMS",
+                   help="hold the physics of PARAMS and fit only the log's row rate to the published signatures: the "
+                   "misfit profile over 50-700 rows/s (100, the recorder's, and 660, the paper's, marked), a 1 row/s "
+                   "search around the best, and the held-out sets at the chosen rate; --write-params records it")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="with --profile-rate: record this row rate instead of the least-cost one (say why in the report)")
     p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
                    help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
     p.add_argument("--refine", type=Path, default=None, metavar="PARAMS",
@@ -101,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     check_output(args.json, "--json", args.mkdir)
     check_output(args.write_params, "--write-params", args.mkdir)
     for path, flag in ((args.data, "--data"), (args.check, "--check"), (args.creep_only, "--creep-only"),
-                       (args.refine, "--refine")):
+                       (args.refine, "--refine"), (args.profile_rate, "--profile-rate")):
         if path is not None:
             check_input(path, flag, folder_ok=flag == "--data")
     if args.sessions < 1:
@@ -112,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--held-out-sets must be >= 0, got {args.held_out_sets}")
     if args.scales != "1,2,3,4" and args.scan_gains is None:
         raise ValueError("--scales is for --scan-gains: it would do nothing")
+    if args.no_creep and (args.creep_exponent is not None or args.creep_hour_s != 3600.0):
+        raise ValueError("--creep-exponent / --creep-hour-s with --no-creep would do nothing")
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
     if not (np.isfinite(args.tremor_deg) and 0 <= args.tremor_deg <= 1):
@@ -134,6 +142,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.check is not None:
         return _check(args)
+    if args.rate is not None and args.profile_rate is None:
+        raise ValueError("--rate is for --profile-rate: it would do nothing")
+    if args.profile_rate is not None:
+        return _profile_rate(args)
     if (args.refine is None) != (args.free is None):
         raise ValueError("--refine PARAMS and --free NAMES go together")
     names = list(HYPOTHESES) if args.hypothesis == "all" else [args.hypothesis]
@@ -200,15 +212,66 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _profile_rate(args: argparse.Namespace) -> int:
+    """``--profile-rate PARAMS``: the row-rate misfit profile with the physics of PARAMS held."""
+    import time
+
+    from calibration.fit import (
+        PROFILE_RATES,
+        RATE_TARGETS,
+        best_rate,
+        clean_telemetry,
+        held_out,
+        held_out_commands,
+        held_out_seeds,
+        rate_profile,
+    )
+    from calibration.targets import PAPER_RATE_HZ
+    from twin.params import DEFAULT_LOG_RATE_HZ
+
+    t0 = time.perf_counter()
+    params = TwinParams.load(args.profile_rate)
+    print(f"simulating {args.sessions} x {args.duration:g} s calibration sweeps with the physics of {args.profile_rate}")
+    tel = clean_telemetry(params, _commands(args))
+    profile = rate_profile(tel, PROFILE_RATES, RATE_TARGETS)
+    best, fine = best_rate(profile, lambda rates: rate_profile(tel, rates, RATE_TARGETS))
+    chosen = best if args.rate is None else float(args.rate)
+    print(f"{'rows/s':>8}{'cost':>10}{'within':>8}  mark")
+    for r in profile:
+        mark = {DEFAULT_LOG_RATE_HZ: "the recorder's throttle", PAPER_RATE_HZ: "the paper's assumption"}.get(r["rate_hz"], "")
+        cost = "-" if r["cost"] is None else f"{r['cost']:.1f}"
+        print(f"{r['rate_hz']:>8.1f}{cost:>10}{r['within']:>5}/{r['of']:<3} {mark}")
+    print(f"least cost at {best:.1f} rows/s (1 row/s search between the neighbouring grid rates); recorded: {chosen:.1f}")
+    params = dataclasses.replace(params, log_rate_hz=chosen, calibration={
+        **params.calibration, "log_rate_hz": chosen, "log_rate_source": (
+            "fitted to the published signatures (calibrate --profile-rate), physics held" if args.rate is None else
+            f"given (--rate {chosen:g}); the profile's least-cost rate was {best:.1f}")})
+    checked = held_out(params, chosen, held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg),
+                       RATE_TARGETS) if args.held_out_sets > 0 else None
+    at = next((r for r in [*profile, *fine] if r["rate_hz"] == chosen), None)
+    if at is None:
+        at = rate_profile(tel, (chosen,), RATE_TARGETS)[0]
+    _print_table(at["table"], checked)
+    report = {"source": f"profile-rate {args.profile_rate}", "sessions": args.sessions, "duration_s": args.duration,
+              "tremor_deg": args.tremor_deg, "profile": profile, "fine": fine, "least_cost_rate_hz": best,
+              "chosen_rate_hz": chosen, "marks": {"recorder": DEFAULT_LOG_RATE_HZ, "paper": PAPER_RATE_HZ},
+              "table": at["table"], "held_out_table": checked, "held_out_seeds": held_out_seeds(args.held_out_sets),
+              "seconds": time.perf_counter() - t0}
+    write_json(args.json, report)
+    if args.write_params is not None:
+        write_text(args.write_params, params.to_json() + "\n")
+    return 0
+
+
 def _check(args: argparse.Namespace) -> int:
-    """``--check PARAMS``: the signatures of given parameters, at the log rate they were fitted at."""
-    from calibration.fit import held_out, held_out_commands, held_out_seeds, table, twin_signatures
+    """``--check PARAMS``: the signatures of given parameters, at the log rate they record."""
+    from calibration.fit import RATE_TARGETS, held_out, held_out_commands, held_out_seeds, table, twin_signatures
     params = TwinParams.load(args.check)
     rate = params.log_rate_hz
     commands = _commands(args)
-    rows = table(twin_signatures(params, rate, commands), PUBLISHED)
-    checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg)) \
-        if args.held_out_sets > 0 else None
+    rows = table(twin_signatures(params, rate, commands), RATE_TARGETS)
+    checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg),
+                       RATE_TARGETS) if args.held_out_sets > 0 else None
     print(f"check {args.check} ({params.calibration.get('hypothesis', 'no calibration record')}, log rate {rate:.2f} Hz)")
     _print_table(rows, checked)
     report = {"source": f"check {args.check}", "calibration": params.calibration, "log_rate_hz": rate,
@@ -244,11 +307,15 @@ def _print_table(rows: list[dict], checked: list[dict] | None) -> None:
     print(f"{'signature':<26}{'joint':>5}{'target':>9}{'twin':>9}{'diff':>9}{'tol':>7}  within{extra}")
     fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
     for i, r in enumerate(rows):
-        line = (f"{r['signature']:<26}{r['joint']:>5}{r['target']:>9.3f}{fmt(r['twin'], '.3f'):>9}"
-                f"{fmt(r['difference'], '+.3f'):>9}{r['tolerance']:>7.3f}  {r['within']!s:<6}")
+        k = float(np.degrees(1.0)) if r["signature"].endswith("_sd") else 1.0  # the absolute SDs print in deg
+        deg = lambda v, k=k: None if v is None else v * k  # noqa: E731
+        name = r["signature"] + (" (deg)" if k != 1.0 else "")
+        line = (f"{name:<26}{r['joint']:>5}{r['target'] * k:>9.3f}{fmt(deg(r['twin']), '.3f'):>9}"
+                f"{fmt(deg(r['difference']), '+.3f'):>9}{r['tolerance'] * k:>7.3f}  {r['within']!s:<6}")
         if checked is not None:
             c = checked[i]
-            line += f"{fmt(c['mean'], '.3f'):>15}{fmt(c['sd'], '.3f'):>7}  {c['within']!s:<6}{c['fraction_within']:>6.2f}"
+            line += (f"{fmt(deg(c['mean']), '.3f'):>15}{fmt(deg(c['sd']), '.3f'):>7}  {c['within']!s:<6}"
+                     f"{c['fraction_within']:>6.2f}")
         print(line)
     if checked is not None:
         print(f"within tolerance: fitted {sum(r['within'] for r in rows)}/{len(rows)}, held-out mean "

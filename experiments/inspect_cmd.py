@@ -20,7 +20,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from experiments.cli import EXIT_CHECK_FAILED, add_mkdir_option, check_output, fail, plain, source_constant, write_json
+from experiments.cli import (
+    EXIT_CHECK_FAILED,
+    UsageError,
+    add_mkdir_option,
+    check_output,
+    fail,
+    plain,
+    source_constant,
+    write_json,
+)
 from twin.kinematics import LOWER, UPPER, tip_position
 from twin.transmission import JOINTS, POSITIONING
 
@@ -237,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         check_output(args.json, "--json", getattr(args, "mkdir", False))
+        if getattr(args, "cache_dir", None) is not None and not args.cache:
+            raise UsageError("--cache-dir without --cache would do nothing: add --cache or drop it")
         if not args.path.exists():
             raise FileNotFoundError(2, "No such file or folder", str(args.path))
         if args.path.is_dir():

@@ -261,3 +261,20 @@ def test_default_cache_dir_follows_xdg(monkeypatch, tmp_path):
     assert default_cache_dir() == tmp_path / "xdg" / "raven2-twin"
     a, b = cache_folder(tmp_path / "x" / "s.csv"), cache_folder(tmp_path / "y" / "s.csv")
     assert a.parent == b.parent == default_cache_dir() and a != b  # same name, different logs: different folders
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["inspect", "x.csv", "--cache-dir", "c"], "--cache-dir without --cache would do nothing"),
+        (["bench", "--cli-only", "--threads", "2"], "--threads with --cli-only would do nothing"),
+        (["calibrate", "--no-creep", "--creep-exponent", "1", "--json", "c.json"], "with --no-creep would do nothing"),
+        (["calibrate", "--scales", "1,2", "--json", "c.json"], "--scales is for --scan-gains"),
+    ],
+)
+def test_options_that_would_do_nothing_are_refused(tmp_path, monkeypatch, capsys, argv, message):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "x.csv").write_text("")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"raven2-twin {argv[0]}: error: ") and message in err
