@@ -130,3 +130,130 @@ def gravity_torque(
             moment = np.einsum("i,...ij->...j", m[outer], com[..., outer, :] - f[..., k, None, :3, 3])
             out[..., j] = -np.einsum("...i,...i->...", z, np.cross(moment, GRAVITY))
     return out
+
+
+#: Insertion offset of the shaft (m): the wrist point sits (d3 + SHAFT_OFFSET) along z3 from the RCM.
+SHAFT_OFFSET = DH_ROWS[3][3]
+#: The RAVEN software's ``pos`` (the log's and the real recordings' tool position, um) is the
+#: frame-6 origin in frame 0 at the RCM: ``r2_fwd_kin`` (raven2 / raven2_sim
+#: ``src/raven/r2_kinematics.cpp``) writes ``getFKTransform(0, 6)``'s origin x 1e6 with the same
+#: DH table as ``DH_ROWS``, its base-frame tilt (``zrot_l``) commented out. So the RAVEN base
+#: frame of ``pos`` is frame 0 here (identity), checked on ``teleop_range.csv`` in
+#: tests/test_teleop.py (every row reachable inside the joint limits; with the 0.30 m
+#: ``ravenbase2ravenrcm_L`` offset of the ITP code none would be).
+POS_FRAME_TO_FRAME0 = np.eye(4)
+#: Round-trip tolerance of ``positioning_ik``: |FK(IK(p)) - p| at most this, m (0.1 um).
+IK_TOLERANCE_M = 1e-7
+#: Closest approach of a tip position to the RCM that ``positioning_ik`` accepts, m (a choice:
+#: at the RCM the shaft's direction, so J1 and J2, is undefined).
+RCM_CLEARANCE_M = 1e-3
+
+
+class IKError(ValueError):
+    """A tool position the gold arm cannot reach inside its software limits; ``index`` is the
+    0-based position in the input that failed."""
+
+    def __init__(self, message: str, index: int) -> None:
+        super().__init__(message)
+        self.index = index
+
+
+def wrist_ik(wrist: np.ndarray) -> np.ndarray:
+    """J1, J2 (rad) and J3 (m), shape (..., 3), that put the wrist point (frame-4/5 origin) at
+    ``wrist`` (..., 3) m in frame 0; the branch with J2 in (0, 180) deg and the wrist beyond
+    the RCM (J3 < -SHAFT_OFFSET), the one inside the software limits.
+
+    The wrist point is (J3 + SHAFT_OFFSET) z3 = -depth z3, and z3's frame-0 z component depends on J2 alone
+    (its cosine), so J2 comes from z, then J1 from the x-y direction. No limit check here.
+    """
+    w = np.asarray(wrist, float)
+    depth = np.linalg.norm(w, axis=-1)
+    u = -w / np.maximum(depth, 1e-300)[..., None]  # z3 (the wrist is along -z3 from the RCM)
+    a1, a2 = DH_ROWS[1][0], DH_ROWS[2][0]
+    # z3 = Rz(th1) Rx(a1) Rz(th2) Rx(a2) e_z; its z component: -sin a1 sin a2 cos th2 + cos a1 cos a2
+    c2 = (np.cos(a1) * np.cos(a2) - u[..., 2]) / (np.sin(a1) * np.sin(a2))
+    th2 = -np.arccos(np.clip(c2, -1.0, 1.0))  # J2 = th2 - 180 deg in (0, 180) deg: sin th2 < 0
+    # in frame 1: v = Rx(a1) Rz(th2) Rx(a2) e_z; th1 rotates v's x-y part onto u's
+    vx = np.sin(th2) * np.sin(a2)
+    vy = -np.cos(a1) * np.cos(th2) * np.sin(a2) - np.sin(a1) * np.cos(a2)
+    th1 = np.arctan2(u[..., 1], u[..., 0]) - np.arctan2(vy, vx)
+    j1 = np.mod(th1 - DH_ROWS[0][2] + np.pi, 2 * np.pi) - np.pi
+    j2 = np.mod(th2 - DH_ROWS[1][2], 2 * np.pi)
+    return np.stack([j1, j2, -SHAFT_OFFSET - depth], axis=-1)
+
+
+def _tool_offset(tool: np.ndarray) -> np.ndarray:
+    """The tip in frame-3 coordinates relative to (0, 0, d3 + SHAFT_OFFSET), m: set by the tool
+    joints (roll, wrist, jaws; rad) alone."""
+    q0 = np.concatenate([HOME[:2], [0.0], tool])
+    f0 = frames(q0)
+    return (np.linalg.inv(f0[2]) @ f0[5])[:3, 3] - np.array([0.0, 0.0, SHAFT_OFFSET])
+
+
+def solve_positioning(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Joint set points (n, 7) for tip positions (n, 3) m in frame 0 with the tool joints at
+    ``tool`` (4 values, rad), and each one's residual |FK - tip| (n,) m; no checks (see
+    ``positioning_ik``). Rows within ``RCM_CLEARANCE_M`` of the RCM get residual inf."""
+    p = np.atleast_2d(np.asarray(tip, float))
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"tip positions must be shaped (n, 3) m, got {np.shape(tip)}")
+    tool = np.asarray(tool, float)
+    if tool.shape != (4,):
+        raise ValueError(f"tool joints must be 4 values (roll, wrist, jaw 1, jaw 2 rad), got {tool.shape}")
+    o = _tool_offset(tool)
+    r = np.linalg.norm(p, axis=1)
+    ok = np.isfinite(r) & (r >= RCM_CLEARANCE_M) & (r**2 > o[0] ** 2 + o[1] ** 2)
+    safe = np.where(ok[:, None], p, [[0.0, 0.0, -0.1]])
+    q = np.empty((len(p), 7))
+    q[:, 3:] = tool
+    # |tip| fixes d3 (the branch with the tip beyond the RCM, along -z3); the tip's direction
+    # gives J1, J2, exactly for a straight wrist
+    q[:, :3] = wrist_ik(safe)
+    q[:, 2] = -SHAFT_OFFSET - o[2] - np.sqrt(np.maximum(np.sum(safe**2, axis=1) - o[0] ** 2 - o[1] ** 2, 0.0))
+    for _ in range(iterations):
+        f = frames(q)
+        res = safe - f[:, 5, :3, 3]
+        todo = np.linalg.norm(res, axis=1) > IK_TOLERANCE_M * 1e-3
+        if not todo.any():
+            break
+        jac = point_jacobian(q[todo], 6, np.zeros(3), f[todo])[:, :, :3]
+        q[todo, :3] += np.einsum("nij,nj->ni", np.linalg.pinv(jac, rcond=1e-10), res[todo])
+    err = np.where(ok, np.linalg.norm(safe - tip_position(q), axis=1), np.inf)
+    return q, err
+
+
+def positioning_ik(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: int = 20,
+                   check_limits: bool = True) -> np.ndarray:
+    """Joint set points (n, 7) whose forward kinematics puts the tip (frame-6 origin, the
+    software's ``pos``) at ``tip`` (n, 3) m in frame 0, with the tool joints (roll, wrist,
+    jaws: rad, 4 values) held at ``tool``.
+
+    J3 follows in closed form from the tip's distance to the RCM (the branch with the tip beyond
+    the RCM); J1, J2 from its direction (exact for a straight wrist, wrist joint 0), refined by
+    Newton steps on the 3x3 positioning Jacobian until |FK - tip| <= ``IK_TOLERANCE_M``. Raises
+    ``IKError`` (naming the 0-based index, the joint and the limit) where the point is too close
+    to the RCM, the iteration does not converge, or the solution leaves the software limits
+    ``LOWER``-``UPPER`` (with ``check_limits``).
+    """
+    p = np.atleast_2d(np.asarray(tip, float))
+    q, err = solve_positioning(p, tool, iterations)
+    bad = ~(err <= IK_TOLERANCE_M)
+    if bad.any():
+        i = int(np.argmax(bad))
+        r = float(np.linalg.norm(p[i])) if np.isfinite(p[i]).all() else float("nan")
+        if np.isinf(err[i]):
+            raise IKError(f"tip position {i} ({p[i]} m, {r * 1e3:.3f} mm from the RCM) is not finite or too close "
+                          f"to the RCM (at least {RCM_CLEARANCE_M * 1e3:g} mm, beyond the tool's lateral offset, "
+                          f"is needed): the shaft's direction is undefined", i)
+        raise IKError(f"inverse kinematics did not converge at tip position {i} ({p[i]} m): residual "
+                      f"{err[i]:.3g} m after {iterations} Newton steps (a singular pose?)", i)
+    if check_limits:
+        names = ("shoulder J1", "elbow J2", "insertion J3")
+        out = (q[:, :3] < LOWER[:3]) | (q[:, :3] > UPPER[:3])
+        if out.any():
+            i, j = (int(v) for v in np.argwhere(out)[0])
+            unit, scale = ("m", 1.0) if j == 2 else ("deg", 180 / np.pi)
+            raise IKError(
+                f"tip position {i} ({p[i] * 1e3} mm in frame 0) needs {names[j]} = {q[i, j] * scale:.4g} {unit}, "
+                f"outside its software limits [{LOWER[j] * scale:.4g}, {UPPER[j] * scale:.4g}] {unit}", i)
+    return q

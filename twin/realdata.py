@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twin.logformat import UM_PER_M
 from twin.params import TICK
 from twin.transmission import N_JOINTS, POSITIONING, joints_to_motors, motors_to_joints
 
@@ -215,3 +216,88 @@ def read_li(path: str | Path | None = None) -> ModelOutput:
     raw = _read_table(path, LI_COLUMNS, header=False, delimiter=",")
     _require_motion(path, raw[:, 0::2], LI_COLUMNS[0::2], 1)
     return ModelOutput(path, _time(len(raw)), raw[:, 0::2].copy(), raw[:, 1::2].copy())
+
+
+# --- teleop_range.csv (real surgeon motion) ---------------------------------------------------
+TELEOP_FILE = "teleop_range.csv"
+#: Cells per row of teleop_range.csv: time, 6 tool coordinates, then 8 cells of a two-row
+#: max/min summary (ignored).
+TELEOP_CELLS = 15
+TELEOP_COLUMNS = ("time_ns", "left_x_um", "left_y_um", "left_z_um", "right_x_um", "right_y_um", "right_z_um")
+
+
+@dataclass(frozen=True)
+class TeleopRecording:
+    """``teleop_range.csv``: both tools' positions (the software's ``pos``, frame 0 at the RCM;
+    twin.kinematics.POS_FRAME_TO_FRAME0), m, one row per 1 ms control tick.
+
+    stamp s: the ROS receive times from the first row (they arrive in bursts of ~40 rows every
+    ~40 ms); time s: the reconstructed uniform tick times, row k at k ms (``SAMPLE_PERIOD``).
+    """
+
+    path: Path
+    stamp: np.ndarray
+    time: np.ndarray
+    gold: np.ndarray
+    green: np.ndarray
+
+    @property
+    def max_stamp_lag(self) -> float:
+        """Largest |stamp - uniform tick time| after removing the mean offset, s."""
+        lag = self.stamp - self.time
+        return float(np.max(np.abs(lag - np.median(lag))))
+
+
+def read_teleop(path: str | Path | None = None) -> TeleopRecording:
+    """``teleop_range.csv``: ROS time ns, left (gold) and right tool x, y, z um; columns from
+    the 9th on (a max/min summary in rows 2-3) are ignored.
+
+    The rows are one ravenstate message per 1 ms tick (60,940 rows in 60.94 s of stamps); the
+    stamps arrive in bursts, so the time base is reconstructed as row k at k ms. Raises
+    ``ValueError`` naming the file and 1-based row for a wrong cell count, a non-number, NaN,
+    time that does not increase, or stamps whose mean rate is not the 1 kHz tick (1 %).
+    """
+    path = Path(path) if path is not None else DATA_DIR / TELEOP_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such recording")
+    lines = path.read_text(errors="replace").splitlines()
+    layout = f"{TELEOP_CELLS} comma-separated cells after a header row ({', '.join(TELEOP_COLUMNS)}, then a summary)"
+    if len(lines) < 3:
+        raise ValueError(f"{path}: {max(len(lines) - 1, 0)} data rows; expected at least 2 rows of {layout}")
+    stamps = np.empty(len(lines) - 1, dtype=np.int64)
+    pos = np.empty((len(lines) - 1, 6))
+    n = 0
+    for i in range(1, len(lines)):
+        line = lines[i]
+        if not line.strip() and i == len(lines) - 1:
+            break
+        cells = line.split(",")
+        if len(cells) != TELEOP_CELLS:
+            raise ValueError(f"{path}: row {i + 1}: {len(cells)} cells, expected {layout}")
+        for j in range(7):
+            cell = cells[j].strip()
+            try:
+                v = int(cell) if j == 0 else float(cell)
+            except ValueError:
+                raise ValueError(f"{path}: row {i + 1}, column {j + 1} ({TELEOP_COLUMNS[j]}): {cell!r} is not a "
+                                 f"number; expected {layout}") from None
+            if j == 0:
+                stamps[n] = v
+            elif not np.isfinite(v):
+                raise ValueError(f"{path}: row {i + 1}, column {j + 1} ({TELEOP_COLUMNS[j]}): non-finite value {cell!r}")
+            else:
+                pos[n, j - 1] = v
+        if n and stamps[n] <= stamps[n - 1]:
+            raise ValueError(f"{path}: row {i + 1}, column 1 (time_ns): {stamps[n]} does not increase on the row "
+                             f"before ({stamps[n - 1]})")
+        n += 1
+    stamps, pos = stamps[:n], pos[:n]
+    if n < 2:
+        raise ValueError(f"{path}: {n} data rows; expected at least 2 rows of {layout}")
+    stamp = (stamps - stamps[0]) * 1e-9
+    rate = (n - 1) / stamp[-1]
+    if abs(rate * SAMPLE_PERIOD - 1.0) > 0.01:
+        raise ValueError(f"{path}: rows 2-{n + 1}: the stamps give {rate:.1f} rows/s, not one row per "
+                         f"{SAMPLE_PERIOD * 1e3:g} ms tick; the reconstructed time base would be wrong")
+    _require_motion(path, pos[:, :3], TELEOP_COLUMNS[1:4], 2)
+    return TeleopRecording(path, stamp, _time(n), pos[:, :3] / UM_PER_M, pos[:, 3:] / UM_PER_M)

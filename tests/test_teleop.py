@@ -1,0 +1,149 @@
+"""Real surgeon motion as master commands: the inverse kinematics, the teleop_range.csv reader
+and the replay (twin.kinematics.positioning_ik, twin.realdata.read_teleop, twin.commands.uiuc_teleop)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from twin.commands import (
+    MAX_TICK_STEP,
+    TREMOR_DEG,
+    measured_teleop_statistics,
+    teleop,
+    teleop_statistics,
+    teleop_usable,
+    uiuc_teleop,
+)
+from twin.kinematics import (
+    HOME,
+    IK_TOLERANCE_M,
+    LOWER,
+    SHAFT_OFFSET,
+    UPPER,
+    IKError,
+    frames,
+    positioning_ik,
+    tip_position,
+    wrist_ik,
+)
+from twin.realdata import read_teleop
+
+
+def _random_poses(n: int, seed: int, tool: np.ndarray = HOME[3:]) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    q = np.tile(np.concatenate([HOME[:3], tool]), (n, 1))
+    q[:, :3] = rng.uniform(LOWER[:3], UPPER[:3], (n, 3))
+    return q[q[:, 2] < -SHAFT_OFFSET - 0.005]  # the tip beyond the RCM, the branch the IK returns
+
+
+def test_ik_round_trip_inside_the_limits() -> None:
+    q = _random_poses(3000, 0)
+    p = tip_position(q)
+    qi = positioning_ik(p)
+    assert np.linalg.norm(tip_position(qi) - p, axis=1).max() <= IK_TOLERANCE_M
+    assert np.abs(qi - q).max() < 1e-9  # and it is the pose that made the point
+
+
+def test_ik_round_trip_with_a_bent_wrist() -> None:
+    tool = np.array([0.4, -0.6, 0.3, 0.2])
+    q = _random_poses(2000, 1, tool)
+    q = q[q[:, 2] < 0.44]
+    p = tip_position(q)
+    qi = positioning_ik(p, tool)
+    assert np.linalg.norm(tip_position(qi) - p, axis=1).max() <= IK_TOLERANCE_M
+    assert np.abs(qi - q).max() < 1e-8
+
+
+def test_wrist_ik_inverts_the_wrist_point() -> None:
+    q = _random_poses(500, 2)
+    assert np.abs(wrist_ik(frames(q)[:, 4, :3, 3]) - q[:, :3]).max() < 1e-12
+
+
+def test_ik_errors_name_the_point() -> None:
+    with pytest.raises(IKError, match="too close to the RCM") as e:
+        positioning_ik(np.array([[-0.05, 0.0, 0.0], [1e-4, 0.0, 0.0]]))
+    assert e.value.index == 1
+    far = tip_position(np.array([[np.radians(30), np.radians(90), 0.1, 0, 0, 0, 0]]))  # 0.1 m < 0.23 m insertion
+    with pytest.raises(IKError, match=r"insertion J3 .* outside its software limits"):
+        positioning_ik(far)
+    with pytest.raises(IKError, match="not finite"):
+        positioning_ik(np.array([[np.nan, 0.0, 0.0]]))
+
+
+def test_pos_frame_is_frame0_on_the_real_run() -> None:
+    """The run's gold tip positions are reachable in frame 0 inside the limits for most of the
+    run (identity frame relation); the ITP code's base frame (0.30 m off the RCM) reaches none."""
+    rec = read_teleop()
+    _, usable, _ = teleop_usable()
+    assert usable.mean() > 0.95
+    raw = positioning_ik(rec.gold[usable][::20], check_limits=False)
+    inside = ((raw[:, :3] >= LOWER[:3] - 1e-9) & (raw[:, :3] <= UPPER[:3] + 1e-9)).all(axis=1)
+    assert inside.mean() > 0.85
+    rot = np.array([[0, 0, 1], [0, -1, 0], [1, 0, 0]])
+    other = rec.gold @ rot.T + np.array([0.007, 0.061, -0.30071])
+    reach = -SHAFT_OFFSET - LOWER[2] + 0.013
+    assert np.linalg.norm(other, axis=1).min() > reach
+
+
+def test_reader_time_base_and_bad_rows(tmp_path) -> None:
+    rec = read_teleop()
+    assert len(rec.time) == 60940 and rec.time[1] == pytest.approx(1e-3)
+    assert rec.max_stamp_lag < 0.05  # the bursts stay within 50 ms of the reconstructed ticks
+    lines = (rec.path.read_text().splitlines())[:50]
+    bad = tmp_path / "t.csv"
+    rows = list(lines)
+    rows[10] = rows[10].replace(",", ",nan,", 1).rsplit(",", 1)[0]
+    bad.write_text("\n".join(rows) + "\n")
+    with pytest.raises(ValueError, match=r"row 11, column 2 \(left_x_um\): non-finite"):
+        read_teleop(bad)
+    rows = list(lines)
+    rows[20] = rows[20] + ",1"
+    bad.write_text("\n".join(rows) + "\n")
+    with pytest.raises(ValueError, match="row 21: 16 cells"):
+        read_teleop(bad)
+    rows = list(lines)
+    rows[30] = rows[29]
+    bad.write_text("\n".join(rows) + "\n")
+    with pytest.raises(ValueError, match=r"row 31, column 1 .* does not increase"):
+        read_teleop(bad)
+
+
+def test_uiuc_teleop_replay() -> None:
+    cmd = uiuc_teleop(20.0, offset=5.0)
+    assert cmd.n == 20000 and "uiuc-teleop" in cmd.source
+    steps = np.abs(np.diff(cmd.jpos_d[:, :3], axis=0))
+    assert (steps <= MAX_TICK_STEP).all()
+    assert (cmd.jpos_d[:, 3:] == HOME[3:]).all()
+    # where no limit saturates, the commands put the tip exactly on the recorded one
+    rec = read_teleop()
+    inside = ((cmd.jpos_d > LOWER + 1e-9) & (cmd.jpos_d < UPPER - 1e-9))[:, :3].all(axis=1)
+    err = np.linalg.norm(tip_position(cmd.jpos_d) - rec.gold[5000:25000], axis=1)
+    assert inside.mean() > 0.8 and err[inside].max() <= IK_TOLERANCE_M
+    with pytest.raises(ValueError, match=r"rows .* cannot be replayed.*usable spans"):
+        uiuc_teleop(5.0, offset=46.0)
+    with pytest.raises(ValueError, match="past the end"):
+        uiuc_teleop(10.0, offset=55.0)
+
+
+def test_synthetic_teleop_has_the_real_statistics() -> None:
+    real = measured_teleop_statistics()  # pooled over the run's usable spans: what teleop is fitted to
+    synth = teleop_statistics(teleop(60.0, seed=0))
+    for key, rel in (("speed_rms", 0.1), ("moving_fraction", 0.15)):
+        assert np.allclose(synth[key], real[key], rtol=rel), key
+    # the tremor constant is the measured one, to the rounding it states
+    assert abs(np.mean(real["tremor_rms"][:2]) - TREMOR_DEG) < 0.02
+
+
+def test_synthetic_teleop_spectrum_is_the_real_runs() -> None:
+    """The real run has no tremor peak above its motion's 4-7 Hz band (8-12 Hz over 4-7 Hz mean
+    power about 0.1, J1): the synthetic teleop's ratio is within a factor of 2 of it."""
+    from scipy import signal
+
+    def ratio(x: np.ndarray) -> float:
+        f, p = signal.welch(x - x.mean(), fs=1000, nperseg=8192)
+        return float(p[(f > 8) & (f < 12)].mean() / p[(f > 4) & (f < 7)].mean())
+
+    real = ratio(uiuc_teleop(45.0).jpos_d[:, 0])
+    synth = ratio(teleop(60.0, seed=0).jpos_d[:, 0])
+    assert 0.5 < synth / real < 2.0
