@@ -63,6 +63,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "search around the best, and the held-out sets at the chosen rate; --write-params records it")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="with --profile-rate: record this row rate instead of the least-cost one (say why in the report)")
+    p.add_argument("--rates", default=None, metavar="HZ,HZ,...",
+                   help="with --profile-rate: the grid of row rates (default: 50-700 rows/s log-spaced, 100 and 660 included)")
+    p.add_argument("--rate-step", type=float, default=1.0, metavar="HZ",
+                   help="with --profile-rate: step of the search around the least-cost grid rate (default 1 row/s)")
     p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
                    help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
     p.add_argument("--refine", type=Path, default=None, metavar="PARAMS",
@@ -142,8 +146,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.check is not None:
         return _check(args)
-    if args.rate is not None and args.profile_rate is None:
-        raise ValueError("--rate is for --profile-rate: it would do nothing")
+    if args.profile_rate is None and (args.rate is not None or args.rates is not None or args.rate_step != 1.0):
+        raise ValueError("--rate, --rates and --rate-step are for --profile-rate: they would do nothing")
     if args.profile_rate is not None:
         return _profile_rate(args)
     if (args.refine is None) != (args.free is None):
@@ -232,9 +236,12 @@ def _profile_rate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     params = TwinParams.load(args.profile_rate)
     print(f"simulating {args.sessions} x {args.duration:g} s calibration sweeps with the physics of {args.profile_rate}")
+    grid = PROFILE_RATES if args.rates is None else _rates(args.rates)
+    if not (np.isfinite(args.rate_step) and args.rate_step > 0):
+        raise ValueError(f"--rate-step must be a positive number of rows/s, got {args.rate_step}")
     tel = clean_telemetry(params, _commands(args))
-    profile = rate_profile(tel, PROFILE_RATES, RATE_TARGETS)
-    best, fine = best_rate(profile, lambda rates: rate_profile(tel, rates, RATE_TARGETS))
+    profile = rate_profile(tel, grid, RATE_TARGETS)
+    best, fine = best_rate(profile, lambda rates: rate_profile(tel, rates, RATE_TARGETS), args.rate_step)
     chosen = best if args.rate is None else float(args.rate)
     print(f"{'rows/s':>8}{'cost':>10}{'within':>8}  mark")
     for r in profile:
@@ -261,6 +268,17 @@ def _profile_rate(args: argparse.Namespace) -> int:
     if args.write_params is not None:
         write_text(args.write_params, params.to_json() + "\n")
     return 0
+
+
+def _rates(text: str) -> tuple[float, ...]:
+    """``--rates``: comma-separated row rates in (0, 1000] rows/s, increasing."""
+    try:
+        rates = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"--rates: expected comma-separated numbers of rows/s, got {text!r}") from None
+    if not rates or not all(np.isfinite(r) and 0 < r <= 1000 for r in rates) or list(rates) != sorted(set(rates)):
+        raise ValueError(f"--rates: expected increasing rates in (0, 1000] rows/s, got {text!r}")
+    return rates
 
 
 def _check(args: argparse.Namespace) -> int:
