@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from twin.commands import Commands
     from twin.trial import TrialResult
 
-GENERATORS = ("sweep", "teleop", "hold")
+GENERATORS = ("sweep", "teleop", "hold", "uiuc-teleop")
 #: The replay engines (twin.trial.ENGINES, read from its source without importing mujoco).
 ENGINES: tuple[str, ...] = source_constant("twin.trial", "ENGINES")
 #: Options that only mean something with --inject: (attribute, flag).
@@ -39,9 +39,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``simulate`` subcommand."""
     p = subparsers.add_parser("simulate", help="simulate a session (optionally with an injection) and write its log",
                               description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--commands", default=None, metavar="{sweep,teleop,hold,PATH.csv}",
-                   help="master commands: a generator, or the jpos_d of a 252-column log (replayed at its own "
+    p.add_argument("--commands", default=None, metavar="{sweep,teleop,hold,uiuc-teleop,PATH.csv}",
+                   help="master commands: a generator, the vendored real teleoperated run (uiuc-teleop, through "
+                   "the inverse kinematics), or the jpos_d of a 252-column log (replayed at its own "
                    "timestamps); default: sweep, or hold for --load idle")
+    p.add_argument("--offset", type=float, default=0.0, metavar="S",
+                   help="with --commands uiuc-teleop: where in the real run to start, s (default 0)")
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="session length, s (default 60)")
     p.add_argument("--load", choices=list(LOADS), default="500g",
                    help="load condition (default 500g; idle: the arm holds still)")
@@ -92,9 +95,9 @@ def parse_joint(text: str) -> int:
     raise UsageError(f"--joint {text!r}: expected 1-{len(JOINTS)} or one of {', '.join(JOINTS)}")
 
 
-def make_commands(spec: str | None, duration: float, load: str, seed: int) -> Commands:
-    """Commands from a generator name or a log path."""
-    from twin.commands import from_log, hold, sweep, teleop
+def make_commands(spec: str | None, duration: float, load: str, seed: int, offset: float = 0.0) -> Commands:
+    """Commands from a generator name, the real run (``uiuc-teleop`` from ``offset`` s) or a log path."""
+    from twin.commands import from_log, hold, sweep, teleop, uiuc_teleop
 
     holds_still = LOADS[load][1]
     spec = spec or ("hold" if holds_still else "sweep")
@@ -106,6 +109,11 @@ def make_commands(spec: str | None, duration: float, load: str, seed: int) -> Co
         return teleop(duration, seed)
     if spec == "hold":
         return hold(duration)
+    if spec == "uiuc-teleop":
+        try:
+            return uiuc_teleop(duration, offset)
+        except ValueError as e:
+            raise UsageError(f"--commands uiuc-teleop --offset {offset} --duration {duration}: {e}") from None
     path = Path(spec)
     if not path.is_file():
         raise UsageError(f"--commands {spec!r}: not a generator ({', '.join(GENERATORS)}) and no such file")
@@ -274,7 +282,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--params {args.params}: no such file")
     params = TwinParams.load(args.params) if args.params else TwinParams.default()
     rate = log_rate(args, params)
-    commands = make_commands(args.commands, args.duration, args.load, args.seed)
+    commands = make_commands(args.commands, args.duration, args.load, args.seed, args.offset)
     injection = make_injection(args, params, commands.duration)
     if injection is not None:
         check_physical(injection, commands, params)
