@@ -90,10 +90,10 @@ class DacPlant:
         self._rotor_vel = self._qvel[self.twin.dof_rotor[_P]]
 
     def torque(self, dac: np.ndarray) -> np.ndarray:
-        """Capstan Nm (n, nu) for DAC counts (n, 3): the recorded robot's sign and gain."""
+        """Capstan Nm (n, nu) for DAC counts (n, 3): the recorded robot's sign, gain and offset."""
         ctrl = np.zeros((len(dac), self.model.nu))
         gain = DAC_TORQUE_SIGN * NM_PER_COUNT[_P] * np.asarray(self.params.dac_gain_scale)
-        ctrl[:, self.twin.act_motor[_P]] = np.asarray(dac, float) * gain
+        ctrl[:, self.twin.act_motor[_P]] = np.asarray(dac, float) * gain + np.asarray(self.params.dac_offset_nm)
         return ctrl
 
     def states(self, mpos: np.ndarray, mvel: np.ndarray) -> np.ndarray:

@@ -89,3 +89,39 @@ def test_servo_exclusion_rule():
     j1 = rec.mpos_d / TRANSMISSION[0]
     assert not ex.keep[j1 < 0].any()  # the set point below the shoulder's 0 deg limit
     assert ex.outside_limits == int((j1 < 0).sum()) and ex.recovery == int(rc.SERVO_RECOVERY_S * 1000)
+
+
+def test_plant_scales_by_array_equal_plant_scales_by_mjcf():
+    """The fit edits compiled models (mj_setConst after armature); TwinParams edits the MJCF: same physics."""
+    from calibration.plantfit import FIT_FIELDS, PlantProblem
+
+    rec = realdata.read_dac()
+    p = PlantProblem(rec, TwinParams(), FIT_FIELDS, rows=(0, 400))
+    x = p.x0() + np.r_[np.log([3, 2, 1.5, 2, 1, 3, 4, 1, 2]), 1.0, -2.0, 3.0]
+    a = p.predict(x)[0]
+    q = PlantProblem(rec, p.params_for(x), FIT_FIELDS, rows=(0, 400))
+    b = q.predict(q.x0())[0]
+    assert np.abs(a - b).max() < 1e-9 * np.abs(a).max()
+    # the inertia really changes the motion (MuJoCo 4 ignores a bare dof_armature edit)
+    x2 = x.copy()
+    x2[0] += np.log(10)
+    assert np.abs(p.predict(x2)[0] - a).max() > 1e-3 * np.abs(a).max()
+
+
+def test_default_params_unchanged_by_plant_fields():
+    from twin.model import Twin
+
+    t = Twin("unloaded", TwinParams())
+    assert t.model.dof_armature[t.dof_rotor[:3]] == pytest.approx([1.8972e-6] * 3)
+    assert t.model.tendon_stiffness[t.tendon[:3]] == pytest.approx([1.44e6, 3.52e5, 18500])
+    assert TwinParams.load(realdata.DATA_DIR.parents[1] / "models" / "raven2_params.json").dac_offset_nm == (0, 0, 0)
+
+
+def test_fit_lowers_the_cost_on_a_slice():
+    from calibration.plantfit import FIT_FIELDS, PlantProblem, fit_scipy
+
+    p = PlantProblem(realdata.read_dac(), TwinParams(), FIT_FIELDS, rows=(0, 1000))
+    r0 = p.residual(p.x0())
+    x, info = fit_scipy(p, max_nfev=4)
+    assert info["cost"] < 0.5 * float(r0 @ r0)
+    assert p.r2(x)[0] > p.r2(p.x0())[0]

@@ -133,6 +133,9 @@ class TwinParams:
     #: used where recorded DAC counts drive the twin (calibration.realcheck); the closed-loop
     #: engines write torque through NM_PER_COUNT
     dac_gain_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: capstan Nm added to each recorded DAC count's torque (an amplifier offset; facts s.8's
+    #: affine law has -0.003 Nm), with dac_gain_scale
+    dac_offset_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: rows per second of the twin's logs (a log's rate otherwise belongs to the log: twin.timebase).
     #: 100: the recorder that wrote the public logs throttles ravenstate to 100 messages/s and
     #: writes one row per message (facts section 7); calibration may refit it to signatures.

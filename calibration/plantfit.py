@@ -1,0 +1,389 @@
+"""Fit the twin's plant (positioning motors) to the real 1 kHz DAC-to-motion recording.
+
+Problem: the recorded DAC counts drive the three positioning motors (``calibration.realcheck``
+``DacPlant``); every ``HORIZON_S`` the twin restarts from the recorded motor state and predicts
+the motor velocities up to 100 ms ahead. The residual is the velocity error over the fit part of
+the recording (``FIT_FRACTION_DAC``), each motor divided by its recorded velocity SD so the three
+weigh alike. Free parameters (per motor, as log scales of the model's values, so TwinParams
+scales): rotor inertia, motor Coulomb friction, motor viscous damping, and optionally the DAC
+gain (which gravity, a known torque, separates from inertia and friction).
+
+Two optimisers on the same residual: ``scipy.optimize.least_squares`` (trust region reflective,
+finite-difference Jacobian whose columns run as one batched ``mujoco.rollout`` call) and
+``mujoco.sysid`` (MuJoCo's box-constrained Gauss-Newton over batched rollouts, see ``fit_sysid``).
+Spread: a bootstrap over the 100 ms segments, refitting from the optimum (``bootstrap``).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, replace
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from calibration.realcheck import FIT_FRACTION_DAC, HORIZON_S, DacPlant, split_row
+from twin.params import TICK, TwinParams
+from twin.realdata import DacRecording
+from twin.transmission import POSITIONING
+
+_P = list(POSITIONING)
+#: TwinParams fields the fit may free, each a per-motor scale of the model's value.
+FIELDS = ("rotor_inertia_scale", "motor_friction_scale", "motor_viscous_scale", "dac_gain_scale", "dac_offset_nm")
+#: Bounds of the fit's coordinates: log of each scale (0.01x to 1000x the model's value), and
+#: the DAC offset in units of OFFSET_UNIT capstan Nm
+LOG_BOUNDS = (np.log(1e-2), np.log(1e3))
+OFFSET_UNIT = 0.01  #: Nm of capstan torque per unit of the offset coordinate
+OFFSET_BOUNDS = (-50.0, 50.0)  #: +-0.5 Nm, about 1,850 DAC counts
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """A fitted plant: the parameters, the scales, cost and budget."""
+
+    params: TwinParams
+    scales: dict
+    cost: float
+    evaluations: int
+    wall_s: float
+    optimizer: str
+
+
+class PlantProblem:
+    """The restart-every-100-ms velocity residual on rows [first, last) of a DAC recording."""
+
+    def __init__(self, rec: DacRecording, base: TwinParams, fields: tuple[str, ...] = FIELDS[:3],
+                 rows: tuple[int, int] | None = None, segments: np.ndarray | None = None) -> None:
+        self.rec, self.base, self.fields = rec, base, fields
+        self.plant = DacPlant(base)
+        h = int(round(HORIZON_S / TICK))
+        first, last = rows if rows is not None else (0, split_row(len(rec.time), FIT_FRACTION_DAC))
+        starts = np.arange(first, last - h, h)
+        self.starts = starts if segments is None else starts[segments]
+        self.h = h
+        self.state0 = self.plant.states(rec.mpos[self.starts], rec.mvel[self.starts])
+        torque = self.plant.torque(rec.dac)
+        self.ctrl = np.stack([torque[s : s + h] for s in self.starts])
+        self.target = np.stack([rec.mvel[s + 1 : s + 1 + h] for s in self.starts])  # (nseg, h, 3)
+        self.scale = np.std(rec.mvel[first:last], axis=0)
+        m, tw = self.plant.model, self.plant.twin
+        self._dof = tw.dof_rotor[_P]
+        self._act = tw.act_motor[_P]
+        self._base = {"rotor_inertia_scale": m.dof_armature[self._dof].copy(),
+                      "motor_friction_scale": m.dof_frictionloss[self._dof].copy(),
+                      "motor_viscous_scale": m.dof_damping[self._dof].copy(),
+                      "dac_gain_scale": m.actuator_gear[self._act, 0].copy()}
+        self._start = np.concatenate([self._coord(f, np.asarray(getattr(base, f), float)) for f in fields])
+        self._base["dac_offset_nm"] = np.asarray(base.dac_offset_nm, float)
+        self.evaluations = 0
+        self._datas = [mujoco.MjData(m) for _ in range(2)]
+
+    @staticmethod
+    def _coord(field: str, value: np.ndarray) -> np.ndarray:
+        return value / OFFSET_UNIT if field == "dac_offset_nm" else np.log(value)
+
+    @staticmethod
+    def _value(field: str, coord: np.ndarray) -> np.ndarray:
+        return coord * OFFSET_UNIT if field == "dac_offset_nm" else np.exp(coord)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Box bounds of the coordinates."""
+        lo = np.concatenate([np.full(3, OFFSET_BOUNDS[0] if f == "dac_offset_nm" else LOG_BOUNDS[0]) for f in self.fields])
+        hi = np.concatenate([np.full(3, OFFSET_BOUNDS[1] if f == "dac_offset_nm" else LOG_BOUNDS[1]) for f in self.fields])
+        return lo, hi
+
+    @property
+    def n(self) -> int:
+        """Number of free parameters."""
+        return 3 * len(self.fields)
+
+    def x0(self) -> np.ndarray:
+        """Log scales of the base parameters."""
+        return self._start.copy()
+
+    def model_for(self, x: np.ndarray) -> mujoco.MjModel:
+        """A copy of the model at coordinates x (scales of the MJCF values; offsets in Nm)."""
+        m = copy.copy(self.plant.model)
+        x = np.asarray(x)
+        for i, f in enumerate(self.fields):
+            sl = slice(3 * i, 3 * i + 3)
+            # the base model already carries the base params' values: scale relative to them
+            r = self._value(f, x[sl]) / self._value(f, self._start[sl]) if f != "dac_offset_nm" else None
+            if f == "dac_offset_nm":
+                # a constant capstan torque on each motor actuator (force = ctrl + bias0, gear 1/N)
+                m.actuator_biastype[self._act] = mujoco.mjtBias.mjBIAS_AFFINE
+                # the gear carries a fitted gain; the offset is not scaled by it
+                gain_rel = m.actuator_gear[self._act, 0] / self._base["dac_gain_scale"]
+                m.actuator_biasprm[self._act, 0] = (self._value(f, x[sl]) - self._base[f]) / gain_rel
+            elif f == "rotor_inertia_scale":
+                m.dof_armature[self._dof] = self._base[f] * r
+            elif f == "motor_friction_scale":
+                m.dof_frictionloss[self._dof] = self._base[f] * r
+            elif f == "motor_viscous_scale":
+                m.dof_damping[self._dof] = self._base[f] * r
+            elif f == "dac_gain_scale":
+                m.actuator_gear[self._act, 0] = self._base[f] * r
+        mujoco.mj_setConst(m, mujoco.MjData(m))  # MuJoCo 4 bakes armature into constants at compile
+        return m
+
+    def predict(self, xs: np.ndarray) -> np.ndarray:
+        """Velocities (len(xs), nseg, h, 3), rad/s, for each row of log scales ``xs``."""
+        xs = np.atleast_2d(xs)
+        nseg = len(self.starts)
+        models = [self.model_for(x) for x in xs]
+        batch = [mm for mm in models for _ in range(nseg)]
+        state0 = np.tile(self.state0, (len(xs), 1))
+        ctrl = np.tile(self.ctrl, (len(xs), 1, 1))
+        state, _ = rollout.rollout(batch, self._datas, state0, ctrl)
+        self.evaluations += len(xs)
+        vel = state[:, :, self.plant._rotor_vel]
+        vel = np.where(np.isfinite(vel), vel, 1e6)
+        return vel.reshape(len(xs), nseg, self.h, 3)
+
+    def residual_of(self, pred: np.ndarray) -> np.ndarray:
+        """Flattened scaled residuals from predictions (nseg, h, 3)."""
+        return ((pred - self.target) / self.scale).ravel()
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        """Scaled velocity residual at log scales x."""
+        return self.residual_of(self.predict(x)[0])
+
+    def jacobian(self, x: np.ndarray, step: float = 1e-3) -> np.ndarray:
+        """Forward-difference Jacobian of ``residual`` in one batched rollout."""
+        xs = np.vstack([x, x + step * np.eye(len(x))])
+        pred = self.predict(xs)
+        r0 = self.residual_of(pred[0])
+        return np.column_stack([(self.residual_of(pred[i + 1]) - r0) / step for i in range(len(x))])
+
+    def params_for(self, x: np.ndarray) -> TwinParams:
+        """TwinParams with the fitted scales (absolute: scale of the MJCF value)."""
+        kw = {f: tuple(float(v) for v in self._value(f, x[3 * i : 3 * i + 3])) for i, f in enumerate(self.fields)}
+        return replace(self.base, **kw)
+
+    def r2(self, x: np.ndarray) -> list[float]:
+        """Velocity R^2 per motor of the 100 ms predictions at x."""
+        pred = self.predict(x)[0]
+        out = []
+        for k in range(3):
+            a, p = self.target[:, :, k].ravel(), pred[:, :, k].ravel()
+            out.append(float(1 - np.sum((p - a) ** 2) / np.sum((a - a.mean()) ** 2)))
+        return out
+
+
+def fit_scipy(problem: PlantProblem, x0: np.ndarray | None = None, max_nfev: int = 60) -> tuple[np.ndarray, dict]:
+    """least_squares (trf, box bounds in log space) with the batched Jacobian."""
+    from scipy.optimize import least_squares
+
+    x0 = problem.x0() if x0 is None else x0
+    lo, hi = problem.bounds()
+    start_evals, t0 = problem.evaluations, time.perf_counter()
+    sol = least_squares(problem.residual, np.clip(x0, lo + 1e-9, hi - 1e-9), jac=lambda x: problem.jacobian(x),
+                        bounds=(lo, hi), method="trf", max_nfev=max_nfev, x_scale=1.0)
+    info = {"cost": float(2 * sol.cost), "evaluations": problem.evaluations - start_evals,
+            "wall_s": time.perf_counter() - t0, "status": int(sol.status), "message": str(sol.message),
+            "nfev": int(sol.nfev)}
+    return sol.x, info
+
+
+def bootstrap(problem_factory, x_hat: np.ndarray, nseg: int, n_boot: int, seed: int = 0,
+              max_nfev: int = 15) -> np.ndarray:
+    """Refit on ``n_boot`` resamples (with replacement) of the fit part's segments, from x_hat."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_boot):
+        problem = problem_factory(rng.integers(0, nseg, nseg))
+        x, _ = fit_scipy(problem, x_hat, max_nfev=max_nfev)
+        out.append(x)
+    return np.array(out)
+
+
+_SYSID_TARGET = {"rotor_inertia_scale": "armature", "motor_friction_scale": "frictionloss",
+                 "motor_viscous_scale": "damping"}
+
+
+def fit_sysid(problem: PlantProblem, max_iters: int = 30) -> tuple[np.ndarray, dict]:
+    """The same problem through ``mujoco.sysid``: one ModelSequences of the 100 ms segments,
+    parameters set on the MjSpec (recompiled per evaluation), MuJoCo's box-constrained
+    Gauss-Newton (``optimizer="mujoco"``). Scales of inertia, Coulomb and viscous friction
+    only (an actuator offset has no sysid modifier here). Returns the solution in the
+    problem's coordinates and the budget; the cost is re-scored on ``problem.residual``."""
+    # the package's __init__ also imports its report builder (matplotlib, plotly): go to its parts
+    from mujoco.sysid._src import optimize as sysid_optimize
+    from mujoco.sysid._src import parameter as sysid_parameter
+    from mujoco.sysid._src import residual as sysid_residual
+    from mujoco.sysid._src import timeseries as sysid_timeseries
+    from mujoco.sysid._src import trajectory as sysid_trajectory
+
+    from twin.model import build_mjcf
+    from twin.transmission import MOTORS
+
+    if tuple(problem.fields) != tuple(_SYSID_TARGET):
+        raise ValueError(f"fit_sysid fits {tuple(_SYSID_TARGET)}, the problem frees {problem.fields}")
+    spec = mujoco.MjSpec.from_string(build_mjcf("unloaded", problem.base).to_xml_string())
+    for sensor in list(spec.sensors):
+        spec.delete(sensor)
+    names = [f"{MOTORS[k]}_vel" for k in _P]
+    for k, name in zip(_P, names):
+        spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_JOINTVEL, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                        objname=MOTORS[k])
+    params = sysid_parameter.ParameterDict()
+    lo, hi = problem.bounds()
+    x0 = problem.x0()
+    for i, f in enumerate(problem.fields):
+        for k in _P:
+            j = 3 * i + k
+            base_value = problem._base[f][k] / np.exp(x0[j])  # the MJCF value (scale 1)
+
+            def modifier(s, p, joint=MOTORS[k], attr=_SYSID_TARGET[f], v=base_value):
+                value = float(np.exp(p.value[0]) * v)
+                current = getattr(s.joint(joint), attr)
+                if np.ndim(current):  # MjSpec keeps joint damping as an array (first entry: linear)
+                    current = np.array(current, float)
+                    current[0] = value
+                    value = current
+                setattr(s.joint(joint), attr, value)
+
+            params.add(sysid_parameter.Parameter(f"{f}_{k}", nominal=float(x0[j]), min_value=float(lo[j]),
+                                       max_value=float(hi[j]), modifier=modifier))
+    h = problem.h
+    t_ctrl = np.arange(h) * TICK
+    t_sens = (np.arange(h) + 1) * TICK
+    model = spec.compile()
+    ctrl_ts = [sysid_timeseries.TimeSeries(t_ctrl, c) for c in problem.ctrl]
+    sens_ts = [sysid_timeseries.TimeSeries.from_names(t_sens, y, model) for y in problem.target]
+    seqs = sysid_trajectory.ModelSequences("raven2_dac", spec, [f"seg{s}" for s in problem.starts], list(problem.state0),
+                                ctrl_ts, sens_ts)
+    scale = problem.scale
+
+    def same_residual(_params, pred, measured, _model, _return_all, state=None):
+        # sysid's default divides each sequence by its own data norm (a still segment divides by
+        # zero): score the error as PlantProblem does, each motor over its recorded velocity SD
+        n = min(len(pred.data), len(measured.data))
+        return ((pred.data[:n] - measured.data[:n]) / scale).ravel(), pred, measured
+
+    calls = {"n": 0}
+    inner = sysid_residual.build_residual_fn(models_sequences=[seqs], modify_residual=same_residual)
+
+    def counted(x, p, **kw):
+        calls["n"] += 1 if np.ndim(x) == 1 else np.shape(x)[1]
+        return inner(x, p, **kw)
+
+    t0 = time.perf_counter()
+    opt, _ = sysid_optimize.optimize(initial_params=params, residual_fn=counted, optimizer="mujoco", verbose=False,
+                            max_iters=max_iters)
+    wall = time.perf_counter() - t0
+    x = opt.as_vector()
+    r = problem.residual(x)
+    return x, {"cost": float(r @ r), "evaluations": calls["n"], "wall_s": wall}
+
+
+#: The shipped plant fit's free parameters. The DAC gain stays at the facts' value: it trades
+#: against inertia and friction (only gravity, itself modelled, separates them), and freeing it
+#: sent it to 5.4x on the elbow with every other elbow value scaled alongside (see README).
+FIT_FIELDS = ("rotor_inertia_scale", "motor_friction_scale", "motor_viscous_scale", "dac_offset_nm")
+
+
+def persistence_r2(rec: DacRecording, rows: tuple[int, int]) -> list[float]:
+    """R^2 of holding each restart's recorded velocity for 100 ms: the baseline a twin must beat."""
+    h = int(round(HORIZON_S / TICK))
+    idx = np.arange(rows[0] + 1, rows[1])
+    held = rec.mvel[((idx - 1 - rows[0]) // h) * h + rows[0]]
+    a = rec.mvel[idx]
+    return [float(1 - np.sum((a[:, k] - held[:, k]) ** 2) / np.sum((a[:, k] - a[:, k].mean()) ** 2)) for k in range(3)]
+
+
+def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10, seed: int = 0,
+            compare_sysid: bool = False, max_nfev: int = 50) -> tuple[TwinParams, dict]:
+    """Fit FIT_FIELDS on the fit part, bootstrap their spread, optionally compare mujoco.sysid on
+    the inertia/friction/viscous sub-problem. Returns the fitted parameters and a report."""
+    base = base or TwinParams()
+    n = len(rec.time)
+    split = split_row(n, FIT_FRACTION_DAC)
+    problem = PlantProblem(rec, base, FIT_FIELDS)
+    r0 = problem.residual(problem.x0())
+    x, info = fit_scipy(problem, max_nfev=max_nfev)
+    fitted = problem.params_for(x)
+    nseg = len(problem.starts)
+    boot = bootstrap(lambda seg: PlantProblem(rec, base, FIT_FIELDS, segments=seg), x, nseg, n_boot, seed)
+    lo, hi = problem.bounds()
+    values = {}
+    for i, f in enumerate(FIT_FIELDS):
+        sl = slice(3 * i, 3 * i + 3)
+        v = problem._value(f, x[sl])
+        b = problem._value(f, boot[:, sl]) if len(boot) else np.empty((0, 3))
+        values[f] = {"value": v.tolist(),
+                     "bootstrap_p5": np.percentile(b, 5, axis=0).tolist() if len(b) else None,
+                     "bootstrap_p95": np.percentile(b, 95, axis=0).tolist() if len(b) else None,
+                     "at_bound": [bool(x[j] <= lo[j] + 1e-3 or x[j] >= hi[j] - 1e-3) for j in range(sl.start, sl.stop)]}
+    tw = problem.plant.twin
+    absolute = {"rotor_inertia_kg_m2_shaft": (problem.model_for(x).dof_armature[tw.dof_rotor[_P]]).tolist(),
+                "motor_coulomb_nm_shaft": (problem.model_for(x).dof_frictionloss[tw.dof_rotor[_P]]).tolist(),
+                "motor_viscous_nm_s_per_rad_shaft": (problem.model_for(x).dof_damping[tw.dof_rotor[_P]]).tolist(),
+                "dac_offset_nm_capstan": list(fitted.dac_offset_nm)}
+    report = {"fit_rows": [1, split], "held_out_rows": [split + 1, n], "segments": nseg,
+              "fields": list(FIT_FIELDS), "cost_start": float(r0 @ r0), "scipy": info, "values": values,
+              "absolute": absolute, "bootstrap": {"resamples": n_boot, "seed": seed,
+                                                  "unit": "100 ms segments of the fit part, with replacement"},
+              "persistence_r2_fit": persistence_r2(rec, (0, split)),
+              "persistence_r2_held_out": persistence_r2(rec, (split, n)),
+              "fit_r2": problem.r2(x)}
+    if compare_sysid:
+        sub_fields = tuple(_SYSID_TARGET)
+        sub = PlantProblem(rec, base, sub_fields)
+        xs, info_scipy = fit_scipy(sub, max_nfev=max_nfev)
+        held = PlantProblem(rec, base, sub_fields, rows=(split, n))
+        xm, info_mj = fit_sysid(sub)
+        report["optimizer_comparison"] = {
+            "problem": f"{sub_fields}, 9 parameters, same residual and start",
+            "scipy_least_squares": {**info_scipy, "held_out_r2": held.r2(xs), "x": xs.tolist()},
+            "mujoco_sysid": {**info_mj, "held_out_r2": held.r2(xm), "x": xm.tolist()}}
+    record = dict(base.calibration)
+    src = f"real recording data/uiuc_raven2_sim/dac_mvel_mpos.txt (fit, rows 1-{split})"
+    record.update({
+        "plant_fit": "calibration.plantfit.run_fit (python -m calibration.plantfit)",
+        "sources": {
+            "gains.kp, gains.kd, gains.ki": "facts (the robot's parameter file, facts s.3)",
+            **{f: src for f in FIT_FIELDS},
+            "dac_gain_scale": "facts (s.3, 2.706e-4 Nm per count; test_joint123.csv's tau is -2.707e-4 Nm x DAC); "
+                              "not identified separately from inertia and friction",
+            "cable stiffness and damping": "facts (s.4, Alemzadeh 'tuned'); the 1 kHz motor velocity does not "
+                                           "constrain them (cable modes above 30 Hz)",
+            "link masses, link friction, rotor of the tool motors": "facts / models/README.md",
+            "creep": "not refitted on this plant (TwinParams() defaults)",
+        },
+        "plant_fit_cost": info["cost"],
+    })
+    return replace(fitted, calibration=record), report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m calibration.plantfit --json FILE --write-params FILE [--boot N] [--compare-sysid]``."""
+    import argparse
+    import json
+    from pathlib import Path
+
+    from twin import realdata
+    from twin.atomic import write_text
+
+    ap = argparse.ArgumentParser(prog="python -m calibration.plantfit", description=__doc__.splitlines()[0])
+    ap.add_argument("--dac", type=Path, default=realdata.DATA_DIR / realdata.DAC_FILE)
+    ap.add_argument("--json", type=Path, required=True)
+    ap.add_argument("--write-params", type=Path, required=True)
+    ap.add_argument("--boot", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--compare-sysid", action="store_true")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    params, report = run_fit(realdata.read_dac(args.dac), n_boot=args.boot, seed=args.seed,
+                             compare_sysid=args.compare_sysid)
+    report["wall_s"] = time.perf_counter() - t0
+    write_text(args.json, json.dumps(report, indent=2))
+    write_text(args.write_params, params.to_json())
+    print(json.dumps({k: report[k] for k in ("fit_r2", "persistence_r2_fit", "absolute", "wall_s")}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
