@@ -282,6 +282,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--params {args.params}: no such file")
     params = TwinParams.load(args.params) if args.params else TwinParams.default()
     rate = log_rate(args, params)
+    if args.offset != 0.0 and args.commands != "uiuc-teleop":
+        raise UsageError("--offset is for --commands uiuc-teleop: it would do nothing")
     commands = make_commands(args.commands, args.duration, args.load, args.seed, args.offset)
     injection = make_injection(args, params, commands.duration)
     if injection is not None:

@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
+from calibration.targets import ABSOLUTE, PUBLISHED
 from experiments.cli import main
+from twin.commands import TREMOR_DEG
 from twin.logformat import read_log
 from twin.params import TwinParams
 
@@ -84,13 +86,15 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     assert main(["calibrate", "--check", str(params), "--sessions", "1", "--duration", "12", "--held-out-sets", "2",
                  "--scan-gains", "3", "--scales", "1,2", "--json", str(check)]) == 0
     checked = json.loads(check.read_text())
-    assert checked["tremor_deg"] == 0.01
+    assert checked["tremor_deg"] == TREMOR_DEG
     scan = checked["gain_scan"]["rows"]
     assert [r["scale"] for r in scan] == [1.0, 2.0] and scan[1]["kd"] == pytest.approx(2 * scan[0]["kd"])
     assert scan[0]["table"] == [r for r in checked["table"] if r["joint"] == 3]  # scale 1 is the check itself
     assert scan[1]["table"] != scan[0]["table"]
     assert checked["log_rate_hz"] == pytest.approx(fitted.calibration["log_rate_hz"])
-    assert len(checked["table"]) == 15 and all(len(r["values"]) == 2 for r in checked["held_out_table"])
+    # --check scores the published signatures and the two absolute SDs
+    assert len(checked["table"]) == len(PUBLISHED) + len(ABSOLUTE)
+    assert all(len(r["values"]) == 2 for r in checked["held_out_table"])
     refined, refined_params = tmp_path / "refine.json", tmp_path / "refined.json"
     assert main(["calibrate", "--refine", str(params), "--free", "friction_j2", "--max-evals", "2", "--sessions", "1",
                  "--duration", "20", "--held-out-sets", "0", "--no-creep", "--json", str(refined),

@@ -17,6 +17,8 @@ import pytest
 
 from experiments import cli
 from experiments.cli import HEAVY_MODULES, SUBCOMMANDS, build_parser, json_text, main, source_constant
+from twin.commands import RECORDED_HIGH, RECORDED_LOW, SPEED_LOW, sweep
+from twin.kinematics import HOME
 
 REPO = Path(__file__).resolve().parents[1]
 #: Subcommand modules of this project's command line (realcheck belongs to another module's owner).
@@ -278,3 +280,22 @@ def test_options_that_would_do_nothing_are_refused(tmp_path, monkeypatch, capsys
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"raven2-twin {argv[0]}: error: ") and message in err
+
+
+def test_a_short_sweep_moves_all_three_joints_across_the_recorded_ranges():
+    """The default commands must give identify something to identify on every joint (issue 14)."""
+    for seed in range(5):
+        q = sweep(20.0, seed=seed, tremor_deg=0.0).jpos_d[:, :3]
+        span = RECORDED_HIGH - RECORDED_LOW
+        assert np.all(np.ptp(q, axis=0) > 0.25 * span), seed  # each joint crosses a quarter of its range in 20 s
+        v = np.abs(np.diff(q, axis=0)) * 1000
+        assert np.all(v.max(axis=0) >= SPEED_LOW), seed  # and reaches the recorded speeds
+    long = sweep(90.0, seed=0, tremor_deg=0.0).jpos_d[:, :3]
+    assert np.all(np.ptp(long, axis=0) > 0.8 * (RECORDED_HIGH - RECORDED_LOW))  # most of each range in 90 s
+
+
+def test_a_sweep_started_outside_the_recorded_ranges_moves_into_them():
+    start = HOME.copy()
+    start[0] = RECORDED_LOW[0] - np.radians(5)
+    q = sweep(30.0, seed=0, start=start, tremor_deg=0.0).jpos_d[:, 0]
+    assert q[-1] > RECORDED_LOW[0] and np.all(np.diff(q)[: 1000] >= 0)
