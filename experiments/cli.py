@@ -36,6 +36,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("experiments.bench_cmd", "measure twin throughput, detector latency and command-line start-up"),
     "bench-io": ("experiments.bench_io", "measure 252-column log read throughput with and without the cache"),
     "realcheck": ("experiments.realcheck_cmd", "check the twin against real 1 kHz RAVEN II recordings"),
+    "monitor": ("experiments.monitor_cmd", "run the saved window detectors over a (growing) 252-column log"),
 }
 #: Modules a parser must not import (seconds of start-up between them).
 HEAVY_MODULES = ("torch", "scipy", "mujoco", "rerun", "pyarrow", "dm_control")

@@ -1,0 +1,490 @@
+"""A streaming monitor: the saved window detectors over a 252-column log, window by window.
+
+The log is read as it grows (``LogTail``: complete rows only; a truncated last row waits for its
+newline), cut into non-overlapping detector windows of ``WINDOW_FRAMES x DECIMATION`` rows
+(twin.timebase: 150 rows; frames are every 5th row, windows 30 frames, ``detectors.windows``),
+and each window is scored by every detector of a folder of saved detectors
+(``load_detectors``), with an alarm when a score exceeds that detector's threshold. Times are the
+log's own timestamps; the row rate is read from them (twin.timebase.row_rate).
+
+A detector folder holds the detectors' own saved files (``Detector.save``) and ``thresholds.json``:
+
+    {"format": 1, "trained_by": "<the command that trained them>",
+     "detectors": {"<file>": {"type": "LSTMDetector", "threshold": 1.5}, ...}}
+
+The LSTM fast path can run on another runtime than eager PyTorch (``FastLSTM``: TorchScript, or
+ONNX Runtime from the optional ``[onnx]`` extra), chosen by ``experiments.monitor`` 's benchmark
+(``runtime_latency``); its scores are checked against the detector's own on the first window.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from detectors.base import Detector
+from detectors.windows import WINDOW, WindowSet, make_windows
+from twin.logformat import FIELD_COLUMNS, N_COLUMNS, TIME_COLUMN, UM_PER_M, LogFormatError, column_label, log_to_si
+from twin.telemetry import Telemetry
+from twin.timebase import DECIMATION, row_rate
+from twin.transmission import JOINTS, N_JOINTS
+
+#: Rows per detector window (30 frames of every 5th row).
+WINDOW_ROWS = WINDOW * DECIMATION
+#: The default folder of shipped detectors (filled by the lead's training command; empty until then).
+DEFAULT_DIR = Path(__file__).resolve().parents[1] / "models" / "detectors"
+THRESHOLDS_FILE = "thresholds.json"
+THRESHOLDS_FORMAT = 1
+#: LSTM runtimes, fastest first on this machine (results/latency.json).
+RUNTIMES = ("onnxruntime", "torchscript", "eager")
+#: Largest |fast runtime score - detector score| accepted on the check window.
+RUNTIME_ATOL = 1e-4
+_FIELDS_NEEDED = ("jpos", "jpos_d", "tau", "tip")
+
+
+class NoDetectorsError(FileNotFoundError):
+    """The detector folder is missing or holds no thresholds file."""
+
+
+def _detector_types() -> dict[str, type[Detector]]:
+    from detectors.lstm import LSTMDetector
+    from detectors.torque_motion import TorqueMotion
+    from detectors.tracking import Tracking
+
+    return {c.__name__: c for c in (LSTMDetector, TorqueMotion, Tracking)}
+
+
+@dataclass
+class Loaded:
+    """One saved detector, its alarm threshold and the scorer the monitor calls."""
+
+    name: str
+    detector: Detector
+    threshold: float
+    scorer: Callable[[WindowSet], np.ndarray]
+    runtime: str = "numpy"
+
+
+def save_thresholds(folder: str | Path, entries: dict[str, tuple[str, float]], trained_by: str) -> Path:
+    """Write ``thresholds.json`` for saved detectors ``{file: (type name, threshold)}``."""
+    doc = {"format": THRESHOLDS_FORMAT, "trained_by": trained_by,
+           "detectors": {f: {"type": t, "threshold": float(th)} for f, (t, th) in entries.items()}}
+    path = Path(folder) / THRESHOLDS_FILE
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    return path
+
+
+def load_detectors(folder: str | Path, runtime: str = "auto") -> tuple[list[Loaded], str]:
+    """The detectors of ``folder`` with their thresholds, and the folder's ``trained_by`` line.
+
+    Raises ``NoDetectorsError`` when the folder or its thresholds file is missing, and
+    ``ValueError`` naming the file and field for a bad thresholds file or detector file.
+    """
+    folder = Path(folder)
+    path = folder / THRESHOLDS_FILE
+    if not path.is_file():
+        raise NoDetectorsError(
+            f"{folder}: no {THRESHOLDS_FILE}: no detectors are shipped there yet (the folder is filled by the "
+            f"lead's detector training command); pass --detectors DIR with saved detectors and a {THRESHOLDS_FILE}")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not JSON ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != THRESHOLDS_FORMAT or not isinstance(doc.get("detectors"), dict):
+        raise ValueError(f"{path}: expected {{'format': {THRESHOLDS_FORMAT}, 'detectors': {{file: {{type, threshold}}}}}}")
+    if not doc["detectors"]:
+        raise NoDetectorsError(f"{path}: lists no detectors")
+    types = _detector_types()
+    out = []
+    for name, entry in doc["detectors"].items():
+        where = f"{path}: detectors[{name!r}]"
+        if not isinstance(entry, dict) or entry.get("type") not in types:
+            raise ValueError(f"{where}.type: expected one of {', '.join(types)}, got {entry!r}")
+        th = entry.get("threshold")
+        if isinstance(th, bool) or not isinstance(th, (int, float)) or not np.isfinite(th):
+            raise ValueError(f"{where}.threshold: expected a finite number, got {th!r}")
+        file = folder / name
+        if not file.is_file():
+            raise ValueError(f"{where}: no such detector file {file}")
+        det = types[entry["type"]].load(file)
+        out.append(Loaded(name, det, float(th), det.score))
+    for d in out:
+        if type(d.detector).__name__ == "LSTMDetector":
+            d.runtime, d.scorer = _fast_scorer(d.detector, runtime)
+    return out, str(doc.get("trained_by", ""))
+
+
+def available_runtimes() -> list[str]:
+    """The LSTM runtimes importable here, fastest first."""
+    out = []
+    try:
+        import onnxruntime  # noqa: F401
+
+        out.append("onnxruntime")
+    except ImportError:
+        pass
+    return out + ["torchscript", "eager"]
+
+
+class FastLSTM:
+    """An LSTMDetector's score (its frozen normalisation, then the classification head) on one
+    thread, batch 1, through ``runtime``: ``eager`` PyTorch, ``torchscript`` (trace + freeze) or
+    ``onnxruntime`` (the network exported to ONNX, one intra-op thread)."""
+
+    def __init__(self, detector: Any, runtime: str) -> None:
+        import torch
+
+        if runtime not in RUNTIMES:
+            raise ValueError(f"LSTM runtime {runtime!r}: expected one of {', '.join(RUNTIMES)}")
+        torch.set_num_threads(1)
+        self.runtime = runtime
+        self.norm = detector.x_norm_
+        self.sigmoid = detector.config.score_output != "logit"
+        net = detector.net_.eval()
+        example = torch.zeros((1, WINDOW, detector.x_norm_.mean.shape[-1]), dtype=torch.float32)
+        if runtime == "eager":
+            def run(x: np.ndarray) -> float:
+                with torch.no_grad():
+                    return float(net(torch.from_numpy(x))[0][0])
+        elif runtime == "torchscript":
+            import warnings
+
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                scripted = torch.jit.freeze(torch.jit.trace(net, example).eval())
+
+            def run(x: np.ndarray) -> float:
+                with torch.inference_mode():
+                    return float(scripted(torch.from_numpy(x))[0][0])
+        else:
+            session = onnx_session(net, example)
+
+            def run(x: np.ndarray) -> float:
+                return float(session.run(["logit"], {"x": x})[0][0])
+        self._run = run
+
+    def __call__(self, windows: WindowSet) -> np.ndarray:
+        x = self.norm.apply(windows.x).astype(np.float32)
+        out = np.array([self._run(np.ascontiguousarray(x[i : i + 1])) for i in range(len(x))])
+        return 1.0 / (1.0 + np.exp(-out)) if self.sigmoid else out
+
+
+def onnx_session(net: Any, example: Any) -> Any:
+    """An ONNX Runtime session (one thread, sequential, all graph optimisations) of ``net``
+    exported with input ``x`` and outputs ``logit``, ``disp``. Needs the ``[onnx]`` extra."""
+    import io
+    import warnings
+
+    import onnxruntime as ort
+    import torch
+
+    buf = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(net, (example,), buf, input_names=["x"], output_names=["logit", "disp"], dynamo=False)
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    return ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
+
+
+def _fast_scorer(det: Any, runtime: str) -> tuple[str, Callable[[WindowSet], np.ndarray]]:
+    names = available_runtimes() if runtime == "auto" else [runtime]
+    if runtime != "auto" and runtime not in available_runtimes():
+        raise ValueError(f"LSTM runtime {runtime!r} is not available here (install the [onnx] extra for onnxruntime)")
+    return names[0], FastLSTM(det, names[0])
+
+
+def alarm_joint(det: Detector, windows: WindowSet) -> str:
+    """The positioning joint whose residual made a residual detector's score (``-`` for the
+    LSTM, which scores the window as a whole)."""
+    from detectors.torque_motion import TorqueMotion
+    from detectors.tracking import Tracking, aligned_residuals
+
+    if isinstance(det, TorqueMotion):
+        k = int(np.argmax(np.abs(det.residuals(windows)[0]).max(axis=0)))
+        return JOINTS[det.config.joints[k]]
+    if isinstance(det, Tracking):
+        r = np.abs(det.residual_norm_.apply(aligned_residuals(windows, det.lead_))[0])
+        return JOINTS[int(np.argmax(np.nanmax(r, axis=0)))]
+    return "-"
+
+
+class LogTail:
+    """Complete rows of a growing 252-column log, parsed and checked (SI units).
+
+    ``poll()`` returns the rows completed since the last call as (k, 252) floats; a last row
+    without its newline is held back until it is completed. Errors are ``LogFormatError``
+    naming the file, 1-based row and 0-based column: a wrong column count, a cell that is not a
+    number, NaN in a column the detectors read, time that does not increase.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.offset = 0
+        self.rows = 0
+        self.partial = b""
+        self.last_time = -np.inf
+        self.used = sorted({c for f in _FIELDS_NEEDED for c in FIELD_COLUMNS[f]} | {TIME_COLUMN})
+
+    def poll(self) -> np.ndarray:
+        """The newly completed rows, (k, N_COLUMNS)."""
+        with open(self.path, "rb") as fh:
+            fh.seek(self.offset)
+            data = fh.read()
+        self.offset += len(data)
+        data = self.partial + data
+        cut = data.rfind(b"\n")
+        if cut < 0:
+            self.partial = data
+            return np.zeros((0, N_COLUMNS))
+        self.partial = data[cut + 1 :]
+        lines = data[:cut].decode(errors="replace").split("\n")
+        lines = [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
+        return self._parse(lines)
+
+    @property
+    def truncated(self) -> bool:
+        """Whether a row without its newline is waiting."""
+        return bool(self.partial.strip())
+
+    def _parse(self, lines: list[str]) -> np.ndarray:
+        first = self.rows + 1
+        for i, ln in enumerate(lines):
+            if ln.count(",") != N_COLUMNS - 1:
+                raise LogFormatError(self.path, first + i, None,
+                                     f"{ln.count(',') + 1} columns, expected {N_COLUMNS} comma-separated")
+        try:
+            x = np.array(",".join(lines).split(","), dtype=float).reshape(len(lines), N_COLUMNS)
+        except ValueError:
+            for i, ln in enumerate(lines):
+                for j, cell in enumerate(ln.split(",")):
+                    try:
+                        float(cell)
+                    except ValueError:
+                        raise LogFormatError(self.path, first + i, j,
+                                             f"{cell!r} in {column_label(j)} is not a number") from None
+            raise
+        bad = ~np.isfinite(x[:, self.used])
+        if bad.any():
+            i, k = (int(v) for v in np.argwhere(bad)[0])
+            col = self.used[k]
+            raise LogFormatError(self.path, first + i, col, f"non-finite value in {column_label(col)}")
+        t = x[:, TIME_COLUMN]
+        prev = np.r_[self.last_time, t[:-1]]
+        back = t <= prev
+        if back.any():
+            i = int(np.argmax(back))
+            raise LogFormatError(self.path, first + i, TIME_COLUMN,
+                                 f"time {t[i]!r} s does not increase on the row before ({prev[i]!r} s)")
+        self.last_time = float(t[-1])
+        self.rows += len(lines)
+        return x
+
+
+def rows_to_telemetry(x: np.ndarray) -> Telemetry:
+    """Telemetry (SI) of 252-column rows, with the fields the window detectors read (time, jpos,
+    jpos_d, tau, tip); the others are zero."""
+    n = len(x)
+    zeros = np.zeros((n, N_JOINTS))
+
+    def cols(name: str) -> np.ndarray:
+        return x[:, list(FIELD_COLUMNS[name])]
+
+    return Telemetry(time=x[:, TIME_COLUMN].copy(), jpos=log_to_si(cols("jpos")), jpos_d=log_to_si(cols("jpos_d")),
+                     mpos=zeros, mpos_d=zeros, mvel=zeros, jvel=zeros, tau=cols("tau").copy(), dac=zeros,
+                     enc=np.zeros((n, 3)), tip=cols("tip") / UM_PER_M)
+
+
+@dataclass
+class MonitorResult:
+    """What a monitor run saw: alarms (dicts), per-window latencies (s) and scores per detector,
+    rows, their timestamps, and the time spent reading and parsing (s)."""
+
+    alarms: list[dict[str, Any]] = field(default_factory=list)
+    latency_s: list[float] = field(default_factory=list)
+    windows: int = 0
+    rows: int = 0
+    times: list[np.ndarray] = field(default_factory=list)
+    scores: dict[str, list[float]] = field(default_factory=dict)
+    runtime_check: dict[str, float] = field(default_factory=dict)
+    read_s: float = 0.0
+    ended: str = "end of log"
+    runtimes: dict[str, str] = field(default_factory=dict)
+    trained_by: str = ""
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary: alarms, latency p50/p99 (ms), rows/s processed, the log's rate."""
+        lat = np.asarray(self.latency_s) * 1e3
+        busy = float(np.sum(self.latency_s)) + self.read_s
+        t = np.concatenate(self.times) if self.times else np.zeros(0)
+        return {
+            "windows": self.windows, "rows": self.rows, "alarms": self.alarms, "ended": self.ended,
+            "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
+            "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
+            "latency_max_ms": float(lat.max()) if len(lat) else None,
+            "threads": 1,
+            "rows_per_s_processed": self.rows / busy if busy > 0 else None,
+            "log_row_rate_hz": row_rate(t) if len(t) > 1 else None,
+            "read_parse_s": self.read_s, "score_s": float(np.sum(self.latency_s)),
+            "runtimes": self.runtimes, "runtime_max_abs_diff_first_window": self.runtime_check,
+            "trained_by": self.trained_by,
+        }
+
+
+def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, poll_s: float = 0.2,
+            idle_timeout_s: float = 10.0, on_alarm: Callable[[dict[str, Any]], None] | None = None,
+            sleep: Callable[[float], None] = time.sleep) -> MonitorResult:
+    """Score every complete window of ``path`` (non-overlapping, ``WINDOW_ROWS`` rows).
+
+    With ``follow`` the file is polled every ``poll_s`` s for new rows until it has not grown
+    for ``idle_timeout_s`` s (``ended`` says so, and whether a truncated last row was left);
+    without, the rows present are scored once. Latency is per window, from its rows to every
+    detector's verdict (window cut, channels, scores), on one thread.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    tail = LogTail(path)
+    res = MonitorResult(runtimes={d.name: d.runtime for d in detectors})
+    pending = np.zeros((0, N_COLUMNS))
+    idle = 0.0
+    clock = time.perf_counter
+    while True:
+        t0 = clock()
+        new = tail.poll()
+        res.read_s += clock() - t0
+        if len(new):
+            idle = 0.0
+            res.rows += len(new)
+            res.times.append(new[:, TIME_COLUMN].copy())
+            pending = np.vstack([pending, new]) if len(pending) else new
+            while len(pending) >= WINDOW_ROWS:
+                block, pending = pending[:WINDOW_ROWS], pending[WINDOW_ROWS:]
+                _score_window(block, detectors, res, on_alarm)
+        if not follow:
+            if tail.truncated:
+                res.ended = f"end of log; its last row (row {tail.rows + 1}) is truncated and was not scored"
+            break
+        if not len(new):
+            if idle >= idle_timeout_s:
+                res.ended = (f"the log did not grow for {idle_timeout_s:g} s"
+                             + (f"; its last row (row {tail.rows + 1}) is still truncated" if tail.truncated else ""))
+                break
+            sleep(poll_s)
+            idle += poll_s
+    if len(pending):
+        res.ended += f"; {len(pending)} rows after the last complete window were not scored"
+    return res
+
+
+def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult,
+                  on_alarm: Callable[[dict[str, Any]], None] | None) -> None:
+    t = time.perf_counter()
+    ws = make_windows(rows_to_telemetry(block), "monitor", starts=np.array([0]))
+    verdicts = [(d, float(d.scorer(ws)[0])) for d in detectors]
+    res.latency_s.append(time.perf_counter() - t)
+    if res.windows == 0:
+        res.runtime_check = check_runtime(detectors, ws)  # the fast runtime scores as the detector does
+    res.windows += 1
+    for d, score in verdicts:
+        res.scores.setdefault(d.name, []).append(score)
+        if score > d.threshold:
+            alarm = {"window": res.windows - 1, "t_start": float(block[0, TIME_COLUMN]),
+                     "t_end": float(block[-1, TIME_COLUMN]), "detector": d.name, "score": score,
+                     "threshold": d.threshold, "joint": alarm_joint(d.detector, ws)}
+            res.alarms.append(alarm)
+            if on_alarm is not None:
+                on_alarm(alarm)
+
+
+def check_runtime(detectors: list[Loaded], windows: WindowSet) -> dict[str, float]:
+    """Largest |scorer - detector.score| per LSTM detector on ``windows``; ValueError beyond ``RUNTIME_ATOL``."""
+    out = {}
+    for d in detectors:
+        if d.runtime == "numpy":  # scored by the detector itself
+            continue
+        diff = float(np.max(np.abs(d.scorer(windows) - d.detector.score(windows))))
+        if diff > RUNTIME_ATOL:
+            raise ValueError(f"{d.name}: the {d.runtime} scores differ from the detector's own by {diff:.3g}")
+        out[d.name] = diff
+    return out
+
+
+def runtime_latency(n_calls: int = 2000, warmup: int = 200, hidden: int = 64, layers: int = 2,
+                    seed: int = 0) -> dict[str, Any]:
+    """One-thread batch-1 latency (ms p50/p99) of the paper's network on eager PyTorch,
+    TorchScript and ONNX Runtime (when installed), interleaved call by call, with each
+    runtime's largest output difference from eager's; and the fastest matching runtime."""
+    import torch
+
+    from detectors.lstm import TwoHeadLSTM
+    from detectors.windows import N_CHANNELS
+    from experiments.latency import ATOL, _percentiles
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    net = TwoHeadLSTM(N_CHANNELS, hidden, layers).eval()
+    rng = np.random.default_rng(seed)
+    inputs = [rng.standard_normal((1, WINDOW, N_CHANNELS)).astype(np.float32) for _ in range(8)]
+    example = torch.from_numpy(inputs[0])
+    import warnings
+
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scripted = torch.jit.freeze(torch.jit.trace(net, example).eval())
+
+    def eager(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            lg, d = net(torch.from_numpy(x))
+        return np.r_[lg.numpy(), d.numpy()[0]]
+
+    def torchscript(x: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            lg, d = scripted(torch.from_numpy(x))
+        return np.r_[lg.numpy(), d.numpy()[0]]
+
+    variants: dict[str, Callable[[np.ndarray], np.ndarray]] = {"eager": eager, "torchscript": torchscript}
+    if "onnxruntime" in available_runtimes():
+        session = onnx_session(net, example)
+
+        def onnxruntime(x: np.ndarray) -> np.ndarray:
+            lg, d = session.run(None, {"x": x})
+            return np.r_[lg, d[0]]
+
+        variants["onnxruntime"] = onnxruntime
+    names = list(variants)
+    diff = {n: max(float(np.max(np.abs(variants[n](x) - eager(x)))) for x in inputs) for n in names}
+    times: dict[str, list[float]] = {n: [] for n in names}
+    clock = time.perf_counter
+    for k in range(warmup + n_calls):
+        x = inputs[k % len(inputs)]
+        rot = k % len(names)
+        for n in names[rot:] + names[:rot]:
+            t = clock()
+            variants[n](x)
+            dt = clock() - t
+            if k >= warmup:
+                times[n].append(dt)
+    stats = {n: {**_percentiles(times[n]), "max_abs_diff_vs_eager": diff[n], "allclose": diff[n] <= ATOL}
+             for n in names}
+    ok = [n for n in names if stats[n]["allclose"]]
+    return {"runtimes": stats, "fastest_p99": min(ok, key=lambda n: stats[n]["p99_ms"]),
+            "fastest_p50": min(ok, key=lambda n: stats[n]["p50_ms"]), "n_calls": n_calls, "warmup": warmup,
+            "hidden": hidden, "layers": layers, "batch": 1, "window": [WINDOW, N_CHANNELS], "threads": 1,
+            "torch": torch.__version__}
+
+
+def iter_alarms_text(alarms: list[dict[str, Any]]) -> Iterator[str]:
+    """One printed line per alarm."""
+    for a in alarms:
+        yield (f"ALARM t = {a['t_start']:.3f}-{a['t_end']:.3f} s  {a['detector']}  joint {a['joint']}  "
+               f"score {a['score']:.4g} > {a['threshold']:.4g}")

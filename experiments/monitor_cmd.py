@@ -1,0 +1,112 @@
+"""``raven2-twin monitor``: the saved window detectors over a 252-column log, as it grows.
+
+``raven2-twin monitor LOG [--follow] [--json FILE] [--detectors DIR]`` scores LOG window by
+window (non-overlapping windows of 30 frames of every 5th row, 150 rows, at the log's own
+timestamps), printing each alarm with its time, detector and joint, and at the end the
+per-window latency p50/p99 on one thread and the rows per second processed against the log's
+own rate. ``--follow`` keeps polling a log that is still being written (complete rows only; a
+truncated last row waits for its newline) until it has not grown for ``--idle-timeout`` s.
+DIR holds detectors saved with their own ``save`` and a ``thresholds.json``
+(experiments.monitor); the default, models/detectors/, is filled by the project's detector
+training command, and until it is the monitor says that no detectors are shipped (exit 2).
+
+``raven2-twin monitor --benchmark --json results/latency.json`` times the paper's network
+(2 layers, hidden 64, 30 x 19 input, batch 1, one thread) on eager PyTorch, TorchScript and ONNX
+Runtime (``pip install -e ".[onnx]"``), beside the machine's raw ``mj_step`` rate in the same
+run. The top level imports nothing heavy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+from pathlib import Path
+
+from experiments.cli import UsageError, add_mkdir_option, check_input, check_output, json_text, plain, write_json
+
+RUNTIME_CHOICES = ("auto", "onnxruntime", "torchscript", "eager")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register the ``monitor`` subcommand."""
+    p = subparsers.add_parser("monitor", help="run the saved window detectors over a (growing) 252-column log",
+                              description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", type=Path, nargs="?", default=None, metavar="LOG", help="the 252-column log to monitor")
+    p.add_argument("--follow", action="store_true", help="keep reading the log as it grows (default: score it once)")
+    p.add_argument("--detectors", type=Path, default=None, metavar="DIR",
+                   help="folder of saved detectors and thresholds.json (default models/detectors/)")
+    p.add_argument("--runtime", choices=RUNTIME_CHOICES, default="auto",
+                   help="LSTM runtime (default auto: onnxruntime when installed, else torchscript)")
+    p.add_argument("--poll", type=float, default=0.2, metavar="S", help="with --follow: poll period, s (default 0.2)")
+    p.add_argument("--idle-timeout", type=float, default=10.0, metavar="S",
+                   help="with --follow: stop when the log has not grown for S s (default 10)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write alarms and figures as JSON")
+    p.add_argument("--benchmark", action="store_true",
+                   help="time the paper's network on each runtime (and mj_step) instead of monitoring a log")
+    p.add_argument("--calls", type=int, default=2000, help="with --benchmark: timed calls per runtime (default 2000)")
+    add_mkdir_option(p)
+    p.set_defaults(func=run)
+
+
+def _machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}"
+
+
+def benchmark(calls: int, json_path: Path | None = None) -> dict:
+    """The runtime comparison and the raw mj_step rate, measured in one run."""
+    from experiments.bench_cmd import mj_step_rate
+    from experiments.monitor import runtime_latency
+
+    out = runtime_latency(n_calls=calls)
+    out["mj_step_per_s"] = mj_step_rate(seconds=5.0)
+    out["machine"] = _machine()
+    out["command"] = f"raven2-twin monitor --benchmark --calls {calls}" + (f" --json {json_path}" if json_path else "")
+    out["goal_p99_ms"] = 0.2
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Monitor LOG (or benchmark the runtimes) and print the alarms and figures."""
+    check_output(args.json, "--json", args.mkdir)
+    if args.benchmark:
+        if args.log is not None or args.follow or args.detectors is not None:
+            raise UsageError("--benchmark times the network alone: drop LOG, --follow and --detectors")
+        if args.calls < 10:
+            raise UsageError(f"--calls must be at least 10, got {args.calls}")
+        figures = benchmark(args.calls, args.json)
+        print(json_text(figures), end="")
+        if args.json is not None:
+            write_json(args.json, figures)
+        return 0
+    if args.log is None:
+        raise UsageError("give the LOG to monitor (or --benchmark)")
+    check_input(args.log, "LOG")
+    for name, v in (("--poll", args.poll), ("--idle-timeout", args.idle_timeout)):
+        if not (v == v and 0 < v < float("inf")):
+            raise UsageError(f"{name} must be a positive number of seconds, got {v}")
+    from experiments.monitor import DEFAULT_DIR, iter_alarms_text, load_detectors, monitor
+
+    folder = args.detectors if args.detectors is not None else DEFAULT_DIR
+    detectors, trained_by = load_detectors(folder, args.runtime)
+    print(f"monitor {args.log}: {len(detectors)} detector(s) from {folder} "
+          f"({', '.join(f'{d.name} [{d.runtime}] > {d.threshold:.4g}' for d in detectors)})", flush=True)
+
+    def show(alarm: dict) -> None:
+        print(next(iter_alarms_text([alarm])), flush=True)
+
+    res = monitor(args.log, detectors, follow=args.follow, poll_s=args.poll, idle_timeout_s=args.idle_timeout,
+                  on_alarm=show)
+    res.trained_by = trained_by
+    s = res.summary()
+    rate = s["log_row_rate_hz"]
+    print(f"ended: {res.ended}")
+    print(f"{s['windows']} windows of {s['rows']} rows, {len(s['alarms'])} alarms")
+    if s["windows"]:
+        print(f"per-window latency (one thread): p50 {s['latency_p50_ms']:.3f} ms, p99 {s['latency_p99_ms']:.3f} ms, "
+              f"max {s['latency_max_ms']:.3f} ms")
+        print(f"processed {s['rows_per_s_processed']:,.0f} rows/s (read, parse and score) against the log's "
+              f"{rate:,.1f} rows/s and a 1 kHz log's 1,000" if rate else "")
+    if args.json is not None:
+        write_json(args.json, {**s, "log": str(args.log), "detectors_dir": str(folder), "machine": _machine()})
+    return 0
