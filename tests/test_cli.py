@@ -77,7 +77,7 @@ def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
                  "--write-params", str(params)]) == 0
     cal = json.loads(report.read_text())
     assert cal["best"] == "log-timing" and cal["hypotheses"][0]["evaluations"] <= 2
-    assert len(cal["hypotheses"][0]["table"]) == 15
+    assert len(cal["hypotheses"][0]["table"]) == len(PUBLISHED)
 
     fitted = TwinParams.load(params)
     assert fitted.calibration["hypothesis"] == "log-timing"
