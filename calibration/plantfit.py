@@ -55,10 +55,11 @@ class PlantProblem:
     """The restart-every-100-ms velocity residual on rows [first, last) of a DAC recording."""
 
     def __init__(self, rec: DacRecording, base: TwinParams, fields: tuple[str, ...] = FIELDS[:3],
-                 rows: tuple[int, int] | None = None, segments: np.ndarray | None = None) -> None:
+                 rows: tuple[int, int] | None = None, segments: np.ndarray | None = None,
+                 horizon_s: float = HORIZON_S) -> None:
         self.rec, self.base, self.fields = rec, base, fields
         self.plant = DacPlant(base)
-        h = int(round(HORIZON_S / TICK))
+        h = int(round(horizon_s / TICK))
         first, last = rows if rows is not None else (0, split_row(len(rec.time), FIT_FRACTION_DAC))
         starts = np.arange(first, last - h, h)
         self.starts = starts if segments is None else starts[segments]
@@ -294,19 +295,46 @@ def persistence_r2(rec: DacRecording, rows: tuple[int, int]) -> list[float]:
     return [float(1 - np.sum((a[:, k] - held[:, k]) ** 2) / np.sum((a[:, k] - a[:, k].mean()) ** 2)) for k in range(3)]
 
 
+class StackedProblem:
+    """Two horizons' residuals on the same parameters (the second weighted to count as much as
+    the first): ``fit_scipy`` accepts it like a PlantProblem."""
+
+    def __init__(self, short: PlantProblem, long: PlantProblem) -> None:
+        self.short, self.long = short, long
+        self.w = float(np.sqrt(short.target.size / long.target.size))
+
+    def __getattr__(self, name: str):
+        return getattr(self.short, name)
+
+    @property
+    def evaluations(self) -> int:
+        return self.short.evaluations + self.long.evaluations
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        return np.r_[self.short.residual(x), self.w * self.long.residual(x)]
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        return np.vstack([self.short.jacobian(x), self.w * self.long.jacobian(x)])
+
+
 def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10, seed: int = 0,
-            compare_sysid: bool = False, max_nfev: int = 50) -> tuple[TwinParams, dict]:
+            compare_sysid: bool = False, max_nfev: int = 50,
+            long_horizon_s: float | None = None) -> tuple[TwinParams, dict]:
     """Fit FIT_FIELDS on the fit part, bootstrap their spread, optionally compare mujoco.sysid on
-    the inertia/friction/viscous sub-problem. Returns the fitted parameters and a report."""
+    the inertia/friction/viscous sub-problem. ``long_horizon_s`` adds restarts at that period
+    to the residual (weighted equally). Returns the fitted parameters and a report."""
     base = base or TwinParams()
     n = len(rec.time)
     split = split_row(n, FIT_FRACTION_DAC)
     problem = PlantProblem(rec, base, FIT_FIELDS)
-    r0 = problem.residual(problem.x0())
-    x, info = fit_scipy(problem, max_nfev=max_nfev)
+    objective = problem if long_horizon_s is None else StackedProblem(
+        problem, PlantProblem(rec, base, FIT_FIELDS, horizon_s=long_horizon_s))
+    r0 = objective.residual(problem.x0())
+    x, info = fit_scipy(objective, problem.x0(), max_nfev=max_nfev)
     fitted = problem.params_for(x)
     nseg = len(problem.starts)
-    boot = bootstrap(lambda seg: PlantProblem(rec, base, FIT_FIELDS, segments=seg), x, nseg, n_boot, seed)
+    boot = bootstrap(lambda seg: PlantProblem(rec, base, FIT_FIELDS, segments=seg), x, nseg, n_boot, seed) \
+        if n_boot > 0 else np.empty((0, len(x)))
     lo, hi = problem.bounds()
     values = {}
     for i, f in enumerate(FIT_FIELDS):
@@ -323,6 +351,7 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
                 "motor_viscous_nm_s_per_rad_shaft": (problem.model_for(x).dof_damping[tw.dof_rotor[_P]]).tolist(),
                 "dac_offset_nm_capstan": list(fitted.dac_offset_nm)}
     report = {"fit_rows": [1, split], "held_out_rows": [split + 1, n], "segments": nseg,
+              "horizons_s": [HORIZON_S] + ([long_horizon_s] if long_horizon_s else []),
               "fields": list(FIT_FIELDS), "cost_start": float(r0 @ r0), "scipy": info, "values": values,
               "absolute": absolute, "bootstrap": {"resamples": n_boot, "seed": seed,
                                                   "unit": "100 ms segments of the fit part, with replacement"},
@@ -341,6 +370,8 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
             "mujoco_sysid": {**info_mj, "held_out_r2": held.r2(xm), "x": xm.tolist()}}
     record = dict(base.calibration)
     src = f"real recording data/uiuc_raven2_sim/dac_mvel_mpos.txt (fit, rows 1-{split})"
+    if long_horizon_s:
+        src += f", restarts every {HORIZON_S} s and {long_horizon_s} s"
     record.update({
         "plant_fit": "calibration.plantfit.run_fit (python -m calibration.plantfit)",
         "sources": {
@@ -374,10 +405,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--boot", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--compare-sysid", action="store_true")
+    ap.add_argument("--long-horizon-s", type=float, default=None,
+                    help="also fit restarts at this period (s), weighted like the 100 ms ones")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     params, report = run_fit(realdata.read_dac(args.dac), n_boot=args.boot, seed=args.seed,
-                             compare_sysid=args.compare_sysid)
+                             compare_sysid=args.compare_sysid, long_horizon_s=args.long_horizon_s)
     report["wall_s"] = time.perf_counter() - t0
     write_text(args.json, json.dumps(report, indent=2))
     write_text(args.write_params, params.to_json())

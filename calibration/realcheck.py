@@ -112,16 +112,22 @@ class DacPlant:
         out[:, self._qvel[tw.dof_rotor]] = qd @ COUPLING.T
         return out
 
-    def rotor_velocity(self, state0: np.ndarray, ctrl: np.ndarray, models: list | None = None) -> np.ndarray:
-        """Rotor velocities (nbatch, nstep, 3), rad/s, after each step of rollouts from ``state0``
-        (nbatch, nstate) under ``ctrl`` (nbatch, nstep, nu); ``models`` one per batch entry."""
-        model = models if models is not None else self.model
-        nbatch = len(state0)
-        datas = [mujoco.MjData(self.model) for _ in range(min(2, nbatch))]
-        state, _ = rollout.rollout(model, datas, state0, ctrl)
+    def run(self, state0: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """Full states (nbatch, nstep, nstate) after each step of rollouts from ``state0``
+        (nbatch, nstate) under ``ctrl`` (nbatch, nstep, nu)."""
+        datas = [mujoco.MjData(self.model) for _ in range(min(2, len(state0)))]
+        state, _ = rollout.rollout(self.model, datas, state0, ctrl)
         if not np.all(np.isfinite(state)):
             raise ValueError("the DAC-driven twin diverged (non-finite state)")
-        return state[:, :, self._rotor_vel]
+        return state
+
+    def rotor_velocity(self, state: np.ndarray) -> np.ndarray:
+        """Positioning rotor velocities (..., 3), rad/s, of full states."""
+        return state[..., self._rotor_vel]
+
+    def link_position(self, state: np.ndarray) -> np.ndarray:
+        """Positioning joint positions (..., 3), rad, rad, m, of full states."""
+        return state[..., self._qpos[self.twin.qpos_link[_P]]]
 
 
 def horizon_prediction(plant: DacPlant, rec: DacRecording, horizon: int | None = None) -> np.ndarray:
@@ -137,7 +143,7 @@ def horizon_prediction(plant: DacPlant, rec: DacRecording, horizon: int | None =
     for b, s in enumerate(starts):
         seg = ctrl_rows[s : s + horizon]
         ctrl[b, : len(seg)] = seg
-    vel = plant.rotor_velocity(state0, ctrl)
+    vel = plant.rotor_velocity(plant.run(state0, ctrl))
     out = np.empty((n, 3))
     out[0] = rec.mvel[0]
     for b, s in enumerate(starts):
@@ -146,11 +152,17 @@ def horizon_prediction(plant: DacPlant, rec: DacRecording, horizon: int | None =
     return out
 
 
-def open_loop(plant: DacPlant, rec: DacRecording) -> np.ndarray:
-    """Motor velocities (n, 3), rad/s, of one open-loop run on the whole DAC from row 0."""
-    ctrl = plant.torque(rec.dac[:-1])[None]
-    vel = plant.rotor_velocity(plant.states(rec.mpos[:1], rec.mvel[:1]), ctrl)[0]
-    return np.vstack([rec.mvel[:1], vel])
+#: A joint counts as at its limit within this much of it (rad, rad, m).
+LIMIT_MARGIN = np.array([np.radians(0.5), np.radians(0.5), 1e-3])
+
+
+def open_loop(plant: DacPlant, rec: DacRecording) -> tuple[np.ndarray, np.ndarray]:
+    """Motor velocities (n, 3), rad/s, and joint positions (n, 3) of one open-loop run on the
+    whole DAC from row 0."""
+    state = plant.run(plant.states(rec.mpos[:1], rec.mvel[:1]), plant.torque(rec.dac[:-1])[None])[0]
+    vel = np.vstack([rec.mvel[:1], plant.rotor_velocity(state)])
+    q = np.vstack([rec.jpos[:1], plant.link_position(state)])
+    return vel, q
 
 
 def dac_included(rec: DacRecording) -> np.ndarray:
@@ -161,7 +173,9 @@ def dac_included(rec: DacRecording) -> np.ndarray:
 def dac_check(rec: DacRecording, params: TwinParams | None = None, li: ModelOutput | None = None) -> tuple[dict, dict]:
     """Scores of checks (a) and (b) per motor and part, and the traces (motor deg/s)."""
     plant = DacPlant(params)
-    h100, opened = horizon_prediction(plant, rec), open_loop(plant, rec)
+    h100 = horizon_prediction(plant, rec)
+    opened, q_open = open_loop(plant, rec)
+    at_limit = (q_open < LOWER[_P] + LIMIT_MARGIN) | (q_open > UPPER[_P] - LIMIT_MARGIN)
     n = len(rec.time)
     split = split_row(n, FIT_FRACTION_DAC)
     keep = dac_included(rec)
@@ -180,6 +194,14 @@ def dac_check(rec: DacRecording, params: TwinParams | None = None, li: ModelOutp
             if li is not None:
                 e["li_velocity_corr"] = _corr(rec.mvel[sel, k], li.mvel[sel, k])
             entry[part] = e
+        # diagnostic: an open-loop twin that reaches a joint limit stops following the robot there
+        first = int(np.argmax(at_limit[:, k])) if at_limit[:, k].any() else n
+        before = keep & (np.arange(n) < first)
+        entry["open_loop_rows_at_joint_limit"] = int(at_limit[:, k].sum())
+        entry["open_loop_first_row_at_joint_limit"] = first + 1 if first < n else None
+        entry["velocity_corr_open_before_limit"] = _corr(rec.mvel[before, k], opened[before, k])
+        if li is not None:
+            entry["li_velocity_corr_before_limit"] = _corr(rec.mvel[before, k], li.mvel[before, k])
         out["motors"][str(k)] = entry
     traces = {"t_s": rec.time, **{f"mvel{k}_h100": np.degrees(h100[:, k]) for k in range(3)},
               **{f"mvel{k}_open": np.degrees(opened[:, k]) for k in range(3)}}

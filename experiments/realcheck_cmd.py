@@ -66,6 +66,12 @@ def run(args: argparse.Namespace) -> int:
                 li = e.get("li_velocity_corr")
                 print(f"{k:>5} {part:>9} {_fmt(e['velocity_r2_h100'], 9)} {_fmt(e['velocity_corr_open'], 9)} "
                       f"{_fmt(li, 8)} {_fmt(None if li is None else abs(li), 6)}")
+            first = entry["open_loop_first_row_at_joint_limit"]
+            if first is not None:
+                li_b = entry.get("li_velocity_corr_before_limit")
+                print(f"      open loop at its joint limit from row {first} ({entry['open_loop_rows_at_joint_limit']} "
+                      f"rows); before it: corr {entry['velocity_corr_open_before_limit']:.3f}"
+                      + ("" if li_b is None else f", Li {li_b:.3f}"))
     if "servo" in result:
         s = result["servo"]
         ex = s["excluded"]
