@@ -28,9 +28,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``calibrate`` subcommand."""
     p = subparsers.add_parser("calibrate", help="fit the twin's free parameters to telemetry signatures")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--targets", choices=["published"], default="published", help="fit to the published signatures")
+    src.add_argument("--targets", choices=["published"], default="published", help="fit to the published signatures (default)")
     src.add_argument("--data", type=Path, default=None, help="a 252-column log or a folder of them: fit to their signatures, "
-                     "replaying their jpos_d")
+                     "replaying their jpos_d (default: the published signatures)")
     p.add_argument("--hypothesis", choices=[*HYPOTHESIS_NAMES, "all"], default="all",
                    help="which explanation(s) to fit (default all)")
     p.add_argument("--optimizer", choices=OPTIMIZERS, default=None,
@@ -48,13 +48,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="length of the creep probe's 'hours', s (default 3600: the default session's own hours)")
     p.add_argument("--creep-exponent", type=float, default=None, metavar="N",
                    help="hold the creep law's Norton exponent at N (1: linear) instead of fitting it to the published "
-                   "500 g / idle drift ratio")
+                   "500 g / idle drift ratio (default: fitted)")
     p.add_argument("--check", type=Path, default=None, metavar="PARAMS",
                    help="fit nothing: the signature table of PARAMS (e.g. models/raven2_params.json) on the fit's "
-                   "command set and the held-out sets")
+                   "command set and the held-out sets (default: fit)")
     p.add_argument("--scan-gains", type=int, default=None, choices=(1, 2, 3), metavar="JOINT",
                    help="with --check: also that joint's signatures on the fit's command set with its KP and KD both "
-                   "multiplied by each of --scales (same KD/KP lag, a stiffer servo): a what-if, fits nothing")
+                   "multiplied by each of --scales (same KD/KP lag, a stiffer servo): a what-if, fits nothing (default: none)")
     p.add_argument("--scales", default="1,2,3,4", help="with --scan-gains: comma-separated positive factors "
                    "(default 1,2,3,4)")
     p.add_argument("--profile-rate", type=Path, default=None, metavar="PARAMS",
@@ -68,12 +68,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rate-step", type=float, default=1.0, metavar="HZ",
                    help="with --profile-rate: step of the search around the least-cost grid rate (default 1 row/s)")
     p.add_argument("--creep-only", type=Path, default=None, metavar="PARAMS",
-                   help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep rate")
+                   help="keep the servo parameters of PARAMS (e.g. models/raven2_params.json) and refit only the creep law "
+                   "(default: fit everything)")
     p.add_argument("--refine", type=Path, default=None, metavar="PARAMS",
                    help="start from the fitted values recorded in PARAMS and refit only --free, holding the rest "
-                   "(published targets; the hypothesis is PARAMS's own)")
+                   "(published targets; the hypothesis is PARAMS's own; default: a fresh fit)")
     p.add_argument("--free", default=None, metavar="NAMES",
-                   help="with --refine: comma-separated parameter names to refit (e.g. friction_j2,kp_scale_j2)")
+                   help="with --refine: comma-separated parameter names to refit (e.g. friction_j2,kp_scale_j2; no default)")
     p.add_argument("--json", type=Path, required=True, metavar="FILE.json", help="write the fit report here (required)")
     p.add_argument("--write-params", type=Path, default=None, metavar="FILE.json",
                    help="write the best parameters here (default: not written; the shipped parameters are "

@@ -68,9 +68,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     mag = p.add_mutually_exclusive_group()
     mag.add_argument("--magnitude-deg", type=float, metavar="DEG",
                      help="with --inject: deviation, deg (rotary joints); for B the torque whose static deviation "
-                     "against the servo's stiffness is this")
-    mag.add_argument("--magnitude-mm", type=float, metavar="MM", help="with --inject: deviation, mm (insertion joint)")
-    mag.add_argument("--magnitude-nm", type=float, metavar="NM", help="with --inject B: capstan torque, Nm")
+                     "against the servo's stiffness is this (one magnitude is required with --inject)")
+    mag.add_argument("--magnitude-mm", type=float, metavar="MM", help="with --inject: deviation, mm "
+                     "(insertion joint; required there)")
+    mag.add_argument("--magnitude-nm", type=float, metavar="NM", help="with --inject B: capstan torque, Nm "
+                     "(instead of --magnitude-deg)")
     p.add_argument("--onset", type=float, default=None, metavar="S",
                    help="with --inject: injection onset, s from the start (default: mid-session)")
     p.add_argument("--ramp-end", type=float, default=None, metavar="S",
