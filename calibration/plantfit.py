@@ -319,25 +319,27 @@ class StackedProblem:
 
 def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10, seed: int = 0,
             compare_sysid: bool = False, max_nfev: int = 50,
-            long_horizon_s: float | None = None) -> tuple[TwinParams, dict]:
+            long_horizon_s: float | None = None, fixed: dict | None = None) -> tuple[TwinParams, dict]:
     """Fit FIT_FIELDS on the fit part, bootstrap their spread, optionally compare mujoco.sysid on
     the inertia/friction/viscous sub-problem. ``long_horizon_s`` adds restarts at that period
-    to the residual (weighted equally). Returns the fitted parameters and a report."""
-    base = base or TwinParams()
+    to the residual (weighted equally); ``fixed`` holds named fields at given per-motor values
+    (a profile). Returns the fitted parameters and a report."""
+    base = replace(base or TwinParams(), **{k: tuple(float(v) for v in vals) for k, vals in (fixed or {}).items()})
+    fields = tuple(f for f in FIT_FIELDS if f not in (fixed or {}))
     n = len(rec.time)
     split = split_row(n, FIT_FRACTION_DAC)
-    problem = PlantProblem(rec, base, FIT_FIELDS)
+    problem = PlantProblem(rec, base, fields)
     objective = problem if long_horizon_s is None else StackedProblem(
-        problem, PlantProblem(rec, base, FIT_FIELDS, horizon_s=long_horizon_s))
+        problem, PlantProblem(rec, base, fields, horizon_s=long_horizon_s))
     r0 = objective.residual(problem.x0())
     x, info = fit_scipy(objective, problem.x0(), max_nfev=max_nfev)
     fitted = problem.params_for(x)
     nseg = len(problem.starts)
-    boot = bootstrap(lambda seg: PlantProblem(rec, base, FIT_FIELDS, segments=seg), x, nseg, n_boot, seed) \
+    boot = bootstrap(lambda seg: PlantProblem(rec, base, fields, segments=seg), x, nseg, n_boot, seed) \
         if n_boot > 0 else np.empty((0, len(x)))
     lo, hi = problem.bounds()
     values = {}
-    for i, f in enumerate(FIT_FIELDS):
+    for i, f in enumerate(fields):
         sl = slice(3 * i, 3 * i + 3)
         v = problem._value(f, x[sl])
         b = problem._value(f, boot[:, sl]) if len(boot) else np.empty((0, 3))
@@ -352,7 +354,7 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
                 "dac_offset_nm_capstan": list(fitted.dac_offset_nm)}
     report = {"fit_rows": [1, split], "held_out_rows": [split + 1, n], "segments": nseg,
               "horizons_s": [HORIZON_S] + ([long_horizon_s] if long_horizon_s else []),
-              "fields": list(FIT_FIELDS), "cost_start": float(r0 @ r0), "scipy": info, "values": values,
+              "fields": list(fields), "fixed": fixed or {}, "cost_start": float(r0 @ r0), "scipy": info, "values": values,
               "absolute": absolute, "bootstrap": {"resamples": n_boot, "seed": seed,
                                                   "unit": "100 ms segments of the fit part, with replacement"},
               "persistence_r2_fit": persistence_r2(rec, (0, split)),
@@ -376,7 +378,7 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
         "plant_fit": "calibration.plantfit.run_fit (python -m calibration.plantfit)",
         "sources": {
             "gains.kp, gains.kd, gains.ki": "facts (the robot's parameter file, facts s.3)",
-            **{f: src for f in FIT_FIELDS},
+            **{f: src for f in fields}, **{f: "held fixed (profile)" for f in (fixed or {})},
             "dac_gain_scale": "facts (s.3, 2.706e-4 Nm per count; test_joint123.csv's tau is -2.707e-4 Nm x DAC); "
                               "not identified separately from inertia and friction",
             "cable stiffness and damping": "facts (s.4, Alemzadeh 'tuned'); the 1 kHz motor velocity does not "
@@ -405,12 +407,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--boot", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--compare-sysid", action="store_true")
+    ap.add_argument("--fix", action="append", default=[], metavar="FIELD=V0,V1,V2",
+                    help=f"hold a field at per-motor values instead of fitting it (one of {', '.join(FIT_FIELDS)})")
     ap.add_argument("--long-horizon-s", type=float, default=None,
                     help="also fit restarts at this period (s), weighted like the 100 ms ones")
     args = ap.parse_args(argv)
+    fixed = {}
+    for item in args.fix:
+        name, _, vals = item.partition("=")
+        values = [float(v) for v in vals.split(",")] if vals else []
+        if name not in FIT_FIELDS or len(values) != 3:
+            ap.error(f"--fix {item!r}: expected FIELD=V0,V1,V2 with FIELD one of {', '.join(FIT_FIELDS)}")
+        fixed[name] = values
     t0 = time.perf_counter()
     params, report = run_fit(realdata.read_dac(args.dac), n_boot=args.boot, seed=args.seed,
-                             compare_sysid=args.compare_sysid, long_horizon_s=args.long_horizon_s)
+                             compare_sysid=args.compare_sysid, long_horizon_s=args.long_horizon_s,
+                             fixed=fixed)
     report["wall_s"] = time.perf_counter() - t0
     write_text(args.json, json.dumps(report, indent=2))
     write_text(args.write_params, params.to_json())
