@@ -19,6 +19,7 @@ run. The top level imports nothing heavy.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 from pathlib import Path
@@ -60,10 +61,54 @@ def benchmark(calls: int, json_path: Path | None = None) -> dict:
 
     out = runtime_latency(n_calls=calls)
     out["mj_step_per_s"] = mj_step_rate(seconds=5.0)
+    out["monitor_1khz"] = monitor_throughput()
     out["machine"] = _machine()
     out["command"] = f"raven2-twin monitor --benchmark --calls {calls}" + (f" --json {json_path}" if json_path else "")
     out["goal_p99_ms"] = 0.2
     return out
+
+
+def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
+    """The monitor over a simulated 1 kHz log (a sweep at 500 g with a 0.5 deg C step on the
+    shoulder from half-way) with the paper-size LSTM (hidden 64, 2 layers; trained one epoch on
+    it and its clean twin: latency does not depend on the weights), the torque-to-motion and
+    tracking detectors fitted on the same windows, thresholds at their clean maximum: per-window
+    latency, alarms and rows/s processed against the log's 1,000."""
+    import tempfile
+
+    from detectors.lstm import LSTMDetector
+    from detectors.torque_motion import TorqueMotion
+    from detectors.tracking import Tracking
+    from detectors.windows import concat, make_windows
+    from experiments.monitor import load_detectors, monitor, save_thresholds
+    from twin.commands import sweep
+    from twin.injection import Injection
+    from twin.logformat import write_log
+    from twin.telemetry import resample_hold
+    from twin.trial import run_trial
+
+    attack = Injection("C", "step", joint=0, magnitude=math.radians(0.5), onset=seconds / 2)
+    trial = run_trial(sweep(seconds, seed), attack, "500g")
+    clean, tel = resample_hold(trial.clean, 1000.0), resample_hold(trial.attacked, 1000.0)
+    windows = concat([make_windows(clean, "clean"), make_windows(tel, "attacked", injection=attack)])
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        entries = {}
+        for name, det in (("lstm.pt", LSTMDetector(max_epochs=1)), ("torque.json", TorqueMotion()),
+                          ("tracking.json", Tracking())):
+            det.fit(windows).save(folder / name)
+            entries[name] = (type(det).__name__, float(det.score(windows.take(windows.label == 0)).max()))
+        save_thresholds(folder, entries, "raven2-twin monitor --benchmark (benchmark detectors, not shipped)")
+        write_log(folder / "bench.csv", tel)
+        dets, _ = load_detectors(folder)
+        res = monitor(folder / "bench.csv", dets)
+    s = res.summary()
+    alarms = {d.name: sum(a["detector"] == d.name for a in s["alarms"]) for d in dets}
+    first = {d.name: min((a["t_start"] for a in s["alarms"] if a["detector"] == d.name), default=None) for d in dets}
+    head = {"alarms": alarms, "first_alarm_t_start_s": first, "onset_s": attack.onset}
+    return head | {key: s[key] for key in ("windows", "rows", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
+                                    "rows_per_s_processed", "log_row_rate_hz", "read_parse_s", "score_s",
+                                    "runtimes", "threads")} | {"log": f"sweep({seconds:g} s, seed={seed}), 500 g, 1 kHz"}
 
 
 def run(args: argparse.Namespace) -> int:

@@ -291,8 +291,8 @@ def uiuc_teleop(duration: float | None = None, offset: float = 0.0, path: str | 
         spans = ", ".join(f"{a / RATE_HZ:.3f}-{b / RATE_HZ:.3f} s" for a, b in _spans(usable) if b - a >= 2 * RATE_HZ)
         raise ValueError(
             f"{src}: rows {first + 2}-{last + 2} (t = {first / RATE_HZ:.3f}-{last / RATE_HZ:.3f} s) cannot be replayed: "
-            f"the tool passes within reach of the RCM where the shaft's direction is undefined (IK fails or "
-            f"steps more than 1 deg / 1 mm per tick); usable spans of 2 s or more: {spans}")
+            f"the tool passes close to the RCM, where the shaft's direction is undefined (the IK fails or "
+            f"steps by more than 1 deg / 1 mm per tick); usable spans of 2 s or more: {spans}")
     tag = "" if duration is None else f", duration={duration:g}"
     return Commands(q[start:stop], f"uiuc-teleop(offset={offset:g}{tag})")
 
