@@ -18,6 +18,17 @@ from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 if TYPE_CHECKING:
     from twin.commands import Commands
 
+#: Units of the report's numbers whose key has no unit suffix.
+UNITS = {
+    "table[], held_out_table[]: target, twin, difference, tolerance, mean, sd": "the signature's own unit: "
+    "lead_frames and rise90_frames in log rows (frames); lead_residual_reduction, dc_gain and torque_motion_r2 "
+    "dimensionless; displacement_sd and torque_motion_residual_sd in rad (printed in deg)",
+    "values, log_rate_hz": "fitted parameters: log_rate_hz rows/s, setpoint_delay_ms ms, *_scale and friction_* "
+    "dimensionless factors",
+    "cost": "sum of squared (difference / tolerance) over the signatures (a missing one costs 100), dimensionless",
+    "seconds": "s of wall time",
+}
+
 # Read from their modules' source so that the parser imports neither scipy nor mujoco.
 HYPOTHESIS_NAMES: tuple[str, ...] = source_constant("calibration.fit", "HYPOTHESES")  #: keys of HYPOTHESES
 OPTIMIZERS: tuple[str, ...] = source_constant("calibration.fit", "OPTIMIZERS")
@@ -141,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     if args.creep_only is not None:
         params, creep = _fit_creep(TwinParams.load(args.creep_only), args.creep_hour_s, args.creep_exponent)
         report = {"source": f"creep only, servo parameters of {args.creep_only}", "creep": creep}
-        write_json(args.json, report)
+        write_json(args.json, {**report, "units": UNITS})
         if args.write_params is not None:
             write_text(args.write_params, params.to_json() + "\n")
         return 0
@@ -211,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
     params = best.params
     if not args.no_creep:
         params, report["creep"] = _fit_creep(params, args.creep_hour_s, args.creep_exponent)
-    write_json(args.json, report)
+    write_json(args.json, {**report, "units": UNITS})
     if args.write_params is not None:
         write_text(args.write_params, params.to_json() + "\n")
     return 0
@@ -265,7 +276,7 @@ def _profile_rate(args: argparse.Namespace) -> int:
               "chosen_rate_hz": chosen, "marks": {"recorder": DEFAULT_LOG_RATE_HZ, "paper": PAPER_RATE_HZ},
               "table": at["table"], "held_out_table": checked, "held_out_seeds": held_out_seeds(args.held_out_sets),
               "seconds": time.perf_counter() - t0}
-    write_json(args.json, report)
+    write_json(args.json, {**report, "units": UNITS})
     if args.write_params is not None:
         write_text(args.write_params, params.to_json() + "\n")
     return 0
@@ -299,7 +310,7 @@ def _check(args: argparse.Namespace) -> int:
               "held_out_seeds": held_out_seeds(args.held_out_sets)}
     if args.scan_gains is not None:
         report["gain_scan"] = _scan_gains(params, rate, args.scan_gains, args.scales, commands)
-    write_json(args.json, report)
+    write_json(args.json, {**report, "units": UNITS})
     return 0
 
 
