@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -263,8 +264,14 @@ class LogTail:
                 raise LogFormatError(self.path, first + i, None,
                                      f"{ln.count(',') + 1} columns, expected {N_COLUMNS} comma-separated")
         try:
-            x = np.array(",".join(lines).split(","), dtype=float).reshape(len(lines), N_COLUMNS)
-        except ValueError:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                flat = np.fromstring(",".join(lines), dtype=float, sep=",")
+        except ValueError:  # a cell that is not a number: found below
+            flat = np.zeros(0)
+        if flat.size == len(lines) * N_COLUMNS:
+            x = flat.reshape(len(lines), N_COLUMNS)
+        else:
             for i, ln in enumerate(lines):
                 for j, cell in enumerate(ln.split(",")):
                     try:
@@ -272,7 +279,7 @@ class LogTail:
                     except ValueError:
                         raise LogFormatError(self.path, first + i, j,
                                              f"{cell!r} in {column_label(j)} is not a number") from None
-            raise
+            raise LogFormatError(self.path, first, None, "rows that could not be parsed as numbers")
         bad = ~np.isfinite(x[:, self.used])
         if bad.any():
             i, k = (int(v) for v in np.argwhere(bad)[0])

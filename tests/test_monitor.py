@@ -125,3 +125,14 @@ def test_no_detectors_is_a_clear_message(tmp_path, logs: dict, capsys: pytest.Ca
     assert main(["monitor", str(logs["attacked"]), "--detectors", str(logs["dir"])]) == 0
     out = capsys.readouterr().out
     assert "ALARM" in out and "p99" in out and "rows/s" in out
+
+
+def test_a_cell_that_is_not_a_number_is_named(logs: dict, tmp_path) -> None:
+    dets, _ = load_detectors(logs["dir"])
+    lines = logs["clean"].read_text().splitlines()
+    cells = lines[9].split(",")
+    cells[200] = "x1"
+    bad = tmp_path / "text.csv"
+    bad.write_text("\n".join(lines[:9] + [",".join(cells)] + lines[10:300]) + "\n")
+    with pytest.raises(LogFormatError, match=r"row 10.*column 200.*not a number"):
+        monitor(bad, dets)
