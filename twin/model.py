@@ -14,9 +14,20 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
+from twin.engine_servo import TAG as SERVO_TAG
+from twin.engine_servo import USER_FIELDS as SERVO_USER_FIELDS
 from twin.kinematics import HOME
-from twin.params import LOADS, TwinParams
-from twin.transmission import DAC_SOFT_CLIP, GEARBOX, JOINTS, MOTORS, N_JOINTS, NM_PER_COUNT, joints_to_motors
+from twin.params import LOADS, TICK, TwinParams
+from twin.transmission import (
+    DAC_SOFT_CLIP,
+    GEARBOX,
+    JOINTS,
+    MOTOR_ENCODER_CPR,
+    MOTORS,
+    N_JOINTS,
+    NM_PER_COUNT,
+    joints_to_motors,
+)
 
 MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "raven2.xml"
 CABLES: tuple[str, ...] = tuple(f"{j}_cable" for j in JOINTS)
@@ -30,8 +41,11 @@ def check_load(load: str) -> tuple[float, bool]:
     return LOADS[load]
 
 
-def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_in_engine: bool = False) -> mjcf.RootElement:
-    """The twin's MJCF element tree for ``load``, edited from models/raven2.xml."""
+def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_in_engine: bool = False,
+               quantised_servo: bool = True) -> mjcf.RootElement:
+    """The twin's MJCF element tree for ``load``, edited from models/raven2.xml. ``quantised_servo``
+    (with ``servo_in_engine``): the motors without an integral term get the quantised RAVEN law
+    (twin.engine_servo) when the physics takes one step per tick, else an exact-velocity PD."""
     params = params or TwinParams.default()
     payload_kg, _ = check_load(load)
     root = mjcf.from_path(str(MODEL_PATH))
@@ -78,7 +92,19 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
                     actdim=1, gear=[1.0 / n], forcelimited=True, forcerange=[-clip, clip],
                 )
                 continue
-            # F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N: the RAVEN PD in capstan Nm, ctrl = mpos_d.
+            if quantised_servo and params.substeps == 1:
+                # A torque actuator (capstan Nm) driven by twin.engine_servo's C callback, which
+                # turns ctrl = KP mpos_d + feed-forward into the RAVEN law on quantised encoders
+                # and writes it through the DAC; Twin tags it with its addresses and gains.
+                root.size.nuser_actuator = len(SERVO_USER_FIELDS)
+                root.actuator.add(
+                    "general", name=f"{name}_servo", joint=motor, gear=[1.0 / n], gainprm=[1.0],
+                    forcelimited=True, forcerange=[-clip, clip], user=[0.0] * len(SERVO_USER_FIELDS),
+                )
+                continue
+            # Sub-stepped physics (the controller would have to hold over a tick, which a pure
+            # callback cannot): F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N, the RAVEN PD in
+            # capstan Nm with exact velocity and no quantisation, ctrl = mpos_d.
             root.actuator.add(
                 "general", name=f"{name}_servo", joint=motor, gear=[1.0 / n],
                 gainprm=[g.kp[k]], biastype="affine", biasprm=[0.0, -g.kp[k] * n, -g.kd[k] * n],
@@ -106,9 +132,13 @@ class Twin:
     load: str = "unloaded"
     params: TwinParams = field(default_factory=TwinParams.default)
     servo_in_engine: bool = False
+    #: with ``servo_in_engine``: J1-J3's servo runs the RAVEN law on quantised encoders (True, the
+    #: engine's default), or is an exact-velocity PD without quantisation (False, the engine
+    #: before issue 9 item 6: smooth, so for exact bookkeeping checks and comparisons)
+    quantised_servo: bool = True
 
     def __post_init__(self) -> None:
-        self.model = compile_mjcf(build_mjcf(self.load, self.params, self.servo_in_engine))
+        self.model = compile_mjcf(build_mjcf(self.load, self.params, self.servo_in_engine, self.quantised_servo))
         self.data = mujoco.MjData(self.model)
         m = self.model
         jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINTS]
@@ -124,6 +154,16 @@ class Twin:
         )
         #: Motors whose in-engine servo is MuJoCo's PID plugin (those with an integral term).
         self.servo_is_pid = np.asarray(self.params.gains.ki) > 0 if self.servo_in_engine else np.zeros(N_JOINTS, bool)
+        #: Motors whose in-engine servo is the quantised RAVEN PD of twin.engine_servo (the others'
+        #: have exact velocity); its control input is capstan Nm, not a position.
+        self.servo_quantised = (~self.servo_is_pid & (self.params.substeps == 1) & self.quantised_servo) \
+            if self.servo_in_engine else np.zeros(N_JOINTS, bool)
+        g = self.params.gains
+        for k in np.flatnonzero(self.servo_quantised):
+            fields = {"tag": SERVO_TAG, "qpos_adr": float(self.qpos_rotor[k]), "kp": g.kp[k], "kd": g.kd[k],
+                      "step": 2 * np.pi / MOTOR_ENCODER_CPR, "nm_per_count": NM_PER_COUNT[k],
+                      "clip_counts": float(DAC_SOFT_CLIP[k]), "h": TICK}
+            m.actuator_user[self.act_servo[k]] = [fields[f] for f in SERVO_USER_FIELDS]
         self.tendon = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, c) for c in CABLES])
         self.tip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")
         self.springlength0 = m.tendon_lengthspring[self.tendon].copy()

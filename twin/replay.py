@@ -5,18 +5,25 @@ Two engines that must agree (tests/test_replay.py):
   twin.control (quantised encoders, first-difference velocity, gravity compensation at the
   reported joints, DAC quantisation and soft clip).
 - ``run_batched``: many trials in C through ``mujoco.rollout``, threads across trials, with
-  the RAVEN PD inside the engine as position actuators (twin.model). Precomputed per tick:
-  the set point, gravity compensation at the *desired* pose and velocity feed-forward folded
-  into the servo reference (so the soft clip applies to their sum, as on the robot), a C-loop
-  injection folded in as ctrl' = ctrl - dm - (kd/kp) d(dm)/dt, a torque injection on the plain
-  motor actuators. Motors with an integral term (the tool) use MuJoCo's PID actuator plugin.
-  It leaves out encoder and DAC quantisation inside the loop and evaluates velocity exactly
-  instead of by first difference.
+  the RAVEN PD inside the engine (twin.model). On motors without an integral term (J1-J3) it
+  is the RAVEN law itself, run by a C control callback (twin.engine_servo): 4000-cpr encoder
+  quantisation, raw 1 ms first-difference velocity, DAC rounding and soft clip. Precomputed
+  per tick: the set point, gravity compensation at the *desired* pose (every 5 ticks,
+  interpolated) and velocity feed-forward folded into the servo's input (so the soft clip
+  applies to their sum, as on the robot), a C-loop injection folded in as
+  KP (mpos_d - dm) - KD d(dm)/dt, a torque injection on the plain motor actuators (added after
+  the DAC, unrounded). Motors with an integral term (the tool) use MuJoCo's PID actuator
+  plugin, with exact velocity and no quantisation; so do all motors when the physics is
+  sub-stepped (a timestep under 1 ms), where the callback could not hold the law over a tick.
+  What it leaves out against the reference: gravity at the reported rather than the desired
+  pose, and the DAC rounding of a torque injection (experiments/engine_agreement.py measures
+  each).
 Both return a ``RawRun``; twin.trial turns it into telemetry.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 from collections.abc import Callable
@@ -26,6 +33,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from twin import engine_servo
 from twin.commands import Commands
 from twin.control import TICK, Controller, dac_write
 from twin.injection import Injection
@@ -211,7 +219,9 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     # both, so for them the reference is the offset position only and the rest goes to the
     # plain motor (their tau_ctrl adds it back, see run_batched).
     affine_ref = mpos_d - dm + (feedforward - kd * dm_vel) / kp
-    ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, affine_ref)
+    # the quantised servos (twin.engine_servo) take the same law's precomputed part in capstan Nm
+    servo = np.where(twin.servo_quantised, kp * affine_ref, affine_ref)
+    ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, servo)
     ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
     return ctrl
 
@@ -265,6 +275,7 @@ def run_batched(
     if creeping:
         for i, m in enumerate(models):
             m.tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
+    quantised = bool(twin.servo_quantised.any())
     datas = [mujoco.MjData(model) for _ in range(min(threads, len(trials)))]
     scratch = mujoco.MjData(model)
     t_init = state0[:, 0].copy()
@@ -280,7 +291,8 @@ def run_batched(
     for first in range(0, n_all, chunk):
         stop = min(n_all, first + chunk)
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
-        state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
+        with engine_servo.installed() if quantised else contextlib.nullcontext():
+            state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
         q[:, first] = state0[:, qadr]
         q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
         f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
