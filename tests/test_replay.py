@@ -346,3 +346,13 @@ def test_batched_engine_logs_the_reference_torque(torque_runs):
     smooth = run_batched(Twin(servo_in_engine=True, quantised_servo=False), [(sweep(5.0, seed=1), None)])[0]
     b = agreement(torque_runs["reference"], telemetry_from_run(smooth), rate)
     assert np.all(np.abs(np.array(b["noise_ratio"]) - 1) > 0.2), b  # the check has teeth
+
+
+def test_quantised_servo_without_a_compiler_is_a_clear_error(tmp_path, monkeypatch):
+    import twin.engine_servo as engine_servo
+
+    monkeypatch.setattr(engine_servo, "_LIB", None)
+    monkeypatch.setenv("RAVEN2_TWIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CC", "/bin/false")
+    with pytest.raises(engine_servo.ServoBuildError, match="compiling the quantised servo failed"):
+        run_batched(Twin(servo_in_engine=True), [(hold(0.1), None)])

@@ -17,8 +17,8 @@ their user data hold the rotor's qpos address, KP, KD, the encoder step, Nm per 
 soft clip and h. Valid for one physics step per 1 ms tick (the controller's period).
 
 The source is compiled on first use with the C compiler (``cc``, or ``$CC``) against the
-headers shipped in the mujoco wheel and cached under ``$RAVEN2_TWIN_CACHE`` (default
-``~/.cache/raven2-twin``), keyed by the source and the MuJoCo version.
+headers shipped in the mujoco wheel and cached in the project's cache directory
+(twin.dataset.default_cache_dir), keyed by the source and the MuJoCo version.
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import mujoco
+
+from twin.dataset import default_cache_dir
 
 TAG = 4000.5  #: actuator_user[0] of an actuator this callback drives (no MJCF default is 4000.5)
 #: actuator_user layout: tag, rotor qpos address, KP (Nm/rad), KD (Nm s/rad), encoder step (rad),
@@ -71,10 +73,6 @@ class ServoBuildError(RuntimeError):
     """The quantised servo's C callback could not be compiled or loaded."""
 
 
-def _cache_dir() -> Path:
-    return Path(os.environ.get("RAVEN2_TWIN_CACHE", Path.home() / ".cache" / "raven2-twin"))
-
-
 _LIB: ctypes.CDLL | None = None
 
 
@@ -85,7 +83,7 @@ def library() -> ctypes.CDLL:
         return _LIB
     include = Path(mujoco.__file__).resolve().parent / "include"
     key = hashlib.sha256((SOURCE + mujoco.__version__).encode()).hexdigest()[:16]
-    out = _cache_dir() / f"raven_servo_{key}.so"
+    out = default_cache_dir() / f"raven_servo_{key}.so"
     if not out.exists():
         cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
         if cc is None:
