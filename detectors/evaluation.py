@@ -4,26 +4,36 @@ and the paper's three negative controls.
 Definitions (DESIGN.md):
 - AUC: the probability that an injected window outscores a clean one, ties counted half,
   i.e. the Mann-Whitney U statistic / (n_pos n_neg).
-- Floor: the smallest magnitude at which a curve (AUC, or a detection rate) interpolated
-  linearly in log-magnitude reaches ``level`` (0.9); None ("none") if it never does. The curve is
-  read on its grid only: a curve already at ``level`` on the grid's first magnitude gives that
-  magnitude (the floor is at or below the grid; nothing is extrapolated below it).
-- Operating point: an alarm budget (alarms per procedure hour) divided by the decisions per hour
-  (non-overlapping 227 ms windows: 15,840) is the per-decision false-positive rate; the threshold
-  is the matching upper quantile of held-out clean scores thinned to non-overlapping windows.
+- Floor: where a curve (AUC, or a detection rate) interpolated linearly in log-magnitude
+  reaches ``level`` (0.9). The *first* crossing is the smallest such magnitude; the *sustained*
+  crossing is the one after which the curve never falls back under ``level`` on the grid. The
+  curve is read on its grid only: a floor at the grid's first magnitude is a bound (the floor
+  is at or below it, ``<=``), a curve that never stays at ``level`` gives a bound above the
+  grid's last magnitude (``>``); ``Floor`` carries which.
+- ``on_realised``: a magnitude on the nominal grid expressed on another axis measured per grid
+  level (the realised deviation), at the same fractional grid position.
+- Alarm budget: a budget (alarms per procedure hour) divided by the decisions per hour of the
+  log's row rate (twin.timebase.decisions_per_hour) is the per-decision false-positive rate. The
+  threshold comes from one clean split (calibration), the false-alarm rate is measured on another
+  (measurement) with a Clopper-Pearson interval; a budget is estimable when the measurement split
+  expects at least ``MIN_EXPECTED_EXCEEDANCES`` false alarms at it.
+- Negative controls: zero magnitude and shuffled labels retrain the detector from scratch on
+  control training data (``retrained_controls``); restored channel rescores the fitted one.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
-from scipy.stats import rankdata
+from scipy.stats import beta, rankdata
 
 from detectors.base import Detector
-from detectors.windows import WindowSet, difference_channel, position_channel
+from detectors.windows import WindowSet, concat, difference_channel, position_channel
 from twin.timebase import decisions_per_hour, frame_rate, window_seconds
 from twin.transmission import POSITIONING
 
@@ -31,6 +41,12 @@ from twin.transmission import POSITIONING
 BUDGETS_PER_HOUR: tuple[float, ...] = (100.0, 20.0, 5.0, 1.0)
 #: The AUC (or detection rate) a floor must reach.
 FLOOR_LEVEL = 0.9
+#: Floor definitions: the first crossing of the level, or the sustained one (never falls back).
+FLOOR_KINDS: tuple[str, ...] = ("first", "sustained")
+#: Expected false alarms on the measurement split below which a budget is not estimable.
+MIN_EXPECTED_EXCEEDANCES = 10.0
+#: A retrained control passes when its AUC is within this of chance (0.5).
+CONTROL_TOLERANCE = 0.05
 
 
 def auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
@@ -62,21 +78,83 @@ def _check_grid(magnitudes: np.ndarray) -> np.ndarray:
     return m
 
 
-def floor(magnitudes: Sequence[float], values: Sequence[float], level: float = FLOOR_LEVEL) -> float | None:
-    """Smallest magnitude at which ``values`` (AUC or detection rate per magnitude), linear in
-    log-magnitude between grid points, first reaches ``level``; None if it never does."""
+def floor(magnitudes: Sequence[float], values: Sequence[float], level: float = FLOOR_LEVEL,
+          kind: str = "first") -> float | None:
+    """The magnitude at which ``values`` (AUC or detection rate per magnitude), linear in
+    log-magnitude between grid points, reaches ``level``: ``first`` the smallest such crossing,
+    ``sustained`` the crossing after the last grid value under ``level``; None if there is none."""
     m = _check_grid(np.asarray(magnitudes))
     v = np.asarray(values, float)
     if v.shape != m.shape or not np.isfinite(v).all():
         raise ValueError(f"floor: need one finite value per magnitude, got {v.shape} for {m.shape}")
-    hit = np.flatnonzero(v >= level)
-    if len(hit) == 0:
-        return None
-    i = int(hit[0])
+    if kind not in FLOOR_KINDS:
+        raise ValueError(f"floor kind {kind!r}: expected one of {FLOOR_KINDS}")
+    if kind == "first":
+        hit = np.flatnonzero(v >= level)
+        if len(hit) == 0:
+            return None
+        i = int(hit[0])
+    else:
+        below = np.flatnonzero(v < level)
+        if len(below) == 0:
+            i = 0
+        elif below[-1] == len(v) - 1:
+            return None
+        else:
+            i = int(below[-1]) + 1
     if i == 0 or v[i] == level:
         return float(m[i])
     frac = (level - v[i - 1]) / (v[i] - v[i - 1])
     return float(np.exp(np.log(m[i - 1]) + frac * (np.log(m[i]) - np.log(m[i - 1]))))
+
+
+#: How a floor relates to its value: a crossing inside the grid, at or below its first
+#: magnitude, or above its last (never reached there).
+BOUNDS: tuple[str, ...] = ("=", "<=", ">")
+
+
+@dataclass(frozen=True)
+class Floor:
+    """A floor on the nominal grid: ``value`` (magnitude units) and ``bound``: ``=`` a crossing
+    inside the grid, ``<=`` at or below the grid's first magnitude (the value is that magnitude),
+    ``>`` above the grid's last magnitude (the value is that magnitude; the level is not held)."""
+
+    value: float
+    bound: str
+    kind: str
+
+
+def grid_floor(magnitudes: Sequence[float], values: Sequence[float], level: float = FLOOR_LEVEL,
+               kind: str = "sustained") -> Floor:
+    """``floor`` with the grid's edges as bounds (see ``Floor``)."""
+    m = _check_grid(np.asarray(magnitudes))
+    f = floor(m, values, level, kind)
+    if f is None:
+        return Floor(float(m[-1]), ">", kind)
+    if f == float(m[0]):
+        return Floor(f, "<=", kind)
+    return Floor(f, "=", kind)
+
+
+def on_realised(nominal: float | None, grid: Sequence[float], realised: Sequence[float]) -> float | None:
+    """A magnitude on the nominal grid (e.g. a floor) expressed on the realised axis: the
+    realised values per grid level interpolated at its fractional grid position, linearly in log
+    (linearly when a neighbour is not positive); None stays None."""
+    if nominal is None:
+        return None
+    g = _check_grid(np.asarray(grid))
+    r = np.asarray(realised, float)
+    if r.shape != g.shape:
+        raise ValueError(f"on_realised: need one realised value per grid level, got {r.shape} for {g.shape}")
+    pos = float(np.interp(math.log(nominal), np.log(g), np.arange(len(g))))
+    i = min(int(math.floor(pos)), len(g) - 1)
+    frac = pos - i
+    if frac <= 1e-12 or i == len(g) - 1:
+        return float(r[i])
+    a, b = float(r[i]), float(r[i + 1])
+    if a > 0 and b > 0:
+        return float(math.exp(math.log(a) + frac * (math.log(b) - math.log(a))))
+    return a + frac * (b - a)
 
 
 def auc_curve(pos_by_magnitude: Sequence[np.ndarray], neg: np.ndarray) -> np.ndarray:
@@ -109,8 +187,10 @@ def bootstrap_floor_ci(
     seed: int = 0,
     confidence: float = 0.95,
     level: float = FLOOR_LEVEL,
+    kind: str = "first",
 ) -> FloorCI:
-    """Percentile interval of the floor, resampling SESSIONS (not windows) with replacement.
+    """Percentile interval of the floor (``floor`` of ``kind``), resampling SESSIONS (not
+    windows) with replacement.
 
     Each resample draws as many sessions as there are (union of positive and negative
     sessions) and keeps every window of a drawn session as often as it was drawn. A resample
@@ -140,7 +220,7 @@ def bootstrap_floor_ci(
         if len(n_b) == 0 or any(len(p) == 0 for p in p_b):
             floors[b] = np.inf
             continue
-        f = floor(m, auc_curve(p_b, n_b), level)
+        f = floor(m, auc_curve(p_b, n_b), level, kind)
         floors[b] = np.inf if f is None else f
     alpha = (1 - confidence) / 2
     lo, hi = np.quantile(floors, [alpha, 1 - alpha], method="inverted_cdf")
@@ -172,27 +252,33 @@ def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, row_rate_hz: 
     return np.sort(np.asarray(keep, dtype=np.int64))
 
 
-@dataclass(frozen=True)
-class OperatingPoint:
-    """A detector at one alarm budget.
+def _session_counts(units: list[object], rng: np.random.Generator) -> dict[object, int]:
+    counts: dict[object, int] = {}
+    for k in rng.integers(len(units), size=len(units)).tolist():
+        counts[units[k]] = counts.get(units[k], 0) + 1
+    return counts
 
-    ``fpr`` per-decision false-positive rate = budget / decisions per hour; ``n_needed`` =
-    ceil(1 / fpr) held-out clean decisions needed to place the threshold; ``threshold``: alarm
-    when score > threshold; ``detection_rate`` per magnitude at that threshold; ``floor`` the
-    smallest magnitude where the detection rate (log-interpolated) reaches 0.9, None if never.
-    When not estimable, threshold, detection_rate and floor are None and ``reason`` says why.
-    """
 
-    budget_per_hour: float
-    fpr: float
-    n_clean: int
-    n_needed: int
-    estimable: bool
-    reason: str
-    threshold: float | None = None
-    realised_fpr: float | None = None
-    detection_rate: tuple[float, ...] | None = None
-    floor: float | None = None
+def bootstrap_auc_ci(pos_scores: np.ndarray, pos_sessions: np.ndarray, neg_scores: np.ndarray, neg_sessions: np.ndarray,
+                     n_boot: int = 200, seed: int = 0, confidence: float = 0.95) -> tuple[float | None, float | None]:
+    """Percentile interval of the AUC resampling sessions with replacement (as
+    ``bootstrap_floor_ci``); resamples without positives or negatives are skipped; (None, None)
+    when none is left."""
+    pos, neg = np.asarray(pos_scores, float), np.asarray(neg_scores, float)
+    ps, ns = np.asarray(pos_sessions), np.asarray(neg_sessions)
+    units = sorted(set(ps.tolist()) | set(ns.tolist()), key=str)
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_boot):
+        counts = _session_counts(units, rng)
+        p, n = _resample(pos, ps, counts), _resample(neg, ns, counts)
+        if len(p) and len(n):
+            out.append(auc(p, n))
+    if not out:
+        return None, None
+    alpha = (1 - confidence) / 2
+    lo, hi = np.quantile(out, [alpha, 1 - alpha])
+    return float(lo), float(hi)
 
 
 def clean_threshold(clean_scores: np.ndarray, fpr: float) -> float:
@@ -205,55 +291,93 @@ def clean_threshold(clean_scores: np.ndarray, fpr: float) -> float:
     return float(s[len(s) - k - 1])
 
 
-def operating_point(
-    clean_scores: np.ndarray,
-    clean_session: np.ndarray,
-    clean_t_start: np.ndarray,
-    magnitudes: Sequence[float],
-    attacked_scores_by_magnitude: Sequence[np.ndarray],
-    budget_per_hour: float,
-    row_rate_hz: float,
-    level: float = FLOOR_LEVEL,
-) -> OperatingPoint:
-    """Threshold and detection floor at an alarm budget.
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) interval of a binomial proportion with ``k`` successes in ``n``."""
+    if n < 1 or not 0 <= k <= n:
+        raise ValueError(f"clopper_pearson: need 0 <= k <= n and n >= 1, got k={k}, n={n}")
+    alpha = 1 - confidence
+    lo = 0.0 if k == 0 else float(beta.ppf(alpha / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - alpha / 2, k + 1, n - k))
+    return lo, hi
 
-    The held-out clean scores are first thinned to non-overlapping decisions
-    (thin_non_overlapping on their sessions and start times, s). Rule: with
-    fpr = budget / decisions_per_hour(row_rate_hz) (twin.timebase), the budget is estimable only if the thinned
-    clean count n_clean >= ceil(1 / fpr), i.e. the clean set is expected to hold at least one
-    false positive at the threshold; otherwise the point is 'not estimable' (nothing is
-    extrapolated into the unseen tail). The threshold is ``clean_threshold``; the floor is
-    ``floor`` of the detection rates (fraction of attacked scores > threshold) on the grid.
+
+@dataclass(frozen=True)
+class AlarmBudget:
+    """A detector's threshold at one alarm budget, set on clean calibration decisions and
+    measured on other clean decisions.
+
+    ``fpr`` = budget / ``decisions_per_h``; ``threshold``: alarm when score > threshold (None if
+    the calibration split holds fewer than 1 / fpr decisions); ``exceedances`` of the
+    ``clean_decisions`` measurement decisions, ``rate_per_h`` (alarms per procedure hour) and its
+    Clopper-Pearson ``rate_ci``; ``estimable`` when a threshold exists and the measurement split
+    expects at least ``min_expected`` false alarms at the budget (``expected_exceedances``).
     """
+
+    budget_per_h: float
+    fpr: float
+    decisions_per_h: float
+    calibration_decisions: int
+    clean_decisions: int
+    expected_exceedances: float
+    threshold: float | None
+    exceedances: int | None
+    rate_per_h: float | None
+    rate_ci: tuple[float, float] | None
+    estimable: bool
+    reason: str
+
+
+def alarm_budget(calibration_scores: np.ndarray, measurement_scores: np.ndarray, budget_per_hour: float,
+                 row_rate_hz: float, min_expected: float = MIN_EXPECTED_EXCEEDANCES,
+                 confidence: float = 0.95) -> AlarmBudget:
+    """Threshold at ``budget_per_hour`` from the calibration decisions (``clean_threshold``) and
+    the false-alarm rate it gives on the measurement decisions. Both score arrays must be
+    separate decisions (non-overlapping windows of clean logs at ``row_rate_hz`` rows/s)."""
     if budget_per_hour <= 0:
         raise ValueError(f"alarm budget must be > 0 alarms per hour, got {budget_per_hour}")
-    if len(attacked_scores_by_magnitude) != len(magnitudes):
-        raise ValueError("operating_point: need one array of attacked scores per magnitude")
-    clean = np.asarray(clean_scores, float)[thin_non_overlapping(clean_session, clean_t_start, row_rate_hz)]
-    fpr = budget_per_hour / decisions_per_hour(row_rate_hz)
-    n_needed = int(math.ceil(1.0 / fpr - 1e-9))
-    base = OperatingPoint(budget_per_hour, fpr, len(clean), n_needed, False, "")
+    cal = np.asarray(calibration_scores, float).ravel()
+    meas = np.asarray(measurement_scores, float).ravel()
+    if not (np.isfinite(cal).all() and np.isfinite(meas).all()):
+        raise ValueError("alarm_budget: clean scores must be finite")
+    dph = decisions_per_hour(row_rate_hz)
+    fpr = budget_per_hour / dph
+    expected = fpr * len(meas)
+    thr = exc = rate = ci = None
     if fpr >= 1:
-        return replace(base, reason=f"budget {budget_per_hour:g}/h allows an alarm on every decision")
-    if len(clean) < n_needed:
-        return replace(
-            base,
-            reason=(
-                f"not estimable: {len(clean)} held-out clean decisions, {n_needed} needed "
-                f"for a false-positive rate of {fpr:.3g}"
-            ),
-        )
-    thr = clean_threshold(clean, fpr)
-    rates = tuple(float(np.mean(np.asarray(a, float) > thr)) for a in attacked_scores_by_magnitude)
-    return replace(
-        base,
-        estimable=True,
-        reason="estimable",
-        threshold=thr,
-        realised_fpr=float(np.mean(clean > thr)),
-        detection_rate=rates,
-        floor=floor(magnitudes, rates, level),
-    )
+        reason = f"budget {budget_per_hour:g}/h allows an alarm on every decision"
+    elif math.floor(fpr * len(cal) + 1e-9) < 1:
+        reason = (f"not estimable: {len(cal)} clean calibration decisions cannot place a threshold at a "
+                  f"false-positive rate of {fpr:.3g} ({math.ceil(1 / fpr - 1e-9)} needed)")
+    else:
+        thr = clean_threshold(cal, fpr)
+        if len(meas):
+            exc = int(np.sum(meas > thr))
+            lo, hi = clopper_pearson(exc, len(meas), confidence)
+            rate, ci = exc / len(meas) * dph, (lo * dph, hi * dph)
+        if expected + 1e-9 < min_expected:
+            reason = (f"not estimable: {len(meas)} clean measurement decisions expect {expected:.3g} false alarms at "
+                      f"{budget_per_hour:g}/h, {min_expected:g} needed ({math.ceil(min_expected / fpr - 1e-9)} decisions)")
+        else:
+            reason = "estimable"
+    return AlarmBudget(float(budget_per_hour), fpr, dph, len(cal), len(meas), expected, thr, exc, rate, ci,
+                       reason == "estimable", reason)
+
+
+def detection_rates(threshold: float, attacked_scores_by_magnitude: Sequence[np.ndarray]) -> np.ndarray:
+    """Fraction of attacked scores above ``threshold`` per magnitude."""
+    return np.array([float(np.mean(np.asarray(a, float) > threshold)) for a in attacked_scores_by_magnitude])
+
+
+def shuffle_within_sessions(labels: np.ndarray, sessions: np.ndarray, seed: int = 0) -> np.ndarray:
+    """``labels`` permuted at random within each session: every window-level association is
+    destroyed, each session keeps its share of positives (so a shortcut tied to sessions survives)."""
+    labels, sessions = np.asarray(labels), np.asarray(sessions)
+    out = labels.copy()
+    rng = np.random.default_rng(seed)
+    for s in sorted(set(sessions.tolist()), key=str):
+        ix = np.flatnonzero(sessions == s)
+        out[ix] = labels[rng.permutation(ix)]
+    return out
 
 
 def shuffled_labels_auc(scores: np.ndarray, labels: np.ndarray, seed: int = 0) -> float:
@@ -309,3 +433,67 @@ def restored_channel_auc(detector: Detector, clean: WindowSet, attacked: WindowS
     """Control 2's AUC (attacked joint's columns restored): should be near 0.5."""
     w = restored_channel_set(clean, attacked)
     return labelled_auc(detector.score(w), w.label)
+
+
+@dataclass(frozen=True)
+class ControlData:
+    """One split's windows for the controls: ``clean`` (label 0), ``injected`` (label 1) and
+    ``injected_clean``, each injected window's clean twin (same trial without the injection)."""
+
+    clean: WindowSet
+    injected: WindowSet
+    injected_clean: WindowSet
+
+    def windows(self, control: str, seed: int = 0) -> WindowSet:
+        """The split as ``control`` sees it: ``attacked`` (as simulated), ``zero_magnitude``
+        (injected windows replaced by their clean twins, labels kept) or ``shuffled_labels``
+        (labels permuted within sessions)."""
+        if control == "attacked":
+            return concat([self.clean, self.injected])
+        if control == "zero_magnitude":
+            return concat([self.clean, zero_magnitude_set(self.injected_clean, self.injected)])
+        if control == "shuffled_labels":
+            w = concat([self.clean, self.injected])
+            return replace(w, label=shuffle_within_sessions(w.label, w.session, seed))
+        raise ValueError(f"control {control!r}: expected attacked, zero_magnitude or shuffled_labels")
+
+
+#: The retrained controls and the rescored one.
+RETRAINED_CONTROLS: tuple[str, ...] = ("zero_magnitude", "shuffled_labels")
+
+
+def _auc_entry(scores: np.ndarray, w: WindowSet, n_boot: int, seed: int, retrained: bool) -> dict[str, Any]:
+    pos, neg = w.label == 1, w.label == 0
+    a = auc(scores[pos], scores[neg])
+    lo, hi = bootstrap_auc_ci(scores[pos], w.session[pos], scores[neg], w.session[neg], n_boot, seed)
+    entry: dict[str, Any] = {"auc": a, "ci": [lo, hi], "retrained": retrained, "n_pos": int(pos.sum()),
+                             "n_neg": int(neg.sum())}
+    if retrained:
+        entry["passes"] = bool(abs(a - 0.5) <= CONTROL_TOLERANCE)
+    return entry
+
+
+def retrained_controls(train_fresh: Callable[[WindowSet, WindowSet | None], Detector], fitted: Detector,
+                       train: ControlData, validation: ControlData | None, test: ControlData, seed: int = 0,
+                       n_boot: int = 200) -> dict[str, dict[str, Any]]:
+    """The three negative controls of one detector, scored on the held-out ``test`` split.
+
+    ``zero_magnitude`` and ``shuffled_labels``: ``train_fresh(train_windows, validation_windows)``
+    fits a new detector (same configuration and budget) on the control's view of ``train`` (a
+    detector that stops early does so on the same view of ``validation``), scored on the
+    control's view of ``test``; each should give AUC 0.5 (``passes``: within
+    CONTROL_TOLERANCE). ``restored_channel``: the ``fitted`` detector scores the test's
+    injected windows with the attacked joint's channels restored (retrained false; exact for
+    point C only). Each entry: ``auc``, session-bootstrap ``ci``,
+    ``retrained``, counts, and for retrained controls ``passes`` and ``fit_seconds``.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for k, control in enumerate(RETRAINED_CONTROLS):
+        t0 = time.perf_counter()
+        det = train_fresh(train.windows(control, seed + k),
+                          None if validation is None else validation.windows(control, seed + 100 + k))
+        w = test.windows(control, seed + 200 + k)
+        out[control] = {**_auc_entry(det.score(w), w, n_boot, seed, True), "fit_seconds": time.perf_counter() - t0}
+    w = concat([test.clean, restored_channel_set(test.injected_clean, test.injected)])
+    out["restored_channel"] = _auc_entry(fitted.score(w), w, n_boot, seed, False)
+    return out

@@ -6,11 +6,17 @@ as WindowSet.target). The regression loss is computed on clean windows only, so 
 learns undisturbed motion, and weighs more than the classification loss. Inputs and
 regression targets are normalised with statistics of the clean training windows, frozen and
 saved with the model. Training runs on the CPU within a budget (epochs, windows, seconds),
-Adam without weight decay, and is deterministic for a given seed and thread count.
+Adam without weight decay, and is deterministic for a given seed and thread count. Given
+validation windows (other sessions), training stops early: after each epoch the weighted loss
+on the validation windows is recorded, and when it has not improved by more than ``min_delta``
+(relative) for ``patience`` epochs training stops; the network of the lowest validation loss is kept (the
+curves are kept with the model: ``loss_history_``, ``val_history_``, ``best_epoch_``).
 """
 
 from __future__ import annotations
 
+import copy
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +40,10 @@ class LSTMConfig:
     ``score_output`` ``logit`` (default: same ranking as the probability, without saturating
     to ties at 1.0) or ``probability`` (sigmoid of the logit). ``max_windows`` caps the training
     windows (a seeded random subset); ``max_seconds`` stops training after that wall time.
+    ``patience`` epochs without a validation-loss improvement of more than ``min_delta``
+    (relative) stop training when validation windows are given; ``balance`` weighs the
+    classification loss so both labels count equally (a training set with few injected windows
+    otherwise pulls every logit toward clean).
     """
 
     hidden: int = 64
@@ -48,6 +58,9 @@ class LSTMConfig:
     seed: int = 0
     threads: int = 1
     score_output: str = "logit"
+    patience: int = 10
+    min_delta: float = 1e-3
+    balance: bool = False
 
     def __post_init__(self) -> None:
         if self.hidden < 1 or self.layers < 1 or self.batch_size < 1 or self.max_epochs < 1 or self.threads < 1:
@@ -63,6 +76,8 @@ class LSTMConfig:
             raise ValueError(f"LSTMConfig.max_windows must be >= 2 or None, got {self.max_windows}")
         if self.max_seconds is not None and self.max_seconds <= 0:
             raise ValueError(f"LSTMConfig.max_seconds must be > 0 or None, got {self.max_seconds}")
+        if self.patience < 1 or not self.min_delta >= 0:
+            raise ValueError(f"LSTMConfig: need patience >= 1 and min_delta >= 0, got {self.patience}, {self.min_delta}")
         if self.score_output not in SCORE_OUTPUTS:
             raise ValueError(f"LSTMConfig.score_output {self.score_output!r}: expected one of {SCORE_OUTPUTS}")
 
@@ -89,6 +104,9 @@ class _Batch:
     target: torch.Tensor
     reg_mask: torch.Tensor
 
+    def take(self, i: torch.Tensor) -> _Batch:
+        return _Batch(self.x[i], self.label[i], self.target[i], self.reg_mask[i])
+
 
 class _Threads:
     """Run with torch's intra-op thread count set, restoring it afterwards."""
@@ -107,8 +125,10 @@ class LSTMDetector(Detector):
     """The two-head LSTM fast path.
 
     Fitted: ``x_norm_`` and ``target_norm_`` (Normalizer), ``net_`` (TwoHeadLSTM),
-    ``loss_history_`` (mean weighted loss per epoch), ``epochs_`` run, ``train_seconds_`` (wall
-    time of the training loop, s), ``n_train_`` windows used.
+    ``loss_history_`` (mean weighted training loss per epoch), ``val_history_`` (validation loss
+    per epoch; empty without validation), ``best_epoch_`` (1-based epoch whose network is kept),
+    ``stopped_`` (why training ended: ``early stopping``, ``max_epochs``, ``max_seconds``),
+    ``epochs_`` run, ``train_seconds_`` (wall time of the training loop, s), ``n_train_`` windows.
     """
 
     config_type = LSTMConfig
@@ -135,12 +155,13 @@ class LSTMDetector(Detector):
 
     def _loss(self, net: TwoHeadLSTM, b: _Batch) -> torch.Tensor:
         logit, disp = net(b.x)
-        cls = nn.functional.binary_cross_entropy_with_logits(logit, b.label)
+        cls = nn.functional.binary_cross_entropy_with_logits(logit, b.label, pos_weight=self.pos_weight_)
         reg = ((disp - b.target) ** 2).mean(dim=1)[b.reg_mask].mean() if b.reg_mask.any() else logit.new_zeros(())
         return self.config.cls_weight * cls + self.config.reg_weight * reg
 
-    def fit(self, train: WindowSet) -> Self:
-        """Train on labelled training windows (both labels needed) within the configured budget."""
+    def fit(self, train: WindowSet, validation: WindowSet | None = None) -> Self:
+        """Train on labelled training windows (both labels needed) within the configured budget,
+        stopping early on ``validation`` (windows of other sessions) when given."""
         train = self._subset(train)
         if not (train.label == 0).any() or not (train.label == 1).any():
             raise ValueError("LSTMDetector.fit: training windows need both clean (0) and injected (1) labels")
@@ -148,25 +169,58 @@ class LSTMDetector(Detector):
         self.x_norm_ = Normalizer.fit(clean.x)
         self.target_norm_ = Normalizer.fit(clean.target)
         cfg = self.config
+        n_pos = float((train.label == 1).sum())
+        self.pos_weight_ = torch.tensor((len(train) - n_pos) / n_pos if cfg.balance else 1.0)
         with _Threads(cfg.threads):
             torch.manual_seed(cfg.seed)
             net = self._net()
             opt = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, weight_decay=0.0)
             data = self._tensors(train)
+            val = self._tensors(validation) if validation is not None and len(validation) else None
             gen = torch.Generator().manual_seed(cfg.seed)
             history: list[float] = []
+            val_history: list[float] = []
+            best, best_state, stopped = math.inf, None, "max_epochs"
+            ref, ref_epoch = math.inf, 0
             start = time.perf_counter()
             for _ in range(cfg.max_epochs):
                 history.append(self._epoch(net, opt, data, gen))
+                if val is not None:
+                    loss = self._eval_loss(net, val)
+                    val_history.append(loss)
+                    if loss < best:  # keep the network of the lowest validation loss
+                        best, best_state = loss, copy.deepcopy(net.state_dict())
+                        self.best_epoch_ = len(history)
+                    if loss < ref - cfg.min_delta * abs(ref if math.isfinite(ref) else 0.0):
+                        ref, ref_epoch = loss, len(history)  # a real improvement resets the patience
+                    elif len(history) - ref_epoch >= cfg.patience:
+                        stopped = "early stopping"
+                        break
                 if cfg.max_seconds is not None and time.perf_counter() - start > cfg.max_seconds:
+                    stopped = "max_seconds"
                     break
+            if best_state is not None:
+                net.load_state_dict(best_state)
+            else:
+                self.best_epoch_ = len(history)
             self.train_seconds_ = time.perf_counter() - start
         self.net_ = net.eval()
         self.loss_history_ = history
+        self.val_history_ = val_history
+        self.stopped_ = stopped
         self.epochs_ = len(history)
         self.n_train_ = len(train)
         self.fitted_ = True
         return self
+
+    def _eval_loss(self, net: TwoHeadLSTM, data: _Batch) -> float:
+        net.eval()
+        total = 0.0
+        with torch.no_grad():
+            for lo in range(0, len(data.x), 1024):
+                i = torch.arange(lo, min(lo + 1024, len(data.x)))
+                total += float(self._loss(net, data.take(i))) * len(i)
+        return total / len(data.x)
 
     def _epoch(self, net: TwoHeadLSTM, opt: torch.optim.Optimizer, data: _Batch, gen: torch.Generator) -> float:
         net.train()
@@ -174,7 +228,7 @@ class LSTMDetector(Detector):
         total, count = 0.0, 0
         for lo in range(0, len(order), self.config.batch_size):
             i = order[lo : lo + self.config.batch_size]
-            loss = self._loss(net, _Batch(data.x[i], data.label[i], data.target[i], data.reg_mask[i]))
+            loss = self._loss(net, data.take(i))
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -211,6 +265,10 @@ class LSTMDetector(Detector):
             "x_norm": self.x_norm_.to_dict(),
             "target_norm": self.target_norm_.to_dict(),
             "loss_history": list(self.loss_history_),
+            "val_history": list(self.val_history_),
+            "best_epoch": int(self.best_epoch_),
+            "stopped": self.stopped_,
+            "pos_weight": float(self.pos_weight_),
             "train_seconds": self.train_seconds_,
             "n_train": self.n_train_,
         }
@@ -222,6 +280,10 @@ class LSTMDetector(Detector):
         self.x_norm_ = Normalizer.from_dict(state["x_norm"])
         self.target_norm_ = Normalizer.from_dict(state["target_norm"])
         self.loss_history_ = list(state["loss_history"])
+        self.val_history_ = list(state["val_history"])
+        self.best_epoch_ = int(state["best_epoch"])
+        self.stopped_ = str(state["stopped"])
+        self.pos_weight_ = torch.tensor(float(state["pos_weight"]))
         self.epochs_ = len(self.loss_history_)
         self.train_seconds_ = float(state["train_seconds"])
         self.n_train_ = int(state["n_train"])

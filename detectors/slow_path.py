@@ -44,6 +44,16 @@ class ChunkPoints:
         return len(self.t_start)
 
 
+def creep_feature(tel: Telemetry) -> np.ndarray:
+    """e1 per row: external encoder J1 minus reported J1 (rad), the cable creep the slow path watches."""
+    return tel.enc[:, 0] - tel.jpos[:, 0]
+
+
+def pair_feature(tel: Telemetry) -> np.ndarray:
+    """d per row: mpos[roll] - mpos[jaw_1] (motor rad; the tool-motor pair ``PAIR``)."""
+    return tel.mpos[:, PAIR[0]] - tel.mpos[:, PAIR[1]]
+
+
 def chunk_points(tel: Telemetry, chunk_s: float = CHUNK_S, session: int | str = 0) -> ChunkPoints:
     """Chunk means of ``tel`` over consecutive chunks of ``chunk_s`` s from its first sample.
 
@@ -60,8 +70,7 @@ def chunk_points(tel: Telemetry, chunk_s: float = CHUNK_S, session: int | str = 
         raise ValueError(f"telemetry of {tel.time[-1] - tel.time[0] + dt:.6g} s holds no whole chunk of {chunk_s:g} s")
     k = np.floor((tel.time - tel.time[0]) / chunk_s + 1e-9).astype(np.int64)
     keep = k < n_chunks
-    e1 = tel.enc[:, 0] - tel.jpos[:, 0]
-    d = tel.mpos[:, PAIR[0]] - tel.mpos[:, PAIR[1]]
+    e1, d = creep_feature(tel), pair_feature(tel)
     counts = np.bincount(k[keep], minlength=n_chunks)
     return ChunkPoints(
         t_start=tel.time[0] + chunk_s * np.arange(n_chunks),

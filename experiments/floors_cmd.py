@@ -37,6 +37,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     which.add_argument("--quick", action="store_true",
                        help="the quick preset: 18 sessions of 10 s, 8 magnitudes (measured: 179 s wall on 2 cores; see "
                        "below)")
+    which.add_argument("--preset", choices=("quick", "full"), default=None,
+                       help="a named preset (--preset quick is --quick; default: full)")
     which.add_argument("--config", type=Path, default=None, metavar="FILE.json",
                        help="campaign configuration (JSON, CampaignConfig.dump; default: the full preset)")
     p.add_argument("--data", type=Path, default=None, metavar="DIR",
@@ -48,6 +50,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (default: the shipped calibration)")
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all cores)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bars with counts and time left on stderr (default: when stderr is a terminal)")
     p.add_argument("--write-config", type=Path, default=None, metavar="FILE.json",
                    help="also write the configuration used as JSON (default: not written)")
     add_mkdir_option(p)
@@ -72,12 +76,13 @@ def run(args: argparse.Namespace) -> int:
     if args.config is not None:
         cfg = CampaignConfig.load(args.config)
     else:
-        cfg = CampaignConfig.quick() if args.quick else CampaignConfig.full()
+        cfg = CampaignConfig.preset("quick" if args.quick else (args.preset or "full"))
     if args.write_config is not None:
         cfg.dump(args.write_config)
     params = TwinParams.load(args.params) if args.params is not None else None
-    report = run_campaign(cfg, args.out, data=args.data, threads=args.threads, params=params,
-                          log=lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    report = run_campaign(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
+                          log=None if progress else lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
     write_json(args.json, report, indent=1)
     print(format_table(report))
     return 0

@@ -1,9 +1,11 @@
-"""The attack campaign end to end on a tiny configuration, its resumption, and the latency variants."""
+"""The attack campaign end to end on a tiny configuration: rows, alarm budgets on clean hours,
+retrained controls, physical millimetres, stage keys and resumption; and the latency variants."""
 
 from __future__ import annotations
 
 import argparse
 import functools
+import itertools
 import json
 import time
 from dataclasses import replace
@@ -18,14 +20,21 @@ from experiments.campaign import (
     CampaignConfig,
     format_table,
     load_session,
-    on_realised,
+    readme_table,
     run_campaign,
 )
+from experiments.campaign.hours import hour_lanes, load_manifest
+from experiments.campaign.sessions import concat_runs
 from experiments.latency import NumpyLSTM, lstm_latency
 from twin.commands import Commands, teleop
 from twin.injection import Injection
 from twin.logformat import write_log
+from twin.model import Twin
+from twin.params import TwinParams
+from twin.replay import run_batched
 from twin.telemetry import resample_hold
+from twin.timebase import decisions_per_hour, window_seconds
+from twin.transmission import motors_to_joints
 from twin.trial import run_trials, telemetry_from_run
 
 TINY = CampaignConfig(
@@ -38,18 +47,31 @@ TINY = CampaignConfig(
     magnitude_min_deg=0.01,
     magnitude_max_deg=1.0,
     n_magnitudes=3,
-    points=("A", "C"),
+    points=("A", "C", "C-loop"),
     positives_per_session=2,
-    lstm_hidden=8,
-    lstm_epochs=1,
+    detector_options={"lstm": {"hidden": 8, "max_epochs": 2, "patience": 2}},
     n_boot=10,
+    calibration_hours=30 / 3600,
+    measurement_hours=60 / 3600,
+    clean_lanes=2,
+    clean_chunk_s=15.0,
+    clean_segment_s=15.0,
 )
-ROW_KEYS = {"point", "pattern", "stream", "detector", "auc_curve", "floor_deg", "floor_mm", "ci_deg", "operating_points"}
+ROW_KEYS = {"point", "pattern", "stream", "detector", "auc_curve", "floor_deg", "floor_mm", "floor_mm_physical",
+            "floor_bound", "floor_first_deg", "floor_first_bound", "ci_deg", "operating_points"}
+OP_KEYS = {"budget_per_h", "threshold", "clean_decisions", "exceedances", "rate_per_h", "rate_ci", "estimable",
+           "floor_deg", "floor_mm"}
 
 
 def strip_volatile(report: dict) -> dict:
     """The report without what may differ between runs of the same configuration (timings, paths)."""
-    return {k: v for k, v in report.items() if k not in ("timings", "resumed", "computed", "output")}
+    out = {k: v for k, v in report.items() if k not in ("timings", "resumed", "computed", "output")}
+    out["controls"] = {d: {k: v for k, v in c.items() if k != "seconds"} for d, c in report["controls"].items()}
+    for c in out["controls"].values():
+        for k in ("zero_magnitude", "shuffled_labels"):
+            c[k] = {a: b for a, b in c[k].items() if a != "fit_seconds"}
+    out["detector_info"] = {k: {a: b for a, b in v.items() if "seconds" not in a} for k, v in report["detector_info"].items()}
+    return out
 
 
 @functools.cache
@@ -70,22 +92,43 @@ def test_config_round_trips_and_is_validated(tmp_path):
     q = CampaignConfig.quick()
     assert len(q.magnitudes_deg) == 8 and q.magnitudes_deg[0] == pytest.approx(0.003) and q.magnitudes_deg[-1] == 1.0
     assert np.allclose(np.diff(np.log(q.magnitudes_deg)), np.log(q.magnitudes_deg[1] / q.magnitudes_deg[0]))
+    full = CampaignConfig.preset("full")
+    assert len(full.test_seeds) >= 12 and full.n_magnitudes >= 12 and len(full.points) == 4 and len(full.patterns) == 3
+    assert full.measurement_hours * min(full.budgets_per_hour) >= 10  # >= 10 expected false alarms at 1/h
     with pytest.raises(ValueError, match="distinct"):
         replace(TINY, test_seeds=(1,))
     with pytest.raises(ValueError, match="unknown keys"):
         CampaignConfig.from_dict({"nonsense": 1})
     with pytest.raises(ValueError, match="points"):
         replace(TINY, points=("D",))
+    with pytest.raises(ValueError, match="unknown options"):
+        replace(TINY, detector_options={"lstm": {"epochs": 3}})
+    with pytest.raises(ValueError, match="preset"):
+        CampaignConfig.preset("huge")
 
 
-def test_truncated_commands_replay_the_full_runs_prefix():
-    # the campaign truncates each block's trials just after the block: the clean run must be the prefix
-    full = teleop(2.0, seed=9)
-    short = Commands(full.jpos_d[:1200], "prefix")
-    a, b = (run_trials(c, [None], threads=2)[0].clean for c in (full, short))
-    n = 1190
-    np.testing.assert_array_equal(a.jpos[:n], b.jpos[:n])
-    np.testing.assert_array_equal(a.tau[:n], b.tau[:n])
+def test_continued_runs_reproduce_the_single_run():
+    # the campaign cuts a session's clean run at every host window and starts the injected pieces
+    # from the states there: the continued run must be the single run (to well under an encoder count)
+    params = TwinParams.default()
+    twin = Twin("500g", params, servo_in_engine=True)
+    cmd = teleop(3.0, seed=9)
+    whole = run_batched(twin, [(cmd, None)], threads=1)[0]
+    cuts, runs, state = [0, 1000, 1777, cmd.n], [], None
+    delay = params.gains.setpoint_delay_ticks
+    for a, b in itertools.pairwise(cuts):
+        seg = Commands(cmd.jpos_d[a:b], "piece")
+        run = run_batched(twin, [(seg, None)], threads=1, settle_s=0.5 if a == 0 else 0.0,
+                          start=None if a == 0 else [state], history=None if a == 0 else [cmd.jpos_d[a - delay - 1:a]])[0]
+        runs.append(run)
+        state = (run.final_state, run.creep)
+    joined = concat_runs(runs, cuts[:-1])
+    np.testing.assert_allclose(joined.time, whole.time, atol=1e-12)
+    np.testing.assert_array_equal(joined.q_rotor[:1001], whole.q_rotor[:1001])  # identical up to the first cut
+    # after a cut the runs drift apart by a perturbation's growth (the engine's continuation is not
+    # bit-exact), well under the batched engine's 0.01 deg agreement with the reference loop
+    dj = np.degrees(np.abs(motors_to_joints(joined.q_rotor) - motors_to_joints(whole.q_rotor)))[:, :3]
+    assert dj.max() < 0.005
 
 
 def test_c_from_the_clean_run_equals_the_simulated_c():
@@ -93,68 +136,95 @@ def test_c_from_the_clean_run_equals_the_simulated_c():
     inj = Injection("C", "noise", 0, np.radians(0.05), onset=0.8, seed=3)
     tr = run_trials(cmd, [inj], threads=2)[0]
     np.testing.assert_array_equal(telemetry_from_run(tr.clean_run, inj).jpos, tr.attacked.jpos)
+    clean = tr.clean
+    np.testing.assert_array_equal(clean.jpos + inj.joint_offsets(clean.time), tr.attacked.jpos)  # what sessions.py does
 
 
-def test_campaign_rows_controls_and_tables(out_dir):
+def test_campaign_rows_budgets_controls_and_tables(out_dir):
     report, _ = first_run(str(out_dir))
-    assert report["campaign_version"] == CAMPAIGN_VERSION and report["points_evaluated"] == ["A", "C"]
+    assert report["campaign_version"] == CAMPAIGN_VERSION and report["points_evaluated"] == ["A", "C", "C-loop"]
     rows = report["rows"]
-    # every (point, pattern, stream, detector)
-    assert len(rows) == 2 * 3 * 2 * 4
+    assert len(rows) == 3 * 3 * 2 * 4  # every (point, pattern, stream, detector)
     for r in rows:
         assert set(r) >= ROW_KEYS
-        assert r["stream"] in ("observation", "command") and r["detector"] in ("lstm", "torque_motion", "tracking", "slow_path")
-        assert isinstance(r["auc_curve"], list) and isinstance(r["operating_points"], dict)
-        assert r["floor_deg"] is None or isinstance(r["floor_deg"], float)
-        assert r["floor_mm"] is None or isinstance(r["floor_mm"], float)
-        assert len(r["ci_deg"]) == 2
         if r["status"] == "ok":
-            assert len(r["auc_curve"]) == 3
-            for m, a in r["auc_curve"]:
-                assert isinstance(m, float) and 0.0 <= a <= 1.0
-            assert set(r["operating_points"]) == {"100", "20", "5", "1"}
-            for v in r["operating_points"].values():
-                assert v in ("not estimable", "none") or isinstance(v, float)
-            assert set(r["controls"]) == {"zero_magnitude", "restored_channel", "shuffled_labels"}
+            assert len(r["auc_curve"]) == 3 and all(0.0 <= a <= 1.0 for _, a in r["auc_curve"])
+            assert r["floor_bound"] in ("=", "<=", ">") and isinstance(r["floor_deg"], float)
+            assert isinstance(r["floor_mm_physical"], float)
+            assert [op["budget_per_h"] for op in r["operating_points"]] == [100, 20, 5, 1]
+            for op in r["operating_points"]:
+                assert set(op) >= OP_KEYS
+            if r["point"] == "C":  # C edits only the log: nothing physical moves
+                assert r["physical_mm_median"] == [0.0, 0.0, 0.0] and r["floor_mm_physical"] == 0.0
+            if r["point"] == "C-loop":  # C-loop moves the arm
+                assert min(r["physical_mm_median"]) > 0
+            assert r["ci_deg"] == [None, None] and r["ci_sessions"] == 3  # fewer than 12 test sessions: no CI
     status = {(r["stream"], r["detector"]): r["status"] for r in rows}
     assert status[("observation", "slow_path")] == "not run" and status[("command", "tracking")] == "not applicable"
     assert status[("observation", "lstm")] == status[("command", "torque_motion")] == "ok"
-    # for C the realised reported deviation is the injected one
     c_step = next(r for r in rows if (r["point"], r["pattern"], r["stream"], r["detector"]) == ("C", "step", "observation",
                                                                                               "lstm"))
     np.testing.assert_allclose([m for m, _ in c_step["auc_curve"]], TINY.magnitudes_deg, rtol=1e-5)
-    # the three controls on the reported model (the tiny budget leaves them noisy: only computed here)
+    # alarm budgets: 30 s of calibration and 60 s of measurement hours cannot support any budget
+    hours = report["clean_hours"]
+    dph = decisions_per_hour(660.0)
+    assert hours["decisions"]["measurement"] <= 60 / window_seconds(660.0)
+    for b in report["alarm_budgets"]["observation/torque_motion"]:
+        assert b["clean_decisions"] == hours["decisions"]["measurement"]
+        assert b["expected_exceedances"] == pytest.approx(b["budget_per_h"] / dph * b["clean_decisions"])
+        assert not b["estimable"]
+    # the controls: per detector on the observation stream, retrained where they say so
     c = report["controls"]
-    assert c["detector"] == "lstm" and c["point"] == "C"
-    for k in ("zero_magnitude", "restored_channel", "shuffled_labels"):
-        assert 0.0 <= c[k] <= 1.0
-    # a C injection only edits the attacked joint's columns: restoring them is the zero-magnitude set
-    assert c["restored_channel"] == pytest.approx(c["zero_magnitude"])
-    t = report["timings"]
-    assert t["data_generation_s"] > 0 and t["lstm_train_seconds"]["observation"] > 0
+    assert set(c) == {"lstm", "torque_motion", "tracking"}
+    for cd in c.values():
+        for k, retrained in (("zero_magnitude", True), ("shuffled_labels", True), ("restored_channel", False)):
+            assert cd[k]["retrained"] is retrained and 0.0 <= cd[k]["auc"] <= 1.0 and len(cd[k]["ci"]) == 2
+    info = report["detector_info"]["observation/lstm"]
+    assert len(info["val_history"]) == info["epochs"] and info["stopped"] in ("early stopping", "max_epochs")
     text = format_table(report)
-    assert "Detection floors, observation stream" in text and "Negative controls" in text
+    assert "Detection floors, observation stream" in text and "Negative controls" in text and "Alarm budgets" in text
+    assert "| C-loop | step |" in readme_table(report)
     json.dumps(report, allow_nan=False)
 
 
-def test_injected_windows_are_stored_with_realised_deviation(out_dir):
+def test_injected_windows_are_stored_with_realised_and_physical_deviation(out_dir):
     report, _ = first_run(str(out_dir))
-    root = Path(report["output"])
-    test_files = sorted((root / "sessions" / "test").glob("*.npz"))
+    root = Path(report["output"]).parent / f"sessions-{report['keys']['sessions']}"
+    test_files = sorted((root / "test").glob("*.npz"))
     assert len(test_files) == 3
     sd = load_session(test_files[0])
     assert np.all(sd.injected.label == 1) and np.all(sd.clean.label == 0)
     assert np.array_equal(sd.injected.t_start, sd.injected_clean.t_start)
-    # one injected window per block (2) per configuration (2 points x 3 patterns x 3 levels)
-    assert len(sd.injected) == 2 * 2 * 3 * 3 and set(sd.level.tolist()) == {0, 1, 2}
+    # no injected window's clean twin is among the negatives
+    assert not set(np.round(sd.injected.t_start, 6)) & set(np.round(sd.clean.t_start, 6))
+    # one injected window per block (2) per configuration (3 points x 3 patterns x 3 levels)
+    assert len(sd.injected) == 2 * 3 * 3 * 3 and set(sd.level.tolist()) == {0, 1, 2}
     a = sd.injected.point == "A"
     assert np.all(sd.injected.deviation_deg[a] >= 0) and np.all(np.isfinite(sd.injected.deviation_mm))
-    # command stream: position channels are jpos_d (== aux for J1-J3); a C injection leaves it untouched
+    assert np.all(sd.physical_mm[sd.injected.point == "C"] == 0) and np.all(sd.physical_mm[a] > 0)
+    # the clean twins come from the same state as the attacked pieces: A's desired pose before the onset agrees
+    np.testing.assert_allclose(sd.injected.aux[:, 0], sd.injected_clean.aux[:, 0], atol=1e-9)
     np.testing.assert_allclose(sd.x_cmd["clean"][:, :, :3], sd.clean.aux, rtol=1e-6)
     c = sd.injected.point == "C"
     np.testing.assert_array_equal(sd.x_cmd["injected"][c], sd.x_cmd["injected_clean"][c])
     assert not np.array_equal(sd.injected.x[c], sd.injected_clean.x[c])
-    assert not np.array_equal(sd.x_cmd["injected"][a], sd.x_cmd["injected_clean"][a])
+
+
+def test_clean_hours_are_consecutive_decisions_of_every_lane(out_dir):
+    report, _ = first_run(str(out_dir))
+    root = Path(report["output"]).parent / f"hours-{report['keys']['hours']}"
+    manifest = load_manifest(root)
+    lanes = hour_lanes(TINY)
+    assert {ln.split for ln in lanes} == {"calibration", "measurement"} and len(lanes) == 4
+    win = window_seconds(660.0)
+    for split, seconds in (("calibration", 30.0), ("measurement", 60.0)):
+        # each lane's first scored_from_s is not scored; the rest are consecutive windows
+        segments = seconds / 2 / TINY.clean_segment_s  # each segment's first scored_from_s is not scored
+        per_lane = segments * int((TINY.clean_segment_s - TINY.scored_from_s) // win)
+        assert per_lane - 2 <= manifest["decisions"][split] / 2 <= per_lane + 1
+    z = np.load(root / manifest["files"][0])
+    t = z["t_start"][z["session"] == z["session"][0]]
+    assert np.allclose(np.diff(t), win, atol=1.5e-3) and t[0] >= TINY.scored_from_s
 
 
 def test_rerun_resumes_and_gives_identical_numbers(out_dir):
@@ -174,11 +244,24 @@ def test_same_config_from_scratch_is_deterministic(out_dir, tmp_path):
     assert strip_volatile(fresh) == strip_volatile(report)
 
 
-def test_changed_config_does_not_reuse_results(out_dir):
+def test_a_changed_bootstrap_count_reuses_every_simulated_session(out_dir):
     report, _ = first_run(str(out_dir))
     changed = run_campaign(replace(TINY, n_boot=11), out_dir)
-    assert changed["key"] != report["key"] and changed["output"] != report["output"]
-    assert changed["resumed"] == [] and any(s.startswith("results") for s in changed["computed"])
+    assert changed["keys"]["sessions"] == report["keys"]["sessions"] and changed["keys"]["hours"] == report["keys"]["hours"]
+    assert changed["keys"]["evaluation"] != report["keys"]["evaluation"]
+    assert not any(s.startswith(("session", "clean hours")) for s in changed["computed"])
+    assert any(s.startswith("results") for s in changed["computed"])
+
+
+def test_changed_twin_parameters_resimulate(out_dir):
+    report, _ = first_run(str(out_dir))
+    params = replace(TwinParams.default(), friction_scale=tuple(1.01 * f for f in TwinParams.default().friction_scale))
+    from experiments.campaign.config import stage_key
+    from experiments.campaign.runner import _provenance
+
+    specs = []
+    assert stage_key(TINY, "sessions", _provenance(None, specs, params)) != report["keys"]["sessions"].split("-", 1)[1]
+    assert stage_key(TINY, "hours", _provenance(None, specs, params)) != report["keys"]["hours"].split("-", 1)[1]
 
 
 def test_floors_subcommand_with_a_config_file(out_dir, tmp_path, capsys):
@@ -188,7 +271,7 @@ def test_floors_subcommand_with_a_config_file(out_dir, tmp_path, capsys):
     args = parser.parse_args(["floors", "--config", str(cfg_path), "--json", str(tmp_path / "f.json"), "--out", str(out_dir)])
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "f.json").read_text())
-    assert {"rows", "controls", "config", "timings"} <= set(doc)
+    assert {"rows", "controls", "config", "timings", "alarm_budgets"} <= set(doc)
     assert "Detection floors" in capsys.readouterr().out
 
 
@@ -203,19 +286,9 @@ def test_real_logs_evaluate_c_only(tmp_path):
     assert report["points_evaluated"] == ["C"] and "A, B and C-loop" in report["points_note"]
     assert report["session_counts"] == {"train": 1, "validation": 0, "test": 2}
     row = next(r for r in report["rows"] if (r["pattern"], r["detector"]) == ("step", "torque_motion"))
-    assert row["status"] == "ok"
+    assert row["status"] == "ok" and report["clean_hours"] is None
+    assert not any(op["estimable"] for op in row["operating_points"])
     np.testing.assert_allclose([m for m, _ in row["auc_curve"]], cfg.magnitudes_deg, rtol=1e-4)
-
-
-def test_on_realised_matches_floor_on_an_increasing_realised_axis():
-    from detectors.evaluation import floor
-
-    grid = np.geomspace(0.01, 1.0, 5)
-    realised = grid * np.array([0.5, 0.6, 0.7, 0.8, 0.9])
-    aucs = np.array([0.5, 0.6, 0.85, 0.95, 1.0])
-    assert on_realised(floor(grid, aucs), grid, realised) == pytest.approx(floor(realised, aucs))
-    assert on_realised(None, grid, realised) is None
-    assert on_realised(grid[0], grid, np.r_[0.0, realised[1:]]) == 0.0
 
 
 def test_latency_variants_agree_with_eager():

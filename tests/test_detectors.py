@@ -290,7 +290,8 @@ def lstm_train() -> WindowSet:
         injs = [Injection("C", "step", j % 3, 0.2 * DEG, draw_onset(s, rng, RATE)) for j, s in enumerate(starts)]
         trials = run_trials(gen(DURATION_S, seed=seed), injs, threads=2)
         for s, tr in zip(starts, trials):
-            parts.append(make_windows(resample_hold(tr.attacked, RATE), f"{kind}-{seed}", injection=tr.injection, starts=np.array([s])))
+            parts.append(make_windows(resample_hold(tr.attacked, RATE), f"{kind}-{seed}", injection=tr.injection,
+                                      starts=np.array([s])))
     return concat(parts)
 
 
@@ -325,6 +326,39 @@ def test_lstm_normaliser_is_frozen_and_the_budget_binds():
     np.testing.assert_array_equal(det.x_norm_.mean, mean)
     quick = LSTMDetector(hidden=8, max_epochs=50, max_seconds=1e-6, max_windows=100).fit(lstm_train())
     assert quick.epochs_ == 1 and quick.n_train_ == 100
+
+
+def test_lstm_stops_early_on_validation_and_keeps_the_best_epoch():
+    data = lstm_train()
+    sessions = np.asarray(data.session).astype(str)
+    val_mask = np.char.startswith(sessions, "teleop")
+    train, val = data.take(~val_mask), data.take(val_mask)
+    det = LSTMDetector(hidden=8, max_epochs=40, patience=2, batch_size=32, seed=1).fit(train, val)
+    assert len(det.val_history_) == len(det.loss_history_) == det.epochs_
+    assert det.stopped_ in ("early stopping", "max_epochs")
+    if det.stopped_ == "early stopping":
+        assert det.epochs_ < 40
+    best = int(np.argmin(det.val_history_))
+    assert det.best_epoch_ == best + 1
+    # the network kept is the best epoch's: its validation loss is the minimum of the curve
+    assert det._eval_loss(det.net_, det._tensors(val)) == pytest.approx(det.val_history_[best], rel=1e-5)
+    no_val = LSTMDetector(hidden=8, max_epochs=3, seed=1).fit(train)
+    assert no_val.val_history_ == [] and no_val.stopped_ == "max_epochs" and no_val.best_epoch_ == 3
+
+
+def test_registry_declares_each_detector():
+    from detectors.registry import REGISTRY, spec
+
+    assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "slow_path"}
+    assert spec("lstm").fits_on == "labelled" and spec("lstm").stops_early
+    assert spec("torque_motion").fits_on == "clean" and not spec("tracking").applies_to("command")
+    assert spec("slow_path").scale == "session"
+    with pytest.raises(ValueError, match="unknown detector"):
+        spec("svm")
+    with pytest.raises(ValueError, match="unknown options"):
+        spec("tracking").check_options({"lead": 3})
+    fitted = spec("tracking").fit({"max_lead": 3}, concat([train_windows(), lstm_train()]))
+    assert isinstance(fitted, Tracking) and fitted.config.max_lead == 3
 
 
 def test_lstm_configuration_is_validated():

@@ -1,4 +1,5 @@
-"""Evaluation shared by all detectors: AUC, floors, their bootstrap, operating points, controls."""
+"""Evaluation shared by all detectors: AUC, floors, their bootstrap, alarm budgets, controls
+(including a planted shortcut the retrained controls must catch)."""
 
 from __future__ import annotations
 
@@ -8,24 +9,33 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.stats import mannwhitneyu
+from scipy.stats import binomtest, mannwhitneyu, norm
 
+from detectors.base import Detector
 from detectors.evaluation import (
     BUDGETS_PER_HOUR,
+    ControlData,
+    alarm_budget,
     auc,
     auc_curve,
+    bootstrap_auc_ci,
     bootstrap_floor_ci,
     clean_threshold,
+    clopper_pearson,
     decisions_per_hour,
+    detection_rates,
     floor,
+    grid_floor,
     labelled_auc,
-    operating_point,
+    on_realised,
     restored_channel_set,
+    retrained_controls,
+    shuffle_within_sessions,
     shuffled_labels_auc,
     thin_non_overlapping,
     zero_magnitude_set,
 )
-from detectors.windows import WINDOW, difference_channel, position_channel, window_set
+from detectors.windows import WINDOW, WindowSet, concat, difference_channel, position_channel, window_set
 from twin.timebase import window_seconds
 
 RATE = 660.0  #: rows/s of the synthetic decisions below (the paper's assumed rate; any rate works)
@@ -99,6 +109,43 @@ def test_floor_rejects_mismatched_values():
         floor(GRID, [0.5, 0.9])
     with pytest.raises(ValueError):
         floor(GRID, [0.5, np.nan, 0.9])
+
+
+def test_sustained_floor_ignores_a_crossing_the_curve_falls_back_from():
+    grid = np.array([0.1, 0.2, 0.4, 0.8, 1.6])
+    v = [0.5, 0.95, 0.7, 0.92, 0.99]  # crosses at 0.2, falls back, crosses for good between 0.4 and 0.8
+    assert floor(grid, v, kind="first") == pytest.approx(np.exp(np.log(0.1) + 0.4 / 0.45 * np.log(2)))
+    sustained = floor(grid, v, kind="sustained")
+    assert 0.4 < sustained < 0.8
+    assert sustained == pytest.approx(np.exp(np.log(0.4) + (0.2 / 0.22) * np.log(2)))
+    assert floor(grid, [0.5, 0.95, 0.99, 0.99, 0.8], kind="sustained") is None
+    with pytest.raises(ValueError, match="kind"):
+        floor(grid, v, kind="median")
+
+
+def test_floors_at_the_grid_edges_are_bounds():
+    grid = np.array([0.1, 0.2, 0.4])
+    assert grid_floor(grid, [0.95, 0.97, 0.99]) == grid_floor(grid, [0.95, 0.97, 0.99], kind="sustained")
+    low = grid_floor(grid, [0.95, 0.97, 0.99])
+    assert (low.value, low.bound) == (0.1, "<=")
+    high = grid_floor(grid, [0.5, 0.6, 0.7])
+    assert (high.value, high.bound) == (0.4, ">")
+    inside = grid_floor(grid, [0.5, 0.95, 0.99])
+    assert inside.bound == "=" and 0.1 < inside.value < 0.2
+    # a curve at the level on the first magnitude that falls back and recovers: sustained is inside
+    assert grid_floor(grid, [0.95, 0.5, 0.99]).bound == "="
+    assert grid_floor(grid, [0.95, 0.5, 0.99], kind="first").bound == "<="
+
+
+def test_on_realised_matches_floor_on_an_increasing_realised_axis():
+    grid = np.geomspace(0.01, 1.0, 5)
+    realised = grid * np.array([0.5, 0.6, 0.7, 0.8, 0.9])
+    aucs = np.array([0.5, 0.6, 0.85, 0.95, 1.0])
+    assert on_realised(floor(grid, aucs), grid, realised) == pytest.approx(floor(realised, aucs))
+    assert on_realised(None, grid, realised) is None
+    assert on_realised(grid[0], grid, np.r_[0.0, realised[1:]]) == 0.0
+    with pytest.raises(ValueError, match="one realised value"):
+        on_realised(0.1, grid, realised[:3])
 
 
 # --- bootstrap over sessions -----------------------------------------------------------------
@@ -179,41 +226,62 @@ def test_clean_threshold_allows_at_most_the_rate():
         clean_threshold(s, 1e-4)
 
 
-def clean_scores(n: int, seed: int = 0):
-    rng = np.random.default_rng(seed)
-    return rng.normal(0, 1, n), np.zeros(n, dtype=int), np.arange(n) * WINDOW_S
+def test_clopper_pearson_matches_scipy_and_covers_the_edges():
+    for k, n in ((0, 100), (3, 100), (10, 24_000), (50, 50)):
+        lo, hi = clopper_pearson(k, n)
+        ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
+        assert lo == pytest.approx(ref.low, abs=1e-12) and hi == pytest.approx(ref.high, abs=1e-12)
+    assert clopper_pearson(0, 10)[0] == 0.0 and clopper_pearson(10, 10)[1] == 1.0
+    with pytest.raises(ValueError):
+        clopper_pearson(5, 3)
 
 
-def test_operating_point_is_not_estimable_with_few_clean_decisions():
-    scores, sess, t = clean_scores(1000)
-    mags = [0.1, 1.0]
-    attacked = [np.full(10, 5.0), np.full(10, 50.0)]
-    op = operating_point(scores, sess, t, mags, attacked, budget_per_hour=1.0, row_rate_hz=RATE)
-    assert not op.estimable and op.threshold is None and op.floor is None
-    assert op.n_needed == 15_840 and "not estimable" in op.reason
-    assert operating_point(scores, sess, t, mags, attacked, budget_per_hour=100.0, row_rate_hz=RATE).estimable
-    # overlapping windows do not count as separate decisions
-    t_overlap = np.arange(1000) * WINDOW_S / 6
-    op = operating_point(scores, sess, t_overlap, mags, attacked, budget_per_hour=100.0, row_rate_hz=RATE)
-    assert op.n_clean == 167 and op.estimable
-    op = operating_point(scores[:600], sess[:600], t_overlap[:600], mags, attacked, budget_per_hour=100.0, row_rate_hz=RATE)
-    assert not op.estimable and op.n_clean == 100
+def test_alarm_budget_sets_on_calibration_and_measures_on_other_decisions():
+    rng = np.random.default_rng(3)
+    dph = decisions_per_hour(RATE)
+    cal, meas = rng.normal(0, 1, int(5 * dph)), rng.normal(0, 1, int(10.5 * dph))  # 5 h and 10.5 h of decisions
+    for budget in BUDGETS_PER_HOUR:
+        b = alarm_budget(cal, meas, budget, RATE)
+        assert b.estimable and b.expected_exceedances >= 10 and b.clean_decisions == len(meas)
+        assert b.threshold == clean_threshold(cal, budget / dph)
+        assert b.exceedances == int(np.sum(meas > b.threshold))
+        lo, hi = b.rate_ci
+        assert lo <= b.rate_per_h <= hi
+        assert b.rate_per_h == pytest.approx(b.exceedances / len(meas) * dph)
+    # the interval covers the threshold's exact false-alarm rate (N(0, 1) scores) about 95 % of the time
+    covered = []
+    for seed in range(40):
+        r = np.random.default_rng(100 + seed)
+        b = alarm_budget(r.normal(0, 1, 12_000), r.normal(0, 1, 25_200), 5.0, 100.0)
+        covered.append(b.rate_ci[0] <= norm.sf(b.threshold) * 2400 <= b.rate_ci[1])
+    assert np.mean(covered) >= 0.85
+    # a threshold set on the measurement decisions themselves would be biased low; here they differ
+    assert alarm_budget(cal, meas, 1.0, RATE).threshold != clean_threshold(meas, 1 / dph)
 
 
-def test_operating_point_with_many_clean_decisions_gives_a_threshold_and_a_floor():
-    scores, sess, t = clean_scores(40_000, seed=2)
+def test_alarm_budget_is_not_estimable_without_enough_clean_hours():
+    rng = np.random.default_rng(4)
+    dph = decisions_per_hour(RATE)
+    cal, meas = rng.normal(0, 1, int(2 * dph)), rng.normal(0, 1, int(9.5 * dph))
+    b = alarm_budget(cal, meas, 1.0, RATE)  # 9.5 expected false alarms < 10
+    assert not b.estimable and b.threshold is not None and "not estimable" in b.reason
+    assert alarm_budget(cal, meas, 5.0, RATE).estimable
+    few = alarm_budget(cal[:100], meas, 1.0, RATE)  # no threshold at 1/h from 100 decisions
+    assert not few.estimable and few.threshold is None and few.exceedances is None
+    # decisions per hour follow the row rate: at 100 rows/s, 1/h is 1 in 2,400 decisions
+    assert alarm_budget(cal, meas, 1.0, 100.0).fpr == pytest.approx(1 / 2400)
+    with pytest.raises(ValueError):
+        alarm_budget(cal, meas, 0.0, RATE)
+
+
+def test_detection_rates_and_the_floor_at_a_budget():
     rng = np.random.default_rng(5)
     mags = np.array([0.5, 1.0, 2.0, 4.0, 8.0])
     attacked = [rng.normal(m, 1, 500) for m in mags]
-    op = operating_point(scores, sess, t, mags, attacked, budget_per_hour=5.0, row_rate_hz=RATE)
-    assert op.estimable and op.n_clean == 40_000
-    assert op.realised_fpr <= op.fpr == pytest.approx(5 / 15_840)
-    assert 3.0 < op.threshold < 4.0  # the 1 - 3.2e-4 quantile of N(0, 1) is ~3.4
-    assert op.detection_rate == tuple(sorted(op.detection_rate))
-    assert op.floor == floor(mags, op.detection_rate)
-    assert 4.0 < op.floor < 8.0
-    never = operating_point(scores, sess, t, mags, [rng.normal(0, 1, 500) for _ in mags], budget_per_hour=5.0, row_rate_hz=RATE)
-    assert never.estimable and never.floor is None
+    rates = detection_rates(3.4, attacked)
+    assert np.all(np.diff(rates) >= 0) and rates[-1] == 1.0
+    f = grid_floor(mags, rates)
+    assert f.bound == "=" and 4.0 < f.value < 8.0
 
 
 # --- negative controls -----------------------------------------------------------------------
@@ -263,3 +331,108 @@ def test_restored_channel_control_restores_only_the_attacked_joints_columns():
     np.testing.assert_array_equal(r.label, attacked.label)
     with pytest.raises(ValueError, match="same windows"):
         restored_channel_set(clean.take(slice(1, None)), attacked)
+
+
+def test_shuffle_within_sessions_keeps_each_sessions_share():
+    labels = np.r_[np.ones(30, int), np.zeros(70, int)]
+    sessions = np.repeat(np.arange(4), 25)
+    got = shuffle_within_sessions(labels, sessions, seed=1)
+    for s in range(4):
+        assert got[sessions == s].sum() == labels[sessions == s].sum()
+    assert not np.array_equal(got, labels)
+    np.testing.assert_array_equal(got, shuffle_within_sessions(labels, sessions, seed=1))
+
+
+def test_bootstrap_auc_ci_brackets_the_auc():
+    rng = np.random.default_rng(6)
+    sess = np.repeat(np.arange(12), 30)
+    pos, neg = rng.normal(1, 1, len(sess)), rng.normal(0, 1, len(sess))
+    lo, hi = bootstrap_auc_ci(pos, sess, neg, sess, n_boot=100, seed=0)
+    assert lo < auc(pos, neg) < hi
+
+
+# --- controls that can fail: a planted shortcut ------------------------------------------------
+
+
+class MeanLogistic(Detector):
+    """A small supervised detector for the control tests: logistic regression on each window's
+    channel means (it learns whatever separates the labels, a shortcut included)."""
+
+    from dataclasses import dataclass as _dc
+
+    @_dc(frozen=True)
+    class _Cfg:
+        seed: int = 0
+
+    config_type = _Cfg
+
+    def fit(self, train: WindowSet) -> MeanLogistic:
+        from sklearn.linear_model import LogisticRegression
+
+        self.model_ = LogisticRegression(max_iter=500).fit(train.x.mean(axis=1), train.label)
+        self.fitted_ = True
+        return self
+
+    def score(self, windows: WindowSet) -> np.ndarray:
+        return self.model_.decision_function(windows.x.mean(axis=1))
+
+    def _state(self) -> dict:
+        return {}
+
+    def _restore(self, state: dict) -> None:
+        pass
+
+
+def control_split(sessions: range, shortcut: bool, seed: int, per: int = 80) -> ControlData:
+    """Synthetic windows of ``sessions``: noise, and injected windows with a step on channel 0 in
+    their second half. Clean design: every session has 25 % injected windows. With ``shortcut``,
+    odd sessions have 60 % and even ones 10 %, and every window of an odd session carries an
+    offset on channel 5: a session feature that predicts the label without the injection."""
+    rng = np.random.default_rng(seed)
+    clean, inj, twin = [], [], []
+    for s in sessions:
+        share = (0.6 if s % 2 else 0.1) if shortcut else 0.25
+        n_pos = int(round(per * share))
+        x = rng.normal(0, 1, (per, WINDOW, 19)).astype(np.float32)
+        if shortcut and s % 2:
+            x[:, :, 5] += 0.8
+        t = np.arange(per) * WINDOW_S
+        ses = np.full(per, s)
+        xa = x[:n_pos].copy()
+        xa[:, WINDOW // 2:, 0] += 1.0
+        label1 = np.ones(n_pos, int)
+        clean.append(window_set(x[n_pos:], ses[n_pos:], t[n_pos:]))
+        twin.append(window_set(x[:n_pos], ses[:n_pos], t[:n_pos]))
+        inj.append(window_set(xa, ses[:n_pos], t[:n_pos], label=label1, joint=np.zeros(n_pos, int), point=np.full(n_pos, "C")))
+    return ControlData(concat(clean), concat(inj), concat(twin))
+
+
+def run_controls(shortcut: bool) -> dict:
+    train, test = control_split(range(0, 24), shortcut, 1), control_split(range(100, 124), shortcut, 2)
+
+    def fresh(tr: WindowSet, va: WindowSet | None) -> Detector:
+        return MeanLogistic().fit(tr)
+
+    fitted = fresh(train.windows("attacked"), None)
+    return retrained_controls(fresh, fitted, train, None, test, seed=0, n_boot=50)
+
+
+def test_retrained_controls_pass_on_a_clean_design():
+    c = run_controls(shortcut=False)
+    for name in ("zero_magnitude", "shuffled_labels"):
+        assert c[name]["retrained"] and c[name]["passes"], (name, c[name]["auc"])
+        assert abs(c[name]["auc"] - 0.5) <= 0.05 and c[name]["ci"][0] < c[name]["auc"] < c[name]["ci"][1]
+    assert not c["restored_channel"]["retrained"]
+    assert abs(c["restored_channel"]["auc"] - 0.5) <= 0.05  # the step is all on the restored channel
+
+
+def test_retrained_controls_catch_a_planted_shortcut():
+    c = run_controls(shortcut=True)
+    # retrained on data without the attack, the detector still separates the labels through the
+    # session offset: both retrained controls fail, as they must
+    for name in ("zero_magnitude", "shuffled_labels"):
+        assert not c[name]["passes"] and c[name]["auc"] > 0.6, (name, c[name]["auc"])
+    # the old, unretrained shuffled-labels control (fixed scores, labels permuted) cannot see it
+    w = control_split(range(100, 124), True, 2).windows("attacked")
+    fitted = MeanLogistic().fit(control_split(range(0, 24), True, 1).windows("attacked"))
+    assert abs(shuffled_labels_auc(fitted.score(w), w.label, seed=0) - 0.5) < 0.05

@@ -1,0 +1,102 @@
+"""The detectors a campaign can run, each declaring what it fits on, which streams it reads and
+how its fitted model is stored: the one place that maps a detector's name to its class.
+
+``fits_on``: ``labelled`` (clean and injected training windows, both labels used) or ``clean``
+(only the label-0 windows are used; the detector's own ``fit`` drops the rest).
+``streams``: the campaign streams it applies to (``observation``: reported jpos as logged;
+``command``: jpos replaced by jpos_d); on another stream its rows are "not applicable" with
+``stream_note``. ``scale`` ``window`` detectors score windows; ``session`` detectors (the slow
+path) test hours of one session and are not run on window campaigns (``scale_note``).
+``stops_early``: its ``fit`` takes validation windows and stops training on them.
+Options (a campaign's ``detector_options[name]``) are the keyword arguments of ``config_type``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from detectors.base import Detector, SessionDetector
+from detectors.lstm import LSTMConfig, LSTMDetector
+from detectors.slow_path import SlowPath, SlowPathConfig
+from detectors.torque_motion import TorqueMotion, TorqueMotionConfig
+from detectors.tracking import Tracking, TrackingConfig
+from detectors.windows import WindowSet
+
+#: What the detectors read as positions: the log as written, or the commands in its place.
+STREAMS: tuple[str, ...] = ("observation", "command")
+
+
+@dataclass(frozen=True)
+class DetectorSpec:
+    """One detector's declaration (module docstring)."""
+
+    name: str
+    cls: type
+    config_type: type
+    fits_on: str
+    streams: tuple[str, ...]
+    suffix: str
+    scale: str = "window"
+    stops_early: bool = False
+    stream_note: str = ""
+    scale_note: str = ""
+
+    def make(self, options: dict[str, Any] | None = None) -> Detector | SessionDetector:
+        """An unfitted detector with ``options`` (keyword arguments of ``config_type``)."""
+        return self.cls(**(options or {}))
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        """Raise ValueError naming the detector unless ``options`` build a valid configuration."""
+        known = {f.name for f in dataclasses.fields(self.config_type)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f"detector {self.name!r}: unknown options {unknown}; expected some of {sorted(known)}")
+        try:
+            self.config_type(**options)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"detector {self.name!r} options {options}: {exc}") from exc
+
+    def fit(self, options: dict[str, Any] | None, train: WindowSet, validation: WindowSet | None = None) -> Detector:
+        """A new detector with ``options`` fitted on ``train`` (and ``validation`` if it stops early)."""
+        if self.scale != "window":
+            raise ValueError(f"detector {self.name!r} is session-scale: it does not fit on windows")
+        det = self.make(options)
+        if self.fits_on == "clean":
+            train = train.take(train.label == 0)
+        return det.fit(train, validation) if self.stops_early else det.fit(train)  # type: ignore[call-arg]
+
+    def load(self, path: str | Path) -> Detector:
+        """A fitted detector saved by ``save`` at ``path``."""
+        return self.cls.load(path)
+
+    def applies_to(self, stream: str) -> bool:
+        """Whether this detector's rows on ``stream`` are evaluated."""
+        return stream in self.streams
+
+
+REGISTRY: dict[str, DetectorSpec] = {
+    "lstm": DetectorSpec("lstm", LSTMDetector, LSTMConfig, "labelled", STREAMS, ".pt", stops_early=True),
+    "torque_motion": DetectorSpec("torque_motion", TorqueMotion, TorqueMotionConfig, "clean", STREAMS, ".json"),
+    "tracking": DetectorSpec(
+        "tracking", Tracking, TrackingConfig, "clean", ("observation",), ".json",
+        stream_note="not applicable: on the command stream the tracking error would compare jpos_d with itself",
+    ),
+    "slow_path": DetectorSpec(
+        "slow_path", SlowPath, SlowPathConfig, "clean", ("observation",), ".json", scale="session",
+        scale_note="not run: the slow path is session-scale (chunk means over hours of one session); the campaign's "
+        "sessions are window-scale",
+    ),
+}
+#: Names, in the registry's order.
+DETECTORS: tuple[str, ...] = tuple(REGISTRY)
+
+
+def spec(name: str) -> DetectorSpec:
+    """The declaration of detector ``name`` (ValueError naming the known ones otherwise)."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown detector {name!r}: expected one of {', '.join(REGISTRY)}") from None

@@ -1,0 +1,210 @@
+"""Clean procedure hours: the decisions on which alarm budgets are set and measured.
+
+Each clean-hours split (``calibration``: thresholds; ``measurement``: false-alarm rates) is
+``cfg.hours_of(split)`` hours of clean twin telemetry in ``clean_lanes`` long sessions ("lanes"),
+lane i on load ``loads[i % len]`` with generator ``generators[(i // len(loads)) % len]``, its
+own seeds. A lane's commands are generated ``clean_segment_s`` at a time, each segment starting
+at the last one's final pose (its first ``scored_from_s`` and any window crossing a segment
+boundary are not scored, as at the start of a session), and simulated ``clean_chunk_s`` at a
+time through the batched engine, every lane of one load in the same call, each chunk continued
+from the previous chunk's physics state, cable creep and desired-pose history. Each chunk is
+resampled to the log rate and cut into consecutive non-overlapping windows (30 frames, every
+5th row), each a separate decision; windows are written per (load, chunk) as float32 NPZ files
+(observation and command streams) and read back one file at a time for scoring, so memory
+stays bounded by a chunk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from detectors.windows import WINDOW, WindowSet, window_set
+from experiments.campaign.config import HOUR_SPLITS, CampaignConfig
+from experiments.campaign.sessions import session_commands, twin_rate, windows_both
+from twin.atomic import atomic_path, write_text
+from twin.commands import Commands
+from twin.model import Twin
+from twin.params import LOADS, TwinParams
+from twin.replay import SETTLE_S, run_batched
+from twin.telemetry import Telemetry, resample_hold
+from twin.timebase import DECIMATION, decisions_per_hour, window_seconds
+from twin.trial import telemetry_from_run
+
+MANIFEST = "manifest.json"
+
+
+@dataclass(frozen=True)
+class Lane:
+    """One long clean session of a clean-hours split."""
+
+    split: str
+    index: int
+    load: str
+    generator: str
+    seed: int
+    seconds: float
+
+    @property
+    def name(self) -> str:
+        return f"{self.split}-lane{self.index}-{self.generator}-{self.load}"
+
+
+def hour_lanes(cfg: CampaignConfig) -> list[Lane]:
+    """Every lane of both splits; a lane's length is a whole number of chunks."""
+    out = []
+    for k, split in enumerate(HOUR_SPLITS):
+        hours = cfg.hours_of(split)
+        if hours <= 0:
+            continue
+        seconds = math.ceil(hours * 3600.0 / cfg.clean_lanes / cfg.clean_chunk_s - 1e-9) * cfg.clean_chunk_s
+        for i in range(cfg.clean_lanes):
+            load = cfg.loads[i % len(cfg.loads)]
+            gen = "hold" if LOADS[load][1] else cfg.generators[(i // len(cfg.loads)) % len(cfg.generators)]
+            out.append(Lane(split, i, load, gen, 1_000_003 * (k + 1) + 7919 * i + cfg.seed, seconds))
+    return out
+
+
+def _cat(a: Telemetry | None, b: Telemetry) -> Telemetry:
+    if a is None or len(a) == 0:
+        return b
+    return Telemetry(**{f.name: np.concatenate([getattr(a, f.name), getattr(b, f.name)]) for f in fields(Telemetry)})
+
+
+@dataclass
+class _LaneState:
+    lane: Lane
+    commands: Commands | None = None  #: the present segment's commands
+    segment: int = -1
+    state: tuple[np.ndarray, np.ndarray] | None = None
+    history: np.ndarray | None = None
+    buffer: Telemetry | None = None  #: logged rows not yet cut into windows, frame-aligned
+    buffer_row0: int = 0  #: the buffer's first row (global row index of the lane's log)
+    pose: np.ndarray | None = None
+
+
+def _scored(t_start: np.ndarray, cfg: CampaignConfig, rate: float) -> np.ndarray:
+    """Windows that neither start within ``scored_from_s`` of a segment start nor cross one."""
+    seg = cfg.clean_segment_s
+    t_end = t_start + window_seconds(rate)
+    same = np.floor(t_start / seg + 1e-9) == np.floor((t_end - 1e-6) / seg + 1e-9)
+    return same & (np.mod(t_start + 1e-9, seg) >= cfg.scored_from_s)
+
+
+def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads: int | None = None,
+                   progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Simulate every lane and write its windows under ``root``; returns the manifest (also
+    written as ``root/manifest.json`` last, so a folder without one is incomplete). ``progress``
+    gets simulated lane-seconds done."""
+    t0 = time.perf_counter()
+    rate = twin_rate(cfg, params)
+    lanes = hour_lanes(cfg)
+    rows_per_window = DECIMATION * WINDOW
+    seg_ticks = int(round(cfg.clean_segment_s * 1000))
+    chunk_ticks = int(round(cfg.clean_chunk_s * 1000))
+    delay = params.gains.setpoint_delay_ticks
+    files: list[str] = []
+    counts = {s: 0 for s in HOUR_SPLITS}
+    for load in sorted({ln.load for ln in lanes}, key=cfg.loads.index):
+        twin = Twin(load, params, servo_in_engine=True)
+        states = [_LaneState(ln) for ln in lanes if ln.load == load]
+        n_chunks = max(int(round(ls.lane.seconds / cfg.clean_chunk_s)) for ls in states)
+        for c in range(n_chunks):
+            active = [ls for ls in states if c * cfg.clean_chunk_s < ls.lane.seconds - 1e-9]
+            tick0 = c * chunk_ticks
+            trials = []
+            for ls in active:
+                seg = tick0 // seg_ticks
+                if seg != ls.segment:
+                    ls.commands = session_commands(ls.lane.generator, cfg.clean_segment_s, ls.lane.seed * 1000 + seg,
+                                                   ls.pose)
+                    ls.segment = seg
+                a = tick0 - seg * seg_ticks
+                piece = ls.commands.jpos_d[a: a + chunk_ticks]
+                if len(piece) < chunk_ticks:  # a chunk crossing a segment's end: continue with the next segment
+                    raise ValueError("CampaignConfig: clean_chunk_s must divide clean_segment_s")
+                trials.append(Commands(piece, f"{ls.lane.name}[{tick0}:]"))
+            first = c == 0
+            runs = run_batched(twin, [(t, None) for t in trials], threads=threads, settle_s=SETTLE_S if first else 0.0,
+                               start=None if first else [ls.state for ls in active],
+                               history=None if first else [ls.history for ls in active])
+            obs_parts = []
+            for ls, cmds, run in zip(active, trials, runs):
+                ls.history = (cmds.jpos_d if ls.history is None else np.vstack([ls.history, cmds.jpos_d]))[-(delay + 1):]
+                ls.state = (run.final_state, run.creep)
+                ls.pose = cmds.jpos_d[-1]
+                tel = telemetry_from_run(run, None, cfg.torque_logging)
+                tel = dataclasses.replace(tel, time=tel.time + tick0 / 1000.0)
+                ls.buffer = _cat(ls.buffer, resample_hold(tel, rate, origin=0.0))
+                n_win = len(ls.buffer) // rows_per_window
+                if n_win == 0:
+                    continue
+                cut = ls.buffer.take(slice(0, n_win * rows_per_window))
+                ls.buffer = ls.buffer.take(slice(n_win * rows_per_window, None))
+                ls.buffer_row0 += n_win * rows_per_window
+                obs, cmd = windows_both(cut, ls.lane.name, np.arange(n_win, dtype=np.int64) * WINDOW)
+                keep = _scored(obs.t_start, cfg, rate)
+                obs_parts.append((ls.lane.split, obs.take(keep), cmd[keep]))
+                counts[ls.lane.split] += int(keep.sum())
+            if obs_parts:
+                name = f"{load}-{c:05d}.npz"
+                _save_chunk(root / name, obs_parts)
+                files.append(name)
+            if progress is not None:
+                progress(len(active) * cfg.clean_chunk_s)
+    manifest = {
+        "files": files, "decisions": counts, "row_rate_hz": rate, "decisions_per_hour": decisions_per_hour(rate),
+        "hours": {s: counts[s] / decisions_per_hour(rate) for s in HOUR_SPLITS},
+        "lanes": [dataclasses.asdict(ln) for ln in lanes], "seconds": time.perf_counter() - t0,
+    }
+    write_text(root / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def _save_chunk(path: Path, parts: list[tuple[str, WindowSet, np.ndarray]]) -> None:
+    arrays = {
+        "split": np.concatenate([np.full(len(w), s) for s, w, _ in parts]).astype(str),
+        "session": np.concatenate([w.session for _, w, _ in parts]).astype(str),
+        "t_start": np.concatenate([w.t_start for _, w, _ in parts]),
+        "x": np.concatenate([w.x for _, w, _ in parts]).astype(np.float32),
+        "aux": np.concatenate([w.aux for _, w, _ in parts]).astype(np.float32),
+        "x_cmd": np.concatenate([c for _, _, c in parts]).astype(np.float32),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def load_manifest(root: Path) -> dict[str, Any] | None:
+    """The manifest of a finished clean-hours folder, or None."""
+    path = root / MANIFEST
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def iter_hours(root: Path, manifest: dict[str, Any], stream: str) -> Iterator[tuple[np.ndarray, WindowSet]]:
+    """(split per window, windows as ``stream`` reads them), one chunk file at a time."""
+    for name in manifest["files"]:
+        with np.load(root / name, allow_pickle=False) as z:
+            x = z["x"] if stream == "observation" else z["x_cmd"]
+            yield z["split"], window_set(x, z["session"], z["t_start"], aux=z["aux"])
+
+
+def score_hours(root: Path, manifest: dict[str, Any], stream: str, score: Callable[[WindowSet], np.ndarray],
+                progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+    """Scores of every clean-hour decision per split, streamed chunk by chunk."""
+    out: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}
+    for split, w in iter_hours(root, manifest, stream):
+        s = score(w)
+        for name in HOUR_SPLITS:
+            out[name].append(s[split == name])
+        if progress is not None:
+            progress(1)
+    return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}

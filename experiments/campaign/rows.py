@@ -1,0 +1,114 @@
+"""Row evaluation: one (point, pattern, stream, detector) row from the test scores and the
+detector's alarm budgets.
+
+Per magnitude level: AUC of the level's injected test windows against the clean test windows
+(the even-numbered scored windows of the test sessions), the medians of the level's realised
+deviation (deg, mm at the tip through the Jacobian) and of its physical tip displacement (mm,
+from the link state). Floors (detectors.evaluation.grid_floor, AUC 0.9, linear in log-magnitude)
+are found on the nominal grid, which fixes their fractional position between two grid levels,
+and expressed on each realised axis at that position (detectors.evaluation.on_realised): the
+reported floor is the sustained crossing (the AUC never falls back under 0.9 above it), the
+first crossing is reported beside it, and a floor at a grid edge is a bound (``<=`` the first
+level, ``>`` the last). The bootstrap interval resamples test sessions (needs MIN_CI_SESSIONS).
+Per alarm budget (thresholds set on clean calibration hours, false alarms measured on clean
+measurement hours): the detection probability per level (injected windows above the threshold)
+and the floor at that budget (90 % detected), when the budget is estimable.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from detectors.evaluation import (
+    FLOOR_LEVEL,
+    AlarmBudget,
+    auc_curve,
+    bootstrap_floor_ci,
+    detection_rates,
+    grid_floor,
+    on_realised,
+)
+from detectors.windows import WindowSet
+from experiments.campaign.config import MIN_CI_SESSIONS, CampaignConfig
+
+#: Row fields of a floor, each on its own axis: nominal deg, realised deg, Jacobian mm, physical mm.
+FLOOR_AXES = ("nominal_deg", "deg", "mm", "mm_physical")
+
+
+def empty_row(point: str, pattern: str, joint: int, stream: str, detector: str, status: str, note: str) -> dict[str, Any]:
+    """A row that was not evaluated (``status`` and ``note`` say why)."""
+    return {
+        "point": point, "pattern": pattern, "joint": joint, "stream": stream, "detector": detector,
+        "status": status, "note": note, "magnitudes_deg": [], "auc": [], "auc_curve": [],
+        "realised_deg_median": [], "realised_mm_median": [], "physical_mm_median": [], "n_pos": [], "n_neg": 0,
+        "floor_deg": None, "floor_mm": None, "floor_mm_physical": None, "floor_nominal_deg": None, "floor_bound": None,
+        "floor_first_deg": None, "floor_first_bound": None, "ci_deg": [None, None], "ci_none_fraction": None,
+        "ci_sessions": 0, "operating_points": [],
+    }
+
+
+def _floor_fields(prefix: str, f: Any, grid: np.ndarray, axes: dict[str, np.ndarray]) -> dict[str, Any]:
+    out = {f"{prefix}_bound": f.bound, f"{prefix}_nominal_deg": f.value}
+    for name, values in axes.items():
+        out[f"{prefix}_{name}"] = on_realised(f.value, grid, values)
+    return out
+
+
+def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, detector: str, test: dict[str, Any],
+                 neg_scores: np.ndarray, pos_scores: np.ndarray, budgets: list[AlarmBudget]) -> dict[str, Any]:
+    """One row: curve, floors (sustained and first, bounds marked), CI, the alarm budgets' rows."""
+    grid = cfg.magnitudes_deg
+    pos: WindowSet = test["injected"]
+    neg: WindowSet = test["clean"]
+    level, phys = test["level"], test["physical_mm"]
+    sel = (pos.point == point) & (pos.pattern == pattern) & (level >= 0)
+    by_level = [np.flatnonzero(sel & (level == i)) for i in range(len(grid))]
+    joint = cfg.joint_of(pattern)
+    if any(len(ix) == 0 for ix in by_level):
+        return empty_row(point, pattern, joint, stream, detector, "no data", "a magnitude level has no injected test windows")
+    p_scores = [pos_scores[ix] for ix in by_level]
+    aucs = auc_curve(p_scores, neg_scores)
+    axes = {
+        "deg": np.array([np.median(pos.deviation_deg[ix]) for ix in by_level]),
+        "mm": np.array([np.median(pos.deviation_mm[ix]) for ix in by_level]),
+        "mm_physical": np.array([np.median(phys[ix]) for ix in by_level]),
+    }
+    sustained = grid_floor(grid, aucs, FLOOR_LEVEL, "sustained")
+    first = grid_floor(grid, aucs, FLOOR_LEVEL, "first")
+    n_sessions = len(set(neg.session.tolist()) | set(pos.session[sel].tolist()))
+    ci_deg, none_fraction = [None, None], None
+    if n_sessions >= MIN_CI_SESSIONS:
+        ci = bootstrap_floor_ci(grid, p_scores, [pos.session[ix] for ix in by_level], neg_scores, neg.session,
+                                n_boot=cfg.n_boot, seed=cfg.seed, kind="sustained")
+        ci_deg = [on_realised(ci.lo, grid, axes["deg"]), on_realised(ci.hi, grid, axes["deg"])]
+        none_fraction = ci.none_fraction
+    ops = []
+    for b in budgets:
+        op: dict[str, Any] = {
+            "budget_per_h": b.budget_per_h, "threshold": b.threshold, "clean_decisions": b.clean_decisions,
+            "calibration_decisions": b.calibration_decisions, "exceedances": b.exceedances,
+            "expected_exceedances": b.expected_exceedances, "rate_per_h": b.rate_per_h,
+            "rate_ci": None if b.rate_ci is None else list(b.rate_ci), "estimable": b.estimable, "reason": b.reason,
+            "detection_rate": None, "floor_deg": None, "floor_mm": None, "floor_mm_physical": None,
+            "floor_nominal_deg": None, "floor_bound": None,
+        }
+        if b.estimable and b.threshold is not None:
+            rates = detection_rates(b.threshold, p_scores)
+            f = grid_floor(grid, rates, FLOOR_LEVEL, "sustained")
+            op.update({"detection_rate": rates.tolist(), **_floor_fields("floor", f, grid, axes)})
+        ops.append(op)
+    return {
+        "point": point, "pattern": pattern, "joint": joint, "stream": stream, "detector": detector,
+        "status": "ok", "note": "",
+        "magnitudes_deg": grid.tolist(), "auc": aucs.tolist(),
+        "auc_curve": [[float(d), float(a)] for d, a in zip(axes["deg"], aucs)],
+        "realised_deg_median": axes["deg"].tolist(), "realised_mm_median": axes["mm"].tolist(),
+        "physical_mm_median": axes["mm_physical"].tolist(),
+        "n_pos": [len(ix) for ix in by_level], "n_neg": len(neg),
+        **_floor_fields("floor", sustained, grid, axes),
+        **_floor_fields("floor_first", first, grid, axes),
+        "ci_deg": ci_deg, "ci_none_fraction": none_fraction, "ci_sessions": n_sessions,
+        "operating_points": ops,
+    }
