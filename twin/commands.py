@@ -151,16 +151,18 @@ def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: 
 TELEOP_SPEED_RMS = np.array([19.0, 28.0, 27.2])
 TELEOP_MOVE_S = (0.5, 6.0)
 TELEOP_PAUSE_S = (0.2, 6.0)
-_TELEOP_SPEED_SI = TELEOP_SPEED_RMS * np.array([_DEG, _DEG, 1e-3])
+_TELEOP_UNIT_SI = np.array([_DEG, _DEG, 1e-3])  # deg/s, deg/s, mm/s -> rad/s, rad/s, m/s
 
 
-def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = TREMOR_DEG) -> Commands:
+def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: float = TREMOR_DEG,
+           speed_rms: np.ndarray = TELEOP_SPEED_RMS) -> Commands:
     """Surgeon-like motion with the real run's statistics: band-limited (< ~2 Hz) velocity with
     pauses, plus 8-12 Hz tremor.
 
     Velocity per positioning joint is low-passed Gaussian noise gated by pauses (moves of
     ``TELEOP_MOVE_S``, pauses of ``TELEOP_PAUSE_S`` s, uniform, smoothed over 0.2 s), scaled so
-    that its RMS is ``TELEOP_SPEED_RMS`` (the real run's); the path is folded back into the
+    that its RMS is ``speed_rms`` (J1, J2 deg/s, J3 mm/s; default ``TELEOP_SPEED_RMS``, the real
+    run's; the generator before the fit used a third of ``SPEED_HIGH``); the path is folded back into the
     recorded ranges; tremor is band-passed 8-12 Hz noise of ``tremor_deg`` RMS (J3: the same
     arc at 0.07 m depth). Tool joints wander slowly around their start.
     """
@@ -177,7 +179,8 @@ def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg:
     window = np.hanning(201)
     gate = np.convolve(gate, window / window.sum(), mode="same")
     vel *= gate[:, None]
-    vel *= _TELEOP_SPEED_SI / np.maximum(np.sqrt(np.mean(vel**2, axis=0)), 1e-12)
+    target = np.asarray(speed_rms, float) * _TELEOP_UNIT_SI
+    vel *= target / np.maximum(np.sqrt(np.mean(vel**2, axis=0)), 1e-12)
     path = np.asarray(start, float)[:3] + np.cumsum(vel, axis=0) / RATE_HZ
     low, span = RECORDED_LOW, RECORDED_HIGH - RECORDED_LOW
     path = path + _tremor(n, rng, tremor_deg) * gate[:, None]
