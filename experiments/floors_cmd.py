@@ -19,12 +19,13 @@ DEFAULT_OUT = Path("campaign-out")
 
 #: What each preset costs, as known: measured figures name their source; the rest are labelled.
 PRESET_COST = (
-    "Expected cost on the development machine (x86_64, 2 cores, no GPU): "
-    "--quick: 179 s wall (data generation 133 s, each LSTM about 20 s), measured for the README's "
-    "floors table (results/floors_quick.json, shipped v3 calibration, before the issue-14 sweep); peak "
-    "memory not measured (an estimate: well under 2 GB, 18 sessions of 10 s). "
-    "Full preset (the default): not measured here; an estimate from its size (40 sessions of 30 s, 12 "
-    "magnitudes, 10 injected windows per test session): tens of minutes and a few GB."
+    "Expected cost on the development machine (x86_64, 2 cores, no GPU). --quick: measured 285 s wall, "
+    "150 s CPU, peak resident memory 0.89 GB (GNU time -v on 'raven2-twin floors --quick', commit 6696566, "
+    "other jobs holding the load average near 5; an earlier, smaller quick preset took 179 s on an idle "
+    "machine for the README's floors table). Full preset (the default): not measured; an estimate from its "
+    "size (42 sessions of 60 s and 15.5 clean hours, against the quick preset's 26 sessions of 10 s and 1.5 "
+    "clean hours): about an hour and a few GB. The presets' contents: experiments.campaign.CampaignConfig."
+    "quick and .full."
 )
 
 
@@ -35,8 +36,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     which = p.add_mutually_exclusive_group()
     which.add_argument("--quick", action="store_true",
-                       help="the quick preset: 18 sessions of 10 s, 8 magnitudes (measured: 179 s wall on 2 cores; see "
-                       "below)")
+                       help="the quick preset (measured: about 5 min wall and 0.9 GB on 2 cores; see below; default: "
+                       "the full preset)")
     which.add_argument("--preset", choices=("quick", "full"), default=None,
                        help="a named preset (--preset quick is --quick; default: full)")
     which.add_argument("--config", type=Path, default=None, metavar="FILE.json",

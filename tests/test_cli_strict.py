@@ -107,7 +107,8 @@ def test_floors_help_states_the_cost_of_each_preset(capsys):
     with pytest.raises(SystemExit):
         main(["floors", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "--quick: 179 s wall" in text and "memory" in text and "Full preset" in text and "estimate" in text
+    assert "--quick: measured" in text and "peak resident memory" in text
+    assert "Full preset (the default): not measured; an estimate" in text
 
 
 # ------------------------------------------------------------------------------- strict inputs
