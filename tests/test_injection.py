@@ -1,4 +1,4 @@
-"""Injection patterns as DESIGN.md defines them."""
+"""Injection patterns as docs/design.md defines them."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Injections on the command and observation paths, as DESIGN.md defines them.
+"""Injections on the command and observation paths, as docs/design.md defines them.
 
 Points: ``A`` adds the pattern to the desired joint position; ``B`` adds a capstan torque to
 the motor command after the safety clip; ``C`` adds it to the reported joint position (the

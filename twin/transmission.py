@@ -1,7 +1,7 @@
 """RAVEN II gold-arm transmission: joint order, ratios and the rigid cable coupling.
 
 This module is the one home of the cable coupling and the motor constants
-(``shared/raven2-facts.md`` section 2 and 3). Units are SI: joints in rad (insertion
+(docs/raven2-facts.md sections 2 and 3). Units are SI: joints in rad (insertion
 in m), motor angles in motor-shaft rad (before the gearbox), torques at the gearbox
 output (capstan) in Nm.
 """
