@@ -10,7 +10,9 @@ log's own timestamps; the row rate is read from them (twin.timebase.row_rate).
 A detector folder holds the detectors' own saved files (``Detector.save``) and ``thresholds.json``:
 
     {"format": 1, "trained_by": "<the command that trained them>",
-     "detectors": {"<file>": {"type": "LSTMDetector", "threshold": 1.5}, ...}}
+     "detectors": {"<file>": {"type": "lstm", "threshold": 1.5}, ...}}
+
+with ``type`` a window detector's name in detectors.registry (``lstm``, ``torque_motion``, ``tracking``).
 
 The LSTM fast path can run on another runtime than eager PyTorch (``FastLSTM``: TorchScript, or
 ONNX Runtime from the optional ``[onnx]`` extra), chosen by ``experiments.monitor`` 's benchmark
@@ -53,12 +55,11 @@ class NoDetectorsError(FileNotFoundError):
     """The detector folder is missing or holds no thresholds file."""
 
 
-def _detector_types() -> dict[str, type[Detector]]:
-    from detectors.lstm import LSTMDetector
-    from detectors.torque_motion import TorqueMotion
-    from detectors.tracking import Tracking
+def _window_specs() -> dict[str, Any]:
+    """The window-scale detectors of detectors.registry, by name."""
+    from detectors.registry import REGISTRY
 
-    return {c.__name__: c for c in (LSTMDetector, TorqueMotion, Tracking)}
+    return {name: sp for name, sp in REGISTRY.items() if sp.scale == "window"}
 
 
 @dataclass
@@ -70,10 +71,12 @@ class Loaded:
     threshold: float
     scorer: Callable[[WindowSet], np.ndarray]
     runtime: str = "numpy"
+    kind: str = ""
 
 
 def save_thresholds(folder: str | Path, entries: dict[str, tuple[str, float]], trained_by: str) -> Path:
-    """Write ``thresholds.json`` for saved detectors ``{file: (type name, threshold)}``."""
+    """Write ``thresholds.json`` for saved detectors ``{file: (registry name, threshold)}``
+    (names of detectors.registry.REGISTRY, e.g. ``lstm``, ``torque_motion``, ``tracking``)."""
     doc = {"format": THRESHOLDS_FORMAT, "trained_by": trained_by,
            "detectors": {f: {"type": t, "threshold": float(th)} for f, (t, th) in entries.items()}}
     path = Path(folder) / THRESHOLDS_FILE
@@ -101,12 +104,13 @@ def load_detectors(folder: str | Path, runtime: str = "auto") -> tuple[list[Load
         raise ValueError(f"{path}: expected {{'format': {THRESHOLDS_FORMAT}, 'detectors': {{file: {{type, threshold}}}}}}")
     if not doc["detectors"]:
         raise NoDetectorsError(f"{path}: lists no detectors")
-    types = _detector_types()
+    types = _window_specs()
     out = []
     for name, entry in doc["detectors"].items():
         where = f"{path}: detectors[{name!r}]"
         if not isinstance(entry, dict) or entry.get("type") not in types:
-            raise ValueError(f"{where}.type: expected one of {', '.join(types)}, got {entry!r}")
+            raise ValueError(f"{where}.type: expected a window detector of detectors.registry "
+                             f"({', '.join(types)}), got {entry!r}")
         th = entry.get("threshold")
         if isinstance(th, bool) or not isinstance(th, (int, float)) or not np.isfinite(th):
             raise ValueError(f"{where}.threshold: expected a finite number, got {th!r}")
@@ -114,9 +118,9 @@ def load_detectors(folder: str | Path, runtime: str = "auto") -> tuple[list[Load
         if not file.is_file():
             raise ValueError(f"{where}: no such detector file {file}")
         det = types[entry["type"]].load(file)
-        out.append(Loaded(name, det, float(th), det.score))
+        out.append(Loaded(name, det, float(th), det.score, kind=entry["type"]))
     for d in out:
-        if type(d.detector).__name__ == "LSTMDetector":
+        if d.kind == "lstm":
             d.runtime, d.scorer = _fast_scorer(d.detector, runtime)
     return out, str(doc.get("trained_by", ""))
 

@@ -94,10 +94,10 @@ def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         entries = {}
-        for name, det in (("lstm.pt", LSTMDetector(max_epochs=1)), ("torque.json", TorqueMotion()),
-                          ("tracking.json", Tracking())):
+        for name, kind, det in (("lstm.pt", "lstm", LSTMDetector(max_epochs=1)),
+                                ("torque.json", "torque_motion", TorqueMotion()), ("tracking.json", "tracking", Tracking())):
             det.fit(windows).save(folder / name)
-            entries[name] = (type(det).__name__, float(det.score(windows.take(windows.label == 0)).max()))
+            entries[name] = (kind, float(det.score(windows.take(windows.label == 0)).max()))
         save_thresholds(folder, entries, "raven2-twin monitor --benchmark (benchmark detectors, not shipped)")
         write_log(folder / "bench.csv", tel)
         dets, _ = load_detectors(folder)

@@ -44,7 +44,8 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict:
     entries = {}
     for name, det in dets.items():
         det.save(folder / name)
-        entries[name] = (type(det).__name__, float(det.score(windows).max()) * 1.5)
+        kind = {"tracking.json": "tracking", "torque.json": "torque_motion", "lstm.pt": "lstm"}[name]
+        entries[name] = (kind, float(det.score(windows).max()) * 1.5)
     save_thresholds(folder, entries, "tests/test_monitor.py (tiny detectors, not shipped)")
     clean_log, attacked_log = folder / "clean.csv", folder / "attacked.csv"
     write_log(clean_log, resample_hold(test.clean, RATE))
