@@ -16,6 +16,8 @@ and reports per positioning joint J1-J3:
   rounding, no soft clip, the undelayed set point), each as RMS change over the reference's
   torque RMS; ``engine_law_on_reference_states`` all of them together, and
   the tick-level difference that remains is the engines' different states;
+- ``batched_smooth_servo``: the same for the batched engine with ``Twin(quantised_servo=False)``
+  (an exact-velocity PD without quantisation: the engine before issue 9 item 6);
 - ``floor``: the same comparisons between the reference and the reference run on commands
   shifted by ``PERTURBATION`` rad on J1-J3 (physically nothing): the quantised loop is so
   sensitive that this alone sets the floor any tick-level torque comparison can reach;
@@ -23,7 +25,8 @@ and reports per positioning joint J1-J3:
 - ``noise_ratio``: RMS of the torque's tick-level part (torque minus its ``NOISE_TICKS``
   moving mean: the velocity-quantisation noise) over the reference's, per engine.
 
-Not registered in the CLI. Run: ``python -m experiments.engine_agreement --duration 20 --json FILE``.
+Not registered in the CLI. Run: ``python -m experiments.engine_agreement --duration 20 --json FILE``
+(8 cases, about 5 min on 2 cores).
 """
 
 from __future__ import annotations
@@ -153,11 +156,14 @@ def compare(commands: Commands, load: str, params: TwinParams, log_rate_hz: floa
     t0 = time.perf_counter()
     bat = run_batched(Twin(load, params, servo_in_engine=True), [(commands, None)], threads=1)[0]
     t_bat = time.perf_counter() - t0
+    smooth_servo = run_batched(Twin(load, params, servo_in_engine=True, quantised_servo=False), [(commands, None)],
+                               threads=1)[0]
     tr = telemetry_from_run(ref)
     return {
         "log_rate_hz": log_rate_hz,
         "tau_rms_reference_nm": _rms(tr.tau[:, :3]).tolist(),
         "batched": agreement(tr, telemetry_from_run(bat), log_rate_hz),
+        "batched_smooth_servo": agreement(tr, telemetry_from_run(smooth_servo), log_rate_hz),
         "floor": agreement(tr, telemetry_from_run(ref2), log_rate_hz),
         "ingredients": ingredients(ref_twin, commands, ref.q_rotor, ref.tau_written),
         "wall_s": {"reference": t_ref, "batched_one_thread": t_bat},
@@ -189,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
                 results.append(r)
                 fmt = lambda xs: " / ".join(f"{x:.3f}" for x in xs)  # noqa: E731
                 print(f"{pname} {cname} {load} ({rate:g} rows/s), J1 / J2 / J3; R2 reference {fmt(r['batched']['r2_reference'])}")
-                for who in ("batched", "floor"):
+                for who in ("batched", "batched_smooth_servo", "floor"):
                     w = r[who]
                     print(f"  {who:8s} tau {fmt(w['tau_rel_rms'])}  smoothed {fmt(w['tau_smooth_rel_rms'])}  "
                           f"noise ratio {fmt(w['noise_ratio'])}  R2 {fmt(w['r2'])}  pooled {fmt(w['r2_pooled'])} "
