@@ -39,14 +39,20 @@ def test_sweep_moves_every_positioning_joint_at_recorded_speeds_with_pauses():
 
 
 def test_teleop_is_band_limited_with_tremor_and_pauses():
-    c = teleop(60.0, seed=0, tremor_deg=0.02)
+    c = teleop(60.0, seed=0, tremor_deg=0.1)
     x = c.jpos_d[:, 0]
     f, p = signal.welch(x - x.mean(), fs=1000, nperseg=8192)
-    low, tremor, between = p[f < 3].sum(), p[(f > 8) & (f < 12)].sum(), p[(f > 4) & (f < 7)].mean()
-    assert low > 100 * tremor  # a few hertz carries the motion
-    assert p[(f > 8) & (f < 12)].mean() > 3 * between  # a tremor peak at 8-12 Hz
+    assert p[f < 3].sum() > 100 * p[(f > 8) & (f < 12)].sum()  # a few hertz carries the motion
+    # the tremor is what the same seed adds on top of the motion: 8-12 Hz, of about the asked RMS
+    # (less where it is gated off in pauses and folded at the range ends); the real run's own
+    # 4-7 Hz to 8-12 Hz power ratio (tests/test_teleop.py) has no tremor peak, so none is asked here
+    d = x - teleop(60.0, seed=0, tremor_deg=0.0).jpos_d[:, 0]
+    f, p = signal.welch(d, fs=1000, nperseg=8192)
+    assert p[(f > 8) & (f < 12)].sum() > 0.7 * p.sum()
+    assert 0.4 < np.degrees(d.std()) / 0.1 < 1.0
     v = np.abs(np.diff(c.jpos_d[:, :3], axis=0)).sum(axis=1)
-    assert np.mean(v < 0.05 * np.median(v)) > 0.02  # pauses
+    still = np.mean(v < 0.05 * v.max())
+    assert 0.2 < still < 0.8  # pauses: the real run moves about half of the time (twin.commands.TELEOP_PAUSE_S)
 
 
 def test_hold_and_time_series_replay():

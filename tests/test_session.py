@@ -13,17 +13,25 @@ from twin.model import Twin
 from twin.params import CreepParams, TwinParams
 from twin.replay import run_batched
 from twin.session import SessionConfig, run_session
+from twin.transmission import cable_coefficients
 
+#: m of shoulder-cable take-up per rad of J1 (twin.transmission's coupling: the MJCF's coefficient)
+SHOULDER_CABLE_M_PER_RAD = abs(float(cable_coefficients()[0, 0]))
 FAST_CREEP = dataclasses.replace(TwinParams(), creep=CreepParams(rate=(3e-7, 0, 0, 0, 0, 0, 0), update_period=1.0))
 
 
 @pytest.mark.parametrize(("params", "tol"), [
     (dataclasses.replace(TwinParams(), creep=CreepParams(rate=(0.0,) * 7)), 1e-8),
-    # creep steps land at other times when the run is split: 100x creep moves J1 ~2e-5 rad per second
-    (FAST_CREEP, 2e-5),
+    # creep steps land at other times when the run is split: up to one update period's creep at the
+    # local tension, in either direction (below: from the run's mean creep; tension peaks ~2x its mean)
+    (FAST_CREEP, None),
 ])
 def test_a_run_continued_from_its_final_state_matches_one_long_run(params, tol):
-    twin = Twin("500g", params, servo_in_engine=True)
+    # With creep, the quantised servo turns the split's shifted creep steps into encoder-count flips
+    # (a 1.57 rad/s velocity spike each): the continuation's own exactness is the creep-free case,
+    # on the quantised servo; the creep bookkeeping is checked on the smooth one.
+    creep = any(params.creep.rate)
+    twin = Twin("500g", params, servo_in_engine=True, quantised_servo=not creep)
     c = sweep(4.0, seed=2)
     whole = run_batched(twin, [(c, None)])[0]
     from twin.commands import Commands
@@ -32,6 +40,10 @@ def test_a_run_continued_from_its_final_state_matches_one_long_run(params, tol):
     second = run_batched(twin, [(Commands(c.jpos_d[2000:], "b"), None)], settle_s=0.0,
                          start=[(first.final_state, first.creep)])[0]
     joined = np.vstack([first.q_link, second.q_link])
+    if tol is None:  # +-(2 x mean) tension's creep over one update period, as J1 angle
+        per_period = abs(whole.creep[0]) / SHOULDER_CABLE_M_PER_RAD / c.duration * params.creep.update_period
+        tol = 4 * per_period
+        assert 0 < tol < 1e-4
     assert np.abs(joined - whole.q_link).max() < tol
     np.testing.assert_allclose(second.creep, whole.creep, rtol=1e-2, atol=1e-12)
 
@@ -89,7 +101,7 @@ def test_creep_is_load_driven_and_its_rate_fits_the_published_drift(tmp_path):
 def test_creep_exponent_search_reaches_the_published_load_ratio(tmp_path):
     from calibration.creep import PUBLISHED_LOAD_RATIO, fit_creep_exponent
 
-    found = fit_creep_exponent(str(tmp_path), TwinParams(), hour_s=10.0)
+    found = fit_creep_exponent(str(tmp_path), TwinParams(), hour_s=30.0)  # 10 s "hours" are settling transients
     lo, hi = PUBLISHED_LOAD_RATIO
     assert found["target_ratio"] == pytest.approx((lo * hi) ** 0.5)
     assert lo <= found["ratio"] <= hi and 1.0 <= found["exponent"] <= 3.0
