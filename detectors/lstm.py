@@ -10,7 +10,8 @@ Adam without weight decay, and is deterministic for a given seed and thread coun
 validation windows (other sessions), training stops early: after each epoch the weighted loss
 on the validation windows is recorded, and when it has not improved by more than ``min_delta``
 (relative) for ``patience`` epochs training stops; the network of the lowest validation loss is kept (the
-curves are kept with the model: ``loss_history_``, ``val_history_``, ``best_epoch_``).
+curves are kept with the model: ``loss_history_``, ``val_history_``, ``val_cls_history_``,
+``best_epoch_``).
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from detectors.windows import N_CHANNELS, Normalizer, WindowSet
 from twin.atomic import atomic_path
 
 SCORE_OUTPUTS = ("logit", "probability")
+#: Validation curves early stopping can watch: the classification head's loss, or the weighted sum.
+STOP_ON = ("classification", "loss")
 
 
 @dataclass(frozen=True)
@@ -41,7 +44,8 @@ class LSTMConfig:
     to ties at 1.0) or ``probability`` (sigmoid of the logit). ``max_windows`` caps the training
     windows (a seeded random subset); ``max_seconds`` stops training after that wall time.
     ``patience`` epochs without a validation-loss improvement of more than ``min_delta``
-    (relative) stop training when validation windows are given; ``balance`` weighs the
+    (relative) stop training when validation windows are given, on the classification loss
+    (``stop_on`` ``classification``: the detector's own task) or the weighted loss (``loss``); ``balance`` weighs the
     classification loss so both labels count equally (a training set with few injected windows
     otherwise pulls every logit toward clean).
     """
@@ -61,6 +65,7 @@ class LSTMConfig:
     patience: int = 10
     min_delta: float = 1e-3
     balance: bool = False
+    stop_on: str = "classification"
 
     def __post_init__(self) -> None:
         if self.hidden < 1 or self.layers < 1 or self.batch_size < 1 or self.max_epochs < 1 or self.threads < 1:
@@ -78,6 +83,8 @@ class LSTMConfig:
             raise ValueError(f"LSTMConfig.max_seconds must be > 0 or None, got {self.max_seconds}")
         if self.patience < 1 or not self.min_delta >= 0:
             raise ValueError(f"LSTMConfig: need patience >= 1 and min_delta >= 0, got {self.patience}, {self.min_delta}")
+        if self.stop_on not in STOP_ON:
+            raise ValueError(f"LSTMConfig.stop_on {self.stop_on!r}: expected one of {STOP_ON}")
         if self.score_output not in SCORE_OUTPUTS:
             raise ValueError(f"LSTMConfig.score_output {self.score_output!r}: expected one of {SCORE_OUTPUTS}")
 
@@ -125,8 +132,9 @@ class LSTMDetector(Detector):
     """The two-head LSTM fast path.
 
     Fitted: ``x_norm_`` and ``target_norm_`` (Normalizer), ``net_`` (TwoHeadLSTM),
-    ``loss_history_`` (mean weighted training loss per epoch), ``val_history_`` (validation loss
-    per epoch; empty without validation), ``best_epoch_`` (1-based epoch whose network is kept),
+    ``loss_history_`` (mean weighted training loss per epoch), ``val_history_`` and
+    ``val_cls_history_`` (validation weighted and classification loss per epoch; empty without
+    validation), ``best_epoch_`` (1-based epoch whose network is kept),
     ``stopped_`` (why training ended: ``early stopping``, ``max_epochs``, ``max_seconds``),
     ``epochs_`` run, ``train_seconds_`` (wall time of the training loop, s), ``n_train_`` windows.
     """
@@ -153,10 +161,14 @@ class LSTMDetector(Detector):
             torch.as_tensor(clean),
         )
 
-    def _loss(self, net: TwoHeadLSTM, b: _Batch) -> torch.Tensor:
+    def _loss_parts(self, net: TwoHeadLSTM, b: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
         logit, disp = net(b.x)
         cls = nn.functional.binary_cross_entropy_with_logits(logit, b.label, pos_weight=self.pos_weight_)
         reg = ((disp - b.target) ** 2).mean(dim=1)[b.reg_mask].mean() if b.reg_mask.any() else logit.new_zeros(())
+        return cls, reg
+
+    def _loss(self, net: TwoHeadLSTM, b: _Batch) -> torch.Tensor:
+        cls, reg = self._loss_parts(net, b)
         return self.config.cls_weight * cls + self.config.reg_weight * reg
 
     def fit(self, train: WindowSet, validation: WindowSet | None = None) -> Self:
@@ -180,14 +192,17 @@ class LSTMDetector(Detector):
             gen = torch.Generator().manual_seed(cfg.seed)
             history: list[float] = []
             val_history: list[float] = []
+            val_cls: list[float] = []
             best, best_state, stopped = math.inf, None, "max_epochs"
             ref, ref_epoch = math.inf, 0
             start = time.perf_counter()
             for _ in range(cfg.max_epochs):
                 history.append(self._epoch(net, opt, data, gen))
                 if val is not None:
-                    loss = self._eval_loss(net, val)
-                    val_history.append(loss)
+                    total, cls = self._eval_loss(net, val)
+                    val_history.append(total)
+                    val_cls.append(cls)
+                    loss = cls if cfg.stop_on == "classification" else total
                     if loss < best:  # keep the network of the lowest validation loss
                         best, best_state = loss, copy.deepcopy(net.state_dict())
                         self.best_epoch_ = len(history)
@@ -207,20 +222,24 @@ class LSTMDetector(Detector):
         self.net_ = net.eval()
         self.loss_history_ = history
         self.val_history_ = val_history
+        self.val_cls_history_ = val_cls
         self.stopped_ = stopped
         self.epochs_ = len(history)
         self.n_train_ = len(train)
         self.fitted_ = True
         return self
 
-    def _eval_loss(self, net: TwoHeadLSTM, data: _Batch) -> float:
+    def _eval_loss(self, net: TwoHeadLSTM, data: _Batch) -> tuple[float, float]:
+        """(weighted loss, classification loss) on ``data``, means over windows."""
         net.eval()
-        total = 0.0
+        total = cls_total = 0.0
         with torch.no_grad():
             for lo in range(0, len(data.x), 1024):
                 i = torch.arange(lo, min(lo + 1024, len(data.x)))
-                total += float(self._loss(net, data.take(i))) * len(i)
-        return total / len(data.x)
+                cls, reg = self._loss_parts(net, data.take(i))
+                total += float(self.config.cls_weight * cls + self.config.reg_weight * reg) * len(i)
+                cls_total += float(cls) * len(i)
+        return total / len(data.x), cls_total / len(data.x)
 
     def _epoch(self, net: TwoHeadLSTM, opt: torch.optim.Optimizer, data: _Batch, gen: torch.Generator) -> float:
         net.train()
@@ -266,6 +285,7 @@ class LSTMDetector(Detector):
             "target_norm": self.target_norm_.to_dict(),
             "loss_history": list(self.loss_history_),
             "val_history": list(self.val_history_),
+            "val_cls_history": list(self.val_cls_history_),
             "best_epoch": int(self.best_epoch_),
             "stopped": self.stopped_,
             "pos_weight": float(self.pos_weight_),
@@ -281,6 +301,7 @@ class LSTMDetector(Detector):
         self.target_norm_ = Normalizer.from_dict(state["target_norm"])
         self.loss_history_ = list(state["loss_history"])
         self.val_history_ = list(state["val_history"])
+        self.val_cls_history_ = list(state["val_cls_history"])
         self.best_epoch_ = int(state["best_epoch"])
         self.stopped_ = str(state["stopped"])
         self.pos_weight_ = torch.tensor(float(state["pos_weight"]))

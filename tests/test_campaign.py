@@ -313,3 +313,16 @@ def test_numpy_lstm_matches_torch_on_a_trained_shape():
     got_logit, got_disp = NumpyLSTM(net)(x)
     assert got_logit == pytest.approx(float(logit[0]), abs=1e-5)
     np.testing.assert_allclose(got_disp, disp[0].numpy(), atol=1e-5)
+
+
+def test_clean_hour_rows_are_the_resampled_telemetry():
+    from experiments.campaign.hours import logged_rows
+
+    run = run_batched(Twin("unloaded", TwinParams.default(), servo_in_engine=True), [(teleop(1.3, seed=2), None)], threads=1)[0]
+    tick0 = 61_000  # a chunk starting 61 s into its lane
+    full = telemetry_from_run(run)
+    want = resample_hold(replace(full, time=full.time + tick0 / 1000.0), 176.5, origin=0.0)
+    got = logged_rows(run, tick0, 176.5, "execution")
+    for name in ("time", "jpos", "jpos_d", "mpos", "mpos_d", "tau", "dac", "enc", "tip"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    assert np.isnan(got.mvel).all() and np.isnan(got.jvel).all()

@@ -343,14 +343,14 @@ def test_lstm_stops_early_on_validation_and_keeps_the_best_epoch():
     val_mask = np.char.startswith(sessions, "teleop")
     train, val = data.take(~val_mask), data.take(val_mask)
     det = LSTMDetector(hidden=8, max_epochs=40, patience=2, batch_size=32, seed=1).fit(train, val)
-    assert len(det.val_history_) == len(det.loss_history_) == det.epochs_
+    assert len(det.val_history_) == len(det.val_cls_history_) == len(det.loss_history_) == det.epochs_
     assert det.stopped_ in ("early stopping", "max_epochs")
     if det.stopped_ == "early stopping":
         assert det.epochs_ < 40
-    best = int(np.argmin(det.val_history_))
+    best = int(np.argmin(det.val_cls_history_))  # stop_on="classification", the default
     assert det.best_epoch_ == best + 1
     # the network kept is the best epoch's: its validation loss is the minimum of the curve
-    assert det._eval_loss(det.net_, det._tensors(val)) == pytest.approx(det.val_history_[best], rel=1e-5)
+    assert det._eval_loss(det.net_, det._tensors(val))[1] == pytest.approx(det.val_cls_history_[best], rel=1e-5)
     no_val = LSTMDetector(hidden=8, max_epochs=3, seed=1).fit(train)
     assert no_val.val_history_ == [] and no_val.stopped_ == "max_epochs" and no_val.best_epoch_ == 3
 

@@ -54,9 +54,12 @@ HOURS_FIELDS: tuple[str, ...] = (
     "loads", "generators", "scored_from_s", "log_rate_hz", "torque_logging", "seed", "calibration_hours",
     "measurement_hours", "clean_lanes", "clean_chunk_s", "clean_segment_s",
 )
-#: Sources whose text decides the simulated data, and those that decide the evaluation.
-DATA_CODE: tuple[str, ...] = ("twin/*.py", "models/*.xml", "detectors/windows.py", "experiments/campaign/sessions.py",
-                              "experiments/campaign/hours.py")
+#: Sources whose text decides each stage's simulated data, and those that decide the evaluation.
+DATA_CODE: dict[str, tuple[str, ...]] = {
+    "sessions": ("twin/*.py", "models/*.xml", "detectors/windows.py", "experiments/campaign/sessions.py"),
+    "hours": ("twin/*.py", "models/*.xml", "detectors/windows.py", "experiments/campaign/sessions.py",
+              "experiments/campaign/hours.py"),
+}
 EVAL_CODE: tuple[str, ...] = ("detectors/*.py", "experiments/campaign/rows.py", "experiments/campaign/runner.py")
 
 
@@ -97,6 +100,9 @@ class CampaignConfig:
     detectors: tuple[str, ...] = DETECTORS
     detector_options: dict[str, dict[str, Any]] = field(default_factory=lambda: json.loads(json.dumps(DEFAULT_DETECTOR_OPTIONS)))
     n_boot: int = 500
+    #: fractions of the training sessions a learned detector is also trained on (same options):
+    #: its test AUC against the amount of data (whether data volume limits it)
+    learning_curve: tuple[float, ...] = (0.25, 0.5)
     budgets_per_hour: tuple[float, ...] = BUDGETS_PER_HOUR
     #: rows/s of the twin's logs; None: the twin's own (TwinParams.log_rate_hz). With --data each
     #: log's own rate (read from its timestamps) is used and this is ignored.
@@ -155,6 +161,8 @@ class CampaignConfig:
             spec(name).check_options(opts)
         if self.positives_per_session < 1 or self.train_positives_per_window < 1 or self.train_stride < 1:
             raise ValueError("CampaignConfig: positives_per_session, train_positives_per_window and train_stride must be >= 1")
+        if any(not 0 < f < 1 for f in self.learning_curve):
+            raise ValueError(f"CampaignConfig.learning_curve {self.learning_curve}: fractions must be in (0, 1)")
         if self.n_boot < 1 or not self.budgets_per_hour or min(self.budgets_per_hour) <= 0:
             raise ValueError("CampaignConfig: need n_boot >= 1 and positive alarm budgets")
         if self.torque_logging not in ("execution", "controller"):
@@ -298,7 +306,7 @@ def stage_key(cfg: CampaignConfig, stage: str, provenance: dict[str, Any]) -> st
     names = {"sessions": SESSION_FIELDS, "hours": HOURS_FIELDS}[stage]
     d = cfg.to_dict()
     return _digest({"stage": stage, "version": DATA_VERSION, "fields": {k: d[k] for k in names},
-                    "provenance": provenance, "code": code_fingerprint(DATA_CODE)})
+                    "provenance": provenance, "code": code_fingerprint(DATA_CODE[stage])})
 
 
 def evaluation_key(cfg: CampaignConfig, data_keys: dict[str, str]) -> str:

@@ -34,8 +34,8 @@ from twin.atomic import atomic_path, write_text
 from twin.commands import Commands
 from twin.model import Twin
 from twin.params import LOADS, TwinParams
-from twin.replay import SETTLE_S, run_batched
-from twin.telemetry import Telemetry, resample_hold
+from twin.replay import SETTLE_S, RawRun, run_batched
+from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, decisions_per_hour, window_seconds
 from twin.trial import telemetry_from_run
 
@@ -91,6 +91,23 @@ class _LaneState:
     pose: np.ndarray | None = None
 
 
+def logged_rows(run: RawRun, tick0: int, rate: float, torque_logging: str) -> Telemetry:
+    """The clean log rows (origin 0, ``rate`` rows/s) of a run that starts ``tick0`` ticks into
+    its lane: the run's ticks the rows hold (resample_hold's rule) are picked first and only they
+    go through twin.trial.telemetry_from_run, so the tip's kinematics runs on the rows, not on every
+    tick. Every per-sample field equals resample_hold(telemetry_from_run(run)); mvel and jvel (a
+    first difference over 1 kHz ticks, which windows do not read) are NaN."""
+    t = run.time + tick0 / 1000.0
+    k0 = int(np.ceil(t[0] * rate - 1e-6))
+    k1 = int(np.ceil((t[-1] + 1e-3) * rate - 1e-6)) - 1
+    idx = np.clip(np.searchsorted(t, np.arange(k0, k1 + 1) / rate + 1e-9, side="right") - 1, 0, len(t) - 1)
+    rows = RawRun(t[idx], run.q_link[idx], run.q_rotor[idx], run.jpos_d[idx], run.tau_ctrl[idx], run.tau_written[idx],
+                  run.dac[idx], run.creep)
+    tel = telemetry_from_run(rows, None, torque_logging)
+    nan = np.full_like(tel.mvel, np.nan)
+    return dataclasses.replace(tel, mvel=nan, jvel=nan.copy())
+
+
 def _scored(t_start: np.ndarray, cfg: CampaignConfig, rate: float) -> np.ndarray:
     """Windows that neither start within ``scored_from_s`` of a segment start nor cross one."""
     seg = cfg.clean_segment_s
@@ -141,9 +158,7 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
                 ls.history = (cmds.jpos_d if ls.history is None else np.vstack([ls.history, cmds.jpos_d]))[-(delay + 1):]
                 ls.state = (run.final_state, run.creep)
                 ls.pose = cmds.jpos_d[-1]
-                tel = telemetry_from_run(run, None, cfg.torque_logging)
-                tel = dataclasses.replace(tel, time=tel.time + tick0 / 1000.0)
-                ls.buffer = _cat(ls.buffer, resample_hold(tel, rate, origin=0.0))
+                ls.buffer = _cat(ls.buffer, logged_rows(run, tick0, rate, cfg.torque_logging))
                 n_win = len(ls.buffer) // rows_per_window
                 if n_win == 0:
                     continue

@@ -309,6 +309,8 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
             controls["attacked"] = {"auc": attacked_auc, "retrained": False, "n_pos": int(np.sum(test["level"] >= 0)),
                                     "n_neg": len(test["clean"])}
             controls["seconds"] = time.perf_counter() - t2
+    curve = learning_curve(cfg, name, train, val_w, test, fit_on) if sp.fits_on == "labelled" and stream == REPORTED_STREAM \
+        else []
     diag = None
     if val_w is not None and (val_w.label == 1).any() and (val_w.label == 0).any():
         diag = labelled_auc(det.score(val_w), val_w.label)
@@ -316,9 +318,10 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
         "fits_on": sp.fits_on, "fit_seconds": fit_seconds, "score_seconds": score_seconds,
         "n_train_windows": int(len(fit_on) if sp.fits_on == "labelled" else int((fit_on.label == 0).sum())),
         "train_cells": _cells(fit_on) if sp.fits_on == "labelled" else {},
-        "validation_auc": diag, "test_auc_pooled": attacked_auc,
+        "validation_auc": diag, "test_auc_pooled": attacked_auc, "learning_curve": curve,
     }
-    for attr in ("loss_history_", "val_history_", "best_epoch_", "stopped_", "epochs_", "train_seconds_"):
+    for attr in ("loss_history_", "val_history_", "val_cls_history_", "best_epoch_", "stopped_", "epochs_",
+                 "train_seconds_"):
         if hasattr(det, attr):
             info[attr.rstrip("_")] = getattr(det, attr)
     alarm = [{"budget_per_h": b.budget_per_h, "threshold": b.threshold, "fpr": b.fpr, "decisions_per_h": b.decisions_per_h,
@@ -327,6 +330,25 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
               "rate_ci": None if b.rate_ci is None else list(b.rate_ci), "estimable": b.estimable, "reason": b.reason}
              for b in budgets]
     return {"rows": rows, "alarm_budgets": alarm, "controls": controls, "info": info}
+
+
+def learning_curve(cfg: CampaignConfig, name: str, train: dict[str, Any], val_w: Any, test: dict[str, Any],
+                   fit_on: Any) -> list[dict[str, Any]]:
+    """The detector retrained on the first fraction of the training sessions (each of
+    ``cfg.learning_curve``), its pooled test AUC: whether more data would help (the detector
+    trained on all of them is the campaign's own, ``test_auc_pooled``)."""
+    sessions = sorted(set(np.asarray(fit_on.session).tolist()), key=str)
+    neg, pos = test["clean"], test["injected"].take(test["level"] >= 0)
+    out = []
+    for f in cfg.learning_curve:
+        keep = set(sessions[: max(1, math.ceil(f * len(sessions)))])
+        sub = fit_on.take(np.isin(np.asarray(fit_on.session), list(keep)))
+        if not ((sub.label == 1).any() and (sub.label == 0).any()):
+            continue
+        det = detector_spec(name).fit(cfg.options(name), sub, val_w)
+        out.append({"fraction": f, "sessions": len(keep), "n_windows": len(sub),
+                    "test_auc": auc(det.score(pos), det.score(neg)), "epochs": getattr(det, "epochs_", None)})
+    return out
 
 
 def _comparison(rows: list[dict[str, Any]], points: Sequence[str], patterns: Sequence[str]) -> dict[str, Any]:
