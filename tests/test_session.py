@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from twin.commands import sweep
+from twin.commands import Commands
+from twin.kinematics import HOME
 from twin.logformat import read_log
 from twin.model import Twin
 from twin.params import CreepParams, TwinParams
@@ -20,8 +21,8 @@ FAST_CREEP = dataclasses.replace(TwinParams(), creep=CreepParams(rate=(3e-7, 0, 
 @pytest.mark.parametrize(("params", "tol"), [
     (dataclasses.replace(TwinParams(), creep=CreepParams(rate=(0.0,) * 7)), 1e-8),
     # creep steps land at other times when the run is split, and through Coulomb friction (stick or
-    # slip) a tiny difference moves the arm by more than the creep itself: 3.2e-5 rad on this sweep
-    # against 2.9e-5 rad of J1 creep in the whole run. Held to 0.01 deg, a tenth of the servo's
+    # slip) a tiny difference can move the arm by more than the creep itself (3.2e-5 rad on a 4 s
+    # sweep, seed 2, against 2.9e-5 rad of J1 creep in that run). Held to 0.01 deg, a tenth of the servo's
     # tracking error; the creep-free case above is the continuation's exactness.
     (FAST_CREEP, float(np.radians(0.01))),
 ])
@@ -31,16 +32,20 @@ def test_a_run_continued_from_its_final_state_matches_one_long_run(params, tol):
     # on the quantised servo; the creep bookkeeping is checked on the smooth one.
     creep = any(params.creep.rate)
     twin = Twin("500g", params, servo_in_engine=True, quantised_servo=not creep)
-    c = sweep(4.0, seed=2)
+    # a slow one-way J1 ramp under load: the shoulder cable's tension keeps one sign, so its creep
+    # is a well-conditioned number to compare (a back-and-forth sweep's nets out near zero)
+    q = np.tile(HOME, (4000, 1))
+    q[:, 0] += np.radians(2.0) * np.arange(4000) / 1000.0
+    c = Commands(q, "J1 ramp")
     whole = run_batched(twin, [(c, None)])[0]
-    from twin.commands import Commands
 
     first = run_batched(twin, [(Commands(c.jpos_d[:2000], "a"), None)])[0]
     second = run_batched(twin, [(Commands(c.jpos_d[2000:], "b"), None)], settle_s=0.0,
                          start=[(first.final_state, first.creep)])[0]
     joined = np.vstack([first.q_link, second.q_link])
     assert np.abs(joined - whole.q_link).max() < tol
-    np.testing.assert_allclose(second.creep, whole.creep, rtol=1e-2, atol=1e-12)
+    # the split falls inside an update period, whose creep is then credited in two parts at two tensions
+    np.testing.assert_allclose(second.creep, whole.creep, rtol=3e-2, atol=1e-12)
 
 
 def test_session_streams_hourly_logs_and_resumes(tmp_path):
