@@ -56,8 +56,10 @@ class PlantProblem:
 
     def __init__(self, rec: DacRecording, base: TwinParams, fields: tuple[str, ...] = FIELDS[:3],
                  rows: tuple[int, int] | None = None, segments: np.ndarray | None = None,
-                 horizon_s: float = HORIZON_S) -> None:
+                 horizon_s: float = HORIZON_S, limits: dict[str, dict[int, tuple[float, float]]] | None = None) -> None:
         self.rec, self.base, self.fields = rec, base, fields
+        #: per-motor bounds in the field's own units (scale, or Nm for the offset): field -> motor -> (lo, hi)
+        self.limits = limits or {}
         self.plant = DacPlant(base)
         h = int(round(horizon_s / TICK))
         first, last = rows if rows is not None else (0, split_row(len(rec.time), FIT_FRACTION_DAC))
@@ -90,9 +92,15 @@ class PlantProblem:
         return coord * OFFSET_UNIT if field == "dac_offset_nm" else np.exp(coord)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Box bounds of the coordinates."""
+        """Box bounds of the coordinates: the default range, narrowed per motor by ``limits``."""
         lo = np.concatenate([np.full(3, OFFSET_BOUNDS[0] if f == "dac_offset_nm" else LOG_BOUNDS[0]) for f in self.fields])
         hi = np.concatenate([np.full(3, OFFSET_BOUNDS[1] if f == "dac_offset_nm" else LOG_BOUNDS[1]) for f in self.fields])
+        for i, f in enumerate(self.fields):
+            for motor, (a, b) in self.limits.get(f, {}).items():
+                lo[3 * i + motor] = max(lo[3 * i + motor], float(self._coord(f, np.asarray(a, float))))
+                hi[3 * i + motor] = min(hi[3 * i + motor], float(self._coord(f, np.asarray(b, float))))
+        if np.any(lo >= hi):
+            raise ValueError("plant fit: a per-motor limit leaves an empty range")
         return lo, hi
 
     @property
@@ -319,7 +327,8 @@ class StackedProblem:
 
 def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10, seed: int = 0,
             compare_sysid: bool = False, max_nfev: int = 50,
-            long_horizon_s: float | None = None, fixed: dict | None = None) -> tuple[TwinParams, dict]:
+            long_horizon_s: float | None = None, fixed: dict | None = None,
+            limits: dict[str, dict[int, tuple[float, float]]] | None = None) -> tuple[TwinParams, dict]:
     """Fit FIT_FIELDS on the fit part, bootstrap their spread, optionally compare mujoco.sysid on
     the inertia/friction/viscous sub-problem. ``long_horizon_s`` adds restarts at that period
     to the residual (weighted equally); ``fixed`` holds named fields at given per-motor values
@@ -328,14 +337,14 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
     fields = tuple(f for f in FIT_FIELDS if f not in (fixed or {}))
     n = len(rec.time)
     split = split_row(n, FIT_FRACTION_DAC)
-    problem = PlantProblem(rec, base, fields)
+    problem = PlantProblem(rec, base, fields, limits=limits)
     objective = problem if long_horizon_s is None else StackedProblem(
-        problem, PlantProblem(rec, base, fields, horizon_s=long_horizon_s))
+        problem, PlantProblem(rec, base, fields, horizon_s=long_horizon_s, limits=limits))
     r0 = objective.residual(problem.x0())
     x, info = fit_scipy(objective, problem.x0(), max_nfev=max_nfev)
     fitted = problem.params_for(x)
     nseg = len(problem.starts)
-    boot = bootstrap(lambda seg: PlantProblem(rec, base, fields, segments=seg), x, nseg, n_boot, seed) \
+    boot = bootstrap(lambda seg: PlantProblem(rec, base, fields, segments=seg, limits=limits), x, nseg, n_boot, seed) \
         if n_boot > 0 else np.empty((0, len(x)))
     lo, hi = problem.bounds()
     values = {}
@@ -354,7 +363,9 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
                 "dac_offset_nm_capstan": list(fitted.dac_offset_nm)}
     report = {"fit_rows": [1, split], "held_out_rows": [split + 1, n], "segments": nseg,
               "horizons_s": [HORIZON_S] + ([long_horizon_s] if long_horizon_s else []),
-              "fields": list(fields), "fixed": fixed or {}, "cost_start": float(r0 @ r0), "scipy": info, "values": values,
+              "fields": list(fields), "fixed": fixed or {},
+              "limits": {f: {str(k): list(v) for k, v in d.items()} for f, d in (limits or {}).items()},
+              "cost_start": float(r0 @ r0), "scipy": info, "values": values,
               "absolute": absolute, "bootstrap": {"resamples": n_boot, "seed": seed,
                                                   "unit": "100 ms segments of the fit part, with replacement"},
               "persistence_r2_fit": persistence_r2(rec, (0, split)),
@@ -387,6 +398,8 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
             "creep": "not refitted on this plant (TwinParams() defaults)",
         },
         "plant_fit_cost": info["cost"],
+        "plant_fit_limits": {f"{f}[motor {k}]": [lo_, hi_] for f, d in (limits or {}).items() for k, (lo_, hi_) in d.items()},
+        "plant_fit_at_bound": {f: values[f]["at_bound"] for f in fields},
     })
     return replace(fitted, calibration=record), report
 
@@ -409,6 +422,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compare-sysid", action="store_true")
     ap.add_argument("--fix", action="append", default=[], metavar="FIELD=V0,V1,V2",
                     help=f"hold a field at per-motor values instead of fitting it (one of {', '.join(FIT_FIELDS)})")
+    ap.add_argument("--start", type=Path, default=None, metavar="PARAMS",
+                    help="start from the fitted fields of PARAMS (a TwinParams file; default: the model's values), "
+                    "clipped into the bounds")
+    ap.add_argument("--limit", action="append", default=[], metavar="FIELD:MOTOR=LO,HI",
+                    help="narrow one motor's range of a field (its own units: scale, or Nm for the offset), e.g. "
+                    "rotor_inertia_scale:2=0.5,10")
     ap.add_argument("--long-horizon-s", type=float, default=None,
                     help="also fit restarts at this period (s), weighted like the 100 ms ones")
     args = ap.parse_args(argv)
@@ -419,10 +438,28 @@ def main(argv: list[str] | None = None) -> int:
         if name not in FIT_FIELDS or len(values) != 3:
             ap.error(f"--fix {item!r}: expected FIELD=V0,V1,V2 with FIELD one of {', '.join(FIT_FIELDS)}")
         fixed[name] = values
+    limits: dict[str, dict[int, tuple[float, float]]] = {}
+    for item in args.limit:
+        head, _, vals = item.partition("=")
+        name, _, motor = head.partition(":")
+        try:
+            a, b = (float(v) for v in vals.split(","))
+            k = int(motor)
+        except ValueError:
+            ap.error(f"--limit {item!r}: expected FIELD:MOTOR=LO,HI")
+        if name not in FIT_FIELDS or k not in (0, 1, 2) or not a < b:
+            ap.error(f"--limit {item!r}: FIELD one of {', '.join(FIT_FIELDS)}, MOTOR 0-2, LO < HI")
+        limits.setdefault(name, {})[k] = (a, b)
+    base = None
+    if args.start is not None:
+        from twin.params import TwinParams
+
+        start = TwinParams.load(args.start)
+        base = replace(TwinParams(), **{f: getattr(start, f) for f in FIT_FIELDS})
     t0 = time.perf_counter()
-    params, report = run_fit(realdata.read_dac(args.dac), n_boot=args.boot, seed=args.seed,
+    params, report = run_fit(realdata.read_dac(args.dac), base=base, n_boot=args.boot, seed=args.seed,
                              compare_sysid=args.compare_sysid, long_horizon_s=args.long_horizon_s,
-                             fixed=fixed)
+                             fixed=fixed, limits=limits)
     report["wall_s"] = time.perf_counter() - t0
     write_text(args.json, json.dumps(report, indent=2))
     write_text(args.write_params, params.to_json())
