@@ -20,8 +20,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--uiuc", type=Path, default=DEFAULT_UIUC_DIR,
                    help="folder with files named and laid out as the UIUC raven2_sim recordings "
                         "(any subset; default: the vendored data/uiuc_raven2_sim)")
-    p.add_argument("--params", default="facts",
-                   help="twin parameter file to check, or 'facts' for TwinParams() (the facts' values; default)")
+    p.add_argument("--params", default="shipped",
+                   help="twin parameter file to check, 'shipped' for the shipped calibration (models/raven2_params.json; "
+                   "default) or 'facts' for TwinParams() (the facts' values, nothing fitted)")
     p.add_argument("--json", type=Path, required=True, help="write the result as JSON")
     p.add_argument("--trace-dir", type=Path, default=None,
                    help="write realcheck_dac.csv and realcheck_servo.csv (one row per input row) here")
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from twin.atomic import write_text
     from twin.params import TwinParams
 
-    params = TwinParams() if args.params == "facts" else TwinParams.load(args.params)
+    params = {"facts": TwinParams, "shipped": TwinParams.default}.get(args.params, lambda: TwinParams.load(args.params))()
     result = realcheck(args.uiuc, params, args.trace_dir, params_label=str(args.params))
     print(f"realcheck of {args.params} on {args.uiuc}")
     for what, why in result["skipped"].items():
