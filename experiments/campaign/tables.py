@@ -130,3 +130,17 @@ def readme_table(report: dict[str, Any], stream: str = "observation") -> str:
                 cells.append(f"{mark}{_num(r['floor_deg'])} / {_num(r['floor_mm'])} / {_num(r['floor_mm_physical'])}")
             lines.append(f"| {point} | {pattern} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m experiments.campaign REPORT.json``: print the README's floors table."""
+    import json
+    import sys
+    from pathlib import Path
+
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m experiments.campaign REPORT.json", file=sys.stderr)
+        return 2
+    print(readme_table(json.loads(Path(args[0]).read_text())))
+    return 0
