@@ -95,7 +95,7 @@ class CampaignConfig:
     joints: tuple[tuple[str, int], ...] = (("step", 0), ("ramp", 0), ("noise", 0))
     positives_per_session: int = 10
     train_positives_per_window: int = 2
-    train_stride: int = 5
+    train_stride: int = 10
     streams: tuple[str, ...] = STREAMS
     detectors: tuple[str, ...] = DETECTORS
     detector_options: dict[str, dict[str, Any]] = field(default_factory=lambda: json.loads(json.dumps(DEFAULT_DETECTOR_OPTIONS)))
@@ -258,6 +258,7 @@ class CampaignConfig:
             magnitude_max_deg=1.0,
             n_magnitudes=8,
             positives_per_session=2,
+            train_stride=5,
             detector_options={"lstm": {**LSTM_OPTIONS, "max_epochs": 60, "patience": 8}, "tracking": {"max_lead": 5}},
             n_boot=100,
             calibration_hours=0.5,
@@ -270,7 +271,8 @@ class CampaignConfig:
     def full(cls) -> CampaignConfig:
         """The default campaign: 42 sessions of 60 s (24 train, 6 validation, 12 test), every
         point and pattern, 12 magnitudes 0.001..3 deg, 10 injected windows per test session and
-        configuration, 500 bootstrap resamples, 5 + 10.5 clean hours (every budget estimable)."""
+        configuration, 2 per training window (clean training windows every 10 frames), 500
+        bootstrap resamples, 5 + 10.5 clean hours (every budget estimable)."""
         return cls()
 
     @classmethod
