@@ -390,4 +390,9 @@ def _fit_creep(params: TwinParams, hour_s: float = 3600.0, exponent: float | Non
     print(f"creep: rate {fitted['rate']:.3g} m/(N s) at {params.creep.exponent:.3f}; six-hour J1 drift "
           + ", ".join(f"{k} {v:.3f} deg" for k, v in out["six_hour_drift_deg"].items())
           + (f"; 500g/idle {out['ratio_500g_to_idle']:.1f}x" if out["ratio_500g_to_idle"] else ""))
-    return fitted["params"], out
+    params = fitted["params"]
+    record = dict(params.calibration)
+    record["sources"] = {**record.get("sources", {}), "creep": (
+        "fitted to the published 0.800 deg of J1 drift in six hours at 500 g (rate) and the 500 g / idle ratio "
+        "3.9-6.4 (Norton exponent" + (f", held at {exponent:g}" if exponent is not None else "") + "): calibrate --creep-only")}
+    return dataclasses.replace(params, calibration=record), out
