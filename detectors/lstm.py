@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Self
@@ -140,6 +141,8 @@ class LSTMDetector(Detector):
     """
 
     config_type = LSTMConfig
+    #: Called with (epochs done, max_epochs) after every training epoch (progress bars); not saved.
+    epoch_callback: Callable[[int, int], None] | None = None
 
     def _net(self) -> TwoHeadLSTM:
         return TwoHeadLSTM(N_CHANNELS, self.config.hidden, self.config.layers)
@@ -198,6 +201,8 @@ class LSTMDetector(Detector):
             start = time.perf_counter()
             for _ in range(cfg.max_epochs):
                 history.append(self._epoch(net, opt, data, gen))
+                if self.epoch_callback is not None:
+                    self.epoch_callback(len(history), cfg.max_epochs)
                 if val is not None:
                     total, cls = self._eval_loss(net, val)
                     val_history.append(total)

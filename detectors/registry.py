@@ -14,6 +14,7 @@ Options (a campaign's ``detector_options[name]``) are the keyword arguments of `
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,11 +60,15 @@ class DetectorSpec:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"detector {self.name!r} options {options}: {exc}") from exc
 
-    def fit(self, options: dict[str, Any] | None, train: WindowSet, validation: WindowSet | None = None) -> Detector:
-        """A new detector with ``options`` fitted on ``train`` (and ``validation`` if it stops early)."""
+    def fit(self, options: dict[str, Any] | None, train: WindowSet, validation: WindowSet | None = None,
+            epoch_callback: Callable[[int, int], None] | None = None) -> Detector:
+        """A new detector with ``options`` fitted on ``train`` (and ``validation`` if it stops
+        early); ``epoch_callback(done, total)`` follows a detector that trains in epochs."""
         if self.scale != "window":
             raise ValueError(f"detector {self.name!r} is session-scale: it does not fit on windows")
         det = self.make(options)
+        if epoch_callback is not None and hasattr(det, "epoch_callback"):
+            det.epoch_callback = epoch_callback
         if self.fits_on == "clean":
             train = train.take(train.label == 0)
         return det.fit(train, validation) if self.stops_early else det.fit(train)  # type: ignore[call-arg]

@@ -268,11 +268,14 @@ def test_floors_subcommand_with_a_config_file(out_dir, tmp_path, capsys):
     cfg_path = TINY.dump(tmp_path / "tiny.json")
     parser = argparse.ArgumentParser()
     floors_cmd.add_parser(parser.add_subparsers())
-    args = parser.parse_args(["floors", "--config", str(cfg_path), "--json", str(tmp_path / "f.json"), "--out", str(out_dir)])
+    args = parser.parse_args(["floors", "--config", str(cfg_path), "--json", str(tmp_path / "f.json"), "--out", str(out_dir),
+                              "--progress"])
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "f.json").read_text())
     assert {"rows", "controls", "config", "timings", "alarm_budgets"} <= set(doc)
-    assert "Detection floors" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert "Detection floors" in out.out
+    assert "sessions: 100%" in out.err and "6/6" in out.err  # a progress bar with counts
 
 
 def test_real_logs_evaluate_c_only(tmp_path):

@@ -238,8 +238,23 @@ def _control_data(split: dict[str, Any]) -> ControlData | None:
     return ControlData(split["clean"], split["injected"], split["injected_clean"])
 
 
-def _fit(cfg: CampaignConfig, st: Stages, stream: str, name: str, train: Any, val: Any,
-         control: str = "") -> tuple[Any, float | None]:
+def _fit_with_bar(cfg: CampaignConfig, name: str, train: Any, val: Any, desc: str, progress: bool) -> Any:
+    """Fit detector ``name`` with a bar over its epochs (when it trains in epochs)."""
+    sp = detector_spec(name)
+    if not sp.stops_early:
+        return sp.fit(cfg.options(name), train, val)
+    bar = _bar(progress, cfg.options(name).get("max_epochs", 0), desc, "epoch")
+
+    def tick(done: int, total: int) -> None:
+        bar.update(done - bar.n)
+
+    det = sp.fit(cfg.options(name), train, val, epoch_callback=tick)
+    bar.close()
+    return det
+
+
+def _fit(cfg: CampaignConfig, st: Stages, stream: str, name: str, train: Any, val: Any, control: str = "",
+         progress: bool = False) -> tuple[Any, float | None]:
     """Fit (or load) one detector; returns it and the fit time (None when loaded)."""
     sp = detector_spec(name)
     path = st.model(stream, name, control)
@@ -247,7 +262,7 @@ def _fit(cfg: CampaignConfig, st: Stages, stream: str, name: str, train: Any, va
         st.resumed.append(f"model {stream}/{name}{'/' + control if control else ''}")
         return sp.load(path), None
     t = time.perf_counter()
-    det = sp.fit(cfg.options(name), train, val)
+    det = _fit_with_bar(cfg, name, train, val, f"fit {stream}/{name}{'/' + control if control else ''}", progress)
     seconds = time.perf_counter() - t
     det.save(path)
     st.computed.append(f"model {stream}/{name}{'/' + control if control else ''}")
@@ -276,7 +291,7 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
     train, val, test = sets["train"], sets["validation"], sets["test"]
     fit_on = concat([train["clean"], train["injected"]])
     val_w = concat([val["clean"], val["injected"]]) if val else None
-    det, fit_seconds = _fit(cfg, st, stream, name, fit_on, val_w)
+    det, fit_seconds = _fit(cfg, st, stream, name, fit_on, val_w, progress=progress)
     t1 = time.perf_counter()
     neg_scores = det.score(test["clean"])
     pos_scores = det.score(test["injected"])
@@ -304,13 +319,13 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
         ctrain, cval, ctest = _control_data(train), _control_data(val), _control_data(test)
         if ctrain is not None and ctest is not None:
             def fresh(tr: Any, va: Any) -> Any:
-                return detector_spec(name).fit(cfg.options(name), tr, va)
+                return _fit_with_bar(cfg, name, tr, va, f"control fit {stream}/{name}", progress)
             controls = retrained_controls(fresh, det, ctrain, cval, ctest, seed=cfg.seed, n_boot=cfg.n_boot)
             controls["attacked"] = {"auc": attacked_auc, "retrained": False, "n_pos": int(np.sum(test["level"] >= 0)),
                                     "n_neg": len(test["clean"])}
             controls["seconds"] = time.perf_counter() - t2
-    curve = learning_curve(cfg, name, train, val_w, test, fit_on) if sp.fits_on == "labelled" and stream == REPORTED_STREAM \
-        else []
+    curve = (learning_curve(cfg, name, val_w, test, fit_on, progress)
+             if sp.fits_on == "labelled" and stream == REPORTED_STREAM else [])
     diag = None
     if val_w is not None and (val_w.label == 1).any() and (val_w.label == 0).any():
         diag = labelled_auc(det.score(val_w), val_w.label)
@@ -332,8 +347,8 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
     return {"rows": rows, "alarm_budgets": alarm, "controls": controls, "info": info}
 
 
-def learning_curve(cfg: CampaignConfig, name: str, train: dict[str, Any], val_w: Any, test: dict[str, Any],
-                   fit_on: Any) -> list[dict[str, Any]]:
+def learning_curve(cfg: CampaignConfig, name: str, val_w: Any, test: dict[str, Any], fit_on: Any,
+                   progress: bool = False) -> list[dict[str, Any]]:
     """The detector retrained on the first fraction of the training sessions (each of
     ``cfg.learning_curve``), its pooled test AUC: whether more data would help (the detector
     trained on all of them is the campaign's own, ``test_auc_pooled``)."""
@@ -345,7 +360,7 @@ def learning_curve(cfg: CampaignConfig, name: str, train: dict[str, Any], val_w:
         sub = fit_on.take(np.isin(np.asarray(fit_on.session), list(keep)))
         if not ((sub.label == 1).any() and (sub.label == 0).any()):
             continue
-        det = detector_spec(name).fit(cfg.options(name), sub, val_w)
+        det = _fit_with_bar(cfg, name, sub, val_w, f"learning curve {name} {f:g}", progress)
         out.append({"fraction": f, "sessions": len(keep), "n_windows": len(sub),
                     "test_auc": auc(det.score(pos), det.score(neg)), "epochs": getattr(det, "epochs_", None)})
     return out
