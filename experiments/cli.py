@@ -37,6 +37,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench-io": ("experiments.bench_io", "measure 252-column log read throughput with and without the cache"),
     "realcheck": ("experiments.realcheck_cmd", "check the twin against real 1 kHz RAVEN II recordings"),
     "monitor": ("experiments.monitor_cmd", "run the saved window detectors over a (growing) 252-column log"),
+    "demo": ("experiments.demo_cmd", "real surgeon motion, four attacks and the shipped detectors: a table, a recording"),
+    "train-detectors": ("experiments.train_detectors_cmd", "train the shipped window detectors and their alarm thresholds"),
 }
 #: Modules a parser must not import (seconds of start-up between them).
 HEAVY_MODULES = ("torch", "scipy", "mujoco", "rerun", "pyarrow", "dm_control")

@@ -16,6 +16,10 @@ tree (3D in metres, frame 0 = the RCM, x up):
   injected pattern.
 - ``plots/scores/<name>``, ``plots/alarms/<name>`` and ``events/...`` text events.
 
+``record_comparison`` writes several runs of the same commands into one recording (a clean run and
+attacked ones: their arms, tip paths, physical and reported tip displacement, detector scores with
+thresholds and alarms; its docstring lists the entities), with a blueprint that opens on the comparison.
+
 Series are sent column-wise (``send_columns``) so a 60 s trial records in well under a second.
 """
 
@@ -297,4 +301,136 @@ def record_trial(
         rec.flush()
     finally:
         rec.disconnect()  # closes the file and writes its footer
+    return path
+
+
+# ------------------------------------------------------------------ several runs in one recording
+
+#: Colours of the runs of a comparison after the clean one (CLEAN_COLOR), in order.
+RUN_COLORS = ((230, 25, 75), (245, 130, 48), (0, 130, 200), (145, 30, 180), (70, 240, 240), (240, 50, 230))
+THRESHOLD_COLOR = (0, 0, 0)
+
+
+def _part(name: str) -> str:
+    return rr.escape_entity_path_part(name)
+
+
+def run_colors(names: list[str]) -> dict[str, tuple[int, int, int]]:
+    """The colour of each attacked run of a comparison, by its position (RUN_COLORS, cycled)."""
+    return {n: RUN_COLORS[i % len(RUN_COLORS)] for i, n in enumerate(names)}
+
+
+def _comparison_blueprint(detectors: list[str]) -> rrb.Blueprint:
+    plots = [
+        rrb.TimeSeriesView(origin="plots/true_tip_mm", name="physical tip displacement from clean (mm)"),
+        rrb.TimeSeriesView(origin="plots/reported_tip_mm", name="reported tip displacement from clean (mm)"),
+    ]
+    plots += [rrb.TimeSeriesView(origin=f"plots/scores/{_part(d)}", name=f"{d}: score and threshold")
+              for d in detectors]
+    scene = rrb.Vertical(rrb.Spatial3DView(origin="world", name="clean and attacked arms, tip paths (m)"),
+                         rrb.TextLogView(origin="events", name="injections and alarms"), row_shares=[3, 1])
+    return rrb.Blueprint(rrb.Horizontal(scene, rrb.Vertical(*plots), column_shares=[1, 1]), collapse_panels=True)
+
+
+def record_comparison(
+    path: str | Path,
+    clean: TrialResult,
+    attacked: Mapping[str, TrialResult],
+    scores: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
+    thresholds: Mapping[str, float] | None = None,
+    alarms: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    rate_hz: float = 25.0,
+) -> Path:
+    """Write one rerun recording (.rrd) of a clean run and several attacked runs of the same commands.
+
+    ``clean`` is a trial whose clean run is the reference (its ``clean_run``); ``attacked`` maps a
+    run name to a trial on the same commands. Entities (``sim_time``, s; 3D in metres, frame 0):
+    ``world/clean/arm/<link>`` the clean arm's URDF links, ``world/<run>/skeleton`` each run's
+    (clean and attacked) joint-origin line strip at ``rate_hz``, ``world/<run>/tip_path`` its
+    whole true tip path, ``world/<run>/tip`` the current tip; ``plots/true_tip_mm/<run>`` the
+    physical (true) tip's distance from the clean one and ``plots/reported_tip_mm/<run>`` the
+    distance between the tips the reported joints give (mm, at ``PLOT_RATE_HZ``);
+    ``plots/scores/<detector>/<run>`` scores (``scores[run][detector]`` = (times s, scores)),
+    ``plots/scores/<detector>/threshold`` the alarm threshold, ``plots/scores/<detector>/alarms_<run>``
+    the alarming scores as points; ``events/<run>`` the injection and alarm texts
+    (``alarms[run][detector]`` = alarm times, s). The blueprint opens on the comparison.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    robot = yourdfpy.URDF.load(str(URDF_PATH), load_meshes=False, build_scene_graph=True, load_collision_meshes=False)
+    ref = clean.clean_run
+    time = ref.time
+    for name, res in attacked.items():
+        if res.attacked_run.time.shape != time.shape or not np.array_equal(res.attacked_run.time, time):
+            raise ValueError(f"run {name!r}: its time axis differs from the clean run's (same commands expected)")
+    detectors = sorted({d for per in (scores or {}).values() for d in per})
+    colors = run_colors(list(attacked))
+    frames = _every(time, rate_hz)
+    idx = _every(time, PLOT_RATE_HZ)
+    rec = rr.RecordingStream(APPLICATION_ID)
+    rec.save(path, default_blueprint=_comparison_blueprint(detectors))
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    try:
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_X_UP, static=True)
+        poses = link_poses(robot, ref.q_link[frames])
+        for link, pose in poses.items():
+            if link == robot.base_link:
+                continue
+            entity = f"world/clean/arm/{link}"
+            quat = Rotation.from_matrix(pose[:, :3, :3]).as_quat()
+            _send(rec, entity, time[frames], rr.Transform3D.columns(translation=pose[:, :3, 3], quaternion=quat))
+            _log_link_visuals(rec, robot, link, entity)
+        chain = _chain(robot, TIP_LINK)
+        clean_tip = tip_position(ref.q_link)
+        clean_rep = tip_position(clean.clean.jpos[idx])
+        runs = [("clean", ref, CLEAN_COLOR, None)] + [(n, r.attacked_run, colors[n], r) for n, r in attacked.items()]
+        for name, run, color, res in runs:
+            part = _part(name)
+            p = poses if run is ref else link_poses(robot, run.q_link[frames])
+            strips = np.stack([p[link][:, :3, 3] for link in chain], axis=1)
+            rec.log(f"world/{part}/skeleton", rr.LineStrips3D.from_fields(colors=[color], radii=0.0012), static=True)
+            _send(rec, f"world/{part}/skeleton", time[frames], rr.LineStrips3D.columns(strips=list(strips)))
+            tip = clean_tip if run is ref else tip_position(run.q_link)
+            rec.log(f"world/{part}/tip_path", rr.LineStrips3D([tip[idx]], colors=[color], radii=0.0003), static=True)
+            rec.log(f"world/{part}/tip", rr.Points3D.from_fields(colors=[color], radii=0.0015), static=True)
+            _send(rec, f"world/{part}/tip", time[frames], rr.Points3D.columns(positions=tip[frames]))
+            if res is None:
+                continue
+            true_mm = 1000.0 * np.linalg.norm(tip[idx] - clean_tip[idx], axis=1)
+            rep_mm = 1000.0 * np.linalg.norm(tip_position(res.attacked.jpos[idx]) - clean_rep, axis=1)
+            _series(rec, f"plots/true_tip_mm/{part}", time[idx], true_mm, name, color)
+            _series(rec, f"plots/reported_tip_mm/{part}", time[idx], rep_mm, name, color)
+            inj = res.injection
+            if inj is not None:
+                unit, factor = _injection_label(inj)
+                text = (f"{name}: {inj.point} {inj.pattern} on {JOINTS[inj.joint]}, {factor * inj.magnitude:.4g} {unit} "
+                        f"from {inj.onset:.3f} s" + (f" (reached at {inj.end:.3f} s)" if inj.end is not None else ""))
+                _send(rec, f"events/{part}", [inj.onset], rr.TextLog.columns(text=[text], level=["WARN"]))
+        t_span = np.array([time[0], time[-1]])
+        for det in detectors:
+            dpart = _part(det)
+            if thresholds is not None and det in thresholds:
+                _series(rec, f"plots/scores/{dpart}/threshold", t_span, np.full(2, float(thresholds[det])),
+                        "threshold", THRESHOLD_COLOR)
+            for name, color in [("clean", CLEAN_COLOR), *colors.items()]:
+                if det not in (scores or {}).get(name, {}):
+                    continue
+                st, sv = (np.asarray(a, float) for a in scores[name][det])
+                if st.shape != sv.shape or st.ndim != 1:
+                    raise ValueError(f"scores[{name!r}][{det!r}]: times {st.shape} and scores {sv.shape} must be equal "
+                                     "1-d arrays")
+                _series(rec, f"plots/scores/{dpart}/{_part(name)}", st, sv, name, color)
+                at = np.sort(np.asarray((alarms or {}).get(name, {}).get(det, []), float).ravel())
+                if len(at):
+                    hit = sv[np.clip(np.searchsorted(st, at), 0, len(st) - 1)]
+                    entity = f"plots/scores/{dpart}/alarms_{_part(name)}"
+                    rec.log(entity, rr.SeriesPoints(names=f"{name} alarm", colors=[color], marker_sizes=[5.0]),
+                            static=True)
+                    _send(rec, entity, at, rr.Scalars.columns(scalars=hit))
+                    text = [f"{name}: {det} alarm at {t:.3f} s (score {s:.4g})" for t, s in zip(at, hit)]
+                    _send(rec, f"events/{_part(name)}", at, rr.TextLog.columns(text=text, level=["ERROR"] * len(at)))
+        rec.flush()
+    finally:
+        rec.disconnect()
     return path
