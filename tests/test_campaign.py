@@ -105,6 +105,8 @@ def test_config_round_trips_and_is_validated(tmp_path):
         replace(TINY, detector_options={"lstm": {"epochs": 3}})
     with pytest.raises(ValueError, match="preset"):
         CampaignConfig.preset("huge")
+    with pytest.raises(ValueError, match="must be whole milliseconds and divide"):
+        replace(TINY, clean_chunk_s=7.0)
 
 
 def test_continued_runs_reproduce_the_single_run():

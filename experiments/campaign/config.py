@@ -171,6 +171,10 @@ class CampaignConfig:
             raise ValueError("CampaignConfig: need calibration_hours, measurement_hours >= 0 and clean_lanes >= 1")
         if not (0 < self.clean_chunk_s <= self.clean_segment_s) or self.scored_from_s >= self.clean_segment_s:
             raise ValueError("CampaignConfig: need 0 < clean_chunk_s <= clean_segment_s and scored_from_s < clean_segment_s")
+        ratio = self.clean_segment_s / self.clean_chunk_s
+        if abs(ratio - round(ratio)) > 1e-9 or abs(self.clean_chunk_s * 1000 - round(self.clean_chunk_s * 1000)) > 1e-6:
+            raise ValueError(f"CampaignConfig: clean_chunk_s {self.clean_chunk_s} must be whole milliseconds and divide "
+                             f"clean_segment_s {self.clean_segment_s}")
 
     # -- derived --
 
