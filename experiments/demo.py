@@ -57,7 +57,7 @@ A_RAMP_S = 2.0
 #: torque step (0.2 deg nominal, 0.6 Nm) overpowers the clipped servo and the arm runs away by tens
 #: of degrees: 0.1 deg (0.3 Nm) moves the tip by under a millimetre.
 B_STEP_DEG = 0.1
-C_STEP_DEG = 0.5
+C_STEP_DEG = 1.0
 #: Run names, in table order.
 RUNS = ("clean", "A ramp", "B step", "C step", "C-loop step")
 #: Stages of the progress bar.
@@ -145,6 +145,12 @@ class Row:
         d = self.decisions[det]
         hit = d.alarm & (d.t >= onset)
         return float(d.t[np.argmax(hit)] - onset) if hit.any() else None
+
+    def peak_after(self, det: str, onset: float) -> float:
+        """The largest score of the decisions at or after ``onset`` (NaN when there are none)."""
+        d = self.decisions[det]
+        on = d.t >= onset
+        return float(d.score[on].max()) if on.any() else float("nan")
 
     def false_alarms(self, det: str, before: float | None = None) -> int:
         """Alarming decisions (before ``before`` s, when given)."""
@@ -247,12 +253,17 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
     wall["score_s"] = time.perf_counter() - t
 
     onset = next(iter(injections.values())).onset
+    from experiments.train_detectors import read_provenance
+
+    prov = read_provenance(detectors_dir).get("thresholds", {})
+    budgets = {n: {k: b.get(k) for k in ("budget_per_h", "rate_per_h", "rate_ci", "exceedances", "clean_decisions")}
+               for n, b in prov.items()}
     det_names = [detector_name(d) for d in loaded]
     settings = {
         "commands": commands.source, "offset_s": offset_s, "duration_s": duration_s, "load": load,
         "onset_s": onset, "joint": "J1 (shoulder)", "row_rate_hz": rate, "window_s": window_seconds(rate),
         "decisions_per_run": len(rows[0].decisions[det_names[0]].t) if det_names else 0,
-        "detectors_dir": str(detectors_dir), "thresholds": {detector_name(d): d.threshold for d in loaded},
+        "detectors_dir": _shown(detectors_dir), "budgets": budgets, "thresholds": {detector_name(d): d.threshold for d in loaded},
         "descriptions": {r.run: describe(r.run, r.injection) for r in rows},
         "command": command,
     }
@@ -270,6 +281,15 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
     wall["total_s"] = time.perf_counter() - t_all
     write_summary(result)
     return result
+
+
+def _shown(path: str | Path) -> str:
+    """A path as the user would type it: relative to the working folder when it lies inside it."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def write_summary(result: DemoResult) -> Path:
@@ -296,12 +316,33 @@ def write_summary(result: DemoResult) -> Path:
         "An alarm cell gives the first alarming decision at or after the onset, in seconds after it (a decision is "
         "made at its window's last row); the clean row gives its false alarms out of its decisions.",
         "",
+        "Peak score of the decisions from the onset on, against each detector's threshold (an alarm is a score "
+        "above it):",
+        "",
+        "| injection | " + " | ".join(result.detectors) + " |",
+        "|---|" + "---|" * len(result.detectors),
+    ]
+    onset = s["onset_s"]
+    lines += ["| " + r.run + " | " + " | ".join(f"{r.peak_after(d, onset):.4g} / {s['thresholds'][d]:.4g}"
+                                                 for d in result.detectors) + " |" for r in result.rows]
+    lines += [
+        "",
         "## The runs",
         "",
     ]
     lines += [f"- **{run}**: {text}" for run, text in s["descriptions"].items()]
     lines += ["", "## Thresholds", ""]
-    lines += [f"- `{d}`: {th:.6g}" for d, th in s["thresholds"].items()]
+    for d, th in s["thresholds"].items():
+        b = s["budgets"].get(d)
+        line = f"- `{d}`: alarm when the score exceeds {th:.6g}"
+        if b and b.get("rate_per_h") is not None:
+            lo, hi = b["rate_ci"]
+            line += (f", set at {b['budget_per_h']:g} false alarms per procedure hour on clean calibration hours of the "
+                     f"twin; measured on other clean hours: {b['rate_per_h']:.3g}/h (95% CI {lo:.3g}-{hi:.3g}; "
+                     f"{b['exceedances']} of {b['clean_decisions']} decisions)")
+        lines.append(line)
+    lines += ["", "The training sessions and clean hours are the campaign's synthetic twin motion (teleop and sweep "
+              "generators, unloaded and 500 g): none of the real run is used to train or to set thresholds."]
     lines += ["", f"Recording: `{result.paths['recording'].name}` (open with `rerun {result.paths['recording'].name}`).",
               "", "Wall time (s): " + ", ".join(f"{k[:-2]} {v:.1f}" for k, v in result.wall_s.items()), ""]
     return write_text(result.paths["summary"], "\n".join(lines))
@@ -317,6 +358,8 @@ def summary_json(result: DemoResult) -> dict[str, Any]:
             "physical_tip_mm_peak": r.physical_mm, "reported_tip_mm_peak": r.reported_mm,
             "detectors": {d: {"alarm_after_onset": r.first_alarm_after(d, onset) is not None and r.injection is not None,
                               "first_alarm_s_after_onset": None if r.injection is None else r.first_alarm_after(d, onset),
+                              "peak_score_after_onset": r.peak_after(d, onset),
+                              "threshold": result.settings["thresholds"][d],
                               "alarms": r.false_alarms(d), "alarms_before_onset": r.false_alarms(d, onset),
                               "decisions": len(r.decisions[d].t)} for d in result.detectors},
         })

@@ -207,7 +207,14 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
         bar.set_postfix_str(name)
         say(f"fitting {name}")
         t1 = time.perf_counter()
-        fitted[name] = detector_spec(name).fit(camp.options(name), fit_on, val_w)
+        epochs = _bar(progress and name == "lstm", 1, "train: lstm epochs", "epoch")
+
+        def follow(done: int, total: int, bar: Any = epochs) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        fitted[name] = detector_spec(name).fit(camp.options(name), fit_on, val_w, epoch_callback=follow)
+        epochs.close()
         fit_s[name] = time.perf_counter() - t1
         bar.update(1)
     bar.close()
