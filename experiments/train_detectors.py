@@ -236,6 +236,9 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
                for name, s in scores.items()}
     wall["thresholds_s"] = time.perf_counter() - t0
     bad = {n: b.reason for n, b in budgets.items() if b.threshold is None or not b.estimable}
+    bad.update({n: f"{b.calibration_decisions} clean calibration decisions expect {b.fpr * b.calibration_decisions:.3g} "
+                   f"exceedances, {MIN_EXPECTED_EXCEEDANCES:g} needed" for n, b in budgets.items()
+                if n not in bad and b.fpr * b.calibration_decisions + 1e-9 < MIN_EXPECTED_EXCEEDANCES})
     if bad:
         raise ValueError(f"alarm budget {cfg.budget_per_hour:g}/h: " + "; ".join(f"{n}: {r}" for n, r in bad.items()))
 

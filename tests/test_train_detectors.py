@@ -54,7 +54,7 @@ def test_thresholds_set_on_calibration_measured_on_measurement(trained: Path) ->
         assert b["estimable"], (name, b["reason"])
         assert b["budget_per_h"] == 2000
         assert b["expected_exceedances"] >= MIN_EXPECTED_EXCEEDANCES
-        assert b["calibration_decisions"] * b["fpr"] >= 1
+        assert b["calibration_decisions"] * b["fpr"] >= MIN_EXPECTED_EXCEEDANCES
         # the realised rate is the measurement split's exceedances per decision, per hour
         assert b["rate_per_h"] == pytest.approx(b["exceedances"] / b["clean_decisions"] * tb["decisions_per_hour"])
         assert b["rate_ci"][0] <= b["rate_per_h"] <= b["rate_ci"][1]
