@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -36,7 +35,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (default: the shipped calibration)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (required; a rerun resumes there)")
-    p.add_argument("--workers", type=int, default=None, help="processes for --load all (default: cores)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes for --load all (default: cores), or CPUs of a local Ray instance with --executor ray")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where the loads run: local processes (default) or Ray tasks (optional extra [ray]; "
+                   "RAY_ADDRESS picks a cluster, else a local instance); the logs and numbers are the same")
     p.add_argument("--json", type=Path, default=None, metavar="FILE.json",
                    help="also write every session's summary (hourly points, slow path) as JSON (default: none)")
     add_mkdir_option(p)
@@ -83,12 +86,16 @@ def run(args: argparse.Namespace) -> int:
     loads = list(LOADS) if args.load == "all" else [args.load]
     configs = [SessionConfig(load, args.hours, args.hour_s, args.chunk_s, args.log_rate, args.commands, args.seed)
                for load in loads]
+    from experiments.executor import close, make_executor
+
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     workers = min(len(configs), args.workers or os.cpu_count() or 1)
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            summaries = list(pool.map(_one, configs, [args.out] * len(configs), [args.params] * len(configs)))
-    else:
-        summaries = [_one(c, args.out, args.params) for c in configs]
+    executor = make_executor(args.executor, workers if args.executor == "local" else args.workers)
+    try:  # each load is one job; its hourly logs are written (and resumable) as it runs
+        summaries = executor.run(_one, [(c, args.out, args.params) for c in configs])
+    finally:
+        close(executor)
     for s in summaries:
         c = s["config"]
         print(f"{c['load']:>9}: {c['hours']} x {c['hour_s']:g} s, e1 drift {s['e1_drift_deg']:+.4f} deg, "
