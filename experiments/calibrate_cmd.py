@@ -302,7 +302,8 @@ def _check(args: argparse.Namespace) -> int:
     rows = table(twin_signatures(params, rate, commands), RATE_TARGETS)
     checked = held_out(params, rate, held_out_commands(args.held_out_sets, args.sessions, args.duration, args.tremor_deg),
                        RATE_TARGETS) if args.held_out_sets > 0 else None
-    print(f"check {args.check} ({params.calibration.get('hypothesis', 'no calibration record')}, log rate {rate:.2f} Hz)")
+    label = params.calibration.get("hypothesis") or params.calibration.get("version") or "no calibration record"
+    print(f"check {args.check} ({label}, log rate {rate:.2f} rows/s)")
     _print_table(rows, checked)
     report = {"source": f"check {args.check}", "calibration": params.calibration, "log_rate_hz": rate,
               "sessions": args.sessions, "duration_s": args.duration, "tremor_deg": args.tremor_deg,
