@@ -217,16 +217,27 @@ def test_clean_hours_are_consecutive_decisions_of_every_lane(out_dir):
     root = Path(report["output"]).parent / f"hours-{report['keys']['hours']}"
     manifest = load_manifest(root)
     lanes = hour_lanes(TINY)
-    assert {ln.split for ln in lanes} == {"calibration", "measurement"} and len(lanes) == 4
+    assert len(lanes) == 2 and all(ln.segment_splits == ("measurement", "calibration", "measurement") for ln in lanes)
     win = window_seconds(660.0)
-    for split, seconds in (("calibration", 30.0), ("measurement", 60.0)):
-        # each lane's first scored_from_s is not scored; the rest are consecutive windows
-        segments = seconds / 2 / TINY.clean_segment_s  # each segment's first scored_from_s is not scored
-        per_lane = segments * int((TINY.clean_segment_s - TINY.scored_from_s) // win)
-        assert per_lane - 2 <= manifest["decisions"][split] / 2 <= per_lane + 1
+    per_segment = int((TINY.clean_segment_s - TINY.scored_from_s) // win)  # a segment's first 0.5 s is not scored
+    for split, segments in (("calibration", 2), ("measurement", 4)):
+        assert abs(manifest["decisions"][split] - segments * per_segment) <= segments
     z = np.load(root / manifest["files"][0])
-    t = z["t_start"][z["session"] == z["session"][0]]
+    first = (z["session"] == z["session"][0]) & (z["t_start"] < TINY.clean_segment_s)
+    t = z["t_start"][first]
     assert np.allclose(np.diff(t), win, atol=1.5e-3) and t[0] >= TINY.scored_from_s
+    assert set(z["split"][first]) == {"measurement"}  # the lane's first segment
+
+
+def test_segment_splits_spread_calibration_through_the_lane():
+    from experiments.campaign.hours import segment_splits
+
+    s = segment_splits(4, 8)
+    assert s.count("calibration") == 4 and [i for i, x in enumerate(s) if x == "calibration"] == [1, 4, 7, 10]
+    assert segment_splits(0, 3) == ("measurement",) * 3
+    full = hour_lanes(CampaignConfig.full())
+    hours = {k: sum(ln.segment_splits.count(k) for ln in full) * 600 / 3600 for k in ("calibration", "measurement")}
+    assert hours["measurement"] >= 10.5 and hours["calibration"] >= 5.0
 
 
 def test_rerun_resumes_and_gives_identical_numbers(out_dir):

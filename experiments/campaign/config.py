@@ -73,10 +73,11 @@ class CampaignConfig:
     Magnitudes: ``n_magnitudes`` log-spaced from ``magnitude_min_deg`` to ``magnitude_max_deg``
     (degrees of joint deviation). ``joints`` maps each pattern to the 0-based rotary joint it
     targets (the paper: J1 for all three). ``detector_options``: per detector, the keyword
-    arguments of its configuration (detectors.registry). Clean hours: ``calibration_hours`` and
-    ``measurement_hours`` of clean procedure telemetry, each split over ``clean_lanes`` long
-    sessions (cycling loads and generators), commands generated in ``clean_segment_s`` pieces and
-    simulated in ``clean_chunk_s`` chunks (h, s).
+    arguments of its configuration (detectors.registry). Clean hours: at least
+    ``calibration_hours`` and ``measurement_hours`` of clean procedure telemetry, in
+    ``clean_lanes`` long sessions of equal length (cycling loads and generators), commands
+    generated in ``clean_segment_s`` pieces, each piece in one split, simulated in
+    ``clean_chunk_s`` chunks (h, s; experiments/campaign/hours.py).
     """
 
     name: str = "full"
@@ -112,7 +113,7 @@ class CampaignConfig:
     seed: int = 0
     calibration_hours: float = 5.0
     measurement_hours: float = 10.5
-    clean_lanes: int = 4
+    clean_lanes: int = 8
     clean_chunk_s: float = 60.0
     clean_segment_s: float = 600.0
 
@@ -267,7 +268,7 @@ class CampaignConfig:
             n_boot=100,
             calibration_hours=0.5,
             measurement_hours=1.0,
-            clean_lanes=2,
+            clean_lanes=4,
             clean_segment_s=300.0,
         )
 

@@ -1,11 +1,14 @@
 """Clean procedure hours: the decisions on which alarm budgets are set and measured.
 
-Each clean-hours split (``calibration``: thresholds; ``measurement``: false-alarm rates) is
-``cfg.hours_of(split)`` hours of clean twin telemetry in ``clean_lanes`` long sessions ("lanes"),
-lane i on load ``loads[i % len]`` with generator ``generators[(i // len(loads)) % len]``, its
-own seeds. A lane's commands are generated ``clean_segment_s`` at a time, each segment starting
-at the last one's final pose (its first ``scored_from_s`` and any window crossing a segment
-boundary are not scored, as at the start of a session), and simulated ``clean_chunk_s`` at a
+The two clean-hours splits (``calibration``: thresholds; ``measurement``: false-alarm rates)
+hold at least ``cfg.hours_of(split)`` hours of clean twin telemetry each, in ``clean_lanes``
+long sessions ("lanes") of equal length, lane i on load ``loads[i % len]`` with generator
+``generators[(i // len(loads)) % len]``, its own seeds. A lane's commands are generated
+``clean_segment_s`` at a time, each segment starting at the last one's final pose (its first
+``scored_from_s`` and any window crossing a segment boundary are not scored, as at the start of
+a session); each segment belongs to one split, the calibration segments spread evenly through
+every lane (``segment_splits``), so both splits see the same loads, generators and time since
+the lane's start. Lanes are simulated ``clean_chunk_s`` at a
 time through the batched engine, every lane of one load in the same call, each chunk continued
 from the previous chunk's physics state, cable creep and desired-pose history. Each chunk is
 resampled to the log rate and cut into consecutive non-overlapping windows (30 frames, every
@@ -44,32 +47,43 @@ MANIFEST = "manifest.json"
 
 @dataclass(frozen=True)
 class Lane:
-    """One long clean session of a clean-hours split."""
+    """One long clean session; its command segments alternate between the two splits
+    (``segment_splits[k]``: the split of segment k)."""
 
-    split: str
     index: int
     load: str
     generator: str
     seed: int
     seconds: float
+    segment_splits: tuple[str, ...]
 
     @property
     def name(self) -> str:
-        return f"{self.split}-lane{self.index}-{self.generator}-{self.load}"
+        return f"lane{self.index}-{self.generator}-{self.load}"
+
+
+def segment_splits(n_calibration: int, n_measurement: int) -> tuple[str, ...]:
+    """Which split each of a lane's ``n_calibration + n_measurement`` segments belongs to: the
+    calibration segments spread evenly through the lane, so both splits cover the same spread
+    of time since the lane's start (a detector whose clean scores drift over a long procedure
+    is thresholded on the same mix of early and late windows it is measured on)."""
+    n = n_calibration + n_measurement
+    cal = {int((j + 0.5) * n / n_calibration) for j in range(n_calibration)} if n_calibration else set()
+    return tuple(HOUR_SPLITS[0] if k in cal else HOUR_SPLITS[1] for k in range(n))
 
 
 def hour_lanes(cfg: CampaignConfig) -> list[Lane]:
-    """Every lane of both splits; a lane's length is a whole number of chunks."""
+    """The clean-hours lanes: ``clean_lanes`` sessions of equal length, each holding at least its
+    share of both splits' hours in whole command segments."""
+    per_lane = {s: math.ceil(cfg.hours_of(s) * 3600.0 / cfg.clean_lanes / cfg.clean_segment_s - 1e-9) for s in HOUR_SPLITS}
+    if sum(per_lane.values()) == 0:
+        return []
+    splits = segment_splits(per_lane[HOUR_SPLITS[0]], per_lane[HOUR_SPLITS[1]])
     out = []
-    for k, split in enumerate(HOUR_SPLITS):
-        hours = cfg.hours_of(split)
-        if hours <= 0:
-            continue
-        seconds = math.ceil(hours * 3600.0 / cfg.clean_lanes / cfg.clean_chunk_s - 1e-9) * cfg.clean_chunk_s
-        for i in range(cfg.clean_lanes):
-            load = cfg.loads[i % len(cfg.loads)]
-            gen = "hold" if LOADS[load][1] else cfg.generators[(i // len(cfg.loads)) % len(cfg.generators)]
-            out.append(Lane(split, i, load, gen, 1_000_003 * (k + 1) + 7919 * i + cfg.seed, seconds))
+    for i in range(cfg.clean_lanes):
+        load = cfg.loads[i % len(cfg.loads)]
+        gen = "hold" if LOADS[load][1] else cfg.generators[(i // len(cfg.loads)) % len(cfg.generators)]
+        out.append(Lane(i, load, gen, 1_000_003 + 7919 * i + cfg.seed, len(splits) * cfg.clean_segment_s, splits))
     return out
 
 
@@ -167,8 +181,11 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
                 ls.buffer_row0 += n_win * rows_per_window
                 obs, cmd = windows_both(cut, ls.lane.name, np.arange(n_win, dtype=np.int64) * WINDOW)
                 keep = _scored(obs.t_start, cfg, rate)
-                obs_parts.append((ls.lane.split, obs.take(keep), cmd[keep]))
-                counts[ls.lane.split] += int(keep.sum())
+                seg_of = np.floor(obs.t_start / cfg.clean_segment_s + 1e-9).astype(np.int64)
+                split = np.array(ls.lane.segment_splits, dtype=object)[np.minimum(seg_of, len(ls.lane.segment_splits) - 1)]
+                obs_parts.append((split[keep], obs.take(keep), cmd[keep]))
+                for name in HOUR_SPLITS:
+                    counts[name] += int(np.sum(split[keep] == name))
             if obs_parts:
                 name = f"{load}-{c:05d}.npz"
                 _save_chunk(root / name, obs_parts)
@@ -184,9 +201,9 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
     return manifest
 
 
-def _save_chunk(path: Path, parts: list[tuple[str, WindowSet, np.ndarray]]) -> None:
+def _save_chunk(path: Path, parts: list[tuple[np.ndarray, WindowSet, np.ndarray]]) -> None:
     arrays = {
-        "split": np.concatenate([np.full(len(w), s) for s, w, _ in parts]).astype(str),
+        "split": np.concatenate([s for s, _, _ in parts]).astype(str),
         "session": np.concatenate([w.session for _, w, _ in parts]).astype(str),
         "t_start": np.concatenate([w.t_start for _, w, _ in parts]),
         "x": np.concatenate([w.x for _, w, _ in parts]).astype(np.float32),
