@@ -52,11 +52,11 @@ JOINT = 0
 ONSET_FRACTION = 1.0 / 3.0
 A_RAMP_DEG = 1.0
 A_RAMP_S = 2.0
-#: B's nominal size: the torque whose static deviation against the servo is this many degrees. On
-#: the real motion at 500 g the controller's output already sits near its soft clip, so a larger
-#: torque step (0.2 deg nominal, 0.6 Nm) overpowers the clipped servo and the arm runs away by tens
-#: of degrees: 0.1 deg (0.3 Nm) moves the tip by under a millimetre.
-B_STEP_DEG = 0.1
+#: B's nominal size: the torque whose static deviation against the servo is this many degrees. It
+#: is not linear up to the soft clip: on the default span at 500 g with the v5 parameters, 0.5 deg
+#: nominal (0.36 Nm) realised 0.57 deg, while 1 deg nominal (0.71 Nm) overpowered the clipped servo
+#: and the shoulder ran away (12 deg peak); with v3's stiffer gains 0.2 deg nominal already did.
+B_STEP_DEG = 0.5
 C_STEP_DEG = 1.0
 #: Run names, in table order.
 RUNS = ("clean", "A ramp", "B step", "C step", "C-loop step")

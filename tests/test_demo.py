@@ -25,7 +25,8 @@ from twin.params import TwinParams
 from twin.telemetry import resample_hold
 from twin.trial import run_trials
 
-SPAN = ["--duration", "3", "--offset", "10"]
+#: 4.5 s: at the twin's 100 rows/s, three 150-row decisions; the onset a third in, at 1.5 s.
+SPAN = ["--duration", "4.5", "--offset", "10"]
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +70,7 @@ def test_c_moves_only_the_log_and_c_loop_moves_the_arm(demo: dict) -> None:
 
 def test_alarm_columns_follow_the_decisions(demo: dict) -> None:
     onset = demo["json"]["settings"]["onset_s"]
-    assert onset == pytest.approx(1.0)
+    assert onset == pytest.approx(1.5)
     for r in demo["json"]["rows"]:
         for d in r["detectors"].values():
             assert d["decisions"] == demo["json"]["settings"]["decisions_per_run"] >= 3
@@ -95,8 +96,8 @@ def test_recording_and_summary(demo: dict) -> None:
 
 def test_scores_equal_the_monitors_on_the_written_log(detectors: Path, tmp_path: Path) -> None:
     params = TwinParams.default()
-    inj = Injection("C", "step", 0, np.radians(0.5), 1.0)
-    res = run_trials(uiuc_teleop(3.0, 10.0), [inj], load="500g", params=params, threads=1)[0]
+    inj = Injection("C", "step", 0, np.radians(0.5), 1.5)
+    res = run_trials(uiuc_teleop(4.5, 10.0), [inj], load="500g", params=params, threads=1)[0]
     loaded, _ = load_detectors(detectors, runtime="eager")
     mine = score_run(res.attacked, loaded, params.log_rate_hz, "x")
     log = tmp_path / "attacked.csv"
