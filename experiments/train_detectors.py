@@ -120,7 +120,7 @@ class TrainConfig:
         base = CampaignConfig.quick()
         lstm = {**LSTM_OPTIONS, "hidden": self.lstm_hidden, "max_epochs": self.lstm_max_epochs,
                 "patience": self.lstm_patience, "max_seconds": self.lstm_max_seconds}
-        # a segment holds whole chunks; a short split gets one chunk as long as its lane
+        # a segment holds whole chunks; a split shorter than a segment per lane gets one segment per lane
         lane_s = self.hours * 3600.0 / self.clean_lanes
         segment = float(min(self.clean_segment_s, max(math.ceil(lane_s), 10.0)))
         chunk = base.clean_chunk_s if segment % base.clean_chunk_s == 0 else segment  # chunks divide segments
@@ -171,6 +171,7 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
     """
     say = log or (lambda _m: None)
     t_all = time.perf_counter()
+    git = git_commit()  # the code as it is when training starts
     cfg = cfg or TrainConfig()
     if params is None:
         params = TwinParams.default()
@@ -254,7 +255,7 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
     prov = {
         "format": 1,
         "command": trained_by,
-        "git": git_commit(),
+        "git": git,
         "twin_params": {"file": None if params_path is None else Path(params_path).name,
                         "sha256": None if params_path is None else sha256_file(params_path),
                         "params_json_sha256": hashlib.sha256(params.to_json().encode()).hexdigest()},
