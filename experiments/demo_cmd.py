@@ -25,7 +25,7 @@ DEFAULT_DETECTORS = Path(__file__).resolve().parents[1] / "models" / "detectors"
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``demo`` subcommand."""
-    p = subparsers.add_parser("demo", help="real surgeon motion, four attacks and the shipped detectors",
+    p = subparsers.add_parser("demo", help="real surgeon motion, four attacks and the shipped detectors: a table, a recording",
                               description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     dur = source_constant("experiments.demo", "DEFAULT_DURATION_S")
     off = source_constant("experiments.demo", "DEFAULT_OFFSET_S")

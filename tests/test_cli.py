@@ -21,9 +21,11 @@ def test_simulate_with_injection_writes_log_clean_log_recording_and_summary(tmp_
     attacked, reference = read_log(out), read_log(clean)
     assert attacked.rate_hz == pytest.approx(TwinParams.default().log_rate_hz, rel=2e-3)  # the twin's own rate
     after = attacked.time - attacked.time[0] > 1.0
-    # the log's rows sample the C-loop step after the onset, as the servo starts to take it back (one row is 5.7 ms
-    # at the twin's 176.5 rows/s): within 0.02 deg of the 0.2 deg the 1 kHz deviation below measures exactly
-    assert np.degrees(np.abs(attacked.jpos[after, 0] - reference.jpos[after, 0])).max() == pytest.approx(0.2, abs=0.02)
+    # the log's rows sample the C-loop step after the onset, as the servo starts to take it back (one row is
+    # 10 ms at the twin's 100 rows/s): at most the 0.2 deg the 1 kHz deviation below measures exactly, and
+    # not below 80 % of it
+    logged = np.degrees(np.abs(attacked.jpos[after, 0] - reference.jpos[after, 0])).max()
+    assert 0.8 * 0.2 <= logged <= 0.2 + 1e-6
     info = json.loads(summary.read_text())
     assert info["deviation"]["reported_deg"] == pytest.approx(0.2, rel=1e-6)
     assert info["deviation"]["physical_tip_mm"] > 0.1
@@ -64,7 +66,8 @@ def test_simulate_bad_arguments_exit_2_with_a_message(tmp_path, capsys, args, me
 
 def test_identify_and_calibrate_run_on_small_budgets(tmp_path):
     log = tmp_path / "s.csv"
-    assert main(["simulate", "--commands", "teleop", "--duration", "8", "--load", "unloaded", "--out", str(log)]) == 0
+    # 12 s: identify needs 1000 rows (calibration.identify.MIN_FRAMES), 10 s at the twin's 100 rows/s
+    assert main(["simulate", "--commands", "teleop", "--duration", "12", "--load", "unloaded", "--out", str(log)]) == 0
     ident = tmp_path / "ident.json"
     assert main(["identify", str(log), "--json", str(ident)]) == 0
     result = json.loads(ident.read_text())

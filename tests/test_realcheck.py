@@ -114,7 +114,9 @@ def test_default_params_unchanged_by_plant_fields():
     t = Twin("unloaded", TwinParams())
     assert t.model.dof_armature[t.dof_rotor[:3]] == pytest.approx([1.8972e-6] * 3)
     assert t.model.tendon_stiffness[t.tendon[:3]] == pytest.approx([1.44e6, 3.52e5, 18500])
-    assert TwinParams.load(realdata.DATA_DIR.parents[1] / "models" / "raven2_params.json").dac_offset_nm == (0, 0, 0)
+    # a file written before the plant fields (calibration v3) loads with the model's plant
+    old = TwinParams.load(realdata.DATA_DIR.parents[1] / "results" / "params_v3_delay_gains.json")
+    assert old.dac_offset_nm == (0, 0, 0) and old.rotor_inertia_scale == (1, 1, 1)
 
 
 def test_fit_lowers_the_cost_on_a_slice():
