@@ -83,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     params = TwinParams.load(args.params) if args.params is not None else None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     report = run_campaign(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
+                          step_rate_seconds=5.0 if args.data is None else 0.0,
                           log=None if progress else lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
     write_json(args.json, report, indent=1)
     print(format_table(report))

@@ -286,6 +286,7 @@ def test_floors_subcommand_with_a_config_file(out_dir, tmp_path, capsys):
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "f.json").read_text())
     assert {"rows", "controls", "config", "timings", "alarm_budgets"} <= set(doc)
+    assert doc["timings"]["mj_step_per_s"] > 1000  # the raw physics rate, measured in the same run
     out = capsys.readouterr()
     assert "Detection floors" in out.out
     assert "sessions: 100%" in out.err and "6/6" in out.err  # a progress bar with counts

@@ -151,12 +151,15 @@ def run_campaign(
     params: TwinParams | None = None,
     log: Callable[[str], None] | None = None,
     progress: bool = False,
+    step_rate_seconds: float = 0.0,
 ) -> dict[str, Any]:
     """Run (or resume) a campaign; returns the report (rows, alarm budgets, controls, config, timings).
 
     ``data``: a folder of real 252-column logs to use as the benign sessions (point C only,
     injected analytically; no clean hours, so no alarm budget is estimable); otherwise the twin
     simulates every session and the clean hours with ``params`` (default TwinParams.default()).
+    ``step_rate_seconds`` > 0: first measure the raw single-thread ``mj_step`` rate of the model
+    over that much simulated time (experiments.bench_cmd.mj_step_rate), kept in the report's timings.
     """
     say = log or (lambda _msg: None)
     t_run = time.perf_counter()
@@ -173,6 +176,11 @@ def run_campaign(
                                                      "campaign_version": CAMPAIGN_VERSION, "config": cfg.to_dict()},
                                                     indent=1) + "\n")
     wall: dict[str, float] = {}
+    step_rate = None
+    if step_rate_seconds > 0:
+        from experiments.bench_cmd import mj_step_rate
+
+        step_rate = mj_step_rate("500g", step_rate_seconds)
     # -- 1. sessions --
     t0 = time.perf_counter()
     sessions: list[tuple[SessionSpec, SessionData]] = []
@@ -228,6 +236,7 @@ def run_campaign(
     wall["evaluation_s"] = time.perf_counter() - t0
     report = build_report(cfg, st, sessions, results, gen_seconds, points, data, manifest, wall,
                           time.perf_counter() - t_run)
+    report["timings"]["mj_step_per_s"] = step_rate
     write_text(st.root / "report.json", json.dumps(report, indent=1) + "\n")
     return report
 
