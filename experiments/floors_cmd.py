@@ -51,6 +51,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (default: the shipped calibration)")
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all cores)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where the sessions are simulated: this process (default, --workers 1), local worker "
+                   "processes (--workers N), or Ray tasks (optional extra [ray]; RAY_ADDRESS picks a cluster, else a "
+                   "local instance of --workers CPUs); the report's numbers are the same, resumption likewise")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default 1) or a local Ray instance's CPUs (default: all)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bars with counts and time left on stderr (default: when stderr is a terminal)")
     p.add_argument("--write-config", type=Path, default=None, metavar="FILE.json",
@@ -82,9 +88,17 @@ def run(args: argparse.Namespace) -> int:
         cfg.dump(args.write_config)
     params = TwinParams.load(args.params) if args.params is not None else None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
-    report = run_campaign(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
-                          step_rate_seconds=5.0 if args.data is None else 0.0,
-                          log=None if progress else lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    from experiments.executor import close, make_executor
+
+    executor = make_executor(args.executor, args.workers)
+    try:
+        report = run_campaign(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
+                              step_rate_seconds=5.0 if args.data is None else 0.0, executor=executor,
+                              log=None if progress else lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
+    finally:
+        close(executor)
     write_json(args.json, report, indent=1)
     print(format_table(report))
     return 0

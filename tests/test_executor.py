@@ -47,3 +47,25 @@ def test_ray_executor_gives_the_local_results():
         close(ex)
     for x, y in zip(LocalExecutor(1).run(_simulate, JOBS), got):
         np.testing.assert_array_equal(x[0].jpos, y[0].jpos)
+
+
+@pytest.mark.skipif(NO_RAY, reason='the optional extra is not installed: pip install -e ".[ray]"')
+def test_a_campaign_on_ray_gives_the_local_campaigns_report(tmp_path):
+    """The campaign's sessions as Ray tasks on a local instance: the same report bit for bit
+    (less timings and paths), and a rerun on the local executor resumes every session."""
+    from dataclasses import replace
+
+    from test_campaign import TINY, strip_volatile
+
+    from experiments.campaign import run_campaign
+
+    cfg = replace(TINY, name="tiny-exec", detectors=("torque_motion",), streams=("observation",), points=("A", "C"))
+    local = run_campaign(cfg, tmp_path / "local")
+    ex = make_executor("ray", workers=2)
+    try:
+        remote = run_campaign(cfg, tmp_path / "ray", executor=ex)
+    finally:
+        close(ex)
+    assert strip_volatile(remote) == strip_volatile(local)
+    again = run_campaign(cfg, tmp_path / "ray", executor=LocalExecutor(2))
+    assert not any(s.startswith("session") for s in again["computed"]) and strip_volatile(again) == strip_volatile(local)

@@ -143,6 +143,12 @@ def _provenance(data: str | Path | None, specs: list[SessionSpec], params: TwinP
     return {"logs": [[f, Path(f).stat().st_size, Path(f).stat().st_mtime_ns] for f in files]}
 
 
+def _session_job(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams, threads: int | None,
+                 data: str | Path | None) -> SessionData:
+    """One session's windows: simulated by the twin, or read from real logs (an executor's job)."""
+    return simulate_session(cfg, spec, params, threads) if data is None else data_session(cfg, spec)
+
+
 def run_campaign(
     cfg: CampaignConfig,
     out: str | Path,
@@ -152,6 +158,7 @@ def run_campaign(
     log: Callable[[str], None] | None = None,
     progress: bool = False,
     step_rate_seconds: float = 0.0,
+    executor: Any | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a campaign; returns the report (rows, alarm budgets, controls, config, timings).
 
@@ -160,6 +167,9 @@ def run_campaign(
     simulates every session and the clean hours with ``params`` (default TwinParams.default()).
     ``step_rate_seconds`` > 0: first measure the raw single-thread ``mj_step`` rate of the model
     over that much simulated time (experiments.bench_cmd.mj_step_rate), kept in the report's timings.
+    ``executor`` (experiments.executor; default: this process): where the sessions not yet on disk
+    are simulated (local processes, a Ray cluster); each is written as it finishes, and the
+    numbers do not depend on where it ran.
     """
     say = log or (lambda _msg: None)
     t_run = time.perf_counter()
@@ -186,20 +196,31 @@ def run_campaign(
     sessions: list[tuple[SessionSpec, SessionData]] = []
     gen_seconds = dict.fromkeys(SPLITS, 0.0)
     bar = _bar(progress, len(specs), "sessions", "session")
-    for spec in specs:
-        path = st.session(spec)
-        if path.is_file():
-            sd = load_session(path)
+    done: dict[int, SessionData] = {}
+    for i, spec in enumerate(specs):
+        if st.session(spec).is_file():
+            done[i] = load_session(st.session(spec))
             st.resumed.append(f"session {spec.name}")
-        else:
-            say(f"simulating {spec.name}" if data is None else f"reading {spec.name}")
-            bar.set_postfix_str(spec.name)
-            sd = simulate_session(cfg, spec, params, threads) if data is None else data_session(cfg, spec)
-            save_session(path, sd)
-            st.computed.append(f"session {spec.name}")
-        gen_seconds[spec.split] += sd.seconds
-        sessions.append((spec, sd))
+            bar.update(1)
+    todo = [i for i in range(len(specs)) if i not in done]
+
+    def finished(k: int, sd: SessionData) -> None:  # in this process, as each job ends: write it at once
+        spec = specs[todo[k]]
+        save_session(st.session(spec), sd)
+        st.computed.append(f"session {spec.name}")
+        done[todo[k]] = sd
+        bar.set_postfix_str(spec.name)
         bar.update(1)
+
+    if todo:
+        from experiments.executor import LocalExecutor
+
+        say(f"{'simulating' if data is None else 'reading'} {len(todo)} session(s)")
+        (executor or LocalExecutor(1)).run(_session_job, [(cfg, specs[i], params, threads, data) for i in todo],
+                                           on_done=finished)
+    for i, spec in enumerate(specs):
+        gen_seconds[spec.split] += done[i].seconds
+        sessions.append((spec, done[i]))
     bar.close()
     wall["sessions_s"] = time.perf_counter() - t0
     # -- 2. clean hours --
