@@ -22,13 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from calibration.targets import PAPER_RATE_HZ
 from experiments.cli import UsageError, add_mkdir_option, check_output, fail, write_json
 from twin.telemetry import Telemetry, resample_hold
 
 #: Simulated seconds of the session that is tiled into a benchmark log.
 BASE_SESSION_S = 10.0
-#: Log rate of the generated file, Hz.
-BENCH_RATE_HZ = 660.0
+#: Log rate of the generated file, rows/s: the rate the paper took its logs to have (dense rows make
+#: the reader's per-row costs show; the figures in the README were measured at it).
+BENCH_RATE_HZ = PAPER_RATE_HZ
 #: Per-copy perturbation of the joints, rad (or m): keeps tiles distinct, inside the limits.
 PERTURB = 1e-4
 _REPO = Path(__file__).resolve().parents[1]
