@@ -19,13 +19,11 @@ DEFAULT_OUT = Path("campaign-out")
 
 #: What each preset costs, as known: measured figures name their source; the rest are labelled.
 PRESET_COST = (
-    "Expected cost on the development machine (x86_64, 2 cores, no GPU). --quick: measured 285 s wall, "
-    "150 s CPU, peak resident memory 0.89 GB (GNU time -v on 'raven2-twin floors --quick', commit 6696566, "
-    "other jobs holding the load average near 5; an earlier, smaller quick preset took 179 s on an idle "
-    "machine for the README's floors table). Full preset (the default): not measured; an estimate from its "
-    "size (42 sessions of 60 s and 15.5 clean hours, against the quick preset's 26 sessions of 10 s and 1.5 "
-    "clean hours): about an hour and a few GB. The presets' contents: experiments.campaign.CampaignConfig."
-    "quick and .full."
+    "Measured cost on the development machine (x86_64, 2 cores, no GPU, shared with other jobs), shipped "
+    "parameters v5: --quick: 1 min 56 s wall, peak resident memory 0.89 GB (GNU time -v on 'raven2-twin floors "
+    "--preset quick', commit 7d2b4b3). Full preset (the default): 17 min 47 s wall, peak resident memory 1.79 GB "
+    "(sessions 309 s, 16 clean hours 610 s, evaluation 144 s; GNU time -v on 'raven2-twin floors', commit 7d2b4b3). "
+    "The presets' contents: experiments.campaign.CampaignConfig.quick and .full."
 )
 
 
@@ -36,8 +34,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     which = p.add_mutually_exclusive_group()
     which.add_argument("--quick", action="store_true",
-                       help="the quick preset (measured: about 5 min wall and 0.9 GB on 2 cores; see below; default: "
-                       "the full preset)")
+                       help="the quick preset (measured: about 2 min wall and 0.9 GB on 2 cores; see below; default: "
+                       "the full preset, about 18 min and 1.8 GB)")
     which.add_argument("--preset", choices=("quick", "full"), default=None,
                        help="a named preset (--preset quick is --quick; default: full)")
     which.add_argument("--config", type=Path, default=None, metavar="FILE.json",

@@ -107,8 +107,8 @@ def test_floors_help_states_the_cost_of_each_preset(capsys):
     with pytest.raises(SystemExit):
         main(["floors", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "--quick: measured" in text and "peak resident memory" in text
-    assert "Full preset (the default): not measured; an estimate" in text
+    assert "--quick: 1 min 56 s wall" in text and "peak resident memory" in text
+    assert "Full preset (the default): 17 min 47 s wall" in text and "commit 7d2b4b3" in text
 
 
 # ------------------------------------------------------------------------------- strict inputs
