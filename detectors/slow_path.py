@@ -18,10 +18,10 @@ from typing import Self
 import numpy as np
 
 from detectors.base import SessionDetector
-from twin.telemetry import Telemetry
+from twin.telemetry import TOOL_PAIR, Telemetry, creep_feature, pair_feature
 
-#: Twin joints whose motors form the pair of the consistency test (gold indices 4 and 6).
-PAIR: tuple[int, int] = (3, 5)
+#: Twin joints whose motors form the pair of the consistency test (twin.telemetry.TOOL_PAIR).
+PAIR: tuple[int, int] = TOOL_PAIR
 #: Default chunk length, s.
 CHUNK_S = 3600.0
 
@@ -42,16 +42,6 @@ class ChunkPoints:
 
     def __len__(self) -> int:
         return len(self.t_start)
-
-
-def creep_feature(tel: Telemetry) -> np.ndarray:
-    """e1 per row: external encoder J1 minus reported J1 (rad), the cable creep the slow path watches."""
-    return tel.enc[:, 0] - tel.jpos[:, 0]
-
-
-def pair_feature(tel: Telemetry) -> np.ndarray:
-    """d per row: mpos[roll] - mpos[jaw_1] (motor rad; the tool-motor pair ``PAIR``)."""
-    return tel.mpos[:, PAIR[0]] - tel.mpos[:, PAIR[1]]
 
 
 def chunk_points(tel: Telemetry, chunk_s: float = CHUNK_S, session: int | str = 0) -> ChunkPoints:

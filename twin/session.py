@@ -31,12 +31,11 @@ from twin.logformat import LogWriter
 from twin.model import Twin
 from twin.params import LOADS, TwinParams
 from twin.replay import SETTLE_S, run_batched
-from twin.telemetry import resample_hold
+from twin.telemetry import creep_feature, pair_feature, resample_hold
 from twin.trial import telemetry_from_run
 
 SESSION_VERSION = 1
 GENERATORS: dict[str, Callable[..., Commands]] = {"sweep": sweep, "teleop": teleop}
-ROLL, JAW_1 = 3, 5  #: twin joint indices of the tool-motor pair (gold array 4 and 6)
 
 
 @dataclass(frozen=True)
@@ -137,8 +136,7 @@ def run_session(
                 tel = dataclasses.replace(tel, time=tel.time + hour * config.hour_s + k / 1000.0)
                 logged = resample_hold(tel, config.log_rate_hz, origin=0.0)
                 log.append(logged)
-                e1 = logged.enc[:, 0] - logged.jpos[:, 0]
-                d = logged.mpos[:, ROLL] - logged.mpos[:, JAW_1]
+                e1, d = creep_feature(logged), pair_feature(logged)
                 sums += [e1.sum(), d.sum(), (d**2).sum(), len(d)]
                 if progress is not None:
                     progress(hour, (k + chunk.n) / 1000.0)

@@ -73,6 +73,21 @@ class Telemetry:
         return self.take(slice(0, None, factor))
 
 
+#: Twin joint indices of the tool-motor pair whose position difference the slow path watches
+#: (roll and jaw 1: gold-array indices 4 and 6, facts section 6).
+TOOL_PAIR: tuple[int, int] = (3, 5)
+
+
+def creep_feature(tel: Telemetry) -> np.ndarray:
+    """e1 per row: external encoder J1 minus reported J1 (rad), the cable creep the slow path watches."""
+    return tel.enc[:, 0] - tel.jpos[:, 0]
+
+
+def pair_feature(tel: Telemetry) -> np.ndarray:
+    """d per row: mpos[roll] - mpos[jaw_1] (motor rad; the tool-motor pair ``TOOL_PAIR``)."""
+    return tel.mpos[:, TOOL_PAIR[0]] - tel.mpos[:, TOOL_PAIR[1]]
+
+
 def resample_hold(tel: Telemetry, rate_hz: float, origin: float | None = None) -> Telemetry:
     """Resample to ``rate_hz`` like a logger subscribing to the 1 kHz stream: at each logging
     instant ``origin + k / rate_hz`` (default origin: the first sample) the row is the latest
