@@ -85,7 +85,8 @@ def _regressors(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -> n
     return np.column_stack(cols)
 
 
-def _r2(actual: np.ndarray, predicted: np.ndarray) -> float:
+def r_squared(actual: np.ndarray, predicted: np.ndarray) -> float:
+    """Coefficient of determination of ``predicted`` for ``actual`` (NaN when ``actual`` is constant)."""
     ss = np.sum((actual - actual.mean()) ** 2)
     return float(1 - np.sum((actual - predicted) ** 2) / ss) if ss > 0 else float("nan")
 
@@ -107,7 +108,8 @@ def evaluate_arx(theta: np.ndarray, na: int, nb: int, delay: int, held_out: list
     pred = np.concatenate([_regressors(y, u, na, nb, delay) @ theta for y, u in held_out])
     actual = np.concatenate([y[start:] for y, _ in held_out])
     prev = np.concatenate([y[start - 1 : -1] for y, _ in held_out])
-    return ArxFit(na, nb, delay, tuple(theta[:na]), tuple(theta[na:]), _r2(actual, pred), _r2(actual - prev, pred - prev))
+    return ArxFit(na, nb, delay, tuple(theta[:na]), tuple(theta[na:]), r_squared(actual, pred),
+                  r_squared(actual - prev, pred - prev))
 
 
 def select_arx(
@@ -207,7 +209,7 @@ def torque_motion(segments: list[tuple[np.ndarray, np.ndarray]]) -> TorqueMotion
     x = np.concatenate([tau[:-1] for _, tau in segments])
     a, b = np.polyfit(x, dq, 1)
     res = dq - (a * x + b)
-    return TorqueMotionFit(float(a), float(b), _r2(dq, a * x + b), float(res.std()), float(dq.std()))
+    return TorqueMotionFit(float(a), float(b), r_squared(dq, a * x + b), float(res.std()), float(dq.std()))
 
 
 def split_sessions(sessions: list[Telemetry], fraction: float = 0.7) -> tuple[list[Telemetry], list[Telemetry]]:

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from calibration.identify import r_squared
 from calibration.realcheck import FIT_FRACTION_DAC, HORIZON_S, DacPlant, split_row
 from twin.params import TICK, TwinParams
 from twin.realdata import DacRecording
@@ -174,11 +175,7 @@ class PlantProblem:
     def r2(self, x: np.ndarray) -> list[float]:
         """Velocity R^2 per motor of the 100 ms predictions at x."""
         pred = self.predict(x)[0]
-        out = []
-        for k in range(3):
-            a, p = self.target[:, :, k].ravel(), pred[:, :, k].ravel()
-            out.append(float(1 - np.sum((p - a) ** 2) / np.sum((a - a.mean()) ** 2)))
-        return out
+        return [r_squared(self.target[:, :, k].ravel(), pred[:, :, k].ravel()) for k in range(3)]
 
 
 def fit_scipy(problem: PlantProblem, x0: np.ndarray | None = None, max_nfev: int = 60) -> tuple[np.ndarray, dict]:
@@ -300,7 +297,7 @@ def persistence_r2(rec: DacRecording, rows: tuple[int, int]) -> list[float]:
     idx = np.arange(rows[0] + 1, rows[1])
     held = rec.mvel[((idx - 1 - rows[0]) // h) * h + rows[0]]
     a = rec.mvel[idx]
-    return [float(1 - np.sum((a[:, k] - held[:, k]) ** 2) / np.sum((a[:, k] - a[:, k].mean()) ** 2)) for k in range(3)]
+    return [r_squared(a[:, k], held[:, k]) for k in range(3)]
 
 
 class StackedProblem:

@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from calibration.identify import r_squared
 from twin.commands import Commands
 from twin.kinematics import HOME, LOWER, UPPER
 from twin.model import Twin
@@ -54,11 +55,6 @@ SERVO_RECOVERY_S = 0.25  #: s excluded after the set point returns inside the so
 FROZEN_ROWS = 50  #: identical consecutive set points that count as a frozen master
 MAX_LEAD_S = 0.2  #: s, the largest lead searched
 _P = list(POSITIONING)
-
-
-def _r2(actual: np.ndarray, predicted: np.ndarray) -> float:
-    ss = np.sum((actual - actual.mean()) ** 2)
-    return float(1 - np.sum((predicted - actual) ** 2) / ss) if ss > 0 else float("nan")
 
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float:
@@ -189,7 +185,7 @@ def dac_check(rec: DacRecording, params: TwinParams | None = None, li: ModelOutp
         entry: dict = {}
         for part, rows in parts.items():
             sel = rows & keep
-            e = {"velocity_r2_h100": _r2(rec.mvel[sel, k], h100[sel, k]),
+            e = {"velocity_r2_h100": r_squared(rec.mvel[sel, k], h100[sel, k]),
                  "velocity_corr_open": _corr(rec.mvel[sel, k], opened[sel, k])}
             if li is not None:
                 e["li_velocity_corr"] = _corr(rec.mvel[sel, k], li.mvel[sel, k])
@@ -295,7 +291,7 @@ def servo_scores(rec: ServoRecording, twin_mpos: np.ndarray, excl: ServoExclusio
                           "tracking_sd_motor_deg": float(np.degrees(np.std((rec.mpos_d - y)[keep])))}
         e_robot = (rec.mpos_d - rec.mpos)[keep]
         e_twin = (rec.mpos_d - twin_mpos)[keep]
-        entry["tracking_error_r2"] = _r2(e_robot, e_twin)
+        entry["tracking_error_r2"] = r_squared(e_robot, e_twin)
         entry["lead_difference_ms"] = entry["twin"]["lead_ms"] - entry["robot"]["lead_ms"]
         out[part] = entry
     return out

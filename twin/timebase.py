@@ -59,13 +59,3 @@ def decisions_per_hour(row_rate_hz: float) -> float:
     """Decisions per procedure hour of a monitor scoring non-overlapping windows of a log at
     ``row_rate_hz`` rows per second: rate x 3600 / (WINDOW_FRAMES x DECIMATION)."""
     return 3600.0 / window_seconds(row_rate_hz)
-
-
-def frames_to_seconds(frames: float, row_rate_hz: float) -> float:
-    """A count of detector frames as seconds, for a log at ``row_rate_hz``."""
-    return float(frames) / frame_rate(row_rate_hz)
-
-
-def rows_to_seconds(rows: float, row_rate_hz: float) -> float:
-    """A count of log rows as seconds, for a log at ``row_rate_hz``."""
-    return float(rows) / _check_rate(row_rate_hz)
