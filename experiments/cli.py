@@ -87,6 +87,16 @@ def add_mkdir_option(p: argparse.ArgumentParser) -> None:
                    "folder is an error)")
 
 
+def add_read_options(p: argparse.ArgumentParser, cache_condition: str = "") -> None:
+    """``--cache-dir`` and ``--tolerate-truncated``, the options of a command that reads logs;
+    ``cache_condition`` prefixes the cache option's help (e.g. "with --cache: ")."""
+    p.add_argument("--cache-dir", type=Path, default=None, metavar="DIR",
+                   help=f"{cache_condition}folder of the read cache (default: $RAVEN2_TWIN_CACHE_DIR, else "
+                   "$XDG_CACHE_HOME/raven2-twin, else ~/.cache/raven2-twin)")
+    p.add_argument("--tolerate-truncated", action="store_true",
+                   help="drop a truncated last row (with a warning) instead of failing (default: fail)")
+
+
 def check_output(path: Path | None, option: str, mkdir: bool) -> None:
     """Refuse an output file path that is a folder, or whose folder does not exist (unless
     ``mkdir``: then the folder is created)."""

@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from calibration.targets import PAPER_NA, PAPER_NB
-from experiments.cli import add_mkdir_option, check_input, check_output, plain, write_json
+from experiments.cli import add_mkdir_option, add_read_options, check_input, check_output, plain, write_json
 
 #: The printed table's columns: header -> meaning (printed under the table).
 LEGEND = {
@@ -62,11 +62,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="also write the full result as JSON (default: none)")
     p.add_argument("--select-orders", action="store_true",
                    help=f"choose ARX orders on held-out data (default: the paper's na={PAPER_NA}, nb={PAPER_NB})")
-    p.add_argument("--cache-dir", type=Path, default=None, metavar="DIR",
-                   help="folder of the read cache (default: $RAVEN2_TWIN_CACHE_DIR, else $XDG_CACHE_HOME/raven2-twin, "
-                   "else ~/.cache/raven2-twin)")
-    p.add_argument("--tolerate-truncated", action="store_true",
-                   help="drop a truncated last row (with a warning) instead of failing (default: fail)")
+    add_read_options(p)
     add_mkdir_option(p)
     p.set_defaults(func=run)
 

@@ -24,6 +24,7 @@ from experiments.cli import (
     EXIT_CHECK_FAILED,
     UsageError,
     add_mkdir_option,
+    add_read_options,
     check_output,
     fail,
     plain,
@@ -226,12 +227,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--json", type=Path, default=None, metavar="FILE.json", help="also write the summary as JSON (default: none)")
     p.add_argument("--max-gap", type=float, default=MAX_GAP_S, metavar="S",
                    help=f"largest allowed row interval, s (default {MAX_GAP_S}; 0: no limit)")
-    p.add_argument("--tolerate-truncated", action="store_true",
-                   help="drop a truncated last row (with a warning) instead of failing (default: fail)")
     p.add_argument("--cache", action="store_true", help="read through the read cache (default: parse the CSV)")
-    p.add_argument("--cache-dir", type=Path, default=None, metavar="DIR",
-                   help="with --cache: folder of the cache (default: $RAVEN2_TWIN_CACHE_DIR, else "
-                   "$XDG_CACHE_HOME/raven2-twin, else ~/.cache/raven2-twin)")
+    add_read_options(p, cache_condition="with --cache: ")
     p.add_argument("--lenient", action="store_true",
                    help="exit 0 even when a consistency check fails (default: exit 1)")
     add_mkdir_option(p)
