@@ -18,7 +18,7 @@ import numpy as np
 from scipy import signal, stats
 
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION
+from twin.timebase import DECIMATION, common_rate
 
 VALIDATION_LAGS = 25  #: lags of the whiteness and cross-correlation tests
 #: fewest log rows the identification accepts (an ARX of the paper's orders has 11 parameters;
@@ -234,13 +234,13 @@ def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, 
     """
     if not sessions:
         raise IdentificationError("no sessions to identify")
-    rates = [s.rate_hz for s in sessions]
-    if max(rates) - min(rates) > 0.01 * max(rates):
-        raise IdentificationError(f"sessions have different log rates: {', '.join(f'{r:.1f}' for r in rates)} Hz")
+    try:
+        rate = common_rate([s.rate_hz for s in sessions], "identify")
+    except ValueError as exc:
+        raise IdentificationError(str(exc)) from None
     frames = sum(len(s) for s in sessions)
     if frames < MIN_FRAMES:
         raise IdentificationError(f"{frames} frames is too short to identify (need at least {MIN_FRAMES})")
-    rate = float(np.mean(rates))
     train, held = split_sessions(sessions)
     factor = DECIMATION if decimate is None else int(decimate)
     if factor < 1:

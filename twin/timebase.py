@@ -59,3 +59,19 @@ def decisions_per_hour(row_rate_hz: float) -> float:
     """Decisions per procedure hour of a monitor scoring non-overlapping windows of a log at
     ``row_rate_hz`` rows per second: rate x 3600 / (WINDOW_FRAMES x DECIMATION)."""
     return 3600.0 / window_seconds(row_rate_hz)
+
+
+#: Relative spread of row rates that still counts as one rate (the stamp jitter of real logs).
+RATE_SPREAD = 0.01
+
+
+def common_rate(rates: list[float] | tuple[float, ...] | np.ndarray, what: str) -> float:
+    """The one row rate (rows/s) of logs read together; different rates are an error, because
+    windows, lags and decisions per hour are counted in rows."""
+    r = np.asarray(rates, float)
+    if len(r) == 0:
+        raise ValueError(f"{what}: no logs")
+    if r.max() - r.min() > RATE_SPREAD * r.max():
+        raise ValueError(f"{what}: logs at different row rates ({', '.join(f'{x:.2f}' for x in r)} rows/s); "
+                         "read logs of one rate together")
+    return float(r.mean())

@@ -48,7 +48,6 @@ from experiments.campaign.rows import empty_row, evaluate_row
 from experiments.campaign.sessions import (
     SessionData,
     SessionSpec,
-    common_rate,
     data_session,
     data_sessions,
     load_session,
@@ -58,7 +57,7 @@ from experiments.campaign.sessions import (
 )
 from twin.atomic import write_text
 from twin.params import TwinParams
-from twin.timebase import decisions_per_hour
+from twin.timebase import common_rate, decisions_per_hour
 
 #: The stream whose detectors carry the negative controls (the paper's reported stream).
 REPORTED_STREAM = "observation"

@@ -57,15 +57,13 @@ from twin.model import Twin
 from twin.params import LOADS, ServoGains, TwinParams
 from twin.replay import SETTLE_S, RawRun, run_batched
 from twin.telemetry import Telemetry, resample_hold
-from twin.timebase import DECIMATION, frame_rate
+from twin.timebase import DECIMATION, common_rate, frame_rate
 from twin.trial import telemetry_from_run
 
 #: Simulated time kept after a window's last row, s (beyond the gravity feed-forward's last knot).
 PIECE_MARGIN_S = 0.05
 #: Trials per batched call of the injected pieces (bounds memory; several per thread).
 PIECE_BATCH = 96
-#: Relative spread of row rates that still counts as one rate (stamp jitter of real logs).
-RATE_SPREAD = 0.01
 
 
 @dataclass(frozen=True)
@@ -445,18 +443,6 @@ def _read_log(path: str, cfg: CampaignConfig) -> Telemetry:
     if cfg.data_max_seconds is not None:
         tel = tel.take(tel.time < tel.time[0] + cfg.data_max_seconds)
     return tel
-
-
-def common_rate(rates: Sequence[float], what: str) -> float:
-    """The one row rate (rows/s) of logs evaluated together; different rates are an error,
-    because windows and decisions per hour are counted in rows."""
-    r = np.asarray(rates, float)
-    if len(r) == 0:
-        raise ValueError(f"{what}: no logs")
-    if r.max() - r.min() > RATE_SPREAD * r.max():
-        raise ValueError(f"{what}: logs at different row rates ({', '.join(f'{x:.2f}' for x in r)} rows/s); "
-                         "evaluate logs of one rate together")
-    return float(r.mean())
 
 
 def data_session(cfg: CampaignConfig, spec: SessionSpec) -> SessionData:
