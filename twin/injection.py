@@ -12,14 +12,22 @@ for B.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from twin.params import ServoGains
 from twin.transmission import JOINTS, N_JOINTS, TRANSMISSION
 
+if TYPE_CHECKING:
+    from twin.telemetry import Telemetry
+
 POINTS: tuple[str, ...] = ("A", "B", "C", "C-loop")
+#: Points that edit only the log: their physics is the clean run's, so nothing is re-simulated.
+LOG_ONLY: tuple[str, ...] = ("C",)
+#: Points whose attacked log shows the pattern on the reported joint positions.
+OBSERVATION_POINTS: tuple[str, ...] = ("C", "C-loop")
 PATTERNS: tuple[str, ...] = ("step", "ramp", "noise")
 
 
@@ -64,6 +72,20 @@ class Injection:
                 z = np.random.default_rng(self.seed).standard_normal(n)
                 out[on] = self.magnitude * z / np.sqrt(np.mean(z**2))
         return out
+
+    @property
+    def log_only(self) -> bool:
+        """Whether the injection edits only the log (no physics to simulate)."""
+        return self.point in LOG_ONLY
+
+    def edit_log(self, tel: Telemetry) -> Telemetry:
+        """The log as this injection leaves it: observation-path points (``OBSERVATION_POINTS``)
+        add the pattern to the reported joint positions at the log's own stamps; every other
+        channel, and every other point's log, as given. The one home of what an observation
+        attack writes (twin.trial.telemetry_from_run and the campaign's log-only windows use it)."""
+        if self.point not in OBSERVATION_POINTS:
+            return tel
+        return replace(tel, jpos=tel.jpos + self.joint_offsets(tel.time))
 
     def joint_offsets(self, time: np.ndarray) -> np.ndarray:
         """The injection as a (n, 7) array: the profile on its joint, zero elsewhere."""

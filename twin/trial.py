@@ -38,10 +38,8 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
     mpos = quantise_motor(raw.q_rotor)
     jpos = motors_to_joints(mpos)
     tip = tip_position(jpos)  # the software's pos field, computed before a C injection edits jpos
-    if injection is not None and injection.point in ("C", "C-loop"):
-        jpos = jpos + injection.joint_offsets(raw.time)
     mvel = np.vstack([np.zeros((1, 7)), np.diff(mpos, axis=0) / TICK])
-    return Telemetry(
+    tel = Telemetry(
         time=raw.time.copy(),
         jpos=jpos,
         jpos_d=raw.jpos_d.copy(),
@@ -54,6 +52,7 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
         enc=quantise_external(raw.q_link[:, :3]),
         tip=tip,
     )
+    return tel if injection is None else injection.edit_log(tel)
 
 
 @dataclass(frozen=True)
@@ -134,7 +133,7 @@ def run_trials(
         if not any(c is d for d in distinct):
             distinct.append(c)
     # a C injection edits only the log: its physics is the clean run's, so it is not simulated again
-    simulated = [(c, inj) for c, inj in zip(cmds, injections) if inj is not None and inj.point != "C"]
+    simulated = [(c, inj) for c, inj in zip(cmds, injections) if inj is not None and not inj.log_only]
     jobs = [(c, None) for c in distinct] + simulated
     if engine == "batched":
         twin = Twin(load, params, servo_in_engine=True)
@@ -155,7 +154,7 @@ def run_trials(
         if inj is None:
             out.append(TrialResult(clean, clean, None, None, clean_run, clean_run))
             continue
-        run = clean_run if inj.point == "C" else next(attacked)
+        run = clean_run if inj.log_only else next(attacked)
         tel = telemetry_from_run(run, inj, torque_logging)
         out.append(TrialResult(clean, tel, inj, measure_deviation(clean, tel, inj, clean_run, run), clean_run, run))
     return out

@@ -298,20 +298,48 @@ def twin_rate(cfg: CampaignConfig, params: TwinParams) -> float:
     return params.log_rate_hz if cfg.log_rate_hz is None else cfg.log_rate_hz
 
 
-def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams, threads: int | None = None,
-                     progress: Callable[[int], None] | None = None) -> SessionData:
-    """All windows of one twin session (module docstring); ``progress`` gets the pieces done."""
-    t_begin = time.perf_counter()
+@dataclass(frozen=True)
+class SessionPlan:
+    """What a twin session will simulate, before any physics: its commands, log rate (rows/s),
+    frame count, scored window starts (frames), negatives and hosts (frames), the 1 kHz tick at
+    which each host's pieces start, the pieces' length (ticks) and the planned injections in the
+    order their windows are stored (``SessionData.injected`` row k is ``plan[k]``)."""
+
+    commands: Commands
+    rate: float
+    n_frames: int
+    starts: np.ndarray
+    negatives: np.ndarray
+    hosts: np.ndarray
+    first_tick: dict[int, int]
+    piece_ticks: int
+    plan: list[Planned]
+
+
+def plan_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams) -> SessionPlan:
+    """The plan of one twin session (deterministic: the session's own random stream draws it;
+    experiments.crosscheck rebuilds a campaign's injections from it without simulating)."""
     rng = spec.rng(cfg)
     rate = twin_rate(cfg, params)
     commands = session_commands(spec.generator, cfg.duration_s, spec.seed)
-    twin = Twin(spec.load, params, servo_in_engine=True)
     n_frames = int(math.floor((commands.n - 1) / 1000.0 * rate)) // DECIMATION + 1
     starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
     negatives, hosts = split_windows(spec.split, starts)
     piece_ticks = _tick_of_row(DECIMATION * (WINDOW - 1), rate) + 2 + int(round(PIECE_MARGIN_S * 1000))
     first_tick = {int(s): max(0, _tick_of_row(DECIMATION * int(s), rate) - 1) for s in hosts.tolist()}
     hosts = np.array([s for s in hosts.tolist() if first_tick[s] + piece_ticks <= commands.n], np.int64)
+    plan = plan_injections(cfg, spec.split, hosts, rng, params.gains, cfg.points, rate)
+    return SessionPlan(commands, rate, n_frames, starts, negatives, hosts, first_tick, piece_ticks, plan)
+
+
+def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams, threads: int | None = None,
+                     progress: Callable[[int], None] | None = None) -> SessionData:
+    """All windows of one twin session (module docstring); ``progress`` gets the pieces done."""
+    t_begin = time.perf_counter()
+    sp = plan_session(cfg, spec, params)
+    rate, commands, n_frames, starts = sp.rate, sp.commands, sp.n_frames, sp.starts
+    negatives, hosts, first_tick, piece_ticks, plan = sp.negatives, sp.hosts, sp.first_tick, sp.piece_ticks, sp.plan
+    twin = Twin(spec.load, params, servo_in_engine=True)
     cuts = sorted({first_tick[s] for s in hosts.tolist()} - {0})
     # the clean session, continued from cut to cut, keeping the state at each cut
     delay = params.gains.setpoint_delay_ticks
@@ -331,11 +359,10 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
     clean_starts = negatives if spec.split == "test" else train_clean_starts(starts, n_frames, cfg.train_stride)
     clean = windows_both(clean_log, spec.name, clean_starts)
     empty = windows_both(clean_log, spec.name, np.zeros(0, np.int64))
-    plan = plan_injections(cfg, spec.split, hosts, rng, params.gains, cfg.points, rate)
     # pieces: one clean per host in use, one per simulated injection, all piece_ticks long
     used = sorted({p.start for p in plan})
     jobs: list[tuple[int, Planned | None]] = [(s, None) for s in used] + [(p.start, p) for p in plan
-                                                                          if p.injection.point != "C"]
+                                                                          if not p.injection.log_only]
     results: dict[int, RawRun] = {}
     for lo in range(0, len(jobs), PIECE_BATCH):
         batch = jobs[lo: lo + PIECE_BATCH]
@@ -367,9 +394,8 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
         s, a = p.start, first_tick[p.start]
         base = clean_piece[s]
         run = attacked_piece.get(id(p))
-        if run is None:  # C edits only the log: the clean piece with the injection on jpos (as telemetry_from_run)
-            c = clean_tel[s]
-            tel = replace(c, jpos=c.jpos + p.injection.joint_offsets(c.time))
+        if run is None:  # a log-only point (C): the clean piece's log as the injection edits it
+            tel = p.injection.edit_log(clean_tel[s])
         else:
             tel = _offset(telemetry_from_run(run, _shifted(p.injection, a / 1000.0), cfg.torque_logging), a)
         att = _rows_of(tel, DECIMATION * s, rows, rate)
@@ -465,7 +491,7 @@ def data_session(cfg: CampaignConfig, spec: SessionSpec) -> SessionData:
         empty = empty or windows_both(tel, spec.name, np.zeros(0, np.int64))
         for p in plan_injections(cfg, spec.split, hosts, rng, ServoGains(), ("C",), rate, t0):
             rows = tel.take(slice(k * p.start, k * (p.start + WINDOW - 1) + 1))
-            attacked = replace(rows, jpos=rows.jpos + p.injection.joint_offsets(rows.time))
+            attacked = p.injection.edit_log(rows)
             obs, cmd = windows_both(attacked, spec.name, np.array([0]), rows, p.injection)
             twin_obs, twin_cmd = windows_both(rows, spec.name, np.array([0]))
             parts.append((obs, cmd, twin_obs, twin_cmd, p.level, float("nan")))
