@@ -20,7 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from detectors.base import Detector, SessionDetector
+from detectors.consistency import Consistency, ConsistencyConfig
 from detectors.lstm import LSTMConfig, LSTMDetector
+from detectors.predictive import Predictive, PredictiveConfig
 from detectors.slow_path import SlowPath, SlowPathConfig
 from detectors.torque_motion import TorqueMotion, TorqueMotionConfig
 from detectors.tracking import Tracking, TrackingConfig
@@ -89,6 +91,12 @@ REGISTRY: dict[str, DetectorSpec] = {
         "tracking", Tracking, TrackingConfig, "clean", ("observation",), ".json",
         stream_note="not applicable: on the command stream the tracking error would compare jpos_d with itself",
     ),
+    "consistency": DetectorSpec(
+        "consistency", Consistency, ConsistencyConfig, "clean", ("observation",), ".json",
+        stream_note="not applicable: on the command stream jpos is replaced by jpos_d, which no identity ties to the "
+        "encoders",
+    ),
+    "predictive": DetectorSpec("predictive", Predictive, PredictiveConfig, "clean", STREAMS, ".pt", stops_early=True),
     "slow_path": DetectorSpec(
         "slow_path", SlowPath, SlowPathConfig, "clean", ("observation",), ".json", scale="session",
         scale_note="not run: the slow path is session-scale (chunk means over hours of one session); the campaign's "

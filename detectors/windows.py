@@ -14,8 +14,14 @@ code's unit everywhere else):
          the (possibly attacked) reported positions, rad or m per frame; the first frame's
          difference is 0, so a window is self-contained and nothing outside it leaks in.
 
-``WindowSet.aux`` holds channels beyond the paper's 19 (the desired J1-J3 positions for the
-tracking-error detector), so the learned detector's input stays exactly the paper's.
+``WindowSet.aux`` holds channels beyond the paper's 19, so the learned detector's input stays
+exactly the paper's (``AUX_CHANNELS``):
+
+- 0..2   desired J1-J3 positions (jpos_d), rad, m: the tracking-error detector;
+- 3..9   motor angles (mpos) in the twin's joint order (twin.transmission.MOTORS), motor rad;
+- 10..12 the log's tip position (``pos``, Telemetry.tip: FK of the encoder-derived joints) x, y, z
+         in frame 0, m. With 3..9 these are the log's redundant copies of the reported joints, which
+         the consistency detector (detectors.consistency) checks jpos against.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from twin.injection import Injection
 from twin.kinematics import tip_mm_per_unit
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, WINDOW_FRAMES, frame_rate
-from twin.transmission import JOINTS, LOG_SLOT, POSITIONING
+from twin.transmission import JOINTS, LOG_SLOT, MOTORS, POSITIONING
 
 #: Frames per window (twin.timebase.WINDOW_FRAMES, the paper's 30).
 WINDOW = WINDOW_FRAMES
@@ -44,8 +50,14 @@ _GOLD = ("shoulder", "elbow", "insertion", "unused", "roll", "wrist", "jaw_1", "
 CHANNELS: tuple[str, ...] = (
     tuple(f"jpos_{g}" for g in _GOLD) + tuple(f"tau_{g}" for g in _GOLD) + tuple(f"dq_{JOINTS[j]}" for j in POSITIONING)
 )
-#: Names of the extra channels of ``WindowSet.aux``: desired positions of J1-J3 (rad, m).
-AUX_CHANNELS: tuple[str, ...] = tuple(f"jpos_d_{JOINTS[j]}" for j in POSITIONING)
+#: Names of the extra channels of ``WindowSet.aux`` (module docstring): desired positions of J1-J3
+#: (rad, m), motor angles (motor rad), the logged tip position (m).
+AUX_CHANNELS: tuple[str, ...] = (
+    tuple(f"jpos_d_{JOINTS[j]}" for j in POSITIONING) + tuple(f"mpos_{m}" for m in MOTORS) + ("tip_x", "tip_y", "tip_z")
+)
+#: Where the motor angles (7, twin order) and the logged tip (3) lie in ``WindowSet.aux``.
+AUX_MPOS = slice(len(POSITIONING), len(POSITIONING) + len(MOTORS))
+AUX_TIP = slice(AUX_MPOS.stop, AUX_MPOS.stop + 3)
 N_CHANNELS = len(CHANNELS)
 
 
@@ -91,9 +103,10 @@ def to_frames(tel: Telemetry) -> Telemetry:
 class WindowSet:
     """Windows and what is known about them; every array's first dimension is the window count n.
 
-    x (n, 30, 19) float32: the paper's channels (module docstring); aux (n, 30, 3) float32: desired
-    J1-J3 positions (rad, m); session (n,) int or str ids; t_start (n,) s: time of the first
-    frame; label (n,) int: 0 clean, 1 injected (the window holds a corrupted frame).
+    x (n, 30, 19) float32: the paper's channels (module docstring); aux (n, 30, 13) float32: desired
+    J1-J3 positions (rad, m), motor angles (rad), logged tip (m) (``AUX_CHANNELS``); session (n,)
+    int or str ids; t_start (n,) s: time of the first frame; label (n,) int: 0 clean, 1 injected
+    (the window holds a corrupted frame).
     Metadata (clean windows: 0, "" or -1): joint (n,) int the injected twin joint; magnitude
     (n,) the injected number (rad, m, or capstan Nm for B); deviation (n,) the realised peak
     |attacked - clean| reported-joint deviation in the window (RMS over the corrupted frames for
@@ -189,13 +202,13 @@ def _starts(n_frames: int, stride: int, starts: np.ndarray | None) -> np.ndarray
 
 
 def _channels(f: Telemetry) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame paper channels (without differences) and aux channels: (n, 16), (n, 3)."""
+    """Per-frame paper channels (without differences) and aux channels: (n, 16), (n, 13)."""
     n = len(f)
     gold = np.zeros((n, 2 * len(_GOLD)))
     slots = np.asarray(LOG_SLOT)
     gold[:, slots] = f.jpos
     gold[:, len(_GOLD) + slots] = f.tau
-    return gold, f.jpos_d[:, list(POSITIONING)]
+    return gold, np.hstack([f.jpos_d[:, list(POSITIONING)], f.mpos, f.tip])
 
 
 def _gather(a: np.ndarray, starts: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from detectors.registry import DETECTORS
 from experiments import floors_cmd
 from experiments.campaign import (
     CAMPAIGN_VERSION,
@@ -27,7 +28,7 @@ from experiments.campaign.hours import hour_lanes, load_manifest
 from experiments.campaign.sessions import concat_runs
 from experiments.latency import NumpyLSTM, lstm_latency
 from twin.commands import Commands, teleop
-from twin.injection import Injection
+from twin.injection import POINTS, Injection
 from twin.logformat import write_log
 from twin.model import Twin
 from twin.params import TwinParams
@@ -93,7 +94,7 @@ def test_config_round_trips_and_is_validated(tmp_path):
     assert len(q.magnitudes_deg) == 8 and q.magnitudes_deg[0] == pytest.approx(0.003) and q.magnitudes_deg[-1] == 1.0
     assert np.allclose(np.diff(np.log(q.magnitudes_deg)), np.log(q.magnitudes_deg[1] / q.magnitudes_deg[0]))
     full = CampaignConfig.preset("full")
-    assert len(full.test_seeds) >= 12 and full.n_magnitudes >= 12 and len(full.points) == 4 and len(full.patterns) == 3
+    assert len(full.test_seeds) >= 12 and full.n_magnitudes >= 12 and full.points == POINTS and len(full.patterns) == 3
     assert full.measurement_hours * min(full.budgets_per_hour) >= 10  # >= 10 expected false alarms at 1/h
     with pytest.raises(ValueError, match="distinct"):
         replace(TINY, test_seeds=(1,))
@@ -146,7 +147,7 @@ def test_campaign_rows_budgets_controls_and_tables(out_dir):
     report, _ = first_run(str(out_dir))
     assert report["campaign_version"] == CAMPAIGN_VERSION and report["points_evaluated"] == ["A", "C", "C-loop"]
     rows = report["rows"]
-    assert len(rows) == 3 * 3 * 2 * 4  # every (point, pattern, stream, detector)
+    assert len(rows) == 3 * 3 * 2 * len(DETECTORS)  # every (point, pattern, stream, detector)
     for r in rows:
         assert set(r) >= ROW_KEYS
         if r["status"] == "ok":
@@ -177,7 +178,7 @@ def test_campaign_rows_budgets_controls_and_tables(out_dir):
         assert not b["estimable"]
     # the controls: per detector on the observation stream, retrained where they say so
     c = report["controls"]
-    assert set(c) == {"lstm", "torque_motion", "tracking"}
+    assert set(c) == set(DETECTORS) - {"slow_path"}
     for cd in c.values():
         for k, retrained in (("zero_magnitude", True), ("shuffled_labels", True), ("restored_channel", False)):
             assert cd[k]["retrained"] is retrained and 0.0 <= cd[k]["auc"] <= 1.0 and len(cd[k]["ci"]) == 2
@@ -206,7 +207,7 @@ def test_injected_windows_are_stored_with_realised_and_physical_deviation(out_di
     assert np.all(sd.physical_mm[sd.injected.point == "C"] == 0) and np.all(sd.physical_mm[a] > 0)
     # the clean twins come from the same state as the attacked pieces: A's desired pose before the onset agrees
     np.testing.assert_allclose(sd.injected.aux[:, 0], sd.injected_clean.aux[:, 0], atol=1e-9)
-    np.testing.assert_allclose(sd.x_cmd["clean"][:, :, :3], sd.clean.aux, rtol=1e-6)
+    np.testing.assert_allclose(sd.x_cmd["clean"][:, :, :3], sd.clean.aux[:, :, :3], rtol=1e-6)
     c = sd.injected.point == "C"
     np.testing.assert_array_equal(sd.x_cmd["injected"][c], sd.x_cmd["injected_clean"][c])
     assert not np.array_equal(sd.injected.x[c], sd.injected_clean.x[c])

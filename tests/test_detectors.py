@@ -153,7 +153,7 @@ def test_windows_have_the_paper_channels_in_si_units():
     np.testing.assert_allclose(w.x[k, :, [LOG_SLOT[j] for j in range(7)]].T, f.jpos[s : s + WINDOW], rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(w.x[k, :, [8 + LOG_SLOT[j] for j in range(7)]].T, f.tau[s : s + WINDOW], rtol=1e-5, atol=1e-7)
     assert np.all(w.x[:, :, 3] == 0) and np.all(w.x[:, :, 11] == 0)  # the unused gold slot
-    np.testing.assert_allclose(w.aux[k], f.jpos_d[s : s + WINDOW, :3], rtol=1e-6)
+    np.testing.assert_allclose(w.aux[k, :, :3], f.jpos_d[s : s + WINDOW, :3], rtol=1e-6)
     # first differences inside the window; the first frame's is zero
     assert np.all(w.x[:, 0, 16:] == 0)
     np.testing.assert_allclose(w.x[k, 1:, 16:], np.diff(f.jpos[s : s + WINDOW, :3], axis=0), atol=1e-7)
@@ -358,7 +358,8 @@ def test_lstm_stops_early_on_validation_and_keeps_the_best_epoch():
 def test_registry_declares_each_detector():
     from detectors.registry import REGISTRY, spec
 
-    assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "slow_path"}
+    assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "consistency", "predictive", "slow_path"}
+    assert not spec("consistency").applies_to("command") and spec("predictive").fits_on == "clean"
     assert spec("lstm").fits_on == "labelled" and spec("lstm").stops_early
     assert spec("torque_motion").fits_on == "clean" and not spec("tracking").applies_to("command")
     assert spec("slow_path").scale == "session"

@@ -2,7 +2,9 @@
 
 Points: ``A`` adds the pattern to the desired joint position; ``B`` adds a capstan torque to
 the motor command after the safety clip; ``C`` adds it to the reported joint position (the
-log only); ``C-loop`` also feeds the corrupted position to the controller.
+log only); ``C-loop`` also feeds the corrupted position to the controller; ``C-consistent``
+(log only) is the C that remains once the log's redundancy is checked: it edits the reported
+joint and, consistently, every channel the log derives from the same encoders (``Injection.edit_log``).
 Patterns, with onset t0: ``step`` holds m from t0; ``ramp`` grows linearly from t0 and is m at
 ``end`` and holds m after it (the paper's ramp is only ever looked at up to the window's end,
 where the two agree); ``noise`` adds i.i.d. Gaussian samples from t0, scaled so the RMS over the corrupted
@@ -17,17 +19,29 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twin.params import ServoGains
-from twin.transmission import JOINTS, N_JOINTS, TRANSMISSION
+from twin.kinematics import tip_position
+from twin.params import TICK, ServoGains
+from twin.transmission import (
+    JOINTS,
+    N_JOINTS,
+    TRANSMISSION,
+    joints_to_motors,
+    motors_to_joints,
+    quantise_external,
+    quantise_motor,
+)
 
 if TYPE_CHECKING:
     from twin.telemetry import Telemetry
 
-POINTS: tuple[str, ...] = ("A", "B", "C", "C-loop")
+POINTS: tuple[str, ...] = ("A", "B", "C", "C-loop", "C-consistent")
 #: Points that edit only the log: their physics is the clean run's, so nothing is re-simulated.
-LOG_ONLY: tuple[str, ...] = ("C",)
+LOG_ONLY: tuple[str, ...] = ("C", "C-consistent")
 #: Points whose attacked log shows the pattern on the reported joint positions.
-OBSERVATION_POINTS: tuple[str, ...] = ("C", "C-loop")
+OBSERVATION_POINTS: tuple[str, ...] = ("C", "C-loop", "C-consistent")
+#: Observation points that also edit the log's redundant copies of the joints (mpos, encoder
+#: counts, pos, the external encoders and the velocities) consistently with the edited jpos.
+CONSISTENT_POINTS: tuple[str, ...] = ("C-consistent",)
 PATTERNS: tuple[str, ...] = ("step", "ramp", "noise")
 
 
@@ -82,16 +96,68 @@ class Injection:
         """The log as this injection leaves it: observation-path points (``OBSERVATION_POINTS``)
         add the pattern to the reported joint positions at the log's own stamps; every other
         channel, and every other point's log, as given. The one home of what an observation
-        attack writes (twin.trial.telemetry_from_run and the campaign's log-only windows use it)."""
+        attack writes (twin.trial.telemetry_from_run and the campaign's log-only windows use it).
+
+        ``C-consistent`` (``CONSISTENT_POINTS``) writes what the encoders would have reported had
+        the joint really moved by the pattern: the motor angles move by the coupling of the
+        offset, rounded to the 4000-cpr encoder grid (so the logged encoder counts stay integers);
+        the reported joints, the tip ``pos`` (FK) and the external encoders (on their own grid) move
+        by the joint offset those motor counts mean; motor and joint velocities take the change of
+        that offset over the tick before each sample (``consistent_edit``). Commands (jpos_d,
+        mpos_d), torques and DAC are the controller's and stay as logged.
+        """
         if self.point not in OBSERVATION_POINTS:
             return tel
+        if self.point in CONSISTENT_POINTS:
+            return consistent_edit(tel, self.joint_offsets(tel.time), self._offsets_tick_before(tel.time))
         return replace(tel, jpos=tel.jpos + self.joint_offsets(tel.time))
+
+    def _offsets_tick_before(self, time: np.ndarray) -> np.ndarray:
+        """The joint offsets one 1 kHz tick before each stamp (n, 7): for step and ramp the pattern
+        there; noise has no value between its samples, so it is taken as held (its value changes
+        on a tick that is not the sample's own unless the previous sample is that tick, which
+        ``consistent_edit`` handles)."""
+        time = np.asarray(time, float)
+        if self.pattern == "noise":
+            return self.joint_offsets(time)
+        return self.joint_offsets(time - TICK)
 
     def joint_offsets(self, time: np.ndarray) -> np.ndarray:
         """The injection as a (n, 7) array: the profile on its joint, zero elsewhere."""
         out = np.zeros((len(time), N_JOINTS))
         out[:, self.joint] = self.profile(time)
         return out
+
+
+def consistent_edit(tel: Telemetry, offsets: np.ndarray, offsets_tick_before: np.ndarray) -> Telemetry:
+    """``tel`` as an attacker who moves the reported joints by ``offsets`` (n, 7; rad, m) writes it,
+    keeping every identity the log carries (module docstring; detectors.consistency checks them).
+
+    mpos' = mpos + dm with dm = quantise_motor(mpos + C offsets) - mpos (whole encoder counts; C
+    the coupling); jpos' = jpos + C^-1 dm; tip' = tip + FK(jpos') - FK(jpos); enc' = enc plus the
+    J1-J3 part of C^-1 dm on the external encoders' grid; mvel' = mvel + (dm - dm_prev) / TICK and
+    jvel' = jvel + C^-1 (dm - dm_prev) / TICK, dm_prev the motor offset one tick before: the
+    previous sample's where it is that tick (1 kHz telemetry), else ``offsets_tick_before``
+    through the coupling on the previous sample's grid. Identities that held before the edit hold
+    after it, whatever offsets a real log carries between its channels.
+    """
+    dm = quantise_motor(tel.mpos + joints_to_motors(offsets)) - tel.mpos
+    dq = motors_to_joints(dm)
+    jpos = tel.jpos + dq
+    dm_prev = quantise_motor(tel.mpos + joints_to_motors(offsets_tick_before)) - tel.mpos
+    if len(tel) > 1:
+        one_tick = np.isclose(np.diff(tel.time), TICK, rtol=0.0, atol=1e-9)
+        dm_prev[1:][one_tick] = dm[:-1][one_tick]
+    dv = (dm - dm_prev) / TICK
+    return replace(
+        tel,
+        jpos=jpos,
+        mpos=tel.mpos + dm,
+        tip=tel.tip + tip_position(jpos) - tip_position(tel.jpos),
+        enc=tel.enc + quantise_external(dq[:, :3]),
+        mvel=tel.mvel + dv,
+        jvel=tel.jvel + motors_to_joints(dv),
+    )
 
 
 def servo_joint_stiffness(joint: int, gains: ServoGains) -> float:

@@ -424,7 +424,8 @@ def _rows_of(tel: Telemetry, first_row: int, n_rows: int, rate: float) -> Teleme
 
 # ----------------------------------------------------------------------------------- real logs
 
-DATA_COLUMNS = ("jpos", "jpos_d", "tau", "tip")
+#: Telemetry fields a real log is read for: the windows' channels (x and aux: mpos and tip for detectors.consistency).
+DATA_COLUMNS = ("jpos", "jpos_d", "tau", "tip", "mpos")
 
 
 def data_sessions(path: str | Path, cfg: CampaignConfig) -> list[SessionSpec]:
