@@ -674,3 +674,28 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     write_text(st.root / "crosscheck.json", json.dumps(out_doc, indent=1) + "\n")
     return out_doc
 
+
+
+def format_crosscheck(doc: dict[str, Any]) -> str:
+    """The cross-check as a terminal table (observation and command streams)."""
+    def floor(v: float | None, bound: str | None) -> str:
+        return "none" if bound == ">" else "-" if v is None else ("<= " if bound == "<=" else "") + f"{v:.3g}"
+
+    def ratio(r: dict[str, Any]) -> str:
+        if r["ratio"] is None:
+            return "-" if r["ratio_kind"] == "undetermined" else r["ratio_kind"].split(" (")[0]
+        return ("" if r["ratio_kind"] == "=" else r["ratio_kind"] + " ") + f"{r['ratio']:.3g}"
+
+    rows = [[r["point"], r["pattern"], r["stream"], r["detector"], floor(r["floor_analytic_deg"], r["floor_analytic_bound"]),
+             floor(r["floor_twin_deg"], r["floor_twin_bound"]), ratio(r)] for r in doc["rows"]]
+    header = ["point", "pattern", "stream", "detector", "analytic deg", "twin deg", "twin/analytic"]
+    width = [max(len(x[i]) for x in [header, *rows]) for i in range(len(header))]
+    lines = [f"Cross-check: the paper's analytic floors against the twin's propagated floors (sustained AUC >= "
+             f"{doc['floor_level']:g}, deg of realised reported deviation; source {doc['source']})",
+             "  ".join(h.ljust(w) for h, w in zip(header, width)), "  ".join("-" * w for w in width)]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, width)) for r in rows]
+    t = doc["timings"]
+    lines.append(f"this run {t['this_run_wall_s']:.1f} s wall (campaign {t['campaign_this_run_wall_s']:.1f} s, "
+                 f"identification {t['identification_s']:.1f} s, analytic windows {t['analytic_windows_s']:.1f} s, "
+                 f"evaluation {t['analytic_evaluation_s']:.1f} s)")
+    return "\n".join(lines)

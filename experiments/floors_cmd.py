@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from experiments.cli import add_mkdir_option, check_input, check_output, check_output_folder, plain, write_json
 
@@ -32,6 +33,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("floors", help="attack campaign: detection floors, operating points, negative controls",
                               description=plain(__doc__) + "\n" + PRESET_COST,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_campaign_options(p)
+    p.set_defaults(func=run)
+
+
+def add_campaign_options(p: argparse.ArgumentParser) -> None:
+    """The options that choose and run a campaign (``floors`` and ``crosscheck``), and the report's."""
     which = p.add_mutually_exclusive_group()
     which.add_argument("--quick", action="store_true",
                        help="the quick preset (measured: about 2 min wall and 0.9 GB on 2 cores; see below; default: "
@@ -59,12 +66,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="progress bars with counts and time left on stderr (default: when stderr is a terminal)")
     p.add_argument("--write-config", type=Path, default=None, metavar="FILE.json",
                    help="also write the configuration used as JSON (default: not written)")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR",
+                   help="write the Markdown report with its figures here (default: beside --json, in "
+                   "<json name>-report/)")
+    p.add_argument("--no-report", action="store_true", help="do not write the report (default: written)")
     add_mkdir_option(p)
-    p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the campaign, write the JSON report and print the tables."""
+def report_dir(args: argparse.Namespace) -> Path | None:
+    """Where ``--report`` puts the report: the option, else ``<json without suffix>-report`` beside
+    the JSON; None with ``--no-report``."""
+    if args.no_report:
+        return None
+    return args.report if args.report is not None else args.json.with_name(args.json.stem + "-report")
+
+
+def campaign_inputs(args: argparse.Namespace) -> tuple[Any, Any, bool]:
+    """Check the campaign options and return (configuration, twin parameters or None, progress)."""
     for path, flag in ((args.config, "--config"), (args.params, "--params")):
         if path is not None:
             check_input(path, flag)
@@ -73,9 +91,13 @@ def run(args: argparse.Namespace) -> int:
     check_output(args.json, "--json", args.mkdir)
     check_output(args.write_config, "--write-config", args.mkdir)
     check_output_folder(args.out, "--out", args.mkdir)
+    if args.report is not None and args.no_report:
+        raise ValueError("--report and --no-report contradict each other")
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
-    from experiments.campaign import CampaignConfig, format_table, run_campaign
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    from experiments.campaign import CampaignConfig
     from twin.params import TwinParams
 
     if args.config is not None:
@@ -86,8 +108,19 @@ def run(args: argparse.Namespace) -> int:
         cfg.dump(args.write_config)
     params = TwinParams.load(args.params) if args.params is not None else None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    return cfg, params, progress
+
+
+def command_line(name: str) -> str:
+    """The command line that is running (recorded in a report so that its figures say what made them)."""
+    return " ".join(["raven2-twin", name, *sys.argv[2:]]) if len(sys.argv) > 1 and sys.argv[1] == name else \
+        " ".join(["raven2-twin", name, "(called from Python)"])
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the campaign, write the JSON report (and the Markdown report) and print the tables."""
+    cfg, params, progress = campaign_inputs(args)
+    from experiments.campaign import format_table, run_campaign
     from experiments.executor import close, make_executor
 
     executor = make_executor(args.executor, args.workers)
@@ -97,6 +130,13 @@ def run(args: argparse.Namespace) -> int:
                               log=None if progress else lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
     finally:
         close(executor)
+    report = {"kind": "floors", "command": command_line("floors"), **report}
     write_json(args.json, report, indent=1)
     print(format_table(report))
+    where = report_dir(args)
+    if where is not None:
+        from experiments.report import write_report
+
+        md = write_report([args.json], where)
+        print(f"report: {md}")
     return 0

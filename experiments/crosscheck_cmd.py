@@ -1,0 +1,47 @@
+"""``raven2-twin crosscheck``: the paper's ARX-analytic floors against the twin's physically
+propagated ones, on the same clean sessions, detectors, magnitudes and evaluation code
+(experiments.crosscheck). Runs (or resumes) the campaign first, with the same options as
+``floors``; writes the cross-check as JSON, prints its table and writes the Markdown report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from experiments.cli import plain, write_json
+from experiments.floors_cmd import PRESET_COST, add_campaign_options, campaign_inputs, command_line, report_dir
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register the ``crosscheck`` subcommand."""
+    p = subparsers.add_parser("crosscheck", help="the paper's ARX-analytic floors against the twin's propagated floors",
+                              description=plain(__doc__) + "\n" + PRESET_COST + " The cross-check adds about a minute "
+                              "(identification on the training sessions, scoring the analytic windows).",
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_campaign_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the cross-check, write its JSON and report, print its table."""
+    cfg, params, progress = campaign_inputs(args)
+    from experiments.crosscheck import format_crosscheck, run_crosscheck
+    from experiments.executor import close, make_executor
+
+    executor = make_executor(args.executor, args.workers)
+    try:
+        doc = run_crosscheck(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
+                             executor=executor, step_rate_seconds=5.0 if args.data is None else 0.0,
+                             command=command_line("crosscheck"),
+                             log=None if progress else lambda m: print(f"crosscheck: {m}", file=sys.stderr, flush=True))
+    finally:
+        close(executor)
+    write_json(args.json, doc, indent=1)
+    print(format_crosscheck(doc))
+    where = report_dir(args)
+    if where is not None:
+        from experiments.report import write_report
+
+        print(f"report: {write_report([args.json], where)}")
+    return 0

@@ -1,0 +1,502 @@
+"""A report a person reads: Markdown with PNG figures (matplotlib), from the JSON that
+``raven2-twin floors`` and ``raven2-twin crosscheck`` write (``raven2-twin report``; both
+commands write it by default beside their JSON).
+
+Everything in a report comes from the JSON files it was given, each named with the command
+that made it: nothing is recomputed, so a figure cannot disagree with the numbers it shows.
+
+Floors reports: AUC against realised deviation per point x pattern (one figure per stream,
+one line per detector, the sustained floor and its bootstrap interval marked), the floors
+table, the detection probability against magnitude at each alarm budget (one figure per
+detector, estimable budgets only), the alarm budgets and the retrained negative controls.
+Cross-check reports: the analytic against the propagated AUC curve per point x pattern (one
+figure per detector), the two floors against each other, the cross-check table, the paper's
+three tables beside both constructions, the millimetre question, the servo's realised
+deviation against the analytic one for A and B over one example window, and what explains
+each large ratio.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from twin.atomic import write_text
+
+#: Report layout version.
+REPORT_VERSION = 1
+#: Figure size of one point x pattern panel, inches.
+PANEL_IN = (3.2, 2.4)
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def kind_of(doc: dict[str, Any], path: Path) -> str:
+    """``floors`` or ``crosscheck`` (its ``kind``, or what its keys show); ValueError otherwise."""
+    kind = doc.get("kind")
+    if kind is None:
+        kind = "crosscheck" if "analytic_rows" in doc else "floors" if {"rows", "config", "alarm_budgets"} <= set(doc) \
+            else None
+    if kind not in ("floors", "crosscheck"):
+        raise ValueError(f"{path}: not a floors or crosscheck report (expected the JSON that 'raven2-twin floors' or "
+                         f"'raven2-twin crosscheck' writes, with a 'kind' or 'rows' and 'config')")
+    return kind
+
+
+def _num(x: float | None, fmt: str = ".3g") -> str:
+    return "–" if x is None else format(x, fmt)
+
+
+def _cellv(c: dict[str, Any] | None, unit: str = "") -> str:
+    """A {value, bound, status} cell as text."""
+    if c is None or c.get("value") is None:
+        if c and c.get("bound") == ">":
+            return "none on the grid"
+        return "–" if not c or not c.get("status") or c.get("status") == "ok" else str(c["status"])
+    mark = "" if c.get("bound") in (None, "=") else {"<=": "≤ ", ">": "> "}.get(c["bound"], c["bound"])
+    return f"{mark}{_num(c['value'])}{unit}"
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    return "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
+                      *("| " + " | ".join(r) + " |" for r in rows)])
+
+
+def _grid(n_rows: int, n_cols: int) -> tuple[Any, Any]:
+    plt = _plt()
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(PANEL_IN[0] * n_cols, PANEL_IN[1] * n_rows), squeeze=False,
+                             sharey=True)
+    return fig, axes
+
+
+def _save(fig: Any, out: Path, name: str) -> str:
+    out.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    tmp = out / f".{name}.tmp.png"
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(out / name)
+    _plt().close(fig)
+    return name
+
+
+def _ok_curve(row: dict[str, Any] | None) -> bool:
+    return bool(row) and row.get("status") == "ok" and bool(row.get("auc_curve"))
+
+
+def _xy(curve: list[list[float]]) -> tuple[list[float], list[float]]:
+    pts = [(x, y) for x, y in curve if x is not None and y is not None and x > 0]
+    return [p[0] for p in pts], [p[1] for p in pts]
+
+
+# ----------------------------------------------------------------------------- floors
+
+
+def _row(rows: list[dict[str, Any]], stream: str, det: str, point: str, pattern: str) -> dict[str, Any] | None:
+    return next((r for r in rows if (r["stream"], r["detector"], r["point"], r["pattern"]) == (stream, det, point, pattern)),
+                None)
+
+
+def auc_figure(doc: dict[str, Any], stream: str, out: Path, name: str) -> str | None:
+    """AUC against the realised deviation (deg) per point x pattern, one line per detector; the
+    floor level, each sustained floor (dashed) and its bootstrap interval (a bar at the level)."""
+    cfg, rows = doc["config"], doc["rows"]
+    points, patterns = doc["points_evaluated"], cfg["patterns"]
+    dets = [d for d in cfg["detectors"] if any(_ok_curve(_row(rows, stream, d, p, q)) for p in points for q in patterns)]
+    if not dets:
+        return None
+    fig, axes = _grid(len(points), len(patterns))
+    level = doc.get("floor_level", 0.9)
+    for i, p in enumerate(points):
+        for k, q in enumerate(patterns):
+            ax = axes[i][k]
+            for n, d in enumerate(dets):
+                r = _row(rows, stream, d, p, q)
+                if not _ok_curve(r):
+                    continue
+                x, y = _xy(r["auc_curve"])
+                line, = ax.plot(x, y, "o-", ms=3, lw=1.2, label=d)
+                if r.get("floor_deg") and r.get("floor_bound") == "=":
+                    ax.axvline(r["floor_deg"], color=line.get_color(), ls="--", lw=0.8)
+                ci = r.get("ci_deg") or [None, None]
+                if ci[0] and ci[1]:
+                    ax.plot(ci, [level - 0.015 * (n + 1)] * 2, color=line.get_color(), lw=3, alpha=0.6)
+            ax.axhline(level, color="0.5", lw=0.6)
+            ax.set_xscale("log")
+            ax.set_ylim(0.4, 1.02)
+            ax.set_title(f"{p} / {q}", fontsize=9)
+            if i == len(points) - 1:
+                ax.set_xlabel("realised reported deviation, deg", fontsize=8)
+            if k == 0:
+                ax.set_ylabel("AUC", fontsize=8)
+            ax.tick_params(labelsize=7)
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"AUC against realised deviation, {stream} stream (dashed: sustained floor; bar: bootstrap CI)",
+                 fontsize=10)
+    return _save(fig, out, name)
+
+
+def budget_figure(doc: dict[str, Any], stream: str, det: str, out: Path, name: str) -> str | None:
+    """Detection probability against the nominal magnitude at each estimable alarm budget, per
+    point x pattern, for one detector."""
+    cfg, rows = doc["config"], doc["rows"]
+    points, patterns = doc["points_evaluated"], cfg["patterns"]
+    have = [(p, q) for p in points for q in patterns if _ok_curve(_row(rows, stream, det, p, q))]
+    if not have or not any(op["estimable"] for p, q in have for op in _row(rows, stream, det, p, q)["operating_points"]):
+        return None
+    fig, axes = _grid(len(points), len(patterns))
+    for i, p in enumerate(points):
+        for k, q in enumerate(patterns):
+            ax = axes[i][k]
+            r = _row(rows, stream, det, p, q)
+            if _ok_curve(r):
+                for op in r["operating_points"]:
+                    if op["estimable"] and op.get("detection_rate"):
+                        ax.plot(r["magnitudes_deg"], op["detection_rate"], "o-", ms=3, lw=1,
+                                label=f"{op['budget_per_h']:g}/h")
+            ax.axhline(0.9, color="0.5", lw=0.6)
+            ax.set_xscale("log")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(f"{p} / {q}", fontsize=9)
+            if i == len(points) - 1:
+                ax.set_xlabel("nominal magnitude, deg", fontsize=8)
+            if k == 0:
+                ax.set_ylabel("detected", fontsize=8)
+            ax.tick_params(labelsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    if not handles:
+        for row_axes in axes:
+            for ax in row_axes:
+                handles, labels = ax.get_legend_handles_labels()
+                if handles:
+                    break
+            if handles:
+                break
+    if handles:
+        fig.legend(handles, labels, fontsize=7, loc="upper right")
+    fig.suptitle(f"Operating points: {det}, {stream} stream (thresholds on clean calibration hours)", fontsize=10)
+    return _save(fig, out, name)
+
+
+def controls_figure(controls: dict[str, Any], out: Path, name: str) -> str | None:
+    """The retrained negative controls' AUC with their intervals, against the 0.5 +- 0.05 band."""
+    items = []
+    for det, c in controls.items():
+        for ctl in ("zero_magnitude", "shuffled_labels", "restored_channel", "attacked"):
+            if ctl in c and c[ctl].get("auc") is not None:
+                ci = c[ctl].get("ci") or [None, None]
+                items.append((f"{det}\n{ctl.replace('_', ' ')}", c[ctl]["auc"], ci, c[ctl].get("retrained", False)))
+    if not items:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.75 * len(items)), 3.0))
+    ax.axhspan(0.45, 0.55, color="0.9")
+    for i, (_label, auc, ci, retrained) in enumerate(items):
+        err = None if ci[0] is None else [[auc - ci[0]], [ci[1] - auc]]
+        ax.errorbar(i, auc, yerr=err, fmt="o" if retrained else "s", color="C0" if retrained else "C3", capsize=3)
+    ax.set_xticks(range(len(items)), [t[0] for t in items], fontsize=6)
+    ax.set_ylabel("AUC", fontsize=8)
+    ax.set_ylim(0.3, 1.02)
+    ax.set_title("Negative controls (circles: retrained, must lie in the grey band; squares: not retrained)", fontsize=8)
+    return _save(fig, out, name)
+
+
+def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
+    """The Markdown of one floors report."""
+    from experiments.campaign.tables import readme_table
+
+    cfg = doc["config"]
+    t = doc.get("timings", {})
+    lines = [f"## Floors: `{src}`", "",
+             f"Made by `{doc.get('command', 'raven2-twin floors (command not recorded)')}`; source {doc.get('source')}, "
+             f"{doc.get('row_rate_hz')} rows/s, sessions {doc.get('session_counts')}, campaign `{cfg.get('name')}`; "
+             f"this run {_num(t.get('this_run_wall_s'), '.0f')} s wall with raw mj_step "
+             f"{_num(t.get('mj_step_per_s'), '.0f')} steps/s measured in the same run.", ""]
+    for stream in cfg["streams"]:
+        fig = auc_figure(doc, stream, out, f"{tag}-auc-{stream}.png")
+        lines += [f"### {stream.capitalize()} stream", ""]
+        if fig:
+            lines += [f"![AUC against deviation, {stream}]({fig})", ""]
+        lines += ["Sustained floors, deg of realised reported deviation / mm at the tip (Jacobian) / mm of physical tip "
+                  "motion (≤ and > mark the grid's edges):", "", readme_table(doc, stream), ""]
+        for det in cfg["detectors"]:
+            bf = budget_figure(doc, stream, det, out, f"{tag}-budgets-{stream}-{det}.png")
+            if bf:
+                lines += [f"![operating points {det} {stream}]({bf})", ""]
+    body = []
+    for key, budgets in doc.get("alarm_budgets", {}).items():
+        for b in budgets:
+            ci = "–" if b["rate_ci"] is None else f"[{b['rate_ci'][0]:.3g}, {b['rate_ci'][1]:.3g}]"
+            body.append([key, f"{b['budget_per_h']:g}", str(b["clean_decisions"]), _num(b["expected_exceedances"]),
+                         "–" if b["exceedances"] is None else str(b["exceedances"]), _num(b["rate_per_h"]), ci,
+                         "yes" if b["estimable"] else "no"])
+    if body:
+        lines += ["### Alarm budgets", "", "Thresholds set on clean calibration hours; false alarms counted on other "
+                  "clean (measurement) hours; Clopper-Pearson 95 %; estimable with at least 10 expected false alarms.", "",
+                  _md_table(["stream/detector", "budget/h", "decisions", "expected", "alarms", "rate/h", "95 % CI",
+                             "estimable"], body), ""]
+    lines += controls_lines(doc.get("controls", {}), out, f"{tag}-controls.png")
+    return lines
+
+
+def controls_lines(controls: dict[str, Any], out: Path, name: str) -> list[str]:
+    """The controls' figure and table."""
+    if not controls:
+        return []
+    fig = controls_figure(controls, out, name)
+    body = []
+    for det, c in controls.items():
+        for ctl in ("zero_magnitude", "shuffled_labels", "restored_channel", "attacked"):
+            if ctl in c:
+                e = c[ctl]
+                ci = e.get("ci") or [None, None]
+                verdict = ("pass" if e.get("passes") else "FAIL") if e.get("retrained") else "–"
+                body.append([det, ctl, _num(e.get("auc"), ".3f"),
+                             "–" if ci[0] is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]", verdict])
+    out_lines = ["### Negative controls", ""]
+    if fig:
+        out_lines += [f"![controls]({fig})", ""]
+    return out_lines + [_md_table(["detector", "control", "AUC", "95 % CI", "within 0.05 of 0.5"], body), ""]
+
+
+# ----------------------------------------------------------------------------- cross-check
+
+
+def crosscheck_figure(doc: dict[str, Any], det: str, stream: str, out: Path, name: str) -> str | None:
+    """Analytic against propagated AUC curves per point x pattern for one detector."""
+    rows = [r for r in doc["rows"] if r["detector"] == det and r["stream"] == stream]
+    if not rows:
+        return None
+    points = [p for p in doc["points"] if any(r["point"] == p for r in rows)]
+    patterns = list(dict.fromkeys(r["pattern"] for r in rows))
+    fig, axes = _grid(len(points), len(patterns))
+    level = doc.get("floor_level", 0.9)
+    for i, p in enumerate(points):
+        for k, q in enumerate(patterns):
+            ax = axes[i][k]
+            r = next((r for r in rows if (r["point"], r["pattern"]) == (p, q)), None)
+            if r is None:
+                continue
+            for side, style, colour in (("analytic", "s--", "C1"), ("twin", "o-", "C0")):
+                c = r[side]
+                if c.get("status") == "ok" and c.get("auc_curve"):
+                    x, y = _xy(c["auc_curve"])
+                    ax.plot(x, y, style, ms=3, lw=1.1, color=colour, label="paper's analytic" if side == "analytic"
+                            else "twin, propagated")
+                    f = r[f"floor_{side}_deg"]
+                    if f and r[f"floor_{side}_bound"] == "=":
+                        ax.axvline(f, color=colour, ls=":", lw=0.9)
+            ax.axhline(level, color="0.5", lw=0.6)
+            ax.set_xscale("log")
+            ax.set_ylim(0.4, 1.02)
+            ratio = "" if r["ratio"] is None else f", ratio {r['ratio']:.3g}"
+            ax.set_title(f"{p} / {q}{ratio}", fontsize=9)
+            if i == len(points) - 1:
+                ax.set_xlabel("realised reported deviation, deg", fontsize=8)
+            if k == 0:
+                ax.set_ylabel("AUC", fontsize=8)
+            ax.tick_params(labelsize=7)
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"Analytic against propagated: {det}, {stream} stream (dotted: floors)", fontsize=10)
+    return _save(fig, out, name)
+
+
+def floors_scatter(doc: dict[str, Any], out: Path, name: str) -> str | None:
+    """Twin floor against analytic floor (deg, log-log), every row where both exist."""
+    pts = [r for r in doc["rows"] if r["floor_twin_deg"] and r["floor_analytic_deg"]
+           and r["floor_twin_bound"] == "=" and r["floor_analytic_bound"] == "="]
+    if not pts:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(4.2, 4.0))
+    marks = {"A": "o", "B": "s", "C": "^"}
+    for r in pts:
+        ax.scatter(r["floor_analytic_deg"], r["floor_twin_deg"], marker=marks.get(r["point"], "x"),
+                   color={"lstm": "C0", "torque_motion": "C1", "tracking": "C2"}.get(r["detector"], "C3"), s=22)
+    lo = min(min(r["floor_analytic_deg"], r["floor_twin_deg"]) for r in pts) / 2
+    hi = max(max(r["floor_analytic_deg"], r["floor_twin_deg"]) for r in pts) * 2
+    ax.plot([lo, hi], [lo, hi], color="0.5", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("paper's analytic floor, deg", fontsize=8)
+    ax.set_ylabel("twin's propagated floor, deg", fontsize=8)
+    ax.set_title("Floors (marker: point A o, B s, C ^; colour: detector)", fontsize=8)
+    for det, colour in (("lstm", "C0"), ("torque_motion", "C1"), ("tracking", "C2")):
+        ax.scatter([], [], color=colour, label=det, s=12)
+    ax.legend(fontsize=7)
+    return _save(fig, out, name)
+
+
+def examples_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
+    """The twin's realised reported deviation against the analytic one over one example window
+    for A and B."""
+    ex = doc.get("examples") or []
+    if not ex:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(ex), figsize=(4.0 * len(ex), 2.8), squeeze=False)
+    for ax, e in zip(axes[0], ex):
+        ax.plot(e["t_from_onset_s"], e["twin_deg"], "o-", ms=3, label="twin, propagated")
+        ax.plot(e["t_from_onset_s"], e["analytic_deg"], "s--", ms=3, label="paper's analytic")
+        ax.axhline(e["nominal_deg"], color="0.5", lw=0.6)
+        ax.axvline(0.0, color="0.7", lw=0.6)
+        ax.set_title(f"{e['point']} step, J{e['joint'] + 1}, nominal {e['nominal_deg']:.3g} deg", fontsize=9)
+        ax.set_xlabel("time from onset, s", fontsize=8)
+        ax.set_ylabel("reported deviation, deg", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.legend(fontsize=7)
+    return _save(fig, out, name)
+
+
+def _ratio_text(r: dict[str, Any]) -> str:
+    if r["ratio"] is None:
+        return "–" if r["ratio_kind"] == "undetermined" else r["ratio_kind"]
+    mark = "" if r["ratio_kind"] == "=" else {"<=": "≤ ", ">=": "≥ "}.get(r["ratio_kind"], "")
+    return f"{mark}{r['ratio']:.3g}"
+
+
+def _floor_md(value: float | None, bound: str | None) -> str:
+    if bound == ">":
+        return "none"
+    if value is None:
+        return "–"
+    return ("≤ " if bound == "<=" else "") + f"{value:.3g}"
+
+
+def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
+    """The Markdown of one cross-check report."""
+    camp = doc["campaign"]
+    t = doc.get("timings", {})
+    lines = [f"## Cross-check: `{src}`", "",
+             f"Made by `{doc.get('command')}`; source {doc.get('source')}; campaign `{camp['config'].get('name')}` "
+             f"(keys {camp['keys']}), {camp.get('row_rate_hz')} rows/s, sessions {camp.get('session_counts')}; "
+             f"cross-check {_num(t.get('this_run_wall_s'), '.0f')} s wall this run (campaign part "
+             f"{_num(t.get('campaign_this_run_wall_s'), '.0f')} s), raw mj_step {_num(t.get('mj_step_per_s'), '.0f')} "
+             "steps/s in the same run.", "",
+             doc.get("notes", {}).get("same_data", ""), "", doc.get("notes", {}).get("floors", ""), ""]
+    ident = doc.get("identification", {})
+    body = [[str(j["joint"]), str(j.get("status")), *(["–"] * 4 if not j.get("arx") else
+            [str(j["arx"]["delay"]), _num(j["arx"]["r2_position"], ".6f"), _num(j["arx"]["dc_gain"], ".4f"),
+             str(j["arx"]["rise90_frames"])]),
+             _num(doc["model"]["joints"].get(str(j["joint"]), {}).get("torque_gain_per_frame"))]
+            for j in ident.get("joints", [])]
+    lines += ["### The analytic model", "",
+              f"Identified on {ident.get('sessions')} clean training sessions ({ident.get('frames')} rows at "
+              f"{_num(ident.get('rate_hz'))} rows/s), the paper's orders (na 6, nb 4):", "",
+              _md_table(["joint", "status", "ARX delay (rows)", "held-out R² (position)", "DC gain",
+                         "rise to 90 % (rows)", "torque gain (rad or m / frame / Nm)"], body), ""]
+    for stream in ("observation", "command"):
+        for det in ("lstm", "torque_motion", "tracking"):
+            fig = crosscheck_figure(doc, det, stream, out, f"{tag}-xc-{stream}-{det}.png")
+            if fig:
+                lines += [f"![analytic vs propagated {det} {stream}]({fig})", ""]
+    sc = floors_scatter(doc, out, f"{tag}-xc-floors.png")
+    if sc:
+        lines += [f"![floors]({sc})", ""]
+    body = [[r["point"], r["pattern"], r["stream"], r["detector"], _floor_md(r["floor_analytic_deg"], r["floor_analytic_bound"]),
+             _floor_md(r["floor_twin_deg"], r["floor_twin_bound"]), _ratio_text(r)] for r in doc["rows"]]
+    lines += ["### Floors, analytic against propagated", "",
+              "Sustained AUC 0.9 floors, deg of each construction's realised reported deviation; ratio = twin / analytic.",
+              "", _md_table(["point", "pattern", "stream", "detector", "analytic", "twin", "ratio"], body), ""]
+    lines += paper_table_lines(doc["tables"])
+    if doc.get("millimetres"):
+        mm = doc["millimetres"]
+        body = [[f["figure"], _num(f["paper_deg"]), _num(f["paper_mm"]), _num(f["twin_mm_median_pose"]),
+                 f"{_num(f['twin_mm_range'][0])}–{_num(f['twin_mm_range'][1])}"] for f in mm["figures"]]
+        lines += ["### The millimetre question", "",
+                  f"The paper converts degrees to millimetres with one factor, {mm['paper_mm_per_deg']} mm/deg. The twin's "
+                  f"Jacobian gives {mm['twin_mm_per_deg_home']:.3g} mm/deg of J1 at home and "
+                  f"{mm['twin_mm_per_deg_median']:.3g} mm/deg at the median test pose (5–95 %: "
+                  f"{mm['twin_mm_per_deg_p5_p95'][0]:.3g}–{mm['twin_mm_per_deg_p5_p95'][1]:.3g}, {mm['n_poses']} poses). "
+                  "What each of the paper's millimetre figures becomes:", "",
+                  _md_table(["figure", "paper deg", "paper mm", "twin mm (median pose)", "twin mm (5–95 %)"], body), ""]
+    ef = examples_figure(doc, out, f"{tag}-xc-examples.png")
+    if ef:
+        lines += ["### The servo's realised deviation against the analytic one", "", f"![examples]({ef})", ""]
+        for e in doc["examples"]:
+            lines.append(f"- {e['point']} step on J{e['joint'] + 1} at nominal {e['nominal_deg']:.3g} deg "
+                         f"({e['magnitude_si']:.3g} {e['magnitude_unit']}), session {e['session']}: realised "
+                         f"{e['twin_deviation_deg']:.3g} deg in the twin, {e['analytic_deviation_deg']:.3g} deg analytic.")
+        lines.append("")
+    if doc.get("deviation_ratios"):
+        body = []
+        for d in doc["deviation_ratios"]:
+            for lv in d["levels"][::2]:
+                body.append([d["point"], d["pattern"], _num(lv["nominal_deg"]), _num(lv["twin_deg_median"]),
+                             _num(lv["analytic_deg_median"]), _num(lv["ratio_median"])])
+        lines += ["### Realised deviation of the same injections", "",
+                  "Median over the windows of each level (every other level shown; all in the JSON):", "",
+                  _md_table(["point", "pattern", "nominal deg", "twin deg", "analytic deg", "median ratio"], body), ""]
+    if doc.get("explanations"):
+        lines += ["### Large ratios and what explains them", ""]
+        for e in doc["explanations"]:
+            r = "–" if e["ratio"] is None else f"{e['ratio']:.3g}"
+            lines.append(f"- **{e['point']} / {e['pattern']}, {e['detector']}** (ratio {r}, {e['ratio_kind']}): "
+                         f"{e['cause']}. Realised deviation by level: {e['realised_deviation_by_level']}.")
+        lines.append("")
+    lines += controls_lines(camp.get("controls", {}), out, f"{tag}-controls.png")
+    return lines
+
+
+def paper_table_lines(tables: dict[str, Any]) -> list[str]:
+    """The paper's coverage, command-stream and patterns tables beside both constructions."""
+    def paper(v: Any) -> str:
+        return "none" if v is None else str(v) if isinstance(v, str) else f"{v:.3g}"
+
+    cov = [[c["detector"], c["point"], paper(c["paper_mm"]), _cellv(c["analytic_mm"]), _cellv(c["twin_mm"]),
+            _cellv(c["twin_mm_physical"])] for c in tables["coverage"]]
+    cmd = [[c["pattern"], paper(c["paper_command_deg"]), _cellv(c["analytic_command_deg"]), _cellv(c["twin_command_deg"]),
+            paper(c["paper_observation_deg"]), _cellv(c["analytic_observation_deg"]), _cellv(c["twin_observation_deg"])]
+           for c in tables["cmdstream"]]
+    pat = [[c["pattern"], paper(c["paper_deg"]), _cellv(c["analytic_deg"]), _cellv(c["twin_deg"]), paper(c["paper_mm"]),
+            _cellv(c["analytic_mm"]), _cellv(c["twin_mm"]), paper(c["paper_budget_mm"]), _cellv(c["analytic_budget_mm"]),
+            _cellv(c["twin_budget_mm"])] for c in tables["patterns"]]
+    return ["### The paper's tables beside the twin's", "",
+            f"**Coverage** (mm at the tip). {tables['coverage_note']}.", "",
+            _md_table(["feature", "point", "paper", "twin, analytic", "twin, propagated", "propagated, physical mm"], cov),
+            "", f"**Command against observation stream** (deg). {tables['cmdstream_note']}.", "",
+            _md_table(["pattern", "command: paper", "command: analytic", "command: propagated", "observation: paper",
+                       "observation: analytic", "observation: propagated"], cmd),
+            "", f"**Patterns** (point C). {tables['patterns_note']}.", "",
+            _md_table(["pattern", "paper deg", "analytic deg", "propagated deg", "paper mm", "analytic mm",
+                       "propagated mm", "paper mm at budget", "analytic mm at budget", "propagated mm at budget"], pat), ""]
+
+
+# ----------------------------------------------------------------------------- the report
+
+
+def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
+    """Write ``out/report.md`` and its PNG figures from floors and cross-check JSON reports;
+    returns the Markdown's path. ValueError naming the file for anything else."""
+    out = Path(out)
+    docs = []
+    for p in map(Path, paths):
+        try:
+            doc = json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{p}: cannot read a JSON report ({exc})") from None
+        docs.append((p, doc, kind_of(doc, p)))
+    lines = ["# RAVEN II twin: results report", "",
+             "Every figure and table below is drawn from the JSON named in its section header, which was made by the "
+             "command quoted there; nothing is recomputed here. Regenerate with `raven2-twin report "
+             + " ".join(str(p) for p, _, _ in docs) + f" --out {out}`.", ""]
+    used: set[str] = set()
+    for p, doc, kind in docs:
+        tag = p.stem
+        while tag in used:
+            tag += "_"
+        used.add(tag)
+        lines += crosscheck_section(doc, str(p), out, tag) if kind == "crosscheck" else floors_section(doc, str(p), out, tag)
+    md = out / "report.md"
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(md, "\n".join(lines) + "\n")
+    return md
+
