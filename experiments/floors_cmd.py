@@ -47,6 +47,10 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
                        help="a named preset (--preset quick is --quick; default: full)")
     which.add_argument("--config", type=Path, default=None, metavar="FILE.json",
                        help="campaign configuration (JSON, CampaignConfig.dump; default: the full preset)")
+    p.add_argument("--mode", choices=("teleoperation", "autonomous"), default=None,
+                   help="teleoperation (the commands drive the servo) or autonomous (they are the path of a "
+                   "task-level controller that reads the reported pose, twin.autonomous; the noise pattern is "
+                   "left out); default: the configuration's, teleoperation for the presets")
     p.add_argument("--data", type=Path, default=None, metavar="DIR",
                    help="folder of real 252-column logs to use as the benign sessions (point C only, analytic "
                    "injection; default: twin sessions)")
@@ -104,6 +108,11 @@ def campaign_inputs(args: argparse.Namespace) -> tuple[Any, Any, bool]:
         cfg = CampaignConfig.load(args.config)
     else:
         cfg = CampaignConfig.preset("quick" if args.quick else (args.preset or "full"))
+    if getattr(args, "mode", None) is not None and args.mode != cfg.mode:
+        import dataclasses
+
+        patterns = tuple(q for q in cfg.patterns if args.mode != "autonomous" or q != "noise")
+        cfg = dataclasses.replace(cfg, mode=args.mode, patterns=patterns, name=f"{cfg.name}-{args.mode}")
     if args.write_config is not None:
         cfg.dump(args.write_config)
     params = TwinParams.load(args.params) if args.params is not None else None

@@ -56,6 +56,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--log-rate", type=float, default=None, metavar="HZ",
                    help="log rows per second, in (0, 1000] (default: the twin's own, log_rate_hz of the parameter file)")
     p.add_argument("--engine", choices=ENGINES, default="batched", help="replay engine (default batched)")
+    p.add_argument("--mode", choices=("teleoperation", "autonomous"), default="teleoperation",
+                   help="teleoperation: the commands drive the servo (default); autonomous: they are the tip path of "
+                   "a task-level controller that corrects jpos_d from the reported pose every detector frame "
+                   "(twin.autonomous), so a C edit moves the arm; default commands there: uiuc-teleop; batched "
+                   "engine, no noise pattern")
     p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (JSON from calibrate; default: the shipped models/raven2_params.json)")
     p.add_argument("--inject", choices=POINTS, default=None,
@@ -284,6 +289,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--params {args.params}: no such file")
     params = TwinParams.load(args.params) if args.params else TwinParams.default()
     rate = log_rate(args, params)
+    autonomous = getattr(args, "mode", "teleoperation") == "autonomous"
+    if autonomous and args.engine != "batched":
+        raise UsageError("--mode autonomous runs on the batched engine (continued runs): leave --engine out")
+    if autonomous and args.commands is None and not LOADS[args.load][1]:
+        args.commands = "uiuc-teleop"  # the real teleoperated tool path
     if args.offset != 0.0 and args.commands != "uiuc-teleop":
         raise UsageError("--offset is for --commands uiuc-teleop: it would do nothing")
     commands = make_commands(args.commands, args.duration, args.load, args.seed, args.offset)
@@ -292,8 +302,16 @@ def run(args: argparse.Namespace) -> int:
         check_physical(injection, commands, params)
     with tqdm(total=int(round((commands.duration + SETTLE_S) * 1000)), unit="tick", unit_scale=True,
               desc=f"simulate {commands.source}", disable=None) as bar:
-        result = run_trial(commands, injection, args.load, params, args.engine, args.torque_logging,
-                           progress=bar.update if args.engine == "batched" else None)
+        if autonomous:
+            from twin.autonomous import run_trial as run_autonomous
+
+            if injection is not None and injection.pattern == "noise":
+                raise UsageError("--mode autonomous does not support --pattern noise (twin.autonomous)")
+            result = run_autonomous(commands, injection, args.load, params, args.torque_logging, rate,
+                                    progress=bar.update)
+        else:
+            result = run_trial(commands, injection, args.load, params, args.engine, args.torque_logging,
+                               progress=bar.update if args.engine == "batched" else None)
     written = {"log": str(write_log(args.out, resample_hold(result.attacked, rate)))}
     if args.clean_out is not None and injection is not None:
         written["clean_log"] = str(write_log(args.clean_out, resample_hold(result.clean, rate)))
@@ -301,7 +319,8 @@ def run(args: argparse.Namespace) -> int:
         from experiments.recording import record_trial
 
         written["rrd"] = str(record_trial(args.rrd, result))
-    info = {**summary(result), "files": written, "load": args.load, "commands": commands.source, "log_rate_hz": rate}
+    info = {**summary(result), "files": written, "load": args.load, "commands": commands.source, "log_rate_hz": rate,
+            "mode": "autonomous" if autonomous else "teleoperation"}
     print(format_summary(info))
     if args.json is not None:
         write_json(args.json, info)

@@ -46,12 +46,12 @@ DEFAULT_DETECTOR_OPTIONS: dict[str, dict[str, Any]] = {"lstm": LSTM_OPTIONS, "tr
 
 #: Configuration fields each stage reads (the rest of the fields are the evaluation's).
 SESSION_FIELDS: tuple[str, ...] = (
-    "loads", "generators", "train_seeds", "validation_seeds", "test_seeds", "duration_s", "scored_from_s",
+    "mode", "loads", "generators", "train_seeds", "validation_seeds", "test_seeds", "duration_s", "scored_from_s",
     "magnitude_min_deg", "magnitude_max_deg", "n_magnitudes", "points", "patterns", "joints", "positives_per_session",
     "train_positives_per_window", "train_stride", "log_rate_hz", "torque_logging", "data_max_seconds", "seed",
 )
 HOURS_FIELDS: tuple[str, ...] = (
-    "loads", "generators", "scored_from_s", "log_rate_hz", "torque_logging", "seed", "calibration_hours",
+    "mode", "loads", "generators", "scored_from_s", "log_rate_hz", "torque_logging", "seed", "calibration_hours",
     "measurement_hours", "clean_lanes", "clean_chunk_s", "clean_segment_s",
 )
 #: Sources whose text decides each stage's simulated data, and those that decide the evaluation.
@@ -67,7 +67,9 @@ EVAL_CODE: tuple[str, ...] = ("detectors/*.py", "experiments/campaign/rows.py", 
 class CampaignConfig:
     """Everything that decides a campaign's numbers (JSON round-trip; presets ``quick``, ``full``).
 
-    Sessions: split ``s`` has one session per seed in ``<s>_seeds``; session i of a split uses
+    ``mode``: teleoperation or autonomous (twin.autonomous; sessions and clean hours under the
+    task-level controller, C simulated). Sessions: split ``s`` has one session per seed in
+    ``<s>_seeds``; session i of a split uses
     generator ``generators[i % len]`` and load ``loads[(i // len(generators)) % len]`` (an
     ``idle`` load holds still), ``duration_s`` long. Scored windows start at ``scored_from_s``.
     Magnitudes: ``n_magnitudes`` log-spaced from ``magnitude_min_deg`` to ``magnitude_max_deg``
@@ -81,6 +83,9 @@ class CampaignConfig:
     """
 
     name: str = "full"
+    #: ``teleoperation`` (the commands drive the servo) or ``autonomous`` (they are the path of the
+    #: task-level controller that reads the reported pose, twin.autonomous; no noise pattern)
+    mode: str = "teleoperation"
     loads: tuple[str, ...] = ("unloaded", "500g")
     generators: tuple[str, ...] = GENERATORS
     train_seeds: tuple[int, ...] = tuple(range(100, 124))
@@ -122,6 +127,12 @@ class CampaignConfig:
             v = getattr(self, f.name)
             if isinstance(v, list):
                 object.__setattr__(self, f.name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
+        from twin.autonomous import check_mode
+
+        check_mode(self.mode)
+        if self.mode == "autonomous" and "noise" in self.patterns:
+            raise ValueError("CampaignConfig: autonomous mode does not support the noise pattern (twin.autonomous: the "
+                             "controller's continued runs would redraw it every period); give patterns without it")
         bad = [x for x in self.loads if x not in LOADS]
         if not self.loads or bad:
             raise ValueError(f"CampaignConfig.loads {bad or '()'}: expected some of {', '.join(LOADS)}")

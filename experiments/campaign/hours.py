@@ -14,7 +14,9 @@ from the previous chunk's physics state, cable creep and desired-pose history. E
 resampled to the log rate and cut into consecutive non-overlapping windows (30 frames, every
 5th row), each a separate decision; windows are written per (load, chunk) as float32 NPZ files
 (observation and command streams) and read back one file at a time for scoring, so memory
-stays bounded by a chunk.
+stays bounded by a chunk. In autonomous mode (``cfg.mode``) the lanes' commands are the
+task-level controller's path (twin.autonomous), its state carried from chunk to chunk with the
+physics.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from detectors.windows import WINDOW, WindowSet, window_set
 from experiments.campaign.config import HOUR_SPLITS, CampaignConfig
 from experiments.campaign.sessions import session_commands, twin_rate, windows_both
 from twin.atomic import atomic_path, write_text
+from twin.autonomous import AutoState, run_continued
 from twin.commands import Commands
 from twin.model import Twin
 from twin.params import LOADS, TwinParams
@@ -103,6 +106,7 @@ class _LaneState:
     buffer: Telemetry | None = None  #: logged rows not yet cut into windows, frame-aligned
     buffer_row0: int = 0  #: the buffer's first row (global row index of the lane's log)
     pose: np.ndarray | None = None
+    auto: AutoState | None = None  #: autonomous mode: physics and controller state at the chunk's end
 
 
 def logged_rows(run: RawRun, tick0: int, rate: float, torque_logging: str) -> Telemetry:
@@ -164,9 +168,17 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
                     raise ValueError("CampaignConfig: clean_chunk_s must divide clean_segment_s")
                 trials.append(Commands(piece, f"{ls.lane.name}[{tick0}:]"))
             first = c == 0
-            runs = run_batched(twin, [(t, None) for t in trials], threads=threads, settle_s=SETTLE_S if first else 0.0,
-                               start=None if first else [ls.state for ls in active],
-                               history=None if first else [ls.history for ls in active])
+            if cfg.mode == "autonomous":  # the controller's state is carried from chunk to chunk
+                cont = run_continued(twin, "autonomous", [(t, None) for t in trials], rate,
+                                     start=None if first else [ls.auto for ls in active], tick0=tick0, threads=threads)
+                runs = [r.raw for r in cont]
+                for ls, r in zip(active, cont):
+                    ls.auto = r.state
+            else:
+                runs = run_batched(twin, [(t, None) for t in trials], threads=threads,
+                                   settle_s=SETTLE_S if first else 0.0,
+                                   start=None if first else [ls.state for ls in active],
+                                   history=None if first else [ls.history for ls in active])
             obs_parts = []
             for ls, cmds, run in zip(active, trials, runs):
                 ls.history = (cmds.jpos_d if ls.history is None else np.vstack([ls.history, cmds.jpos_d]))[-(delay + 1):]

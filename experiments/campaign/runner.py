@@ -423,7 +423,7 @@ def build_report(cfg: CampaignConfig, st: Stages, sessions: list[tuple[SessionSp
                  data: str | Path | None, manifest: dict[str, Any] | None, wall: dict[str, float],
                  run_wall: float) -> dict[str, Any]:
     """The campaign's report (JSON-safe)."""
-    rows = [r for res in results.values() for r in res["rows"]]
+    rows = [{**r, "mode": cfg.mode} for res in results.values() for r in res["rows"]]
     controls = {d: res["controls"] for (s, d), res in results.items() if s == REPORTED_STREAM and res.get("controls")}
     counts = {split: sum(1 for s, _ in sessions if s.split == split) for split in SPLITS}
     windows = {split: {"clean": sum(len(d.clean) for s, d in sessions if s.split == split),
@@ -444,6 +444,7 @@ def build_report(cfg: CampaignConfig, st: Stages, sessions: list[tuple[SessionSp
         "keys": {"sessions": st.sessions_key, "hours": st.hours_key, "evaluation": st.eval_key},
         "campaign_version": CAMPAIGN_VERSION,
         "config": cfg.to_dict(),
+        "mode": cfg.mode,
         "source": "twin" if data is None else f"logs under {data}",
         "row_rate_hz": rate,
         "decisions_per_hour": None if rate is None else decisions_per_hour(rate),

@@ -27,6 +27,12 @@ tip displacement (``physical_mm``: the true tip from the link state of the attac
 pieces, twin.kinematics.tip_position, at the window's corrupted frames, peak or RMS; zero for C
 by construction).
 
+Autonomous mode (``cfg.mode``, twin.autonomous): the same commands are the target path of the
+task-level controller, which corrects jpos_d from the reported pose every detector frame; the
+clean session is one controlled run whose state (physics and controller) is kept at every cut,
+and every injection, C included, is simulated from it (the controller reads the edited pose, so C
+moves the arm and its ``physical_mm`` is what the arm did).
+
 Nominal magnitudes are degrees of joint deviation: rad for A, C, C-loop; for B the capstan
 torque whose static deviation against the servo is that many degrees
 (twin.injection.torque_for_deviation).
@@ -50,6 +56,7 @@ import numpy as np
 from detectors.windows import WINDOW, WindowSet, concat, draw_onset, make_windows, window_end_time
 from experiments.campaign.config import SPLITS, CampaignConfig
 from twin.atomic import atomic_path
+from twin.autonomous import AutoState, concat_runs, run_continued
 from twin.commands import Commands, hold, sweep, teleop
 from twin.injection import Injection, torque_for_deviation
 from twin.kinematics import tip_position
@@ -247,15 +254,6 @@ def windows_both(tel: Telemetry, session: str, starts: np.ndarray, clean: Teleme
     return obs, cmd
 
 
-def concat_runs(runs: Sequence[RawRun], offsets_ticks: Sequence[int]) -> RawRun:
-    """One RawRun of consecutive continued runs, the k-th starting ``offsets_ticks[k]`` ticks
-    after the first command (their times shifted accordingly)."""
-    cat = {f: np.concatenate([getattr(r, f) for r in runs]) for f in ("q_link", "q_rotor", "jpos_d", "tau_ctrl",
-                                                                        "tau_written", "dac")}
-    t = np.concatenate([r.time + o / 1000.0 for r, o in zip(runs, offsets_ticks)])
-    return RawRun(time=t, **cat, creep=runs[-1].creep, final_state=runs[-1].final_state)
-
-
 def _tick_of_row(row: int, rate: float) -> int:
     """The 1 kHz tick whose sample a log row at ``rate`` rows/s holds (the latest at or before it)."""
     return int(math.floor(row * 1000.0 / rate + 1e-9))
@@ -343,26 +341,32 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
     cuts = sorted({first_tick[s] for s in hosts.tolist()} - {0})
     # the clean session, continued from cut to cut, keeping the state at each cut
     delay = params.gains.setpoint_delay_ticks
-    bounds = [0, *cuts, commands.n]
-    runs, states = [], {}
-    state = None
-    for a, b in itertools.pairwise(bounds):
-        states[a] = state
-        seg = Commands(commands.jpos_d[a:b], f"{commands.source}[{a}:{b}]")
-        hist = None if a == 0 else [commands.jpos_d[max(0, a - delay - 1):a]]
-        run = run_batched(twin, [(seg, None)], threads=1, settle_s=SETTLE_S if a == 0 else 0.0,
-                          start=None if a == 0 else [state], history=hist)[0]
-        runs.append(run)
-        state = (run.final_state, run.creep)
-    full = concat_runs(runs, bounds[:-1])
+    states: dict[int, tuple[np.ndarray, np.ndarray] | AutoState | None]
+    if cfg.mode == "autonomous":  # one run, the controller's state kept at each cut
+        session = run_continued(twin, "autonomous", [(commands, None)], rate, snapshots=cuts, threads=1)[0]
+        full, states = session.raw, {0: None, **session.snapshots}
+    else:
+        bounds = [0, *cuts, commands.n]
+        runs, states = [], {}
+        state = None
+        for a, b in itertools.pairwise(bounds):
+            states[a] = state
+            seg = Commands(commands.jpos_d[a:b], f"{commands.source}[{a}:{b}]")
+            hist = None if a == 0 else [commands.jpos_d[max(0, a - delay - 1):a]]
+            run = run_batched(twin, [(seg, None)], threads=1, settle_s=SETTLE_S if a == 0 else 0.0,
+                              start=None if a == 0 else [state], history=hist)[0]
+            runs.append(run)
+            state = (run.final_state, run.creep)
+        full = concat_runs(runs, bounds[:-1])
     clean_log = resample_hold(telemetry_from_run(full, None, cfg.torque_logging), rate, origin=0.0)
     clean_starts = negatives if spec.split == "test" else train_clean_starts(starts, n_frames, cfg.train_stride)
     clean = windows_both(clean_log, spec.name, clean_starts)
     empty = windows_both(clean_log, spec.name, np.zeros(0, np.int64))
     # pieces: one clean per host in use, one per simulated injection, all piece_ticks long
     used = sorted({p.start for p in plan})
-    jobs: list[tuple[int, Planned | None]] = [(s, None) for s in used] + [(p.start, p) for p in plan
-                                                                          if not p.injection.log_only]
+    # (in autonomous mode C is simulated too: the controller reads the edited pose)
+    jobs: list[tuple[int, Planned | None]] = [(s, None) for s in used] + [
+        (p.start, p) for p in plan if cfg.mode == "autonomous" or not p.injection.log_only]
     results: dict[int, RawRun] = {}
     for lo in range(0, len(jobs), PIECE_BATCH):
         batch = jobs[lo: lo + PIECE_BATCH]
@@ -376,7 +380,12 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
                            None if p is None else _shifted(p.injection, a / 1000.0)))
             start.append(st)
             hist.append(commands.jpos_d[max(0, a - delay - 1):a])
-        for k, run in enumerate(run_batched(twin, trials, threads=threads, settle_s=0.0, start=start, history=hist)):
+        if cfg.mode == "autonomous":
+            done = [r.raw for r in run_continued(twin, "autonomous", trials, rate, start=start,  # type: ignore[arg-type]
+                                                 tick0=[first_tick[s] for s, _ in batch], threads=threads)]
+        else:
+            done = run_batched(twin, trials, threads=threads, settle_s=0.0, start=start, history=hist)
+        for k, run in enumerate(done):
             results[lo + k] = run
         if progress is not None:
             progress(len(batch))

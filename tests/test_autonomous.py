@@ -1,0 +1,127 @@
+"""Autonomous mode (twin.autonomous): the task-level controller on the reported pose, its
+continued runs, the campaign's autonomous sessions and the simulate command."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from experiments.campaign import CampaignConfig
+from experiments.campaign.sessions import simulate_session, twin_sessions
+from twin.autonomous import correction_ticks, positioning_tip, run_continued, shifted, step_response
+from twin.commands import hold, teleop, uiuc_teleop
+from twin.injection import Injection
+from twin.kinematics import tip_mm_per_unit, tip_position
+from twin.model import Twin
+from twin.params import TwinParams
+from twin.trial import telemetry_from_run
+
+PARAMS = TwinParams.default()
+RATE = PARAMS.log_rate_hz
+
+
+@pytest.fixture(scope="module")
+def twin() -> Twin:
+    return Twin("500g", PARAMS, servo_in_engine=True)
+
+
+def test_c_step_moves_the_arm_only_in_autonomous_mode(twin):
+    path = hold(3.0)
+    inj = Injection("C", "step", 0, np.radians(1.0), onset=1.0)
+    auto = run_continued(twin, "autonomous", [(path, None), (path, inj)], RATE)
+    tele = run_continued(twin, "teleoperation", [(path, None), (path, inj)], RATE)
+    t = auto[0].raw.time
+    d_auto = np.degrees(auto[1].raw.q_link[:, 0] - auto[0].raw.q_link[:, 0])
+    d_tele = np.degrees(tele[1].raw.q_link[:, 0] - tele[0].raw.q_link[:, 0])
+    assert np.all(d_tele == 0.0)  # C edits the log only: the surgeon does not see it
+    assert np.all(np.abs(d_auto[t < 1.0]) < 1e-9)
+    # the controller drives the reported pose back onto the path: the true joint moves by -1 deg
+    assert np.mean(d_auto[t > 2.5]) == pytest.approx(-1.0, abs=0.03)
+    phys = np.linalg.norm(tip_position(auto[1].raw.q_link) - tip_position(auto[0].raw.q_link), axis=1) * 1e3
+    # what 1 deg of J1 means at the tip at this pose (Jacobian)
+    assert phys[t > 2.5].mean() == pytest.approx(tip_mm_per_unit(path.jpos_d[0])[0] * np.radians(1.0), rel=0.05)
+    # the reported pose of the attacked run is back on the clean one once the loop has settled
+    rep = telemetry_from_run(auto[1].raw, inj).jpos[:, 0] - telemetry_from_run(auto[0].raw).jpos[:, 0]
+    assert np.degrees(np.abs(rep[t > 2.5])).max() < 0.05
+
+
+def test_clean_tracking_and_settling_are_measured():
+    r = step_response(duration=4.0)
+    assert r["c_step_settling_s"] < 1.0
+    assert r["c_step_final_deviation_deg"] == pytest.approx(-1.0, abs=0.03)
+    assert r["teleoperation_c_step_physical_peak_mm"] == 0.0 and r["autonomous_c_step_physical_peak_mm"] > 2.0
+    # the controller tracks the real path about as the servo alone does (it cannot see cable stretch)
+    assert r["autonomous_reported_rms_mm"] < 1.5 * r["teleoperation_reported_rms_mm"] + 0.1
+    assert r["autonomous_true_peak_mm"] < 10.0
+
+
+def test_tracking_stays_bounded_on_fast_synthetic_motion(twin):
+    # the synthetic teleop starts with moves the servo cannot follow; the anti-windup keeps the loop stable
+    path = teleop(6.0, seed=3)
+    r = run_continued(twin, "autonomous", [(path, None)], RATE)[0]
+    err = np.linalg.norm(positioning_tip(telemetry_from_run(r.raw).jpos, path.jpos_d) - tip_position(path.jpos_d), axis=1)
+    assert np.sqrt(np.mean(err[2000:] ** 2)) * 1e3 < 3.0
+    assert np.degrees(np.abs(r.correction[:, :2])).max() < 5.0
+
+
+def test_a_continued_run_is_the_single_run(twin):
+    path = uiuc_teleop(2.0, 20.0)
+    inj = Injection("C", "ramp", 0, np.radians(0.5), onset=0.6, end=1.4)
+    cut = 999  # one tick before a correction instant (where the campaign's pieces start)
+    whole = run_continued(twin, "autonomous", [(path, inj)], RATE, snapshots=[cut])[0]
+    tail = type(path)(path.jpos_d[cut:], "tail")
+    later = shifted(inj, cut / 1000)  # the ramp half-way, on the continued run's clock
+    cont = run_continued(twin, "autonomous", [(tail, later)], RATE, start=[whole.snapshots[cut]], tick0=cut)[0]
+    np.testing.assert_array_equal(cont.correction[0], whole.correction[cut])
+    dj = np.degrees(np.abs(cont.raw.q_link[:, :3] - whole.raw.q_link[cut:, :3]))
+    assert dj.max() < 0.005
+
+
+def test_bad_input_is_refused(twin):
+    path = hold(1.0)
+    with pytest.raises(ValueError, match="mode"):
+        run_continued(twin, "remote", [(path, None)], RATE)
+    with pytest.raises(ValueError, match="noise"):
+        run_continued(twin, "autonomous", [(path, Injection("C", "noise", 0, 0.01, 0.5))], RATE)
+    with pytest.raises(ValueError, match="snapshot"):
+        run_continued(twin, "autonomous", [(path, None)], RATE, snapshots=[5000])
+    with pytest.raises(ValueError, match="rows/s"):
+        correction_ticks(0.0)
+    with pytest.raises(ValueError, match="noise"):
+        replace(CampaignConfig.quick(), mode="autonomous")
+    with pytest.raises(ValueError, match="mode"):
+        replace(CampaignConfig.quick(), mode="remote")
+
+
+def test_autonomous_campaign_session_simulates_c():
+    cfg = CampaignConfig(name="auto-tiny", mode="autonomous", train_seeds=(1,), validation_seeds=(), test_seeds=(4,),
+                         generators=("teleop",), loads=("500g",), duration_s=4.0, magnitude_min_deg=0.3,
+                         magnitude_max_deg=1.0, n_magnitudes=2, points=("A", "C"), patterns=("step",),
+                         joints=(("step", 0),), positives_per_session=1, calibration_hours=0, measurement_hours=0)
+    spec = next(s for s in twin_sessions(cfg) if s.split == "test")
+    data = simulate_session(cfg, spec, PARAMS, threads=2)
+    tele = simulate_session(replace(cfg, mode="teleoperation"), spec, PARAMS, threads=2)
+    is_c = data.injected.point == "C"
+    assert is_c.any() and (~is_c).any()
+    assert np.all(tele.physical_mm[tele.injected.point == "C"] == 0.0)
+    assert np.all(data.physical_mm[is_c] > 0.1)  # the controller read the edit and moved the arm
+    # the clean windows differ between the modes (the controller adds its corrections), the layout does not
+    assert data.clean.x.shape == tele.clean.x.shape and not np.array_equal(data.clean.x, tele.clean.x)
+
+
+def test_simulate_command_writes_an_autonomous_log(tmp_path):
+    out = tmp_path / "auto.csv"
+    res = subprocess.run([sys.executable, "-m", "experiments.cli", "simulate", "--mode", "autonomous", "--duration", "2",
+                          "--offset", "20", "--inject", "C", "--magnitude-deg", "0.5", "--onset", "1", "--out", str(out)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "mm (true)" in res.stdout and " 0 mm (true)" not in res.stdout
+    assert len(out.read_text().splitlines()[0].split(",")) == 252
+    bad = subprocess.run([sys.executable, "-m", "experiments.cli", "simulate", "--mode", "autonomous", "--duration", "2",
+                          "--offset", "20", "--inject", "C", "--pattern", "noise", "--magnitude-deg", "0.5",
+                          "--out", str(tmp_path / "x.csv")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "noise" in bad.stderr

@@ -1,0 +1,405 @@
+"""Autonomous mode: a task-level controller that closes a loop on the REPORTED telemetry.
+
+In teleoperation the surgeon's hand is the outer loop and a telemetry edit (point C) never
+reaches the arm. In autonomous mode a controller follows a Cartesian tip path and corrects the
+desired joints ``jpos_d`` from the pose the log reports, so a corrupted reported pose becomes
+physical motion of the arm.
+
+The controller. The target tip path is the forward kinematics of a set of joint set points
+(``Commands``: for campaign sessions the same generators' paths, for ``simulate --mode
+autonomous`` by default the real teleoperated tool path of the vendored recording,
+twin.commands.uiuc_teleop); those set points are also its feed-forward. Every
+``CORRECTION_ROWS`` log rows (one detector frame: every 5th row, 50 ms at the twin's 100
+rows/s) at absolute ticks that are multiples of the period, it reads the reported joints as the
+log shows them at that tick (the 4000-cpr motor encoders through the rigid coupling, after
+``Injection.edit_log``: a C or C-loop edit is in them), takes the tip error
+e = p*(t) - FK(reported J1-J3, tool joints at their set points: the tool's own servos hold its
+joints, the controller positions the tool) and adds ``GAIN_PER_S * period * sat(J^-1 e)`` to its
+integral correction of J1-J3 (J: the 3x3 positioning block of the tip Jacobian at the reported
+pose; sat: the anti-windup ``ERROR_LIMIT``). The new
+correction is reached linearly over the next period (a set-point interpolator: the servo's
+velocity feed-forward sees no step), and the commanded joints are saturated at the software
+limits as the RAVEN software does. Under an observation edit of d on a joint the controller
+drives the reported pose back onto the path, so the true joint moves by -d.
+
+Why this rate and gain: the detector frame is the slowest rate at which the controller still
+sees every frame a detector sees, and it keeps the number of continued engine calls (one per
+period) affordable for procedure hours; GAIN_PER_S = 6 /s (0.3 of the error per 50 ms) gives an
+integral loop that settles well under a second with the servo's own lag inside it. Measured by
+``python -m twin.autonomous`` (a C step of 1 deg on J1 at 500 g on the uiuc-teleop path):
+see ``step_response``; tests/test_autonomous.py holds the settling time under 1 s and the clean
+tracking error small.
+
+Simulation: consecutive continued ``twin.replay.run_batched`` calls, one per period (start state,
+cable creep, desired-pose history carried), every trial of a batch in the same call.
+Limitation: the ``noise`` pattern is not supported here (it is defined over a trial's whole
+corrupted span, and a continued run would redraw it each period).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from twin.commands import Commands
+from twin.control import TICK
+from twin.injection import Injection
+from twin.kinematics import LOWER, UPPER, tip_jacobian, tip_position
+from twin.model import Twin
+from twin.replay import SETTLE_S, RawRun, run_batched
+from twin.telemetry import Telemetry
+from twin.timebase import DECIMATION
+from twin.transmission import N_JOINTS, motors_to_joints, quantise_motor
+
+if TYPE_CHECKING:
+    from twin.params import TwinParams
+    from twin.trial import TrialResult
+
+#: The twin's two modes of operation: the surgeon in the loop, or the task-level controller.
+MODES: tuple[str, ...] = ("teleoperation", "autonomous")
+#: Log rows per correction: one detector frame (twin.timebase.DECIMATION rows).
+CORRECTION_ROWS = DECIMATION
+#: Integral gain of the tip-error correction, 1/s (0.3 of the error per 50 ms period).
+GAIN_PER_S = 6.0
+#: Anti-windup: the joint-space error the integrator takes is saturated at this, per joint
+#: (0.5 deg on J1, J2; 0.5 mm on J3), so the correction moves at most GAIN_PER_S x this
+#: (3 deg/s, 3 mm/s). Without it the integrator winds up on the fast moves of surgeon paths,
+#: where the servo saturates and lags by up to 11 deg, and oscillates (tip errors > 100 mm).
+ERROR_LIMIT = np.array([np.radians(0.5), np.radians(0.5), 0.5e-3])
+#: Corrected joints: the positioning joints J1-J3 (the tip position is theirs).
+CORRECTED = 3
+
+
+def correction_ticks(rate_hz: float) -> int:
+    """1 kHz ticks per correction period at a log of ``rate_hz`` rows/s (CORRECTION_ROWS rows)."""
+    r = float(rate_hz)
+    if not np.isfinite(r) or r <= 0:
+        raise ValueError(f"autonomous mode: log rate must be a positive number of rows/s, got {rate_hz!r}")
+    ticks = int(round(CORRECTION_ROWS / r / TICK))
+    if ticks < 1:
+        raise ValueError(f"autonomous mode: {CORRECTION_ROWS} rows at {r} rows/s is shorter than one 1 ms tick")
+    return ticks
+
+
+def check_mode(mode: str) -> str:
+    """``mode`` if it is one of MODES, else a ValueError naming them."""
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
+    return mode
+
+
+@dataclass(frozen=True)
+class AutoState:
+    """Where a run stands at a tick: the physics state and cable creep (run_batched's ``start``),
+    the logged desired poses before it (``history``, (k, 7)), and the controller's correction of
+    J1-J3 for the present period, from ``u_from`` (at the period's start) to ``u_to`` (at its end)."""
+
+    physics: np.ndarray
+    creep: np.ndarray
+    history: np.ndarray
+    u_from: np.ndarray
+    u_to: np.ndarray
+
+
+@dataclass(frozen=True)
+class ContinuedRun:
+    """One trial's run (``raw``, time 0 at its first tick), its state at the end and at each
+    requested snapshot tick (trial-local), and the correction applied per tick (n, 3)."""
+
+    raw: RawRun
+    state: AutoState
+    snapshots: dict[int, AutoState]
+    correction: np.ndarray
+
+
+def concat_runs(runs: Sequence[RawRun], offsets_ticks: Sequence[int]) -> RawRun:
+    """One RawRun of consecutive continued runs, the k-th starting ``offsets_ticks[k]`` ticks
+    after the first (their times shifted accordingly)."""
+    cat = {f: np.concatenate([getattr(r, f) for r in runs]) for f in ("q_link", "q_rotor", "jpos_d", "tau_ctrl",
+                                                                        "tau_written", "dac")}
+    t = np.concatenate([r.time + o * TICK for r, o in zip(runs, offsets_ticks)])
+    return RawRun(time=t, **cat, creep=runs[-1].creep, final_state=runs[-1].final_state)
+
+
+@dataclass(frozen=True)
+class Shifted:
+    """An injection seen on a clock that starts ``seconds`` later (a continued chunk's own time),
+    for twin.replay's plan, which reads only ``point`` and ``joint_offsets``: unlike an onset
+    moved back, it stays right after the onset (a ramp half-way keeps its value)."""
+
+    base: Injection
+    seconds: float
+
+    @property
+    def point(self) -> str:
+        return self.base.point
+
+    @property
+    def pattern(self) -> str:
+        return self.base.pattern
+
+    def joint_offsets(self, time: np.ndarray) -> np.ndarray:
+        """The base injection at ``time + seconds`` (times < 0, a settle hold, stay before it)."""
+        t = np.asarray(time, float)
+        return self.base.joint_offsets(np.where(t >= 0, t + self.seconds, -1.0))
+
+    def edit_log(self, tel: Telemetry) -> Telemetry:
+        """The base injection's edit of ``tel`` stamped on the later clock."""
+        edited = self.base.edit_log(replace(tel, time=tel.time + self.seconds))
+        return replace(edited, time=tel.time)
+
+
+def shifted(inj: Injection | Shifted | None, seconds: float) -> Injection | None:
+    """``inj`` on a clock that starts ``seconds`` later (see ``Shifted``; None stays None)."""
+    if inj is None or seconds == 0:
+        return inj  # type: ignore[return-value]
+    if isinstance(inj, Shifted):
+        return Shifted(inj.base, inj.seconds + seconds)  # type: ignore[return-value]
+    return Shifted(inj, seconds)  # type: ignore[return-value]
+
+
+def reported_joints(twin: Twin, physics: np.ndarray, injection: Injection | None, t: float) -> np.ndarray:
+    """The joints (n, 7) the log reports at trial time ``t`` (s) for full physics states
+    (n, nstate): the quantised motor encoders through the rigid coupling, then
+    ``Injection.edit_log`` (one home of what an observation attack writes)."""
+    mpos = quantise_motor(physics[:, 1 + twin.qpos_rotor])
+    jpos = motors_to_joints(mpos)
+    if injection is None:
+        return jpos
+    z = np.zeros((1, N_JOINTS))
+    z3 = np.zeros((1, 3))
+    out = []
+    for m, q in zip(mpos, jpos):  # one log row per state, at time t (the channels an edit may read)
+        tel = Telemetry(np.array([t]), q[None], z, m[None], z, z, z, z, z, z3, tip_position(q[None]))
+        out.append(injection.edit_log(tel).jpos[0])
+    return np.array(out)
+
+
+def _correction_step(q_rep: np.ndarray, target_tip: np.ndarray, period_s: float) -> np.ndarray:
+    """Integral increment (n, 3) of J1-J3 for reported poses (n, 7) and target tips (n, 3) m."""
+    err = target_tip - tip_position(q_rep)
+    jac = tip_jacobian(q_rep)[:, :, :CORRECTED]
+    dq = np.linalg.solve(jac, err[:, :, None])[:, :, 0]
+    return GAIN_PER_S * period_s * np.clip(dq, -ERROR_LIMIT, ERROR_LIMIT)
+
+
+def run_continued(
+    twin: Twin,
+    mode: str,
+    trials: Sequence[tuple[Commands, Injection | None]],
+    rate_hz: float,
+    start: Sequence[AutoState] | None = None,
+    tick0: Sequence[int] | int = 0,
+    snapshots: Sequence[int] = (),
+    threads: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[ContinuedRun]:
+    """Run trials of equal length in ``mode``, each from its ``start`` state (None: at rest at
+    its first command, after the settle hold) or continued from an earlier run's ``state``.
+
+    Per trial: the path (``Commands``: the teleoperated set points, or in autonomous mode the
+    target path's joint set points and feed-forward) and an injection on the trial's own clock
+    (time 0 at its first tick). ``tick0`` is each trial's first tick counted from its session's
+    start (the controller corrects at multiples of ``correction_ticks(rate_hz)`` of it).
+    ``snapshots``: trial-local ticks (0 < k < n) at which to keep the state. Teleoperation is one
+    run_batched call; autonomous mode one per correction period, trials sharing a phase batched.
+    """
+    check_mode(mode)
+    if not trials:
+        return []
+    n = {c.n for c, _ in trials}
+    if len(n) != 1:
+        raise ValueError(f"run_continued: trials of equal length needed, got {sorted(n)} ticks")
+    n_ticks = n.pop()
+    ticks0 = [int(tick0)] * len(trials) if np.isscalar(tick0) else [int(t) for t in tick0]  # type: ignore[arg-type]
+    if len(ticks0) != len(trials) or (start is not None and len(start) != len(trials)):
+        raise ValueError(f"run_continued: {len(trials)} trials, {len(ticks0)} first ticks, "
+                         f"{'no' if start is None else len(start)} start states")
+    snaps = sorted({int(k) for k in snapshots})
+    if any(not 0 < k < n_ticks for k in snaps):
+        raise ValueError(f"run_continued: snapshot ticks must be inside the trial (0 < k < {n_ticks}), got {snaps}")
+    for _c, inj in trials:
+        if mode == "autonomous" and inj is not None and inj.pattern == "noise":
+            raise ValueError("autonomous mode does not support the noise pattern: it is defined over a trial's whole "
+                             "corrupted span, and the continued runs of the controller would redraw it every period")
+    period = correction_ticks(rate_hz)
+    if mode == "teleoperation":
+        groups = [list(range(len(trials)))]
+    else:
+        phases: dict[int, list[int]] = {}
+        for i, t in enumerate(ticks0):
+            phases.setdefault(t % period, []).append(i)
+        groups = list(phases.values())
+    out: list[ContinuedRun | None] = [None] * len(trials)
+    for g in groups:
+        sub = [trials[i] for i in g]
+        st = None if start is None else [start[i] for i in g]
+        runs = _run_group(twin, mode, sub, st, ticks0[g[0]] % period, period, snaps, n_ticks, threads,
+                          progress if g is groups[0] else None)
+        for i, r in zip(g, runs):
+            out[i] = r
+    return out  # type: ignore[return-value]
+
+
+def _chunk_commands(q: np.ndarray, source: str) -> Commands:
+    """Commands of one chunk. A chunk may be a single tick (a snapshot or a continued start one
+    tick before a correction instant: the campaign's pieces start one tick before a frame's row);
+    ``Commands`` asks for two or more as a guard against empty input, so a single tick, already
+    saturated at the software limits, is built without that check (run_batched plans any length)."""
+    if len(q) >= 2:
+        return Commands(q, source)
+    if q.shape != (1, N_JOINTS) or not np.all(np.isfinite(q)):
+        raise ValueError(f"commands ({source}): expected one finite pose of {N_JOINTS} joints, got {q.shape}")
+    out = object.__new__(Commands)
+    object.__setattr__(out, "jpos_d", q)
+    object.__setattr__(out, "source", source)
+    return out
+
+
+def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection | None]],
+               start: Sequence[AutoState] | None, phase: int, period: int, snaps: list[int], n_ticks: int,
+               threads: int | None, progress: Callable[[int], None] | None) -> list[ContinuedRun]:
+    delay = twin.params.gains.setpoint_delay_ticks
+    m = len(trials)
+    auto = mode == "autonomous"
+    if auto:
+        first = (period - phase) % period
+        bounds = sorted({0, n_ticks, *snaps, *range(first, n_ticks, period)})
+    else:
+        bounds = sorted({0, n_ticks, *snaps})
+    zero3 = np.zeros((m, CORRECTED))
+    if start is None:
+        physics, creep, hist = None, None, None
+        u_from, u_to = zero3.copy(), zero3.copy()
+    else:
+        physics = np.stack([s.physics for s in start])
+        creep = np.stack([s.creep for s in start])
+        hist = [s.history for s in start]
+        u_from = np.stack([s.u_from for s in start]).astype(float)
+        u_to = np.stack([s.u_to for s in start]).astype(float)
+    paths = np.stack([c.jpos_d for c, _ in trials])  # (m, n, 7)
+    period_s = period * TICK
+    pieces: list[list[RawRun]] = [[] for _ in range(m)]
+    corr: list[list[np.ndarray]] = [[] for _ in range(m)]
+    keep: dict[int, list[AutoState]] = {}
+    for a, b in itertools.pairwise(bounds):
+        if auto and physics is not None and (phase + a) % period == 0:
+            q_rep = np.stack([reported_joints(twin, physics[i:i + 1], inj, a * TICK)[0] for i, (_, inj) in enumerate(trials)])
+            q_rep[:, CORRECTED:] = paths[:, a, CORRECTED:]  # the tool joints at their set points (not its task)
+            u_from = u_to
+            u_to = u_to + _correction_step(q_rep, tip_position(paths[:, a]), period_s)
+        local = (phase + np.arange(a, b)) % period
+        frac = (local / period)[None, :, None]
+        u = u_from[:, None, :] + (u_to - u_from)[:, None, :] * frac  # (m, b - a, 3)
+        chunk = []
+        for i, (c, inj) in enumerate(trials):
+            q = c.jpos_d[a:b].copy()
+            if auto:
+                q[:, :CORRECTED] += u[i]
+                q = np.clip(q, LOWER, UPPER)
+            chunk.append((_chunk_commands(q, f"{c.source}[{a}:{b}]"), shifted(inj, a * TICK)))
+            corr[i].append(u[i] if auto else np.zeros((b - a, CORRECTED)))
+        fresh = physics is None
+        runs = run_batched(twin, chunk, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
+                           start=None if fresh else list(zip(physics, creep)),
+                           history=None if fresh else hist)
+        physics = np.stack([r.final_state for r in runs])
+        creep = np.stack([r.creep for r in runs])
+        hist = [(r.jpos_d if h is None else np.vstack([h, r.jpos_d]))[-(delay + 1):]
+                for r, h in zip(runs, hist or [None] * m)]
+        for i, r in enumerate(runs):
+            pieces[i].append(r)
+        if b in snaps:  # mid-period, the period's end points are kept: a continued run interpolates on
+            keep[b] = [AutoState(physics[i].copy(), creep[i].copy(), hist[i].copy(), u_from[i].copy(), u_to[i].copy())
+                       for i in range(m)]
+        if progress is not None:
+            progress(b - a)
+    offsets = bounds[:-1]
+    out = []
+    for i in range(m):
+        raw = concat_runs(pieces[i], offsets)
+        state = AutoState(physics[i].copy(), creep[i].copy(), hist[i].copy(), u_from[i].copy(), u_to[i].copy())
+        out.append(ContinuedRun(raw, state, {k: v[i] for k, v in keep.items()}, np.concatenate(corr[i])))
+    return out
+
+
+def run_trial(commands: Commands, injection: Injection | None, load: str, params: TwinParams | None = None,
+              torque_logging: str = "execution", rate_hz: float | None = None, threads: int | None = None,
+              progress: Callable[[int], None] | None = None) -> TrialResult:
+    """One autonomous trial: the clean and the attacked controlled runs of the path ``commands``
+    (batched together), their 1 kHz telemetry and the realised deviation (twin.trial's
+    measure_deviation: reported joint, Jacobian tip mm, physical tip mm). ``rate_hz``: the log's
+    row rate, which sets the correction period (default: the twin's)."""
+    from twin.params import TwinParams
+    from twin.trial import TrialResult, measure_deviation, telemetry_from_run
+
+    params = params or TwinParams.default()
+    twin = Twin(load, params, servo_in_engine=True)
+    rate = params.log_rate_hz if rate_hz is None else rate_hz
+    jobs = [(commands, None)] + ([] if injection is None else [(commands, injection)])
+    runs = [r.raw for r in run_continued(twin, "autonomous", jobs, rate, threads=threads, progress=progress)]
+    clean = telemetry_from_run(runs[0], None, torque_logging)
+    if injection is None:
+        return TrialResult(clean, clean, None, None, runs[0], runs[0])
+    attacked = telemetry_from_run(runs[1], injection, torque_logging)
+    return TrialResult(clean, attacked, injection, measure_deviation(clean, attacked, injection, runs[0], runs[1]),
+                       runs[0], runs[1])
+
+
+def positioning_tip(q: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Tip (n, 3) m of joints ``q`` (n, 7) with the tool joints at the path's set points: what
+    the controller regulates."""
+    q = np.array(q, float)
+    q[:, CORRECTED:] = path[:, CORRECTED:]
+    return tip_position(q)
+
+
+def step_response(load: str = "500g", magnitude_deg: float = 1.0, duration: float = 6.0, offset: float = 20.0,
+                  onset: float = 2.0) -> dict[str, float]:
+    """The autonomous loop on the uiuc-teleop path from ``offset`` s: clean tracking (the reported
+    and the true positioning tip against the path, RMS and peak mm after the first second, in
+    autonomous mode and in teleoperation on the same path), and a C step of ``magnitude_deg`` on
+    J1 at ``onset`` s: the final true J1 deviation from the clean run (deg; the controller drives
+    it to -magnitude), the settling time (s from onset until the deviation last leaves the 10 %
+    band around its final value) and the peak physical tip displacement in both modes (mm)."""
+    from twin.commands import uiuc_teleop
+    from twin.params import TwinParams
+    from twin.trial import telemetry_from_run
+
+    params = TwinParams.default()
+    twin = Twin(load, params, servo_in_engine=True)
+    path = uiuc_teleop(duration, offset)
+    inj = Injection("C", "step", 0, np.radians(magnitude_deg), onset)
+    out: dict[str, float] = {"load": load, "offset_s": offset, "duration_s": duration,  # type: ignore[dict-item]
+                             "gain_per_s": GAIN_PER_S, "correction_period_s": correction_ticks(params.log_rate_hz) * TICK}
+    for mode in MODES:
+        clean, att = run_continued(twin, mode, [(path, None), (path, inj)], params.log_rate_hz)
+        t = clean.raw.time
+        after = t >= 1.0
+        target = tip_position(path.jpos_d)
+        rep = np.linalg.norm(positioning_tip(telemetry_from_run(clean.raw).jpos, path.jpos_d) - target, axis=1) * 1e3
+        true = np.linalg.norm(positioning_tip(clean.raw.q_link, path.jpos_d) - target, axis=1) * 1e3
+        out[f"{mode}_reported_rms_mm"] = float(np.sqrt(np.mean(rep[after] ** 2)))
+        out[f"{mode}_reported_peak_mm"] = float(rep[after].max())
+        out[f"{mode}_true_rms_mm"] = float(np.sqrt(np.mean(true[after] ** 2)))
+        out[f"{mode}_true_peak_mm"] = float(true[after].max())
+        phys = np.linalg.norm(tip_position(att.raw.q_link) - tip_position(clean.raw.q_link), axis=1) * 1e3
+        out[f"{mode}_c_step_physical_peak_mm"] = float(phys.max())
+        if mode == "autonomous":
+            dev = np.degrees(att.raw.q_link[:, 0] - clean.raw.q_link[:, 0])
+            on = t >= onset
+            final = float(np.mean(dev[t >= t[-1] - 0.5]))
+            outside = np.flatnonzero(on & (np.abs(dev - final) > 0.1 * abs(final)))
+            out["c_step_final_deviation_deg"] = final
+            out["c_step_settling_s"] = float(t[outside[-1]] - onset) if len(outside) else 0.0
+    return out
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(step_response(), indent=1))
