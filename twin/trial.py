@@ -29,7 +29,8 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
     """1 kHz telemetry of a run as the RAVEN software would publish it.
 
     Reported joints come from 4000-cpr motor encoders through the rigid coupling (cable
-    stretch is invisible in them); a C or C-loop injection is added to them. ``torque_logging``
+    stretch is invisible in them); an observation-path injection (C, C-loop, C-consistent) is
+    written by ``Injection.edit_log``. ``torque_logging``
     ``execution`` logs the torque written to the DAC (a torque injection shows), ``controller``
     the controller's own value.
     """
