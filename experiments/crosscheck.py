@@ -378,6 +378,8 @@ def crosscheck_rows(twin_rows: list[dict[str, Any]], analytic_rows: list[dict[st
             "floor_analytic_deg": a.get("floor_deg"), "floor_analytic_bound": a.get("floor_bound"),
             "floor_twin_deg": None if t is None else t.get("floor_deg"),
             "floor_twin_bound": None if t is None else t.get("floor_bound"),
+            "floor_analytic_nominal_deg": a.get("floor_nominal_deg"),
+            "floor_twin_nominal_deg": None if t is None else t.get("floor_nominal_deg"),
             "floor_analytic_mm": a.get("floor_mm"), "floor_twin_mm": None if t is None else t.get("floor_mm"),
             "floor_twin_mm_physical": None if t is None else t.get("floor_mm_physical"),
             "ratio": ratio, "ratio_kind": kind,

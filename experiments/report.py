@@ -105,6 +105,19 @@ def _row(rows: list[dict[str, Any]], stream: str, det: str, point: str, pattern:
                 None)
 
 
+def _auc_axes(ax: Any, level: float, title: str, bottom: bool, left: bool) -> None:
+    """An AUC-against-deviation panel's frame: the floor level, log x, labels on the outer panels."""
+    ax.axhline(level, color="0.5", lw=0.6)
+    ax.set_xscale("log")
+    ax.set_ylim(0.4, 1.02)
+    ax.set_title(title, fontsize=9)
+    if bottom:
+        ax.set_xlabel("realised reported deviation, deg", fontsize=8)
+    if left:
+        ax.set_ylabel("AUC", fontsize=8)
+    ax.tick_params(labelsize=7)
+
+
 def auc_figure(doc: dict[str, Any], stream: str, out: Path, name: str) -> str | None:
     """AUC against the realised deviation (deg) per point x pattern, one line per detector; the
     floor level, each sustained floor (dashed) and its bootstrap interval (a bar at the level)."""
@@ -129,15 +142,7 @@ def auc_figure(doc: dict[str, Any], stream: str, out: Path, name: str) -> str | 
                 ci = r.get("ci_deg") or [None, None]
                 if ci[0] and ci[1]:
                     ax.plot(ci, [level - 0.015 * (n + 1)] * 2, color=line.get_color(), lw=3, alpha=0.6)
-            ax.axhline(level, color="0.5", lw=0.6)
-            ax.set_xscale("log")
-            ax.set_ylim(0.4, 1.02)
-            ax.set_title(f"{p} / {q}", fontsize=9)
-            if i == len(points) - 1:
-                ax.set_xlabel("realised reported deviation, deg", fontsize=8)
-            if k == 0:
-                ax.set_ylabel("AUC", fontsize=8)
-            ax.tick_params(labelsize=7)
+            _auc_axes(ax, level, f"{p} / {q}", i == len(points) - 1, k == 0)
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"AUC against realised deviation, {stream} stream (dashed: sustained floor; bar: bootstrap CI)",
                  fontsize=10)
@@ -186,14 +191,16 @@ def budget_figure(doc: dict[str, Any], stream: str, det: str, out: Path, name: s
     return _save(fig, out, name)
 
 
+def _control_entries(controls: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
+    """(detector, control, entry) of a report's ``controls``, in the order the tables show them."""
+    return [(det, ctl, c[ctl]) for det, c in controls.items()
+            for ctl in ("zero_magnitude", "shuffled_labels", "restored_channel", "attacked") if ctl in c]
+
+
 def controls_figure(controls: dict[str, Any], out: Path, name: str) -> str | None:
     """The retrained negative controls' AUC with their intervals, against the 0.5 +- 0.05 band."""
-    items = []
-    for det, c in controls.items():
-        for ctl in ("zero_magnitude", "shuffled_labels", "restored_channel", "attacked"):
-            if ctl in c and c[ctl].get("auc") is not None:
-                ci = c[ctl].get("ci") or [None, None]
-                items.append((f"{det}\n{ctl.replace('_', ' ')}", c[ctl]["auc"], ci, c[ctl].get("retrained", False)))
+    items = [(f"{det}\n{ctl.replace('_', ' ')}", e["auc"], e.get("ci") or [None, None], e.get("retrained", False))
+             for det, ctl, e in _control_entries(controls) if e.get("auc") is not None]
     if not items:
         return None
     plt = _plt()
@@ -209,17 +216,23 @@ def controls_figure(controls: dict[str, Any], out: Path, name: str) -> str | Non
     return _save(fig, out, name)
 
 
+def _header(title: str, src: str, doc: dict[str, Any], facts: str) -> list[str]:
+    """A section's title and provenance: the file, the command that made it, what it ran on, the
+    wall time and the raw mj_step rate of the same run."""
+    t = doc.get("timings", {})
+    return [f"## {title}: `{src}`", "",
+            f"Made by `{doc.get('command') or 'a command it did not record'}`; source {doc.get('source')}; {facts}; "
+            f"this run {_num(t.get('this_run_wall_s'), '.0f')} s wall, raw mj_step {_num(t.get('mj_step_per_s'), '.0f')} "
+            "steps/s measured in the same run.", ""]
+
+
 def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
     """The Markdown of one floors report."""
     from experiments.campaign.tables import readme_table
 
     cfg = doc["config"]
-    t = doc.get("timings", {})
-    lines = [f"## Floors: `{src}`", "",
-             f"Made by `{doc.get('command', 'raven2-twin floors (command not recorded)')}`; source {doc.get('source')}, "
-             f"{doc.get('row_rate_hz')} rows/s, sessions {doc.get('session_counts')}, campaign `{cfg.get('name')}`; "
-             f"this run {_num(t.get('this_run_wall_s'), '.0f')} s wall with raw mj_step "
-             f"{_num(t.get('mj_step_per_s'), '.0f')} steps/s measured in the same run.", ""]
+    lines = _header("Floors", src, doc, f"campaign `{cfg.get('name')}`, {doc.get('row_rate_hz')} rows/s, sessions "
+                    f"{doc.get('session_counts')}")
     for stream in cfg["streams"]:
         fig = auc_figure(doc, stream, out, f"{tag}-auc-{stream}.png")
         lines += [f"### {stream.capitalize()} stream", ""]
@@ -253,14 +266,11 @@ def controls_lines(controls: dict[str, Any], out: Path, name: str) -> list[str]:
         return []
     fig = controls_figure(controls, out, name)
     body = []
-    for det, c in controls.items():
-        for ctl in ("zero_magnitude", "shuffled_labels", "restored_channel", "attacked"):
-            if ctl in c:
-                e = c[ctl]
-                ci = e.get("ci") or [None, None]
-                verdict = ("pass" if e.get("passes") else "FAIL") if e.get("retrained") else "–"
-                body.append([det, ctl, _num(e.get("auc"), ".3f"),
-                             "–" if ci[0] is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]", verdict])
+    for det, ctl, e in _control_entries(controls):
+        ci = e.get("ci") or [None, None]
+        verdict = ("pass" if e.get("passes") else "FAIL") if e.get("retrained") else "–"
+        body.append([det, ctl, _num(e.get("auc"), ".3f"), "–" if ci[0] is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]",
+                     verdict])
     out_lines = ["### Negative controls", ""]
     if fig:
         out_lines += [f"![controls]({fig})", ""]
@@ -294,16 +304,8 @@ def crosscheck_figure(doc: dict[str, Any], det: str, stream: str, out: Path, nam
                     f = r[f"floor_{side}_deg"]
                     if f and r[f"floor_{side}_bound"] == "=":
                         ax.axvline(f, color=colour, ls=":", lw=0.9)
-            ax.axhline(level, color="0.5", lw=0.6)
-            ax.set_xscale("log")
-            ax.set_ylim(0.4, 1.02)
             ratio = "" if r["ratio"] is None else f", ratio {r['ratio']:.3g}"
-            ax.set_title(f"{p} / {q}{ratio}", fontsize=9)
-            if i == len(points) - 1:
-                ax.set_xlabel("realised reported deviation, deg", fontsize=8)
-            if k == 0:
-                ax.set_ylabel("AUC", fontsize=8)
-            ax.tick_params(labelsize=7)
+            _auc_axes(ax, level, f"{p} / {q}{ratio}", i == len(points) - 1, k == 0)
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"Analytic against propagated: {det}, {stream} stream (dotted: floors)", fontsize=10)
     return _save(fig, out, name)
@@ -374,14 +376,9 @@ def _floor_md(value: float | None, bound: str | None) -> str:
 def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
     """The Markdown of one cross-check report."""
     camp = doc["campaign"]
-    t = doc.get("timings", {})
-    lines = [f"## Cross-check: `{src}`", "",
-             f"Made by `{doc.get('command')}`; source {doc.get('source')}; campaign `{camp['config'].get('name')}` "
-             f"(keys {camp['keys']}), {camp.get('row_rate_hz')} rows/s, sessions {camp.get('session_counts')}; "
-             f"cross-check {_num(t.get('this_run_wall_s'), '.0f')} s wall this run (campaign part "
-             f"{_num(t.get('campaign_this_run_wall_s'), '.0f')} s), raw mj_step {_num(t.get('mj_step_per_s'), '.0f')} "
-             "steps/s in the same run.", "",
-             doc.get("notes", {}).get("same_data", ""), "", doc.get("notes", {}).get("floors", ""), ""]
+    lines = _header("Cross-check", src, doc, f"campaign `{camp['config'].get('name')}` (keys {camp['keys']}), "
+                    f"{camp.get('row_rate_hz')} rows/s, sessions {camp.get('session_counts')}")
+    lines += [doc.get("notes", {}).get("same_data", ""), "", doc.get("notes", {}).get("floors", ""), ""]
     ident = doc.get("identification", {})
     body = [[str(j["joint"]), str(j.get("status")), *(["–"] * 4 if not j.get("arx") else
             [str(j["arx"]["delay"]), _num(j["arx"]["r2_position"], ".6f"), _num(j["arx"]["dc_gain"], ".4f"),
