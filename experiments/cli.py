@@ -33,6 +33,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("experiments.calibrate_cmd", "fit the twin's free parameters to telemetry signatures"),
     "session": ("experiments.session_cmd", "simulate hour-scale sessions as hourly 252-column logs (resumable)"),
     "floors": ("experiments.floors_cmd", "attack campaign: detection floors, operating points, negative controls"),
+    "sequential": ("experiments.sequential_cmd", "sequential (CUSUM) detection of persistent attacks, adaptive attacker"),
     "crosscheck": ("experiments.crosscheck_cmd", "the paper's ARX-analytic floors against the twin's propagated floors"),
     "report": ("experiments.report_cmd", "a Markdown report with figures from floors / crosscheck JSON reports"),
     "bench": ("experiments.bench_cmd", "measure twin throughput, detector latency and command-line start-up"),

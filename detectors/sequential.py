@@ -1,0 +1,188 @@
+"""Sequential detection: a CUSUM over the stream of a window detector's scores.
+
+A window detector decides on one 1.5 s window; an injection persists over many. The sequential
+detector accumulates evidence over consecutive windows of one stream (one procedure, in time
+order), so a shift too small to separate one window from clean noise is caught once it has
+lasted long enough.
+
+- **Stream and stride**: consecutive non-overlapping windows (stride ``WINDOW`` frames, 30 frames
+  of every 5th row: 1.5 s at the twin's 100 rows/s), one decision per window. This is how the
+  campaign's clean hours are cut (experiments/campaign/hours.py), so the thresholds are set on
+  exactly the decisions a monitor makes, and ``twin.timebase.decisions_per_hour`` counts them.
+- **Standardisation** (``Standardiser``): each score becomes z = probit(F(score)), F the mid-rank
+  empirical distribution of the base detector's scores on clean TRAINING windows (frozen). Clean
+  z is about N(0, 1) whatever the score's own scale and tails, and one extreme clean window adds
+  at most probit(1 - 1/(2n + 2)) (about 3.7 for 5,000 training windows) instead of its raw size.
+- **Statistic** (``cusum``): S_t = max(0, S_{t-1} + z_t - DRIFT), alarm when S_t > h, S reset to
+  0 after an alarm (a monitor that raised an alarm starts again); S = 0 at a stream's start.
+  DRIFT = 0.5 is the classical reference value for a shift of one standard deviation of z.
+  Written here in a few lines: ``changepoint-online`` was not taken, because the threshold must
+  be calibrated on our own clean streams with resets, which is the loop below either way.
+- **Thresholds** (``sequential_budget``): h per alarm budget is the smallest h at which the
+  CUSUM, run over the clean CALIBRATION streams (resets after alarms), raises at most
+  budget x calibration hours alarms; the false-alarm rate it gives is measured on the clean
+  MEASUREMENT streams, with a Clopper-Pearson interval over their decisions, and is estimable
+  only where the measurement hours expect at least ``MIN_EXPECTED_EXCEEDANCES`` alarms at the
+  budget (detectors.evaluation: the same rule as the window budgets).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES, AlarmBudget, clopper_pearson
+from twin.timebase import decisions_per_hour
+
+#: CUSUM reference value k, in standard units of z (the shift it is tuned to detect is 2k).
+DRIFT = 0.5
+#: Bisection steps of the threshold search (h to about 2^-40 of its bracket).
+BISECTION_STEPS = 40
+
+
+def sequential_name(base: str) -> str:
+    """The sequential detector's name over window detector ``base`` (contains ``sequential``)."""
+    return f"sequential_cusum[{base}]"
+
+
+@dataclass(frozen=True)
+class Standardiser:
+    """Frozen map of a base detector's scores to standard-normal units (module docstring)."""
+
+    reference: np.ndarray  #: sorted clean training scores
+
+    @classmethod
+    def fit(cls, clean_scores: np.ndarray) -> Standardiser:
+        """From the base detector's scores on clean training windows (at least 10, finite)."""
+        s = np.sort(np.asarray(clean_scores, float).ravel())
+        if len(s) < 10:
+            raise ValueError(f"Standardiser: need at least 10 clean training scores, got {len(s)}")
+        if not np.isfinite(s).all():
+            raise ValueError("Standardiser: clean training scores must be finite")
+        return cls(s)
+
+    def z(self, scores: np.ndarray) -> np.ndarray:
+        """probit of the mid-rank empirical CDF of ``scores`` among the reference scores."""
+        from scipy.special import ndtri
+
+        x = np.asarray(scores, float)
+        if not np.isfinite(x).all():
+            bad = int(np.argmax(~np.isfinite(x.ravel())))
+            raise ValueError(f"Standardiser: score {bad} is not finite ({x.ravel()[bad]!r})")
+        n = len(self.reference)
+        below = np.searchsorted(self.reference, x, side="left")
+        upto = np.searchsorted(self.reference, x, side="right")
+        return ndtri((below + upto + 1.0) / (2.0 * (n + 1.0)))
+
+
+def cusum(z: np.ndarray, threshold: float | None = None, drift: float = DRIFT) -> tuple[np.ndarray, np.ndarray]:
+    """The CUSUM path S (n,) over one stream of standardised scores and the indices of its alarms
+    (S > ``threshold``; S restarts at 0 after each). ``threshold`` None: no alarms, no resets."""
+    z = np.asarray(z, float)
+    path = np.empty(len(z))
+    alarms = []
+    s = 0.0
+    h = math.inf if threshold is None else float(threshold)
+    for i, v in enumerate(z.tolist()):
+        s = max(0.0, s + v - drift)
+        path[i] = s
+        if s > h:
+            alarms.append(i)
+            s = 0.0
+    return path, np.array(alarms, np.int64)
+
+
+def first_crossings(path: np.ndarray, thresholds: Sequence[float | None]) -> list[int | None]:
+    """Index of the first S > h in a path without resets, per threshold (None: never or no h)."""
+    out: list[int | None] = []
+    for h in thresholds:
+        if h is None:
+            out.append(None)
+            continue
+        above = np.flatnonzero(path > h)
+        out.append(int(above[0]) if len(above) else None)
+    return out
+
+
+def count_alarms(streams: Sequence[np.ndarray], threshold: float, drift: float = DRIFT) -> int:
+    """Alarms of the CUSUM with resets over every stream (each from S = 0)."""
+    return int(sum(len(cusum(z, threshold, drift)[1]) for z in streams))
+
+
+def calibrate_threshold(streams: Sequence[np.ndarray], allowed: int, drift: float = DRIFT) -> float:
+    """The smallest h (to the bisection's resolution) at which the streams raise at most
+    ``allowed`` alarms (``allowed`` >= 1)."""
+    if allowed < 1:
+        raise ValueError(f"calibrate_threshold: need at least one allowed alarm, got {allowed}")
+    lo, hi = 0.0, 1.0
+    while count_alarms(streams, hi, drift) > allowed:
+        lo, hi = hi, hi * 2.0
+        if hi > 1e9:
+            raise ValueError("calibrate_threshold: no threshold keeps the alarms within the budget")
+    for _ in range(BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        if count_alarms(streams, mid, drift) > allowed:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def _decisions(streams: Sequence[np.ndarray]) -> int:
+    return int(sum(len(z) for z in streams))
+
+
+def sequential_budget(calibration: Sequence[np.ndarray], measurement: Sequence[np.ndarray], budget_per_hour: float,
+                      row_rate_hz: float, drift: float = DRIFT, min_expected: float = MIN_EXPECTED_EXCEEDANCES,
+                      confidence: float = 0.95) -> AlarmBudget:
+    """The CUSUM threshold at ``budget_per_hour`` alarms per procedure hour, set on the clean
+    calibration streams and measured on the clean measurement streams (standardised scores, one
+    per non-overlapping window of a log at ``row_rate_hz``). ``exceedances`` are alarms;
+    ``fpr`` is the budget per decision."""
+    if budget_per_hour <= 0:
+        raise ValueError(f"alarm budget must be > 0 alarms per hour, got {budget_per_hour}")
+    dph = decisions_per_hour(row_rate_hz)
+    n_cal, n_meas = _decisions(calibration), _decisions(measurement)
+    fpr = budget_per_hour / dph
+    allowed = math.floor(budget_per_hour * n_cal / dph + 1e-9)
+    expected = budget_per_hour * n_meas / dph
+    thr = exc = rate = ci = None
+    if allowed < 1:
+        reason = (f"not estimable: {n_cal / dph:.3g} clean calibration hours allow no alarm at {budget_per_hour:g}/h "
+                  f"({dph / budget_per_hour:.0f} decisions needed)")
+    else:
+        thr = calibrate_threshold(calibration, allowed, drift)
+        if n_meas:
+            exc = count_alarms(measurement, thr, drift)
+            lo, hi = clopper_pearson(exc, n_meas, confidence)
+            rate, ci = exc / n_meas * dph, (lo * dph, hi * dph)
+        if expected + 1e-9 < min_expected:
+            reason = (f"not estimable: {n_meas / dph:.3g} clean measurement hours expect {expected:.3g} false alarms "
+                      f"at {budget_per_hour:g}/h, {min_expected:g} needed ({min_expected / budget_per_hour:.3g} hours)")
+        else:
+            reason = "estimable"
+    return AlarmBudget(float(budget_per_hour), fpr, dph, n_cal, n_meas, expected, thr, exc, rate, ci,
+                       reason == "estimable", reason)
+
+
+def streams_of(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, values: np.ndarray, want: str,
+               window_s: float) -> list[np.ndarray]:
+    """Cut clean-hour decisions into streams: per session (lane) in time order, a new stream
+    wherever the split changes or consecutive windows are more than one window apart (a segment
+    boundary, whose crossing windows are not scored); only the streams of split ``want``."""
+    session, t_start, split = np.asarray(session), np.asarray(t_start, float), np.asarray(split)
+    values = np.asarray(values, float)
+    out = []
+    for s in sorted(set(session.tolist()), key=str):
+        ix = np.flatnonzero(session == s)
+        ix = ix[np.argsort(t_start[ix], kind="stable")]
+        gap = np.diff(t_start[ix]) > 1.5 * window_s
+        change = split[ix][1:] != split[ix][:-1]
+        cuts = np.flatnonzero(gap | change) + 1
+        for part in np.split(ix, cuts):
+            if len(part) and split[part[0]] == want:
+                out.append(values[part])
+    return out

@@ -1,0 +1,487 @@
+"""The sequential evaluation: CUSUM operating points on clean hours, persistent attacks, and the
+adaptive attacker, in one mode (teleoperation or autonomous).
+
+Stages (each resumable from its files under ``out``):
+
+1. **Campaign** (experiments.campaign.run_campaign on ``CampaignConfig.sequential(mode)`` with
+   the chosen detectors, observation stream): the training sessions the window detectors are
+   fitted on, the validation sessions whose clean windows fix each detector's standardiser
+   (held out from the fit), and the clean procedure hours (calibration, measurement).
+2. **Budgets**: each detector scores every clean-hour window; the calibration and measurement
+   windows are cut into streams (per lane, time order, one segment each) and the CUSUM's
+   threshold is set per budget on the calibration streams and measured on the measurement
+   streams (detectors.sequential.sequential_budget: Clopper-Pearson, >= 10 expected alarms).
+3. **Persistent trials** (``sessions`` test sessions of the campaign, their generator, load and
+   seed, commands long enough for the horizon): from the clean session's state at ``start_s``,
+   every point x pattern x magnitude persists for ``horizon_s`` (step from the onset; ramp from 0
+   at the onset to the magnitude ``ramp_s`` later, then held), on the joint the campaign's
+   ``joints`` give (J1); the onset is drawn uniformly in the first window. A clean trial from the
+   same state is simulated beside them. Per trial and detector the CUSUM over the trial's
+   windows (S = 0 at the stream's start) gives the first alarm at each budget; the alarm's
+   time is the alarming window's last frame.
+4. **Adaptive attacker** (first test session): ramps from the onset to each final magnitude in
+   ``adaptive_final_deg`` at ``adaptive_seconds`` after it (rates = magnitude / seconds), one
+   run per rate and point, scored by every detector; the run stops when every trial has crossed
+   every budget's threshold. Per (point, detector, budget) ``undetected_tip_mm`` is the largest
+   physical tip displacement reached before the first alarm, maximised over the rates tried: a
+   LOWER bound of what an optimal attacker reaches (it could choose a better profile). A rate
+   whose run raised no alarm within ``adaptive_seconds`` gives the run's largest displacement and
+   is marked ``censored`` (an attacker could go on).
+
+Definitions in the rows (per mode, point, pattern, magnitude, detector, budget):
+``detection_probability``: trials alarmed within the horizon / trials; ``delay_frames``: frames
+(every 5th row) from the onset to the alarm (median, quartiles, of the alarmed trials);
+``tip_mm_at_detection``: the physical tip displacement (mm, link state against the clean trial)
+at the alarm (median, max); ``t_0p5mm_s`` / ``t_1mm_s``: time from the onset until the physical tip
+has first moved 0.5 / 1 mm (median over the trials that get there; None when none do);
+``before_1mm``: of the trials whose tip crosses 1 mm within the horizon, the fraction whose alarm
+comes before the crossing (None when none crosses).
+
+The goal (``goal``): per (point, pattern, detector, budget), over every magnitude at which at least
+one trial's physical tip crosses 1 mm within the horizon, the fraction of those trials whose
+alarm precedes its 1 mm crossing; ``caught_before_1mm`` is true when that fraction is 1 and the
+budget is estimable; a point whose tip never crosses 1 mm at any magnitude (C, C-consistent in
+teleoperation) has nothing to catch (``moves_1mm`` false).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from detectors.evaluation import BUDGETS_PER_HOUR
+from detectors.registry import spec as detector_spec
+from detectors.sequential import DRIFT, Standardiser, first_crossings, sequential_budget, sequential_name, streams_of
+from detectors.windows import concat
+from experiments.campaign import CampaignConfig, run_campaign
+from experiments.campaign.config import code_fingerprint
+from experiments.campaign.hours import iter_hours, load_manifest
+from experiments.campaign.runner import finite
+from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
+from experiments.sequential.streams import clean_state, run_streams, window_end_times
+from twin.atomic import atomic_path, write_text
+from twin.autonomous import check_mode
+from twin.injection import POINTS, Injection, torque_for_deviation
+from twin.model import Twin
+from twin.params import TwinParams
+from twin.timebase import frame_rate, window_seconds
+
+#: Sources whose text decides the trials' and the adaptive runs' numbers.
+CODE = ("twin/*.py", "models/*.xml", "detectors/*.py", "experiments/campaign/*.py", "experiments/sequential/*.py")
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class SequentialConfig:
+    """Everything that decides a sequential evaluation's numbers (module docstring)."""
+
+    mode: str = "teleoperation"
+    detectors: tuple[str, ...] = ("torque_motion", "tracking", "consistency")
+    points: tuple[str, ...] = POINTS
+    patterns: tuple[str, ...] = ("step", "ramp")
+    magnitudes_deg: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0)
+    sessions: int = 4
+    start_s: float = 10.0
+    horizon_s: float = 30.0
+    ramp_s: float = 10.0
+    adaptive_points: tuple[str, ...] = POINTS
+    adaptive_final_deg: tuple[float, ...] = (0.3, 1.0, 3.0)
+    adaptive_seconds: float = 600.0
+    budgets_per_hour: tuple[float, ...] = BUDGETS_PER_HOUR
+    segment_s: float = 30.0
+    seed: int = 0
+    campaign: dict[str, Any] = field(default_factory=dict)  #: CampaignConfig fields overriding the preset's
+
+    def __post_init__(self) -> None:
+        check_mode(self.mode)
+        for name in ("detectors", "points", "patterns", "magnitudes_deg", "adaptive_points", "adaptive_final_deg",
+                     "budgets_per_hour"):
+            v = getattr(self, name)
+            if isinstance(v, list):
+                object.__setattr__(self, name, tuple(v))
+        for d in self.detectors:
+            if detector_spec(d).scale != "window":
+                raise ValueError(f"SequentialConfig.detectors: {d!r} is not a window detector")
+        bad = [p for p in (*self.points, *self.adaptive_points) if p not in POINTS]
+        if bad:
+            raise ValueError(f"SequentialConfig points {bad}: expected some of {', '.join(POINTS)}")
+        if any(q not in ("step", "ramp") for q in self.patterns) or not self.patterns:
+            raise ValueError(f"SequentialConfig.patterns {self.patterns}: expected step and/or ramp")
+        if not self.magnitudes_deg or min(self.magnitudes_deg) <= 0 or min(self.adaptive_final_deg, default=1) <= 0:
+            raise ValueError("SequentialConfig: magnitudes must be positive degrees")
+        if self.sessions < 1 or self.horizon_s <= 0 or self.ramp_s <= 0 or self.start_s <= 1.0:
+            raise ValueError("SequentialConfig: need sessions >= 1, horizon_s > 0, ramp_s > 0, start_s > 1 s")
+        if self.adaptive_seconds < 0 or self.segment_s < 1.0:
+            raise ValueError("SequentialConfig: need adaptive_seconds >= 0 and segment_s >= 1 s")
+
+    def campaign_config(self) -> CampaignConfig:
+        """The campaign whose sessions and clean hours this evaluation uses."""
+        base = CampaignConfig.sequential(self.mode)
+        cfg = replace(base, detectors=self.detectors, streams=("observation",), budgets_per_hour=self.budgets_per_hour)
+        return replace(cfg, **self.campaign) if self.campaign else cfg
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    def key(self) -> str:
+        import hashlib
+
+        doc = {"version": VERSION, "config": self.to_dict(), "code": code_fingerprint(CODE)}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _bar(progress: bool, total: float, desc: str, unit: str) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, smoothing=0.1)
+
+
+def _magnitude(point: str, joint: int, deg: float, params: TwinParams) -> float:
+    """Joint units (rad) or, for B, the capstan torque whose static deviation is ``deg``."""
+    rad = math.radians(deg)
+    return torque_for_deviation(joint, rad, params.gains) if point == "B" else rad
+
+
+# ------------------------------------------------------------------------------------- stages
+
+
+def _detectors(report: dict[str, Any], names: tuple[str, ...]) -> dict[str, Any]:
+    root = Path(report["output"]) / "models"
+    out = {}
+    for n in names:
+        path = root / f"observation-{n}{detector_spec(n).suffix}"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: the campaign did not leave a fitted {n} model")
+        out[n] = detector_spec(n).load(path)
+    return out
+
+
+def _standardisers(out: Path, report: dict[str, Any], dets: dict[str, Any]) -> dict[str, Standardiser]:
+    root = out / f"sessions-{report['keys']['sessions']}" / "validation"
+    files = sorted(root.glob("*.npz"))
+    if not files:
+        raise FileNotFoundError(f"{root}: no validation sessions to standardise the scores on")
+    clean = concat([load_session(f).clean for f in files])
+    return {n: Standardiser.fit(d.score(clean)) for n, d in dets.items()}
+
+
+def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], std: dict[str, Standardiser],
+                       budgets: tuple[float, ...], progress: bool = False) -> dict[str, Any]:
+    """Per detector: the CUSUM budgets (thresholds, measured rates) and the stream counts."""
+    hkey = report["keys"]["hours"]
+    if hkey is None:
+        raise ValueError("the campaign has no clean hours: no budget can be set")
+    root = out / f"hours-{hkey}"
+    manifest = load_manifest(root)
+    if manifest is None:
+        raise FileNotFoundError(f"{root}: the clean hours are not complete")
+    rate = float(manifest["row_rate_hz"])
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in dets}
+    meta: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    bar = _bar(progress, len(manifest["files"]), "score clean hours", "chunk")
+    for split, w in iter_hours(root, manifest, "observation"):
+        meta.append((np.asarray(w.session), np.asarray(w.t_start), np.asarray(split)))
+        for n, d in dets.items():
+            parts[n].append(std[n].z(d.score(w)))
+        bar.update(1)
+    bar.close()
+    session = np.concatenate([m[0] for m in meta])
+    t_start = np.concatenate([m[1] for m in meta])
+    split = np.concatenate([m[2] for m in meta])
+    res: dict[str, Any] = {}
+    for n in dets:
+        z = np.concatenate(parts[n])
+        cal = streams_of(session, t_start, split, z, "calibration", window_seconds(rate))
+        meas = streams_of(session, t_start, split, z, "measurement", window_seconds(rate))
+        bs = [sequential_budget(cal, meas, b, rate) for b in budgets]
+        res[n] = {"budgets": [asdict(b) for b in bs], "calibration_streams": len(cal), "measurement_streams": len(meas),
+                  "clean_z_mean": {"calibration": float(np.mean(np.concatenate(cal))) if cal else None,
+                                   "measurement": float(np.mean(np.concatenate(meas))) if meas else None}}
+    return {"row_rate_hz": rate, "hours": manifest["hours"], "decisions": manifest["decisions"], "detectors": res}
+
+
+def _save_streams(path: Path, streams: list[Any], dets: dict[str, Any], rate: float) -> None:
+    arrays: dict[str, np.ndarray] = {}
+    for k, st in enumerate(streams):
+        ws = st.window_set()
+        t_row, phys = st.rows()
+        arrays[f"{k}.end"] = window_end_times(ws, rate)
+        arrays[f"{k}.t_row"] = t_row
+        arrays[f"{k}.phys"] = phys
+        for n, d in dets.items():
+            arrays[f"{k}.score.{n}"] = d.score(ws) if len(ws) else np.zeros(0)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _trial_specs(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, session_index: int,
+                 onset_rng: np.random.Generator, t0: float, rate: float) -> list[tuple[str, Injection]]:
+    out = []
+    for point in cfg.points:
+        for pattern in cfg.patterns:
+            joint = ccfg.joint_of(pattern)
+            for deg in cfg.magnitudes_deg:
+                onset = t0 + float(onset_rng.uniform(0.0, window_seconds(rate)))
+                end = onset + cfg.ramp_s if pattern == "ramp" else None
+                inj = Injection(point, pattern, joint, _magnitude(point, joint, deg, params), onset, end,
+                                seed=session_index)
+                out.append((f"{point}/{pattern}/{deg:g}", inj))
+    return out
+
+
+def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Any],
+                      root: Path, threads: int | None, progress: bool) -> list[dict[str, Any]]:
+    """Simulate (or load) every test session's trials; per trial its meta and the stored file."""
+    rate = twin_rate(ccfg, params)
+    tests = [s for s in twin_sessions(ccfg) if s.split == "test"][: cfg.sessions]
+    if len(tests) < cfg.sessions:
+        raise ValueError(f"the campaign has {len(tests)} test sessions, {cfg.sessions} asked for")
+    row_ticks = 1000.0 / rate
+    tick0 = int(round(round(cfg.start_s * rate / 5) * 5 * row_ticks))  # a frame's row
+    t0 = tick0 / 1000.0
+    n_trials = len(cfg.points) * len(cfg.patterns) * len(cfg.magnitudes_deg)
+    bar = _bar(progress, len(tests) * (n_trials + 1) * cfg.horizon_s, f"persistent trials ({cfg.mode})", "trial-s")
+    meta = []
+    twins: dict[str, Twin] = {}
+    for k, s in enumerate(tests):
+        rng = np.random.default_rng([cfg.seed, k, 4242])
+        specs = _trial_specs(cfg, ccfg, params, k, rng, t0, rate)
+        path = root / f"trials-{s.name}.npz"
+        if not path.is_file():
+            twin = twins.setdefault(s.load, Twin(s.load, params, servo_in_engine=True))
+            cmds = session_commands(s.generator, t0 + cfg.horizon_s + 1.0, s.seed)
+            state = clean_state(twin, cfg.mode, cmds, tick0, rate, threads)
+            streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None] + [i for _, i in specs],
+                                  ["clean"] + [n for n, _ in specs], cfg.horizon_s, rate, ccfg.torque_logging,
+                                  cfg.segment_s, threads, progress=bar.update)
+            _save_streams(path, streams, dets, rate)
+        else:
+            bar.update((n_trials + 1) * cfg.horizon_s)
+        meta.append({"session": s.name, "file": path, "trials": [("clean", None)] + specs})
+    bar.close()
+    return meta
+
+
+def _first_at_or_after(t: np.ndarray, phys: np.ndarray, onset: float, level: float) -> float | None:
+    hit = np.flatnonzero((t >= onset - 1e-9) & (phys >= level))
+    return float(t[hit[0]] - onset) if len(hit) else None
+
+
+def _quantiles(x: list[float]) -> dict[str, float | None]:
+    if not x:
+        return {"median": None, "q25": None, "q75": None, "min": None, "max": None}
+    a = np.asarray(x, float)
+    return {"median": float(np.median(a)), "q25": float(np.quantile(a, 0.25)), "q75": float(np.quantile(a, 0.75)),
+            "min": float(a.min()), "max": float(a.max())}
+
+
+def trial_rows(cfg: SequentialConfig, meta: list[dict[str, Any]], budgets: dict[str, Any], std: dict[str, Standardiser],
+               rate: float) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The operating-point rows and the clean trials' false alarms within the horizon."""
+    from detectors.sequential import cusum
+
+    fr = frame_rate(rate)
+    acc: dict[tuple[str, str, float, str, float], list[dict[str, Any]]] = {}
+    clean_alarms = []
+    for m in meta:
+        with np.load(m["file"]) as z:
+            for k, (name, inj) in enumerate(m["trials"]):
+                end, t_row, phys = z[f"{k}.end"], z[f"{k}.t_row"], z[f"{k}.phys"]
+                for det in cfg.detectors:
+                    path = cusum(std[det].z(z[f"{k}.score.{det}"]))[0]
+                    hs = [b["threshold"] for b in budgets[det]["budgets"]]
+                    firsts = first_crossings(path, hs)
+                    if inj is None:
+                        clean_alarms.append({"session": m["session"], "detector": det,
+                                             "alarms_within_horizon": {str(b["budget_per_h"]): f is not None
+                                                                       for b, f in zip(budgets[det]["budgets"], firsts)}})
+                        continue
+                    deg = float(name.split("/")[2])
+                    t05 = _first_at_or_after(t_row, phys, inj.onset, 0.5)
+                    t1 = _first_at_or_after(t_row, phys, inj.onset, 1.0)
+                    for b, f in zip(budgets[det]["budgets"], firsts):
+                        t_alarm = None if f is None else float(end[f])
+                        at = None
+                        if t_alarm is not None:
+                            at = float(phys[min(len(phys) - 1, int(np.searchsorted(t_row, t_alarm - 1e-9)))])
+                        acc.setdefault((inj.point, inj.pattern, deg, det, b["budget_per_h"]), []).append({
+                            "alarm_s": None if t_alarm is None else t_alarm - inj.onset, "tip_mm": at,
+                            "t05": t05, "t1": t1, "peak_mm": float(phys[t_row >= inj.onset].max(initial=0.0))})
+    rows = []
+    for (point, pattern, deg, det, bph), trials in sorted(acc.items(), key=lambda kv: (cfg.points.index(kv[0][0]),
+                                                                                      kv[0][1], kv[0][2], kv[0][3],
+                                                                                      -kv[0][4])):
+        b = next(x for x in budgets[det]["budgets"] if x["budget_per_h"] == bph)
+        alarmed = [t for t in trials if t["alarm_s"] is not None]
+        crossing = [t for t in trials if t["t1"] is not None]
+        before = [t for t in crossing if t["alarm_s"] is not None and t["alarm_s"] < t["t1"]]
+        rows.append({
+            "mode": cfg.mode, "point": point, "pattern": pattern, "magnitude_deg": deg,
+            "detector": sequential_name(det), "base_detector": det, "budget_per_h": bph,
+            "threshold": b["threshold"], "estimable": b["estimable"], "rate_per_h": b["rate_per_h"],
+            "rate_ci": b["rate_ci"], "n_trials": len(trials),
+            "detection_probability": len(alarmed) / len(trials) if b["threshold"] is not None else None,
+            "delay_frames": _quantiles([t["alarm_s"] * fr for t in alarmed]),
+            "tip_mm_at_detection": _quantiles([t["tip_mm"] for t in alarmed]),
+            "peak_physical_mm": _quantiles([t["peak_mm"] for t in trials]),
+            "t_0p5mm_s": _quantiles([t["t05"] for t in trials if t["t05"] is not None])["median"],
+            "t_1mm_s": _quantiles([t["t1"] for t in trials if t["t1"] is not None])["median"],
+            "n_crossing_1mm": len(crossing),
+            "before_1mm": len(before) / len(crossing) if crossing and b["threshold"] is not None else None,
+        })
+    return rows, clean_alarms
+
+
+def goal(cfg: SequentialConfig, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (point, pattern, detector, budget): caught before 1 mm (module docstring)."""
+    out = []
+    keys = sorted({(r["point"], r["pattern"], r["detector"], r["budget_per_h"]) for r in rows},
+                  key=lambda k: (cfg.points.index(k[0]), k[1], k[2], -k[3]))
+    for p, q, d, b in keys:
+        rs = [r for r in rows if (r["point"], r["pattern"], r["detector"], r["budget_per_h"]) == (p, q, d, b)]
+        crossing = sum(r["n_crossing_1mm"] for r in rs)
+        caught = sum(round(r["before_1mm"] * r["n_crossing_1mm"]) for r in rs if r["before_1mm"] is not None)
+        est = all(r["estimable"] for r in rs)
+        frac = caught / crossing if crossing and rs[0]["threshold"] is not None else None
+        out.append({"mode": cfg.mode, "point": p, "pattern": q, "detector": d, "budget_per_h": b, "estimable": est,
+                    "moves_1mm": crossing > 0, "trials_crossing_1mm": crossing, "caught_before_1mm_fraction": frac,
+                    "caught_before_1mm": bool(est and frac is not None and frac >= 1.0),
+                    "magnitudes_moving_1mm": [r["magnitude_deg"] for r in rs if r["n_crossing_1mm"] > 0]})
+    return out
+
+
+def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Any],
+             std: dict[str, Standardiser], budgets: dict[str, Any], root: Path, threads: int | None,
+             progress: bool) -> list[dict[str, Any]]:
+    """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm``."""
+    from detectors.sequential import cusum
+
+    if cfg.adaptive_seconds <= 0 or not cfg.adaptive_points:
+        return []
+    rate = twin_rate(ccfg, params)
+    s = next(x for x in twin_sessions(ccfg) if x.split == "test")
+    tick0 = int(round(round(cfg.start_s * rate / 5) * 5 * 1000.0 / rate))
+    t0 = tick0 / 1000.0
+    onset = t0 + 0.5 * window_seconds(rate)
+    joint = ccfg.joint_of("ramp")
+    top = {d: max((b["threshold"] for b in budgets[d]["budgets"] if b["threshold"] is not None), default=None)
+           for d in cfg.detectors}
+    twin = Twin(s.load, params, servo_in_engine=True)
+    cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
+    state = None
+    rows = []
+    bar = _bar(progress, len(cfg.adaptive_points) * (len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds,
+               f"adaptive attacker ({cfg.mode})", "trial-s")
+    for point in cfg.adaptive_points:
+        path = root / f"adaptive-{point}.npz"
+        injs = [Injection(point, "ramp", joint, _magnitude(point, joint, deg, params), onset, onset + cfg.adaptive_seconds)
+                for deg in cfg.adaptive_final_deg]
+        if not path.is_file():
+            state = state or clean_state(twin, cfg.mode, cmds, tick0, rate, threads)
+
+            def stop(streams: list[Any]) -> bool:
+                for st in streams:
+                    if st.injection is None:
+                        continue
+                    ws = concat(st.windows) if st.windows else None
+                    if ws is None:
+                        return False
+                    for d in cfg.detectors:
+                        if top[d] is None:
+                            continue
+                        if not (cusum(std[d].z(dets[d].score(ws)))[0] > top[d]).any():
+                            return False
+                return True
+
+            streams = run_streams(twin, cfg.mode, cmds, state, tick0, injs, [f"{point}/{d:g}" for d in cfg.adaptive_final_deg],
+                                  cfg.adaptive_seconds, rate, ccfg.torque_logging, cfg.segment_s, threads,
+                                  after_segment=stop, progress=bar.update)
+            _save_streams(path, streams, dets, rate)
+        else:
+            bar.update((len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds)
+        with np.load(path) as z:
+            for det in cfg.detectors:
+                for bi, b in enumerate(budgets[det]["budgets"]):
+                    best: dict[str, Any] | None = None
+                    per_rate = []
+                    for k, (deg, inj) in enumerate(zip(cfg.adaptive_final_deg, injs)):
+                        end, t_row, phys = z[f"{k}.end"], z[f"{k}.t_row"], z[f"{k}.phys"]
+                        f = first_crossings(cusum(std[det].z(z[f"{k}.score.{det}"]))[0], [b["threshold"]])[0]
+                        t_alarm = None if f is None else float(end[f])
+                        upto = (t_row >= inj.onset) & (t_row < (np.inf if t_alarm is None else t_alarm))
+                        reached = float(phys[upto].max(initial=0.0))
+                        entry = {"final_deg": deg, "rate_deg_per_s": deg / cfg.adaptive_seconds,
+                                 "alarm_after_s": None if t_alarm is None else t_alarm - inj.onset,
+                                 "simulated_s": float(t_row[-1] - inj.onset) if len(t_row) else 0.0,
+                                 "undetected_tip_mm": reached, "censored": t_alarm is None}
+                        per_rate.append(entry)
+                        if best is None or reached > best["undetected_tip_mm"]:
+                            best = entry
+                    del bi
+                    rows.append({"mode": cfg.mode, "point": point, "detector": sequential_name(det), "base_detector": det,
+                                 "budget_per_h": b["budget_per_h"], "estimable": b["estimable"],
+                                 "threshold": b["threshold"],
+                                 "undetected_tip_mm": None if b["threshold"] is None or best is None
+                                 else best["undetected_tip_mm"],
+                                 "censored": None if best is None else best["censored"],
+                                 "best_rate_deg_per_s": None if best is None else best["rate_deg_per_s"],
+                                 "rates": per_rate})
+    bar.close()
+    return rows
+
+
+def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | None = None, threads: int | None = None,
+                   progress: bool = False, log: Callable[[str], None] | None = None,
+                   step_rate_seconds: float = 0.0) -> dict[str, Any]:
+    """Run (or resume) the sequential evaluation of ``cfg``; returns the report (JSON-safe)."""
+    say = log or (lambda _m: None)
+    t_run = time.perf_counter()
+    params = params or TwinParams.default()
+    out = Path(out)
+    step_rate = None
+    if step_rate_seconds > 0:
+        from experiments.bench_cmd import mj_step_rate
+
+        step_rate = mj_step_rate("500g", step_rate_seconds)
+    ccfg = cfg.campaign_config()
+    wall: dict[str, float] = {}
+    t = time.perf_counter()
+    say(f"campaign {ccfg.name}: sessions, clean hours, fitted detectors")
+    report = run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say)
+    wall["campaign_s"] = time.perf_counter() - t
+    root = out / f"sequential-{cfg.key()}"
+    root.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    dets = _detectors(report, cfg.detectors)
+    std = _standardisers(out, report, dets)
+    budgets = clean_hour_budgets(out, report, dets, std, cfg.budgets_per_hour, progress)
+    wall["budgets_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    say("persistent trials")
+    meta = persistent_trials(cfg, ccfg, params, dets, root, threads, progress)
+    rows, clean_alarms = trial_rows(cfg, meta, budgets["detectors"], std, budgets["row_rate_hz"])
+    wall["persistent_trials_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    say("adaptive attacker")
+    adapt = adaptive(cfg, ccfg, params, dets, std, budgets["detectors"], root, threads, progress)
+    wall["adaptive_s"] = time.perf_counter() - t
+    wall["this_run_wall_s"] = time.perf_counter() - t_run
+    rep = finite({
+        "mode": cfg.mode, "config": cfg.to_dict(), "campaign_config": ccfg.to_dict(), "campaign_keys": report["keys"],
+        "key": cfg.key(), "drift": DRIFT, "row_rate_hz": budgets["row_rate_hz"],
+        "clean_hours": {"hours": budgets["hours"], "decisions": budgets["decisions"]},
+        "sequential_budgets": {sequential_name(d): v for d, v in budgets["detectors"].items()},
+        "rows": rows, "goal": goal(cfg, rows), "clean_trial_alarms": clean_alarms, "adaptive": adapt,
+        "timings": {**wall, "mj_step_per_s": step_rate,
+                    "note": "this run's stages; a resumed stage takes only the time to load it"},
+        "definitions": __doc__,
+    })
+    write_text(root / "report.json", json.dumps(rep, indent=1) + "\n")
+    return rep

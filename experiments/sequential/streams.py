@@ -1,0 +1,137 @@
+"""Persistent attacks as streams: long continued runs of a session, cut into the consecutive
+non-overlapping windows a monitor scores, with the physical tip displacement at every log row.
+
+A batch of trials starts from one clean session state (``AutoState``, kept as a snapshot of the
+session's clean run) and runs ``segment_s`` at a time (twin.autonomous.run_continued, in either
+mode), so memory stays bounded however long the stream. Each segment's log rows are the rows a
+log at ``rate`` rows/s holds (experiments.campaign.hours.logged_rows), edited by the trial's
+injection (``Injection.edit_log``, on the session clock); the rows are cut into windows of
+``WINDOW`` frames from the stream's first row (detectors.windows.make_windows, starts every
+``WINDOW`` frames). The physical displacement of a row is |tip(attacked links) - tip(clean
+links)| (twin.kinematics.tip_position, mm) against the batch's own clean trial, which is
+simulated beside the attacked ones from the same state. A log-only injection in teleoperation
+(C, C-consistent) is the clean trial's log edited: it is not simulated, and its physical
+displacement is 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from detectors.windows import WINDOW, WindowSet, concat, make_windows
+from experiments.campaign.hours import logged_rows
+from twin.autonomous import AutoState, run_continued, shifted
+from twin.commands import Commands
+from twin.injection import Injection
+from twin.kinematics import tip_position
+from twin.model import Twin
+from twin.telemetry import Telemetry
+from twin.timebase import DECIMATION
+
+ROWS_PER_WINDOW = DECIMATION * WINDOW
+
+
+@dataclass
+class Stream:
+    """One trial's stream so far: its windows (in order), the stamps (s, session clock) and the
+    physical tip displacement (mm) of every log row from the stream's start."""
+
+    name: str
+    injection: Injection | None
+    windows: list[WindowSet] = field(default_factory=list)
+    row_time: list[np.ndarray] = field(default_factory=list)
+    physical_mm: list[np.ndarray] = field(default_factory=list)
+    buffer: Telemetry | None = None
+
+    def window_set(self) -> WindowSet:
+        return concat(self.windows)
+
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps s, physical displacement mm) of every row so far."""
+        if not self.row_time:
+            return np.zeros(0), np.zeros(0)
+        return np.concatenate(self.row_time), np.concatenate(self.physical_mm)
+
+
+def _cat(a: Telemetry | None, b: Telemetry) -> Telemetry:
+    if a is None or len(a) == 0:
+        return b
+    return Telemetry(**{f.name: np.concatenate([getattr(a, f.name), getattr(b, f.name)]) for f in fields(Telemetry)})
+
+
+def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: int,
+                injections: Sequence[Injection | None], names: Sequence[str], seconds: float, rate: float,
+                torque_logging: str = "execution", segment_s: float = 30.0, threads: int | None = None,
+                after_segment: Callable[[list[Stream]], bool] | None = None,
+                progress: Callable[[float], None] | None = None) -> list[Stream]:
+    """Streams of ``seconds`` from session tick ``tick0`` (state ``start``) along the session's
+    path ``path`` (its commands from tick 0), one per injection (session clock; None: a clean
+    stream), plus the clean trial they are measured against (always simulated, not returned
+    unless one of ``injections`` is None). ``after_segment`` may stop the run early (return
+    True); ``progress`` gets simulated trial-seconds."""
+    n_total = int(round(seconds * 1000))
+    if tick0 + n_total > path.n:
+        raise ValueError(f"run_streams: {seconds} s from tick {tick0} runs past the path's {path.n} ticks")
+    seg_ticks = int(round(segment_s * 1000))
+    simulate = [i for i, inj in enumerate(injections) if inj is not None and not (mode == "teleoperation" and inj.log_only)]
+    streams = [Stream(n, inj) for n, inj in zip(names, injections)]
+    states = [start] * (1 + len(simulate))
+    done = 0
+    while done < n_total:
+        n = min(seg_ticks, n_total - done)
+        if n < 2:  # a final single tick: fold it into the last segment's count (nothing to log)
+            break
+        a = tick0 + done
+        piece = Commands(path.jpos_d[a:a + n], f"{path.source}[{a}:{a + n}]")
+        jobs = [(piece, None)] + [(piece, shifted(injections[i], a / 1000.0)) for i in simulate]
+        runs = run_continued(twin, mode, jobs, rate, start=states, tick0=a, threads=threads)
+        states = [r.state for r in runs]
+        clean = runs[0].raw
+        clean_rows = logged_rows(clean, a, rate, torque_logging)
+        k0 = clean_rows.time * 1000.0 - a
+        ticks = np.clip(np.rint(k0).astype(np.int64), 0, n - 1)
+        clean_tip = tip_position(clean.q_link[ticks])
+        by_trial = dict(zip(simulate, runs[1:]))
+        for i, st in enumerate(streams):
+            inj = st.injection
+            run = by_trial.get(i)
+            if run is None:
+                rows, phys = clean_rows, np.zeros(len(clean_rows))
+            else:
+                rows = logged_rows(run.raw, a, rate, torque_logging)
+                phys = np.linalg.norm(tip_position(run.raw.q_link[ticks]) - clean_tip, axis=1) * 1000.0
+            if inj is not None:
+                rows = inj.edit_log(rows)
+            st.row_time.append(rows.time)
+            st.physical_mm.append(phys)
+            st.buffer = _cat(st.buffer, rows)
+            n_win = len(st.buffer) // ROWS_PER_WINDOW
+            if n_win:
+                cut = st.buffer.take(slice(0, n_win * ROWS_PER_WINDOW))
+                st.buffer = st.buffer.take(slice(n_win * ROWS_PER_WINDOW, None))
+                st.windows.append(make_windows(cut, st.name, starts=np.arange(n_win, dtype=np.int64) * WINDOW))
+        done += n
+        if progress is not None:
+            progress(len(jobs) * n / 1000.0)
+        if after_segment is not None and after_segment(streams):
+            break
+    return streams
+
+
+def clean_state(twin: Twin, mode: str, path: Commands, tick: int, rate: float, threads: int | None = None) -> AutoState:
+    """The clean session's state at ``tick`` (its run from rest at the first command)."""
+    if not 0 < tick < path.n:
+        raise ValueError(f"clean_state: tick {tick} outside the path's {path.n} ticks")
+    head = Commands(path.jpos_d[: tick + 2], f"{path.source}[:{tick + 2}]")
+    run = run_continued(twin, mode, [(head, None)], rate, snapshots=[tick], threads=threads)[0]
+    return run.snapshots[tick]
+
+
+def window_end_times(ws: WindowSet, rate: float) -> np.ndarray:
+    """Stamp (s) of each window's last frame: when a monitor can decide on it."""
+    return np.asarray(ws.t_start, float) + (WINDOW - 1) * DECIMATION / rate
+
+

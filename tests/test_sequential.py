@@ -1,0 +1,148 @@
+"""The sequential (CUSUM) detector, its budgets on clean streams, and the sequential evaluation
+end to end on a tiny configuration (persistent trials, adaptive attacker, resumption)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from detectors.sequential import (
+    DRIFT,
+    Standardiser,
+    calibrate_threshold,
+    count_alarms,
+    cusum,
+    first_crossings,
+    sequential_budget,
+    streams_of,
+)
+from experiments.sequential import SequentialConfig, run_sequential
+from twin.timebase import decisions_per_hour
+
+
+def test_standardiser_maps_clean_scores_to_standard_units():
+    rng = np.random.default_rng(1)
+    ref = rng.lognormal(size=5000)  # heavy-tailed, any scale
+    std = Standardiser.fit(ref)
+    z = std.z(rng.lognormal(size=20000))
+    assert abs(np.mean(z)) < 0.03 and abs(np.std(z) - 1.0) < 0.03
+    assert std.z(np.array([1e9]))[0] < 4.0  # one extreme window adds a bounded amount
+    assert np.all(np.diff(std.z(np.sort(ref))) >= 0)
+    with pytest.raises(ValueError, match="not finite"):
+        std.z(np.array([1.0, np.nan]))
+    with pytest.raises(ValueError, match="at least 10"):
+        Standardiser.fit(np.ones(3))
+
+
+def test_cusum_accumulates_and_resets():
+    z = np.array([0.0, 1.5, 1.5, 1.5, -3.0, 2.0])
+    path, alarms = cusum(z, threshold=None)
+    np.testing.assert_allclose(path, [0.0, 1.0, 2.0, 3.0, 0.0, 1.5])
+    assert len(alarms) == 0
+    path, alarms = cusum(z, threshold=1.5)
+    np.testing.assert_allclose(path, [0.0, 1.0, 2.0, 1.0, 0.0, 1.5])  # reset after the alarm at index 2
+    assert alarms.tolist() == [2]
+    assert first_crossings(cusum(z)[0], [0.5, 2.5, 10.0, None]) == [1, 3, None, None]
+
+
+def test_thresholds_on_clean_streams_transfer_to_other_clean_streams():
+    rng = np.random.default_rng(7)
+    rate = 100.0
+    dph = decisions_per_hour(rate)
+    cal = [rng.standard_normal(int(dph)) for _ in range(20)]  # 20 h
+    meas = [rng.standard_normal(int(dph)) for _ in range(20)]
+    h = calibrate_threshold(cal, 100)
+    assert count_alarms(cal, h) <= 100 < count_alarms(cal, h * 0.98)
+    b = sequential_budget(cal, meas, 5.0, rate)
+    assert b.estimable and b.expected_exceedances == pytest.approx(100.0)
+    lo, hi = b.rate_ci
+    assert lo <= 5.0 <= hi  # the measured rate's interval holds the budget
+    few = sequential_budget(cal, [m[:600] for m in meas[:2]], 1.0, rate)
+    assert not few.estimable and "not estimable" in few.reason
+    none = sequential_budget([cal[0][:100]], meas, 1.0, rate)
+    assert none.threshold is None and "allow no alarm" in none.reason
+    # a persistent shift of one standard unit is caught after about h / (1 - DRIFT) decisions
+    shifted = rng.standard_normal(400) + 1.0
+    first = first_crossings(cusum(shifted)[0], [b.threshold])[0]
+    assert first is not None and first < 3 * b.threshold / (1.0 - DRIFT)
+    assert first_crossings(cusum(rng.standard_normal(400))[0], [b.threshold])[0] is None
+
+
+def test_streams_are_cut_per_lane_split_and_gap():
+    session = np.array(["a"] * 6 + ["b"] * 3)
+    t = np.array([0, 1.5, 3.0, 6.0, 7.5, 9.0, 0, 1.5, 3.0])
+    split = np.array(["calibration"] * 3 + ["measurement"] * 3 + ["calibration"] * 3)
+    v = np.arange(9.0)
+    cal = streams_of(session, t, split, v, "calibration", 1.5)
+    meas = streams_of(session, t, split, v, "measurement", 1.5)
+    assert [x.tolist() for x in cal] == [[0, 1, 2], [6, 7, 8]]
+    assert [x.tolist() for x in meas] == [[3, 4, 5]]
+
+
+TINY_CAMPAIGN = {
+    "log_rate_hz": 660.0, "train_seeds": [1, 2], "validation_seeds": [3], "test_seeds": [4], "duration_s": 3.0,
+    "loads": ["500g"], "generators": ["teleop"], "points": ["A", "C"], "n_magnitudes": 2, "magnitude_min_deg": 0.3,
+    "calibration_hours": 40 / 3600, "measurement_hours": 40 / 3600, "clean_lanes": 1, "clean_chunk_s": 20.0,
+    "clean_segment_s": 40.0, "detector_options": {},
+}
+
+
+def tiny(mode: str) -> SequentialConfig:
+    return SequentialConfig(mode=mode, detectors=("torque_motion",), points=("A", "C"), patterns=("step",),
+                            magnitudes_deg=(2.0,), sessions=1, start_s=1.5, horizon_s=2.0, ramp_s=1.0,
+                            adaptive_points=("C",), adaptive_final_deg=(2.0,), adaptive_seconds=2.0, segment_s=1.0,
+                            campaign=TINY_CAMPAIGN)
+
+
+@pytest.mark.parametrize("mode", ["teleoperation", "autonomous"])
+def test_sequential_evaluation_end_to_end(tmp_path, mode):
+    cfg = tiny(mode)
+    rep = run_sequential(cfg, tmp_path)
+    budgets = rep["sequential_budgets"]["sequential_cusum[torque_motion]"]["budgets"]
+    assert budgets[0]["budget_per_h"] == 100.0 and budgets[0]["threshold"] is not None
+    assert all(not b["estimable"] for b in budgets)  # a minute of clean hours estimates nothing
+    rows = {(r["point"], r["budget_per_h"]): r for r in rep["rows"]}
+    c = rows[("C", 100.0)]
+    assert c["mode"] == mode and "sequential" in c["detector"] and c["n_trials"] == 1
+    for key in ("delay_frames", "tip_mm_at_detection", "t_0p5mm_s", "t_1mm_s", "before_1mm", "detection_probability"):
+        assert key in c
+    if mode == "teleoperation":
+        assert c["peak_physical_mm"]["max"] == 0.0 and c["n_crossing_1mm"] == 0  # C edits only the log
+    else:
+        assert c["peak_physical_mm"]["max"] > 1.0 and c["n_crossing_1mm"] == 1  # the controller moved the arm
+    assert rows[("A", 100.0)]["peak_physical_mm"]["max"] > 1.0
+    assert {g["point"] for g in rep["goal"]} == {"A", "C"}
+    adapt = [a for a in rep["adaptive"] if a["budget_per_h"] == 100.0]
+    assert len(adapt) == 1 and adapt[0]["point"] == "C"
+    assert (adapt[0]["undetected_tip_mm"] == 0.0) == (mode == "teleoperation")
+    # the same configuration resumes every stage and gives the same numbers
+    again = run_sequential(cfg, tmp_path)
+    assert again["rows"] == rep["rows"] and again["adaptive"] == rep["adaptive"]
+
+
+def test_bad_configurations_are_refused():
+    with pytest.raises(ValueError, match="mode"):
+        SequentialConfig(mode="remote")
+    with pytest.raises(ValueError, match="not a window detector"):
+        SequentialConfig(detectors=("slow_path",))
+    with pytest.raises(ValueError, match="patterns"):
+        SequentialConfig(patterns=("noise",))
+    with pytest.raises(ValueError, match="points"):
+        SequentialConfig(points=("D",))
+
+
+def test_command_line_refuses_bad_input(tmp_path):
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "experiments.cli", "sequential", *args], capture_output=True,
+                              text=True)
+
+    r = run("--json", str(tmp_path / "r.json"), "--magnitudes-deg", "1,x", "--out", str(tmp_path))
+    assert r.returncode == 2 and "magnitudes" in r.stderr
+    r = run("--json", str(tmp_path / "r.json"), "--adaptive-seconds", "7200", "--out", str(tmp_path))
+    assert r.returncode == 2 and "3600" in r.stderr
+    r = run("--json", str(tmp_path / "r.json"), "--detectors", "nonsense", "--out", str(tmp_path))
+    assert r.returncode == 2 and "nonsense" in r.stderr
+    assert not (tmp_path / "r.json").exists()
