@@ -33,7 +33,7 @@ import numpy as np
 from scipy.stats import beta, rankdata
 
 from detectors.base import Detector
-from detectors.windows import WindowSet, concat, difference_channel, position_channel
+from detectors.windows import AUX_MPOS, AUX_TIP, WindowSet, concat, difference_channel, position_channel
 from twin.timebase import decisions_per_hour, frame_rate, window_seconds
 from twin.transmission import POSITIONING
 
@@ -408,9 +408,11 @@ def zero_magnitude_set(clean: WindowSet, attacked: WindowSet) -> WindowSet:
 def restored_channel_set(clean: WindowSet, attacked: WindowSet) -> WindowSet:
     """Negative control 2: each injected window with its attacked joint's columns restored.
 
-    For a window injected on joint j, the position channel, the first-difference channel (J1-J3)
-    and the desired-position aux channel (J1-J3) are replaced by the clean twin's; the other
-    channels (torques, for A and B) keep the attack. Exact for C, where only jpos is written.
+    For a window injected on joint j, the position channel, the first-difference channel (J1-J3),
+    the desired-position aux channel (J1-J3) and the log's other readings of the same encoders
+    (the aux mpos and ``pos`` channels, detectors.windows.AUX_MPOS / AUX_TIP) are replaced by the
+    clean twin's; the other channels (torques, for A and B) keep the attack. Exact for C and
+    C-consistent, which write only those readings.
     """
     _check_paired(clean, attacked)
     x, aux = attacked.x.copy(), attacked.aux.copy()
@@ -420,6 +422,7 @@ def restored_channel_set(clean: WindowSet, attacked: WindowSet) -> WindowSet:
         x[np.ix_(rows, np.arange(x.shape[1]), cols)] = clean.x[np.ix_(rows, np.arange(x.shape[1]), cols)]
         if j in POSITIONING:
             aux[rows, :, j] = clean.aux[rows, :, j]
+        aux[rows, :, AUX_MPOS.start:AUX_TIP.stop] = clean.aux[rows, :, AUX_MPOS.start:AUX_TIP.stop]
     return replace(attacked, x=x, aux=aux)
 
 
