@@ -125,3 +125,19 @@ def test_simulate_command_writes_an_autonomous_log(tmp_path):
                           "--offset", "20", "--inject", "C", "--pattern", "noise", "--magnitude-deg", "0.5",
                           "--out", str(tmp_path / "x.csv")], capture_output=True, text=True)
     assert bad.returncode == 2 and "noise" in bad.stderr
+
+
+def test_floors_mode_option_gives_the_autonomous_campaign(tmp_path):
+    import argparse
+
+    from experiments import floors_cmd
+
+    parser = argparse.ArgumentParser()
+    floors_cmd.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["floors", "--quick", "--mode", "autonomous", "--json", str(tmp_path / "r.json"),
+                              "--out", str(tmp_path)])
+    cfg, _, _ = floors_cmd.campaign_inputs(args)
+    assert cfg.mode == "autonomous" and "noise" not in cfg.patterns and cfg.name == "quick-autonomous"
+    args = parser.parse_args(["floors", "--quick", "--json", str(tmp_path / "r.json"), "--out", str(tmp_path)])
+    cfg, _, _ = floors_cmd.campaign_inputs(args)
+    assert cfg == CampaignConfig.quick()  # the default mode is the unchanged preset

@@ -437,6 +437,20 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     return rows
 
 
+def _git_state() -> dict[str, Any]:
+    """The checkout's commit and whether its tracked files differ from it (None outside git)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
+                               text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": head.strip(), "dirty": bool(dirty.strip())}
+
+
 def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | None = None, threads: int | None = None,
                    progress: bool = False, log: Callable[[str], None] | None = None,
                    step_rate_seconds: float = 0.0) -> dict[str, Any]:
@@ -474,13 +488,15 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     wall["adaptive_s"] = time.perf_counter() - t
     wall["this_run_wall_s"] = time.perf_counter() - t_run
     rep = finite({
-        "mode": cfg.mode, "config": cfg.to_dict(), "campaign_config": ccfg.to_dict(), "campaign_keys": report["keys"],
+        "mode": cfg.mode, "git": _git_state(), "config": cfg.to_dict(), "campaign_config": ccfg.to_dict(),
+        "campaign_keys": report["keys"],
         "key": cfg.key(), "drift": DRIFT, "row_rate_hz": budgets["row_rate_hz"],
         "clean_hours": {"hours": budgets["hours"], "decisions": budgets["decisions"]},
         "sequential_budgets": {sequential_name(d): v for d, v in budgets["detectors"].items()},
         "rows": rows, "goal": goal(cfg, rows), "clean_trial_alarms": clean_alarms, "adaptive": adapt,
         "timings": {**wall, "mj_step_per_s": step_rate,
                     "note": "this run's stages; a resumed stage takes only the time to load it"},
+        "campaign_timings": report["timings"],
         "definitions": __doc__,
     })
     write_text(root / "report.json", json.dumps(rep, indent=1) + "\n")
