@@ -130,10 +130,17 @@ class SequentialConfig:
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
-    def key(self) -> str:
+    def key(self, part: str = "trials") -> str:
+        """Key of the persistent trials (``trials``: every field but the adaptive attacker's) or of
+        the adaptive runs (``adaptive``: every field but the persistent trials'), with the code."""
         import hashlib
 
-        doc = {"version": VERSION, "config": self.to_dict(), "code": code_fingerprint(CODE)}
+        d = self.to_dict()
+        adaptive_fields = {"adaptive_points", "adaptive_final_deg", "adaptive_seconds"}
+        trial_fields = {"points", "patterns", "magnitudes_deg", "sessions", "horizon_s", "ramp_s"}
+        drop = adaptive_fields if part == "trials" else trial_fields
+        doc = {"version": VERSION, "part": part, "config": {k: v for k, v in d.items() if k not in drop},
+               "code": code_fingerprint(CODE)}
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -365,6 +372,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
 
     if cfg.adaptive_seconds <= 0 or not cfg.adaptive_points:
         return []
+    root.mkdir(parents=True, exist_ok=True)
     rate = twin_rate(ccfg, params)
     s = next(x for x in twin_sessions(ccfg) if x.split == "test")
     tick0 = int(round(round(cfg.start_s * rate / 5) * 5 * 1000.0 / rate))
@@ -484,13 +492,15 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     wall["persistent_trials_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("adaptive attacker")
-    adapt = adaptive(cfg, ccfg, params, dets, std, budgets["detectors"], root, threads, progress)
+    adapt = adaptive(cfg, ccfg, params, dets, std, budgets["detectors"], out / f"sequential-adaptive-{cfg.key('adaptive')}",
+                     threads, progress)
     wall["adaptive_s"] = time.perf_counter() - t
     wall["this_run_wall_s"] = time.perf_counter() - t_run
     rep = finite({
         "mode": cfg.mode, "git": _git_state(), "config": cfg.to_dict(), "campaign_config": ccfg.to_dict(),
         "campaign_keys": report["keys"],
-        "key": cfg.key(), "drift": DRIFT, "row_rate_hz": budgets["row_rate_hz"],
+        "keys": {"trials": cfg.key("trials"), "adaptive": cfg.key("adaptive")}, "drift": DRIFT,
+        "row_rate_hz": budgets["row_rate_hz"],
         "clean_hours": {"hours": budgets["hours"], "decisions": budgets["decisions"]},
         "sequential_budgets": {sequential_name(d): v for d, v in budgets["detectors"].items()},
         "rows": rows, "goal": goal(cfg, rows), "clean_trial_alarms": clean_alarms, "adaptive": adapt,
@@ -499,5 +509,5 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
         "campaign_timings": report["timings"],
         "definitions": __doc__,
     })
-    write_text(root / "report.json", json.dumps(rep, indent=1) + "\n")
+    write_text(root / f"report-{cfg.key('adaptive')}.json", json.dumps(rep, indent=1) + "\n")
     return rep
