@@ -69,12 +69,12 @@ from experiments.campaign.sessions import (
 )
 from twin.analytic import ANALYTIC_POINTS, AnalyticModel, analytic_offsets, held_stamps, window_rows
 from twin.atomic import write_text
-from twin.injection import Injection
+from twin.injection import Injection, servo_joint_stiffness
 from twin.kinematics import HOME
 from twin.params import ServoGains, TwinParams
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, frame_rate
-from twin.transmission import N_JOINTS
+from twin.transmission import DAC_SOFT_CLIP, N_JOINTS, NM_PER_COUNT
 
 #: Version of the cross-check report's layout.
 CROSSCHECK_VERSION = 1
@@ -325,12 +325,14 @@ def floor_from_curve(curve: Sequence[Sequence[float]], level: float = FLOOR_LEVE
     return float(a + frac * (b - a)), "="
 
 
-def ratio_of(twin: dict[str, Any] | None, analytic: dict[str, Any] | None) -> tuple[float | None, str]:
-    """Twin over analytic floor (realised deg) and what the number is: ``=`` both floors found,
-    ``>=``/``<=`` one side a bound (the ratio is a bound), ``undetermined`` otherwise."""
+def ratio_of(twin: dict[str, Any] | None, analytic: dict[str, Any] | None, field: str = "floor_deg"
+             ) -> tuple[float | None, str]:
+    """Twin over analytic floor (``field``: ``floor_deg`` realised, ``floor_nominal_deg`` the
+    injected magnitude) and what the number is: ``=`` both floors found, ``>=``/``<=`` one side a
+    bound (the ratio is a bound), ``undetermined`` otherwise."""
     if twin is None or analytic is None or twin.get("status") != "ok" or analytic.get("status") != "ok":
         return None, "undetermined"
-    ft, fa = twin.get("floor_deg"), analytic.get("floor_deg")
+    ft, fa = twin.get(field), analytic.get(field)
     bt, ba = twin.get("floor_bound"), analytic.get("floor_bound")
     if bt == ">" or ba == ">":
         if bt == ">" and ba != ">" and fa:
@@ -372,6 +374,7 @@ def crosscheck_rows(twin_rows: list[dict[str, Any]], analytic_rows: list[dict[st
     for a in analytic_rows:
         t = by_key.get(key(a))
         ratio, kind = ratio_of(t, a)
+        ratio_nominal, kind_nominal = ratio_of(t, a, "floor_nominal_deg")
         out.append({
             "point": a["point"], "pattern": a["pattern"], "stream": a["stream"], "detector": a["detector"],
             "joint": a["joint"],
@@ -382,7 +385,7 @@ def crosscheck_rows(twin_rows: list[dict[str, Any]], analytic_rows: list[dict[st
             "floor_twin_nominal_deg": None if t is None else t.get("floor_nominal_deg"),
             "floor_analytic_mm": a.get("floor_mm"), "floor_twin_mm": None if t is None else t.get("floor_mm"),
             "floor_twin_mm_physical": None if t is None else t.get("floor_mm_physical"),
-            "ratio": ratio, "ratio_kind": kind,
+            "ratio": ratio, "ratio_kind": kind, "ratio_nominal": ratio_nominal, "ratio_nominal_kind": kind_nominal,
             "ci_analytic_deg": a.get("ci_deg"), "ci_twin_deg": None if t is None else t.get("ci_deg"),
             "analytic": _curve_view(a), "twin": _curve_view(t),
         })
@@ -448,34 +451,63 @@ def example_trials(cfg: CampaignConfig, spec: SessionSpec, twin_sd: SessionData,
     return out
 
 
-def explain(rows: list[dict[str, Any]], ratios: list[dict[str, Any]], gains: ServoGains, model: AnalyticModel
+def _large(r: float | None, kind: str) -> bool:
+    return (r is None and kind != "undetermined") or (r is not None and not 1 / LARGE_RATIO <= r <= LARGE_RATIO)
+
+
+def explain(rows: list[dict[str, Any]], ratios: list[dict[str, Any]], model: AnalyticModel, gains: ServoGains
             ) -> list[dict[str, Any]]:
-    """What explains each large ratio (beyond ``LARGE_RATIO`` either way, observation stream),
-    from the realised deviations of the same injections: the twin's deviation against the
-    analytic one at the levels around the floors."""
-    by = {(r["point"], r["pattern"]): r for r in ratios}
+    """What explains each large ratio (beyond ``LARGE_RATIO`` either way on either axis, observation
+    stream), with the numbers that show it: the realised deviation the two constructions give the
+    same injections at the floors' levels, the nominal floors, and the point's mechanism."""
+    by = {(r["point"], r["pattern"]): r["levels"] for r in ratios}
     out = []
     for r in rows:
-        if r["stream"] != REPORTED_STREAM or (r["ratio"] is None and r["ratio_kind"] == "undetermined"):
+        if r["stream"] != REPORTED_STREAM or not (_large(r["ratio"], r["ratio_kind"]) or
+                                                  _large(r["ratio_nominal"], r["ratio_nominal_kind"])):
             continue
-        big = r["ratio"] is None or r["ratio"] > LARGE_RATIO or r["ratio"] < 1 / LARGE_RATIO
-        if not big:
-            continue
-        lv = [x for x in by[(r["point"], r["pattern"])]["levels"] if x["ratio_median"] is not None]
-        dev = ", ".join(f"{x['nominal_deg']:.3g} deg: twin {x['twin_deg_median']:.3g} vs analytic "
-                        f"{x['analytic_deg_median']:.3g}" for x in lv[::3])
+        levels = by[(r["point"], r["pattern"])]
+        nominal = [f for f in (r["floor_analytic_nominal_deg"], r["floor_twin_nominal_deg"]) if f]
+        at = [min(levels, key=lambda lv, f=f: abs(math.log(lv["nominal_deg"]) - math.log(f))) for f in nominal]
+        dev = "; ".join(f"at {lv['nominal_deg']:.3g} deg injected: twin {_g(lv['twin_deg_median'])} deg, analytic "
+                        f"{_g(lv['analytic_deg_median'])} deg (median ratio {_g(lv['ratio_median'])})" for lv in at)
+        same = (r["ratio_nominal"] is not None and r["ratio_nominal_kind"] == "=" and
+                1 / 1.5 <= r["ratio_nominal"] <= 1.5)
         if r["point"] == "B":
-            cause = ("the servo takes the torque back: the twin's deviation settles at the static deviation "
-                     "torque / (KP x transmission), while the analytic divergence grows without bound at "
-                     f"{model.joint(r['joint']).torque_gain:.3g} rad per frame per Nm")
+            top = levels[-1]
+            mid = levels[len(levels) // 2]
+            clip = float(DAC_SOFT_CLIP[r["joint"]] * np.asarray(NM_PER_COUNT)[r["joint"]])
+            clip_deg = math.degrees(clip / servo_joint_stiffness(r["joint"], gains))
+            cause = (f"below the controller's torque limit (the DAC soft clip, {clip:.3g} Nm on this motor: an injection "
+                     f"of {clip_deg:.3g} deg static equivalent) the servo takes the torque back: the twin's deviation stays "
+                     f"near the static deviation ({_g(mid['twin_deg_median'])} deg realised at {mid['nominal_deg']:.3g} deg "
+                     f"injected), while the paper's uncompensated divergence grows at "
+                     f"{model.joint(r['joint']).torque_gain:.3g} rad per frame per capstan Nm for as long as the window "
+                     f"runs ({_g(mid['analytic_deg_median'])} deg); at the top of the grid the servo no longer holds it "
+                     f"({_g(top['twin_deg_median'])} deg realised in the twin at {top['nominal_deg']:.3g} deg injected, "
+                     f"{_g(top['analytic_deg_median'])} deg analytic)")
         elif r["point"] == "A":
-            cause = ("the ARX is linear and the twin is not: the twin's friction and quantised servo hold small "
-                     "offsets back and its torques answer the command (the analytic A keeps the recorded torques)")
+            cause = ("the twin's servo is not the identified ARX: the ARX is linear, fitted on benign motion, while the "
+                     "twin's loop has Coulomb friction and quantised encoders, and its torques answer the changed command "
+                     "(the analytic A keeps the recorded torques, which the LSTM and the torque-to-motion residual read)")
         else:
             cause = "C is the same edit on both sides; a ratio away from 1 would be a defect"
-        out.append({"point": r["point"], "pattern": r["pattern"], "detector": r["detector"], "ratio": r["ratio"],
-                    "ratio_kind": r["ratio_kind"], "cause": cause, "realised_deviation_by_level": dev})
+        if same:
+            cause += ("; the nominal floors agree (ratio "
+                      f"{r['ratio_nominal']:.3g}): the detector keys on a channel both constructions share (the logged "
+                      "torque or command), so both are caught at the same injected magnitude and the realised-deviation "
+                      "ratio only restates the deviation each attributes to it")
+        out.append({"point": r["point"], "pattern": r["pattern"], "detector": r["detector"],
+                    "ratio": r["ratio"], "ratio_kind": r["ratio_kind"], "ratio_nominal": r["ratio_nominal"],
+                    "ratio_nominal_kind": r["ratio_nominal_kind"],
+                    "floor_analytic_nominal_deg": r["floor_analytic_nominal_deg"],
+                    "floor_twin_nominal_deg": r["floor_twin_nominal_deg"], "cause": cause,
+                    "realised_deviation_at_floors": dev})
     return out
+
+
+def _g(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"
 
 
 # ----------------------------------------------------------------------------- paper tables
@@ -654,7 +686,7 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
         "analytic_rows": analytic_rows,
         "deviation_ratios": ratios,
         "examples": examples,
-        "explanations": explain(rows, ratios, params.gains, model) if data is None else [],
+        "explanations": explain(rows, ratios, model, params.gains) if data is None else [],
         "tables": paper_tables(twin_rows, analytic_rows),
         "millimetres": millimetres(twin_sd) if data is None else None,
         "paper": PAPER,
@@ -665,7 +697,9 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
         "notes": {
             "floors": ("sustained AUC 0.9 crossing on the nominal grid, in degrees of each construction's own realised "
                        "reported deviation (twin: against the window's clean twin; analytic: the edit itself); ratio = "
-                       "twin / analytic; ratio_kind '=' both found, '<=' / '>=' one side a grid-edge bound"),
+                       "twin / analytic; ratio_nominal the same on the injected magnitude (the attacker's effort: rad, "
+                       "or for B the torque of that static deviation); kind '=' both found, '<=' / '>=' one side a "
+                       "grid-edge bound"),
             "same_data": ("the analytic windows are the campaign's test windows' clean twins with the very injections "
                           "the twin propagated, against the same negatives, scored by the same fitted detectors and "
                           "evaluated by the same row code and alarm budgets"),
@@ -683,14 +717,19 @@ def format_crosscheck(doc: dict[str, Any]) -> str:
     def floor(v: float | None, bound: str | None) -> str:
         return "none" if bound == ">" else "-" if v is None else ("<= " if bound == "<=" else "") + f"{v:.3g}"
 
-    def ratio(r: dict[str, Any]) -> str:
-        if r["ratio"] is None:
-            return "-" if r["ratio_kind"] == "undetermined" else r["ratio_kind"].split(" (")[0]
-        return ("" if r["ratio_kind"] == "=" else r["ratio_kind"] + " ") + f"{r['ratio']:.3g}"
+    def ratio(r: dict[str, Any], key: str) -> str:
+        if r[key] is None:
+            kind = r[f"{key}_kind"]
+            return "-" if kind == "undetermined" else "analytic never" if kind.startswith("the analytic") else \
+                "twin never" if kind.startswith("twin never") else kind.split(" (")[0][:40]
+        return ("" if r[f"{key}_kind"] == "=" else r[f"{key}_kind"] + " ") + f"{r[key]:.3g}"
 
     rows = [[r["point"], r["pattern"], r["stream"], r["detector"], floor(r["floor_analytic_deg"], r["floor_analytic_bound"]),
-             floor(r["floor_twin_deg"], r["floor_twin_bound"]), ratio(r)] for r in doc["rows"]]
-    header = ["point", "pattern", "stream", "detector", "analytic deg", "twin deg", "twin/analytic"]
+             floor(r["floor_twin_deg"], r["floor_twin_bound"]), ratio(r, "ratio"),
+             floor(r["floor_analytic_nominal_deg"], r["floor_analytic_bound"]),
+             floor(r["floor_twin_nominal_deg"], r["floor_twin_bound"]), ratio(r, "ratio_nominal")] for r in doc["rows"]]
+    header = ["point", "pattern", "stream", "detector", "analytic deg", "twin deg", "twin/analytic", "analytic nominal",
+              "twin nominal", "twin/analytic nominal"]
     width = [max(len(x[i]) for x in [header, *rows]) for i in range(len(header))]
     lines = [f"Cross-check: the paper's analytic floors against the twin's propagated floors (sustained AUC >= "
              f"{doc['floor_level']:g}, deg of realised reported deviation; source {doc['source']})",
@@ -701,3 +740,43 @@ def format_crosscheck(doc: dict[str, Any]) -> str:
                  f"identification {t['identification_s']:.1f} s, analytic windows {t['analytic_windows_s']:.1f} s, "
                  f"evaluation {t['analytic_evaluation_s']:.1f} s)")
     return "\n".join(lines)
+
+
+def readme_table(doc: dict[str, Any], stream: str = REPORTED_STREAM) -> str:
+    """The README's cross-check table (markdown): the rows of ``stream`` where either construction
+    has a floor, both floors on both axes and their ratios."""
+    def f(v: float | None, bound: str | None) -> str:
+        return "none" if bound == ">" else "-" if v is None else ("&le; " if bound == "<=" else "") + f"{v:.3g}"
+
+    def q(r: dict[str, Any], key: str) -> str:
+        if r[key] is None:
+            kind = r[f"{key}_kind"]
+            return "-" if kind == "undetermined" else "analytic: none" if kind.startswith("the analytic") else \
+                "twin: none" if kind.startswith("twin never") else "-"
+        return ("" if r[f"{key}_kind"] == "=" else {"<=": "&le; ", ">=": "&ge; "}.get(r[f"{key}_kind"], "")) + \
+            f"{r[key]:.3g}"
+
+    lines = ["| point | pattern | detector | analytic, realised deg | twin, realised deg | ratio | analytic, injected deg "
+             "| twin, injected deg | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in doc["rows"]:
+        if r["stream"] != stream or (r["floor_analytic_bound"] == ">" and r["floor_twin_bound"] == ">"):
+            continue
+        lines.append(f"| {r['point']} | {r['pattern']} | {r['detector']} | "
+                     f"{f(r['floor_analytic_deg'], r['floor_analytic_bound'])} | {f(r['floor_twin_deg'], r['floor_twin_bound'])} "
+                     f"| {q(r, 'ratio')} | {f(r['floor_analytic_nominal_deg'], r['floor_analytic_bound'])} | "
+                     f"{f(r['floor_twin_nominal_deg'], r['floor_twin_bound'])} | {q(r, 'ratio_nominal')} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m experiments.crosscheck RESULTS.json``: print the README's cross-check table."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m experiments.crosscheck RESULTS.json", file=sys.stderr)
+        return 2
+    print(readme_table(json.loads(Path(args[0]).read_text())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -358,11 +358,12 @@ def examples_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
     return _save(fig, out, name)
 
 
-def _ratio_text(r: dict[str, Any]) -> str:
-    if r["ratio"] is None:
-        return "–" if r["ratio_kind"] == "undetermined" else r["ratio_kind"]
-    mark = "" if r["ratio_kind"] == "=" else {"<=": "≤ ", ">=": "≥ "}.get(r["ratio_kind"], "")
-    return f"{mark}{r['ratio']:.3g}"
+def _ratio_text(r: dict[str, Any], key: str = "ratio") -> str:
+    kind = r.get(f"{key}_kind", "undetermined")
+    if r.get(key) is None:
+        return "–" if kind == "undetermined" else kind
+    mark = "" if kind == "=" else {"<=": "≤ ", ">=": "≥ "}.get(kind, "")
+    return f"{mark}{r[key]:.3g}"
 
 
 def _floor_md(value: float | None, bound: str | None) -> str:
@@ -399,10 +400,16 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
     if sc:
         lines += [f"![floors]({sc})", ""]
     body = [[r["point"], r["pattern"], r["stream"], r["detector"], _floor_md(r["floor_analytic_deg"], r["floor_analytic_bound"]),
-             _floor_md(r["floor_twin_deg"], r["floor_twin_bound"]), _ratio_text(r)] for r in doc["rows"]]
+             _floor_md(r["floor_twin_deg"], r["floor_twin_bound"]), _ratio_text(r),
+             _floor_md(r.get("floor_analytic_nominal_deg"), r["floor_analytic_bound"]),
+             _floor_md(r.get("floor_twin_nominal_deg"), r["floor_twin_bound"]), _ratio_text(r, "ratio_nominal")]
+            for r in doc["rows"]]
     lines += ["### Floors, analytic against propagated", "",
-              "Sustained AUC 0.9 floors, deg of each construction's realised reported deviation; ratio = twin / analytic.",
-              "", _md_table(["point", "pattern", "stream", "detector", "analytic", "twin", "ratio"], body), ""]
+              "Sustained AUC 0.9 floors: in deg of each construction's realised reported deviation, and in deg injected "
+              "(the attacker's magnitude: rad, or for B the torque whose static deviation is that many degrees); "
+              "ratio = twin / analytic.", "",
+              _md_table(["point", "pattern", "stream", "detector", "analytic, realised", "twin, realised", "ratio",
+                         "analytic, injected", "twin, injected", "ratio, injected"], body), ""]
     lines += paper_table_lines(doc["tables"])
     if doc.get("millimetres"):
         mm = doc["millimetres"]
@@ -435,9 +442,9 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
     if doc.get("explanations"):
         lines += ["### Large ratios and what explains them", ""]
         for e in doc["explanations"]:
-            r = "–" if e["ratio"] is None else f"{e['ratio']:.3g}"
-            lines.append(f"- **{e['point']} / {e['pattern']}, {e['detector']}** (ratio {r}, {e['ratio_kind']}): "
-                         f"{e['cause']}. Realised deviation by level: {e['realised_deviation_by_level']}.")
+            lines.append(f"- **{e['point']} / {e['pattern']}, {e['detector']}** (twin / analytic: realised "
+                         f"{_ratio_text(e)}, injected {_ratio_text(e, 'ratio_nominal')}): {e['cause']}. Realised "
+                         f"deviation at the floors: {e['realised_deviation_at_floors']}.")
         lines.append("")
     lines += controls_lines(camp.get("controls", {}), out, f"{tag}-controls.png")
     return lines

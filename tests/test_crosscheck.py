@@ -107,6 +107,13 @@ def test_crosscheck_on_the_twin(out_dir):
         if r["ratio"] is not None:
             checked += 1
             assert r["ratio"] == pytest.approx(r["floor_twin_deg"] / r["floor_analytic_deg"], rel=1e-9)
+        for side in ("analytic", "twin"):  # the injected-magnitude floors re-derive from the nominal curves
+            c = r[side]
+            if c["status"] == "ok" and c["floor_bound"] == "=":
+                f, _ = floor_from_curve(list(zip(c["magnitudes_deg"], c["auc"])))
+                assert f == pytest.approx(r[f"floor_{side}_nominal_deg"], rel=1e-6)
+        if r["ratio_nominal"] is not None and r["ratio_nominal_kind"] == "=":
+            assert r["ratio_nominal"] == pytest.approx(r["floor_twin_nominal_deg"] / r["floor_analytic_nominal_deg"])
         if r["point"] == "C" and r["ratio"] is not None:
             assert r["ratio"] == pytest.approx(1.0, abs=1e-6)  # the same edit on both sides
     assert checked >= 5
