@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+from abc import abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,7 +130,83 @@ class _Threads:
         torch.set_num_threads(self.before)
 
 
-class LSTMDetector(Detector):
+class EarlyStopping:
+    """Early stopping on a validation loss, as both torch detectors train: keep the network of
+    the lowest loss; stop once ``patience`` epochs pass without a real improvement (a loss below
+    the last reference by ``min_delta`` of it)."""
+
+    def __init__(self, patience: int, min_delta: float) -> None:
+        self.patience, self.min_delta = patience, min_delta
+        self.best, self.best_state, self.best_epoch = math.inf, None, 0
+        self.ref, self.ref_epoch = math.inf, 0
+
+    def update(self, loss: float, net: nn.Module, epoch: int) -> bool:
+        """Record epoch ``epoch``'s (1-based) validation ``loss``; True when training should stop."""
+        if loss < self.best:  # keep the network of the lowest validation loss
+            self.best, self.best_state, self.best_epoch = loss, copy.deepcopy(net.state_dict()), epoch
+        if loss < self.ref - self.min_delta * abs(self.ref if math.isfinite(self.ref) else 0.0):
+            self.ref, self.ref_epoch = loss, epoch  # a real improvement resets the patience
+            return False
+        return epoch - self.ref_epoch >= self.patience
+
+    def restore(self, net: nn.Module, epochs: int) -> int:
+        """Load the kept network into ``net``; returns the 1-based epoch it came from (``epochs``,
+        the last, when no validation loss was recorded)."""
+        if self.best_state is None:
+            return epochs
+        net.load_state_dict(self.best_state)
+        return self.best_epoch
+
+
+class TorchNetDetector(Detector):
+    """A detector whose fitted state is a torch network with frozen input and target
+    normalisers and its training record: the one home of saving and restoring that state
+    (``_net_state`` / ``_restore_net``), written with torch.save atomically. Subclasses set
+    ``_net()`` and add their own fields to ``_state`` / ``_restore``."""
+
+    @abstractmethod
+    def _net(self) -> nn.Module:
+        """A fresh, untrained network of this configuration."""
+
+    def _net_state(self) -> dict[str, Any]:
+        return {
+            "state_dict": self.net_.state_dict(),
+            "x_norm": self.x_norm_.to_dict(),
+            "target_norm": self.target_norm_.to_dict(),
+            "loss_history": list(self.loss_history_),
+            "val_history": list(self.val_history_),
+            "best_epoch": int(self.best_epoch_),
+            "stopped": self.stopped_,
+            "train_seconds": self.train_seconds_,
+            "n_train": self.n_train_,
+        }
+
+    def _restore_net(self, state: dict[str, Any]) -> None:
+        net = self._net()
+        net.load_state_dict(state["state_dict"])
+        self.net_ = net.eval()
+        self.x_norm_ = Normalizer.from_dict(state["x_norm"])
+        self.target_norm_ = Normalizer.from_dict(state["target_norm"])
+        self.loss_history_ = list(state["loss_history"])
+        self.val_history_ = list(state["val_history"])
+        self.best_epoch_ = int(state["best_epoch"])
+        self.stopped_ = str(state["stopped"])
+        self.epochs_ = len(self.loss_history_)
+        self.train_seconds_ = float(state["train_seconds"])
+        self.n_train_ = int(state["n_train"])
+
+    @staticmethod
+    def _write(path: Path, doc: dict[str, Any]) -> None:
+        """torch.save to a temporary file beside ``path``, then an atomic replace."""
+        with atomic_path(path) as tmp:
+            torch.save(doc, tmp)
+
+    @staticmethod
+    def _read(path: Path) -> dict[str, Any]:
+        return torch.load(path, map_location="cpu", weights_only=True)
+
+
+class LSTMDetector(TorchNetDetector):
     """The two-head LSTM fast path.
 
     Fitted: ``x_norm_`` and ``target_norm_`` (Normalizer), ``net_`` (TwoHeadLSTM),
@@ -196,8 +273,7 @@ class LSTMDetector(Detector):
             history: list[float] = []
             val_history: list[float] = []
             val_cls: list[float] = []
-            best, best_state, stopped = math.inf, None, "max_epochs"
-            ref, ref_epoch = math.inf, 0
+            stop, stopped = EarlyStopping(cfg.patience, cfg.min_delta), "max_epochs"
             start = time.perf_counter()
             for _ in range(cfg.max_epochs):
                 history.append(self._epoch(net, opt, data, gen))
@@ -207,22 +283,13 @@ class LSTMDetector(Detector):
                     total, cls = self._eval_loss(net, val)
                     val_history.append(total)
                     val_cls.append(cls)
-                    loss = cls if cfg.stop_on == "classification" else total
-                    if loss < best:  # keep the network of the lowest validation loss
-                        best, best_state = loss, copy.deepcopy(net.state_dict())
-                        self.best_epoch_ = len(history)
-                    if loss < ref - cfg.min_delta * abs(ref if math.isfinite(ref) else 0.0):
-                        ref, ref_epoch = loss, len(history)  # a real improvement resets the patience
-                    elif len(history) - ref_epoch >= cfg.patience:
+                    if stop.update(cls if cfg.stop_on == "classification" else total, net, len(history)):
                         stopped = "early stopping"
                         break
                 if cfg.max_seconds is not None and time.perf_counter() - start > cfg.max_seconds:
                     stopped = "max_seconds"
                     break
-            if best_state is not None:
-                net.load_state_dict(best_state)
-            else:
-                self.best_epoch_ = len(history)
+            self.best_epoch_ = stop.restore(net, len(history))
             self.train_seconds_ = time.perf_counter() - start
         self.net_ = net.eval()
         self.loss_history_ = history
@@ -284,42 +351,10 @@ class LSTMDetector(Detector):
         return self.target_norm_.invert(disp)
 
     def _state(self) -> dict[str, Any]:
-        return {
-            "state_dict": self.net_.state_dict(),
-            "x_norm": self.x_norm_.to_dict(),
-            "target_norm": self.target_norm_.to_dict(),
-            "loss_history": list(self.loss_history_),
-            "val_history": list(self.val_history_),
-            "val_cls_history": list(self.val_cls_history_),
-            "best_epoch": int(self.best_epoch_),
-            "stopped": self.stopped_,
-            "pos_weight": float(self.pos_weight_),
-            "train_seconds": self.train_seconds_,
-            "n_train": self.n_train_,
-        }
+        return {**self._net_state(), "val_cls_history": list(self.val_cls_history_),
+                "pos_weight": float(self.pos_weight_)}
 
     def _restore(self, state: dict[str, Any]) -> None:
-        net = self._net()
-        net.load_state_dict(state["state_dict"])
-        self.net_ = net.eval()
-        self.x_norm_ = Normalizer.from_dict(state["x_norm"])
-        self.target_norm_ = Normalizer.from_dict(state["target_norm"])
-        self.loss_history_ = list(state["loss_history"])
-        self.val_history_ = list(state["val_history"])
+        self._restore_net(state)
         self.val_cls_history_ = list(state["val_cls_history"])
-        self.best_epoch_ = int(state["best_epoch"])
-        self.stopped_ = str(state["stopped"])
         self.pos_weight_ = torch.tensor(float(state["pos_weight"]))
-        self.epochs_ = len(self.loss_history_)
-        self.train_seconds_ = float(state["train_seconds"])
-        self.n_train_ = int(state["n_train"])
-
-    @staticmethod
-    def _write(path: Path, doc: dict[str, Any]) -> None:
-        """torch.save to a temporary file beside ``path``, then an atomic replace."""
-        with atomic_path(path) as tmp:
-            torch.save(doc, tmp)
-
-    @staticmethod
-    def _read(path: Path) -> dict[str, Any]:
-        return torch.load(path, map_location="cpu", weights_only=True)

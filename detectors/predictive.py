@@ -29,22 +29,17 @@ given validation windows (their clean ones are used), early stopping on the vali
 
 from __future__ import annotations
 
-import copy
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Self
 
 import numpy as np
 import torch
 from torch import nn
 
-from detectors.base import Detector
-from detectors.lstm import TwoHeadLSTM, _Threads
+from detectors.lstm import EarlyStopping, TorchNetDetector, TwoHeadLSTM, _Threads
 from detectors.windows import HORIZON, N_CHANNELS, WINDOW, Normalizer, WindowSet
-from twin.atomic import atomic_path
 from twin.kinematics import tip_position
 from twin.transmission import LOG_SLOT
 
@@ -91,7 +86,7 @@ def realised_displacement(windows: WindowSet) -> np.ndarray:
     return tip_position(q[:, WINDOW - 1]) - tip_position(q[:, PREFIX - 1])
 
 
-class Predictive(Detector):
+class Predictive(TorchNetDetector):
     """Forecast error of a clean-trained, frozen LSTM regression head (mm).
 
     Fitted: ``x_norm_``, ``target_norm_`` (Normalizer of the clean inputs and realised
@@ -133,8 +128,7 @@ class Predictive(Detector):
             gen = torch.Generator().manual_seed(cfg.seed)
             history: list[float] = []
             val_history: list[float] = []
-            best, best_state, ref, ref_epoch, stopped = math.inf, None, math.inf, 0, "max_epochs"
-            self.best_epoch_ = 0
+            stop, stopped = EarlyStopping(cfg.patience, cfg.min_delta), "max_epochs"
             start = time.perf_counter()
             for _ in range(cfg.max_epochs):
                 net.train()
@@ -155,20 +149,13 @@ class Predictive(Detector):
                     with torch.no_grad():
                         v = float(nn.functional.mse_loss(net(vx)[1], vy))
                     val_history.append(v)
-                    if v < best:
-                        best, best_state, self.best_epoch_ = v, copy.deepcopy(net.state_dict()), len(history)
-                    if v < ref - cfg.min_delta * abs(ref if math.isfinite(ref) else 0.0):
-                        ref, ref_epoch = v, len(history)
-                    elif len(history) - ref_epoch >= cfg.patience:
+                    if stop.update(v, net, len(history)):
                         stopped = "early stopping"
                         break
                 if cfg.max_seconds is not None and time.perf_counter() - start > cfg.max_seconds:
                     stopped = "max_seconds"
                     break
-            if best_state is not None:
-                net.load_state_dict(best_state)
-            else:
-                self.best_epoch_ = len(history)
+            self.best_epoch_ = stop.restore(net, len(history))
             self.train_seconds_ = time.perf_counter() - start
         self.net_ = net.eval()
         self.loss_history_, self.val_history_ = history, val_history
@@ -198,38 +185,7 @@ class Predictive(Detector):
         return np.linalg.norm(self.residual(windows), axis=1) * MM_PER_M
 
     def _state(self) -> dict[str, Any]:
-        return {
-            "state_dict": self.net_.state_dict(),
-            "x_norm": self.x_norm_.to_dict(),
-            "target_norm": self.target_norm_.to_dict(),
-            "loss_history": list(self.loss_history_),
-            "val_history": list(self.val_history_),
-            "best_epoch": int(self.best_epoch_),
-            "stopped": self.stopped_,
-            "train_seconds": self.train_seconds_,
-            "n_train": self.n_train_,
-        }
+        return self._net_state()
 
     def _restore(self, state: dict[str, Any]) -> None:
-        net = self._net()
-        net.load_state_dict(state["state_dict"])
-        self.net_ = net.eval()
-        self.x_norm_ = Normalizer.from_dict(state["x_norm"])
-        self.target_norm_ = Normalizer.from_dict(state["target_norm"])
-        self.loss_history_ = list(state["loss_history"])
-        self.val_history_ = list(state["val_history"])
-        self.best_epoch_ = int(state["best_epoch"])
-        self.stopped_ = str(state["stopped"])
-        self.epochs_ = len(self.loss_history_)
-        self.train_seconds_ = float(state["train_seconds"])
-        self.n_train_ = int(state["n_train"])
-
-    @staticmethod
-    def _write(path: Path, doc: dict[str, Any]) -> None:
-        """torch.save to a temporary file beside ``path``, then an atomic replace."""
-        with atomic_path(path) as tmp:
-            torch.save(doc, tmp)
-
-    @staticmethod
-    def _read(path: Path) -> dict[str, Any]:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        self._restore_net(state)
