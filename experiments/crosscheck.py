@@ -711,28 +711,35 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     return out_doc
 
 
+def floor_text(value: float | None, bound: str | None, marks: dict[str, str] | None = None) -> str:
+    """A floor as text: ``none`` never reached on the grid, ``-`` no row, ``<= x`` at the grid's
+    first magnitude (``marks`` maps the bounds to other marks, e.g. HTML entities)."""
+    m = {"<=": "<= ", ">=": ">= "} | (marks or {})
+    return "none" if bound == ">" else "-" if value is None else m.get(bound or "=", "") + f"{value:.3g}"
+
+
+def ratio_text(row: dict[str, Any], key: str = "ratio", marks: dict[str, str] | None = None) -> str:
+    """A cross-check row's ratio ``key`` as text: the number (a bound marked), or which side never
+    reaches a floor."""
+    kind = row[f"{key}_kind"]
+    if row[key] is None:
+        return "analytic: none" if kind.startswith("the analytic") else "twin: none" if kind.startswith("twin never") \
+            else "-"
+    return floor_text(row[key], kind if kind in ("<=", ">=") else "=", marks)
+
 
 def format_crosscheck(doc: dict[str, Any]) -> str:
     """The cross-check as a terminal table (observation and command streams)."""
-    def floor(v: float | None, bound: str | None) -> str:
-        return "none" if bound == ">" else "-" if v is None else ("<= " if bound == "<=" else "") + f"{v:.3g}"
-
-    def ratio(r: dict[str, Any], key: str) -> str:
-        if r[key] is None:
-            kind = r[f"{key}_kind"]
-            return "-" if kind == "undetermined" else "analytic never" if kind.startswith("the analytic") else \
-                "twin never" if kind.startswith("twin never") else kind.split(" (")[0][:40]
-        return ("" if r[f"{key}_kind"] == "=" else r[f"{key}_kind"] + " ") + f"{r[key]:.3g}"
-
-    rows = [[r["point"], r["pattern"], r["stream"], r["detector"], floor(r["floor_analytic_deg"], r["floor_analytic_bound"]),
-             floor(r["floor_twin_deg"], r["floor_twin_bound"]), ratio(r, "ratio"),
-             floor(r["floor_analytic_nominal_deg"], r["floor_analytic_bound"]),
-             floor(r["floor_twin_nominal_deg"], r["floor_twin_bound"]), ratio(r, "ratio_nominal")] for r in doc["rows"]]
-    header = ["point", "pattern", "stream", "detector", "analytic deg", "twin deg", "twin/analytic", "analytic nominal",
-              "twin nominal", "twin/analytic nominal"]
+    rows = [[r["point"], r["pattern"], r["stream"], r["detector"], floor_text(r["floor_analytic_deg"], r["floor_analytic_bound"]),
+             floor_text(r["floor_twin_deg"], r["floor_twin_bound"]), ratio_text(r),
+             floor_text(r["floor_analytic_nominal_deg"], r["floor_analytic_bound"]),
+             floor_text(r["floor_twin_nominal_deg"], r["floor_twin_bound"]), ratio_text(r, "ratio_nominal")]
+            for r in doc["rows"]]
+    header = ["point", "pattern", "stream", "detector", "analytic deg", "twin deg", "twin/analytic", "analytic injected",
+              "twin injected", "twin/analytic injected"]
     width = [max(len(x[i]) for x in [header, *rows]) for i in range(len(header))]
     lines = [f"Cross-check: the paper's analytic floors against the twin's propagated floors (sustained AUC >= "
-             f"{doc['floor_level']:g}, deg of realised reported deviation; source {doc['source']})",
+             f"{doc['floor_level']:g}, deg of realised reported deviation and deg injected; source {doc['source']})",
              "  ".join(h.ljust(w) for h, w in zip(header, width)), "  ".join("-" * w for w in width)]
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, width)) for r in rows]
     t = doc["timings"]
@@ -745,26 +752,17 @@ def format_crosscheck(doc: dict[str, Any]) -> str:
 def readme_table(doc: dict[str, Any], stream: str = REPORTED_STREAM) -> str:
     """The README's cross-check table (markdown): the rows of ``stream`` where either construction
     has a floor, both floors on both axes and their ratios."""
-    def f(v: float | None, bound: str | None) -> str:
-        return "none" if bound == ">" else "-" if v is None else ("&le; " if bound == "<=" else "") + f"{v:.3g}"
-
-    def q(r: dict[str, Any], key: str) -> str:
-        if r[key] is None:
-            kind = r[f"{key}_kind"]
-            return "-" if kind == "undetermined" else "analytic: none" if kind.startswith("the analytic") else \
-                "twin: none" if kind.startswith("twin never") else "-"
-        return ("" if r[f"{key}_kind"] == "=" else {"<=": "&le; ", ">=": "&ge; "}.get(r[f"{key}_kind"], "")) + \
-            f"{r[key]:.3g}"
-
+    html = {"<=": "&le; ", ">=": "&ge; "}
     lines = ["| point | pattern | detector | analytic, realised deg | twin, realised deg | ratio | analytic, injected deg "
              "| twin, injected deg | ratio |", "|---|---|---|---|---|---|---|---|---|"]
     for r in doc["rows"]:
         if r["stream"] != stream or (r["floor_analytic_bound"] == ">" and r["floor_twin_bound"] == ">"):
             continue
-        lines.append(f"| {r['point']} | {r['pattern']} | {r['detector']} | "
-                     f"{f(r['floor_analytic_deg'], r['floor_analytic_bound'])} | {f(r['floor_twin_deg'], r['floor_twin_bound'])} "
-                     f"| {q(r, 'ratio')} | {f(r['floor_analytic_nominal_deg'], r['floor_analytic_bound'])} | "
-                     f"{f(r['floor_twin_nominal_deg'], r['floor_twin_bound'])} | {q(r, 'ratio_nominal')} |")
+        cells = [floor_text(r["floor_analytic_deg"], r["floor_analytic_bound"], html),
+                 floor_text(r["floor_twin_deg"], r["floor_twin_bound"], html), ratio_text(r, "ratio", html),
+                 floor_text(r["floor_analytic_nominal_deg"], r["floor_analytic_bound"], html),
+                 floor_text(r["floor_twin_nominal_deg"], r["floor_twin_bound"], html), ratio_text(r, "ratio_nominal", html)]
+        lines.append(f"| {r['point']} | {r['pattern']} | {r['detector']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -359,19 +359,15 @@ def examples_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
 
 
 def _ratio_text(r: dict[str, Any], key: str = "ratio") -> str:
-    kind = r.get(f"{key}_kind", "undetermined")
-    if r.get(key) is None:
-        return "–" if kind == "undetermined" else kind
-    mark = "" if kind == "=" else {"<=": "≤ ", ">=": "≥ "}.get(kind, "")
-    return f"{mark}{r[key]:.3g}"
+    from experiments.crosscheck import ratio_text
+
+    return ratio_text(r, key, {"<=": "≤ ", ">=": "≥ "})
 
 
 def _floor_md(value: float | None, bound: str | None) -> str:
-    if bound == ">":
-        return "none"
-    if value is None:
-        return "–"
-    return ("≤ " if bound == "<=" else "") + f"{value:.3g}"
+    from experiments.crosscheck import floor_text
+
+    return floor_text(value, bound, {"<=": "≤ "})
 
 
 def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
