@@ -10,9 +10,12 @@ lasted long enough.
   campaign's clean hours are cut (experiments/campaign/hours.py), so the thresholds are set on
   exactly the decisions a monitor makes, and ``twin.timebase.decisions_per_hour`` counts them.
 - **Standardisation** (``Standardiser``): each score becomes z = probit(F(score)), F the mid-rank
-  empirical distribution of the base detector's scores on clean TRAINING windows (frozen). Clean
-  z is about N(0, 1) whatever the score's own scale and tails, and one extreme clean window adds
-  at most probit(1 - 1/(2n + 2)) (about 3.7 for 5,000 training windows) instead of its raw size.
+  empirical distribution of the base detector's scores on held-out clean windows (frozen), so
+  clean z is about N(0, 1) whatever the score's own scale and tails. Above the reference's
+  largest score the map continues linearly with the slope of its upper tail (from the 90th
+  percentile to the maximum), so a window far outside clean behaviour still counts for what it
+  is: a probit alone would cap every window at about 3.2 (700 reference windows) and make even a
+  blatant attack wait h / 2.7 windows. Below the smallest reference score z is held there.
 - **Statistic** (``cusum``): S_t = max(0, S_{t-1} + z_t - DRIFT), alarm when S_t > h, S reset to
   0 after an alarm (a monitor that raised an alarm starts again); S = 0 at a stream's start.
   DRIFT = 0.5 is the classical reference value for a shift of one standard deviation of z.
@@ -64,18 +67,27 @@ class Standardiser:
             raise ValueError("Standardiser: clean training scores must be finite")
         return cls(s)
 
-    def z(self, scores: np.ndarray) -> np.ndarray:
-        """probit of the mid-rank empirical CDF of ``scores`` among the reference scores."""
+    def _probit(self, x: np.ndarray) -> np.ndarray:
         from scipy.special import ndtri
 
-        x = np.asarray(scores, float)
-        if not np.isfinite(x).all():
-            bad = int(np.argmax(~np.isfinite(x.ravel())))
-            raise ValueError(f"Standardiser: score {bad} is not finite ({x.ravel()[bad]!r})")
         n = len(self.reference)
         below = np.searchsorted(self.reference, x, side="left")
         upto = np.searchsorted(self.reference, x, side="right")
         return ndtri((below + upto + 1.0) / (2.0 * (n + 1.0)))
+
+    def z(self, scores: np.ndarray) -> np.ndarray:
+        """probit of the mid-rank empirical CDF of ``scores`` among the reference scores, continued
+        linearly above the largest reference score with the upper tail's slope (module docstring)."""
+        x = np.asarray(scores, float)
+        if not np.isfinite(x).all():
+            bad = int(np.argmax(~np.isfinite(x.ravel())))
+            raise ValueError(f"Standardiser: score {bad} is not finite ({x.ravel()[bad]!r})")
+        ref = self.reference
+        top, q90 = float(ref[-1]), float(np.quantile(ref, 0.9))
+        z_top, z_q90 = self._probit(np.array([top]))[0], self._probit(np.array([q90]))[0]
+        slope = (z_top - z_q90) / (top - q90) if top > q90 else 1.0 / max(float(np.std(ref)), 1e-12)
+        z = self._probit(x)
+        return np.where(x > top, z_top + (x - top) * slope, z)
 
 
 def cusum(z: np.ndarray, threshold: float | None = None, drift: float = DRIFT) -> tuple[np.ndarray, np.ndarray]:

@@ -29,8 +29,11 @@ def test_standardiser_maps_clean_scores_to_standard_units():
     std = Standardiser.fit(ref)
     z = std.z(rng.lognormal(size=20000))
     assert abs(np.mean(z)) < 0.03 and abs(np.std(z) - 1.0) < 0.03
-    assert std.z(np.array([1e9]))[0] < 4.0  # one extreme window adds a bounded amount
-    assert np.all(np.diff(std.z(np.sort(ref))) >= 0)
+    # beyond the reference the map goes on growing (a blatant window counts for what it is), monotone
+    big = std.z(np.array([ref.max(), 2 * ref.max(), 10 * ref.max()]))
+    assert big[0] < 4.0 < big[1] < big[2]
+    grid = np.linspace(0, 3 * ref.max(), 2000)
+    assert np.all(np.diff(std.z(grid)) >= 0)
     with pytest.raises(ValueError, match="not finite"):
         std.z(np.array([1.0, np.nan]))
     with pytest.raises(ValueError, match="at least 10"):

@@ -41,7 +41,10 @@ The goal (``goal``): per (point, pattern, detector, budget), over every magnitud
 one trial's physical tip crosses 1 mm within the horizon, the fraction of those trials whose
 alarm precedes its 1 mm crossing; ``caught_before_1mm`` is true when that fraction is 1 and the
 budget is estimable; a point whose tip never crosses 1 mm at any magnitude (C, C-consistent in
-teleoperation) has nothing to catch (``moves_1mm`` false).
+teleoperation) has nothing to catch (``moves_1mm`` false). A monitor decides at a window's last
+frame (1.5 s windows at 100 rows/s), so an attack that moves the tip 1 mm faster than that
+(a step through the servo: tens of ms) cannot be caught before 1 mm by any window detector,
+sequential or not; the rows' ``t_1mm_s`` beside ``delay_frames`` show it.
 """
 
 from __future__ import annotations
