@@ -89,10 +89,9 @@ def test_floor_from_curve_and_ratio_kinds():
     assert ratio_of({**ok, "floor_bound": ">", "floor_deg": None}, ok)[1].startswith("twin never reaches")
 
 
-def test_crosscheck_on_the_twin(out_dir):
-    doc = crosscheck(str(out_dir))
-    assert doc["kind"] == "crosscheck" and doc["points"] == ["A", "B", "C"]
-    assert {r["point"] for r in doc["rows"]} == {"A", "B", "C"}  # C-loop has no analytic construction
+def check_rederivable(doc: dict) -> int:
+    """Every floor of a cross-check re-derives from its curve (realised and injected axes), every
+    ratio from its two floors, and C's ratio is 1; returns the number of realised ratios checked."""
     keys = {"point", "pattern", "detector", "stream", "floor_analytic_deg", "floor_twin_deg", "ratio", "ci_analytic_deg",
             "ci_twin_deg"}
     checked = 0
@@ -116,7 +115,14 @@ def test_crosscheck_on_the_twin(out_dir):
             assert r["ratio_nominal"] == pytest.approx(r["floor_twin_nominal_deg"] / r["floor_analytic_nominal_deg"])
         if r["point"] == "C" and r["ratio"] is not None:
             assert r["ratio"] == pytest.approx(1.0, abs=1e-6)  # the same edit on both sides
-    assert checked >= 5
+    return checked
+
+
+def test_crosscheck_on_the_twin(out_dir):
+    doc = crosscheck(str(out_dir))
+    assert doc["kind"] == "crosscheck" and doc["points"] == ["A", "B", "C"]
+    assert {r["point"] for r in doc["rows"]} == {"A", "B", "C"}  # C-loop has no analytic construction
+    assert check_rederivable(doc) >= 5
     assert {e["point"] for e in doc["examples"]} == {"A", "B"}
     b = next(e for e in doc["examples"] if e["point"] == "B")
     # uncompensated, the analytic B outgrows the servo's realised deviation by the window's end
@@ -191,3 +197,10 @@ def test_crosscheck_and_report_commands(out_dir, tmp_path, capsys):
     args = parser.parse_args(["report", str(bad), "--out", str(tmp_path / "r")])
     with pytest.raises(ValueError, match=r"bad\.json: not a floors or crosscheck report"):
         args.func(args)
+
+
+def test_the_committed_crosscheck_rederives():
+    """results/crosscheck_full.json (the committed full run): every ratio from its two curves."""
+    doc = json.loads((Path(__file__).resolve().parents[1] / "results" / "crosscheck_full.json").read_text())
+    assert doc["campaign"]["config"]["name"] == "full"
+    assert check_rederivable(doc) >= 10
