@@ -121,6 +121,7 @@ def test_sequential_evaluation_end_to_end(tmp_path, mode):
     adapt = [a for a in rep["adaptive"] if a["budget_per_h"] == 100.0]
     assert len(adapt) == 1 and adapt[0]["point"] == "C"
     assert (adapt[0]["undetected_tip_mm"] == 0.0) == (mode == "teleoperation")
+    assert "clean_stream_alarm_after_s" in adapt[0] and "set_by_false_alarm" in adapt[0]
     # the same configuration resumes every stage and gives the same numbers
     again = run_sequential(cfg, tmp_path)
     assert again["rows"] == rep["rows"] and again["adaptive"] == rep["adaptive"]

@@ -26,7 +26,11 @@ Stages (each resumable from its files under ``out``):
    physical tip displacement reached before the first alarm, maximised over the rates tried: a
    LOWER bound of what an optimal attacker reaches (it could choose a better profile). A rate
    whose run raised no alarm within ``adaptive_seconds`` gives the run's largest displacement and
-   is marked ``censored`` (an attacker could go on).
+   is marked ``censored`` (an attacker could go on). A clean stream from the same state runs
+   beside the ramps: over a procedure hour a budget of 1/h expects about one false alarm, so an
+   alarm that the clean stream raises no later than the attacked one is not the attack's doing;
+   ``set_by_false_alarm`` marks a row whose largest displacement ended at such an alarm (the
+   displacement was limited by the clean alarm rate, not by detection).
 
 Definitions in the rows (per mode, point, pattern, magnitude, detector, budget):
 ``detection_probability``: trials alarmed within the horizon / trials; ``delay_frames``: frames
@@ -411,7 +415,8 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                             return False
                 return True
 
-            streams = run_streams(twin, cfg.mode, cmds, state, tick0, injs, [f"{point}/{d:g}" for d in cfg.adaptive_final_deg],
+            streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None, *injs],
+                                  ["clean"] + [f"{point}/{d:g}" for d in cfg.adaptive_final_deg],
                                   cfg.adaptive_seconds, rate, ccfg.torque_logging, cfg.segment_s, threads,
                                   after_segment=stop, progress=bar.update)
             _save_streams(path, streams, dets, rate)
@@ -419,23 +424,26 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
             bar.update((len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds)
         with np.load(path) as z:
             for det in cfg.detectors:
-                for bi, b in enumerate(budgets[det]["budgets"]):
+                for b in budgets[det]["budgets"]:
                     best: dict[str, Any] | None = None
                     per_rate = []
-                    for k, (deg, inj) in enumerate(zip(cfg.adaptive_final_deg, injs)):
+                    fc = first_crossings(cusum(std[det].z(z[f"0.score.{det}"]))[0], [b["threshold"]])[0]
+                    t_clean = None if fc is None else float(z["0.end"][fc]) - onset  # the clean stream's own alarm
+                    for k, (deg, inj) in enumerate(zip(cfg.adaptive_final_deg, injs), start=1):
                         end, t_row, phys = z[f"{k}.end"], z[f"{k}.t_row"], z[f"{k}.phys"]
                         f = first_crossings(cusum(std[det].z(z[f"{k}.score.{det}"]))[0], [b["threshold"]])[0]
                         t_alarm = None if f is None else float(end[f])
                         upto = (t_row >= inj.onset) & (t_row < (np.inf if t_alarm is None else t_alarm))
                         reached = float(phys[upto].max(initial=0.0))
-                        entry = {"final_deg": deg, "rate_deg_per_s": deg / cfg.adaptive_seconds,
-                                 "alarm_after_s": None if t_alarm is None else t_alarm - inj.onset,
+                        after = None if t_alarm is None else t_alarm - inj.onset
+                        entry = {"final_deg": deg, "rate_deg_per_s": deg / cfg.adaptive_seconds, "alarm_after_s": after,
                                  "simulated_s": float(t_row[-1] - inj.onset) if len(t_row) else 0.0,
-                                 "undetected_tip_mm": reached, "censored": t_alarm is None}
+                                 "undetected_tip_mm": reached, "censored": t_alarm is None,
+                                 "before_clean_alarm": None if after is None else
+                                 (t_clean is None or after < t_clean - 1e-9)}
                         per_rate.append(entry)
                         if best is None or reached > best["undetected_tip_mm"]:
                             best = entry
-                    del bi
                     rows.append({"mode": cfg.mode, "point": point, "detector": sequential_name(det), "base_detector": det,
                                  "budget_per_h": b["budget_per_h"], "estimable": b["estimable"],
                                  "threshold": b["threshold"],
@@ -443,6 +451,9 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                                  else best["undetected_tip_mm"],
                                  "censored": None if best is None else best["censored"],
                                  "best_rate_deg_per_s": None if best is None else best["rate_deg_per_s"],
+                                 "clean_stream_alarm_after_s": t_clean,
+                                 "set_by_false_alarm": None if best is None or best["alarm_after_s"] is None
+                                 else not best["before_clean_alarm"],
                                  "rates": per_rate})
     bar.close()
     return rows
