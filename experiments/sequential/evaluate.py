@@ -401,19 +401,26 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
         if not path.is_file():
             state = state or clean_state(twin, cfg.mode, cmds, tick0, rate, threads)
 
-            def stop(streams: list[Any]) -> bool:
+            scored: dict[tuple[str, str], tuple[int, list[np.ndarray]]] = {}
+
+            def stop(streams: list[Any], scored: dict = scored) -> bool:
+                """Whether every ramp has crossed every detector's highest threshold (the windows
+                are scored once each, as they arrive: a window's score does not depend on others)."""
+                done = True
                 for st in streams:
                     if st.injection is None:
                         continue
-                    ws = concat(st.windows) if st.windows else None
-                    if ws is None:
-                        return False
                     for d in cfg.detectors:
+                        n, parts = scored.get((st.name, d), (0, []))
+                        new = st.windows[n:]
+                        if new:
+                            parts = parts + [dets[d].score(concat(new))]
+                            scored[(st.name, d)] = (len(st.windows), parts)
                         if top[d] is None:
                             continue
-                        if not (cusum(std[d].z(dets[d].score(ws)))[0] > top[d]).any():
-                            return False
-                return True
+                        if not parts or not (cusum(std[d].z(np.concatenate(parts)))[0] > top[d]).any():
+                            done = False
+                return done
 
             streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None, *injs],
                                   ["clean"] + [f"{point}/{d:g}" for d in cfg.adaptive_final_deg],
