@@ -41,14 +41,16 @@ def _plt() -> Any:
 
 
 def kind_of(doc: dict[str, Any], path: Path) -> str:
-    """``floors`` or ``crosscheck`` (its ``kind``, or what its keys show); ValueError otherwise."""
+    """``floors``, ``crosscheck`` or ``sequential`` (its ``kind``, or what its keys show); ValueError otherwise."""
     kind = doc.get("kind")
     if kind is None:
         kind = "crosscheck" if "analytic_rows" in doc else "floors" if {"rows", "config", "alarm_budgets"} <= set(doc) \
             else None
-    if kind not in ("floors", "crosscheck"):
-        raise ValueError(f"{path}: not a floors or crosscheck report (expected the JSON that 'raven2-twin floors' or "
-                         f"'raven2-twin crosscheck' writes, with a 'kind' or 'rows' and 'config')")
+    if kind is None and {"goal", "adaptive", "sequential_budgets"} <= set(doc):
+        kind = "sequential"
+    if kind not in ("floors", "crosscheck", "sequential"):
+        raise ValueError(f"{path}: not a floors, crosscheck or sequential report (expected the JSON that 'raven2-twin "
+                         f"floors', 'crosscheck' or 'sequential' writes, with a 'kind' or 'rows' and 'config')")
     return kind
 
 
@@ -470,6 +472,77 @@ def paper_table_lines(tables: dict[str, Any]) -> list[str]:
                        "propagated mm", "paper mm at budget", "analytic mm at budget", "propagated mm at budget"], pat), ""]
 
 
+# ----------------------------------------------------------------------------- sequential
+
+
+def adaptive_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
+    """The adaptive attacker's largest undetected physical tip displacement per alarm budget, one
+    panel per point, one line per sequential detector (log scale; censored runs hollow)."""
+    ad = [a for a in doc.get("adaptive", []) if a.get("estimable")]
+    if not ad:
+        return None
+    points = list(dict.fromkeys(a["point"] for a in ad))
+    dets = list(dict.fromkeys(a["detector"] for a in ad))
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(points), figsize=(2.8 * len(points), 2.8), squeeze=False, sharey=True)
+    for ax, p in zip(axes[0], points):
+        for k, d in enumerate(dets):
+            rows = sorted((a for a in ad if a["point"] == p and a["detector"] == d), key=lambda a: -a["budget_per_h"])
+            x = [a["budget_per_h"] for a in rows]
+            y = [max(a["undetected_tip_mm"] or 0.0, 1e-3) for a in rows]
+            ax.plot(x, y, "-", color=f"C{k}", lw=1, label=d.replace("sequential_cusum", "cusum"))
+            for a, xi, yi in zip(rows, x, y):
+                ax.plot(xi, yi, "o", color=f"C{k}", ms=4, mfc="none" if a["censored"] else f"C{k}")
+        ax.axhline(1.0, color="0.5", lw=0.6)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.invert_xaxis()
+        ax.set_title(p, fontsize=9)
+        ax.set_xlabel("alarm budget, per hour", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0][0].set_ylabel("undetected tip motion, mm", fontsize=8)
+    axes[0][0].legend(fontsize=6)
+    fig.suptitle(f"Adaptive attacker, {doc['mode']} (hollow: no alarm in the run, a lower bound; grey: 1 mm; 0 drawn at 0.001)",
+                 fontsize=9)
+    return _save(fig, out, name)
+
+
+def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
+    """The Markdown of one sequential report: budgets, the 1 mm goal, the adaptive attacker."""
+    ch = doc.get("clean_hours", {}).get("hours", {})
+    lines = _header("Sequential detection", src, doc, f"mode `{doc['mode']}`, {doc.get('row_rate_hz')} rows/s, clean "
+                    f"hours {ch.get('calibration')} (calibration) + {ch.get('measurement')} (measurement), commit "
+                    f"{doc.get('git', {}).get('commit', '?')[:10]}")
+    body = []
+    for det, b in doc.get("sequential_budgets", {}).items():
+        for x in b["budgets"]:
+            ci = "–" if x["rate_ci"] is None else f"[{x['rate_ci'][0]:.3g}, {x['rate_ci'][1]:.3g}]"
+            body.append([det, f"{x['budget_per_h']:g}", _num(x["threshold"]), _num(x["rate_per_h"]), ci,
+                         "yes" if x["estimable"] else "no"])
+    lines += ["### Sequential alarm budgets", "", _md_table(["detector", "budget/h", "threshold", "rate/h", "95 % CI",
+                                                              "estimable"], body), ""]
+    body = []
+    for g in doc.get("goal", []):
+        frac = g["caught_before_1mm_fraction"]
+        what = ("never moves 1 mm" if not g["moves_1mm"] else
+                f"{frac:.2f} of {g['trials_crossing_1mm']}" if frac is not None else "no threshold")
+        body.append([g["point"], g["pattern"], g["detector"], f"{g['budget_per_h']:g}", what,
+                     "yes" if g["estimable"] else "no"])
+    lines += ["### Caught before the physical tip moved 1 mm", "",
+              "Fraction of the persistent trials that move the tip 1 mm whose alarm came first:", "",
+              _md_table(["point", "pattern", "detector", "budget/h", "caught before 1 mm", "budget estimable"], body), ""]
+    fig = adaptive_figure(doc, out, f"{tag}-adaptive.png")
+    body = [[a["point"], a["detector"], f"{a['budget_per_h']:g}", _num(a["undetected_tip_mm"]),
+             "no alarm (lower bound)" if a["censored"] else "alarm", "yes" if a.get("set_by_false_alarm") else "no"]
+            for a in doc.get("adaptive", [])]
+    lines += ["### The adaptive attacker", ""]
+    if fig:
+        lines += [f"![adaptive]({fig})", ""]
+    lines += [_md_table(["point", "detector", "budget/h", "undetected tip mm", "run ended by", "alarm also on the clean "
+                         "stream"], body), ""]
+    return lines
+
+
 # ----------------------------------------------------------------------------- the report
 
 
@@ -494,7 +567,8 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
         while tag in used:
             tag += "_"
         used.add(tag)
-        lines += crosscheck_section(doc, str(p), out, tag) if kind == "crosscheck" else floors_section(doc, str(p), out, tag)
+        section = {"crosscheck": crosscheck_section, "sequential": sequential_section}.get(kind, floors_section)
+        lines += section(doc, str(p), out, tag)
     md = out / "report.md"
     out.mkdir(parents=True, exist_ok=True)
     write_text(md, "\n".join(lines) + "\n")

@@ -195,7 +195,7 @@ def test_crosscheck_and_report_commands(out_dir, tmp_path, capsys):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"hello": 1}))
     args = parser.parse_args(["report", str(bad), "--out", str(tmp_path / "r")])
-    with pytest.raises(ValueError, match=r"bad\.json: not a floors or crosscheck report"):
+    with pytest.raises(ValueError, match=r"bad\.json: not a floors, crosscheck or sequential report"):
         args.func(args)
 
 
