@@ -204,3 +204,15 @@ def test_the_committed_crosscheck_rederives():
     doc = json.loads((Path(__file__).resolve().parents[1] / "results" / "crosscheck_full.json").read_text())
     assert doc["campaign"]["config"]["name"] == "full"
     assert check_rederivable(doc) >= 10
+
+
+def test_report_of_a_committed_sequential_run(tmp_path):
+    """The report command reads a sequential report too: its tables and its adaptive figure."""
+    from experiments.report import write_report
+
+    src = Path(__file__).resolve().parents[1] / "results" / "sequential_teleoperation.json"
+    md = write_report([src], tmp_path).read_text()
+    doc = json.loads(src.read_text())
+    assert "Caught before the physical tip moved 1 mm" in md and "The adaptive attacker" in md
+    assert (tmp_path / "sequential_teleoperation-adaptive.png").is_file()
+    assert md.count("\n| ") >= len(doc["goal"]) + len(doc["adaptive"])  # one table row per goal and adaptive entry
