@@ -251,3 +251,14 @@ def _expected() -> tuple[type[BaseException], ...]:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def table_main(argv: list[str] | None, usage: str, table: Any) -> int:
+    """``python -m MODULE REPORT.json``: print ``table(report)`` (a README table from a report);
+    exit 2 with ``usage`` on other arguments."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print(f"usage: {usage}", file=sys.stderr)
+        return 2
+    print(table(json.loads(Path(args[0]).read_text())))
+    return 0

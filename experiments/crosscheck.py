@@ -768,13 +768,9 @@ def readme_table(doc: dict[str, Any], stream: str = REPORTED_STREAM) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.crosscheck RESULTS.json``: print the README's cross-check table."""
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m experiments.crosscheck RESULTS.json", file=sys.stderr)
-        return 2
-    print(readme_table(json.loads(Path(args[0]).read_text())))
-    return 0
+    from experiments.cli import table_main
 
+    return table_main(argv, "python -m experiments.crosscheck RESULTS.json", readme_table)
 
 if __name__ == "__main__":
     sys.exit(main())

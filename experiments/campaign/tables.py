@@ -134,13 +134,6 @@ def readme_table(report: dict[str, Any], stream: str = "observation") -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.campaign REPORT.json``: print the README's floors table."""
-    import json
-    import sys
-    from pathlib import Path
+    from experiments.cli import table_main
 
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m experiments.campaign REPORT.json", file=sys.stderr)
-        return 2
-    print(readme_table(json.loads(Path(args[0]).read_text())))
-    return 0
+    return table_main(argv, "python -m experiments.campaign REPORT.json", readme_table)
