@@ -35,7 +35,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "floors": ("experiments.floors_cmd", "attack campaign: detection floors, operating points, negative controls"),
     "sequential": ("experiments.sequential_cmd", "sequential (CUSUM) detection of persistent attacks, adaptive attacker"),
     "crosscheck": ("experiments.crosscheck_cmd", "the paper's ARX-analytic floors against the twin's propagated floors"),
-    "report": ("experiments.report_cmd", "a Markdown report with figures from floors / crosscheck JSON reports"),
+    "report": ("experiments.report_cmd", "a Markdown report with figures from floors, crosscheck or sequential JSON"),
     "bench": ("experiments.bench_cmd", "measure twin throughput, detector latency and command-line start-up"),
     "bench-io": ("experiments.bench_io", "measure 252-column log read throughput with and without the cache"),
     "realcheck": ("experiments.realcheck_cmd", "check the twin against real 1 kHz RAVEN II recordings"),

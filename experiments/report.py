@@ -1,6 +1,6 @@
 """A report a person reads: Markdown with PNG figures (matplotlib), from the JSON that
-``raven2-twin floors`` and ``raven2-twin crosscheck`` write (``raven2-twin report``; both
-commands write it by default beside their JSON).
+``raven2-twin floors``, ``crosscheck`` and ``sequential`` write (``raven2-twin report``; floors
+and crosscheck write it by default beside their JSON).
 
 Everything in a report comes from the JSON files it was given, each named with the command
 that made it: nothing is recomputed, so a figure cannot disagree with the numbers it shows.
@@ -13,7 +13,8 @@ Cross-check reports: the analytic against the propagated AUC curve per point x p
 figure per detector), the two floors against each other, the cross-check table, the paper's
 three tables beside both constructions, the millimetre question, the servo's realised
 deviation against the analytic one for A and B over one example window, and what explains
-each large ratio.
+each large ratio. Sequential reports: the sequential alarm budgets, the caught-before-1-mm table
+and the adaptive attacker's undetected tip displacement per budget (a figure and a table).
 """
 
 from __future__ import annotations
