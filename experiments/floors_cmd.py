@@ -21,10 +21,11 @@ DEFAULT_OUT = Path("campaign-out")
 #: What each preset costs, as known: measured figures name their source; the rest are labelled.
 PRESET_COST = (
     "Measured cost on the development machine (x86_64, 2 cores, no GPU, shared with other jobs), shipped "
-    "parameters v5: --quick: 1 min 56 s wall, peak resident memory 0.89 GB (GNU time -v on 'raven2-twin floors "
-    "--preset quick', commit 7d2b4b3). Full preset (the default): 17 min 47 s wall, peak resident memory 1.79 GB "
-    "(sessions 309 s, 16 clean hours 610 s, evaluation 144 s; GNU time -v on 'raven2-twin floors', commit 7d2b4b3). "
-    "The presets' contents: experiments.campaign.CampaignConfig.quick and .full."
+    "parameters v5, five detectors and five points: --quick: 1 min 53 s wall, peak resident memory 0.78 GB (GNU "
+    "time -v on 'raven2-twin floors --quick', commit 4bd066e). Full preset (the default): 20.1 min of campaign, "
+    "peak resident memory 2.4 GB (sessions 338 s, 16 clean hours 633 s, evaluation 237 s; GNU time -v on "
+    "'raven2-twin crosscheck', which runs it first, commit 2540de6). The presets' contents: "
+    "experiments.campaign.CampaignConfig.quick and .full."
 )
 
 
@@ -41,8 +42,8 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
     """The options that choose and run a campaign (``floors`` and ``crosscheck``), and the report's."""
     which = p.add_mutually_exclusive_group()
     which.add_argument("--quick", action="store_true",
-                       help="the quick preset (measured: about 2 min wall and 0.9 GB on 2 cores; see below; default: "
-                       "the full preset, about 18 min and 1.8 GB)")
+                       help="the quick preset (measured: about 2 min wall and 0.8 GB on 2 cores; see below; default: "
+                       "the full preset, about 20 min and 2.4 GB)")
     which.add_argument("--preset", choices=("quick", "full"), default=None,
                        help="a named preset (--preset quick is --quick; default: full)")
     which.add_argument("--config", type=Path, default=None, metavar="FILE.json",
