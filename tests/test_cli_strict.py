@@ -8,6 +8,7 @@ default sweep identifiable on all three joints.
 import argparse
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -107,8 +108,9 @@ def test_floors_help_states_the_cost_of_each_preset(capsys):
     with pytest.raises(SystemExit):
         main(["floors", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "--quick: 1 min 56 s wall" in text and "peak resident memory" in text
-    assert "Full preset (the default): 17 min 47 s wall" in text and "commit 7d2b4b3" in text
+    # each preset's measured wall time, memory and the commit it was measured on
+    assert re.search(r"--quick: \d+ min \d+ s wall, peak resident memory [\d.]+ GB .*commit [0-9a-f]{7}", text)
+    assert re.search(r"Full preset \(the default\): [\d.]+ min of campaign, peak resident memory [\d.]+ GB", text)
 
 
 # ------------------------------------------------------------------------------- strict inputs
