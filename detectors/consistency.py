@@ -34,9 +34,9 @@ from typing import Any, Self
 import numpy as np
 
 from detectors.base import Detector
-from detectors.windows import AUX_MPOS, AUX_TIP, Normalizer, WindowSet
+from detectors.windows import AUX_MPOS, AUX_TIP, Normalizer, WindowSet, reported_joints
 from twin.kinematics import tip_position
-from twin.transmission import JOINTS, LOG_SLOT, MOTOR_ENCODER_CPR, TRANSMISSION, motors_to_joints
+from twin.transmission import JOINTS, MOTOR_ENCODER_CPR, TRANSMISSION, motors_to_joints
 
 #: Joint units per encoder count of each joint's own motor (rad or m).
 JOINT_PER_COUNT = 2 * np.pi / MOTOR_ENCODER_CPR / TRANSMISSION
@@ -60,7 +60,7 @@ def _check(windows: WindowSet) -> None:
 def residuals(windows: WindowSet) -> np.ndarray:
     """Per-frame identity residuals (n, 30, 17): coupling (counts), fk (um), grid (counts); module docstring."""
     _check(windows)
-    jpos = windows.x[:, :, list(LOG_SLOT)].astype(float)
+    jpos = reported_joints(windows.x)
     mpos = windows.aux[:, :, AUX_MPOS].astype(float)
     tip = windows.aux[:, :, AUX_TIP].astype(float)
     coupling = (jpos - motors_to_joints(mpos)) / JOINT_PER_COUNT

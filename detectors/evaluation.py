@@ -33,7 +33,7 @@ import numpy as np
 from scipy.stats import beta, rankdata
 
 from detectors.base import Detector
-from detectors.windows import AUX_MPOS, AUX_TIP, WindowSet, concat, difference_channel, position_channel
+from detectors.windows import AUX_MPOS, AUX_TIP, WindowSet, concat, desired_channel, difference_channel, position_channel
 from twin.timebase import decisions_per_hour, frame_rate, window_seconds
 from twin.transmission import POSITIONING
 
@@ -420,8 +420,9 @@ def restored_channel_set(clean: WindowSet, attacked: WindowSet) -> WindowSet:
         rows = attacked.joint == j
         cols = [position_channel(j)] + ([difference_channel(j)] if j in POSITIONING else [])
         x[np.ix_(rows, np.arange(x.shape[1]), cols)] = clean.x[np.ix_(rows, np.arange(x.shape[1]), cols)]
-        if j in POSITIONING:
-            aux[rows, :, j] = clean.aux[rows, :, j]
+        d = desired_channel(j)
+        if d is not None:
+            aux[rows, :, d] = clean.aux[rows, :, d]
         aux[rows, :, AUX_MPOS.start:AUX_TIP.stop] = clean.aux[rows, :, AUX_MPOS.start:AUX_TIP.stop]
     return replace(attacked, x=x, aux=aux)
 

@@ -39,9 +39,8 @@ import torch
 from torch import nn
 
 from detectors.lstm import EarlyStopping, TorchNetDetector, TwoHeadLSTM, _Threads
-from detectors.windows import HORIZON, N_CHANNELS, WINDOW, Normalizer, WindowSet
+from detectors.windows import HORIZON, N_CHANNELS, WINDOW, Normalizer, WindowSet, reported_joints
 from twin.kinematics import tip_position
-from twin.transmission import LOG_SLOT
 
 #: Frames the forecast is made from: the window's first third, before any campaign onset.
 PREFIX = WINDOW - HORIZON
@@ -82,7 +81,7 @@ def _finite(windows: WindowSet) -> None:
 
 def realised_displacement(windows: WindowSet) -> np.ndarray:
     """Tip displacement (n, 3), m, from frame PREFIX - 1 to the window's last frame: FK of the window's reported joints."""
-    q = windows.x[:, :, list(LOG_SLOT)].astype(float)
+    q = reported_joints(windows.x)
     return tip_position(q[:, WINDOW - 1]) - tip_position(q[:, PREFIX - 1])
 
 

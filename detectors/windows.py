@@ -71,6 +71,17 @@ def torque_channel(joint: int) -> int:
     return len(_GOLD) + LOG_SLOT[joint]
 
 
+def desired_channel(joint: int) -> int | None:
+    """Index in ``aux`` of twin joint ``joint``'s desired position (None for joints other than J1-J3)."""
+    return POSITIONING.index(joint) if joint in POSITIONING else None
+
+
+def reported_joints(x: np.ndarray) -> np.ndarray:
+    """Twin joint positions (..., 7), rad and m, of windows' frames ``x`` (..., 19): the position
+    channels in twin order."""
+    return np.asarray(x, float)[..., list(LOG_SLOT)]
+
+
 def difference_channel(joint: int) -> int | None:
     """Index in ``x`` of the first difference of ``joint`` (None for joints other than J1-J3)."""
     return 2 * len(_GOLD) + joint if joint in POSITIONING else None
