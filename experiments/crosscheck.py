@@ -46,8 +46,10 @@ from detectors.windows import (
     WindowSet,
     _deviation,
     concat,
+    desired_channel,
     difference_channel,
     position_channel,
+    reported_joints,
     torque_channel,
 )
 from experiments.campaign import CampaignConfig, run_campaign
@@ -56,25 +58,23 @@ from experiments.campaign.runner import REPORTED_STREAM, Stages, finite, split_s
 from experiments.campaign.sessions import (
     SessionData,
     SessionSpec,
+    data_session,
     data_sessions,
     load_session,
-    plan_injections,
     plan_session,
-    scored_starts,
+    read_data_log,
     session_commands,
-    split_windows,
     twin_rate,
     twin_sessions,
-    windows_both,
 )
-from twin.analytic import ANALYTIC_POINTS, AnalyticModel, analytic_offsets, held_stamps, window_rows
+from twin.analytic import ANALYTIC_POINTS, AnalyticModel, analytic_log, analytic_offsets, held_stamps, window_rows
 from twin.atomic import write_text
 from twin.injection import Injection, servo_joint_stiffness
 from twin.kinematics import HOME
 from twin.params import ServoGains, TwinParams
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, frame_rate
-from twin.transmission import DAC_SOFT_CLIP, N_JOINTS, NM_PER_COUNT
+from twin.transmission import DAC_SOFT_CLIP, NM_PER_COUNT
 
 #: Version of the cross-check report's layout.
 CROSSCHECK_VERSION = 1
@@ -110,12 +110,7 @@ def training_logs(cfg: CampaignConfig, specs: Sequence[SessionSpec], params: Twi
     each without injections (grouped by load, one batched call per load), or the logs' own."""
     train = [s for s in specs if s.split == "train"]
     if data is not None:
-        from twin.dataset import read_log_cached
-
-        logs = [read_log_cached(f, columns=["jpos", "jpos_d", "tau"]) for s in train for f in s.files]
-        if cfg.data_max_seconds is not None:
-            logs = [t.take(t.time < t.time[0] + cfg.data_max_seconds) for t in logs]
-        return logs
+        return [read_data_log(f, cfg) for s in train for f in s.files]
     from twin.model import Twin
     from twin.replay import SETTLE_S, run_batched
     from twin.telemetry import resample_hold
@@ -173,8 +168,8 @@ def edit_windows(clean: WindowSet, x_cmd: np.ndarray, injections: Sequence[Injec
         x[k, :, torque_channel(inj.joint)] += dtau
         xc[k, :, position_channel(inj.joint)] += dqd
         xc[k, :, torque_channel(inj.joint)] += dtau
-        if difference_channel(inj.joint) is not None:
-            aux[k, :, inj.joint] += dqd
+        if desired_channel(inj.joint) is not None:
+            aux[k, :, desired_channel(inj.joint)] += dqd
         corrupted[k] = held_stamps(grid, instants[::DECIMATION]) >= inj.onset - 1e-12
     for arr in (x, xc):
         for j in range(3):
@@ -189,7 +184,7 @@ def edit_windows(clean: WindowSet, x_cmd: np.ndarray, injections: Sequence[Injec
         for pat in sorted(set(pats.tolist())):
             ix = np.flatnonzero(sel)[pats == pat]
             first = np.argmax(corrupted[ix], axis=1)
-            pose = _joints(clean.x[ix, first])
+            pose = reported_joints(clean.x[ix, first])
             d, m = _deviation(x[ix, :, position_channel(j)], np.asarray(clean.x[ix, :, position_channel(j)], float),
                               corrupted[ix], pose, j, pat)
             dev[ix], mm[ix] = d, m
@@ -203,13 +198,6 @@ def edit_windows(clean: WindowSet, x_cmd: np.ndarray, injections: Sequence[Injec
                   point=np.array([inj.point if lb else "" for inj, lb in zip(injections, label)], dtype=object),
                   pattern=np.array([inj.pattern if lb else "" for inj, lb in zip(injections, label)], dtype=object))
     return out, xc.astype(np.float32)
-
-
-def _joints(frames: np.ndarray) -> np.ndarray:
-    """Twin joint positions (k, 7) from frames' gold-order position channels (k, 19)."""
-    out = np.zeros((len(frames), N_JOINTS))
-    out[:, :] = np.asarray(frames, float)[:, [position_channel(j) for j in range(N_JOINTS)]]
-    return out
 
 
 def twin_analytic_session(cfg: CampaignConfig, spec: SessionSpec, sd: SessionData, params: TwinParams,
@@ -248,44 +236,9 @@ def twin_analytic_session(cfg: CampaignConfig, spec: SessionSpec, sd: SessionDat
 
 def data_analytic_session(cfg: CampaignConfig, spec: SessionSpec, model: AnalyticModel) -> SessionData:
     """A real-log test session's windows with A, B and C injected by the paper's construction
-    on the log's own rows (the plan drawn as the campaign draws a real log's C injections, for
-    the three analytic points)."""
-    from twin.dataset import read_log_cached
-
-    rng = spec.rng(cfg)
-    cleans, parts, rates = [], [], []
-    for path in spec.files:
-        tel = read_log_cached(path, columns=["jpos", "jpos_d", "tau", "tip"])
-        if cfg.data_max_seconds is not None:
-            tel = tel.take(tel.time < tel.time[0] + cfg.data_max_seconds)
-        rate = tel.rate_hz
-        rates.append(rate)
-        n_frames = len(tel.time[::DECIMATION])
-        t0 = float(tel.time[0])
-        starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
-        negatives, hosts = split_windows(spec.split, starts)
-        cleans.append(windows_both(tel, spec.name, negatives))
-        for p in plan_injections(cfg, spec.split, hosts, rng, ServoGains(), ANALYTIC_POINTS, rate, t0):
-            rows = tel.take(slice(DECIMATION * p.start, DECIMATION * (p.start + WINDOW - 1) + 1))
-            dq, dqd, dtau = analytic_offsets(p.injection, model, rows.time, rows.time)
-            j = p.injection.joint
-            attacked = replace(rows, jpos=_add(rows.jpos, j, dq), jpos_d=_add(rows.jpos_d, j, dqd),
-                               tau=_add(rows.tau, j, dtau))
-            obs, cmd = windows_both(attacked, spec.name, np.array([0]), rows, p.injection)
-            twin_obs, twin_cmd = windows_both(rows, spec.name, np.array([0]))
-            parts.append((obs, cmd, twin_obs, twin_cmd, p.level))
-    from twin.timebase import common_rate
-
-    return SessionData(concat([c[0] for c in cleans]), concat([p[0] for p in parts]), concat([p[2] for p in parts]),
-                       np.array([p[4] for p in parts], np.int64), np.full(len(parts), np.nan),
-                       {"clean": np.concatenate([c[1] for c in cleans]), "injected": np.concatenate([p[1] for p in parts]),
-                        "injected_clean": np.concatenate([p[3] for p in parts])}, 0.0, common_rate(rates, spec.name))
-
-
-def _add(a: np.ndarray, joint: int, values: np.ndarray) -> np.ndarray:
-    out = np.array(a, float, copy=True)
-    out[:, joint] += values
-    return out
+    on the log's own rows (twin.analytic.analytic_log), planned as the campaign plans a real
+    log's injections (experiments.campaign.sessions.data_session)."""
+    return data_session(cfg, spec, ANALYTIC_POINTS, edit=lambda rows, inj: analytic_log(rows, inj, model))
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -581,7 +534,7 @@ def millimetres(twin_sessions_data: list[SessionData]) -> dict[str, Any]:
 
     home = float(mm_per_unit(HOME[None, :])[0, 0] * math.pi / 180)
     frames = np.concatenate([np.asarray(s.clean.x[:, 0, :], float) for s in twin_sessions_data])
-    per = mm_per_unit(_joints(frames))[:, 0] * math.pi / 180
+    per = mm_per_unit(reported_joints(frames))[:, 0] * math.pi / 180
     med = float(np.median(per))
     figures = []
     for name, deg, mm in [
@@ -603,6 +556,21 @@ def millimetres(twin_sessions_data: list[SessionData]) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- the run
+
+
+def _analytic_rows(cfg: CampaignConfig, st: Stages, report: dict[str, Any], stream: str, name: str,
+                   test: dict[str, Any], points: Sequence[str], out: list[dict[str, Any]]) -> None:
+    """The analytic windows' rows of one (stream, detector), scored by the campaign's fitted
+    detector against the campaign's negatives and budgets (appended to ``out``)."""
+    sp = detector_spec(name)
+    if not sp.applies_to(stream) or not st.model(stream, name).is_file():
+        return
+    det = sp.load(st.model(stream, name))
+    neg, pos = det.score(test["clean"]), det.score(test["injected"])
+    budgets = budgets_of(report, stream, name)
+    for p in points:
+        for q in cfg.patterns:
+            out.append(evaluate_row(cfg, p, q, stream, name, test, neg, pos, budgets))
 
 
 def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None = None, threads: int | None = None,
@@ -642,20 +610,11 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     t0 = time.perf_counter()
     points = [p for p in ANALYTIC_POINTS if data is not None or p in cfg.points]
     analytic_rows: list[dict[str, Any]] = []
-    pairs = [(s, d) for s in cfg.streams for d in cfg.detectors if d in PAPER_DETECTORS]
-    for stream, name in pairs:
-        sp = detector_spec(name)
-        if not sp.applies_to(stream) or not st.model(stream, name).is_file():
-            continue
-        det = sp.load(st.model(stream, name))
-        test = split_sets([(s, d) for s, d in zip(tests, analytic_sd)], "test", stream)
-        neg = det.score(test["clean"])
-        pos = det.score(test["injected"])
-        budgets = budgets_of(report, stream, name)
-        for p in points:
-            for q in cfg.patterns:
-                analytic_rows.append(evaluate_row(cfg, p, q, stream, name, test, neg, pos, budgets))
-        say(f"analytic rows {stream}/{name}")
+    for stream in cfg.streams:
+        test = split_sets(list(zip(tests, analytic_sd)), "test", stream)
+        for name in (d for d in cfg.detectors if d in PAPER_DETECTORS):
+            _analytic_rows(cfg, st, report, stream, name, test, points, analytic_rows)
+            say(f"analytic rows {stream}/{name}")
     t_eval = time.perf_counter() - t0
     twin_rows = [r for r in report["rows"] if r["point"] in points and r["detector"] in PAPER_DETECTORS] \
         if data is None else []

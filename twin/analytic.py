@@ -29,13 +29,14 @@ every ``DECIMATION``-th row.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from scipy import signal
 
 from twin.injection import Injection
+from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, WINDOW_FRAMES
 
 #: Points with an analytic construction (the paper's three).
@@ -145,3 +146,17 @@ def analytic_offsets(injection: Injection, model: AnalyticModel, grid: np.ndarra
     drift = m.torque_gain * np.concatenate([[0.0], np.cumsum(frames)[:-1]])
     tau = p if model.torque_logging == "execution" else zero
     return np.repeat(drift, DECIMATION)[: len(p)], zero, tau
+
+
+def analytic_log(rows: Telemetry, injection: Injection, model: AnalyticModel) -> Telemetry:
+    """Rows of a recorded log as the paper's construction of ``injection`` leaves them: the
+    offsets of ``analytic_offsets`` (the pattern drawn on the rows' own stamps) added to the
+    injected joint's reported and desired position and logged torque."""
+    dq, dqd, dtau = analytic_offsets(injection, model, rows.time, rows.time)
+    j = injection.joint
+    out = {}
+    for name, add in (("jpos", dq), ("jpos_d", dqd), ("tau", dtau)):
+        a = np.array(getattr(rows, name), float, copy=True)
+        a[:, j] += add
+        out[name] = a
+    return replace(rows, **out)

@@ -472,7 +472,9 @@ def data_sessions(path: str | Path, cfg: CampaignConfig) -> list[SessionSpec]:
     return out
 
 
-def _read_log(path: str, cfg: CampaignConfig) -> Telemetry:
+def read_data_log(path: str, cfg: CampaignConfig) -> Telemetry:
+    """A real log's telemetry (the columns the campaign reads, SI units, through the read cache),
+    cut to ``cfg.data_max_seconds`` when that is set."""
     from twin.dataset import read_log_cached
 
     tel = read_log_cached(path, columns=list(DATA_COLUMNS))
@@ -481,15 +483,18 @@ def _read_log(path: str, cfg: CampaignConfig) -> Telemetry:
     return tel
 
 
-def data_session(cfg: CampaignConfig, spec: SessionSpec) -> SessionData:
-    """Windows of one real-log session with C injected analytically, as the paper did: the
-    pattern (twin.injection.Injection.joint_offsets) added to the reported jpos of the window's
-    rows only; every other channel as recorded. No physical tip displacement (NaN)."""
+def data_session(cfg: CampaignConfig, spec: SessionSpec, points: Sequence[str] = ("C",),
+                 edit: Callable[[Telemetry, Injection], Telemetry] | None = None) -> SessionData:
+    """Windows of one real-log session with ``points`` injected analytically into the window's
+    rows: by default C as the paper did, the pattern added to the reported jpos only
+    (twin.injection.Injection.edit_log), every other channel as recorded; ``edit(rows,
+    injection)`` gives other attacked rows (experiments.crosscheck: the paper's A and B). No
+    physical tip displacement (NaN)."""
     t_begin = time.perf_counter()
     rng = spec.rng(cfg)
     cleans, parts, empty, rates = [], [], None, []
     for path in spec.files:
-        tel = _read_log(path, cfg)
+        tel = read_data_log(path, cfg)
         k, rate = DECIMATION, tel.rate_hz  # the log's own rate, from its timestamps
         rates.append(rate)
         n_frames = len(tel.time[::k])
@@ -499,9 +504,9 @@ def data_session(cfg: CampaignConfig, spec: SessionSpec) -> SessionData:
         clean_starts = negatives if spec.split == "test" else train_clean_starts(starts, n_frames, cfg.train_stride)
         cleans.append(windows_both(tel, spec.name, clean_starts))
         empty = empty or windows_both(tel, spec.name, np.zeros(0, np.int64))
-        for p in plan_injections(cfg, spec.split, hosts, rng, ServoGains(), ("C",), rate, t0):
+        for p in plan_injections(cfg, spec.split, hosts, rng, ServoGains(), points, rate, t0):
             rows = tel.take(slice(k * p.start, k * (p.start + WINDOW - 1) + 1))
-            attacked = p.injection.edit_log(rows)
+            attacked = p.injection.edit_log(rows) if edit is None else edit(rows, p.injection)
             obs, cmd = windows_both(attacked, spec.name, np.array([0]), rows, p.injection)
             twin_obs, twin_cmd = windows_both(rows, spec.name, np.array([0]))
             parts.append((obs, cmd, twin_obs, twin_cmd, p.level, float("nan")))
