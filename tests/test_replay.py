@@ -10,7 +10,7 @@ from twin.control import EStop
 from twin.injection import Injection, torque_for_deviation
 from twin.model import Twin
 from twin.params import CreepParams, TwinParams
-from twin.replay import SimulationError, run_batched, run_reference
+from twin.replay import BatchedEngine, SimulationError, run_batched, run_reference
 from twin.trial import run_trial, run_trials, telemetry_from_run
 
 DEG = np.pi / 180
@@ -265,6 +265,31 @@ def test_a_continued_run_with_its_history_equals_the_whole_run(feedforward):
     forgetful = run_batched(twin, [(Commands(commands.jpos_d[cut:], "b"), None)], settle_s=0.0,
                             start=[(first.final_state, first.creep)])[0]
     assert np.abs(np.vstack([first.q_link, forgetful.q_link]) - whole.q_link).max() > 1e-5
+
+
+def test_a_shared_engine_gives_exactly_the_numbers_of_fresh_calls():
+    # twin.autonomous chains one call per 50 ms period through one BatchedEngine; the reused model
+    # copies (creep in their cables) and MjData must not carry anything from call to call. Creep
+    # made 1e4 times faster so the copies' shoulder rest lengths differ between trials and calls.
+    base = TwinParams.default()
+    params = dataclasses.replace(base, creep=dataclasses.replace(base.creep, rate=tuple(1e4 * np.asarray(base.creep.rate))))
+    twin = Twin("500g", params, servo_in_engine=True)
+    jobs = [(teleop(0.6, seed=s), inj) for s, inj in ((1, None), (2, Injection("B", "step", 1, 0.05, 0.1)))]
+    engine = BatchedEngine(twin, len(jobs), threads=2)
+    for shared in (None, engine):
+        runs = run_batched(twin, [(Commands(c.jpos_d[:300], "a"), i) for c, i in jobs], threads=2, engine=shared)
+        # continued in the other order: each model copy must take its new trial's creep
+        cont = run_batched(twin, [(Commands(c.jpos_d[300:], "b"), i) for c, i in jobs[::-1]], threads=2, settle_s=0.0,
+                           start=[(r.final_state, r.creep) for r in runs[::-1]],
+                           history=[c.jpos_d[:300] for c, _ in jobs[::-1]], engine=shared)
+        if shared is None:
+            fresh = [*runs, *cont]
+    assert fresh[0].creep[0] != 0 and fresh[0].creep[0] != fresh[1].creep[0]  # the shoulder cable creeps
+    for a, b in zip(fresh, [*runs, *cont]):
+        for f in dataclasses.fields(a):
+            assert np.array_equal(getattr(a, f.name), getattr(b, f.name)), f.name
+    with pytest.raises(ValueError, match="engine was built for 2 trials"):
+        run_batched(twin, [jobs[0]], engine=engine)
 
 
 def test_c_loop_on_a_pid_motor_keeps_its_derivative_term_in_both_engines():

@@ -50,7 +50,7 @@ from twin.control import TICK
 from twin.injection import Injection
 from twin.kinematics import LOWER, UPPER, tip_jacobian, tip_position
 from twin.model import Twin
-from twin.replay import SETTLE_S, RawRun, run_batched
+from twin.replay import SETTLE_S, BatchedEngine, RawRun, run_batched
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION
 from twin.transmission import N_JOINTS, motors_to_joints, quantise_motor
@@ -286,6 +286,7 @@ def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection
     pieces: list[list[RawRun]] = [[] for _ in range(m)]
     corr: list[list[np.ndarray]] = [[] for _ in range(m)]
     keep: dict[int, list[AutoState]] = {}
+    engine = BatchedEngine(twin, m, threads)  # one call per period: its model copies and MjData are reused
     for a, b in itertools.pairwise(bounds):
         if auto and physics is not None and (phase + a) % period == 0:
             q_rep = np.stack([reported_joints(twin, physics[i:i + 1], inj, a * TICK)[0] for i, (_, inj) in enumerate(trials)])
@@ -306,7 +307,7 @@ def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection
         fresh = physics is None
         runs = run_batched(twin, chunk, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
                            start=None if fresh else list(zip(physics, creep)),
-                           history=None if fresh else hist)
+                           history=None if fresh else hist, engine=engine)
         physics = np.stack([r.final_state for r in runs])
         creep = np.stack([r.creep for r in runs])
         hist = [(r.jpos_d if h is None else np.vstack([h, r.jpos_d]))[-(delay + 1):]

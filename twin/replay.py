@@ -192,16 +192,30 @@ def gravity_feedforward(jpos_d: np.ndarray, every: int = GRAVITY_EVERY) -> np.nd
     at the last, and on both sides of every jump (a set-point change above ``JUMP`` in one tick:
     a step or noise injection), linearly interpolated between. At the recorded speeds this is
     exact to a hundredth of a DAC count (2.7e-4 Nm); tests/test_replay.py holds it to half."""
-    n = len(jpos_d)
-    jumps = np.flatnonzero(np.any(np.abs(np.diff(jpos_d, axis=0)) > JUMP, axis=1))
-    knots = np.unique(np.r_[np.arange(0, n, every), n - 1, jumps, jumps + 1])
-    g = joint_forces_to_capstan(gravity_torque(jpos_d[knots]))
-    ticks = np.arange(n)
-    return np.column_stack([np.interp(ticks, knots, g[:, k]) for k in range(g.shape[1])])
+    return gravity_feedforwards([jpos_d], every)[0]
 
 
-def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
-    """(n, nu) controls for the in-engine servo and the plain motors."""
+def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY) -> list[np.ndarray]:
+    """``gravity_feedforward`` of several trials' set points, their knots' kinematics evaluated
+    in one call (per row the same arithmetic, so each result equals its own call's)."""
+    knots = []
+    for jpos_d in setpoints:
+        n = len(jpos_d)
+        jumps = np.flatnonzero(np.any(np.abs(np.diff(jpos_d, axis=0)) > JUMP, axis=1))
+        knots.append(np.unique(np.r_[np.arange(0, n, every), n - 1, jumps, jumps + 1]))
+    g_all = joint_forces_to_capstan(gravity_torque(np.concatenate([q[k] for q, k in zip(setpoints, knots)])))
+    out, first = [], 0
+    for jpos_d, k in zip(setpoints, knots):
+        g = g_all[first : first + len(k)]
+        first += len(k)
+        ticks = np.arange(len(jpos_d))
+        out.append(np.column_stack([np.interp(ticks, k, g[:, j]) for j in range(g.shape[1])]))
+    return out
+
+
+def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
+    """(n, nu) controls for the in-engine servo and the plain motors; ``gravity``: the capstan
+    gravity feed-forward (n, 7) at the plan's set points (gravity_feedforwards)."""
     g = twin.params.gains
     kp, kd = np.asarray(g.kp), np.asarray(g.kd)
     if np.any(kp <= 0):
@@ -211,7 +225,7 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     mvel_d = np.diff(np.vstack([before, mpos_d]), axis=0) / TICK
     dm = joints_to_motors(plan.loop_offset)
     dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
-    feedforward = gravity_feedforward(plan.setpoint) + kd * g.velocity_feedforward * mvel_d
+    feedforward = gravity + kd * g.velocity_feedforward * mvel_d
     ctrl = np.zeros((len(plan.time), twin.model.nu))
     pid = twin.servo_is_pid
     # Affine servos take the feed-forward and the C-loop offset's derivative (-KD d(dm)/dt)
@@ -226,6 +240,42 @@ def _servo_controls(twin: Twin, plan: _Plan) -> np.ndarray:
     return ctrl
 
 
+class BatchedEngine:
+    """What run_batched needs besides the trials, built once for a chain of continued calls on
+    one twin with the same number of trials: per trial a copy of the model (the cables' creep is
+    per trial, in each copy's spring rest lengths; copied from ``twin.model`` at the first
+    creeping call), the rollout threads' MjData, a scratch MjData and the force sensors'
+    addresses. twin.autonomous continues its runs once per 50 ms correction period, and building
+    these every call was most of its cost. Each call sets everything it reads: the copies' rest
+    lengths from the trials' creep, and every MjData is reset before use, so a call with an
+    engine returns exactly what the same call without one does (tests/test_replay.py)."""
+
+    def __init__(self, twin: Twin, n_trials: int, threads: int | None = None) -> None:
+        if n_trials < 1:
+            raise ValueError(f"BatchedEngine: need at least one trial, got {n_trials}")
+        self.twin, self.n_trials = twin, n_trials
+        self.threads = threads or os.cpu_count() or 1
+        model = twin.model
+        self.datas = [mujoco.MjData(model) for _ in range(min(self.threads, n_trials))]
+        self.scratch = mujoco.MjData(model)
+        self.force_adr = {
+            kind: np.array([model.sensor(f"{model.actuator(int(a)).name}_force").adr[0] for a in acts])
+            for kind, acts in (("servo", twin.act_servo), ("motor", twin.act_motor))
+        }
+        self._copies: list[mujoco.MjModel] | None = None
+
+    def copies(self) -> list[mujoco.MjModel]:
+        """One model per trial (made on first use)."""
+        if self._copies is None:
+            self._copies = [copy.copy(self.twin.model) for _ in range(self.n_trials)]
+        return self._copies
+
+    def reset(self) -> None:
+        """Clear every MjData (a fresh call's starting point: no solver warm start carried)."""
+        for d in (*self.datas, self.scratch):
+            mujoco.mj_resetData(self.twin.model, d)
+
+
 def run_batched(
     twin: Twin,
     trials: list[tuple[Commands, Injection | None]],
@@ -234,6 +284,7 @@ def run_batched(
     progress: Callable[[int], None] | None = None,
     start: list[tuple[np.ndarray, np.ndarray]] | None = None,
     history: list[np.ndarray] | None = None,
+    engine: BatchedEngine | None = None,
 ) -> list[RawRun]:
     """Replay many trials of equal length through ``mujoco.rollout`` across threads.
 
@@ -242,6 +293,8 @@ def run_batched(
     (``RawRun.final_state``, ``RawRun.creep``) to begin from instead of resting at the first
     command (pass ``settle_s=0`` with it). ``history`` gives, per continued trial, the desired
     poses (m, 7) logged before it, which a servo with a set-point delay is still acting on.
+    ``engine``: reuse the model copies and MjData of earlier calls (see ``BatchedEngine``; built
+    here when None, with ``threads``).
     """
     if not twin.servo_in_engine:
         raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
@@ -250,41 +303,46 @@ def run_batched(
     lengths = {c.n for c, _ in trials}
     if len(lengths) != 1:
         raise ValueError(f"run_batched needs trials of equal length, got lengths {sorted(lengths)} ticks")
-    threads = threads or os.cpu_count() or 1
+    if engine is None:
+        engine = BatchedEngine(twin, len(trials), threads)
+    elif engine.twin is not twin or engine.n_trials != len(trials):
+        raise ValueError(f"run_batched: the engine was built for {engine.n_trials} trials of another twin or count, "
+                         f"got {len(trials)} trials")
+    else:
+        engine.reset()
     model, sub = twin.model, twin.substeps
     if history is not None and len(history) != len(trials):
         raise ValueError(f"run_batched: {len(history)} histories for {len(trials)} trials")
     delay = twin.params.gains.setpoint_delay_ticks
     plans = [_plan(c, inj, settle_s, delay, None if history is None else history[i]) for i, (c, inj) in enumerate(trials)]
-    ctrls = np.stack([_servo_controls(twin, p) for p in plans])
+    gravity = gravity_feedforwards([p.setpoint for p in plans])
+    ctrls = np.stack([_servo_controls(twin, p, g) for p, g in zip(plans, gravity)])
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
-    states = []
-    for c, _ in trials:
-        twin.set_pose(c.jpos_d[0])
-        twin.set_creep(np.zeros(7))
-        states.append(twin.get_state())
-    state0 = np.stack(states) if start is None else np.stack([np.asarray(st, float) for st, _ in start])
+    twin.set_creep(np.zeros(7))  # the shared model at rest length (creep lives in the copies)
+    if start is None:
+        states = []
+        for c, _ in trials:
+            twin.set_pose(c.jpos_d[0])
+            states.append(twin.get_state())
+        state0 = np.stack(states)
+    else:
+        state0 = np.stack([np.asarray(st, float) for st, _ in start])
     if state0.shape[1] != twin.nstate:
         raise ValueError(f"run_batched: start states have {state0.shape[1]} values, the model's state has {twin.nstate}")
     creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
     creep_rate = np.asarray(twin.params.creep.rate)
     creeping = bool(creep_rate.any()) or bool(creep.any())
     chunk = int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
-    models = [copy.copy(model) for _ in trials] if creeping else model
+    models = engine.copies() if creeping else model
     if creeping:
         for i, m in enumerate(models):
             m.tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
     quantised = bool(twin.servo_quantised.any())
-    datas = [mujoco.MjData(model) for _ in range(min(threads, len(trials)))]
-    scratch = mujoco.MjData(model)
+    datas, scratch, force_adr = engine.datas, engine.scratch, engine.force_adr
     t_init = state0[:, 0].copy()
     n_all = len(plans[0].time)
     qadr = 1 + np.concatenate([twin.qpos_link, twin.qpos_rotor])
-    force_adr = {
-        kind: np.array([model.sensor(f"{model.actuator(int(a)).name}_force").adr[0] for a in acts])
-        for kind, acts in (("servo", twin.act_servo), ("motor", twin.act_motor))
-    }
     q = np.empty((len(trials), n_all, 14))
     f_servo = np.empty((len(trials), n_all, 7))
     f_motor = np.empty((len(trials), n_all, 7))

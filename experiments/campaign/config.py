@@ -296,14 +296,15 @@ class CampaignConfig:
         """The sessions and clean hours the sequential evaluation (experiments.sequential) trains
         and thresholds on: the full preset's 42 sessions, step and ramp only (autonomous mode has
         no noise), 4 magnitudes and 1 injected window per test session and configuration (the
-        window floors are a by-product here), no learning curve. Clean hours: teleoperation 5 +
-        10.5 (every budget estimable); autonomous 1 + 2 in segments of 150 s (its controller's
-        continued runs simulate about 6x slower: 100/h, 20/h and 5/h estimable, 1/h not)."""
+        window floors are a by-product here), no learning curve. Clean hours in both modes: 5 for
+        calibration + 10.5 for measurement (at 1/h, 10.5 expected false alarms: every budget
+        estimable). Autonomous mode runs them in 16 lanes of 150 s segments: its controller
+        continues each run once per correction period, and the more lanes share a call, the
+        less of the run is per-call overhead."""
         base = cls(name=f"sequential-{mode}", mode=mode, patterns=("step", "ramp"), n_magnitudes=4,
                    magnitude_min_deg=0.01, positives_per_session=1, n_boot=100, learning_curve=())
         if mode == "autonomous":
-            return dataclasses.replace(base, calibration_hours=1.0, measurement_hours=2.0, clean_segment_s=150.0,
-                                       clean_chunk_s=75.0)
+            return dataclasses.replace(base, clean_lanes=16, clean_segment_s=150.0, clean_chunk_s=75.0)
         return base
 
     @classmethod
