@@ -1,5 +1,6 @@
-"""``raven2-twin bench``: throughput of the twin (physics, batched engine, reference loop), the
-detector's inference latency and the command line's start-up time (``cli_help_s``)."""
+"""``raven2-twin bench``: throughput of the twin (physics, batched engine, autonomous mode,
+reference loop), the detector's inference latency and the command line's start-up time
+(``cli_help_s``)."""
 
 from __future__ import annotations
 
@@ -65,6 +66,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     start-up (``cli_help_seconds``)."""
     import mujoco
 
+    from twin.autonomous import run_continued
     from twin.commands import sweep
     from twin.model import Twin
     from twin.replay import SETTLE_S, run_batched, run_reference
@@ -80,6 +82,10 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     run_batched(twin, [(c, None) for c in cmds], threads=threads)
     wall = time.perf_counter() - t
     ticks = trials * (seconds + SETTLE_S) * 1000
+    # autonomous mode: the same trials with the task controller continuing them once per period
+    t = time.perf_counter()
+    run_continued(twin, "autonomous", [(c, None) for c in cmds], params.log_rate_hz, threads=threads)
+    auto_wall = time.perf_counter() - t
     ref_twin = Twin(load, params)
     py_cmd = sweep(python_seconds, seed=0)
     t = time.perf_counter()
@@ -97,6 +103,9 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "threads": threads,
         "batched_ticks_per_s": batched,
         "batched_realtime_factor": batched / 1000.0,
+        "autonomous_ticks_per_s": ticks / auto_wall,
+        "autonomous_realtime_factor": ticks / auto_wall / 1000.0,
+        "batched_over_autonomous": auto_wall / wall,
         "python_ticks_per_s": (python_seconds + SETTLE_S) * 1000 / py_wall,
         "physics_limit_ticks_per_s": limit,
         "batched_vs_physics_limit": limit / batched,
