@@ -27,6 +27,10 @@ lasted long enough.
   MEASUREMENT streams, with a Clopper-Pearson interval over their decisions, and is estimable
   only where the measurement hours expect at least ``MIN_EXPECTED_EXCEEDANCES`` alarms at the
   budget (detectors.evaluation: the same rule as the window budgets).
+- **How far a threshold carries** (``threshold_spread``): a threshold at 1/h set on five
+  calibration hours rests on five alarms. Pooling both splits' streams and re-drawing the
+  calibration hours at random (whole streams, the same number of hours) shows the spread of the
+  measured rate that the choice of clean hours alone produces; the committed split is one draw.
 """
 
 from __future__ import annotations
@@ -44,6 +48,9 @@ from twin.timebase import decisions_per_hour
 DRIFT = 0.5
 #: Bisection steps of the threshold search (h to about 2^-40 of its bracket).
 BISECTION_STEPS = 40
+#: Thresholds on the spread's grid (log-spaced; adjacent values 2-3 % apart) and its re-splits.
+SPREAD_GRID = 400
+SPREAD_RESPLITS = 200
 
 
 def sequential_name(base: str) -> str:
@@ -197,4 +204,65 @@ def streams_of(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, valu
         for part in np.split(ix, cuts):
             if len(part) and split[part[0]] == want:
                 out.append(values[part])
+    return out
+
+
+def alarm_counts(z: np.ndarray, thresholds: np.ndarray, drift: float = DRIFT) -> np.ndarray:
+    """Alarms of the CUSUM with resets over one stream at each of ``thresholds`` (the same as
+    ``count_alarms([z], h)`` per h, all thresholds in one pass)."""
+    h = np.asarray(thresholds, float)
+    s = np.zeros(len(h))
+    n = np.zeros(len(h), np.int64)
+    for v in np.asarray(z, float).tolist():
+        s = np.maximum(0.0, s + (v - drift))
+        hit = s > h
+        n += hit
+        s[hit] = 0.0
+    return n
+
+
+def threshold_spread(calibration: Sequence[np.ndarray], measurement: Sequence[np.ndarray],
+                     budgets_per_hour: Sequence[float], row_rate_hz: float, resplits: int = SPREAD_RESPLITS,
+                     seed: int = 0, drift: float = DRIFT) -> list[dict]:
+    """Per budget, the measured false-alarm rate (alarms per hour) over ``resplits`` random
+    re-splits of the pooled clean streams: whole streams are drawn in random order into the
+    calibration part until it holds as many decisions as ``calibration`` does, the threshold is
+    set there as in ``sequential_budget`` (the smallest h, on a log grid of ``SPREAD_GRID``
+    values, with at most budget x hours alarms) and the rate is measured on the rest. Returns
+    per budget the rate's 5th, 50th and 95th percentiles and the fractions of re-splits above
+    the budget and above twice it (None where the calibration hours allow no alarm)."""
+    streams = [np.asarray(z, float) for z in (*calibration, *measurement)]
+    if not calibration or not measurement:
+        raise ValueError("threshold_spread: need calibration and measurement streams")
+    lengths = np.array([len(z) for z in streams])
+    n_cal = _decisions(calibration)
+    top = max(float(cusum(z, None, drift)[0].max(initial=0.0)) for z in streams)
+    grid = np.geomspace(0.05, max(top, 0.05) * 1.01 + 1e-9, SPREAD_GRID)
+    counts = np.stack([alarm_counts(z, grid, drift) for z in streams])  # (streams, grid)
+    dph = decisions_per_hour(row_rate_hz)
+    rng = np.random.default_rng(seed)
+    rates: dict[float, list[float]] = {float(b): [] for b in budgets_per_hour}
+    for _ in range(resplits):
+        order = rng.permutation(len(streams))
+        k = int(np.searchsorted(np.cumsum(lengths[order]), n_cal)) + 1
+        cal, meas = order[:k], order[k:]
+        if not len(meas):
+            raise ValueError("threshold_spread: the calibration part takes every stream")
+        c, m = counts[cal].sum(axis=0), counts[meas].sum(axis=0)
+        hours_cal, hours_meas = lengths[cal].sum() / dph, lengths[meas].sum() / dph
+        for b in rates:
+            allowed = math.floor(b * hours_cal + 1e-9)
+            if allowed >= 1:
+                j = int(np.flatnonzero(c <= allowed)[0])  # the grid's top has no alarm
+                rates[b].append(float(m[j] / hours_meas))
+    out = []
+    for b, r in rates.items():
+        if not r:
+            out.append({"budget_per_h": b, "resplits": 0, "rate_per_h": None, "above_budget": None, "above_twice": None})
+            continue
+        x = np.array(r)
+        q = np.quantile(x, [0.05, 0.5, 0.95])
+        out.append({"budget_per_h": b, "resplits": len(r),
+                    "rate_per_h": {"q05": float(q[0]), "q50": float(q[1]), "q95": float(q[2])},
+                    "above_budget": float(np.mean(x > b)), "above_twice": float(np.mean(x > 2 * b))})
     return out

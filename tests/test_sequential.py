@@ -150,3 +150,32 @@ def test_command_line_refuses_bad_input(tmp_path):
     r = run("--json", str(tmp_path / "r.json"), "--detectors", "nonsense", "--out", str(tmp_path))
     assert r.returncode == 2 and "nonsense" in r.stderr
     assert not (tmp_path / "r.json").exists()
+
+
+def test_alarm_counts_on_a_grid_equal_the_reference_count():
+    from detectors.sequential import alarm_counts, count_alarms
+
+    z = np.random.default_rng(3).normal(0.3, 1.0, 2000)
+    grid = np.geomspace(0.1, 40.0, 37)
+    assert alarm_counts(z, grid).tolist() == [count_alarms([z], h) for h in grid]
+
+
+def test_threshold_spread_is_narrow_on_stationary_streams_and_flags_a_drifting_pool():
+    from detectors.sequential import threshold_spread
+
+    rng = np.random.default_rng(0)
+    rate = 100.0  # rows/s: 2400 decisions per hour
+    streams = [rng.normal(0.0, 1.0, 100) for _ in range(720)]  # 30 h in 150 s streams
+    cal, meas = streams[::3], [z for i, z in enumerate(streams) if i % 3]
+    flat = {r["budget_per_h"]: r for r in threshold_spread(cal, meas, (20.0, 1.0), rate, resplits=60)}
+    assert 0.6 * 20 < flat[20.0]["rate_per_h"]["q50"] < 1.6 * 20
+    assert flat[20.0]["rate_per_h"]["q95"] < 2 * 20
+    assert flat[1.0]["rate_per_h"]["q05"] <= flat[1.0]["rate_per_h"]["q50"] <= flat[1.0]["rate_per_h"]["q95"]
+    # a pool in which a tenth of the streams run hotter: which hours set the threshold now matters
+    hot = [z + (1.2 if i % 10 == 0 else 0.0) for i, z in enumerate(streams)]
+    cal_h, meas_h = hot[::3], [z for i, z in enumerate(hot) if i % 3]
+    wide = {r["budget_per_h"]: r for r in threshold_spread(cal_h, meas_h, (20.0,), rate, resplits=60)}
+    width = lambda r: r["rate_per_h"]["q95"] / r["rate_per_h"]["q05"]  # noqa: E731
+    assert width(wide[20.0]) > width(flat[20.0])
+    none = threshold_spread(cal[:10], meas, (1.0,), rate, resplits=5)[0]
+    assert none["resplits"] == 0 and none["rate_per_h"] is None  # 10 streams (0.4 h) allow no alarm at 1/h

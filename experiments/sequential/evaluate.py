@@ -11,6 +11,10 @@ Stages (each resumable from its files under ``out``):
    windows are cut into streams (per lane, time order, one segment each) and the CUSUM's
    threshold is set per budget on the calibration streams and measured on the measurement
    streams (detectors.sequential.sequential_budget: Clopper-Pearson, >= 10 expected alarms).
+   ``threshold_spread`` beside each detector's budgets: the measured rate's 5/50/95 % points over
+   200 random re-splits of the pooled clean streams into calibration and measurement hours of
+   the same sizes (detectors.sequential.threshold_spread): how much of a budget's measured rate
+   is the luck of which clean hours set the threshold.
 3. **Persistent trials** (``sessions`` test sessions of the campaign, their generator, load and
    seed, commands long enough for the horizon): from the clean session's state at ``start_s``,
    every point x pattern x magnitude persists for ``horizon_s`` (step from the onset; ramp from 0
@@ -65,7 +69,15 @@ import numpy as np
 
 from detectors.evaluation import BUDGETS_PER_HOUR
 from detectors.registry import spec as detector_spec
-from detectors.sequential import DRIFT, Standardiser, first_crossings, sequential_budget, sequential_name, streams_of
+from detectors.sequential import (
+    DRIFT,
+    Standardiser,
+    first_crossings,
+    sequential_budget,
+    sequential_name,
+    streams_of,
+    threshold_spread,
+)
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.config import code_fingerprint
@@ -215,7 +227,8 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
         cal = streams_of(session, t_start, split, z, "calibration", window_seconds(rate))
         meas = streams_of(session, t_start, split, z, "measurement", window_seconds(rate))
         bs = [sequential_budget(cal, meas, b, rate) for b in budgets]
-        res[n] = {"budgets": [asdict(b) for b in bs], "calibration_streams": len(cal), "measurement_streams": len(meas),
+        res[n] = {"budgets": [asdict(b) for b in bs], "threshold_spread": threshold_spread(cal, meas, budgets, rate),
+                  "calibration_streams": len(cal), "measurement_streams": len(meas),
                   "clean_z_mean": {"calibration": float(np.mean(np.concatenate(cal))) if cal else None,
                                    "measurement": float(np.mean(np.concatenate(meas))) if meas else None}}
     return {"row_rate_hz": rate, "hours": manifest["hours"], "decisions": manifest["decisions"], "detectors": res}
