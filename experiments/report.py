@@ -516,12 +516,18 @@ def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
                     f"{doc.get('git', {}).get('commit', '?')[:10]}")
     body = []
     for det, b in doc.get("sequential_budgets", {}).items():
+        spread = {r["budget_per_h"]: r for r in b.get("threshold_spread", [])}  # absent in reports before it
         for x in b["budgets"]:
             ci = "–" if x["rate_ci"] is None else f"[{x['rate_ci'][0]:.3g}, {x['rate_ci'][1]:.3g}]"
-            body.append([det, f"{x['budget_per_h']:g}", _num(x["threshold"]), _num(x["rate_per_h"]), ci,
+            r = spread.get(x["budget_per_h"], {}).get("rate_per_h")
+            resplit = "–" if r is None else f"{r['q50']:.3g} [{r['q05']:.3g}, {r['q95']:.3g}]"
+            body.append([det, f"{x['budget_per_h']:g}", _num(x["threshold"]), _num(x["rate_per_h"]), ci, resplit,
                          "yes" if x["estimable"] else "no"])
-    lines += ["### Sequential alarm budgets", "", _md_table(["detector", "budget/h", "threshold", "rate/h", "95 % CI",
-                                                              "estimable"], body), ""]
+    lines += ["### Sequential alarm budgets", "",
+              "rate/h and its CI: this split's measurement hours; re-splits: the measured rate's median and 5-95 % "
+              "range over random re-splits of the same clean streams (which hours set the threshold).", "",
+              _md_table(["detector", "budget/h", "threshold", "rate/h", "95 % CI", "re-splits rate/h", "estimable"],
+                        body), ""]
     body = []
     for g in doc.get("goal", []):
         frac = g["caught_before_1mm_fraction"]
