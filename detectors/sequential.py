@@ -154,6 +154,19 @@ def _decisions(streams: Sequence[np.ndarray]) -> int:
     return int(sum(len(z) for z in streams))
 
 
+def measured_rate(streams: Sequence[np.ndarray], threshold: float, row_rate_hz: float, drift: float = DRIFT,
+                  confidence: float = 0.95) -> tuple[int, float, tuple[float, float]]:
+    """Alarms of the CUSUM at ``threshold`` over clean ``streams``, as a count, a rate per hour
+    and its Clopper-Pearson interval over the streams' decisions (per hour)."""
+    n = _decisions(streams)
+    if n < 1:
+        raise ValueError("measured_rate: the streams hold no decision")
+    dph = decisions_per_hour(row_rate_hz)
+    k = count_alarms(streams, threshold, drift)
+    lo, hi = clopper_pearson(k, n, confidence)
+    return k, k / n * dph, (lo * dph, hi * dph)
+
+
 def sequential_budget(calibration: Sequence[np.ndarray], measurement: Sequence[np.ndarray], budget_per_hour: float,
                       row_rate_hz: float, drift: float = DRIFT, min_expected: float = MIN_EXPECTED_EXCEEDANCES,
                       confidence: float = 0.95) -> AlarmBudget:
@@ -175,9 +188,7 @@ def sequential_budget(calibration: Sequence[np.ndarray], measurement: Sequence[n
     else:
         thr = calibrate_threshold(calibration, allowed, drift)
         if n_meas:
-            exc = count_alarms(measurement, thr, drift)
-            lo, hi = clopper_pearson(exc, n_meas, confidence)
-            rate, ci = exc / n_meas * dph, (lo * dph, hi * dph)
+            exc, rate, ci = measured_rate(measurement, thr, row_rate_hz, drift, confidence)
         if expected + 1e-9 < min_expected:
             reason = (f"not estimable: {n_meas / dph:.3g} clean measurement hours expect {expected:.3g} false alarms "
                       f"at {budget_per_hour:g}/h, {min_expected:g} needed ({min_expected / budget_per_hour:.3g} hours)")

@@ -528,6 +528,13 @@ def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
               "range over random re-splits of the same clean streams (which hours set the threshold).", "",
               _md_table(["detector", "budget/h", "threshold", "rate/h", "95 % CI", "re-splits rate/h", "estimable"],
                         body), ""]
+    body = [[det, cond, f"{r['budget_per_h']:g}", f"{r['hours']:.3g}", str(r["alarms"]), _num(r["rate_per_h"]),
+             f"[{r['rate_ci'][0]:.3g}, {r['rate_ci'][1]:.3g}]"]
+            for det, b in doc.get("sequential_budgets", {}).items()
+            for cond, rows in b.get("rate_by_condition", {}).items() for r in rows]
+    if body:
+        lines += ["Measured rate per procedure type (lane generator/load, measurement hours only):", "",
+                  _md_table(["detector", "condition", "budget/h", "hours", "alarms", "rate/h", "95 % CI"], body), ""]
     body = []
     for g in doc.get("goal", []):
         frac = g["caught_before_1mm_fraction"]

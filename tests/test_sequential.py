@@ -179,3 +179,32 @@ def test_threshold_spread_is_narrow_on_stationary_streams_and_flags_a_drifting_p
     assert width(wide[20.0]) > width(flat[20.0])
     none = threshold_spread(cal[:10], meas, (1.0,), rate, resplits=5)[0]
     assert none["resplits"] == 0 and none["rate_per_h"] is None  # 10 streams (0.4 h) allow no alarm at 1/h
+
+
+def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
+    from detectors.sequential import sequential_budget
+    from experiments.campaign.hours import Lane
+    from experiments.sequential.evaluate import _rates_by_condition
+
+    rng = np.random.default_rng(1)
+    lanes = [Lane(0, "unloaded", "teleop", 1, 3000.0, ("calibration", "measurement")),
+             Lane(1, "unloaded", "sweep", 2, 3000.0, ("calibration", "measurement"))]
+    manifest = {"lanes": [dict(vars(ln), segment_splits=list(ln.segment_splits)) for ln in lanes]}
+    n = 1000  # windows per split and lane (1.5 s each at 100 rows/s)
+    session, t_start, split, z = [], [], [], []
+    for ln, shift in zip(lanes, (0.6, -0.6)):  # the teleop lane runs hotter than the sweep lane
+        for k, name in enumerate(("calibration", "measurement")):
+            session += [ln.name] * n
+            t_start += list(1500.0 * k + 1.5 * np.arange(n))
+            split += [name] * n
+            z += list(rng.normal(shift, 1.0, n))
+    session, t_start, split, z = map(np.array, (session, t_start, split, z))
+    cal = [z[(session == ln.name) & (split == "calibration")] for ln in lanes]
+    meas = [z[(session == ln.name) & (split == "measurement")] for ln in lanes]
+    budget = sequential_budget(cal, meas, 20.0, 100.0)
+    by = _rates_by_condition(manifest, session, t_start, split, z, [budget], 100.0)
+    assert set(by) == {"teleop/unloaded", "sweep/unloaded"}
+    hot, cold = by["teleop/unloaded"][0], by["sweep/unloaded"][0]
+    assert hot["hours"] == cold["hours"] == n / 2400
+    assert hot["alarms"] + cold["alarms"] == budget.exceedances  # the pooled rate splits into the two
+    assert hot["rate_per_h"] > 1.5 * budget.rate_per_h > 0 and cold["rate_per_h"] < 0.5 * budget.rate_per_h

@@ -14,7 +14,9 @@ Stages (each resumable from its files under ``out``):
    ``threshold_spread`` beside each detector's budgets: the measured rate's 5/50/95 % points over
    200 random re-splits of the pooled clean streams into calibration and measurement hours of
    the same sizes (detectors.sequential.threshold_spread): how much of a budget's measured rate
-   is the luck of which clean hours set the threshold.
+   is the luck of which clean hours set the threshold. ``rate_by_condition``: the measured rate at
+   each threshold on each lane condition's (generator/load) measurement streams alone: a budget
+   is an average over the clean hours' mix of procedures, and one procedure type may see more.
 3. **Persistent trials** (``sessions`` test sessions of the campaign, their generator, load and
    seed, commands long enough for the horizon): from the clean session's state at ``start_s``,
    every point x pattern x magnitude persists for ``horizon_s`` (step from the onset; ramp from 0
@@ -73,6 +75,7 @@ from detectors.sequential import (
     DRIFT,
     Standardiser,
     first_crossings,
+    measured_rate,
     sequential_budget,
     sequential_name,
     streams_of,
@@ -81,7 +84,7 @@ from detectors.sequential import (
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.config import code_fingerprint
-from experiments.campaign.hours import iter_hours, load_manifest
+from experiments.campaign.hours import Lane, iter_hours, load_manifest
 from experiments.campaign.runner import finite
 from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
 from experiments.sequential.streams import clean_state, run_streams, window_end_times
@@ -90,7 +93,7 @@ from twin.autonomous import check_mode
 from twin.injection import POINTS, Injection, torque_for_deviation
 from twin.model import Twin
 from twin.params import TwinParams
-from twin.timebase import frame_rate, window_seconds
+from twin.timebase import decisions_per_hour, frame_rate, window_seconds
 
 #: Sources whose text decides the trials' and the adaptive runs' numbers.
 CODE = ("twin/*.py", "models/*.xml", "detectors/*.py", "experiments/campaign/*.py", "experiments/sequential/*.py")
@@ -198,6 +201,31 @@ def _standardisers(out: Path, report: dict[str, Any], dets: dict[str, Any]) -> d
     return {n: Standardiser.fit(d.score(clean)) for n, d in dets.items()}
 
 
+def _rates_by_condition(manifest: dict[str, Any], session: np.ndarray, t_start: np.ndarray, split: np.ndarray,
+                        z: np.ndarray, budgets: list[Any], rate: float) -> dict[str, list[dict[str, Any]]]:
+    """Per lane condition (``generator/load``) the measured false-alarm rate at each budget's
+    threshold on that condition's measurement streams: a budget is an average over the clean
+    hours' mix of procedures, and the rate one procedure type sees can differ from it."""
+    condition = {Lane(**{**ln, "segment_splits": tuple(ln["segment_splits"])}).name: f"{ln['generator']}/{ln['load']}"
+                 for ln in manifest["lanes"]}
+    of = np.array([condition[s] for s in session.tolist()], dtype=object)
+    out: dict[str, list[dict[str, Any]]] = {}
+    for c in sorted(set(condition.values())):
+        m = of == c
+        meas = streams_of(session[m], t_start[m], split[m], z[m], "measurement", window_seconds(rate))
+        if not meas:
+            continue
+        hours = sum(len(x) for x in meas) / decisions_per_hour(rate)
+        rows = []
+        for b in budgets:
+            if b.threshold is None:
+                continue
+            k, r, ci = measured_rate(meas, b.threshold, rate)
+            rows.append({"budget_per_h": b.budget_per_h, "hours": hours, "alarms": k, "rate_per_h": r, "rate_ci": list(ci)})
+        out[c] = rows
+    return out
+
+
 def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], std: dict[str, Standardiser],
                        budgets: tuple[float, ...], progress: bool = False) -> dict[str, Any]:
     """Per detector: the CUSUM budgets (thresholds, measured rates) and the stream counts."""
@@ -228,6 +256,7 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
         meas = streams_of(session, t_start, split, z, "measurement", window_seconds(rate))
         bs = [sequential_budget(cal, meas, b, rate) for b in budgets]
         res[n] = {"budgets": [asdict(b) for b in bs], "threshold_spread": threshold_spread(cal, meas, budgets, rate),
+                  "rate_by_condition": _rates_by_condition(manifest, session, t_start, split, z, bs, rate),
                   "calibration_streams": len(cal), "measurement_streams": len(meas),
                   "clean_z_mean": {"calibration": float(np.mean(np.concatenate(cal))) if cal else None,
                                    "measurement": float(np.mean(np.concatenate(meas))) if meas else None}}
