@@ -216,3 +216,6 @@ def test_report_of_a_committed_sequential_run(tmp_path):
     assert "Caught before the physical tip moved 1 mm" in md and "The adaptive attacker" in md
     assert (tmp_path / "sequential_teleoperation-adaptive.png").is_file()
     assert md.count("\n| ") >= len(doc["goal"]) + len(doc["adaptive"])  # one table row per goal and adaptive entry
+    spread = doc["sequential_budgets"]["sequential_cusum[tracking]"]["threshold_spread"][-1]["rate_per_h"]
+    assert f"{spread['q50']:.3g} [{spread['q05']:.3g}, {spread['q95']:.3g}]" in md  # the re-splits column
+    assert "Measured rate per procedure type" in md and "| sweep/500g |" in md
