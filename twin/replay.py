@@ -197,7 +197,9 @@ def gravity_feedforward(jpos_d: np.ndarray, every: int = GRAVITY_EVERY) -> np.nd
 
 def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY) -> list[np.ndarray]:
     """``gravity_feedforward`` of several trials' set points, their knots' kinematics evaluated
-    in one call (per row the same arithmetic, so each result equals its own call's)."""
+    in one call: per row the same arithmetic, so each result equals its own call's, except that
+    numpy's matrix products on a single row may differ in the last bit (1e-17 Nm) from the same
+    row among many (a one-tick trial's single knot)."""
     knots = []
     for jpos_d in setpoints:
         n = len(jpos_d)

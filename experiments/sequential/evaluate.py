@@ -201,17 +201,22 @@ def _standardisers(out: Path, report: dict[str, Any], dets: dict[str, Any]) -> d
     return {n: Standardiser.fit(d.score(clean)) for n, d in dets.items()}
 
 
-def _rates_by_condition(manifest: dict[str, Any], session: np.ndarray, t_start: np.ndarray, split: np.ndarray,
-                        z: np.ndarray, budgets: list[Any], rate: float) -> dict[str, list[dict[str, Any]]]:
-    """Per lane condition (``generator/load``) the measured false-alarm rate at each budget's
-    threshold on that condition's measurement streams: a budget is an average over the clean
-    hours' mix of procedures, and the rate one procedure type sees can differ from it."""
+def _conditions(manifest: dict[str, Any], session: np.ndarray) -> np.ndarray:
+    """The lane condition (``generator/load``) of each clean-hour decision, from its lane's name."""
     condition = {Lane(**{**ln, "segment_splits": tuple(ln["segment_splits"])}).name: f"{ln['generator']}/{ln['load']}"
                  for ln in manifest["lanes"]}
-    of = np.array([condition[s] for s in session.tolist()], dtype=object)
+    return np.array([condition[s] for s in session.tolist()], dtype=object)
+
+
+def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np.ndarray, split: np.ndarray,
+                        z: np.ndarray, budgets: list[Any], rate: float) -> dict[str, list[dict[str, Any]]]:
+    """Per lane condition (``conditions``: per decision, ``_conditions``) the measured false-alarm
+    rate at each budget's threshold on that condition's measurement streams: a budget is an
+    average over the clean hours' mix of procedures, and the rate one procedure type sees can
+    differ from it."""
     out: dict[str, list[dict[str, Any]]] = {}
-    for c in sorted(set(condition.values())):
-        m = of == c
+    for c in sorted(set(conditions.tolist())):
+        m = conditions == c
         meas = streams_of(session[m], t_start[m], split[m], z[m], "measurement", window_seconds(rate))
         if not meas:
             continue
@@ -249,6 +254,7 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
     session = np.concatenate([m[0] for m in meta])
     t_start = np.concatenate([m[1] for m in meta])
     split = np.concatenate([m[2] for m in meta])
+    conditions = _conditions(manifest, session)
     res: dict[str, Any] = {}
     for n in dets:
         z = np.concatenate(parts[n])
@@ -256,7 +262,7 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
         meas = streams_of(session, t_start, split, z, "measurement", window_seconds(rate))
         bs = [sequential_budget(cal, meas, b, rate) for b in budgets]
         res[n] = {"budgets": [asdict(b) for b in bs], "threshold_spread": threshold_spread(cal, meas, budgets, rate),
-                  "rate_by_condition": _rates_by_condition(manifest, session, t_start, split, z, bs, rate),
+                  "rate_by_condition": _rates_by_condition(conditions, session, t_start, split, z, bs, rate),
                   "calibration_streams": len(cal), "measurement_streams": len(meas),
                   "clean_z_mean": {"calibration": float(np.mean(np.concatenate(cal))) if cal else None,
                                    "measurement": float(np.mean(np.concatenate(meas))) if meas else None}}
