@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twin.rig import DEFAULT_RIG, Rig, get_rig
 from twin.transmission import N_JOINTS
 
 TICK = 1e-3  #: s, the RAVEN control period (1 kHz); twin.control and the engines use this one
@@ -140,6 +141,9 @@ class TwinParams:
     #: 100: the recorder that wrote the public logs throttles ravenstate to 100 messages/s and
     #: writes one row per message (facts section 7); calibration may refit it to signatures.
     log_rate_hz: float = DEFAULT_LOG_RATE_HZ
+    #: the RAVEN software build the twin's control path and telemetry emulate (twin.rig): the
+    #: public logs' by default; calibration on the UIUC recordings runs ``uiuc-2015``
+    rig: str = DEFAULT_RIG
     #: what calibration found and how (hypothesis, fitted log rate, cost); not used by the physics
     calibration: dict = field(default_factory=dict, compare=False)
 
@@ -147,6 +151,17 @@ class TwinParams:
         if not (np.isfinite(self.log_rate_hz) and 0 < self.log_rate_hz <= 1.0 / TICK):
             raise ValueError(f"TwinParams.log_rate_hz: expected rows per second in (0, {1.0 / TICK:g}] "
                              f"(the 1 kHz telemetry is the fastest a log can be), got {self.log_rate_hz}")
+        get_rig(self.rig)  # a clear error for an unknown build
+
+    @property
+    def rig_spec(self) -> Rig:
+        """The ``Rig`` preset this parameter set names."""
+        return get_rig(self.rig)
+
+    @property
+    def servo_gains(self) -> ServoGains:
+        """The gains the rig's software runs: ``gains`` with the build's own jaw gains."""
+        return self.rig_spec.gains(self.gains)
 
     @property
     def substeps(self) -> int:
