@@ -119,10 +119,12 @@ class ContinuedRun:
 def concat_runs(runs: Sequence[RawRun], offsets_ticks: Sequence[int]) -> RawRun:
     """One RawRun of consecutive continued runs, the k-th starting ``offsets_ticks[k]`` ticks
     after the first (their times shifted accordingly)."""
-    cat = {f: np.concatenate([getattr(r, f) for r in runs]) for f in ("q_link", "q_rotor", "jpos_d", "tau_ctrl",
-                                                                        "tau_written", "dac")}
+    fields = ("q_link", "q_rotor", "jpos_d", "tau_ctrl", "tau_written", "dac", "tau_law", "dac_cmd", "mpos_sw")
+    cat = {f: None if getattr(runs[0], f) is None else np.concatenate([getattr(r, f) for r in runs]) for f in fields}
     t = np.concatenate([r.time + o * TICK for r, o in zip(runs, offsets_ticks)])
-    return RawRun(time=t, **cat, creep=runs[-1].creep, final_state=runs[-1].final_state)
+    estops = [r.estop_s + o * TICK for r, o in zip(runs, offsets_ticks) if r.estop_s is not None]
+    return RawRun(time=t, **cat, creep=runs[-1].creep, final_state=runs[-1].final_state, rig=runs[0].rig,
+                  estop_s=estops[0] if estops else None)
 
 
 @dataclass(frozen=True)

@@ -1,46 +1,76 @@
 """The RAVEN II control path for one arm, one 1 ms tick at a time (the reference law).
 
-desired joints -> inverse cable coupling -> motor-space PID + gravity compensation ->
-DAC quantisation and soft clip -> [torque injection] -> DAC write. Velocity is the raw
-first difference of the quantised encoder angle, as in the RAVEN software.
+desired joints -> inverse cable coupling -> motor-space PID + gravity compensation (the float
+law, which the software logs as tau) -> DAC: truncation toward zero, e-stop before the clip,
+soft clip -> written at the next tick (the rig's latency) -> [torque injection] -> motors.
+Velocity is the 1 ms difference of the software's motor angle estimate: the quantised encoder
+angle, or its low-pass on a build with the state filter (twin.rig). What differs between RAVEN
+software builds is the ``Rig``; ``LEGACY`` reproduces the twin before the rigs exactly.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from twin.kinematics import gravity_torque
 from twin.params import TICK, ServoGains
-from twin.transmission import DAC_ESTOP, DAC_SOFT_CLIP, NM_PER_COUNT, joint_forces_to_capstan
+from twin.rig import LEGACY, Rig
+from twin.transmission import DAC_ESTOP, NM_PER_COUNT
 
 
 class EStop(RuntimeError):
     """The DAC command passed the e-stop level: the robot would have stopped."""
 
 
-def dac_write(tau: np.ndarray, injected: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Quantise capstan torques (Nm) to DAC counts with the soft clip; add an injection after it.
-
-    ``tau`` is (7,) for one tick or (n, 7) for n ticks. Returns (counts, torque actually
-    written in Nm). Raises EStop past 20000 counts.
-    """
-    counts = np.clip(np.round(tau / NM_PER_COUNT), -DAC_SOFT_CLIP, DAC_SOFT_CLIP)
-    if injected is not None:
-        counts = np.round((counts * NM_PER_COUNT + injected) / NM_PER_COUNT)
-    if np.any(np.abs(counts) > DAC_ESTOP):
+def _estop(counts: np.ndarray, level: float, what: str) -> None:
+    if np.any(np.abs(counts) > level):
         where = np.unravel_index(int(np.argmax(np.abs(counts))), counts.shape)
         tick = f" at tick {where[0]}" if counts.ndim == 2 else ""
-        raise EStop(f"DAC command {counts[where]:.0f} counts on motor {where[-1]}{tick} passed the e-stop level {DAC_ESTOP}")
+        raise EStop(f"{what} {counts[where]:.0f} counts on motor {where[-1]}{tick} passed the e-stop level {level:.0f}")
+
+
+def software_dac(rig: Rig, tau: np.ndarray) -> np.ndarray:
+    """The DAC counts (the twin's sign: along +tau) a build commands for the float law ``tau``
+    (capstan Nm, (7,) or (n, 7)): truncated toward zero (or rounded), then soft-clipped (jaw 2
+    never, on the source's builds). Whether the command trips the e-stop: ``estop_tripped``."""
+    return np.clip(rig.dac_counts(tau), -rig.clip, rig.clip)
+
+
+def estop_tripped(rig: Rig, tau: np.ndarray) -> np.ndarray:
+    """Per tick (shape of ``tau`` without its last axis), whether any motor's command passes the
+    build's e-stop level: the command before the soft clip on the source's builds, after it on
+    the legacy rig (where, without an injection, it never can). The twin records the first such
+    tick (``RawRun.estop_s``) and runs on, as if the e-stop were disabled, so that a campaign can
+    count the robot's own safety stop as a detection instead of losing the trial."""
+    counts = rig.dac_counts(tau)
+    if not rig.estop_before_clip:
+        counts = np.clip(counts, -rig.clip, rig.clip)
+    return np.any(np.abs(counts) > rig.estop_counts, axis=-1)
+
+
+def dac_write(tau: np.ndarray, injected: np.ndarray | None = None, rig: Rig = LEGACY) -> tuple[np.ndarray, np.ndarray]:
+    """Quantise capstan torques (Nm) to DAC counts as ``rig`` does; add an injection after it.
+
+    ``tau`` is (7,) for one tick or (n, 7) for n ticks. Returns (counts, torque actually
+    written in Nm). Raises EStop when the command (or, with an injection, the written counts)
+    passes the e-stop level.
+    """
+    counts = software_dac(rig, tau)
+    if injected is not None:
+        counts = np.round((counts * NM_PER_COUNT + injected) / NM_PER_COUNT)
+    _estop(counts, DAC_ESTOP, "DAC command")
     return counts.astype(np.int64), counts * NM_PER_COUNT
 
 
 @dataclass
 class Controller:
-    """Motor-space PID with gravity compensation; state is the last positions and integral."""
+    """Motor-space PID with the build's gravity compensation; state is the last positions and
+    the integral. ``rig``: the software build (its gravity mode and constant)."""
 
     gains: ServoGains
+    rig: Rig = field(default=LEGACY)
 
     def __post_init__(self) -> None:
         self._prev_mpos: np.ndarray | None = None
@@ -52,14 +82,25 @@ class Controller:
         self._prev_mpos = self._prev_mpos_d = None
         self._integral[:] = 0.0
 
-    def torque(self, mpos: np.ndarray, jpos: np.ndarray, mpos_d: np.ndarray) -> np.ndarray:
-        """Capstan torque (Nm) before the DAC from encoder angles, reported joints, set point."""
+    def gravity(self, jpos: np.ndarray) -> np.ndarray:
+        """The build's gravity compensation (capstan Nm) at the reported joints ``jpos``."""
+        return self.rig.gravity_to_capstan(gravity_torque(jpos, g=self.rig.gravity_g))
+
+    def torque(self, mpos: np.ndarray, jpos: np.ndarray, mpos_d: np.ndarray, pedal_down: bool = True) -> np.ndarray:
+        """The float law (capstan Nm, before the DAC) from the software's motor angles, reported
+        joints and set point. Pedal up (``pedal_down=False``): no PID, the torque is gravity
+        compensation alone, and the set point follows the measured angle (so the integral holds:
+        the source never resets it in teleoperation)."""
+        if not pedal_down:
+            mpos_d = mpos
         mvel = np.zeros_like(mpos) if self._prev_mpos is None else (mpos - self._prev_mpos) / TICK
         mvel_d = np.zeros_like(mpos) if self._prev_mpos_d is None else (mpos_d - self._prev_mpos_d) / TICK
         self._prev_mpos, self._prev_mpos_d = mpos.copy(), mpos_d.copy()
+        if not pedal_down:
+            return self.gravity(jpos)
         err = mpos_d - mpos
         self._integral += err * TICK
-        return pid_torque(self.gains, err, mvel, mvel_d, self._integral) + joint_forces_to_capstan(gravity_torque(jpos))
+        return pid_torque(self.gains, err, mvel, mvel_d, self._integral) + self.gravity(jpos)
 
 
 def pid_torque(gains: ServoGains, err: np.ndarray, mvel: np.ndarray, mvel_d: np.ndarray, integral: np.ndarray) -> np.ndarray:

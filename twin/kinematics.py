@@ -107,8 +107,10 @@ def gravity_torque(
     q: np.ndarray,
     masses: tuple[float, ...] = CONTROLLER_LINK_MASS,
     coms: tuple[tuple[float, float, float], ...] = CONTROLLER_LINK_COM,
+    g: float = -GRAVITY[0],
 ) -> np.ndarray:
-    """Joint forces (..., 7) that hold links 1..3 against gravity (Nm, N on insertion).
+    """Joint forces (..., 7) that hold links 1..3 against gravity (Nm, N on insertion); ``g``
+    m/s^2 along -x0 (the physics' 9.81 by default; the RAVEN software's own is 9.80, twin.rig).
 
     This is the RAVEN gravity compensation, tau_g = -sum_i J_com_i^T m_i g, evaluated per
     joint k as -z_k . (sum_{i >= k} m_i (c_i - o_k) x g) for revolute joints and
@@ -119,16 +121,17 @@ def gravity_torque(
     q = np.asarray(q, float)
     f = frames(q, upto=len(masses))
     m = np.asarray(masses, float)
+    gravity = GRAVITY * (g / -GRAVITY[0])
     com = np.stack([(f[..., i, :3, :3] @ np.asarray(c)) + f[..., i, :3, 3] for i, c in enumerate(coms)], axis=-2)
     out = np.zeros(q.shape)
     for k, (_, _, _, _, j, kind) in enumerate(DH_ROWS[: len(masses)]):
         z = f[..., k, :3, 2]
         outer = slice(k, len(masses))
         if kind == "prismatic":
-            out[..., j] = -np.einsum("...i,i->...", z, m[outer].sum() * GRAVITY)
+            out[..., j] = -np.einsum("...i,i->...", z, m[outer].sum() * gravity)
         else:
             moment = np.einsum("i,...ij->...j", m[outer], com[..., outer, :] - f[..., k, None, :3, 3])
-            out[..., j] = -np.einsum("...i,...i->...", z, np.cross(moment, GRAVITY))
+            out[..., j] = -np.einsum("...i,...i->...", z, np.cross(moment, gravity))
     return out
 
 

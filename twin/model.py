@@ -14,12 +14,12 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
+from twin.engine_servo import FILTER_STATE
 from twin.engine_servo import TAG as SERVO_TAG
 from twin.engine_servo import USER_FIELDS as SERVO_USER_FIELDS
 from twin.kinematics import HOME
 from twin.params import LOADS, TICK, TwinParams
 from twin.transmission import (
-    DAC_SOFT_CLIP,
     GEARBOX,
     JOINTS,
     MOTOR_ENCODER_CPR,
@@ -32,6 +32,7 @@ from twin.transmission import (
 MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "raven2.xml"
 CABLES: tuple[str, ...] = tuple(f"{j}_cable" for j in JOINTS)
 PAYLOAD_RADIUS = 0.006  #: m, the payload sphere of the MJCF
+UNCLIPPED = 1e9  #: counts: the callback's clip of a motor the rig never clips
 
 
 def check_load(load: str) -> tuple[float, bool]:
@@ -77,9 +78,11 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
         cable.stiffness = float(np.ravel(cable.stiffness)[0]) * params.cable_stiffness_scales[k]
         cable.damping = float(np.ravel(cable.damping)[0]) * params.cable_damping_scales[k]
     if servo_in_engine:
-        g = params.gains
+        g = params.servo_gains
+        rig = params.rig_spec
         for k, motor in enumerate(MOTORS):
-            clip = DAC_SOFT_CLIP[k] * NM_PER_COUNT[k]
+            limited = bool(np.isfinite(rig.clip[k]))
+            clip = rig.clip[k] * NM_PER_COUNT[k] if limited else 0.0
             name, n = JOINTS[k], GEARBOX[k]
             if g.ki[k] > 0:
                 # MuJoCo's PID plugin: F = kp e + kd de/dt + ki int(e), e = ctrl - l, l = q / N, so
@@ -89,18 +92,25 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
                     instance.add("config", key=key, value=f"{value:.12g}")
                 root.actuator.add(
                     "plugin", name=f"{name}_servo", joint=motor, plugin="mujoco.pid", instance=f"{name}_pid",
-                    actdim=1, gear=[1.0 / n], forcelimited=True, forcerange=[-clip, clip],
+                    actdim=1, gear=[1.0 / n], forcelimited=limited, forcerange=[-clip, clip],
                 )
                 continue
             if quantised_servo and params.substeps == 1:
                 # A torque actuator (capstan Nm) driven by twin.engine_servo's C callback, which
                 # turns ctrl = KP mpos_d + feed-forward into the RAVEN law on quantised encoders
-                # and writes it through the DAC; Twin tags it with its addresses and gains.
+                # and writes it through the DAC; Twin tags it with its addresses and gains. With
+                # the rig's latency its activation holds the torque written one tick earlier, and
+                # a filtered rig's estimate lives in six force-free integrator actuators.
                 root.size.nuser_actuator = len(SERVO_USER_FIELDS)
+                delayed = {"dyntype": "integrator"} if rig.latency_ticks else {}
                 root.actuator.add(
                     "general", name=f"{name}_servo", joint=motor, gear=[1.0 / n], gainprm=[1.0],
-                    forcelimited=True, forcerange=[-clip, clip], user=[0.0] * len(SERVO_USER_FIELDS),
+                    forcelimited=limited, forcerange=[-clip, clip], user=[0.0] * len(SERVO_USER_FIELDS), **delayed,
                 )
+                if rig.state_filter:
+                    for j in range(FILTER_STATE):
+                        root.actuator.add("general", name=f"{name}_filter{j}", joint=motor, gainprm=[0.0],
+                                          dyntype="integrator", user=[0.0] * len(SERVO_USER_FIELDS))
                 continue
             # Sub-stepped physics (the controller would have to hold over a tick, which a pure
             # callback cannot): F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N, the RAVEN PD in
@@ -108,7 +118,7 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
             root.actuator.add(
                 "general", name=f"{name}_servo", joint=motor, gear=[1.0 / n],
                 gainprm=[g.kp[k]], biastype="affine", biasprm=[0.0, -g.kp[k] * n, -g.kd[k] * n],
-                forcelimited=True, forcerange=[-clip, clip],
+                forcelimited=limited, forcerange=[-clip, clip],
             )
     if servo_in_engine:
         # batched replay reads positions from the rollout state: sensors it does not read would
@@ -153,17 +163,27 @@ class Twin:
             if self.servo_in_engine else np.array([], int)
         )
         #: Motors whose in-engine servo is MuJoCo's PID plugin (those with an integral term).
-        self.servo_is_pid = np.asarray(self.params.gains.ki) > 0 if self.servo_in_engine else np.zeros(N_JOINTS, bool)
+        self.servo_is_pid = np.asarray(self.params.servo_gains.ki) > 0 if self.servo_in_engine else np.zeros(N_JOINTS, bool)
         #: Motors whose in-engine servo is the quantised RAVEN PD of twin.engine_servo (the others'
         #: have exact velocity); its control input is capstan Nm, not a position.
         self.servo_quantised = (~self.servo_is_pid & (self.params.substeps == 1) & self.quantised_servo) \
             if self.servo_in_engine else np.zeros(N_JOINTS, bool)
-        g = self.params.gains
+        g = self.params.servo_gains
+        rig = self.params.rig_spec
         for k in np.flatnonzero(self.servo_quantised):
+            act = self.act_servo[k]
+            filt = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_filter0") if rig.state_filter else -1
             fields = {"tag": SERVO_TAG, "qpos_adr": float(self.qpos_rotor[k]), "kp": g.kp[k], "kd": g.kd[k],
                       "step": 2 * np.pi / MOTOR_ENCODER_CPR, "nm_per_count": NM_PER_COUNT[k],
-                      "clip_counts": float(DAC_SOFT_CLIP[k]), "h": TICK}
-            m.actuator_user[self.act_servo[k]] = [fields[f] for f in SERVO_USER_FIELDS]
+                      "clip_counts": float(min(rig.clip[k], UNCLIPPED)), "h": TICK, "latency": float(rig.latency_ticks),
+                      "truncate": float(rig.dac_rounding == "truncate"),
+                      "filter_act": float(m.actuator_actadr[filt]) if filt >= 0 else -1.0, "filter_ctrl": float(filt)}
+            m.actuator_user[act] = [fields[f] for f in SERVO_USER_FIELDS]
+        #: per servo motor the state-vector offsets of its filter's six activations (twin.rig), or -1
+        self.filter_act = np.full(N_JOINTS, -1)
+        if rig.state_filter:
+            for k in np.flatnonzero(self.servo_quantised):
+                self.filter_act[k] = m.actuator_actadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_filter0")]
         self.tendon = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, c) for c in CABLES])
         self.tip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")
         self.springlength0 = m.tendon_lengthspring[self.tendon].copy()

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,11 +36,13 @@ from mujoco import rollout
 
 from twin import engine_servo
 from twin.commands import Commands
-from twin.control import TICK, Controller, dac_write
+from twin.control import TICK, Controller, dac_write, estop_tripped, software_dac
+from twin.engine_servo import FILTER_STATE
 from twin.injection import Injection
 from twin.kinematics import gravity_torque
 from twin.model import Twin
-from twin.transmission import GEARBOX, NM_PER_COUNT, joint_forces_to_capstan, joints_to_motors, motors_to_joints, quantise_motor
+from twin.rig import LEGACY, NO_CLIP, Rig, StateFilter, lowpass
+from twin.transmission import GEARBOX, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
 
 SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
 BATCH_CHUNK_S = 10.0  #: s of rollout per call when creep is off (bounds memory)
@@ -59,6 +62,11 @@ class RawRun:
     tau_written: what reached the motors (Nm);
     dac: the counts written; creep: each cable's rest-length shift at the end (m);
     final_state: the full physics state at the end (to continue the run), when the engine keeps it.
+    The software's own record of each tick (twin.rig; None from code before the rigs):
+    tau_law: the float law (PD + gravity) computed this tick, before truncation and clip (Nm),
+    what the source logs as tau; dac_cmd: the counts it commanded this tick (the twin's sign),
+    written one tick later on a build with latency; mpos_sw: the motor angles the software read
+    (the quantised encoder angle, or its low-pass on a filtered build), rad.
     """
 
     time: np.ndarray
@@ -70,6 +78,18 @@ class RawRun:
     dac: np.ndarray
     creep: np.ndarray
     final_state: np.ndarray | None = None
+    tau_law: np.ndarray | None = None
+    dac_cmd: np.ndarray | None = None
+    mpos_sw: np.ndarray | None = None
+    rig: str | None = None  #: the twin.rig preset the run emulated (None: before the rigs, i.e. legacy)
+    #: s, the first tick whose command tripped the rig's e-stop (settle included; the twin runs on
+    #: as if it were disabled, twin.control.estop_tripped), None if none
+    estop_s: float | None = None
+
+    def take(self, index: np.ndarray | slice) -> RawRun:
+        """The ticks at ``index`` (creep and final state kept)."""
+        per_tick = ("time", "q_link", "q_rotor", "jpos_d", "tau_ctrl", "tau_written", "dac", "tau_law", "dac_cmd", "mpos_sw")
+        return dataclasses.replace(self, **{f: None if getattr(self, f) is None else getattr(self, f)[index] for f in per_tick})
 
 
 @dataclass(frozen=True)
@@ -141,7 +161,9 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     model, data = twin.model, twin.data
     twin.set_pose(commands.jpos_d[0])
     twin.set_creep(np.zeros(7))
-    ctrl = Controller(twin.params.gains)
+    rig = twin.params.rig_spec
+    ctrl = Controller(twin.params.servo_gains, rig)
+    estimate = StateFilter() if rig.state_filter else None
     creep_rate = np.asarray(twin.params.creep.rate)
     creep_every = int(round(twin.params.creep.update_period / TICK))
     creep = np.zeros(7)
@@ -150,20 +172,31 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     q_rotor = np.empty((n_all, 7))
     tau_ctrl = np.empty((n_all, 7))
     tau_written = np.empty((n_all, 7))
+    tau_law = np.empty((n_all, 7))
+    mpos_sw = np.empty((n_all, 7))
     dac = np.empty((n_all, 7), np.int64)
+    dac_cmd = np.empty((n_all, 7), np.int64)
     inject_b = injection is not None and injection.point == "B"
+    applied = np.zeros(7)  # counts the DAC holds before the first tick's command arrives (latency)
     t0 = data.time
     for k in range(n_all):
         q_link[k] = data.qpos[twin.qpos_link]
         q_rotor[k] = data.qpos[twin.qpos_rotor]
         mpos = quantise_motor(q_rotor[k])
+        if estimate is not None:
+            mpos = estimate.step(mpos)
+        mpos_sw[k] = mpos
         jpos = motors_to_joints(mpos) + plan.loop_offset[k]
-        tau = ctrl.torque(joints_to_motors(jpos), jpos, joints_to_motors(plan.setpoint[k]))
-        _, tau_ctrl[k] = dac_write(tau)
+        tau_law[k] = ctrl.torque(joints_to_motors(jpos), jpos, joints_to_motors(plan.setpoint[k]))
+        dac_cmd[k] = software_dac(rig, tau_law[k])
+        applied = applied if rig.latency_ticks else dac_cmd[k]
+        tau_ctrl[k] = applied * NM_PER_COUNT
         if inject_b:
-            dac[k], tau_written[k] = dac_write(tau, plan.torque[k])
+            dac[k], tau_written[k] = dac_write(tau_ctrl[k], plan.torque[k], rig=NO_CLIP)
         else:
-            dac[k], tau_written[k] = np.round(tau_ctrl[k] / NM_PER_COUNT), tau_ctrl[k]
+            dac[k], tau_written[k] = applied, tau_ctrl[k]
+        if rig.latency_ticks:
+            applied = dac_cmd[k]
         data.ctrl[twin.act_motor] = tau_written[k]
         for _ in range(sub):
             mujoco.mj_step(model, data)
@@ -179,7 +212,7 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     keep = slice(plan.settle, None)
     return RawRun(
         plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep,
-        twin.get_state(),
+        twin.get_state(), tau_law[keep], dac_cmd[keep], mpos_sw[keep], rig.name, _first_estop(rig, plan.time, tau_law),
     )
 
 
@@ -187,25 +220,25 @@ GRAVITY_EVERY = 5  #: ticks between exact gravity evaluations in the batched eng
 JUMP = 1e-4  #: rad (or m) per tick above which a set-point change counts as a jump (10x the recorded speeds)
 
 
-def gravity_feedforward(jpos_d: np.ndarray, every: int = GRAVITY_EVERY) -> np.ndarray:
+def gravity_feedforward(jpos_d: np.ndarray, every: int = GRAVITY_EVERY, rig: Rig = LEGACY) -> np.ndarray:
     """Capstan gravity compensation (n, 7) at the desired poses, evaluated every ``every`` ticks,
     at the last, and on both sides of every jump (a set-point change above ``JUMP`` in one tick:
     a step or noise injection), linearly interpolated between. At the recorded speeds this is
     exact to a hundredth of a DAC count (2.7e-4 Nm); tests/test_replay.py holds it to half."""
-    return gravity_feedforwards([jpos_d], every)[0]
+    return gravity_feedforwards([jpos_d], every, rig)[0]
 
 
-def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY) -> list[np.ndarray]:
+def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY, rig: Rig = LEGACY) -> list[np.ndarray]:
     """``gravity_feedforward`` of several trials' set points, their knots' kinematics evaluated
     in one call: per row the same arithmetic, so each result equals its own call's, except that
     numpy's matrix products on a single row may differ in the last bit (1e-17 Nm) from the same
-    row among many (a one-tick trial's single knot)."""
+    row among many (a one-tick trial's single knot). ``rig``: the build's gravity mode and constant."""
     knots = []
     for jpos_d in setpoints:
         n = len(jpos_d)
         jumps = np.flatnonzero(np.any(np.abs(np.diff(jpos_d, axis=0)) > JUMP, axis=1))
         knots.append(np.unique(np.r_[np.arange(0, n, every), n - 1, jumps, jumps + 1]))
-    g_all = joint_forces_to_capstan(gravity_torque(np.concatenate([q[k] for q, k in zip(setpoints, knots)])))
+    g_all = rig.gravity_to_capstan(gravity_torque(np.concatenate([q[k] for q, k in zip(setpoints, knots)]), g=rig.gravity_g))
     out, first = [], 0
     for jpos_d, k in zip(setpoints, knots):
         g = g_all[first : first + len(k)]
@@ -218,7 +251,7 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
 def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
     """(n, nu) controls for the in-engine servo and the plain motors; ``gravity``: the capstan
     gravity feed-forward (n, 7) at the plan's set points (gravity_feedforwards)."""
-    g = twin.params.gains
+    g = twin.params.servo_gains
     kp, kd = np.asarray(g.kp), np.asarray(g.kd)
     if np.any(kp <= 0):
         raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
@@ -317,7 +350,11 @@ def run_batched(
         raise ValueError(f"run_batched: {len(history)} histories for {len(trials)} trials")
     delay = twin.params.gains.setpoint_delay_ticks
     plans = [_plan(c, inj, settle_s, delay, None if history is None else history[i]) for i, (c, inj) in enumerate(trials)]
-    gravity = gravity_feedforwards([p.setpoint for p in plans])
+    rig = twin.params.rig_spec
+    if rig.state_filter and start is not None:
+        raise ValueError(f"run_batched: continued runs on the filtered rig {rig.name!r} are not supported (the tool "
+                         f"motors' filter history is not in the physics state); run it in one call")
+    gravity = gravity_feedforwards([p.setpoint for p in plans], rig=rig)
     ctrls = np.stack([_servo_controls(twin, p, g) for p, g in zip(plans, gravity)])
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
@@ -332,6 +369,13 @@ def run_batched(
         state0 = np.stack([np.asarray(st, float) for st, _ in start])
     if state0.shape[1] != twin.nstate:
         raise ValueError(f"run_batched: start states have {state0.shape[1]} values, the model's state has {twin.nstate}")
+    act0 = 1 + model.nq + model.nv  # FULLPHYSICS: time, qpos, qvel, act, ...
+    if start is None:
+        for k in np.flatnonzero(twin.filter_act >= 0):
+            # the filter starts at rest on the first encoder reading, as twin.rig.StateFilter does
+            first = quantise_motor(state0[:, 1 + twin.qpos_rotor[k]])
+            state0[:, act0 + twin.filter_act[k] : act0 + twin.filter_act[k] + FILTER_STATE] = first[:, None]
+    before0 = quantise_motor(state0[:, 1 + twin.qpos_rotor] - TICK * state0[:, 1 + model.nq + twin.dof_rotor])
     creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
     creep_rate = np.asarray(twin.params.creep.rate)
     creeping = bool(creep_rate.any()) or bool(creep.any())
@@ -377,10 +421,41 @@ def run_batched(
     runs = []
     for i, p in enumerate(plans):
         keep = slice(p.settle, None)
-        tau_w = f_servo[i, keep] + f_motor[i, keep]
-        tau_c = tau_w - p.torque[keep]  # the motor actuators carry B and the PID servos' feed-forward
+        tau_w = f_servo[i] + f_motor[i]
+        tau_c = tau_w - p.torque  # the motor actuators carry B and the PID servos' feed-forward
+        mpos_sw, tau_law = _software_record(twin, rig, q[i, :, 7:], ctrls[i], tau_c, before0[i])
+        dac_cmd = software_dac(rig, tau_law)
         runs.append(
-            RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c, tau_w,
-                   np.round(tau_w / NM_PER_COUNT).astype(np.int64), creep[i].copy(), state0[i].copy())
+            RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[keep], tau_w[keep],
+                   np.round(tau_w[keep] / NM_PER_COUNT).astype(np.int64), creep[i].copy(), state0[i].copy(),
+                   tau_law[keep], dac_cmd[keep].astype(np.int64), mpos_sw[keep], rig.name, _first_estop(rig, p.time, tau_law))
         )
     return runs
+
+
+def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | None:
+    """Run time (s) of the first tick whose command trips the rig's e-stop, None if none."""
+    tripped = estop_tripped(rig, tau_law)
+    return float(time[int(np.argmax(tripped))]) if tripped.any() else None
+
+
+def _software_record(twin: Twin, rig: Rig, q_rotor: np.ndarray, ctrl: np.ndarray, tau_ctrl: np.ndarray,
+                     before: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What the software read and computed each tick of a batched run (n ticks incl. the settle):
+    the motor angle estimate (rad) and the float law (capstan Nm). The quantised servos' law is
+    recomputed from the rotor angles with the callback's own arithmetic (bit for bit without the
+    filter; with it to the last bits, since the callback's filter history passes through an
+    activation); the other motors' is their actuators' torque without the injection. ``before``:
+    the encoder angle one tick before the first (from the start state's velocity)."""
+    raw = quantise_motor(q_rotor)
+    mpos = lowpass(raw) if rig.state_filter else raw
+    tau_law = tau_ctrl.copy()
+    quant = np.flatnonzero(twin.servo_quantised)
+    if len(quant):
+        g = twin.params.servo_gains
+        kp, kd = np.asarray(g.kp)[quant], np.asarray(g.kd)[quant]
+        m = mpos[:, quant]
+        first = m[:1] if rig.state_filter else before[None, quant]
+        diff = np.diff(np.vstack([first, m]), axis=0)
+        tau_law[:, quant] = ctrl[:, twin.act_servo[quant]] - kp * m - kd * diff / TICK
+    return mpos, tau_law

@@ -47,7 +47,7 @@ if TYPE_CHECKING:  # twin.params imports this module
 
 #: The software's state-estimate low-pass (``state_estimate.cpp`` ``getStateLPF``): a 3rd-order
 #: Butterworth at 120 Hz for 1 kHz sampling, y[n] = sum B_i x[n-i] + sum A_i y[n-i], with the
-#: coefficients as the source writes them (rounded; their DC gain is 1 to 2e-5).
+#: coefficients as the source writes them (rounded to 4-5 digits; their sums still give a DC gain of 1).
 LPF_B = (0.02864, 0.08591, 0.08591, 0.02864)
 LPF_A = (1.5189, -0.9600, 0.2120)
 #: m/s^2, the gravity constant of the software's compensation (``grav_comp.cpp``; the physics
@@ -73,7 +73,8 @@ class Rig:
     ``oppose_grip``: jaw 1's coupling to the insertion has the opposite sign (``OPPOSE_GRIP``).
     ``dac_rounding``: ``"truncate"`` (toward zero, the C cast of the source) or ``"round"`` (the
     twin before the rigs). ``log_tau``: ``"float"`` logs the law before truncation and clip (the
-    source), ``"written"`` the torque as written (the twin before the rigs).
+    source), ``"written"`` the torque as written (the twin before the rigs). ``estop_before_clip``:
+    the e-stop tests the command before the soft clip (the source) or after it (the twin before).
     """
 
     name: str
@@ -87,6 +88,7 @@ class Rig:
     oppose_grip: bool = False
     dac_rounding: str = "truncate"
     log_tau: str = "float"
+    estop_before_clip: bool = True
 
     def __post_init__(self) -> None:
         if self.gravity not in GRAVITY_MODES:
@@ -172,8 +174,12 @@ LEGACY = Rig(
     clip_counts=tuple(float(c) for c in DAC_SOFT_CLIP),
     dac_rounding="round",
     log_tau="written",
+    estop_before_clip=False,
 )
 RIGS: dict[str, Rig] = {r.name: r for r in (PUBLIC_LOGS, UIUC_2015, LEGACY)}
+#: Counts already commanded, re-quantised with a torque injection after the DAC (no second clip
+#: and no second e-stop test: the injection is downstream of the software)
+NO_CLIP = replace(LEGACY, name="no-clip", clip_counts=(None,) * N_JOINTS)
 DEFAULT_RIG = PUBLIC_LOGS.name
 
 

@@ -19,8 +19,9 @@ from twin.kinematics import tip_mm_per_unit, tip_position
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.replay import RawRun, run_batched, run_reference
+from twin.rig import DAC_SIGN, LEGACY, get_rig
 from twin.telemetry import Telemetry
-from twin.transmission import joints_to_motors, motors_to_joints, quantise_external, quantise_motor
+from twin.transmission import NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_external, quantise_motor
 
 ENGINES = ("reference", "batched")
 
@@ -28,18 +29,33 @@ ENGINES = ("reference", "batched")
 def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_logging: str = "execution") -> Telemetry:
     """1 kHz telemetry of a run as the RAVEN software would publish it.
 
-    Reported joints come from 4000-cpr motor encoders through the rigid coupling (cable
-    stretch is invisible in them); an observation-path injection (C, C-loop, C-consistent) is
-    written by ``Injection.edit_log``. ``torque_logging``
-    ``execution`` logs the torque written to the DAC (a torque injection shows), ``controller``
-    the controller's own value.
+    Reported joints come from the software's motor angles (4000-cpr encoders, low-passed on a
+    filtered rig) through the rigid coupling (cable stretch is invisible in them); mvel is their
+    1 ms difference; an observation-path injection (C, C-loop, C-consistent) is written by
+    ``Injection.edit_log``. On the source's builds (twin.rig) tau is the float law before
+    truncation and clip and dac_val the commanded counts in the software's sign
+    (``twin.rig.DAC_SIGN``); ``torque_logging`` ``execution`` adds a torque injection to both (the
+    log carries it), ``controller`` logs the software's own values. On the legacy rig (and runs
+    made before the rigs) tau is the torque as written (``execution``) or the controller's
+    written torque (``controller``), dac the written counts in the twin's sign.
     """
     if torque_logging not in ("execution", "controller"):
         raise ValueError(f"torque_logging {torque_logging!r}: expected 'execution' or 'controller'")
-    mpos = quantise_motor(raw.q_rotor)
+    rig = get_rig(raw.rig or LEGACY.name)
+    legacy = rig.log_tau == "written" or raw.tau_law is None
+    mpos = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw.copy()
     jpos = motors_to_joints(mpos)
     tip = tip_position(jpos)  # the software's pos field, computed before a C injection edits jpos
     mvel = np.vstack([np.zeros((1, 7)), np.diff(mpos, axis=0) / TICK])
+    if legacy:
+        tau = raw.tau_written.copy() if torque_logging == "execution" else raw.tau_ctrl.copy()
+        dac = raw.dac.copy()
+    else:
+        injected = raw.tau_written - raw.tau_ctrl  # a torque injection as written (zero without one)
+        tau = raw.tau_law + injected if torque_logging == "execution" else raw.tau_law.copy()
+        counts = raw.dac_cmd + np.round(injected / NM_PER_COUNT).astype(np.int64) if torque_logging == "execution" \
+            else raw.dac_cmd
+        dac = DAC_SIGN * counts
     tel = Telemetry(
         time=raw.time.copy(),
         jpos=jpos,
@@ -48,8 +64,8 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
         mpos_d=joints_to_motors(raw.jpos_d),
         mvel=mvel,
         jvel=motors_to_joints(mvel),
-        tau=raw.tau_written.copy() if torque_logging == "execution" else raw.tau_ctrl.copy(),
-        dac=raw.dac.copy(),
+        tau=tau,
+        dac=dac,
         enc=quantise_external(raw.q_link[:, :3]),
         tip=tip,
     )

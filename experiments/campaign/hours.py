@@ -119,8 +119,7 @@ def logged_rows(run: RawRun, tick0: int, rate: float, torque_logging: str) -> Te
     k0 = int(np.ceil(t[0] * rate - 1e-6))
     k1 = int(np.ceil((t[-1] + 1e-3) * rate - 1e-6)) - 1
     idx = np.clip(np.searchsorted(t, np.arange(k0, k1 + 1) / rate + 1e-9, side="right") - 1, 0, len(t) - 1)
-    rows = RawRun(t[idx], run.q_link[idx], run.q_rotor[idx], run.jpos_d[idx], run.tau_ctrl[idx], run.tau_written[idx],
-                  run.dac[idx], run.creep)
+    rows = dataclasses.replace(run.take(idx), time=t[idx], final_state=None)
     tel = telemetry_from_run(rows, None, torque_logging)
     nan = np.full_like(tel.mvel, np.nan)
     return dataclasses.replace(tel, mvel=nan, jvel=nan.copy())
