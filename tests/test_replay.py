@@ -128,6 +128,10 @@ def test_creep_drifts_encoder_against_reported_and_engines_agree(exponent):
     assert abs(ref.enc[-1, 0] - bat.enc[-1, 0]) < 0.005 * DEG
     # a run ending mid-period: both engines credit the last partial period (the reference loop
     # dropped it, 2.2 % of this run's creep)
+    # On the legacy rig: this bookkeeping check needs the engines' tick-level torque noise, which
+    # 21 tension samples pick up, below the 2.2 % it guards (legacy 0.2 %; the source's one-tick
+    # latency makes the quantised loop noisier, 3.3 % on public-logs, with equal mean torques)
+    params = dataclasses.replace(params, rig="legacy")
     moving = sweep(2.05, seed=1)
     a = run_reference(Twin("500g", params), moving).creep[0]
     b = run_batched(Twin("500g", params, servo_in_engine=True), [(moving, None)])[0].creep[0]

@@ -48,9 +48,11 @@ TAG = 4000.5  #: actuator_user[0] of an actuator this callback drives (no MJCF d
 #: actuator_user layout: tag, rotor qpos address, KP (Nm/rad), KD (Nm s/rad), encoder step (rad),
 #: Nm per DAC count, soft clip (counts), physics step h (s), latency (0 or 1 tick: the actuator's
 #: own activation holds the written torque), truncate (1: toward zero, 0: round), the act address
-#: of the state filter's six values (-1: no filter), the ctrl address of their six actuators
+#: of the state filter's six values (-1: no filter), the ctrl address of their six actuators, KI
+#: (Nm/(rad s)) and the act and ctrl address of the integral's actuator (-1: no integral term; with
+#: one, the servo's control input is the set point in motor rad instead of the law's Nm part)
 USER_FIELDS = ("tag", "qpos_adr", "kp", "kd", "step", "nm_per_count", "clip_counts", "h", "latency", "truncate",
-               "filter_act", "filter_ctrl")
+               "filter_act", "filter_ctrl", "ki", "integral_act", "integral_ctrl")
 #: The state filter's history in its six activations: the last three raw angles, then the last
 #: three filtered ones, newest first (twin.rig.StateFilter)
 FILTER_STATE = 6
@@ -59,7 +61,7 @@ SOURCE = r"""
 #include <math.h>
 #include <mujoco/mujoco.h>
 
-#define NFIELD 12
+#define NFIELD 15
 
 /* activation `act` of an integrator actuator with control address `ctrl` becomes `value` after
    this step (MuJoCo integrates act += h * ctrl) */
@@ -75,6 +77,8 @@ void raven_servo_control(const mjModel* m, mjData* d) {
     int adr = (int)u[1];
     mjtNum kp = u[2], kd = u[3], step = u[4], npc = u[5], clip = u[6], h = u[7];
     int latency = (int)u[8], truncate = (int)u[9], fact = (int)u[10], fctrl = (int)u[11];
+    mjtNum ki = u[12];
+    int iact = (int)u[13], ictrl = (int)u[14];
     mjtNum q = d->qpos[adr];
     mjtNum now = rint(q / step) * step;
     mjtNum diff;  /* the estimate's change over the tick (rad) */
@@ -91,7 +95,16 @@ void raven_servo_control(const mjModel* m, mjData* d) {
       mjtNum before = rint((q - h * dof_vel) / step) * step;
       diff = now - before;
     }
-    mjtNum tau = d->ctrl[i] - kp * now - kd * diff / h;
+    mjtNum tau;
+    if (iact >= 0) {
+      /* the set point in motor rad; the integral of its error, held in an integrator activation */
+      mjtNum err = d->ctrl[i] - now;
+      mjtNum integral = d->act[iact] + err * h;
+      d->ctrl[ictrl] = err;
+      tau = kp * err - kd * diff / h + ki * integral;
+    } else {
+      tau = d->ctrl[i] - kp * now - kd * diff / h;
+    }
     mjtNum counts = truncate ? trunc(tau / npc) : rint(tau / npc);
     if (counts > clip) counts = clip;
     if (counts < -clip) counts = -clip;

@@ -19,6 +19,7 @@ from twin.engine_servo import TAG as SERVO_TAG
 from twin.engine_servo import USER_FIELDS as SERVO_USER_FIELDS
 from twin.kinematics import HOME
 from twin.params import LOADS, TICK, TwinParams
+from twin.rig import LEGACY
 from twin.transmission import (
     GEARBOX,
     JOINTS,
@@ -84,7 +85,8 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
             limited = bool(np.isfinite(rig.clip[k]))
             clip = rig.clip[k] * NM_PER_COUNT[k] if limited else 0.0
             name, n = JOINTS[k], GEARBOX[k]
-            if g.ki[k] > 0:
+            callback = quantised_servo and params.substeps == 1
+            if g.ki[k] > 0 and not (callback and rig.name != LEGACY.name):
                 # MuJoCo's PID plugin: F = kp e + kd de/dt + ki int(e), e = ctrl - l, l = q / N, so
                 # ctrl is mpos_d / N and each gain is the RAVEN gain times N.
                 instance = root.extension.add("plugin", plugin="mujoco.pid").add("instance", name=f"{name}_pid")
@@ -95,7 +97,7 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
                     actdim=1, gear=[1.0 / n], forcelimited=limited, forcerange=[-clip, clip],
                 )
                 continue
-            if quantised_servo and params.substeps == 1:
+            if callback:
                 # A torque actuator (capstan Nm) driven by twin.engine_servo's C callback, which
                 # turns ctrl = KP mpos_d + feed-forward into the RAVEN law on quantised encoders
                 # and writes it through the DAC; Twin tags it with its addresses and gains. With
@@ -111,6 +113,9 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
                     for j in range(FILTER_STATE):
                         root.actuator.add("general", name=f"{name}_filter{j}", joint=motor, gainprm=[0.0],
                                           dyntype="integrator", user=[0.0] * len(SERVO_USER_FIELDS))
+                if g.ki[k] > 0:  # the integral of the error (motor rad s), force-free
+                    root.actuator.add("general", name=f"{name}_integral", joint=motor, gainprm=[0.0],
+                                      dyntype="integrator", user=[0.0] * len(SERVO_USER_FIELDS))
                 continue
             # Sub-stepped physics (the controller would have to hold over a tick, which a pure
             # callback cannot): F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N, the RAVEN PD in
@@ -163,7 +168,12 @@ class Twin:
             if self.servo_in_engine else np.array([], int)
         )
         #: Motors whose in-engine servo is MuJoCo's PID plugin (those with an integral term).
-        self.servo_is_pid = np.asarray(self.params.servo_gains.ki) > 0 if self.servo_in_engine else np.zeros(N_JOINTS, bool)
+        callback = self.quantised_servo and self.params.substeps == 1 and self.params.rig != LEGACY.name
+        has_ki = np.asarray(self.params.servo_gains.ki) > 0
+        self.servo_is_pid = has_ki & (not callback) if self.servo_in_engine else np.zeros(N_JOINTS, bool)
+        #: Motors whose in-engine servo is the callback's law with an integral term: its control
+        #: input is the set point (motor rad), the feed-forward goes to the plain motor
+        self.servo_integral = has_ki & callback if self.servo_in_engine else np.zeros(N_JOINTS, bool)
         #: Motors whose in-engine servo is the quantised RAVEN PD of twin.engine_servo (the others'
         #: have exact velocity); its control input is capstan Nm, not a position.
         self.servo_quantised = (~self.servo_is_pid & (self.params.substeps == 1) & self.quantised_servo) \
@@ -173,12 +183,19 @@ class Twin:
         for k in np.flatnonzero(self.servo_quantised):
             act = self.act_servo[k]
             filt = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_filter0") if rig.state_filter else -1
+            integ = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_integral") if self.servo_integral[k] else -1
             fields = {"tag": SERVO_TAG, "qpos_adr": float(self.qpos_rotor[k]), "kp": g.kp[k], "kd": g.kd[k],
                       "step": 2 * np.pi / MOTOR_ENCODER_CPR, "nm_per_count": NM_PER_COUNT[k],
                       "clip_counts": float(min(rig.clip[k], UNCLIPPED)), "h": TICK, "latency": float(rig.latency_ticks),
                       "truncate": float(rig.dac_rounding == "truncate"),
-                      "filter_act": float(m.actuator_actadr[filt]) if filt >= 0 else -1.0, "filter_ctrl": float(filt)}
+                      "filter_act": float(m.actuator_actadr[filt]) if filt >= 0 else -1.0, "filter_ctrl": float(filt),
+                      "ki": g.ki[k], "integral_act": float(m.actuator_actadr[integ]) if integ >= 0 else -1.0,
+                      "integral_ctrl": float(integ)}
             m.actuator_user[act] = [fields[f] for f in SERVO_USER_FIELDS]
+        #: per servo motor the act address of its integral (callback servos with KI), or -1
+        self.integral_act = np.full(N_JOINTS, -1)
+        for k in np.flatnonzero(self.servo_integral):
+            self.integral_act[k] = m.actuator_actadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_integral")]
         #: per servo motor the state-vector offsets of its filter's six activations (twin.rig), or -1
         self.filter_act = np.full(N_JOINTS, -1)
         if rig.state_filter:

@@ -263,6 +263,7 @@ def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
     feedforward = gravity + kd * g.velocity_feedforward * mvel_d
     ctrl = np.zeros((len(plan.time), twin.model.nu))
     pid = twin.servo_is_pid
+    integral = twin.servo_integral  # callback servos with KI: their input is the set point (motor rad)
     # Affine servos take the feed-forward and the C-loop offset's derivative (-KD d(dm)/dt)
     # inside the reference, so the soft clip bounds the sum. PID-plugin servos would integrate
     # both, so for them the reference is the offset position only and the rest goes to the
@@ -270,8 +271,8 @@ def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
     affine_ref = mpos_d - dm + (feedforward - kd * dm_vel) / kp
     # the quantised servos (twin.engine_servo) take the same law's precomputed part in capstan Nm
     servo = np.where(twin.servo_quantised, kp * affine_ref, affine_ref)
-    ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, servo)
-    ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
+    ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, np.where(integral, mpos_d - dm, servo))
+    ctrl[:, twin.act_motor] = plan.torque + np.where(pid | integral, feedforward - kd * dm_vel, 0.0)
     return ctrl
 
 
@@ -375,6 +376,7 @@ def run_batched(
             # the filter starts at rest on the first encoder reading, as twin.rig.StateFilter does
             first = quantise_motor(state0[:, 1 + twin.qpos_rotor[k]])
             state0[:, act0 + twin.filter_act[k] : act0 + twin.filter_act[k] + FILTER_STATE] = first[:, None]
+    integral0 = np.where(twin.integral_act >= 0, state0[:, act0 + np.maximum(twin.integral_act, 0)], 0.0)
     before0 = quantise_motor(state0[:, 1 + twin.qpos_rotor] - TICK * state0[:, 1 + model.nq + twin.dof_rotor])
     creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
     creep_rate = np.asarray(twin.params.creep.rate)
@@ -423,7 +425,7 @@ def run_batched(
         keep = slice(p.settle, None)
         tau_w = f_servo[i] + f_motor[i]
         tau_c = tau_w - p.torque  # the motor actuators carry B and the PID servos' feed-forward
-        mpos_sw, tau_law = _software_record(twin, rig, q[i, :, 7:], ctrls[i], tau_c, before0[i])
+        mpos_sw, tau_law = _software_record(twin, rig, q[i, :, 7:], ctrls[i], tau_c, before0[i], integral0[i])
         dac_cmd = software_dac(rig, tau_law)
         runs.append(
             RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[keep], tau_w[keep],
@@ -440,22 +442,31 @@ def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | Non
 
 
 def _software_record(twin: Twin, rig: Rig, q_rotor: np.ndarray, ctrl: np.ndarray, tau_ctrl: np.ndarray,
-                     before: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     before: np.ndarray, integral0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What the software read and computed each tick of a batched run (n ticks incl. the settle):
-    the motor angle estimate (rad) and the float law (capstan Nm). The quantised servos' law is
+    the motor angle estimate (rad) and the float law (capstan Nm). The callback servos' law is
     recomputed from the rotor angles with the callback's own arithmetic (bit for bit without the
     filter; with it to the last bits, since the callback's filter history passes through an
-    activation); the other motors' is their actuators' torque without the injection. ``before``:
-    the encoder angle one tick before the first (from the start state's velocity)."""
+    activation), plus what their plain motor carries (feed-forward); the other motors' is their
+    actuators' torque without the injection. ``before``: the encoder angle one tick before the
+    first (from the start state's velocity); ``integral0``: each integral at the start (motor rad s)."""
     raw = quantise_motor(q_rotor)
     mpos = lowpass(raw) if rig.state_filter else raw
     tau_law = tau_ctrl.copy()
     quant = np.flatnonzero(twin.servo_quantised)
     if len(quant):
         g = twin.params.servo_gains
-        kp, kd = np.asarray(g.kp)[quant], np.asarray(g.kd)[quant]
+        kp, kd, ki = np.asarray(g.kp)[quant], np.asarray(g.kd)[quant], np.asarray(g.ki)[quant]
         m = mpos[:, quant]
         first = m[:1] if rig.state_filter else before[None, quant]
         diff = np.diff(np.vstack([first, m]), axis=0)
-        tau_law[:, quant] = ctrl[:, twin.act_servo[quant]] - kp * m - kd * diff / TICK
+        u = ctrl[:, twin.act_servo[quant]]
+        law = u - kp * m - kd * diff / TICK
+        integ = twin.servo_integral[quant]
+        if integ.any():
+            err = u[:, integ] - m[:, integ]
+            total = np.cumsum(np.vstack([integral0[quant][integ][None], err * TICK]), axis=0)[1:]
+            law[:, integ] = kp[integ] * err - kd[integ] * diff[:, integ] / TICK + ki[integ] * total
+            law[:, integ] += ctrl[:, twin.act_motor[quant][integ]]  # the feed-forward on the plain motor
+        tau_law[:, quant] = law
     return mpos, tau_law
