@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from twin.transmission import (
+    COUPLING,
     DAC_ESTOP,
     DAC_SOFT_CLIP,
     GEARBOX,
@@ -191,6 +192,17 @@ def get_rig(name: str) -> Rig:
         raise ValueError(f"unknown rig {name!r}: expected one of {', '.join(RIGS)}") from None
 
 
+def oppose_grip_shift(q: np.ndarray) -> np.ndarray:
+    """Jaw 1's motor angle in the public software's coupling (``OPPOSE_GRIP``: its insertion term
+    has the opposite sign) minus the twin's, rad, at joints ``q`` (..., 7): -2 m_ins / 2.9087,
+    about -945 counts per mm of insertion, so the roll - jaw 1 difference of a public log carries
+    +945 per mm. The twin keeps one coupling (the same sign on all four tool motors) in its
+    physics and its log on every rig: its tool is held at home and no detector reads jaw 1's motor
+    but the session-scale pair feature, whose insertion term this gives (docs/rigs.md)."""
+    q = np.asarray(q, float)
+    return -2.0 * q[..., :3] @ COUPLING[5, :3]
+
+
 # --------------------------------------------------------------------------- the state estimate
 
 
@@ -257,5 +269,20 @@ def state_estimate(rig: Rig, mpos_raw: np.ndarray, mpos_before: np.ndarray | Non
     return m, np.diff(np.vstack([first, m]), axis=0) / TICK
 
 
-__all__ = ["DAC_SIGN", "LEGACY", "LPF_A", "LPF_B", "POSITIONING", "PUBLIC_LOGS", "RIGS", "SOFTWARE_G", "UIUC_2015", "Rig",
-           "StateFilter", "get_rig", "lowpass", "state_estimate"]
+__all__ = [
+    "DAC_SIGN",
+    "LEGACY",
+    "LPF_A",
+    "LPF_B",
+    "POSITIONING",
+    "PUBLIC_LOGS",
+    "RIGS",
+    "SOFTWARE_G",
+    "UIUC_2015",
+    "Rig",
+    "StateFilter",
+    "get_rig",
+    "lowpass",
+    "oppose_grip_shift",
+    "state_estimate",
+]
