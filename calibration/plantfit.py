@@ -22,17 +22,17 @@ from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
-from mujoco import rollout
 
 from calibration.identify import r_squared
-from calibration.realcheck import FIT_FRACTION_DAC, HORIZON_S, DacPlant, split_row
+from calibration.realcheck import DEFAULT_RIG, FIT_FRACTION_DAC, HORIZON_S, DacPlant, skill, split_row
 from twin.params import TICK, TwinParams
 from twin.realdata import DacRecording
 from twin.transmission import POSITIONING
 
 _P = list(POSITIONING)
 #: TwinParams fields the fit may free, each a per-motor scale of the model's value.
-FIELDS = ("rotor_inertia_scale", "motor_friction_scale", "motor_viscous_scale", "dac_gain_scale", "dac_offset_nm")
+FIELDS = ("rotor_inertia_scale", "motor_friction_scale", "motor_viscous_scale", "dac_gain_scale", "dac_offset_nm",
+          "cable_stiffness_scales")
 #: Bounds of the fit's coordinates: log of each scale (0.01x to 1000x the model's value), and
 #: the DAC offset in units of OFFSET_UNIT capstan Nm
 LOG_BOUNDS = (np.log(1e-2), np.log(1e3))
@@ -57,20 +57,29 @@ class PlantProblem:
 
     def __init__(self, rec: DacRecording, base: TwinParams, fields: tuple[str, ...] = FIELDS[:3],
                  rows: tuple[int, int] | None = None, segments: np.ndarray | None = None,
-                 horizon_s: float = HORIZON_S, limits: dict[str, dict[int, tuple[float, float]]] | None = None) -> None:
+                 horizon_s: float = HORIZON_S, limits: dict[str, dict[int, tuple[float, float]]] | None = None,
+                 rig: str = DEFAULT_RIG, tool_pd: bool = True, score_motors: tuple[int, ...] = (0, 1, 2)) -> None:
         self.rec, self.base, self.fields = rec, base, fields
+        #: motors whose velocity error the residual counts (the others are still simulated and scored)
+        self.score_motors = tuple(score_motors)
         #: per-motor bounds in the field's own units (scale, or Nm for the offset): field -> motor -> (lo, hi)
         self.limits = limits or {}
-        self.plant = DacPlant(base)
+        #: the replay runs ``rig`` (its filter, latency, tool PD); ``base`` keeps its own rig name
+        self.plant = DacPlant(base, rig=rig, tool_pd=tool_pd)
+        self.rig, self.tool_pd = self.plant.rig.name, tool_pd
         h = int(round(horizon_s / TICK))
         first, last = rows if rows is not None else (0, split_row(len(rec.time), FIT_FRACTION_DAC))
         starts = np.arange(first, last - h, h)
         self.starts = starts if segments is None else starts[segments]
         self.h = h
-        self.state0 = self.plant.states(rec.mpos[self.starts], rec.mvel[self.starts])
+        self.restarts = self.plant.restarts(rec, self.starts, h)
+        self.state0 = self.restarts.state0
+        #: the positioning DAC torque of each segment's steps, no rig (the sysid comparison's input)
         torque = self.plant.torque(rec.dac)
         self.ctrl = np.stack([torque[s : s + h] for s in self.starts])
         self.target = np.stack([rec.mvel[s + 1 : s + 1 + h] for s in self.starts])  # (nseg, h, 3)
+        #: persistence: each restart's recorded velocity held over its segment
+        self.held = np.repeat(rec.mvel[self.starts][:, None], h, axis=1)
         self.scale = np.std(rec.mvel[first:last], axis=0)
         m, tw = self.plant.model, self.plant.twin
         self._dof = tw.dof_rotor[_P]
@@ -78,7 +87,9 @@ class PlantProblem:
         self._base = {"rotor_inertia_scale": m.dof_armature[self._dof].copy(),
                       "motor_friction_scale": m.dof_frictionloss[self._dof].copy(),
                       "motor_viscous_scale": m.dof_damping[self._dof].copy(),
-                      "dac_gain_scale": m.actuator_gear[self._act, 0].copy()}
+                      "dac_gain_scale": m.actuator_gear[self._act, 0].copy(),
+                      "cable_stiffness_scales": m.tendon_stiffness[tw.tendon[_P]].copy()}
+        self._tendon = tw.tendon[_P]
         self._start = np.concatenate([self._coord(f, np.asarray(getattr(base, f), float)) for f in fields])
         self._base["dac_offset_nm"] = np.asarray(base.dac_offset_nm, float)
         self.evaluations = 0
@@ -135,6 +146,8 @@ class PlantProblem:
                 m.dof_damping[self._dof] = self._base[f] * r
             elif f == "dac_gain_scale":
                 m.actuator_gear[self._act, 0] = self._base[f] * r
+            elif f == "cable_stiffness_scales":
+                m.tendon_stiffness[self._tendon] = self._base[f] * r
         mujoco.mj_setConst(m, mujoco.MjData(m))  # MuJoCo 4 bakes armature into constants at compile
         return m
 
@@ -143,18 +156,24 @@ class PlantProblem:
         xs = np.atleast_2d(xs)
         nseg = len(self.starts)
         models = [self.model_for(x) for x in xs]
-        batch = [mm for mm in models for _ in range(nseg)]
-        state0 = np.tile(self.state0, (len(xs), 1))
-        ctrl = np.tile(self.ctrl, (len(xs), 1, 1))
-        state, _ = rollout.rollout(batch, self._datas, state0, ctrl)
+        try:
+            _, vel = self.plant.replay(self.restarts, models)
+        except ValueError:  # a diverged candidate: score it as very bad, one model at a time
+            vel = np.concatenate([self._replay_or_bad(m) for m in models])
         self.evaluations += len(xs)
-        vel = state[:, :, self.plant._rotor_vel]
         vel = np.where(np.isfinite(vel), vel, 1e6)
         return vel.reshape(len(xs), nseg, self.h, 3)
 
+    def _replay_or_bad(self, model: mujoco.MjModel) -> np.ndarray:
+        try:
+            return self.plant.replay(self.restarts, [model])[1]
+        except ValueError:
+            return np.full((len(self.starts), self.h, 3), 1e6)
+
     def residual_of(self, pred: np.ndarray) -> np.ndarray:
         """Flattened scaled residuals from predictions (nseg, h, 3)."""
-        return ((pred - self.target) / self.scale).ravel()
+        k = list(self.score_motors)
+        return ((pred[..., k] - self.target[..., k]) / self.scale[k]).ravel()
 
     def residual(self, x: np.ndarray) -> np.ndarray:
         """Scaled velocity residual at log scales x."""
@@ -176,6 +195,14 @@ class PlantProblem:
         """Velocity R^2 per motor of the 100 ms predictions at x."""
         pred = self.predict(x)[0]
         return [r_squared(self.target[:, :, k].ravel(), pred[:, :, k].ravel()) for k in range(3)]
+
+    def scores(self, x: np.ndarray) -> dict:
+        """R^2 and skill over persistence per motor of the predictions at x, and persistence's R^2."""
+        pred = self.predict(x)[0]
+        t = self.target
+        return {"r2": [r_squared(t[:, :, k].ravel(), pred[:, :, k].ravel()) for k in range(3)],
+                "skill": [skill(t[:, :, k], pred[:, :, k], self.held[:, :, k]) for k in range(3)],
+                "persistence_r2": [r_squared(t[:, :, k].ravel(), self.held[:, :, k].ravel()) for k in range(3)]}
 
 
 def fit_scipy(problem: PlantProblem, x0: np.ndarray | None = None, max_nfev: int = 60) -> tuple[np.ndarray, dict]:
@@ -325,23 +352,28 @@ class StackedProblem:
 def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10, seed: int = 0,
             compare_sysid: bool = False, max_nfev: int = 50,
             long_horizon_s: float | None = None, fixed: dict | None = None,
-            limits: dict[str, dict[int, tuple[float, float]]] | None = None) -> tuple[TwinParams, dict]:
+            limits: dict[str, dict[int, tuple[float, float]]] | None = None, rig: str = DEFAULT_RIG,
+            tool_pd: bool = True, command: str | None = None,
+            score_motors: tuple[int, ...] = (0, 1, 2), fit_fields: tuple[str, ...] = FIT_FIELDS) -> tuple[TwinParams, dict]:
     """Fit FIT_FIELDS on the fit part, bootstrap their spread, optionally compare mujoco.sysid on
     the inertia/friction/viscous sub-problem. ``long_horizon_s`` adds restarts at that period
     to the residual (weighted equally); ``fixed`` holds named fields at given per-motor values
-    (a profile). Returns the fitted parameters and a report."""
+    (a profile). The replay runs ``rig`` with the tool motors under their PD (``tool_pd``); the
+    returned parameters keep ``base``'s own rig name. Returns the fitted parameters and a report."""
     base = replace(base or TwinParams(), **{k: tuple(float(v) for v in vals) for k, vals in (fixed or {}).items()})
-    fields = tuple(f for f in FIT_FIELDS if f not in (fixed or {}))
+    fields = tuple(f for f in fit_fields if f not in (fixed or {}))
     n = len(rec.time)
     split = split_row(n, FIT_FRACTION_DAC)
-    problem = PlantProblem(rec, base, fields, limits=limits)
+    kw = {"rig": rig, "tool_pd": tool_pd, "score_motors": tuple(score_motors)}
+    problem = PlantProblem(rec, base, fields, limits=limits, **kw)
+    held_problem = PlantProblem(rec, base, fields, rows=(split, n), limits=limits, **kw)
     objective = problem if long_horizon_s is None else StackedProblem(
-        problem, PlantProblem(rec, base, fields, horizon_s=long_horizon_s, limits=limits))
+        problem, PlantProblem(rec, base, fields, horizon_s=long_horizon_s, limits=limits, **kw))
     r0 = objective.residual(problem.x0())
     x, info = fit_scipy(objective, problem.x0(), max_nfev=max_nfev)
     fitted = problem.params_for(x)
     nseg = len(problem.starts)
-    boot = bootstrap(lambda seg: PlantProblem(rec, base, fields, segments=seg, limits=limits), x, nseg, n_boot, seed) \
+    boot = bootstrap(lambda seg: PlantProblem(rec, base, fields, segments=seg, limits=limits, **kw), x, nseg, n_boot, seed) \
         if n_boot > 0 else np.empty((0, len(x)))
     lo, hi = problem.bounds()
     values = {}
@@ -365,14 +397,20 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
               "cost_start": float(r0 @ r0), "scipy": info, "values": values,
               "absolute": absolute, "bootstrap": {"resamples": n_boot, "seed": seed,
                                                   "unit": "100 ms segments of the fit part, with replacement"},
+              "rig": problem.rig, "tool_pd": tool_pd, "score_motors": list(score_motors),
               "persistence_r2_fit": persistence_r2(rec, (0, split)),
               "persistence_r2_held_out": persistence_r2(rec, (split, n)),
+              "start_scores": {"fit": problem.scores(problem.x0()), "held_out": held_problem.scores(problem.x0())},
+              "scores": {"fit": problem.scores(x), "held_out": held_problem.scores(x)},
               "fit_r2": problem.r2(x)}
     if compare_sysid:
+        if problem.plant.rig.state_filter or tool_pd or problem.plant.rig.latency_ticks:
+            raise ValueError(f"--compare-sysid rolls out the plant alone (no filter, latency or tool PD): use "
+                             f"--rig legacy --no-tool-pd, not rig {problem.rig}{' with the tool PD' if tool_pd else ''}")
         sub_fields = tuple(_SYSID_TARGET)
-        sub = PlantProblem(rec, base, sub_fields)
+        sub = PlantProblem(rec, base, sub_fields, **kw)
         xs, info_scipy = fit_scipy(sub, max_nfev=max_nfev)
-        held = PlantProblem(rec, base, sub_fields, rows=(split, n))
+        held = PlantProblem(rec, base, sub_fields, rows=(split, n), **kw)
         xm, info_mj = fit_sysid(sub)
         report["optimizer_comparison"] = {
             "problem": f"{sub_fields}, 9 parameters, same residual and start",
@@ -384,13 +422,17 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
         src += f", restarts every {HORIZON_S} s and {long_horizon_s} s"
     record.update({
         "plant_fit": "calibration.plantfit.run_fit (python -m calibration.plantfit)",
+        "plant_fit_rig": (f"replayed on the {problem.rig} rig (its state filter, latency and clips"
+                          + (", the tool motors under their PD" if tool_pd else ", tool motors unpowered") + "); "
+                          f"these parameters name rig {base.rig!r}"),
+        "plant_fit_command": command,
         "sources": {
             "gains.kp, gains.kd, gains.ki": "facts (the robot's parameter file, facts s.3)",
-            **{f: src for f in fields}, **{f: "held fixed (profile)" for f in (fixed or {})},
             "dac_gain_scale": "facts (s.3, 2.706e-4 Nm per count; test_joint123.csv's tau is -2.707e-4 Nm x DAC); "
                               "not identified separately from inertia and friction",
             "cable stiffness and damping": "facts (s.4, Alemzadeh 'tuned'); the 1 kHz motor velocity does not "
                                            "constrain them (cable modes above 30 Hz)",
+            **{f: src for f in fields}, **{f: "held fixed (profile)" for f in (fixed or {})},
             "link masses, link friction, rotor of the tool motors": "facts / models/README.md",
             "creep": "not refitted on this plant (TwinParams() defaults)",
         },
@@ -405,6 +447,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m calibration.plantfit --json FILE --write-params FILE [--boot N] [--compare-sysid]``."""
     import argparse
     import json
+    import sys
     from pathlib import Path
 
     from twin import realdata
@@ -425,15 +468,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--limit", action="append", default=[], metavar="FIELD:MOTOR=LO,HI",
                     help="narrow one motor's range of a field (its own units: scale, or Nm for the offset), e.g. "
                     "rotor_inertia_scale:2=0.5,10")
+    ap.add_argument("--rig", default=DEFAULT_RIG,
+                    help=f"the RAVEN software build the replay runs (twin.rig; default {DEFAULT_RIG}, the recording's own); "
+                    "the written parameters keep the start's rig name (public-logs unless --start names another)")
+    ap.add_argument("--no-tool-pd", action="store_true", help="leave the tool motors unpowered during the replay")
+    ap.add_argument("--fields", default=",".join(FIT_FIELDS), metavar="F,F",
+                    help=f"fields to fit (of {', '.join(FIELDS)}; default {','.join(FIT_FIELDS)})")
+    ap.add_argument("--score-motors", default="0,1,2", metavar="K,K",
+                    help="motors whose velocity error the fit's residual counts (default 0,1,2; all are reported)")
     ap.add_argument("--long-horizon-s", type=float, default=None,
                     help="also fit restarts at this period (s), weighted like the 100 ms ones")
     args = ap.parse_args(argv)
+    from twin.rig import get_rig
+
+    try:
+        get_rig(args.rig)
+    except ValueError as exc:
+        ap.error(f"--rig: {exc}")
+    try:
+        score = tuple(sorted({int(v) for v in args.score_motors.split(",")}))
+    except ValueError:
+        ap.error(f"--score-motors {args.score_motors!r}: expected motor numbers 0-2, comma-separated")
+    if not score or not set(score) <= {0, 1, 2}:
+        ap.error(f"--score-motors {args.score_motors!r}: expected motor numbers 0-2, comma-separated")
+    fit_fields = tuple(f.strip() for f in args.fields.split(",") if f.strip())
+    if not fit_fields or not set(fit_fields) <= set(FIELDS):
+        ap.error(f"--fields {args.fields!r}: expected some of {', '.join(FIELDS)}")
     fixed = {}
     for item in args.fix:
         name, _, vals = item.partition("=")
         values = [float(v) for v in vals.split(",")] if vals else []
-        if name not in FIT_FIELDS or len(values) != 3:
-            ap.error(f"--fix {item!r}: expected FIELD=V0,V1,V2 with FIELD one of {', '.join(FIT_FIELDS)}")
+        if name not in FIELDS or len(values) != 3:
+            ap.error(f"--fix {item!r}: expected FIELD=V0,V1,V2 with FIELD one of {', '.join(FIELDS)}")
         fixed[name] = values
     limits: dict[str, dict[int, tuple[float, float]]] = {}
     for item in args.limit:
@@ -444,23 +510,30 @@ def main(argv: list[str] | None = None) -> int:
             k = int(motor)
         except ValueError:
             ap.error(f"--limit {item!r}: expected FIELD:MOTOR=LO,HI")
-        if name not in FIT_FIELDS or k not in (0, 1, 2) or not a < b:
-            ap.error(f"--limit {item!r}: FIELD one of {', '.join(FIT_FIELDS)}, MOTOR 0-2, LO < HI")
+        if name not in FIELDS or k not in (0, 1, 2) or not a < b:
+            ap.error(f"--limit {item!r}: FIELD one of {', '.join(FIELDS)}, MOTOR 0-2, LO < HI")
         limits.setdefault(name, {})[k] = (a, b)
     base = None
     if args.start is not None:
         from twin.params import TwinParams
 
         start = TwinParams.load(args.start)
-        base = replace(TwinParams(), **{f: getattr(start, f) for f in FIT_FIELDS})
+        base = replace(TwinParams(), **{f: getattr(start, f) for f in FIELDS}, rig=start.rig)
     t0 = time.perf_counter()
     params, report = run_fit(realdata.read_dac(args.dac), base=base, n_boot=args.boot, seed=args.seed,
                              compare_sysid=args.compare_sysid, long_horizon_s=args.long_horizon_s,
-                             fixed=fixed, limits=limits)
+                             fixed=fixed, limits=limits, rig=args.rig, tool_pd=not args.no_tool_pd, score_motors=score,
+                             fit_fields=fit_fields,
+                             command="python -m calibration.plantfit " + " ".join(sys.argv[1:] if argv is None else argv))
     report["wall_s"] = time.perf_counter() - t0
+    report["command"] = params.calibration.get("plant_fit_command")
+    from experiments.bench_cmd import mj_step_rate
+
+    report["mj_step_per_s"] = mj_step_rate("unloaded", 5.0)
+    report["mj_step_rule"] = "experiments.bench_cmd.mj_step_rate('unloaded', 5.0) in the same run, single thread"
     write_text(args.json, json.dumps(report, indent=2))
     write_text(args.write_params, params.to_json())
-    print(json.dumps({k: report[k] for k in ("fit_r2", "persistence_r2_fit", "absolute", "wall_s")}, indent=1))
+    print(json.dumps({k: report[k] for k in ("scores", "absolute", "wall_s", "mj_step_per_s")}, indent=1))
     return 0
 
 

@@ -127,3 +127,169 @@ def test_fit_lowers_the_cost_on_a_slice():
     x, info = fit_scipy(p, max_nfev=4)
     assert info["cost"] < 0.5 * float(r0 @ r0)
     assert p.r2(x)[0] > p.r2(p.x0())[0]
+
+
+# --------------------------------------------------------------------------- the UIUC rig's replay (issue 19)
+
+
+def _rec_slice(rows: int) -> realdata.DacRecording:
+    rec = realdata.read_dac()
+    return realdata.DacRecording(rec.path, rec.time[:rows], rec.mpos[:rows], rec.mvel[:rows], rec.dac[:rows])
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    """A 'recording' made by the twin itself on the uiuc-2015 rig: its raw motor angles through
+    the rig's filter, mvel their 1 ms difference, on the real DAC of rows 1-1001."""
+    sl = _rec_slice(1001)
+    gen = rc.DacPlant(TwinParams(), rig="uiuc-2015", tool_pd=False)
+    meas, vel = gen.replay(gen.restarts(sl, np.array([0]), len(sl.time) - 1, warm=0))
+    return realdata.DacRecording(sl.path, sl.time, np.vstack([sl.mpos[:1], meas[0]]), np.vstack([sl.mvel[:1], vel[0]]),
+                                 sl.dac)
+
+
+def _scores(plant, rec):
+    pred = rc.horizon_prediction(plant, rec)
+    held = rc.persistence_prediction(rec)
+    r2 = [rc.r_squared(rec.mvel[1:, k], pred[1:, k]) for k in range(3)]
+    sk = [rc.skill(rec.mvel[1:, k], pred[1:, k], held[1:, k]) for k in range(3)]
+    return r2, sk
+
+
+def test_replay_of_the_twins_own_filtered_output_is_near_perfect(synthetic):
+    """Restarted from the filtered 'recording' (deconvolved raw state, filter history, warm-up),
+    the same twin on the same rig predicts its own filtered velocity almost exactly."""
+    r2, sk = _scores(rc.DacPlant(TwinParams(), rig="uiuc-2015", tool_pd=False), synthetic)
+    assert min(r2) > 0.995 and min(sk) > 0.99
+
+
+def test_filter_off_fails_the_filtered_comparison(synthetic):
+    """Planted fault: the same replay with the rig's filter off (public-logs: raw angles, else
+    the same replay for a DAC-driven plant) compares raw velocities with filtered ones."""
+    _, sk_on = _scores(rc.DacPlant(TwinParams(), rig="uiuc-2015", tool_pd=False), synthetic)
+    _, sk_off = _scores(rc.DacPlant(TwinParams(), rig="public-logs", tool_pd=False), synthetic)
+    # the squared error over persistence's: at least 3x larger on the shoulder and the elbow (measured 4.5x, 13x)
+    assert 1 - sk_off[0] > 3 * (1 - sk_on[0]) and 1 - sk_off[1] > 3 * (1 - sk_on[1])
+
+
+def test_warm_up_builds_the_cable_stretch(synthetic):
+    """Planted fault: restarting at the rigid coupling (no warm-up) rings: the shoulder's skill
+    on the twin's own output drops by far more than the warm-up leaves."""
+    plant = rc.DacPlant(TwinParams(), rig="uiuc-2015", tool_pd=False)
+    n = len(synthetic.time)
+    starts = rc.restart_rows(n, 100)
+    _, cold = plant.replay(plant.restarts(synthetic, starts, 100, warm=0))
+    _, warm = plant.replay(plant.restarts(synthetic, starts, 100))
+    target = np.stack([synthetic.mvel[s + 1 : s + 101] for s in starts[:-1]])
+    err = lambda v: np.sum((v[:-1, :, 0] - target[:, :, 0]) ** 2)  # noqa: E731
+    assert err(warm) < 0.1 * err(cold)
+
+
+def test_raw_estimate_undoes_the_filter():
+    """A smooth raw angle plus encoder steps, filtered by the rig: the causal deconvolution
+    recovers the raw angle at the restart far better than the filtered angle does (which lags
+    by about 2.5 ms), and its velocity better than the filtered 1 ms difference."""
+    from twin.rig import lowpass
+
+    t = np.arange(3000) * 1e-3
+    x = 0.5 * np.sin(2 * np.pi * 3.0 * t) + 0.2 * np.sin(2 * np.pi * 11.0 * t + 1.0)
+    xq = np.round(x / (2 * np.pi / 4000)) * (2 * np.pi / 4000) + 0.3
+    y = lowpass(xq[:, None])
+    starts = np.arange(200, 3000, 100)
+    hist, vel = rc.raw_estimate(y, starts)
+    v_true = 2 * np.pi * (1.5 * np.cos(2 * np.pi * 3.0 * t) + 2.2 * np.cos(2 * np.pi * 11.0 * t + 1.0))
+    est = np.abs(hist[:, 0, 0] - (x[starts] + 0.3)).mean()
+    lag = np.abs(y[starts, 0] - (x[starts] + 0.3)).mean()
+    assert est < 0.25 * lag
+    # the velocity, on the same angle without the encoder's steps (their 1.6 rad/s jumps are noise to both)
+    ys = lowpass(x[:, None] + 0.3)
+    _, vel = rc.raw_estimate(ys, starts)
+    v_filt = (ys[starts, 0] - ys[starts - 1, 0]) / 1e-3
+    # the newest sample is the least determined (B0 = 0.029): the endpoint velocity is only somewhat
+    # better than the filtered difference (measured 1.45 against 1.66 rad/s), the angle 14x better
+    assert np.abs(vel[:, 0] - v_true[starts]).mean() < 0.95 * np.abs(v_filt - v_true[starts]).mean()
+    # the history holds the last three raw angles, newest first
+    assert np.abs(hist[:, 1, 0] - (x[starts - 1] + 0.3)).mean() < 0.25 * lag
+
+
+def test_persistence_holds_each_restarts_recorded_velocity():
+    """Planted faults a wrong baseline would show: holding the next row's velocity, or the
+    previous restart's, fails these equalities."""
+    rec = _rec_slice(450)
+    held = rc.persistence_prediction(rec, 100)
+    for s in (0, 100, 200, 300, 400):
+        rows = np.arange(s + 1, min(s + 101, 450))
+        assert np.array_equal(held[rows], np.repeat(rec.mvel[s][None], len(rows), axis=0))
+    assert np.array_equal(held[0], rec.mvel[0])
+    # skill: 0 for the baseline itself, 1 for a perfect prediction, SSE ratio otherwise
+    a, b = rec.mvel[1:, 0], held[1:, 0]
+    assert rc.skill(a, b, b) == 0.0 and rc.skill(a, a, b) == 1.0
+    assert rc.skill(a, 0.5 * (a + b), b) == pytest.approx(0.75)
+
+
+def test_tool_pd_follows_the_insertion_and_changes_it():
+    """The tool law is zero at the rigid coupling at rest (its set point follows the measured
+    insertion), pulls when a tool motor lags, and its pull changes the insertion's replay; with
+    all tool gains zero the loop reproduces the unpowered (single-rollout) replay exactly."""
+    from dataclasses import replace
+
+    from twin.params import ServoGains
+
+    plant = rc.DacPlant(TwinParams(), rig="uiuc-2015")
+    m3 = np.array([[1.0, 2.0, 900.0]])
+    y = plant.all_motors(m3)
+    gains = tuple(np.asarray(v, float)[[3, 4, 5, 6]] for v in (plant.params.servo_gains.kp, plant.params.servo_gains.kd,
+                                                                 plant.params.servo_gains.ki))
+    assert np.abs(plant._tool_law(gains, y, y, np.zeros((1, 4)))).max() == 0.0
+    lag = y.copy()
+    lag[0, 3] -= 0.05  # the roll motor 0.05 rad behind its set point
+    tau = plant._tool_law(gains, lag, lag, np.zeros((1, 4)))
+    assert tau[0, 0] > 0 and np.all(tau[0, 1:] == 0)
+    # uiuc-2015's jaw gains (KP 0.02, KI 0) reach the tool law
+    assert plant.params.servo_gains.kp[5] == 0.02 and plant.params.servo_gains.ki[5] == 0.0
+    sl = _rec_slice(401)
+    starts = rc.restart_rows(401, 100)
+    off = rc.DacPlant(TwinParams(), rig="uiuc-2015", tool_pd=False)
+    _, v_off = off.replay(off.restarts(sl, starts, 100))
+    _, v_on = plant.replay(plant.restarts(sl, starts, 100))
+    assert np.abs(v_on[..., 2] - v_off[..., 2]).max() > 0.05 * np.abs(v_off[..., 2]).max()
+    zero = replace(TwinParams(), gains=ServoGains(kp=(0.3, 0.3, 0.15, 0, 0, 0, 0), kd=(0.008, 0.008, 0.012, 0, 0, 0, 0),
+                                                  ki=(0,) * 7))
+    z = rc.DacPlant(zero, rig="legacy")  # legacy: no jaw-gain override
+    zo = rc.DacPlant(zero, rig="legacy", tool_pd=False)
+    _, a = z.replay(z.restarts(sl, starts, 100))
+    _, b = zo.replay(zo.restarts(sl, starts, 100))
+    assert np.abs(a - b).max() < 1e-9 * np.abs(b).max()
+
+
+def test_best_delay_and_servo_skill():
+    rng = np.random.default_rng(5)
+    u = np.cumsum(np.convolve(rng.normal(size=3000), np.ones(40) / 40, mode="same"))
+    y = np.r_[np.full(23, u[0]), u[:-23]]
+    keep = np.ones(3000, bool)
+    assert rc.best_delay(u, y, keep, 100) == 23
+    assert rc.best_delay(u, u, keep, 100) == 0
+
+
+def test_model_output_one_row_fewer_is_aligned(tmp_path):
+    rec = _rec_slice(300)
+    li = realdata.read_li()
+    short = realdata.ModelOutput(li.path, li.time[:299], li.mpos[:299], li.mvel[:299])
+    vel, rows = rc.align_model_output(short, rec)
+    assert vel.shape == (300, 3) and rows[:299].all() and not rows[299]
+    assert np.array_equal(vel[:299], li.mvel[:299])
+    bad = realdata.ModelOutput(li.path, li.time[:298], li.mpos[:298], li.mvel[:298])
+    with pytest.raises(ValueError, match=r"Li_DYN_model_output\.csv: 298 rows, expected 300 or 299"):
+        rc.align_model_output(bad, rec)
+
+
+def test_realcheck_records_the_rig(checked):
+    _, out, _ = checked
+    assert out["rig"] == "uiuc-2015" and out["dac"]["rig"] == "uiuc-2015" and out["servo"]["rig"] == "uiuc-2015"
+    for k in "012":
+        e = out["dac"]["motors"][k]["held_out"]
+        assert {"persistence_r2_h100", "skill_h100", "skill_h100_without_tool_pd"} <= set(e)
+    for part in ("fit", "held_out"):
+        assert "skill_over_pure_delay" in out["servo"][part]
+    with pytest.raises(ValueError, match="unknown rig"):
+        rc.realcheck(checked[0], TwinParams(), rig="nonesuch")
