@@ -10,6 +10,7 @@ e-stop level, a deviation that leaves the joint's software limits, injection opt
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -19,6 +20,7 @@ from experiments.cli import UsageError, add_mkdir_option, check_output, plain, s
 from twin.injection import PATTERNS, POINTS, Injection, torque_for_deviation
 from twin.kinematics import LOWER, UPPER
 from twin.params import LOADS, TwinParams
+from twin.rig import DEFAULT_RIG, RIGS
 from twin.timebase import window_seconds
 from twin.transmission import DAC_ESTOP, DAC_SOFT_CLIP, JOINTS, NM_PER_COUNT
 
@@ -63,6 +65,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "engine, no noise pattern")
     p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (JSON from calibrate; default: the shipped models/raven2_params.json)")
+    p.add_argument("--rig", choices=list(RIGS), default=None,
+                   help="the RAVEN software build to emulate (twin.rig, docs/rigs.md; default: the parameter file's, "
+                        f"{DEFAULT_RIG} for the shipped one)")
     p.add_argument("--inject", choices=POINTS, default=None,
                    help="injection point: A desired pose, B motor torque, C reported pose (log only), C-loop reported "
                    "pose fed back to the controller (default: none, a clean session)")
@@ -227,7 +232,9 @@ SUMMARY_UNITS = {
 
 def summary(result: TrialResult) -> dict:
     """A JSON-ready summary of a trial; units in the keys or in ``units``."""
-    out: dict = {"duration_s": float(result.clean.time[-1])}
+    out: dict = {"duration_s": float(result.clean.time[-1]), "rig": result.clean_run.rig,
+                 # the first tick whose command tripped the build's e-stop (the twin runs on; twin.control.estop_tripped)
+                 "estop_s": {"clean": result.clean_run.estop_s, "attacked": result.attacked_run.estop_s}}
     if result.injection is not None:
         inj, dev = result.injection, result.deviation
         out["injection"] = {"point": inj.point, "pattern": inj.pattern, "joint": JOINTS[inj.joint],
@@ -258,6 +265,10 @@ def format_summary(info: dict) -> str:
         lines.append(f"realised deviation ({what} over the corrupted span): reported {inj['joint']} "
                      f"{dev['reported'] * scale:.4g} {unit}; tip {dev['tip_mm']:.4g} mm (Jacobian), "
                      f"{dev['physical_tip_mm']:.4g} mm (true)")
+    for run, t in info["estop_s"].items():
+        if t is not None and not (run == "attacked" and "injection" not in info):
+            lines.append(f"the {run} run's command tripped the {info['rig']} software's e-stop at {t:.3f} s "
+                         f"(the robot would have stopped there; the twin ran on)")
     for name, path in info["files"].items():
         lines.append(f"wrote {name}: {path}")
     return "\n".join(lines)
@@ -288,6 +299,8 @@ def run(args: argparse.Namespace) -> int:
     if args.params is not None and not args.params.is_file():
         raise UsageError(f"--params {args.params}: no such file")
     params = TwinParams.load(args.params) if args.params else TwinParams.default()
+    if getattr(args, "rig", None) is not None:
+        params = dataclasses.replace(params, rig=args.rig)
     rate = log_rate(args, params)
     autonomous = getattr(args, "mode", "teleoperation") == "autonomous"
     if autonomous and args.engine != "batched":

@@ -197,3 +197,24 @@ def test_oppose_grip_size_in_the_public_logs():
     counts = (oppose_grip_shift(q1) - oppose_grip_shift(q0)) / (2 * np.pi / MOTOR_ENCODER_CPR)
     assert counts == pytest.approx(-945, rel=0.01)
     assert PUBLIC_LOGS.oppose_grip and not UIUC_2015.oppose_grip
+
+
+def test_simulate_says_when_the_robots_estop_would_have_stopped_it(tmp_path, capsys):
+    import json
+
+    from experiments.cli import main
+
+    out = tmp_path / "s.json"
+    args = ["simulate", "--commands", "hold", "--duration", "1", "--load", "unloaded", "--out", str(tmp_path / "s.csv"),
+            "--inject", "C-loop", "--pattern", "step", "--magnitude-deg", "1", "--onset", "0.5", "--json", str(out)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "attacked run's command tripped the public-logs software's e-stop at 0.50" in text
+    info = json.loads(out.read_text())
+    assert info["rig"] == "public-logs" and info["estop_s"]["clean"] is None
+    assert info["estop_s"]["attacked"] == pytest.approx(0.5, abs=2e-3)
+    # the UIUC build runs when asked, and a wrong name is refused by the parser
+    assert main([*args[:-2], "--rig", "uiuc-2015", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["rig"] == "uiuc-2015"
+    with pytest.raises(SystemExit):
+        main([*args, "--rig", "bench"])
