@@ -201,17 +201,16 @@ def test_gravity_compensation_matches_mujoco_for_the_same_masses():
                                    atol=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="roll torque with velocity feed-forward differs by 48 % since the new "
-                   "teleop commands (before and after issue 9 item 6); cause open, see the docstring")
 def test_pid_motors_controller_torque_includes_their_feedforward():
-    """The batched engine sends a PID-plugin motor's feed-forward through the plain motor; its
-    tau_ctrl must still carry it, as the reference loop's does (before the fix the roll motor's
-    controller torque differed by 55 % of its RMS with velocity feed-forward on).
+    """The motors with an integral term (the tool) carry their feed-forward in both engines (before
+    a fix the roll motor's controller torque differed by 55 % of its RMS with velocity
+    feed-forward on).
 
-    Open since the teleop commands changed (real surgeon motion, 0.068 deg tremor): the roll
-    torques differ by 48 % of their RMS with feed-forward (2 % without), with or without
-    quantisation in the batched loop, and by 42 % on the ticks where the reference's roll DAC is
-    inside its soft clip (it is at the clip 6 % of the time), so the clip is not all of it."""
+    Open from the teleop commands' change until the rigs (issue 19): the roll torques differed by
+    48 % of their RMS with feed-forward, with or without quantisation in the batched loop. The
+    cause was the batched engine's MuJoCo PID plugin (exact velocity, unquantised, no DAC) against
+    the reference's quantised law: on the source's builds the tool motors run the same law in the
+    C callback, and the difference is gone. Legacy rig (the plugin) still differs, by design."""
     base = TwinParams()
     params = dataclasses.replace(base, gains=dataclasses.replace(base.gains, velocity_feedforward=0.8))
     commands = teleop(3.0, seed=2)
@@ -307,24 +306,34 @@ def test_c_loop_on_a_pid_motor_keeps_its_derivative_term_in_both_engines():
     assert np.abs(bat.tau_ctrl[:, 3] - ref.tau_ctrl[:, 3]).max() < 0.01
 
 
-def test_vectorised_control_law_reproduces_the_reference_loop():
-    """twin.control.control_torque (the law over many ticks at once) written through the DAC
-    gives the reference loop's controller torque to the bit, every motor, from its own states."""
-    from twin.control import control_torque, dac_write
+@pytest.mark.parametrize("rig", ["public-logs", "legacy"])
+def test_vectorised_control_law_reproduces_the_reference_loop(rig):
+    """twin.control.control_torque (the law over many ticks at once) gives the reference loop's
+    float law, every motor, from its own states (to 1e-9 and 1e-10 Nm: numpy's products of one row and of many
+    differ in the last bits); through the rig's DAC (one tick late on the source's builds) it
+    gives the commanded counts and the controller torque as written, to the bit."""
+    from twin.control import control_torque, dac_write, software_dac
     from twin.kinematics import gravity_torque
-    from twin.transmission import joint_forces_to_capstan, joints_to_motors, motors_to_joints, quantise_motor
+    from twin.transmission import NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
 
     base = TwinParams.default()
-    twin = Twin("500g", dataclasses.replace(base, gains=dataclasses.replace(base.gains, setpoint_delay=0.001)))
+    twin = Twin("500g", dataclasses.replace(base, gains=dataclasses.replace(base.gains, setpoint_delay=0.001), rig=rig))
+    spec = twin.params.rig_spec
     commands = teleop(1.0, seed=3)
     raw = run_reference(twin, commands, Injection("C-loop", "noise", 1, 0.05 * DEG, 0.3, seed=2), settle_s=0.0)
     jpos = motors_to_joints(quantise_motor(raw.q_rotor)) + Injection("C-loop", "noise", 1, 0.05 * DEG, 0.3,
                                                                       seed=2).joint_offsets(raw.time)
     setpoint = np.vstack([commands.jpos_d[:1], commands.jpos_d[:-1]])  # a 1 ms set-point delay
     assert twin.params.gains.setpoint_delay_ticks == 1
-    tau = control_torque(twin.params.gains, joints_to_motors(jpos), joints_to_motors(setpoint),
-                         joint_forces_to_capstan(gravity_torque(jpos)))
-    np.testing.assert_array_equal(dac_write(tau)[1], raw.tau_ctrl)
+    tau = control_torque(twin.params.servo_gains, joints_to_motors(jpos), joints_to_motors(setpoint),
+                         spec.gravity_to_capstan(gravity_torque(jpos, g=spec.gravity_g)))
+    np.testing.assert_allclose(tau, raw.tau_law, rtol=1e-9, atol=1e-10)  # Nm: 4e-7 of a DAC count
+    counts = software_dac(spec, tau)
+    np.testing.assert_array_equal(counts, raw.dac_cmd)
+    if spec.latency_ticks:
+        np.testing.assert_array_equal(np.vstack([np.zeros((1, 7)), counts[:-1]]) * NM_PER_COUNT, raw.tau_ctrl)
+    else:
+        np.testing.assert_array_equal(dac_write(tau)[1], raw.tau_ctrl)
     with pytest.raises(EStop, match="at tick 3"):
         dac_write(np.vstack([np.zeros((3, 7)), np.full((1, 7), 10.0)]), np.full(7, 10.0))
 

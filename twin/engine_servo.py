@@ -50,9 +50,10 @@ TAG = 4000.5  #: actuator_user[0] of an actuator this callback drives (no MJCF d
 #: own activation holds the written torque), truncate (1: toward zero, 0: round), the act address
 #: of the state filter's six values (-1: no filter), the ctrl address of their six actuators, KI
 #: (Nm/(rad s)) and the act and ctrl address of the integral's actuator (-1: no integral term; with
-#: one, the servo's control input is the set point in motor rad instead of the law's Nm part)
+#: one, the servo's control input is the set point in motor rad instead of the law's Nm part, and
+#: the rest of the law, capstan Nm, comes in on the ctrl of a force-free actuator at extra_ctrl)
 USER_FIELDS = ("tag", "qpos_adr", "kp", "kd", "step", "nm_per_count", "clip_counts", "h", "latency", "truncate",
-               "filter_act", "filter_ctrl", "ki", "integral_act", "integral_ctrl")
+               "filter_act", "filter_ctrl", "ki", "integral_act", "integral_ctrl", "extra_ctrl")
 #: The state filter's history in its six activations: the last three raw angles, then the last
 #: three filtered ones, newest first (twin.rig.StateFilter)
 FILTER_STATE = 6
@@ -61,7 +62,7 @@ SOURCE = r"""
 #include <math.h>
 #include <mujoco/mujoco.h>
 
-#define NFIELD 15
+#define NFIELD 16
 
 /* activation `act` of an integrator actuator with control address `ctrl` becomes `value` after
    this step (MuJoCo integrates act += h * ctrl) */
@@ -101,7 +102,7 @@ void raven_servo_control(const mjModel* m, mjData* d) {
       mjtNum err = d->ctrl[i] - now;
       mjtNum integral = d->act[iact] + err * h;
       d->ctrl[ictrl] = err;
-      tau = kp * err - kd * diff / h + ki * integral;
+      tau = kp * err - kd * diff / h + ki * integral + d->ctrl[(int)u[15]];
     } else {
       tau = d->ctrl[i] - kp * now - kd * diff / h;
     }

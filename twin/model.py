@@ -113,9 +113,11 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
                     for j in range(FILTER_STATE):
                         root.actuator.add("general", name=f"{name}_filter{j}", joint=motor, gainprm=[0.0],
                                           dyntype="integrator", user=[0.0] * len(SERVO_USER_FIELDS))
-                if g.ki[k] > 0:  # the integral of the error (motor rad s), force-free
+                if g.ki[k] > 0:  # the integral of the error (motor rad s), and the law's other input (Nm), force-free
                     root.actuator.add("general", name=f"{name}_integral", joint=motor, gainprm=[0.0],
                                       dyntype="integrator", user=[0.0] * len(SERVO_USER_FIELDS))
+                    root.actuator.add("general", name=f"{name}_extra", joint=motor, gainprm=[0.0],
+                                      user=[0.0] * len(SERVO_USER_FIELDS))
                 continue
             # Sub-stepped physics (the controller would have to hold over a tick, which a pure
             # callback cannot): F = KP*ctrl - KP*N*l - KD*N*dl/dt with l = q/N, the RAVEN PD in
@@ -190,12 +192,17 @@ class Twin:
                       "truncate": float(rig.dac_rounding == "truncate"),
                       "filter_act": float(m.actuator_actadr[filt]) if filt >= 0 else -1.0, "filter_ctrl": float(filt),
                       "ki": g.ki[k], "integral_act": float(m.actuator_actadr[integ]) if integ >= 0 else -1.0,
-                      "integral_ctrl": float(integ)}
+                      "integral_ctrl": float(integ),
+                      "extra_ctrl": float(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_extra"))
+                      if integ >= 0 else -1.0}
             m.actuator_user[act] = [fields[f] for f in SERVO_USER_FIELDS]
         #: per servo motor the act address of its integral (callback servos with KI), or -1
         self.integral_act = np.full(N_JOINTS, -1)
+        #: and the actuator whose ctrl carries the rest of its law (feed-forward, C-loop's -KD d(dm)/dt), or -1
+        self.act_extra = np.full(N_JOINTS, -1)
         for k in np.flatnonzero(self.servo_integral):
             self.integral_act[k] = m.actuator_actadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_integral")]
+            self.act_extra[k] = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_extra")
         #: per servo motor the state-vector offsets of its filter's six activations (twin.rig), or -1
         self.filter_act = np.full(N_JOINTS, -1)
         if rig.state_filter:

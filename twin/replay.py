@@ -1,23 +1,26 @@
 """Closed-loop replay of master commands through the twin, with or without an injection.
 
-Two engines that must agree (tests/test_replay.py):
+Two engines that must agree (tests/test_replay.py, tests/test_rig.py), each running the rig's
+control path (twin.rig: the RAVEN software build; public-logs by default):
 - ``run_reference``: a Python loop over ``mj_step`` with the full RAVEN control path of
-  twin.control (quantised encoders, first-difference velocity, gravity compensation at the
-  reported joints, DAC quantisation and soft clip).
+  twin.control (the software's motor angle estimate, first-difference velocity, gravity
+  compensation at the reported joints, the float law, DAC truncation, e-stop test and soft clip,
+  one tick from sample to actuation).
 - ``run_batched``: many trials in C through ``mujoco.rollout``, threads across trials, with
-  the RAVEN PD inside the engine (twin.model). On motors without an integral term (J1-J3) it
-  is the RAVEN law itself, run by a C control callback (twin.engine_servo): 4000-cpr encoder
-  quantisation, raw 1 ms first-difference velocity, DAC rounding and soft clip. Precomputed
-  per tick: the set point, gravity compensation at the *desired* pose (every 5 ticks,
-  interpolated) and velocity feed-forward folded into the servo's input (so the soft clip
-  applies to their sum, as on the robot), a C-loop injection folded in as
+  the RAVEN law inside the engine (twin.model), run by a C control callback (twin.engine_servo)
+  on every motor: 4000-cpr encoder quantisation (and the UIUC build's low-pass), raw 1 ms
+  first-difference velocity, the integral on the tool motors, DAC truncation and soft clip, the
+  rig's latency. Precomputed per tick: the set point, gravity compensation at the *desired*
+  pose (every 5 ticks, interpolated) and velocity feed-forward folded into the servo's input
+  (so the soft clip applies to their sum, as on the robot), a C-loop injection folded in as
   KP (mpos_d - dm) - KD d(dm)/dt, a torque injection on the plain motor actuators (added after
-  the DAC, unrounded). Motors with an integral term (the tool) use MuJoCo's PID actuator
-  plugin, with exact velocity and no quantisation; so do all motors when the physics is
-  sub-stepped (a timestep under 1 ms), where the callback could not hold the law over a tick.
-  What it leaves out against the reference: gravity at the reported rather than the desired
-  pose, and the DAC rounding of a torque injection (experiments/engine_agreement.py measures
-  each).
+  the DAC, unrounded). The float law the software logs and its e-stop test are recomputed from
+  the rotor angles after the rollout. On the legacy rig (the twin before the rigs) the motors
+  with an integral term use MuJoCo's PID actuator plugin, with exact velocity and no
+  quantisation; so do all motors when the physics is sub-stepped (a timestep under 1 ms), where
+  the callback could not hold the law over a tick. What it leaves out against the reference:
+  gravity at the reported rather than the desired pose, and the DAC rounding of a torque
+  injection (experiments/engine_agreement.py measures each).
 Both return a ``RawRun``; twin.trial turns it into telemetry.
 """
 
@@ -272,7 +275,10 @@ def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
     # the quantised servos (twin.engine_servo) take the same law's precomputed part in capstan Nm
     servo = np.where(twin.servo_quantised, kp * affine_ref, affine_ref)
     ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, np.where(integral, mpos_d - dm, servo))
-    ctrl[:, twin.act_motor] = plan.torque + np.where(pid | integral, feedforward - kd * dm_vel, 0.0)
+    ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
+    # the callback's integral servos take the rest of the law on a force-free input, inside the DAC
+    for k in np.flatnonzero(integral):
+        ctrl[:, twin.act_extra[k]] = feedforward[:, k] - kd[k] * dm_vel[:, k]
     return ctrl
 
 
@@ -447,7 +453,7 @@ def _software_record(twin: Twin, rig: Rig, q_rotor: np.ndarray, ctrl: np.ndarray
     the motor angle estimate (rad) and the float law (capstan Nm). The callback servos' law is
     recomputed from the rotor angles with the callback's own arithmetic (bit for bit without the
     filter; with it to the last bits, since the callback's filter history passes through an
-    activation), plus what their plain motor carries (feed-forward); the other motors' is their
+    activation); the other motors' is their
     actuators' torque without the injection. ``before``: the encoder angle one tick before the
     first (from the start state's velocity); ``integral0``: each integral at the start (motor rad s)."""
     raw = quantise_motor(q_rotor)
@@ -466,7 +472,7 @@ def _software_record(twin: Twin, rig: Rig, q_rotor: np.ndarray, ctrl: np.ndarray
         if integ.any():
             err = u[:, integ] - m[:, integ]
             total = np.cumsum(np.vstack([integral0[quant][integ][None], err * TICK]), axis=0)[1:]
-            law[:, integ] = kp[integ] * err - kd[integ] * diff[:, integ] / TICK + ki[integ] * total
-            law[:, integ] += ctrl[:, twin.act_motor[quant][integ]]  # the feed-forward on the plain motor
+            extra = ctrl[:, twin.act_extra[quant][integ]]  # feed-forward and C-loop's derivative term
+            law[:, integ] = kp[integ] * err - kd[integ] * diff[:, integ] / TICK + ki[integ] * total + extra
         tau_law[:, quant] = law
     return mpos, tau_law
