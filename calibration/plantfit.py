@@ -128,17 +128,15 @@ class PlantProblem:
         """A copy of the model at coordinates x (scales of the MJCF values; offsets in Nm)."""
         m = copy.copy(self.plant.model)
         x = np.asarray(x)
+        offset = self._base["dac_offset_nm"]
         for i, f in enumerate(self.fields):
             sl = slice(3 * i, 3 * i + 3)
-            # the base model already carries the base params' values: scale relative to them
-            r = self._value(f, x[sl]) / self._value(f, self._start[sl]) if f != "dac_offset_nm" else None
             if f == "dac_offset_nm":
-                # a constant capstan torque on each motor actuator (force = ctrl + bias0, gear 1/N)
-                m.actuator_biastype[self._act] = mujoco.mjtBias.mjBIAS_AFFINE
-                # the gear carries a fitted gain; the offset is not scaled by it
-                gain_rel = m.actuator_gear[self._act, 0] / self._base["dac_gain_scale"]
-                m.actuator_biasprm[self._act, 0] = (self._value(f, x[sl]) - self._base[f]) / gain_rel
-            elif f == "rotor_inertia_scale":
+                offset = self._value(f, x[sl])
+                continue
+            # the base model already carries the base params' values: scale relative to them
+            r = self._value(f, x[sl]) / self._value(f, self._start[sl])
+            if f == "rotor_inertia_scale":
                 m.dof_armature[self._dof] = self._base[f] * r
             elif f == "motor_friction_scale":
                 m.dof_frictionloss[self._dof] = self._base[f] * r
@@ -148,6 +146,13 @@ class PlantProblem:
                 m.actuator_gear[self._act, 0] = self._base[f] * r
             elif f == "cable_stiffness_scales":
                 m.tendon_stiffness[self._tendon] = self._base[f] * r
+        if "dac_offset_nm" in self.fields or "dac_gain_scale" in self.fields:
+            # ctrl carries the base gain's torque plus the base offset (DacPlant.positioning_torque);
+            # the gear scales all of it by gain_rel, so a bias makes the force gain x DAC + offset,
+            # the offset not scaled by the gain (as TwinParams has it), whatever order the fields come in
+            m.actuator_biastype[self._act] = mujoco.mjtBias.mjBIAS_AFFINE
+            gain_rel = m.actuator_gear[self._act, 0] / self._base["dac_gain_scale"]
+            m.actuator_biasprm[self._act, 0] = offset / gain_rel - self._base["dac_offset_nm"]
         mujoco.mj_setConst(m, mujoco.MjData(m))  # MuJoCo 4 bakes armature into constants at compile
         return m
 
@@ -430,8 +435,10 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
             "gains.kp, gains.kd, gains.ki": "facts (the robot's parameter file, facts s.3)",
             "dac_gain_scale": "facts (s.3, 2.706e-4 Nm per count; test_joint123.csv's tau is -2.707e-4 Nm x DAC); "
                               "not identified separately from inertia and friction",
-            "cable stiffness and damping": "facts (s.4, Alemzadeh 'tuned'); the 1 kHz motor velocity does not "
-                                           "constrain them (cable modes above 30 Hz)",
+            "cable stiffness and damping": "facts (s.4, Alemzadeh 'tuned')" + (
+                "; the positioning cables' stiffness scaled by cable_stiffness_scales (fitted)"
+                if "cable_stiffness_scales" in fields else
+                "; the 1 kHz motor velocity does not constrain them (cable modes above 30 Hz)"),
             **{f: src for f in fields}, **{f: "held fixed (profile)" for f in (fixed or {})},
             "link masses, link friction, rotor of the tool motors": "facts / models/README.md",
             "creep": "not refitted on this plant (TwinParams() defaults)",

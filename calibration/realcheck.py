@@ -422,7 +422,8 @@ def restart_rows(n: int, horizon: int) -> np.ndarray:
     return np.arange(0, n - 1, horizon)
 
 
-def horizon_prediction(plant: DacPlant, rec: DacRecording, horizon: int | None = None) -> np.ndarray:
+def horizon_prediction(plant: DacPlant, rec: DacRecording, horizon: int | None = None,
+                       warm: int = WARMUP_TICKS) -> np.ndarray:
     """Predicted motor velocities (n, 3), rad/s, in the rig's domain: every ``horizon`` rows the
     twin restarts from the recording (``DacPlant.restarts``) and runs on the recorded DAC; row r >
     0 holds the prediction made at the last restart at or before row r - 1 (1 to ``horizon`` ms
@@ -430,7 +431,7 @@ def horizon_prediction(plant: DacPlant, rec: DacRecording, horizon: int | None =
     horizon = horizon or int(round(HORIZON_S / TICK))
     n = len(rec.time)
     starts = restart_rows(n, horizon)
-    _, vel = plant.replay(plant.restarts(rec, starts, horizon))
+    _, vel = plant.replay(plant.restarts(rec, starts, horizon, warm=warm))
     out = np.empty((n, 3))
     out[0] = rec.mvel[0]
     for b, s in enumerate(starts):
@@ -456,6 +457,19 @@ def skill(actual: np.ndarray, predicted: np.ndarray, baseline: np.ndarray) -> fl
     if sse_b == 0:
         return float("nan")
     return 1.0 - float(np.sum((actual - predicted) ** 2)) / sse_b
+
+
+def leave_one_out_skill(actual: np.ndarray, predicted: np.ndarray, baseline: np.ndarray, rows: np.ndarray,
+                        horizon: int) -> list[float]:
+    """[min, max] of the skill over the baseline on ``rows`` with any one restart segment (the
+    rows predicted from one restart) left out: how much a single 100 ms segment moves the score."""
+    seg = np.maximum(np.arange(len(actual)) - 1, 0) // horizon
+    ids = np.unique(seg[rows])
+    e_p = np.bincount(seg[rows], (actual[rows] - predicted[rows]) ** 2, minlength=ids.max() + 1)
+    e_b = np.bincount(seg[rows], (actual[rows] - baseline[rows]) ** 2, minlength=ids.max() + 1)
+    tp, tb = e_p.sum(), e_b.sum()
+    vals = [1 - (tp - e_p[i]) / (tb - e_b[i]) for i in ids if tb - e_b[i] > 0]
+    return [float(min(vals)), float(max(vals))] if vals else [float("nan"), float("nan")]
 
 
 #: A joint counts as at its limit within this much of it (rad, rad, m).
@@ -493,29 +507,30 @@ def align_model_output(li: ModelOutput, rec: DacRecording) -> tuple[np.ndarray, 
 
 
 def dac_check(rec: DacRecording, params: TwinParams | None = None, li: ModelOutput | None = None,
-              rig: str = DEFAULT_RIG, tool_pd: bool = True) -> tuple[dict, dict]:
+              rig: str = DEFAULT_RIG, tool_pd: bool = True, warm: int = WARMUP_TICKS) -> tuple[dict, dict]:
     """Scores of checks (a) and (b) per motor and part, with skill over persistence, and the
     traces (motor deg/s). Also the insertion's scores with the tool motors unpowered (what the
     tool PD changes) and the gravity diagnostic of the recorded DAC."""
     plant = DacPlant(params, rig=rig, tool_pd=tool_pd)
-    h100 = horizon_prediction(plant, rec)
+    h100 = horizon_prediction(plant, rec, warm=warm)
     insertion = insertion_diagnostic(rec, plant)
     opened, q_open = open_loop(plant, rec)
     held = persistence_prediction(rec)
-    other = horizon_prediction(DacPlant(params, rig=rig, tool_pd=not tool_pd), rec)
+    other = horizon_prediction(DacPlant(params, rig=rig, tool_pd=not tool_pd), rec, warm=warm)
     at_limit = (q_open < LOWER[_P] + LIMIT_MARGIN) | (q_open > UPPER[_P] - LIMIT_MARGIN)
     n = len(rec.time)
     split = split_row(n, FIT_FRACTION_DAC)
     keep = dac_included(rec)
     keep[0] = False  # the first row is the initial state, not a prediction
     parts = {"fit": np.arange(n) < split, "held_out": np.arange(n) >= split}
+    horizon = int(round(HORIZON_S / TICK))
     out: dict = {"rows": n, "rig": plant.rig.name, "tool_pd": tool_pd,
                  "excluded_rows_dac_all_zero": int(np.sum(np.all(rec.dac == 0, axis=1))),
                  "parts": {"fit": [1, split], "held_out": [split + 1, n]},
                  "restart_state": ("causal regularised deconvolution of the rig's filter (raw_estimate: window "
                                    f"{DECONV_WINDOW} rows, half-power at {DECONV_CUTOFF_HZ:g} Hz), filter history "
                                    "from the recording" if plant.rig.state_filter else "the recorded state"),
-                 "dac_latency_ticks": plant.rig.latency_ticks, "motors": {}}
+                 "warmup_ticks": warm, "dac_latency_ticks": plant.rig.latency_ticks, "motors": {}}
     li_vel, li_rows = align_model_output(li, rec) if li is not None else (None, None)
     for k in range(3):
         entry: dict = {}
@@ -524,6 +539,8 @@ def dac_check(rec: DacRecording, params: TwinParams | None = None, li: ModelOutp
             e = {"velocity_r2_h100": r_squared(rec.mvel[sel, k], h100[sel, k]),
                  "persistence_r2_h100": r_squared(rec.mvel[sel, k], held[sel, k]),
                  "skill_h100": skill(rec.mvel[sel, k], h100[sel, k], held[sel, k]),
+                 "skill_h100_leave_one_segment_out": leave_one_out_skill(rec.mvel[:, k], h100[:, k], held[:, k], sel,
+                                                                         horizon),
                  "velocity_corr_open": _corr(rec.mvel[sel, k], opened[sel, k]),
                  ("velocity_r2_h100_without_tool_pd" if tool_pd else "velocity_r2_h100_with_tool_pd"):
                      r_squared(rec.mvel[sel, k], other[sel, k]),
@@ -823,7 +840,8 @@ def write_trace(path: Path, columns: dict) -> None:
 
 
 def realcheck(directory: str | Path, params: TwinParams | None = None, trace_dir: str | Path | None = None,
-              params_label: str = "facts", rig: str = DEFAULT_RIG, tool_pd: bool = True) -> dict:
+              params_label: str = "facts", rig: str = DEFAULT_RIG, tool_pd: bool = True,
+              warm: int = WARMUP_TICKS) -> dict:
     """Both checks on the recordings in ``directory`` (any subset; a missing file skips its part),
     replayed and run on ``rig`` (default the UIUC recordings' own, whatever rig ``params``
     names); ``tool_pd``: the tool motors under their PD during the DAC replay."""
@@ -850,7 +868,7 @@ def realcheck(directory: str | Path, params: TwinParams | None = None, trace_dir
         li = realdata.read_li(directory / realdata.LI_FILE) if files[realdata.LI_FILE] else None
         if li is None:
             out["skipped"]["li"] = f"{realdata.LI_FILE} not in {directory}: no published-model baseline"
-        out["dac"], traces = dac_check(rec, params, li, rig=rig, tool_pd=tool_pd)
+        out["dac"], traces = dac_check(rec, params, li, rig=rig, tool_pd=tool_pd, warm=warm)
         if trace_dir is not None:
             write_trace(trace_dir / "realcheck_dac.csv", traces)
     else:

@@ -30,6 +30,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-tool-pd", action="store_true",
                    help="leave the four tool motors unpowered during the DAC replay (default: under the rig's PD, "
                    "their set points following the measured insertion)")
+    p.add_argument("--warmup-ticks", type=int, default=50,
+                   help="ticks of recorded DAC each 100 ms restart runs first to build the cable stretch the recording "
+                   "does not show (default 50; 0: restart at the rigid coupling, the replay before the rigs)")
     p.add_argument("--trace-dir", type=Path, default=None,
                    help="write realcheck_dac.csv and realcheck_servo.csv (one row per input row) here")
     p.set_defaults(func=run)
@@ -50,6 +53,11 @@ def _fmt(x: float | None, w: int = 7, p: int = 3) -> str:
     return f"{'-':>{w}}" if x is None else f"{x:>{w}.{p}f}"
 
 
+def _loo(pair: list) -> str:
+    lo, hi = pair
+    return "-" if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)) else f"{lo:.3f} to {hi:.3f}"
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the checks, print the table, write JSON (and traces)."""
     import time
@@ -60,11 +68,20 @@ def run(args: argparse.Namespace) -> int:
     from twin.rig import get_rig
 
     get_rig(args.rig)  # a clear error before anything runs
+    if not 0 <= args.warmup_ticks <= 100:
+        raise ValueError(f"--warmup-ticks: expected 0 to 100 ticks, got {args.warmup_ticks}")
     t0 = time.perf_counter()
     params = {"facts": TwinParams, "shipped": TwinParams.default}.get(args.params, lambda: TwinParams.load(args.params))()
     result = realcheck(args.uiuc, params, args.trace_dir, params_label=str(args.params), rig=args.rig,
-                       tool_pd=not args.no_tool_pd)
+                       tool_pd=not args.no_tool_pd, warm=args.warmup_ticks)
     result["wall_s"] = time.perf_counter() - t0
+    import sys
+
+    from experiments.bench_cmd import mj_step_rate
+
+    result["command"] = "raven2-twin " + " ".join(sys.argv[1:])
+    result["mj_step_per_s"] = mj_step_rate("unloaded", 5.0)
+    result["mj_step_rule"] = "experiments.bench_cmd.mj_step_rate('unloaded', 5.0) after the checks, same run, single thread"
     print(f"realcheck of {args.params} on {args.uiuc}, rig {args.rig}"
           f"{'' if args.no_tool_pd else ' (tool motors under their PD)'}")
     for what, why in result["skipped"].items():
@@ -74,16 +91,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"DAC to motion ({d['rows']} rows; fit rows {d['parts']['fit'][0]}-{d['parts']['fit'][1]}, held out "
               f"{d['parts']['held_out'][0]}-{d['parts']['held_out'][1]}; {d['excluded_rows_dac_all_zero']} rows with "
               f"all DAC zero excluded)")
-        print(f"restart state: {d['restart_state']}; DAC acts {d['dac_latency_ticks']} tick(s) after its row")
+        print(f"restart state: {d['restart_state']}; warm-up {d['warmup_ticks']} ticks; DAC acts {d['dac_latency_ticks']} "
+              "tick(s) after its row")
         alt = "without" if d["tool_pd"] else "with"
-        print(f"{'motor':>5} {'part':>9} {'R2 100ms':>9} {'persist R2':>10} {'skill':>9} {'skill ' + alt + ' tool PD':>22} "
-              f"{'corr open':>9} {'Li corr':>8} {'|Li|':>6}")
+        print(f"{'motor':>5} {'part':>9} {'R2 100ms':>9} {'persist R2':>10} {'skill':>9} {'leave-1-segment-out':>19} "
+              f"{'skill ' + alt + ' tool PD':>22} {'corr open':>9} {'Li corr':>8} {'|Li|':>6}")
         for k, entry in d["motors"].items():
             for part in ("fit", "held_out"):
                 e = entry[part]
                 li = e.get("li_velocity_corr")
                 print(f"{k:>5} {part:>9} {_fmt(e['velocity_r2_h100'], 9)} {_fmt(e['persistence_r2_h100'], 10)} "
-                      f"{_fmt(e['skill_h100'], 9)} {_fmt(e[f'skill_h100_{alt}_tool_pd'], 22)} "
+                      f"{_fmt(e['skill_h100'], 9)} {_loo(e['skill_h100_leave_one_segment_out']):>19} "
+                      f"{_fmt(e[f'skill_h100_{alt}_tool_pd'], 22)} "
                       f"{_fmt(e['velocity_corr_open'], 9)} {_fmt(li, 8)} {_fmt(None if li is None else abs(li), 6)}")
             first = entry["open_loop_first_row_at_joint_limit"]
             if first is not None:
@@ -115,6 +134,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"Transmission on test_joint123.csv: shoulder ratio {t['shoulder_ratio_fitted']:.3f} "
               f"(facts {t['shoulder_ratio_facts']:.2f}); coupling gap J1/J2 {t['max_gap_deg_j1_j2'][0]:.4f}/"
               f"{t['max_gap_deg_j1_j2'][1]:.4f} deg, J3 {t['max_gap_mm_j3']:.4f} mm")
-    print(f"wall {result['wall_s']:.1f} s")
+    print(f"wall {result['wall_s']:.1f} s; raw mj_step {result['mj_step_per_s']:,.0f}/s")
     write_text(args.json, json.dumps(_finite(result), indent=2, allow_nan=False))
     return 0

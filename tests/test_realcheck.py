@@ -293,3 +293,53 @@ def test_realcheck_records_the_rig(checked):
         assert "skill_over_pure_delay" in out["servo"][part]
     with pytest.raises(ValueError, match="unknown rig"):
         rc.realcheck(checked[0], TwinParams(), rig="nonesuch")
+
+
+def test_plant_problem_scores_skill_and_chosen_motors():
+    """The fit's residual counts only ``score_motors``; its skill is realcheck's (persistence of
+    each restart's recorded velocity), on the uiuc-2015 replay by default."""
+    from calibration.plantfit import FIT_FIELDS, PlantProblem
+
+    rec = realdata.read_dac()
+    p = PlantProblem(rec, TwinParams(), FIT_FIELDS, rows=(0, 401), score_motors=(0, 1))
+    assert p.rig == "uiuc-2015" and p.tool_pd
+    pred = p.predict(p.x0())[0]
+    assert p.residual_of(pred).size == len(p.starts) * p.h * 2
+    s = p.scores(p.x0())
+    for k in range(3):
+        held = np.repeat(rec.mvel[p.starts][:, None, k], p.h, axis=1)
+        assert s["skill"][k] == pytest.approx(rc.skill(p.target[:, :, k], pred[:, :, k], held))
+    assert np.array_equal(p.held[:, :, 0], np.repeat(rec.mvel[p.starts, 0][:, None], p.h, axis=1))
+
+
+def test_leave_one_segment_out_skill():
+    """Three 2-row segments; leaving each out in turn gives the skills computed by hand."""
+    a = np.array([0.0, 1, 1, 1, 1, 1, 1])
+    p = np.array([0.0, 1, 1, 1, 1, 0, 0])  # wrong only in the third segment (rows 5, 6)
+    b = np.array([0.0, 0, 0, 0, 0, 0, 0])  # baseline wrong everywhere: SSE 2 per segment
+    rows = np.r_[False, np.ones(6, bool)]
+    lo, hi = rc.leave_one_out_skill(a, p, b, rows, 2)
+    assert lo == pytest.approx(1 - 2 / 4) and hi == pytest.approx(1.0)
+    assert rc.skill(a[rows], p[rows], b[rows]) == pytest.approx(1 - 2 / 6)
+
+
+def test_fitted_offset_and_gain_equal_the_parameter_file_in_any_order():
+    """Planted fault: applying the offset before the gain scaled the fitted offset by the gain, so
+    the written parameters were not the fitted plant. The compiled-model edit (any field order,
+    a non-zero base offset) must equal the TwinParams model the file describes."""
+    from dataclasses import replace
+
+    from calibration.plantfit import PlantProblem
+
+    rec = realdata.read_dac()
+    base = replace(TwinParams(), dac_offset_nm=(0.002, -0.003, 0.001))
+    for fields in (("dac_offset_nm", "dac_gain_scale"), ("dac_gain_scale", "dac_offset_nm")):
+        p = PlantProblem(rec, base, fields, rows=(0, 301), tool_pd=False)
+        x = p.x0().copy()
+        i_off, i_gain = fields.index("dac_offset_nm"), fields.index("dac_gain_scale")
+        x[3 * i_off : 3 * i_off + 3] = np.array([0.01, 0.02, 0.3]) / 0.01
+        x[3 * i_gain : 3 * i_gain + 3] = np.log([0.5, 3.0, 0.05])
+        a = p.predict(x)[0]
+        q = PlantProblem(rec, p.params_for(x), fields, rows=(0, 301), tool_pd=False)
+        b = q.predict(q.x0())[0]
+        assert np.abs(a - b).max() < 1e-6 * np.abs(b).max()
