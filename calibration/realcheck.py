@@ -264,11 +264,11 @@ class DacPlant:
 
         The recording shows the motors only; the cables' stretch and the links' motion against the
         motors are states too, and a restart at the rigid coupling (cables unstretched under a
-        loaded motor) rings through the first tens of ms (the twin replaying its own filtered
-        output restarted at the rigid coupling scores velocity R^2 0.81 / 0.70 / 0.99; with this
-        warm-up 0.999 / 0.9996 / 0.9998, ``tests/test_realcheck.py``). So with ``warm`` > 0 each
-        segment with ``warm`` rows behind it first runs the plant (tool motors unpowered) on the
-        recorded DAC of those rows from the rigid state estimated there, and is then moved
+        loaded motor) rings through the first tens of ms (on the twin's own filtered output the
+        rigid restart's squared error is more than 10x the warmed-up one's, and with the warm-up
+        the twin predicts its own output with R^2 > 0.995: ``tests/test_realcheck.py``). So with
+        ``warm`` > 0 each segment with ``warm`` rows behind it first runs the plant (tool motors
+        unpowered) on the recorded DAC of those rows from the rigid state estimated there, and is then moved
         rigidly onto the motor state estimated at its restart row, keeping the stretch and the
         link-motor offsets the warm-up built: only rows up to the restart are used."""
         starts = np.asarray(starts, int)
