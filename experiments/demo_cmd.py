@@ -17,10 +17,11 @@ import sys
 from pathlib import Path
 
 from experiments.cli import add_mkdir_option, check_output, check_output_folder, plain, source_constant
+from twin.resources import shipped_detectors_dir
 
 DEFAULT_OUT = Path("demo-out")
 #: The shipped detectors (experiments.monitor.DEFAULT_DIR, without importing it).
-DEFAULT_DETECTORS = Path(__file__).resolve().parents[1] / "models" / "detectors"
+DEFAULT_DETECTORS = shipped_detectors_dir()
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -34,6 +34,7 @@ import numpy as np
 from detectors.base import Detector
 from detectors.windows import WINDOW, WindowSet, make_windows
 from twin.logformat import FIELD_COLUMNS, N_COLUMNS, TIME_COLUMN, UM_PER_M, LogFormatError, column_label, log_to_si
+from twin.resources import shipped_detectors_dir
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, row_rate
 from twin.transmission import JOINTS, N_JOINTS
@@ -41,7 +42,7 @@ from twin.transmission import JOINTS, N_JOINTS
 #: Rows per detector window (30 frames of every 5th row).
 WINDOW_ROWS = WINDOW * DECIMATION
 #: The default folder of shipped detectors (filled by the lead's training command; empty until then).
-DEFAULT_DIR = Path(__file__).resolve().parents[1] / "models" / "detectors"
+DEFAULT_DIR = shipped_detectors_dir()
 THRESHOLDS_FILE = "thresholds.json"
 THRESHOLDS_FORMAT = 1
 #: LSTM runtimes, fastest first on this machine (results/latency.json).

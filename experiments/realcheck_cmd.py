@@ -10,8 +10,10 @@ import json
 import math
 from pathlib import Path
 
+from twin.resources import data_dir
+
 #: The vendored excerpt (data/README.md), the default --uiuc folder.
-DEFAULT_UIUC_DIR = Path(__file__).resolve().parents[1] / "data" / "uiuc_raven2_sim"
+DEFAULT_UIUC_DIR = data_dir()
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

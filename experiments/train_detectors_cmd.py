@@ -16,9 +16,10 @@ import sys
 from pathlib import Path
 
 from experiments.cli import add_mkdir_option, check_input, check_output_folder, plain
+from twin.resources import shipped_detectors_dir
 
 #: Default folder: the shipped detectors (experiments.monitor.DEFAULT_DIR, without importing it).
-DEFAULT_OUT = Path(__file__).resolve().parents[1] / "models" / "detectors"
+DEFAULT_OUT = shipped_detectors_dir()
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -27,7 +28,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                               description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                    help="folder for the detectors, thresholds.json and provenance.json (default: models/detectors "
-                   "of the checkout)")
+                   "as installed)")
     p.add_argument("--budget-per-hour", type=float, default=20.0, metavar="ALARMS",
                    help="alarm budget, false alarms per procedure hour, at which thresholds are set (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of sessions, injections and training (default 0)")

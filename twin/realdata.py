@@ -17,10 +17,11 @@ import numpy as np
 
 from twin.logformat import UM_PER_M
 from twin.params import TICK
+from twin.resources import data_dir
 from twin.transmission import N_JOINTS, POSITIONING, joints_to_motors, motors_to_joints
 
-#: The vendored excerpt, beside the package.
-DATA_DIR = Path(__file__).resolve().parents[1] / "data" / "uiuc_raven2_sim"
+#: The vendored excerpt (package data: twin.resources).
+DATA_DIR = data_dir()
 #: File names as in the source repository.
 DAC_FILE = "dac_mvel_mpos.txt"
 JOINT_FILE = "test_joint123.csv"

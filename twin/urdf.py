@@ -17,10 +17,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from twin.resources import models_dir
 from twin.transmission import DAC_SOFT_CLIP, GEARBOX, JOINTS, NM_PER_COUNT, TRANSMISSION
 
 #: Where the generated URDF is committed.
-URDF_PATH = Path(__file__).resolve().parents[1] / "models" / "raven2.urdf"
+URDF_PATH = models_dir() / "raven2.urdf"
 #: URDF root link: DH frame 0, the world of the MJCF.
 ROOT_LINK = "rcm"
 #: MJCF bodies emitted as URDF links, parents before children.
