@@ -12,15 +12,13 @@ import dataclasses
 import json
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Self
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
+from detectors.chunks import ChunkPoints
 from detectors.windows import WindowSet
 from twin.atomic import write_text
-
-if TYPE_CHECKING:
-    from detectors.slow_path import ChunkPoints
 
 #: Version of the JSON model files written by ``Detector.save``.
 FORMAT_VERSION = 1
@@ -113,7 +111,7 @@ def check_header(doc: dict[str, Any], cls: type, path: str | Path) -> None:
 class SessionDetector(_Configured, ABC):
     """A session-scale detector: fit on a session's first chunks, test its later chunks.
 
-    ``points`` are one session's chunk points (detectors.slow_path.ChunkPoints).
+    ``points`` are one session's chunk points (detectors.chunks.ChunkPoints).
     """
 
     @abstractmethod

@@ -18,30 +18,13 @@ from typing import Self
 import numpy as np
 
 from detectors.base import SessionDetector
+from detectors.chunks import ChunkPoints
 from twin.telemetry import TOOL_PAIR, Telemetry, creep_feature, pair_feature
 
 #: Twin joints whose motors form the pair of the consistency test (twin.telemetry.TOOL_PAIR).
 PAIR: tuple[int, int] = TOOL_PAIR
 #: Default chunk length, s.
 CHUNK_S = 3600.0
-
-
-@dataclass(frozen=True)
-class ChunkPoints:
-    """One session's chunk means: t_start (k,) s; e1 (k,) rad; d (k,) motor rad."""
-
-    t_start: np.ndarray
-    e1: np.ndarray
-    d: np.ndarray
-    session: int | str = 0
-
-    def __post_init__(self) -> None:
-        k = len(self.t_start)
-        if np.shape(self.e1) != (k,) or np.shape(self.d) != (k,):
-            raise ValueError(f"ChunkPoints: t_start, e1 and d must all be ({k},)")
-
-    def __len__(self) -> int:
-        return len(self.t_start)
 
 
 def chunk_points(tel: Telemetry, chunk_s: float = CHUNK_S, session: int | str = 0) -> ChunkPoints:

@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.cli import add_mkdir_option, check_output, json_text, write_json
+from experiments.cli import add_mkdir_option, check_output
+from experiments.jsonio import json_text, write_json
+from experiments.throughput import mj_step_rate
 from twin.params import LOADS, TwinParams
 
 _REPO = Path(__file__).resolve().parents[1]
@@ -37,25 +39,6 @@ def cli_help_seconds(repeats: int = 5) -> dict:
         out[key[:-2] + "_max_s"] = max(times)
     out["cli_repeats"] = repeats
     return out
-
-
-def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
-    """Raw single-thread ``mj_step`` rate of the model (steps/s), stepped in C by rollout."""
-    import mujoco
-    from mujoco import rollout
-
-    from twin.model import Twin
-
-    twin = Twin(load)
-    twin.set_pose()
-    state0 = twin.get_state()[None]
-    nstep = int(seconds / twin.model.opt.timestep)
-    control = np.zeros((1, nstep, twin.model.nu))
-    data = [mujoco.MjData(twin.model)]
-    rollout.rollout(twin.model, data, state0, control[:, :1000])  # warm-up
-    t = time.perf_counter()
-    rollout.rollout(twin.model, data, state0, control)
-    return nstep / (time.perf_counter() - t)
 
 
 def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0,

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from calibration.targets import PAPER_RATE_HZ
-from experiments.cli import UsageError, add_mkdir_option, check_output, fail, write_json
+from experiments.cli import UsageError, add_mkdir_option, check_output, fail
+from experiments.jsonio import write_json
 from twin.telemetry import Telemetry, resample_hold
 
 #: Simulated seconds of the session that is tiled into a benchmark log.

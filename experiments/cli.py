@@ -9,7 +9,7 @@ help shows them without importing them.
 Every failure a user can cause ends with exit status 2 and one line
 ``raven2-twin CMD: error: ...`` on stderr (argparse's own errors have the same form); ``inspect``
 exits 1 when a consistency check fails. JSON written by any subcommand goes through
-``json_text``: no NaN or Infinity (null, with the reason under ``null_reasons``).
+``experiments.jsonio.json_text``: no NaN or Infinity (null, with the reason under ``null_reasons``).
 """
 
 from __future__ import annotations
@@ -18,12 +18,13 @@ import argparse
 import ast
 import importlib
 import importlib.util
-import json
-import math
 import os
 import sys
 from pathlib import Path
 from typing import Any
+
+# calibrate_cmd and inspect_cmd (issue 19's files) import the strict-JSON writer from here; its home is jsonio
+from experiments.jsonio import json_text, write_json  # noqa: F401
 
 #: Subcommand -> (module with ``add_parser(subparsers)`` and ``run(args)``, one-line help).
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -138,49 +139,6 @@ def check_input(path: Path, option: str, folder_ok: bool = False) -> None:
         raise UsageError(f"{option} {path}: is a folder, expected a file")
 
 
-# ---------------------------------------------------------------------------- strict JSON
-
-
-def finite(obj: Any, reasons: dict[str, str] | None = None, where: str = "") -> Any:
-    """``obj`` with numpy scalars and arrays as Python numbers and lists, and every NaN or
-    infinity replaced by None; each replacement's JSON path goes into ``reasons``."""
-    if isinstance(obj, dict):
-        return {str(k): finite(v, reasons, f"{where}/{k}") for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [finite(v, reasons, f"{where}/{i}") for i, v in enumerate(obj)]
-    if hasattr(obj, "tolist") and not isinstance(obj, str | bytes):  # numpy scalar or array
-        return finite(obj.tolist(), reasons, where)
-    if isinstance(obj, bool) or obj is None or isinstance(obj, int | str):
-        return obj
-    if isinstance(obj, float):
-        if math.isfinite(obj):
-            return obj
-        if reasons is not None:
-            reasons.setdefault(where or "/", f"not a finite number ({obj!r})")
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"{where or '/'}: {type(obj).__name__} is not JSON")
-
-
-def json_text(obj: Any, indent: int | None = 2) -> str:
-    """Strict JSON of ``obj`` (see ``finite``); a dict gets ``null_reasons`` for each null made
-    from a non-finite number (reasons already given by the caller are kept)."""
-    reasons: dict[str, str] = {}
-    clean = finite(obj, reasons)
-    if isinstance(clean, dict) and reasons:
-        given = clean.get("null_reasons") or {}
-        clean["null_reasons"] = {**reasons, **given}
-    return json.dumps(clean, indent=indent, allow_nan=False) + "\n"
-
-
-def write_json(path: Path | str, obj: Any, indent: int | None = 2) -> Path:
-    """Write ``json_text(obj)`` atomically; returns the path."""
-    from twin.atomic import write_text
-
-    return write_text(path, json_text(obj, indent))
-
-
 # ---------------------------------------------------------------------------- parser and main
 
 
@@ -251,14 +209,3 @@ def _expected() -> tuple[type[BaseException], ...]:
 
 if __name__ == "__main__":
     sys.exit(main())
-
-
-def table_main(argv: list[str] | None, usage: str, table: Any) -> int:
-    """``python -m MODULE REPORT.json``: print ``table(report)`` (a README table from a report);
-    exit 2 with ``usage`` on other arguments."""
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print(f"usage: {usage}", file=sys.stderr)
-        return 2
-    print(table(json.loads(Path(args[0]).read_text())))
-    return 0

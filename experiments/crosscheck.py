@@ -54,7 +54,7 @@ from detectors.windows import (
 )
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.rows import evaluate_row
-from experiments.campaign.runner import REPORTED_STREAM, Stages, finite, split_sets
+from experiments.campaign.runner import REPORTED_STREAM, Stages, split_sets
 from experiments.campaign.sessions import (
     SessionData,
     SessionSpec,
@@ -67,6 +67,7 @@ from experiments.campaign.sessions import (
     twin_rate,
     twin_sessions,
 )
+from experiments.jsonio import finite
 from twin.analytic import ANALYTIC_POINTS, AnalyticModel, analytic_log, analytic_offsets, held_stamps, window_rows
 from twin.atomic import write_text
 from twin.injection import Injection, servo_joint_stiffness
@@ -727,7 +728,7 @@ def readme_table(doc: dict[str, Any], stream: str = REPORTED_STREAM) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.crosscheck RESULTS.json``: print the README's cross-check table."""
-    from experiments.cli import table_main
+    from experiments.jsonio import table_main
 
     return table_main(argv, "python -m experiments.crosscheck RESULTS.json", readme_table)
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from experiments.cli import plain, write_json
+from experiments.cli import plain
 from experiments.floors_cmd import PRESET_COST, add_campaign_options, campaign_inputs, command_line, report_dir
+from experiments.jsonio import write_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -62,7 +62,7 @@ def run_defaults(seeds: list[int], duration: float | None = None, work: Path | N
 
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python -m experiments.defaults_check --seeds N --json FILE``."""
-    from experiments.cli import write_json
+    from experiments.jsonio import write_json
 
     ap = argparse.ArgumentParser(prog="python -m experiments.defaults_check", description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5, help="fresh seeds, one default session each (default 5)")

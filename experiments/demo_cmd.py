@@ -52,7 +52,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo, print the table and where the files are."""
-    from experiments.cli import check_input, write_json
+    from experiments.cli import check_input
+    from experiments.jsonio import write_json
 
     check_output_folder(args.out, "--out", args.mkdir)
     check_output(args.json, "--json", args.mkdir)

@@ -13,7 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from experiments.cli import add_mkdir_option, check_input, check_output, check_output_folder, plain, write_json
+from experiments.cli import add_mkdir_option, check_input, check_output, check_output_folder, plain
+from experiments.jsonio import write_json
 
 #: Default folder of the campaign's stage files.
 DEFAULT_OUT = Path("campaign-out")

@@ -13,7 +13,8 @@ import argparse
 from pathlib import Path
 
 from calibration.targets import PAPER_NA, PAPER_NB
-from experiments.cli import add_mkdir_option, add_read_options, check_input, check_output, plain, write_json
+from experiments.cli import add_mkdir_option, add_read_options, check_input, check_output, plain
+from experiments.jsonio import write_json
 
 #: The printed table's columns: header -> meaning (printed under the table).
 LEGEND = {

@@ -24,7 +24,8 @@ import os
 import platform
 from pathlib import Path
 
-from experiments.cli import UsageError, add_mkdir_option, check_input, check_output, json_text, plain, write_json
+from experiments.cli import UsageError, add_mkdir_option, check_input, check_output, plain
+from experiments.jsonio import json_text, write_json
 
 RUNTIME_CHOICES = ("auto", "onnxruntime", "torchscript", "eager")
 
@@ -56,8 +57,8 @@ def _machine() -> str:
 
 def benchmark(calls: int, json_path: Path | None = None) -> dict:
     """The runtime comparison and the raw mj_step rate, measured in one run."""
-    from experiments.bench_cmd import mj_step_rate
     from experiments.monitor import runtime_latency
+    from experiments.throughput import mj_step_rate
 
     out = runtime_latency(n_calls=calls)
     out["mj_step_per_s"] = mj_step_rate(seconds=5.0)

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
+from experiments.jsonio import finite
 from twin.resources import data_dir
 
 #: The vendored excerpt (data/README.md), the default --uiuc folder.
@@ -29,17 +29,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--trace-dir", type=Path, default=None,
                    help="write realcheck_dac.csv and realcheck_servo.csv (one row per input row) here")
     p.set_defaults(func=run)
-
-
-def _finite(x: object) -> object:
-    """JSON-safe copy: NaN and infinities become null."""
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _fmt(x: float | None, w: int = 7, p: int = 3) -> str:
@@ -93,5 +82,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"Transmission on test_joint123.csv: shoulder ratio {t['shoulder_ratio_fitted']:.3f} "
               f"(facts {t['shoulder_ratio_facts']:.2f}); coupling gap J1/J2 {t['max_gap_deg_j1_j2'][0]:.4f}/"
               f"{t['max_gap_deg_j1_j2'][1]:.4f} deg, J3 {t['max_gap_mm_j3']:.4f} mm")
-    write_text(args.json, json.dumps(_finite(result), indent=2, allow_nan=False))
+    write_text(args.json, json.dumps(finite(result), indent=2, allow_nan=False))
     return 0

@@ -13,7 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.cli import UsageError, add_mkdir_option, check_output, check_output_folder, plain, write_json
+from experiments.cli import UsageError, add_mkdir_option, check_output, check_output_folder, plain
+from experiments.jsonio import write_json
 
 PRESETS = ("smoke", "default")
 

@@ -7,7 +7,8 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from experiments.cli import add_mkdir_option, check_input, check_output, check_output_folder, source_constant, write_json
+from experiments.cli import add_mkdir_option, check_input, check_output, check_output_folder, source_constant
+from experiments.jsonio import write_json
 from twin.params import LOADS, TwinParams
 
 if TYPE_CHECKING:

@@ -279,7 +279,7 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
         "wall_s": wall,
         "threads": threads,
     }
-    from experiments.cli import write_json
+    from experiments.jsonio import write_json
 
     write_json(out / PROVENANCE_FILE, prov, indent=1)
     return prov

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from experiments import cli
-from experiments.cli import HEAVY_MODULES, SUBCOMMANDS, build_parser, json_text, main, source_constant
+from experiments.cli import HEAVY_MODULES, SUBCOMMANDS, build_parser, main, source_constant
+from experiments.jsonio import json_text
 from twin.commands import RECORDED_HIGH, RECORDED_LOW, SPEED_LOW, sweep
 from twin.kinematics import HOME
 

@@ -55,6 +55,7 @@ from experiments.campaign.sessions import (
     simulate_session,
     twin_sessions,
 )
+from experiments.jsonio import finite
 from twin.atomic import write_text
 from twin.params import TwinParams
 from twin.timebase import common_rate, decisions_per_hour
@@ -69,23 +70,6 @@ def _bar(progress: bool, total: float, desc: str, unit: str) -> Any:
 
     return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, leave=True,
                 smoothing=0.1)
-
-
-def finite(x: Any) -> Any:
-    """JSON-safe: NaN/inf -> None, numpy scalars -> Python."""
-    if isinstance(x, dict):
-        return {k: finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [finite(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return finite(x.tolist())
-    return x
 
 
 @dataclass
@@ -165,7 +149,7 @@ def run_campaign(
     injected analytically; no clean hours, so no alarm budget is estimable); otherwise the twin
     simulates every session and the clean hours with ``params`` (default TwinParams.default()).
     ``step_rate_seconds`` > 0: first measure the raw single-thread ``mj_step`` rate of the model
-    over that much simulated time (experiments.bench_cmd.mj_step_rate), kept in the report's timings.
+    over that much simulated time (experiments.throughput.mj_step_rate), kept in the report's timings.
     ``executor`` (experiments.executor; default: this process): where the sessions not yet on disk
     are simulated (local processes, a Ray cluster); each is written as it finishes, and the
     numbers do not depend on where it ran.
@@ -187,7 +171,7 @@ def run_campaign(
     wall: dict[str, float] = {}
     step_rate = None
     if step_rate_seconds > 0:
-        from experiments.bench_cmd import mj_step_rate
+        from experiments.throughput import mj_step_rate
 
         step_rate = mj_step_rate("500g", step_rate_seconds)
     # -- 1. sessions --

@@ -134,6 +134,6 @@ def readme_table(report: dict[str, Any], stream: str = "observation") -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.campaign REPORT.json``: print the README's floors table."""
-    from experiments.cli import table_main
+    from experiments.jsonio import table_main
 
     return table_main(argv, "python -m experiments.campaign REPORT.json", readme_table)

@@ -85,8 +85,8 @@ from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.config import code_fingerprint
 from experiments.campaign.hours import Lane, iter_hours, load_manifest
-from experiments.campaign.runner import finite
 from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
+from experiments.jsonio import finite
 from experiments.sequential.streams import clean_state, run_streams, window_end_times
 from twin.atomic import atomic_path, write_text
 from twin.autonomous import check_mode
@@ -538,7 +538,7 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     out = Path(out)
     step_rate = None
     if step_rate_seconds > 0:
-        from experiments.bench_cmd import mj_step_rate
+        from experiments.throughput import mj_step_rate
 
         step_rate = mj_step_rate("500g", step_rate_seconds)
     ccfg = cfg.campaign_config()
