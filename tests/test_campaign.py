@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny import TINY
 
 from detectors.registry import DETECTORS
 from experiments import floors_cmd
@@ -38,26 +39,6 @@ from twin.timebase import decisions_per_hour, window_seconds
 from twin.transmission import motors_to_joints
 from twin.trial import run_trials, telemetry_from_run
 
-TINY = CampaignConfig(
-    name="tiny",
-    log_rate_hz=660.0,  # short windows (227 ms) keep 3 s sessions testable; any rate works
-    train_seeds=(1, 2),
-    validation_seeds=(3,),
-    test_seeds=(4, 5, 6),
-    duration_s=3.0,
-    magnitude_min_deg=0.01,
-    magnitude_max_deg=1.0,
-    n_magnitudes=3,
-    points=("A", "C", "C-loop"),
-    positives_per_session=2,
-    detector_options={"lstm": {"hidden": 8, "max_epochs": 2, "patience": 2}},
-    n_boot=10,
-    calibration_hours=30 / 3600,
-    measurement_hours=60 / 3600,
-    clean_lanes=2,
-    clean_chunk_s=15.0,
-    clean_segment_s=15.0,
-)
 ROW_KEYS = {"point", "pattern", "stream", "detector", "auc_curve", "floor_deg", "floor_mm", "floor_mm_physical",
             "floor_bound", "floor_first_deg", "floor_first_bound", "ci_deg", "operating_points"}
 OP_KEYS = {"budget_per_h", "threshold", "clean_decisions", "exceedances", "rate_per_h", "rate_ci", "estimable",

@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny import TINY_CROSSCHECK
 
 from experiments import crosscheck_cmd, report_cmd
-from experiments.campaign import CampaignConfig, load_session, save_session, twin_sessions
+from experiments.campaign import load_session, save_session, twin_sessions
 from experiments.campaign.runner import Stages
 from experiments.crosscheck import (
     floor_from_curve,
@@ -30,12 +31,7 @@ from twin.params import TwinParams
 from twin.telemetry import resample_hold
 from twin.trial import run_trials
 
-TINY = CampaignConfig(
-    name="xc-tiny", log_rate_hz=660.0, train_seeds=(1, 2), validation_seeds=(3,), test_seeds=(4, 5, 6),
-    duration_s=3.0, magnitude_min_deg=0.01, magnitude_max_deg=1.0, n_magnitudes=3, points=("A", "B", "C", "C-loop"),
-    positives_per_session=2, detector_options={"lstm": {"hidden": 8, "max_epochs": 2, "patience": 2}}, n_boot=10,
-    calibration_hours=30 / 3600, measurement_hours=60 / 3600, clean_lanes=2, clean_chunk_s=15.0, clean_segment_s=15.0,
-)
+TINY = TINY_CROSSCHECK
 MODEL = AnalyticModel(100.0, {0: JointModel((0.5,), (0.5,), 2, 1e-3)})
 
 

@@ -55,7 +55,8 @@ def test_a_campaign_on_ray_gives_the_local_campaigns_report(tmp_path):
     (less timings and paths), and a rerun on the local executor resumes every session."""
     from dataclasses import replace
 
-    from test_campaign import TINY, strip_volatile
+    from test_campaign import strip_volatile
+    from tiny import TINY
 
     from experiments.campaign import run_campaign
 

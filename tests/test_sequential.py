@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from tiny import tiny_fields
 
 from detectors.sequential import (
     DRIFT,
@@ -85,8 +86,10 @@ def test_streams_are_cut_per_lane_split_and_gap():
     assert [x.tolist() for x in meas] == [[3, 4, 5]]
 
 
+#: The sequential preset with the tiny campaign's rate, seeds and session length, one test session
+#: and a few seconds of clean hours.
 TINY_CAMPAIGN = {
-    "log_rate_hz": 660.0, "train_seeds": [1, 2], "validation_seeds": [3], "test_seeds": [4], "duration_s": 3.0,
+    **tiny_fields("log_rate_hz", "train_seeds", "validation_seeds"), "test_seeds": [4], **tiny_fields("duration_s"),
     "loads": ["500g"], "generators": ["teleop"], "points": ["A", "C"], "n_magnitudes": 2, "magnitude_min_deg": 0.3,
     "calibration_hours": 40 / 3600, "measurement_hours": 40 / 3600, "clean_lanes": 1, "clean_chunk_s": 20.0,
     "clean_segment_s": 40.0, "detector_options": {},
