@@ -22,6 +22,7 @@ from typing import Any
 from detectors.base import Detector, SessionDetector
 from detectors.consistency import Consistency, ConsistencyConfig
 from detectors.lstm import LSTMConfig, LSTMDetector
+from detectors.names import PAPER_DETECTORS, RESIDUAL_DETECTORS, SHIPPED_DETECTORS, UNLEARNED_DETECTORS
 from detectors.predictive import Predictive, PredictiveConfig
 from detectors.slow_path import SlowPath, SlowPathConfig
 from detectors.torque_motion import TorqueMotion, TorqueMotionConfig
@@ -105,6 +106,11 @@ REGISTRY: dict[str, DetectorSpec] = {
 }
 #: Names, in the registry's order.
 DETECTORS: tuple[str, ...] = tuple(REGISTRY)
+
+
+#: Groups of names (detectors.names, light to import), re-exported beside the registry.
+__all__ = ["DETECTORS", "PAPER_DETECTORS", "REGISTRY", "RESIDUAL_DETECTORS", "SHIPPED_DETECTORS", "STREAMS",
+           "UNLEARNED_DETECTORS", "DetectorSpec", "spec"]
 
 
 def spec(name: str) -> DetectorSpec:

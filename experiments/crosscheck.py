@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from detectors.evaluation import FLOOR_LEVEL, AlarmBudget
+from detectors.registry import PAPER_DETECTORS, RESIDUAL_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.windows import (
     WINDOW,
@@ -74,13 +75,11 @@ from twin.injection import Injection, servo_joint_stiffness
 from twin.kinematics import HOME
 from twin.params import ServoGains, TwinParams
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION, frame_rate
+from twin.timebase import DECIMATION, TICKS_PER_S, frame_rate
 from twin.transmission import DAC_SOFT_CLIP, NM_PER_COUNT
 
 #: Version of the cross-check report's layout.
 CROSSCHECK_VERSION = 1
-#: The detectors of the paper (window scale) the cross-check evaluates, when the campaign ran them.
-PAPER_DETECTORS: tuple[str, ...] = ("lstm", "torque_motion", "tracking")
 #: A ratio counts as large beyond this factor either way (what the report explains).
 LARGE_RATIO = 2.0
 #: The paper's millimetres per degree at the tip (its tables: 0.142 mm / 0.0190 deg, 1.300 / 0.1740).
@@ -144,7 +143,7 @@ def identify_model(logs: list[Telemetry], torque_logging: str) -> tuple[Analytic
 def twin_grid(first_tick: int, piece_ticks: int) -> np.ndarray:
     """The 1 kHz stamps (s, session clock) of a twin piece starting at tick ``first_tick``: the
     samples the twin's injection of that piece was drawn on."""
-    return (first_tick + np.arange(piece_ticks)) / 1000.0
+    return (first_tick + np.arange(piece_ticks)) / TICKS_PER_S
 
 
 def edit_windows(clean: WindowSet, x_cmd: np.ndarray, injections: Sequence[Injection], grids: Sequence[np.ndarray],
@@ -493,7 +492,7 @@ def paper_tables(twin_rows: list[dict[str, Any]], analytic_rows: list[dict[str, 
     coverage table, the learned detector for the other two)."""
     obs, cmd = REPORTED_STREAM, "command"
     coverage = []
-    for det in ("torque_motion", "tracking"):
+    for det in RESIDUAL_DETECTORS:
         for point in ("A", "B", "C"):
             coverage.append({"detector": det, "point": point, "pattern": "step", "paper_mm": PAPER["coverage_mm"][det][point],
                              "analytic_mm": _floor(_get(analytic_rows, point, "step", obs, det), "floor_mm"),

@@ -35,7 +35,7 @@ import numpy as np
 
 from detectors.windows import WINDOW, make_windows
 from experiments.monitor import DEFAULT_DIR, WINDOW_ROWS, Loaded, load_detectors
-from twin.injection import Injection, torque_for_deviation
+from twin.injection import Injection, nominal_magnitude
 from twin.kinematics import tip_position
 from twin.params import TwinParams
 from twin.telemetry import Telemetry, resample_hold
@@ -72,7 +72,7 @@ def demo_injections(duration_s: float, params: TwinParams, onset_s: float | None
     ramp_end = min(onset + A_RAMP_S, duration_s)
     return {
         "A ramp": Injection("A", "ramp", JOINT, math.radians(A_RAMP_DEG), onset, end=ramp_end),
-        "B step": Injection("B", "step", JOINT, torque_for_deviation(JOINT, math.radians(B_STEP_DEG), params.gains),
+        "B step": Injection("B", "step", JOINT, nominal_magnitude("B", JOINT, B_STEP_DEG, params.gains),
                             onset),
         "C step": Injection("C", "step", JOINT, math.radians(C_STEP_DEG), onset),
         "C-loop step": Injection("C-loop", "step", JOINT, math.radians(C_STEP_DEG), onset),

@@ -334,7 +334,9 @@ def floors_scatter(doc: dict[str, Any], out: Path, name: str) -> str | None:
     ax.set_xlabel("paper's analytic floor, deg", fontsize=8)
     ax.set_ylabel("twin's propagated floor, deg", fontsize=8)
     ax.set_title("Floors (marker: point A o, B s, C ^; colour: detector)", fontsize=8)
-    for det, colour in (("lstm", "C0"), ("torque_motion", "C1"), ("tracking", "C2")):
+    from detectors.names import PAPER_DETECTORS
+
+    for det, colour in zip(PAPER_DETECTORS, ("C0", "C1", "C2")):
         ax.scatter([], [], color=colour, label=det, s=12)
     ax.legend(fontsize=7)
     return _save(fig, out, name)
@@ -375,6 +377,8 @@ def _floor_md(value: float | None, bound: str | None) -> str:
 
 def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
     """The Markdown of one cross-check report."""
+    from detectors.names import PAPER_DETECTORS
+
     camp = doc["campaign"]
     lines = _header("Cross-check", src, doc, f"campaign `{camp['config'].get('name')}` (keys {camp['keys']}), "
                     f"{camp.get('row_rate_hz')} rows/s, sessions {camp.get('session_counts')}")
@@ -391,7 +395,7 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
               _md_table(["joint", "status", "ARX delay (rows)", "held-out R² (position)", "DC gain",
                          "rise to 90 % (rows)", "torque gain (rad or m / frame / Nm)"], body), ""]
     for stream in ("observation", "command"):
-        for det in ("lstm", "torque_motion", "tracking"):
+        for det in PAPER_DETECTORS:
             fig = crosscheck_figure(doc, det, stream, out, f"{tag}-xc-{stream}-{det}.png")
             if fig:
                 lines += [f"![analytic vs propagated {det} {stream}]({fig})", ""]

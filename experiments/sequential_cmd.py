@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.cli import UsageError, add_mkdir_option, check_output, check_output_folder, plain
+from experiments.cli import UsageError, add_mkdir_option, check_output, check_output_folder, plain, source_constant
 from experiments.jsonio import write_json
 
 PRESETS = ("smoke", "default")
@@ -26,8 +26,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=("teleoperation", "autonomous"), default="teleoperation",
                    help="teleoperation (default) or autonomous (the task-level controller reads the reported pose)")
     p.add_argument("--detectors", default=None, metavar="NAMES",
-                   help="comma-separated window detectors of detectors.registry (default torque_motion,tracking,"
-                   "consistency)")
+                   help="comma-separated window detectors of detectors.registry (default "
+                   f"{','.join(source_constant('detectors.names', 'UNLEARNED_DETECTORS'))})")
     p.add_argument("--sessions", type=int, default=None, help="test sessions with persistent trials (default 4)")
     p.add_argument("--horizon", type=float, default=None, metavar="S", help="how long each attack persists, s (default 30)")
     p.add_argument("--magnitudes-deg", default=None, metavar="LIST",

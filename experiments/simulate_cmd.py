@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from experiments.cli import UsageError, add_mkdir_option, check_output, plain, source_constant, write_json
-from twin.injection import PATTERNS, POINTS, Injection, torque_for_deviation
-from twin.kinematics import LOWER, UPPER
+from experiments.cli import UsageError, add_mkdir_option, check_output, plain, source_constant
+from experiments.jsonio import write_json
+from twin.injection import PATTERNS, POINTS, InfeasibleInjection, Injection, check_feasible, display_unit, torque_for_deviation
 from twin.params import LOADS, TwinParams
 from twin.timebase import window_seconds
-from twin.transmission import DAC_ESTOP, DAC_SOFT_CLIP, JOINTS, NM_PER_COUNT
+from twin.transmission import JOINTS
 
 if TYPE_CHECKING:
     from twin.commands import Commands
@@ -138,44 +138,13 @@ def check_injection_options(args: argparse.Namespace) -> None:
         raise UsageError(f"--ramp-end is for --pattern ramp (got --pattern {args.pattern or 'step'}): it would do nothing")
 
 
-def _unit(joint: int) -> tuple[str, float]:
-    """Display unit of a joint and its SI-to-display factor (deg for rotary joints, mm on insertion)."""
-    return ("mm", 1000.0) if joint == 2 else ("deg", float(np.degrees(1.0)))
-
-
 def check_physical(injection: Injection, commands: Commands, params: TwinParams) -> None:
-    """Refuse an injection the robot cannot execute.
-
-    B: the injected torque added to the controller's soft-clipped DAC command could pass the
-    e-stop level (twin.transmission.DAC_ESTOP), so at most (DAC_ESTOP - DAC_SOFT_CLIP) counts
-    may be injected. Every point: the joint displaced by the pattern's largest value (for B the
-    static deviation of that torque against the servo's stiffness) must stay inside its software
-    limits (twin.kinematics.LOWER/UPPER) over the injected span of the desired path.
-    """
-    j = injection.joint
-    unit, scale = _unit(j)
-    profile = injection.profile(commands.time)
-    if injection.point == "B":
-        room = (DAC_ESTOP - DAC_SOFT_CLIP[j]) * NM_PER_COUNT[j]
-        peak = float(np.abs(profile).max())
-        if peak > room:
-            raise UsageError(
-                f"--inject B on {JOINTS[j]}: {peak:.4g} Nm at the capstan is {peak / NM_PER_COUNT[j]:,.0f} DAC counts; "
-                f"with the controller's soft clip of {DAC_SOFT_CLIP[j]} counts the command would pass the DAC "
-                f"e-stop level of {DAC_ESTOP} counts: expected at most {room:.4g} Nm "
-                f"({room / torque_for_deviation(j, 1.0, params.gains) * scale:.4g} {unit} of static deviation)")
-        profile = profile / torque_for_deviation(j, 1.0, params.gains)
-    moved = commands.jpos_d[:, j] + profile
-    on = commands.time >= injection.onset
-    low, high = LOWER[j], UPPER[j]
-    bad = on & ((moved < low) | (moved > high))
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise UsageError(
-            f"--inject {injection.point} on {JOINTS[j]}: a deviation of {profile[k] * scale:+.4g} {unit} at "
-            f"t = {commands.time[k]:.3f} s moves the joint from {commands.jpos_d[k, j] * scale:.4g} to "
-            f"{moved[k] * scale:.4g} {unit}, outside its software limits [{low * scale:.4g}, {high * scale:.4g}] {unit}: "
-            f"expected a magnitude that keeps the joint inside them")
+    """Refuse an injection the robot cannot execute (twin.injection.check_feasible), in the
+    command line's words (``--inject``)."""
+    try:
+        check_feasible(injection, commands, params.gains)
+    except InfeasibleInjection as exc:
+        raise UsageError("--inject " + str(exc).removeprefix("injection ")) from None
 
 
 def make_injection(args: argparse.Namespace, params: TwinParams, duration: float) -> Injection | None:
@@ -250,7 +219,7 @@ def format_summary(info: dict) -> str:
     if "injection" in info:
         inj, dev = info["injection"], info["deviation"]
         j = JOINTS.index(inj["joint"])
-        unit, scale = _unit(j)
+        unit, scale = display_unit(j)
         mag = f"{inj['magnitude']:.4g} Nm" if inj["point"] == "B" else f"{inj['magnitude'] * scale:.4g} {unit}"
         ramp = f", reaching it at {inj['end_s']:.3f} s" if inj["end_s"] is not None else ""
         lines.append(f"injection {inj['point']} {inj['pattern']} on {inj['joint']}: {mag} from {inj['onset_s']:.3f} s{ramp}")

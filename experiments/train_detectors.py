@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES, alarm_budget
+from detectors.registry import SHIPPED_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.windows import concat
 from experiments.campaign.config import LSTM_OPTIONS, CampaignConfig
@@ -55,7 +56,7 @@ from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 from twin.timebase import DECIMATION, WINDOW_FRAMES, decisions_per_hour, window_seconds
 
 #: The shipped window detectors, in the order they are trained.
-SHIPPED = ("torque_motion", "tracking", "lstm")
+SHIPPED = SHIPPED_DETECTORS
 PROVENANCE_FILE = "provenance.json"
 #: Clean hours per split above the bare MIN_EXPECTED_EXCEEDANCES / budget: windows at a segment's
 #: start or across its end are not scored, so a split holds a little less than its hours.

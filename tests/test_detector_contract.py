@@ -111,3 +111,11 @@ def test_session_detector_contract(name):
     with pytest.raises(ValueError, match="session-scale"):
         spec.fit(None, windows())
 
+
+def test_every_named_group_is_of_registered_window_detectors():
+    from detectors import names
+
+    groups = {k: v for k, v in vars(names).items() if k.endswith("_DETECTORS")}
+    assert groups
+    for name, group in groups.items():
+        assert set(group) <= set(WINDOW_DETECTORS) and len(set(group)) == len(group), name

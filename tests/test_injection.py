@@ -60,3 +60,16 @@ def test_bad_injections_say_what_is_wrong(kwargs, match):
     args = {"point": "A", "pattern": "step", "joint": 0, "magnitude": 0.01, "onset": 0.5} | kwargs
     with pytest.raises(ValueError, match=match):
         Injection(**args)
+
+
+def test_check_feasible_refuses_what_the_robot_cannot_execute():
+    from twin.commands import sweep
+    from twin.injection import InfeasibleInjection, check_feasible
+    from twin.params import TwinParams
+
+    cmds, gains = sweep(3.0, seed=0), TwinParams.default().gains
+    check_feasible(Injection("C", "step", 0, float(np.radians(0.1)), 1.0), cmds, gains)  # feasible: no error
+    with pytest.raises(InfeasibleInjection, match="e-stop level of 20000 counts"):
+        check_feasible(Injection("B", "step", 0, 6.0, 1.0), cmds, gains)
+    with pytest.raises(InfeasibleInjection, match=r"outside its software limits \[0, 90\] deg"):
+        check_feasible(Injection("A", "step", 0, float(np.radians(80.0)), 1.0), cmds, gains)

@@ -14,16 +14,20 @@ for B.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twin.kinematics import tip_position
+from twin.kinematics import LOWER, UPPER, tip_position
 from twin.params import TICK, ServoGains
 from twin.transmission import (
+    DAC_ESTOP,
+    DAC_SOFT_CLIP,
     JOINTS,
     N_JOINTS,
+    NM_PER_COUNT,
     TRANSMISSION,
     joints_to_motors,
     motors_to_joints,
@@ -32,6 +36,7 @@ from twin.transmission import (
 )
 
 if TYPE_CHECKING:
+    from twin.commands import Commands
     from twin.telemetry import Telemetry
 
 POINTS: tuple[str, ...] = ("A", "B", "C", "C-loop", "C-consistent")
@@ -173,3 +178,54 @@ def servo_joint_stiffness(joint: int, gains: ServoGains) -> float:
 def torque_for_deviation(joint: int, deviation: float, gains: ServoGains) -> float:
     """Capstan torque (Nm) whose static deviation of ``joint`` against the servo is ``deviation``."""
     return servo_joint_stiffness(joint, gains) * deviation
+
+
+def nominal_magnitude(point: str, joint: int, deg: float, gains: ServoGains) -> float:
+    """The injected number for a nominal magnitude of ``deg`` degrees of joint deviation: rad, or
+    for B the capstan torque whose static deviation against the servo (``gains``) is ``deg``."""
+    rad = math.radians(deg)
+    return torque_for_deviation(joint, rad, gains) if point == "B" else rad
+
+
+class InfeasibleInjection(ValueError):
+    """An injection the robot could not execute (``check_feasible``)."""
+
+
+def display_unit(joint: int) -> tuple[str, float]:
+    """Display unit of a joint and its SI-to-display factor (deg for rotary joints, mm on insertion)."""
+    return ("mm", 1000.0) if joint == 2 else ("deg", float(np.degrees(1.0)))
+
+
+def check_feasible(injection: Injection, commands: Commands, gains: ServoGains) -> None:
+    """Raise InfeasibleInjection for an injection the robot cannot execute on ``commands``.
+
+    B: the injected torque added to the controller's soft-clipped DAC command could pass the
+    e-stop level (twin.transmission.DAC_ESTOP), so at most (DAC_ESTOP - DAC_SOFT_CLIP) counts
+    may be injected. Every point: the joint displaced by the pattern's largest value (for B the
+    static deviation of that torque against the servo's stiffness, ``gains``) must stay inside its
+    software limits (twin.kinematics.LOWER/UPPER) over the injected span of the desired path.
+    """
+    j = injection.joint
+    unit, scale = display_unit(j)
+    profile = injection.profile(commands.time)
+    if injection.point == "B":
+        room = (DAC_ESTOP - DAC_SOFT_CLIP[j]) * NM_PER_COUNT[j]
+        peak = float(np.abs(profile).max())
+        if peak > room:
+            raise InfeasibleInjection(
+                f"injection B on {JOINTS[j]}: {peak:.4g} Nm at the capstan is {peak / NM_PER_COUNT[j]:,.0f} DAC counts; "
+                f"with the controller's soft clip of {DAC_SOFT_CLIP[j]} counts the command would pass the DAC "
+                f"e-stop level of {DAC_ESTOP} counts: expected at most {room:.4g} Nm "
+                f"({room / torque_for_deviation(j, 1.0, gains) * scale:.4g} {unit} of static deviation)")
+        profile = profile / torque_for_deviation(j, 1.0, gains)
+    moved = commands.jpos_d[:, j] + profile
+    on = commands.time >= injection.onset
+    low, high = LOWER[j], UPPER[j]
+    bad = on & ((moved < low) | (moved > high))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InfeasibleInjection(
+            f"injection {injection.point} on {JOINTS[j]}: a deviation of {profile[k] * scale:+.4g} {unit} at "
+            f"t = {commands.time[k]:.3f} s moves the joint from {commands.jpos_d[k, j] * scale:.4g} to "
+            f"{moved[k] * scale:.4g} {unit}, outside its software limits [{low * scale:.4g}, {high * scale:.4g}] {unit}: "
+            f"expected a magnitude that keeps the joint inside them")

@@ -21,10 +21,18 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Control ticks per second: the RAVEN control loop and the twin's telemetry run at 1 kHz (one row
+#: per tick before a log's own row rate; twin.params.TICK is its period, 1 / TICKS_PER_S s).
+TICKS_PER_S = 1000
 #: Log rows per detector frame: the paper decimates its logs by 5 (plain subsampling).
 DECIMATION = 5
 #: Frames per detector window (the paper's 30).
 WINDOW_FRAMES = 30
+
+
+def ticks(seconds: float) -> int:
+    """The whole number of control ticks nearest to ``seconds`` (s)."""
+    return int(round(seconds * TICKS_PER_S))
 
 
 def row_rate(time: np.ndarray) -> float:

@@ -42,7 +42,8 @@ from twin.model import Twin
 from twin.params import LOADS, TwinParams
 from twin.replay import SETTLE_S, RawRun, run_batched
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION, decisions_per_hour, window_seconds
+from twin.timebase import DECIMATION, TICKS_PER_S, decisions_per_hour, window_seconds
+from twin.timebase import ticks as tick_count
 from twin.trial import telemetry_from_run
 
 MANIFEST = "manifest.json"
@@ -115,7 +116,7 @@ def logged_rows(run: RawRun, tick0: int, rate: float, torque_logging: str) -> Te
     go through twin.trial.telemetry_from_run, so the tip's kinematics runs on the rows, not on every
     tick. Every per-sample field equals resample_hold(telemetry_from_run(run)); mvel and jvel (a
     first difference over 1 kHz ticks, which windows do not read) are NaN."""
-    t = run.time + tick0 / 1000.0
+    t = run.time + tick0 / TICKS_PER_S
     k0 = int(np.ceil(t[0] * rate - 1e-6))
     k1 = int(np.ceil((t[-1] + 1e-3) * rate - 1e-6)) - 1
     idx = np.clip(np.searchsorted(t, np.arange(k0, k1 + 1) / rate + 1e-9, side="right") - 1, 0, len(t) - 1)
@@ -143,8 +144,8 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
     rate = twin_rate(cfg, params)
     lanes = hour_lanes(cfg)
     rows_per_window = DECIMATION * WINDOW
-    seg_ticks = int(round(cfg.clean_segment_s * 1000))
-    chunk_ticks = int(round(cfg.clean_chunk_s * 1000))
+    seg_ticks = tick_count(cfg.clean_segment_s)
+    chunk_ticks = tick_count(cfg.clean_chunk_s)
     delay = params.gains.setpoint_delay_ticks
     files: list[str] = []
     counts = {s: 0 for s in HOUR_SPLITS}

@@ -33,6 +33,7 @@ from detectors.evaluation import (
     labelled_auc,
     retrained_controls,
 )
+from detectors.registry import RESIDUAL_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.windows import concat
 from experiments.campaign.config import (
@@ -388,7 +389,7 @@ def _comparison(rows: list[dict[str, Any]], points: Sequence[str], patterns: Seq
                    and r["status"] == "ok"}
             if "lstm" not in got:
                 continue
-            others = [got[d] for d in ("torque_motion", "tracking") if d in got]
+            others = [got[d] for d in RESIDUAL_DETECTORS if d in got]
             if not others:
                 continue
             best = min(others, key=lambda r: r["floor_nominal_deg"])

@@ -35,7 +35,7 @@ moves the arm and its ``physical_mm`` is what the arm did).
 
 Nominal magnitudes are degrees of joint deviation: rad for A, C, C-loop; for B the capstan
 torque whose static deviation against the servo is that many degrees
-(twin.injection.torque_for_deviation).
+(twin.injection.nominal_magnitude).
 
 Streams: ``observation`` windows as logged; ``command`` windows (``x_cmd``) cut by the same
 make_windows from the telemetry with jpos replaced by jpos_d.
@@ -58,13 +58,14 @@ from experiments.campaign.config import SPLITS, CampaignConfig
 from twin.atomic import atomic_path
 from twin.autonomous import AutoState, concat_runs, run_continued
 from twin.commands import Commands, hold, sweep, teleop
-from twin.injection import Injection, torque_for_deviation
+from twin.injection import Injection, nominal_magnitude
 from twin.kinematics import tip_position
 from twin.model import Twin
 from twin.params import LOADS, ServoGains, TwinParams
 from twin.replay import SETTLE_S, RawRun, run_batched
 from twin.telemetry import Telemetry, resample_hold
-from twin.timebase import DECIMATION, common_rate, frame_rate
+from twin.timebase import DECIMATION, TICKS_PER_S, common_rate, frame_rate
+from twin.timebase import ticks as tick_count
 from twin.trial import telemetry_from_run
 
 #: Simulated time kept after a window's last row, s (beyond the gravity feed-forward's last knot).
@@ -182,18 +183,11 @@ def scored_starts(n_frames: int, first_frame: int) -> np.ndarray:
     return np.arange(first_frame, n_frames - WINDOW + 1, WINDOW, dtype=np.int64)
 
 
-def nominal_to_si(point: str, joint: int, deg: float, gains: ServoGains) -> float:
-    """The injected number for a nominal magnitude in degrees: rad, or for B the capstan torque
-    whose static deviation against the servo is ``deg``."""
-    rad = math.radians(deg)
-    return torque_for_deviation(joint, rad, gains) if point == "B" else rad
-
-
 def _injection(cfg: CampaignConfig, point: str, pattern: str, deg: float, start: int, rng: np.random.Generator,
                gains: ServoGains, rate: float, t0: float) -> Injection:
     joint = cfg.joint_of(pattern)
     end = window_end_time(start, rate, t0) if pattern == "ramp" else None
-    return Injection(point, pattern, joint, nominal_to_si(point, joint, deg, gains), draw_onset(start, rng, rate, t0),
+    return Injection(point, pattern, joint, nominal_magnitude(point, joint, deg, gains), draw_onset(start, rng, rate, t0),
                      end=end, seed=int(rng.integers(2**31 - 1)))
 
 
@@ -256,7 +250,7 @@ def windows_both(tel: Telemetry, session: str, starts: np.ndarray, clean: Teleme
 
 def _tick_of_row(row: int, rate: float) -> int:
     """The 1 kHz tick whose sample a log row at ``rate`` rows/s holds (the latest at or before it)."""
-    return int(math.floor(row * 1000.0 / rate + 1e-9))
+    return int(math.floor(row * TICKS_PER_S / rate + 1e-9))
 
 
 def _shifted(inj: Injection, seconds: float) -> Injection:
@@ -269,7 +263,7 @@ def physical_displacement_mm(attacked: RawRun, clean: RawRun, frame_times: np.nd
     """Peak (RMS for noise) true tip displacement, mm, between two pieces at the window's
     corrupted frames (stamps ``frame_times``, s, on the session clock; the pieces start
     ``offset_s`` into the session)."""
-    ticks = np.rint((frame_times - offset_s) * 1000.0).astype(np.int64)
+    ticks = np.rint((frame_times - offset_s) * TICKS_PER_S).astype(np.int64)
     on = frame_times >= injection.onset - 1e-12
     if not on.any():
         return 0.0
@@ -320,10 +314,10 @@ def plan_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams) -> 
     rng = spec.rng(cfg)
     rate = twin_rate(cfg, params)
     commands = session_commands(spec.generator, cfg.duration_s, spec.seed)
-    n_frames = int(math.floor((commands.n - 1) / 1000.0 * rate)) // DECIMATION + 1
+    n_frames = int(math.floor((commands.n - 1) / TICKS_PER_S * rate)) // DECIMATION + 1
     starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
     negatives, hosts = split_windows(spec.split, starts)
-    piece_ticks = _tick_of_row(DECIMATION * (WINDOW - 1), rate) + 2 + int(round(PIECE_MARGIN_S * 1000))
+    piece_ticks = _tick_of_row(DECIMATION * (WINDOW - 1), rate) + 2 + tick_count(PIECE_MARGIN_S)
     first_tick = {int(s): max(0, _tick_of_row(DECIMATION * int(s), rate) - 1) for s in hosts.tolist()}
     hosts = np.array([s for s in hosts.tolist() if first_tick[s] + piece_ticks <= commands.n], np.int64)
     plan = plan_injections(cfg, spec.split, hosts, rng, params.gains, cfg.points, rate)
@@ -377,7 +371,7 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
             if a == 0 or st is None:
                 raise AssertionError(f"no clean state at tick {a} of {spec.name}")
             trials.append((Commands(commands.jpos_d[a:a + piece_ticks], f"{commands.source}[{a}:]"),
-                           None if p is None else _shifted(p.injection, a / 1000.0)))
+                           None if p is None else _shifted(p.injection, a / TICKS_PER_S)))
             start.append(st)
             hist.append(commands.jpos_d[max(0, a - delay - 1):a])
         if cfg.mode == "autonomous":
@@ -406,18 +400,18 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
         if run is None:  # a log-only point (C): the clean piece's log as the injection edits it
             tel = p.injection.edit_log(clean_tel[s])
         else:
-            tel = _offset(telemetry_from_run(run, _shifted(p.injection, a / 1000.0), cfg.torque_logging), a)
+            tel = _offset(telemetry_from_run(run, _shifted(p.injection, a / TICKS_PER_S), cfg.torque_logging), a)
         att = _rows_of(tel, DECIMATION * s, rows, rate)
         obs, cmd = windows_both(att, spec.name, zero, clean_rows[s], p.injection)
         obs_twin, cmd_twin = twins[s]
-        phys = 0.0 if run is None else physical_displacement_mm(run, base, att.time[::DECIMATION], p.injection, a / 1000.0)
+        phys = 0.0 if run is None else physical_displacement_mm(run, base, att.time[::DECIMATION], p.injection, a / TICKS_PER_S)
         parts.append((obs, cmd, obs_twin, cmd_twin, p.level, phys * float(obs.label[0])))
     return _assemble(clean, parts, empty, time.perf_counter() - t_begin, rate)
 
 
 def _offset(tel: Telemetry, ticks: int) -> Telemetry:
     """Telemetry of a piece moved onto the session clock (the piece starts ``ticks`` ticks in)."""
-    return dataclasses.replace(tel, time=tel.time + ticks / 1000.0)
+    return dataclasses.replace(tel, time=tel.time + ticks / TICKS_PER_S)
 
 
 def _rows_of(tel: Telemetry, first_row: int, n_rows: int, rate: float) -> Telemetry:

@@ -60,7 +60,6 @@ sequential or not; the rows' ``t_1mm_s`` beside ``delay_frames`` show it.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -70,6 +69,7 @@ from typing import Any
 import numpy as np
 
 from detectors.evaluation import BUDGETS_PER_HOUR
+from detectors.registry import UNLEARNED_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.sequential import (
     DRIFT,
@@ -90,10 +90,10 @@ from experiments.jsonio import finite
 from experiments.sequential.streams import clean_state, run_streams, window_end_times
 from twin.atomic import atomic_path, write_text
 from twin.autonomous import check_mode
-from twin.injection import POINTS, Injection, torque_for_deviation
+from twin.injection import POINTS, Injection, nominal_magnitude
 from twin.model import Twin
 from twin.params import TwinParams
-from twin.timebase import decisions_per_hour, frame_rate, window_seconds
+from twin.timebase import TICKS_PER_S, decisions_per_hour, frame_rate, window_seconds
 
 #: Sources whose text decides the trials' and the adaptive runs' numbers.
 CODE = ("twin/*.py", "models/*.xml", "detectors/*.py", "experiments/campaign/*.py", "experiments/sequential/*.py")
@@ -105,7 +105,7 @@ class SequentialConfig:
     """Everything that decides a sequential evaluation's numbers (module docstring)."""
 
     mode: str = "teleoperation"
-    detectors: tuple[str, ...] = ("torque_motion", "tracking", "consistency")
+    detectors: tuple[str, ...] = UNLEARNED_DETECTORS
     points: tuple[str, ...] = POINTS
     patterns: tuple[str, ...] = ("step", "ramp")
     magnitudes_deg: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0)
@@ -170,12 +170,6 @@ def _bar(progress: bool, total: float, desc: str, unit: str) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, smoothing=0.1)
-
-
-def _magnitude(point: str, joint: int, deg: float, params: TwinParams) -> float:
-    """Joint units (rad) or, for B, the capstan torque whose static deviation is ``deg``."""
-    rad = math.radians(deg)
-    return torque_for_deviation(joint, rad, params.gains) if point == "B" else rad
 
 
 # ------------------------------------------------------------------------------------- stages
@@ -292,7 +286,7 @@ def _trial_specs(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams
             for deg in cfg.magnitudes_deg:
                 onset = t0 + float(onset_rng.uniform(0.0, window_seconds(rate)))
                 end = onset + cfg.ramp_s if pattern == "ramp" else None
-                inj = Injection(point, pattern, joint, _magnitude(point, joint, deg, params), onset, end,
+                inj = Injection(point, pattern, joint, nominal_magnitude(point, joint, deg, params.gains), onset, end,
                                 seed=session_index)
                 out.append((f"{point}/{pattern}/{deg:g}", inj))
     return out
@@ -305,9 +299,9 @@ def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinP
     tests = [s for s in twin_sessions(ccfg) if s.split == "test"][: cfg.sessions]
     if len(tests) < cfg.sessions:
         raise ValueError(f"the campaign has {len(tests)} test sessions, {cfg.sessions} asked for")
-    row_ticks = 1000.0 / rate
+    row_ticks = TICKS_PER_S / rate
     tick0 = int(round(round(cfg.start_s * rate / 5) * 5 * row_ticks))  # a frame's row
-    t0 = tick0 / 1000.0
+    t0 = tick0 / TICKS_PER_S
     n_trials = len(cfg.points) * len(cfg.patterns) * len(cfg.magnitudes_deg)
     bar = _bar(progress, len(tests) * (n_trials + 1) * cfg.horizon_s, f"persistent trials ({cfg.mode})", "trial-s")
     meta = []
@@ -430,8 +424,8 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     root.mkdir(parents=True, exist_ok=True)
     rate = twin_rate(ccfg, params)
     s = next(x for x in twin_sessions(ccfg) if x.split == "test")
-    tick0 = int(round(round(cfg.start_s * rate / 5) * 5 * 1000.0 / rate))
-    t0 = tick0 / 1000.0
+    tick0 = int(round(round(cfg.start_s * rate / 5) * 5 * TICKS_PER_S / rate))
+    t0 = tick0 / TICKS_PER_S
     onset = t0 + 0.5 * window_seconds(rate)
     joint = ccfg.joint_of("ramp")
     top = {d: max((b["threshold"] for b in budgets[d]["budgets"] if b["threshold"] is not None), default=None)
@@ -444,8 +438,8 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                f"adaptive attacker ({cfg.mode})", "trial-s")
     for point in cfg.adaptive_points:
         path = root / f"adaptive-{point}.npz"
-        injs = [Injection(point, "ramp", joint, _magnitude(point, joint, deg, params), onset, onset + cfg.adaptive_seconds)
-                for deg in cfg.adaptive_final_deg]
+        injs = [Injection(point, "ramp", joint, nominal_magnitude(point, joint, deg, params.gains), onset,
+                          onset + cfg.adaptive_seconds) for deg in cfg.adaptive_final_deg]
         if not path.is_file():
             state = state or clean_state(twin, cfg.mode, cmds, tick0, rate, threads)
 

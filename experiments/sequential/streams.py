@@ -29,7 +29,8 @@ from twin.injection import Injection
 from twin.kinematics import tip_position
 from twin.model import Twin
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION
+from twin.timebase import DECIMATION, TICKS_PER_S
+from twin.timebase import ticks as tick_count
 
 ROWS_PER_WINDOW = DECIMATION * WINDOW
 
@@ -72,10 +73,10 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
     stream), plus the clean trial they are measured against (always simulated, not returned
     unless one of ``injections`` is None). ``after_segment`` may stop the run early (return
     True); ``progress`` gets simulated trial-seconds."""
-    n_total = int(round(seconds * 1000))
+    n_total = tick_count(seconds)
     if tick0 + n_total > path.n:
         raise ValueError(f"run_streams: {seconds} s from tick {tick0} runs past the path's {path.n} ticks")
-    seg_ticks = int(round(segment_s * 1000))
+    seg_ticks = tick_count(segment_s)
     simulate = [i for i, inj in enumerate(injections) if inj is not None and not (mode == "teleoperation" and inj.log_only)]
     streams = [Stream(n, inj) for n, inj in zip(names, injections)]
     states = [start] * (1 + len(simulate))
@@ -86,12 +87,12 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
             break
         a = tick0 + done
         piece = Commands(path.jpos_d[a:a + n], f"{path.source}[{a}:{a + n}]")
-        jobs = [(piece, None)] + [(piece, shifted(injections[i], a / 1000.0)) for i in simulate]
+        jobs = [(piece, None)] + [(piece, shifted(injections[i], a / TICKS_PER_S)) for i in simulate]
         runs = run_continued(twin, mode, jobs, rate, start=states, tick0=a, threads=threads)
         states = [r.state for r in runs]
         clean = runs[0].raw
         clean_rows = logged_rows(clean, a, rate, torque_logging)
-        k0 = clean_rows.time * 1000.0 - a
+        k0 = clean_rows.time * TICKS_PER_S - a
         ticks = np.clip(np.rint(k0).astype(np.int64), 0, n - 1)
         clean_tip = tip_position(clean.q_link[ticks])
         by_trial = dict(zip(simulate, runs[1:]))
@@ -115,7 +116,7 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
                 st.windows.append(make_windows(cut, st.name, starts=np.arange(n_win, dtype=np.int64) * WINDOW))
         done += n
         if progress is not None:
-            progress(len(jobs) * n / 1000.0)
+            progress(len(jobs) * n / TICKS_PER_S)
         if after_segment is not None and after_segment(streams):
             break
     return streams
