@@ -570,7 +570,7 @@ def _analytic_rows(cfg: CampaignConfig, st: Stages, report: dict[str, Any], stre
     budgets = budgets_of(report, stream, name)
     for p in points:
         for q in cfg.patterns:
-            out.append(evaluate_row(cfg, p, q, stream, name, test, neg, pos, budgets))
+            out.append(evaluate_row(cfg, p, q, stream, name, test, neg, pos, budgets).to_json())
 
 
 def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None = None, threads: int | None = None,

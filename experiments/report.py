@@ -19,11 +19,11 @@ and the adaptive attacker's undetected tip displacement per budget (a figure and
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from experiments.records import kind_of, load_report  # noqa: F401 (kind_of: its home is records)
 from twin.atomic import write_text
 
 #: Report layout version.
@@ -39,20 +39,6 @@ def _plt() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def kind_of(doc: dict[str, Any], path: Path) -> str:
-    """``floors``, ``crosscheck`` or ``sequential`` (its ``kind``, or what its keys show); ValueError otherwise."""
-    kind = doc.get("kind")
-    if kind is None:
-        kind = "crosscheck" if "analytic_rows" in doc else "floors" if {"rows", "config", "alarm_budgets"} <= set(doc) \
-            else None
-    if kind is None and {"goal", "adaptive", "sequential_budgets"} <= set(doc):
-        kind = "sequential"
-    if kind not in ("floors", "crosscheck", "sequential"):
-        raise ValueError(f"{path}: not a floors, crosscheck or sequential report (expected the JSON that 'raven2-twin "
-                         f"floors', 'crosscheck' or 'sequential' writes, with a 'kind' or 'rows' and 'config')")
-    return kind
 
 
 def _num(x: float | None, fmt: str = ".3g") -> str:
@@ -570,11 +556,8 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
     out = Path(out)
     docs = []
     for p in map(Path, paths):
-        try:
-            doc = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{p}: cannot read a JSON report ({exc})") from None
-        docs.append((p, doc, kind_of(doc, p)))
+        report = load_report(p)
+        docs.append((p, report.doc, report.kind))
     lines = ["# RAVEN II twin: results report", "",
              "Every figure and table below is drawn from the JSON named in its section header, which was made by the "
              "command quoted there; nothing is recomputed here. Regenerate with `raven2-twin report "

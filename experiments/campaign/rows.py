@@ -1,5 +1,5 @@
-"""Row evaluation: one (point, pattern, stream, detector) row from the test scores and the
-detector's alarm budgets.
+"""Row evaluation: one (point, pattern, stream, detector) row (experiments.records.Row) from the
+test scores and the detector's alarm budgets.
 
 Per magnitude level: AUC of the level's injected test windows against the clean test windows
 (the even-numbered scored windows of the test sessions), the medians of the level's realised
@@ -32,32 +32,23 @@ from detectors.evaluation import (
 )
 from detectors.windows import WindowSet
 from experiments.campaign.config import MIN_CI_SESSIONS, CampaignConfig
-
-#: Row fields of a floor, each on its own axis: nominal deg, realised deg, Jacobian mm, physical mm.
-FLOOR_AXES = ("nominal_deg", "deg", "mm", "mm_physical")
+from experiments.records import FLOOR_AXES, Bound, Floor, OperatingPoint, Row
 
 
-def empty_row(point: str, pattern: str, joint: int, stream: str, detector: str, status: str, note: str) -> dict[str, Any]:
+def empty_row(point: str, pattern: str, joint: int, stream: str, detector: str, status: str, note: str) -> Row:
     """A row that was not evaluated (``status`` and ``note`` say why)."""
-    return {
-        "point": point, "pattern": pattern, "joint": joint, "stream": stream, "detector": detector,
-        "status": status, "note": note, "magnitudes_deg": [], "auc": [], "auc_curve": [],
-        "realised_deg_median": [], "realised_mm_median": [], "physical_mm_median": [], "n_pos": [], "n_neg": 0,
-        "floor_deg": None, "floor_mm": None, "floor_mm_physical": None, "floor_nominal_deg": None, "floor_bound": None,
-        "floor_first_deg": None, "floor_first_bound": None, "ci_deg": [None, None], "ci_none_fraction": None,
-        "ci_sessions": 0, "operating_points": [],
-    }
+    return Row(point, pattern, joint, stream, detector, status, note, magnitudes_deg=[], auc=[], auc_curve=[],
+               realised_deg_median=[], realised_mm_median=[], physical_mm_median=[], n_pos=[], n_neg=0, floor=Floor(),
+               floor_first=Floor(), ci_deg=[None, None], ci_none_fraction=None, ci_sessions=0, operating_points=[])
 
 
-def _floor_fields(prefix: str, f: Any, grid: np.ndarray, axes: dict[str, np.ndarray]) -> dict[str, Any]:
-    out = {f"{prefix}_bound": f.bound, f"{prefix}_nominal_deg": f.value}
-    for name, values in axes.items():
-        out[f"{prefix}_{name}"] = on_realised(f.value, grid, values)
-    return out
+def _floor(f: Any, grid: np.ndarray, axes: dict[str, np.ndarray]) -> Floor:
+    """A nominal-grid floor (detectors.evaluation.grid_floor) on every axis."""
+    return Floor(Bound(f.bound), f.value, *(on_realised(f.value, grid, axes[a]) for a in FLOOR_AXES))
 
 
 def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, detector: str, test: dict[str, Any],
-                 neg_scores: np.ndarray, pos_scores: np.ndarray, budgets: list[AlarmBudget]) -> dict[str, Any]:
+                 neg_scores: np.ndarray, pos_scores: np.ndarray, budgets: list[AlarmBudget]) -> Row:
     """One row: curve, floors (sustained and first, bounds marked), CI, the alarm budgets' rows."""
     grid = cfg.magnitudes_deg
     pos: WindowSet = test["injected"]
@@ -86,29 +77,17 @@ def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, det
         none_fraction = ci.none_fraction
     ops = []
     for b in budgets:
-        op: dict[str, Any] = {
-            "budget_per_h": b.budget_per_h, "threshold": b.threshold, "clean_decisions": b.clean_decisions,
-            "calibration_decisions": b.calibration_decisions, "exceedances": b.exceedances,
-            "expected_exceedances": b.expected_exceedances, "rate_per_h": b.rate_per_h,
-            "rate_ci": None if b.rate_ci is None else list(b.rate_ci), "estimable": b.estimable, "reason": b.reason,
-            "detection_rate": None, "floor_deg": None, "floor_mm": None, "floor_mm_physical": None,
-            "floor_nominal_deg": None, "floor_bound": None,
-        }
+        rates, f = None, Floor()
         if b.estimable and b.threshold is not None:
             rates = detection_rates(b.threshold, p_scores)
-            f = grid_floor(grid, rates, FLOOR_LEVEL, "sustained")
-            op.update({"detection_rate": rates.tolist(), **_floor_fields("floor", f, grid, axes)})
-        ops.append(op)
-    return {
-        "point": point, "pattern": pattern, "joint": joint, "stream": stream, "detector": detector,
-        "status": "ok", "note": "",
-        "magnitudes_deg": grid.tolist(), "auc": aucs.tolist(),
-        "auc_curve": [[float(d), float(a)] for d, a in zip(axes["deg"], aucs)],
-        "realised_deg_median": axes["deg"].tolist(), "realised_mm_median": axes["mm"].tolist(),
-        "physical_mm_median": axes["mm_physical"].tolist(),
-        "n_pos": [len(ix) for ix in by_level], "n_neg": len(neg),
-        **_floor_fields("floor", sustained, grid, axes),
-        **_floor_fields("floor_first", first, grid, axes),
-        "ci_deg": ci_deg, "ci_none_fraction": none_fraction, "ci_sessions": n_sessions,
-        "operating_points": ops,
-    }
+            f = _floor(grid_floor(grid, rates, FLOOR_LEVEL, "sustained"), grid, axes)
+        ops.append(OperatingPoint(
+            b.budget_per_h, b.threshold, b.clean_decisions, b.calibration_decisions, b.exceedances, b.expected_exceedances,
+            b.rate_per_h, None if b.rate_ci is None else list(b.rate_ci), b.estimable, b.reason,
+            None if rates is None else rates.tolist(), f))
+    return Row(point, pattern, joint, stream, detector, "ok", "", magnitudes_deg=grid.tolist(), auc=aucs.tolist(),
+               auc_curve=[[float(d), float(a)] for d, a in zip(axes["deg"], aucs)],
+               realised_deg_median=axes["deg"].tolist(), realised_mm_median=axes["mm"].tolist(),
+               physical_mm_median=axes["mm_physical"].tolist(), n_pos=[len(ix) for ix in by_level], n_neg=len(neg),
+               floor=_floor(sustained, grid, axes), floor_first=_floor(first, grid, axes), ci_deg=ci_deg,
+               ci_none_fraction=none_fraction, ci_sessions=n_sessions, operating_points=ops)

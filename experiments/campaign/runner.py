@@ -300,7 +300,7 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
     pairs = [(p, q) for p in points for q in cfg.patterns]
     if sp.scale != "window" or not sp.applies_to(stream):
         status, note = ("not run", sp.scale_note) if sp.scale != "window" else ("not applicable", sp.stream_note)
-        return {"rows": [empty_row(p, q, cfg.joint_of(q), stream, name, status, note) for p, q in pairs],
+        return {"rows": [empty_row(p, q, cfg.joint_of(q), stream, name, status, note).to_json() for p, q in pairs],
                 "alarm_budgets": [], "controls": {}, "info": {}}
     train, val, test = sets["train"], sets["validation"], sets["test"]
     fit_on = concat([train["clean"], train["injected"]])
@@ -322,7 +322,7 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
     bar = _bar(progress, len(pairs), f"rows {stream}/{name}", "row")
     rows = []
     for p, q in pairs:
-        rows.append(evaluate_row(cfg, p, q, stream, name, test, neg_scores, pos_scores, budgets))
+        rows.append(evaluate_row(cfg, p, q, stream, name, test, neg_scores, pos_scores, budgets).to_json())
         bar.update(1)
     bar.close()
     score_seconds = time.perf_counter() - t1

@@ -5,6 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 from detectors.evaluation import FLOOR_LEVEL
+from experiments.records import Bound, Row
+
+#: A floor's bound as the README's Markdown marks it.
+_HTML_MARK = {Bound.EXACT: "", Bound.ABOVE: "&gt; ", Bound.AT_MOST: "&le; "}
 
 
 def _num(x: float | None) -> str:
@@ -114,6 +118,9 @@ def format_table(report: dict[str, Any]) -> str:
 def readme_table(report: dict[str, Any], stream: str = "observation") -> str:
     """The README's floors table (markdown) from a report: sustained floors, deg / mm / physical mm."""
     cfg = report["config"]
+    rows: dict[tuple[str, str, str, str], Row] = {}
+    for r in map(Row.from_json, report["rows"]):
+        rows.setdefault((r.stream, r.detector, r.point, r.pattern), r)  # the first, as _row finds it
     dets = [d for d in cfg["detectors"] if d != "slow_path"]
     names = {"lstm": "LSTM fast path", "torque_motion": "torque-to-motion", "tracking": "tracking error"}
     lines = ["| point | pattern | " + " | ".join(names.get(d, d) for d in dets) + " |",
@@ -122,12 +129,12 @@ def readme_table(report: dict[str, Any], stream: str = "observation") -> str:
         for pattern in cfg["patterns"]:
             cells = []
             for d in dets:
-                r = _row(report["rows"], stream, d, point, pattern)
-                if r is None or r["status"] != "ok":
-                    cells.append("-" if r is None else r["status"])
+                r = rows.get((stream, d, point, pattern))
+                if r is None or not r.evaluated:
+                    cells.append("-" if r is None else r.status)
                     continue
-                mark = "" if r["floor_bound"] == "=" else r["floor_bound"].replace(">", "&gt; ").replace("<=", "&le; ")
-                cells.append(f"{mark}{_num(r['floor_deg'])} / {_num(r['floor_mm'])} / {_num(r['floor_mm_physical'])}")
+                f = r.floor
+                cells.append(f"{_HTML_MARK[f.bound]}{_num(f.deg)} / {_num(f.mm)} / {_num(f.mm_physical)}")
             lines.append(f"| {point} | {pattern} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
