@@ -69,3 +69,10 @@ def test_load_report_refuses_other_json(tmp_path):
     path.write_text('{"a": 1}')
     with pytest.raises(ValueError, match="not a floors, crosscheck or sequential report"):
         load_report(path)
+
+
+def test_results_readme_indexes_every_committed_result():
+    index = (RESULTS / "README.md").read_text()
+    names = [p.name + ("/" if p.is_dir() else "") for p in RESULTS.iterdir() if p.name != "README.md"]
+    missing = [n for n in names if f"`{n}`" not in index]
+    assert not missing, f"results/README.md does not index {missing}"
