@@ -69,6 +69,7 @@ from experiments.campaign.sessions import (
     twin_sessions,
 )
 from experiments.jsonio import finite
+from experiments.records import RatioKind
 from twin.analytic import ANALYTIC_POINTS, AnalyticModel, analytic_log, analytic_offsets, held_stamps, window_rows
 from twin.atomic import write_text
 from twin.injection import Injection, servo_joint_stiffness
@@ -279,30 +280,30 @@ def floor_from_curve(curve: Sequence[Sequence[float]], level: float = FLOOR_LEVE
 
 
 def ratio_of(twin: dict[str, Any] | None, analytic: dict[str, Any] | None, field: str = "floor_deg"
-             ) -> tuple[float | None, str]:
+             ) -> tuple[float | None, RatioKind]:
     """Twin over analytic floor (``field``: ``floor_deg`` realised, ``floor_nominal_deg`` the
     injected magnitude) and what the number is: ``=`` both floors found, ``>=``/``<=`` one side a
     bound (the ratio is a bound), ``undetermined`` otherwise."""
     if twin is None or analytic is None or twin.get("status") != "ok" or analytic.get("status") != "ok":
-        return None, "undetermined"
+        return None, RatioKind.UNDETERMINED
     ft, fa = twin.get(field), analytic.get(field)
     bt, ba = twin.get("floor_bound"), analytic.get("floor_bound")
     if bt == ">" or ba == ">":
         if bt == ">" and ba != ">" and fa:
-            return None, "twin never reaches the floor on the grid (the analytic one does)"
+            return None, RatioKind.TWIN_NONE
         if ba == ">" and bt != ">" and ft:
-            return None, "the analytic construction never reaches the floor on the grid (the twin does)"
-        return None, "undetermined"
+            return None, RatioKind.ANALYTIC_NONE
+        return None, RatioKind.UNDETERMINED
     if not ft or not fa:
-        return None, "undetermined"
+        return None, RatioKind.UNDETERMINED
     r = ft / fa
     if bt == "=" and ba == "=":
-        return r, "="
+        return r, RatioKind.EXACT
     if bt == "<=" and ba == "=":
-        return r, "<="
+        return r, RatioKind.AT_MOST
     if bt == "=" and ba == "<=":
-        return r, ">="
-    return r, "undetermined"
+        return r, RatioKind.AT_LEAST
+    return r, RatioKind.UNDETERMINED
 
 
 def _curve_view(row: dict[str, Any] | None) -> dict[str, Any]:
@@ -405,7 +406,7 @@ def example_trials(cfg: CampaignConfig, spec: SessionSpec, twin_sd: SessionData,
 
 
 def _large(r: float | None, kind: str) -> bool:
-    return (r is None and kind != "undetermined") or (r is not None and not 1 / LARGE_RATIO <= r <= LARGE_RATIO)
+    return (r is None and kind != RatioKind.UNDETERMINED) or (r is not None and not 1 / LARGE_RATIO <= r <= LARGE_RATIO)
 
 
 def explain(rows: list[dict[str, Any]], ratios: list[dict[str, Any]], model: AnalyticModel, gains: ServoGains
@@ -424,7 +425,7 @@ def explain(rows: list[dict[str, Any]], ratios: list[dict[str, Any]], model: Ana
         at = [min(levels, key=lambda lv, f=f: abs(math.log(lv["nominal_deg"]) - math.log(f))) for f in nominal]
         dev = "; ".join(f"at {lv['nominal_deg']:.3g} deg injected: twin {_g(lv['twin_deg_median'])} deg, analytic "
                         f"{_g(lv['analytic_deg_median'])} deg (median ratio {_g(lv['ratio_median'])})" for lv in at)
-        same = (r["ratio_nominal"] is not None and r["ratio_nominal_kind"] == "=" and
+        same = (r["ratio_nominal"] is not None and r["ratio_nominal_kind"] == RatioKind.EXACT and
                 1 / 1.5 <= r["ratio_nominal"] <= 1.5)
         if r["point"] == "B":
             top = levels[-1]
@@ -621,8 +622,7 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     rows = crosscheck_rows(twin_rows, analytic_rows)
     if data is not None:
         for r in rows:
-            r["ratio_kind"] = ("no twin floor: the twin cannot propagate an injection through a log it did not "
-                               "simulate (the analytic construction is all a recorded log allows)")
+            r["ratio_kind"] = RatioKind.NO_TWIN
     ratios = deviation_ratios(twin_sd, analytic_sd, cfg.magnitudes_deg, points, cfg.patterns) if data is None else []
     doc = {
         "kind": "crosscheck",
@@ -680,11 +680,10 @@ def floor_text(value: float | None, bound: str | None, marks: dict[str, str] | N
 def ratio_text(row: dict[str, Any], key: str = "ratio", marks: dict[str, str] | None = None) -> str:
     """A cross-check row's ratio ``key`` as text: the number (a bound marked), or which side never
     reaches a floor."""
-    kind = row[f"{key}_kind"]
+    kind = RatioKind(row[f"{key}_kind"])
     if row[key] is None:
-        return "analytic: none" if kind.startswith("the analytic") else "twin: none" if kind.startswith("twin never") \
-            else "-"
-    return floor_text(row[key], kind if kind in ("<=", ">=") else "=", marks)
+        return {RatioKind.ANALYTIC_NONE: "analytic: none", RatioKind.TWIN_NONE: "twin: none"}.get(kind, "-")
+    return floor_text(row[key], kind.value if kind in (RatioKind.AT_MOST, RatioKind.AT_LEAST) else "=", marks)
 
 
 def format_crosscheck(doc: dict[str, Any]) -> str:

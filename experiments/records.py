@@ -36,6 +36,26 @@ class Bound(StrEnum):
     ABOVE = ">"
 
 
+class RatioKind(StrEnum):
+    """What a cross-check ratio (twin floor over analytic floor) is; the value is the JSON's text."""
+
+    #: both floors found: the ratio is a number
+    EXACT = "="
+    #: the twin's floor is at or below the grid's first magnitude: the ratio is an upper bound
+    AT_MOST = "<="
+    #: the analytic floor is at or below the grid's first magnitude: the ratio is a lower bound
+    AT_LEAST = ">="
+    #: no ratio can be stated
+    UNDETERMINED = "undetermined"
+    #: only the analytic construction reaches a floor on the grid
+    TWIN_NONE = "twin never reaches the floor on the grid (the analytic one does)"
+    #: only the twin reaches a floor on the grid
+    ANALYTIC_NONE = "the analytic construction never reaches the floor on the grid (the twin does)"
+    #: a cross-check of recorded logs: the twin cannot propagate an injection through them
+    NO_TWIN = ("no twin floor: the twin cannot propagate an injection through a log it did not simulate (the analytic "
+               "construction is all a recorded log allows)")
+
+
 def _bound(text: str | None) -> Bound | None:
     return None if text is None else Bound(text)
 

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.records import kind_of, load_report  # noqa: F401 (kind_of: its home is records)
+from experiments.records import load_report
 from twin.atomic import write_text
 
 #: Report layout version.
