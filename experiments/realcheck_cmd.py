@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
+from experiments.jsonio import finite
+from twin.resources import data_dir
+
 #: The vendored excerpt (data/README.md), the default --uiuc folder.
-DEFAULT_UIUC_DIR = Path(__file__).resolve().parents[1] / "data" / "uiuc_raven2_sim"
+DEFAULT_UIUC_DIR = data_dir()
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -36,17 +38,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--trace-dir", type=Path, default=None,
                    help="write realcheck_dac.csv and realcheck_servo.csv (one row per input row) here")
     p.set_defaults(func=run)
-
-
-def _finite(x: object) -> object:
-    """JSON-safe copy: NaN and infinities become null."""
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _fmt(x: float | None, w: int = 7, p: int = 3) -> str:
@@ -77,11 +68,11 @@ def run(args: argparse.Namespace) -> int:
     result["wall_s"] = time.perf_counter() - t0
     import sys
 
-    from experiments.bench_cmd import mj_step_rate
+    from experiments.throughput import mj_step_rate
 
     result["command"] = "raven2-twin " + " ".join(sys.argv[1:])
     result["mj_step_per_s"] = mj_step_rate("unloaded", 5.0)
-    result["mj_step_rule"] = "experiments.bench_cmd.mj_step_rate('unloaded', 5.0) after the checks, same run, single thread"
+    result["mj_step_rule"] = "experiments.throughput.mj_step_rate('unloaded', 5.0) after the checks, same run, single thread"
     print(f"realcheck of {args.params} on {args.uiuc}, rig {args.rig}"
           f"{'' if args.no_tool_pd else ' (tool motors under their PD)'}")
     for what, why in result["skipped"].items():
@@ -135,5 +126,5 @@ def run(args: argparse.Namespace) -> int:
               f"(facts {t['shoulder_ratio_facts']:.2f}); coupling gap J1/J2 {t['max_gap_deg_j1_j2'][0]:.4f}/"
               f"{t['max_gap_deg_j1_j2'][1]:.4f} deg, J3 {t['max_gap_mm_j3']:.4f} mm")
     print(f"wall {result['wall_s']:.1f} s; raw mj_step {result['mj_step_per_s']:,.0f}/s")
-    write_text(args.json, json.dumps(_finite(result), indent=2, allow_nan=False))
+    write_text(args.json, json.dumps(finite(result), indent=2, allow_nan=False))
     return 0

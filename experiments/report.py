@@ -19,11 +19,11 @@ and the adaptive attacker's undetected tip displacement per budget (a figure and
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from experiments.records import load_report
 from twin.atomic import write_text
 
 #: Report layout version.
@@ -39,20 +39,6 @@ def _plt() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def kind_of(doc: dict[str, Any], path: Path) -> str:
-    """``floors``, ``crosscheck`` or ``sequential`` (its ``kind``, or what its keys show); ValueError otherwise."""
-    kind = doc.get("kind")
-    if kind is None:
-        kind = "crosscheck" if "analytic_rows" in doc else "floors" if {"rows", "config", "alarm_budgets"} <= set(doc) \
-            else None
-    if kind is None and {"goal", "adaptive", "sequential_budgets"} <= set(doc):
-        kind = "sequential"
-    if kind not in ("floors", "crosscheck", "sequential"):
-        raise ValueError(f"{path}: not a floors, crosscheck or sequential report (expected the JSON that 'raven2-twin "
-                         f"floors', 'crosscheck' or 'sequential' writes, with a 'kind' or 'rows' and 'config')")
-    return kind
 
 
 def _num(x: float | None, fmt: str = ".3g") -> str:
@@ -334,7 +320,9 @@ def floors_scatter(doc: dict[str, Any], out: Path, name: str) -> str | None:
     ax.set_xlabel("paper's analytic floor, deg", fontsize=8)
     ax.set_ylabel("twin's propagated floor, deg", fontsize=8)
     ax.set_title("Floors (marker: point A o, B s, C ^; colour: detector)", fontsize=8)
-    for det, colour in (("lstm", "C0"), ("torque_motion", "C1"), ("tracking", "C2")):
+    from detectors.names import PAPER_DETECTORS
+
+    for det, colour in zip(PAPER_DETECTORS, ("C0", "C1", "C2")):
         ax.scatter([], [], color=colour, label=det, s=12)
     ax.legend(fontsize=7)
     return _save(fig, out, name)
@@ -375,6 +363,8 @@ def _floor_md(value: float | None, bound: str | None) -> str:
 
 def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
     """The Markdown of one cross-check report."""
+    from detectors.names import PAPER_DETECTORS
+
     camp = doc["campaign"]
     lines = _header("Cross-check", src, doc, f"campaign `{camp['config'].get('name')}` (keys {camp['keys']}), "
                     f"{camp.get('row_rate_hz')} rows/s, sessions {camp.get('session_counts')}")
@@ -391,7 +381,7 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
               _md_table(["joint", "status", "ARX delay (rows)", "held-out R² (position)", "DC gain",
                          "rise to 90 % (rows)", "torque gain (rad or m / frame / Nm)"], body), ""]
     for stream in ("observation", "command"):
-        for det in ("lstm", "torque_motion", "tracking"):
+        for det in PAPER_DETECTORS:
             fig = crosscheck_figure(doc, det, stream, out, f"{tag}-xc-{stream}-{det}.png")
             if fig:
                 lines += [f"![analytic vs propagated {det} {stream}]({fig})", ""]
@@ -566,11 +556,8 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
     out = Path(out)
     docs = []
     for p in map(Path, paths):
-        try:
-            doc = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{p}: cannot read a JSON report ({exc})") from None
-        docs.append((p, doc, kind_of(doc, p)))
+        report = load_report(p)
+        docs.append((p, report.doc, report.kind))
     lines = ["# RAVEN II twin: results report", "",
              "Every figure and table below is drawn from the JSON named in its section header, which was made by the "
              "command quoted there; nothing is recomputed here. Regenerate with `raven2-twin report "

@@ -33,6 +33,7 @@ from detectors.evaluation import (
     labelled_auc,
     retrained_controls,
 )
+from detectors.registry import RESIDUAL_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.windows import concat
 from experiments.campaign.config import (
@@ -55,6 +56,7 @@ from experiments.campaign.sessions import (
     simulate_session,
     twin_sessions,
 )
+from experiments.jsonio import finite
 from twin.atomic import write_text
 from twin.params import TwinParams
 from twin.timebase import common_rate, decisions_per_hour
@@ -69,23 +71,6 @@ def _bar(progress: bool, total: float, desc: str, unit: str) -> Any:
 
     return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, leave=True,
                 smoothing=0.1)
-
-
-def finite(x: Any) -> Any:
-    """JSON-safe: NaN/inf -> None, numpy scalars -> Python."""
-    if isinstance(x, dict):
-        return {k: finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [finite(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return finite(x.tolist())
-    return x
 
 
 @dataclass
@@ -165,7 +150,7 @@ def run_campaign(
     injected analytically; no clean hours, so no alarm budget is estimable); otherwise the twin
     simulates every session and the clean hours with ``params`` (default TwinParams.default()).
     ``step_rate_seconds`` > 0: first measure the raw single-thread ``mj_step`` rate of the model
-    over that much simulated time (experiments.bench_cmd.mj_step_rate), kept in the report's timings.
+    over that much simulated time (experiments.throughput.mj_step_rate), kept in the report's timings.
     ``executor`` (experiments.executor; default: this process): where the sessions not yet on disk
     are simulated (local processes, a Ray cluster); each is written as it finishes, and the
     numbers do not depend on where it ran.
@@ -187,7 +172,7 @@ def run_campaign(
     wall: dict[str, float] = {}
     step_rate = None
     if step_rate_seconds > 0:
-        from experiments.bench_cmd import mj_step_rate
+        from experiments.throughput import mj_step_rate
 
         step_rate = mj_step_rate("500g", step_rate_seconds)
     # -- 1. sessions --
@@ -315,7 +300,7 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
     pairs = [(p, q) for p in points for q in cfg.patterns]
     if sp.scale != "window" or not sp.applies_to(stream):
         status, note = ("not run", sp.scale_note) if sp.scale != "window" else ("not applicable", sp.stream_note)
-        return {"rows": [empty_row(p, q, cfg.joint_of(q), stream, name, status, note) for p, q in pairs],
+        return {"rows": [empty_row(p, q, cfg.joint_of(q), stream, name, status, note).to_json() for p, q in pairs],
                 "alarm_budgets": [], "controls": {}, "info": {}}
     train, val, test = sets["train"], sets["validation"], sets["test"]
     fit_on = concat([train["clean"], train["injected"]])
@@ -337,7 +322,7 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
     bar = _bar(progress, len(pairs), f"rows {stream}/{name}", "row")
     rows = []
     for p, q in pairs:
-        rows.append(evaluate_row(cfg, p, q, stream, name, test, neg_scores, pos_scores, budgets))
+        rows.append(evaluate_row(cfg, p, q, stream, name, test, neg_scores, pos_scores, budgets).to_json())
         bar.update(1)
     bar.close()
     score_seconds = time.perf_counter() - t1
@@ -404,7 +389,7 @@ def _comparison(rows: list[dict[str, Any]], points: Sequence[str], patterns: Seq
                    and r["status"] == "ok"}
             if "lstm" not in got:
                 continue
-            others = [got[d] for d in ("torque_motion", "tracking") if d in got]
+            others = [got[d] for d in RESIDUAL_DETECTORS if d in got]
             if not others:
                 continue
             best = min(others, key=lambda r: r["floor_nominal_deg"])
