@@ -534,10 +534,10 @@ def main(argv: list[str] | None = None) -> int:
                              command="python -m calibration.plantfit " + " ".join(sys.argv[1:] if argv is None else argv))
     report["wall_s"] = time.perf_counter() - t0
     report["command"] = params.calibration.get("plant_fit_command")
-    from experiments.bench_cmd import mj_step_rate
+    from twin.throughput import mj_step_rate
 
     report["mj_step_per_s"] = mj_step_rate("unloaded", 5.0)
-    report["mj_step_rule"] = "experiments.bench_cmd.mj_step_rate('unloaded', 5.0) in the same run, single thread"
+    report["mj_step_rule"] = "twin.throughput.mj_step_rate('unloaded', 5.0) in the same run, single thread"
     write_text(args.json, json.dumps(report, indent=2))
     write_text(args.write_params, params.to_json())
     print(json.dumps({k: report[k] for k in ("scores", "absolute", "wall_s", "mj_step_per_s")}, indent=1))

@@ -17,8 +17,8 @@ import numpy as np
 
 from experiments.cli import add_mkdir_option, check_output
 from experiments.jsonio import json_text, write_json
-from experiments.throughput import mj_step_rate
 from twin.params import LOADS, TwinParams
+from twin.throughput import mj_step_rate
 
 _REPO = Path(__file__).resolve().parents[1]
 

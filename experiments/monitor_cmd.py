@@ -58,7 +58,7 @@ def _machine() -> str:
 def benchmark(calls: int, json_path: Path | None = None) -> dict:
     """The runtime comparison and the raw mj_step rate, measured in one run."""
     from experiments.monitor import runtime_latency
-    from experiments.throughput import mj_step_rate
+    from twin.throughput import mj_step_rate
 
     out = runtime_latency(n_calls=calls)
     out["mj_step_per_s"] = mj_step_rate(seconds=5.0)

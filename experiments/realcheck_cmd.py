@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from experiments.jsonio import finite
@@ -68,11 +69,11 @@ def run(args: argparse.Namespace) -> int:
     result["wall_s"] = time.perf_counter() - t0
     import sys
 
-    from experiments.throughput import mj_step_rate
+    from twin.throughput import mj_step_rate
 
     result["command"] = "raven2-twin " + " ".join(sys.argv[1:])
     result["mj_step_per_s"] = mj_step_rate("unloaded", 5.0)
-    result["mj_step_rule"] = "experiments.throughput.mj_step_rate('unloaded', 5.0) after the checks, same run, single thread"
+    result["mj_step_rule"] = "twin.throughput.mj_step_rate('unloaded', 5.0) after the checks, same run, single thread"
     print(f"realcheck of {args.params} on {args.uiuc}, rig {args.rig}"
           f"{'' if args.no_tool_pd else ' (tool motors under their PD)'}")
     for what, why in result["skipped"].items():

@@ -1,6 +1,6 @@
 """The dependency rule, read from the source: ``experiments -> detectors -> calibration -> twin``,
 no import circle, and no study importing a command-line module (shared helpers live below the
-commands: experiments.jsonio, experiments.throughput). Every import counts, also one inside a
+commands: experiments.jsonio, twin.throughput). Every import counts, also one inside a
 function or under ``TYPE_CHECKING``."""
 
 from __future__ import annotations
@@ -21,10 +21,7 @@ CLI_CLIENTS = {
     "experiments.defaults_check",
 }
 #: Circles not opened yet, each with where it is to be opened.
-KNOWN_CIRCLES = {
-    # twin.rig imports twin.params (ServoGains for its types, TICK in a function); both are being changed for issue 19
-    frozenset({"twin.params", "twin.rig"}),
-}
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 
 def _modules() -> dict[str, Path]:

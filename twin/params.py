@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from twin.rig import DEFAULT_RIG, Rig, get_rig
+from twin.timebase import TICK
 from twin.transmission import N_JOINTS
 
-TICK = 1e-3  #: s, the RAVEN control period (1 kHz); twin.control and the engines use this one
+# TICK: s, the RAVEN control period (1 kHz); its home is twin.timebase, twin.control and the engines import it here
 
 #: RAVEN gains (facts section 3): capstan Nm per motor rad, Nm s per motor rad, Nm per rad s.
 KP_FACTS = (0.30, 0.30, 0.15, 0.09, 0.05, 0.05, 0.05)
@@ -160,8 +161,14 @@ class TwinParams:
 
     @property
     def servo_gains(self) -> ServoGains:
-        """The gains the rig's software runs: ``gains`` with the build's own jaw gains."""
-        return self.rig_spec.gains(self.gains)
+        """The gains the rig's software runs: ``gains`` with the jaws' replaced where the build's
+        parameter file differs (``Rig.jaw_kp``, ``Rig.jaw_ki``)."""
+        rig = self.rig_spec
+        kp, ki = list(self.gains.kp), list(self.gains.ki)
+        for j in (5, 6):
+            kp[j] = kp[j] if rig.jaw_kp is None else rig.jaw_kp
+            ki[j] = ki[j] if rig.jaw_ki is None else rig.jaw_ki
+        return dataclasses.replace(self.gains, kp=tuple(kp), ki=tuple(ki))
 
     @property
     def substeps(self) -> int:

@@ -21,16 +21,17 @@ then clipped; the clip loop stops one motor short, so jaw 2 is never clipped.
 
 ``Rig`` holds what differs between builds and is used by both engines (twin.control for the
 reference loop, twin.engine_servo for the batched engine). The twin's parameters name their rig
-(``TwinParams.rig``), so a run's rig travels with its parameters.
+(``TwinParams.rig``), so a run's rig travels with its parameters; ``TwinParams.servo_gains``
+applies the build's jaw gains.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from twin.timebase import TICK
 from twin.transmission import (
     COUPLING,
     DAC_ESTOP,
@@ -42,9 +43,6 @@ from twin.transmission import (
     TRANSMISSION,
     joint_forces_to_capstan,
 )
-
-if TYPE_CHECKING:  # twin.params imports this module
-    from twin.params import ServoGains
 
 #: The software's state-estimate low-pass (``state_estimate.cpp`` ``getStateLPF``): a 3rd-order
 #: Butterworth at 120 Hz for 1 kHz sampling, y[n] = sum B_i x[n-i] + sum A_i y[n-i], with the
@@ -113,17 +111,6 @@ class Rig:
         Nm-per-count, truncated toward zero (or rounded)."""
         x = np.asarray(tau, float) / NM_PER_COUNT
         return np.trunc(x) if self.dac_rounding == "truncate" else np.round(x)
-
-    def gains(self, gains: ServoGains) -> ServoGains:
-        """The servo gains this build runs: ``gains`` with the jaws' replaced where the build's
-        parameter file differs."""
-        kp, ki = list(gains.kp), list(gains.ki)
-        for j in (5, 6):
-            if self.jaw_kp is not None:
-                kp[j] = self.jaw_kp
-            if self.jaw_ki is not None:
-                ki[j] = self.jaw_ki
-        return replace(gains, kp=tuple(kp), ki=tuple(ki))
 
     def gravity_to_capstan(self, f_joint: np.ndarray) -> np.ndarray:
         """Capstan torques (Nm, (..., 7)) of the build's gravity compensation from joint forces
@@ -262,8 +249,6 @@ def lowpass(x: np.ndarray, history: tuple[np.ndarray, np.ndarray] | None = None)
 def state_estimate(rig: Rig, mpos_raw: np.ndarray, mpos_before: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The build's (mpos, mvel) from raw angles (n, ...) sampled every 1 ms tick: filtered or raw,
     and the 1 ms difference (rad/s; the first tick's from ``mpos_before``, else zero)."""
-    from twin.params import TICK  # twin.params imports this module
-
     m = lowpass(mpos_raw) if rig.state_filter else np.asarray(mpos_raw, float)
     first = m[:1] if mpos_before is None else np.asarray(mpos_before, float)[None]
     return m, np.diff(np.vstack([first, m]), axis=0) / TICK

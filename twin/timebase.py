@@ -24,6 +24,8 @@ import numpy as np
 #: Control ticks per second: the RAVEN control loop and the twin's telemetry run at 1 kHz (one row
 #: per tick before a log's own row rate; twin.params.TICK is its period, 1 / TICKS_PER_S s).
 TICKS_PER_S = 1000
+#: s, the control period (one 1 kHz tick); twin.params re-exports it for the control path
+TICK = 1.0 / TICKS_PER_S
 #: Log rows per detector frame: the paper decimates its logs by 5 (plain subsampling).
 DECIMATION = 5
 #: Frames per detector window (the paper's 30).

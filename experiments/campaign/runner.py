@@ -150,7 +150,7 @@ def run_campaign(
     injected analytically; no clean hours, so no alarm budget is estimable); otherwise the twin
     simulates every session and the clean hours with ``params`` (default TwinParams.default()).
     ``step_rate_seconds`` > 0: first measure the raw single-thread ``mj_step`` rate of the model
-    over that much simulated time (experiments.throughput.mj_step_rate), kept in the report's timings.
+    over that much simulated time (twin.throughput.mj_step_rate), kept in the report's timings.
     ``executor`` (experiments.executor; default: this process): where the sessions not yet on disk
     are simulated (local processes, a Ray cluster); each is written as it finishes, and the
     numbers do not depend on where it ran.
@@ -172,7 +172,7 @@ def run_campaign(
     wall: dict[str, float] = {}
     step_rate = None
     if step_rate_seconds > 0:
-        from experiments.throughput import mj_step_rate
+        from twin.throughput import mj_step_rate
 
         step_rate = mj_step_rate("500g", step_rate_seconds)
     # -- 1. sessions --

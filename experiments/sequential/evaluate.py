@@ -532,7 +532,7 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     out = Path(out)
     step_rate = None
     if step_rate_seconds > 0:
-        from experiments.throughput import mj_step_rate
+        from twin.throughput import mj_step_rate
 
         step_rate = mj_step_rate("500g", step_rate_seconds)
     ccfg = cfg.campaign_config()

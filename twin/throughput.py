@@ -1,5 +1,6 @@
-"""The twin's raw physics rate, measured: ``raven2-twin bench`` reports it and the campaign and
-sequential studies keep it in their timings (so each run's times can be read against the machine)."""
+"""The twin's raw physics rate, measured: ``raven2-twin bench`` reports it, and the campaign,
+sequential, realcheck and plant-fit runs keep it in their timings (so each run's times can be read
+against the machine). In twin/: it measures the model alone, and every layer may import it."""
 
 from __future__ import annotations
 
