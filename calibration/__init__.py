@@ -1,1 +1,3 @@
 """calibration package of the RAVEN II twin testbed."""
+
+import twin  # noqa: F401  (before mujoco loads: twin sets a headless MUJOCO_GL default)

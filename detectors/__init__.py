@@ -5,3 +5,5 @@ Window scale (30-frame windows of every 5th log row, detectors.windows): the two
 tracking error (detectors.tracking), all behind detectors.base.Detector. Session scale: the
 slow-path consistency test (detectors.slow_path). Evaluation shared by all: detectors.evaluation.
 """
+
+import twin  # noqa: F401  (before mujoco loads: twin sets a headless MUJOCO_GL default)

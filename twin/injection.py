@@ -47,7 +47,12 @@ PATTERNS: tuple[str, ...] = ("step", "ramp", "noise")
 
 @dataclass(frozen=True)
 class Injection:
-    """One injection: where, what shape, which joint (0-based), how big, from when (s)."""
+    """One injection: where, what shape, which joint, how big, from when (s).
+
+    ``joint`` is a 0-based index into twin.transmission.JOINTS: ``joint=0`` is the shoulder (J1),
+    ``1`` the elbow (J2), ``2`` the insertion (J3), up to ``6`` (jaw_2). The command line counts
+    from 1 (``--joint 1`` is ``joint=0``); an integer outside 0-6 or a non-integer is refused.
+    """
 
     point: str
     pattern: str
@@ -62,8 +67,10 @@ class Injection:
             raise ValueError(f"injection point {self.point!r}: expected one of {', '.join(POINTS)}")
         if self.pattern not in PATTERNS:
             raise ValueError(f"injection pattern {self.pattern!r}: expected one of {', '.join(PATTERNS)}")
-        if not 0 <= self.joint < N_JOINTS:
-            raise ValueError(f"injection joint {self.joint}: expected 0..{N_JOINTS - 1} ({', '.join(JOINTS)})")
+        if isinstance(self.joint, bool) or not isinstance(self.joint, (int, np.integer)) or not 0 <= self.joint < N_JOINTS:
+            names = ", ".join(f"{i} {n}" for i, n in enumerate(JOINTS))
+            raise ValueError(f"injection joint {self.joint!r}: expected a 0-based integer index 0-{N_JOINTS - 1} ({names}); "
+                             f"the command line's --joint counts from 1 (--joint 1 is joint=0)")
         if not np.isfinite(self.magnitude):
             raise ValueError(f"injection magnitude must be finite, got {self.magnitude}")
         if not np.isfinite(self.onset) or self.onset < 0:
