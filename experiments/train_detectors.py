@@ -8,7 +8,8 @@ What it does, in order (each stage reuses the campaign's own functions, experime
    simulate_session): clean windows every 5 frames, and on every scored window injected
    windows of random point (A, B, C, C-loop), pattern (step, ramp, noise) and log-uniform
    magnitude, as the campaign trains.
-2. **Fit.** torque_motion, tracking and the consistency check on the clean training windows, the LSTM on clean and
+2. **Fit.** torque_motion, tracking, the consistency check and the predictive detector on the clean training
+   windows (predictive with early stopping on the validation sessions' clean windows), the LSTM on clean and
    injected training windows with early stopping on the validation sessions
    (detectors.registry: each detector's own ``fit``).
 3. **Thresholds.** Two clean-hours splits of long clean sessions (experiments.campaign.hours):
@@ -19,7 +20,7 @@ What it does, in order (each stage reuses the campaign's own functions, experime
    detectors.evaluation.MIN_EXPECTED_EXCEEDANCES false alarms at the budget: budget x hours
    exceedances, so hours = margin x 10 / budget.
 4. **Files.** Each detector's own ``save`` (``lstm.pt``, ``torque_motion.json``,
-   ``tracking.json``, ``consistency.json``), ``thresholds.json`` in experiments.monitor's format, and
+   ``tracking.json``, ``consistency.json``, ``predictive.pt``), ``thresholds.json`` in experiments.monitor's format, and
    ``provenance.json`` (command, git commit, twin parameter hash, seeds, time base, budgets set
    and measured, wall time).
 
@@ -55,7 +56,7 @@ from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 from twin.timebase import DECIMATION, WINDOW_FRAMES, decisions_per_hour, window_seconds
 
 #: The shipped window detectors, in the order they are trained.
-SHIPPED = ("torque_motion", "tracking", "consistency", "lstm")
+SHIPPED = ("torque_motion", "tracking", "consistency", "predictive", "lstm")
 PROVENANCE_FILE = "provenance.json"
 #: Clean hours per split above the bare MIN_EXPECTED_EXCEEDANCES / budget: windows at a segment's
 #: start or across its end are not scored, so a split holds a little less than its hours.
