@@ -1,18 +1,22 @@
 """A streaming monitor: the saved window detectors over a 252-column log, window by window.
 
 The log is read as it grows (``LogTail``: complete rows only; a truncated last row waits for its
-newline), cut into non-overlapping detector windows of ``WINDOW_FRAMES x DECIMATION`` rows
-(twin.timebase: 150 rows; frames are every 5th row, windows 30 frames, ``detectors.windows``),
+newline; a file truncated, rewritten or replaced under the reader is read again from its first
+row), checked as ``raven2-twin inspect`` checks it (columns, numbers, finite used cells, increasing
+time, plausible units), cut into non-overlapping detector windows of ``WINDOW_FRAMES x DECIMATION``
+rows (twin.timebase: 150 rows; frames are every 5th row, windows 30 frames, ``detectors.windows``),
 and each window is scored by every detector of a folder of saved detectors
-(``load_detectors``), with an alarm when a score exceeds that detector's threshold. Times are the
-log's own timestamps; the row rate is read from them (twin.timebase.row_rate).
+(``load_detectors``), with an alarm when a score exceeds that detector's threshold. Every window's
+scores are kept (``MonitorResult.per_window``, ``write_scores_csv``). Times are the log's own
+timestamps; the row rate is read from them (twin.timebase.row_rate).
 
 A detector folder holds the detectors' own saved files (``Detector.save``) and ``thresholds.json``:
 
     {"format": 1, "trained_by": "<the command that trained them>",
      "detectors": {"<file>": {"type": "lstm", "threshold": 1.5}, ...}}
 
-with ``type`` a window detector's name in detectors.registry (``lstm``, ``torque_motion``, ``tracking``).
+with ``type`` a window detector's name in detectors.registry (``lstm``, ``torque_motion``, ``tracking``,
+``consistency``, ``predictive``); ``score_meaning`` says what each one's score is, with its unit.
 
 The LSTM fast path can run on another runtime than eager PyTorch (``FastLSTM``: TorchScript, or
 ONNX Runtime from the optional ``[onnx]`` extra), chosen by ``experiments.monitor`` 's benchmark
@@ -21,7 +25,10 @@ ONNX Runtime from the optional ``[onnx]`` extra), chosen by ``experiments.monito
 
 from __future__ import annotations
 
+import csv
 import json
+import math
+import os
 import time
 import warnings
 from collections.abc import Callable, Iterator
@@ -34,13 +41,14 @@ import numpy as np
 from detectors.base import Detector
 from detectors.windows import WINDOW, WindowSet, make_windows
 from twin.logformat import FIELD_COLUMNS, N_COLUMNS, TIME_COLUMN, UM_PER_M, LogFormatError, column_label, log_to_si
+from twin.logformat import _check_units as check_units  # inspect's units check, the same message
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, row_rate
 from twin.transmission import JOINTS, N_JOINTS
 
 #: Rows per detector window (30 frames of every 5th row).
 WINDOW_ROWS = WINDOW * DECIMATION
-#: The default folder of shipped detectors (filled by the lead's training command; empty until then).
+#: The default folder of shipped detectors (filled by ``raven2-twin train-detectors``).
 DEFAULT_DIR = Path(__file__).resolve().parents[1] / "models" / "detectors"
 THRESHOLDS_FILE = "thresholds.json"
 THRESHOLDS_FORMAT = 1
@@ -48,7 +56,17 @@ THRESHOLDS_FORMAT = 1
 RUNTIMES = ("onnxruntime", "torchscript", "eager")
 #: Largest |fast runtime score - detector score| accepted on the check window.
 RUNTIME_ATOL = 1e-4
-_FIELDS_NEEDED = ("jpos", "jpos_d", "tau", "tip")
+_FIELDS_NEEDED = ("jpos", "jpos_d", "tau", "tip", "mpos")
+#: Bytes at the start of a followed log compared on every poll: a file rewritten in place shows there.
+HEAD_BYTES = 4096
+#: What each window detector's score is, with its unit (``score_meaning``; the LSTM's depends on its output).
+SCORE_MEANINGS = {
+    "torque_motion": "torque-to-motion residual: largest |residual| over frames and J1-J3, in clean-training SDs",
+    "tracking": "servo tracking error: largest |lead-aligned residual| over frames and J1-J3, in clean-training SDs",
+    "consistency": "log identity violation (jpos vs motor encoders vs pos): largest |residual| in units of the "
+                   "largest clean-training residual (1 = the largest clean one)",
+    "predictive": "tip forecast error: distance between forecast and realised tip displacement, mm",
+}
 
 
 class NoDetectorsError(FileNotFoundError):
@@ -74,6 +92,17 @@ class Loaded:
     kind: str = ""
 
 
+def score_meaning(d: Loaded) -> str:
+    """What ``d``'s score is, with its unit (``SCORE_MEANINGS``; the LSTM's logit or probability)."""
+    if d.kind == "lstm":
+        if getattr(d.detector.config, "score_output", "logit") == "logit":
+            p = 1.0 / (1.0 + math.exp(-d.threshold))
+            return (f"LSTM attack logit (log-odds, unitless; probability = sigmoid(logit), the threshold "
+                    f"{d.threshold:.3g} is a probability of {p:.3g})")
+        return "LSTM attack probability (sigmoid of the classification logit, 0-1)"
+    return SCORE_MEANINGS.get(d.kind, f"{d.kind} score")
+
+
 def save_thresholds(folder: str | Path, entries: dict[str, tuple[str, float]], trained_by: str) -> Path:
     """Write ``thresholds.json`` for saved detectors ``{file: (registry name, threshold)}``
     (names of detectors.registry.REGISTRY, e.g. ``lstm``, ``torque_motion``, ``tracking``)."""
@@ -94,8 +123,9 @@ def load_detectors(folder: str | Path, runtime: str = "auto") -> tuple[list[Load
     path = folder / THRESHOLDS_FILE
     if not path.is_file():
         raise NoDetectorsError(
-            f"{folder}: no {THRESHOLDS_FILE}: no detectors are shipped there yet (the folder is filled by the "
-            f"lead's detector training command); pass --detectors DIR with saved detectors and a {THRESHOLDS_FILE}")
+            f"{folder}: no {THRESHOLDS_FILE}: no detectors are shipped there yet (the folder is filled by "
+            f"`raven2-twin train-detectors --out {folder}`); pass --detectors DIR with saved detectors and a "
+            f"{THRESHOLDS_FILE}")
     try:
         doc = json.loads(path.read_text())
     except json.JSONDecodeError as e:
@@ -229,7 +259,15 @@ class LogTail:
     ``poll()`` returns the rows completed since the last call as (k, 252) floats; a last row
     without its newline is held back until it is completed. Errors are ``LogFormatError``
     naming the file, 1-based row and 0-based column: a wrong column count, a cell that is not a
-    number, NaN in a column the detectors read, time that does not increase.
+    number, NaN in a column the detectors read, time that does not increase, implausible units
+    (the insertion or elbow jpos out of its range: ``raven2-twin inspect``'s check and message).
+
+    A file that shrinks under the reader (truncated), whose first ``HEAD_BYTES`` change (rewritten
+    in place) or whose path now names another file (rotated or replaced: the rest of the old file
+    is read first) is read again from its first row: ``restarts`` records each (the row the old
+    file had reached, why, the bytes of an incomplete row dropped), and row numbers in errors are
+    the new file's. A path that is missing for a moment (between a rotation's rename and the new
+    file) reads as no new rows.
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -239,12 +277,66 @@ class LogTail:
         self.partial = b""
         self.last_time = -np.inf
         self.used = sorted({c for f in _FIELDS_NEEDED for c in FIELD_COLUMNS[f]} | {TIME_COLUMN})
+        self.restarts: list[dict[str, Any]] = []
+        self._fh: Any = None
+        self._id: tuple[int, int] | None = None
+        self._head = b""
+        self._replaced = False
+        self._opened = False
+
+    def close(self) -> None:
+        """Close the file (``poll`` opens it again)."""
+        if self._fh is not None:
+            self._fh.close()
+        self._fh, self._id = None, None
+
+    def _open(self) -> bool:
+        try:
+            fh = open(self.path, "rb")  # noqa: SIM115 (held open across polls, closed by close())
+        except FileNotFoundError:
+            if not self._opened:
+                raise
+            return False
+        st = os.fstat(fh.fileno())
+        self._fh, self._id, self._opened = fh, (st.st_dev, st.st_ino), True
+        return True
+
+    def _restart(self, reason: str) -> None:
+        self.restarts.append({"after_row": self.rows, "reason": reason, "dropped_partial_bytes": len(self.partial)})
+        self.offset, self.rows, self.partial, self.last_time, self._head = 0, 0, b"", -np.inf, b""
+
+    def _changed(self) -> str | None:
+        """Why the open file must be read again from its start (None: it only grew, or not)."""
+        assert self._fh is not None
+        size = os.fstat(self._fh.fileno()).st_size
+        if size < self.offset:
+            return f"truncated to {size} bytes after {self.offset} were read"
+        if self._head:
+            now = os.pread(self._fh.fileno(), len(self._head), 0)
+            if now != self._head:
+                return "rewritten in place (its first bytes changed)"
+        return None
 
     def poll(self) -> np.ndarray:
         """The newly completed rows, (k, N_COLUMNS)."""
-        with open(self.path, "rb") as fh:
-            fh.seek(self.offset)
-            data = fh.read()
+        if self._replaced:  # the old file was drained on the last poll: read the new one from its start
+            self.close()
+            self._replaced = False
+            self._restart("replaced (the path names a new file: rotated or written atomically)")
+        if self._fh is None and not self._open():
+            return np.zeros((0, N_COLUMNS))
+        why = self._changed()
+        if why is not None:
+            self._restart(why)
+        try:
+            st = os.stat(self.path)
+            self._replaced = (st.st_dev, st.st_ino) != self._id
+        except FileNotFoundError:  # renamed away: drain the old file, then wait for the new one
+            self._replaced = True
+        self._fh.seek(self.offset)
+        data = self._fh.read()
+        if len(self._head) < HEAD_BYTES and self.offset < HEAD_BYTES:
+            self._head = (self._head + data)[:HEAD_BYTES]
         self.offset += len(data)
         data = self.partial + data
         cut = data.rfind(b"\n")
@@ -296,14 +388,18 @@ class LogTail:
             i = int(np.argmax(back))
             raise LogFormatError(self.path, first + i, TIME_COLUMN,
                                  f"time {t[i]!r} s does not increase on the row before ({prev[i]!r} s)")
+        check_units(self.path, x, _ALL_COLUMNS, self.rows)
         self.last_time = float(t[-1])
         self.rows += len(lines)
         return x
 
 
+_ALL_COLUMNS = {c: c for c in range(N_COLUMNS)}
+
+
 def rows_to_telemetry(x: np.ndarray) -> Telemetry:
     """Telemetry (SI) of 252-column rows, with the fields the window detectors read (time, jpos,
-    jpos_d, tau, tip); the others are zero."""
+    jpos_d, mpos, tau, tip); the others are zero."""
     n = len(x)
     zeros = np.zeros((n, N_JOINTS))
 
@@ -311,14 +407,16 @@ def rows_to_telemetry(x: np.ndarray) -> Telemetry:
         return x[:, list(FIELD_COLUMNS[name])]
 
     return Telemetry(time=x[:, TIME_COLUMN].copy(), jpos=log_to_si(cols("jpos")), jpos_d=log_to_si(cols("jpos_d")),
-                     mpos=zeros, mpos_d=zeros, mvel=zeros, jvel=zeros, tau=cols("tau").copy(), dac=zeros,
+                     mpos=log_to_si(cols("mpos")), mpos_d=zeros, mvel=zeros, jvel=zeros, tau=cols("tau").copy(), dac=zeros,
                      enc=np.zeros((n, 3)), tip=cols("tip") / UM_PER_M)
 
 
 @dataclass
 class MonitorResult:
-    """What a monitor run saw: alarms (dicts), per-window latencies (s) and scores per detector,
-    rows, their timestamps, and the time spent reading and parsing (s)."""
+    """What a monitor run saw: alarms (dicts), per-window latencies (s), every window's scores per
+    detector with its start and end time (s), the detectors' thresholds, rows, their timestamps
+    (of the file as last read), the files' restarts (``LogTail.restarts``) and the time spent
+    reading and parsing (s)."""
 
     alarms: list[dict[str, Any]] = field(default_factory=list)
     latency_s: list[float] = field(default_factory=list)
@@ -326,19 +424,39 @@ class MonitorResult:
     rows: int = 0
     times: list[np.ndarray] = field(default_factory=list)
     scores: dict[str, list[float]] = field(default_factory=dict)
+    window_t: list[tuple[float, float]] = field(default_factory=list)
+    thresholds: dict[str, float] = field(default_factory=dict)
+    meanings: dict[str, str] = field(default_factory=dict)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
     runtime_check: dict[str, float] = field(default_factory=dict)
     read_s: float = 0.0
     ended: str = "end of log"
     runtimes: dict[str, str] = field(default_factory=dict)
     trained_by: str = ""
 
+    def per_window(self) -> list[dict[str, Any]]:
+        """One record per scored window: index, start and end time (s; the decision is at the end),
+        each detector's score and the detectors that alarmed (score > threshold)."""
+        out = []
+        for i, (t0, t1) in enumerate(self.window_t):
+            sc = {name: v[i] for name, v in self.scores.items()}
+            out.append({"window": i, "t_start_s": t0, "t_end_s": t1, "scores": sc,
+                        "alarms": [n for n, v in sc.items() if v > self.thresholds[n]]})
+        return out
+
     def summary(self) -> dict[str, Any]:
-        """JSON-ready summary: alarms, latency p50/p99 (ms), rows/s processed, the log's rate."""
+        """JSON-ready summary: alarms, every window's scores with the thresholds, latency p50/p99
+        (ms), rows/s processed, the log's rate, restarts of a followed file."""
         lat = np.asarray(self.latency_s) * 1e3
         busy = float(np.sum(self.latency_s)) + self.read_s
         t = np.concatenate(self.times) if self.times else np.zeros(0)
         return {
             "windows": self.windows, "rows": self.rows, "alarms": self.alarms, "ended": self.ended,
+            "thresholds": self.thresholds,
+            "detectors": {n: {"threshold": th, "score": self.meanings.get(n, ""), "runtime": self.runtimes.get(n)}
+                          for n, th in self.thresholds.items()},
+            "per_window": self.per_window(),
+            "restarts": self.restarts,
             "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
             "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
             "latency_max_ms": float(lat.max()) if len(lat) else None,
@@ -348,50 +466,96 @@ class MonitorResult:
             "read_parse_s": self.read_s, "score_s": float(np.sum(self.latency_s)),
             "runtimes": self.runtimes, "runtime_max_abs_diff_first_window": self.runtime_check,
             "trained_by": self.trained_by,
+            "units": {"time": "s (the log's timestamps; a window's decision is at t_end_s)", "latency": "ms",
+                      "scores": "per detector, see detectors.<name>.score"},
         }
+
+
+#: Columns of ``write_scores_csv``.
+SCORES_CSV_COLUMNS = ("t_s", "detector", "score", "threshold", "alarm")
+
+
+def write_scores_csv(path: str | Path, res: MonitorResult) -> Path:
+    """Write every window's score per detector as CSV (``SCORES_CSV_COLUMNS``, with a header):
+    ``t_s`` the window's decision time (its last row's timestamp, s), ``alarm`` 1 when the score
+    exceeds the threshold, else 0; rows in window order, detectors in the folder's order."""
+    from twin.atomic import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(SCORES_CSV_COLUMNS)
+        for w in res.per_window():
+            for name, score in w["scores"].items():
+                th = res.thresholds[name]
+                out.writerow([repr(w["t_end_s"]), name, repr(score), repr(th), int(score > th)])
+    return path
+
+
+def too_short(path: str | Path, rows: int, rate_hz: float | None) -> str:
+    """The message for a log that holds no complete window."""
+    rate = f" ({WINDOW_ROWS / rate_hz:.3g} s at its {rate_hz:.4g} rows/s)" if rate_hz else ""
+    return (f"{path}: {rows} complete row{'s' if rows != 1 else ''}, fewer than one detector window of {WINDOW_ROWS} "
+            f"rows{rate}: nothing to score")
 
 
 def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, poll_s: float = 0.2,
             idle_timeout_s: float = 10.0, on_alarm: Callable[[dict[str, Any]], None] | None = None,
-            sleep: Callable[[float], None] = time.sleep) -> MonitorResult:
+            sleep: Callable[[float], None] = time.sleep,
+            on_restart: Callable[[dict[str, Any]], None] | None = None) -> MonitorResult:
     """Score every complete window of ``path`` (non-overlapping, ``WINDOW_ROWS`` rows).
 
     With ``follow`` the file is polled every ``poll_s`` s for new rows until it has not grown
     for ``idle_timeout_s`` s (``ended`` says so, and whether a truncated last row was left);
-    without, the rows present are scored once. Latency is per window, from its rows to every
-    detector's verdict (window cut, channels, scores), on one thread.
+    without, the rows present are scored once. A file truncated, rewritten or replaced while it is
+    read (``LogTail``) is read again from its first row: the rows of its incomplete window are
+    dropped (windows never mix two files) and ``on_restart`` is called with the restart. Latency
+    is per window, from its rows to every detector's verdict (window cut, channels, scores), on
+    one thread.
     """
     import torch
 
     torch.set_num_threads(1)
     tail = LogTail(path)
-    res = MonitorResult(runtimes={d.name: d.runtime for d in detectors})
+    res = MonitorResult(runtimes={d.name: d.runtime for d in detectors},
+                        thresholds={d.name: d.threshold for d in detectors},
+                        meanings={d.name: score_meaning(d) for d in detectors})
     pending = np.zeros((0, N_COLUMNS))
     idle = 0.0
     clock = time.perf_counter
-    while True:
-        t0 = clock()
-        new = tail.poll()
-        res.read_s += clock() - t0
-        if len(new):
-            idle = 0.0
-            res.rows += len(new)
-            res.times.append(new[:, TIME_COLUMN].copy())
-            pending = np.vstack([pending, new]) if len(pending) else new
-            while len(pending) >= WINDOW_ROWS:
-                block, pending = pending[:WINDOW_ROWS], pending[WINDOW_ROWS:]
-                _score_window(block, detectors, res, on_alarm)
-        if not follow:
-            if tail.truncated:
-                res.ended = f"end of log; its last row (row {tail.rows + 1}) is truncated and was not scored"
-            break
-        if not len(new):
-            if idle >= idle_timeout_s:
-                res.ended = (f"the log did not grow for {idle_timeout_s:g} s"
-                             + (f"; its last row (row {tail.rows + 1}) is still truncated" if tail.truncated else ""))
+    try:
+        while True:
+            t0 = clock()
+            seen = len(tail.restarts)
+            new = tail.poll()
+            res.read_s += clock() - t0
+            for r in tail.restarts[seen:]:
+                r = {**r, "after_window": res.windows, "dropped_rows": len(pending)}
+                res.restarts.append(r)
+                pending, res.times = np.zeros((0, N_COLUMNS)), []
+                if on_restart is not None:
+                    on_restart(r)
+            if len(new):
+                idle = 0.0
+                res.rows += len(new)
+                res.times.append(new[:, TIME_COLUMN].copy())
+                pending = np.vstack([pending, new]) if len(pending) else new
+                while len(pending) >= WINDOW_ROWS:
+                    block, pending = pending[:WINDOW_ROWS], pending[WINDOW_ROWS:]
+                    _score_window(block, detectors, res, on_alarm)
+            if not follow:
+                if tail.truncated:
+                    res.ended = f"end of log; its last row (row {tail.rows + 1}) is truncated and was not scored"
                 break
-            sleep(poll_s)
-            idle += poll_s
+            if not len(new):
+                if idle >= idle_timeout_s:
+                    res.ended = (f"the log did not grow for {idle_timeout_s:g} s"
+                                 + (f"; its last row (row {tail.rows + 1}) is still truncated" if tail.truncated else ""))
+                    break
+                sleep(poll_s)
+                idle += poll_s
+    finally:
+        tail.close()
     if len(pending):
         res.ended += f"; {len(pending)} rows after the last complete window were not scored"
     return res
@@ -406,11 +570,12 @@ def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult
     if res.windows == 0:
         res.runtime_check = check_runtime(detectors, ws)  # the fast runtime scores as the detector does
     res.windows += 1
+    t_start, t_end = float(block[0, TIME_COLUMN]), float(block[-1, TIME_COLUMN])
+    res.window_t.append((t_start, t_end))
     for d, score in verdicts:
         res.scores.setdefault(d.name, []).append(score)
         if score > d.threshold:
-            alarm = {"window": res.windows - 1, "t_start": float(block[0, TIME_COLUMN]),
-                     "t_end": float(block[-1, TIME_COLUMN]), "detector": d.name, "score": score,
+            alarm = {"window": res.windows - 1, "t_start": t_start, "t_end": t_end, "detector": d.name, "score": score,
                      "threshold": d.threshold, "joint": alarm_joint(d.detector, ws)}
             res.alarms.append(alarm)
             if on_alarm is not None:

@@ -1,14 +1,21 @@
 """``raven2-twin monitor``: the saved window detectors over a 252-column log, as it grows.
 
-``raven2-twin monitor LOG [--follow] [--json FILE] [--detectors DIR]`` scores LOG window by
-window (non-overlapping windows of 30 frames of every 5th row, 150 rows, at the log's own
-timestamps), printing each alarm with its time, detector and joint, and at the end the
-per-window latency p50/p99 on one thread and the rows per second processed against the log's
-own rate. ``--follow`` keeps polling a log that is still being written (complete rows only; a
-truncated last row waits for its newline) until it has not grown for ``--idle-timeout`` s.
-DIR holds detectors saved with their own ``save`` and a ``thresholds.json``
-(experiments.monitor); the default, models/detectors/, is filled by the project's detector
-training command, and until it is the monitor says that no detectors are shipped (exit 2).
+``raven2-twin monitor LOG [--follow] [--json FILE] [--scores-csv FILE] [--detectors DIR]`` scores
+LOG window by window (non-overlapping windows of 30 frames of every 5th row, 150 rows, at the
+log's own timestamps) with every detector of DIR, printing what each score is and its threshold,
+each alarm with its time, detector and joint, and at the end each detector's largest score
+against its threshold, the per-window latency p50/p99 on one thread and the rows per second
+processed against the log's own rate. ``--json`` carries every window's scores and the
+thresholds; ``--scores-csv`` writes ``t_s,detector,score,threshold,alarm`` per window and
+detector (``t_s`` the window's last row, where its decision is made). The log is checked as
+``raven2-twin inspect`` checks it (the same message, exit 2, e.g. for a log in radians), and a
+log shorter than one window is refused (exit 2). ``--follow`` keeps polling a log that is
+still being written (complete rows only; a truncated last row waits for its newline) until it
+has not grown for ``--idle-timeout`` s; a log truncated, rewritten or replaced (rotated) while
+it is followed is read again from its first row, said on a line of its own. DIR holds detectors
+saved with their own ``save`` and a ``thresholds.json`` (experiments.monitor); the default,
+models/detectors/, is filled by ``raven2-twin train-detectors`` with every window detector of
+the registry.
 
 ``raven2-twin monitor --benchmark --json results/latency.json`` times the paper's network
 (2 layers, hidden 64, 30 x 19 input, batch 1, one thread) on eager PyTorch, TorchScript and ONNX
@@ -42,7 +49,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--poll", type=float, default=0.2, metavar="S", help="with --follow: poll period, s (default 0.2)")
     p.add_argument("--idle-timeout", type=float, default=10.0, metavar="S",
                    help="with --follow: stop when the log has not grown for S s (default 10)")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write alarms and figures as JSON")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="also write alarms, every window's scores, the thresholds and figures as JSON")
+    p.add_argument("--scores-csv", type=Path, default=None, metavar="FILE",
+                   help="write every window's scores as CSV: t_s,detector,score,threshold,alarm (t_s: the window's "
+                   "last row, s; alarm 1 when score > threshold)")
     p.add_argument("--benchmark", action="store_true",
                    help="time the paper's network on each runtime (and mj_step) instead of monitoring a log")
     p.add_argument("--calls", type=int, default=2000, help="with --benchmark: timed calls per runtime (default 2000)")
@@ -114,9 +125,10 @@ def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
 def run(args: argparse.Namespace) -> int:
     """Monitor LOG (or benchmark the runtimes) and print the alarms and figures."""
     check_output(args.json, "--json", args.mkdir)
+    check_output(args.scores_csv, "--scores-csv", args.mkdir)
     if args.benchmark:
-        if args.log is not None or args.follow or args.detectors is not None:
-            raise UsageError("--benchmark times the network alone: drop LOG, --follow and --detectors")
+        if args.log is not None or args.follow or args.detectors is not None or args.scores_csv is not None:
+            raise UsageError("--benchmark times the network alone: drop LOG, --follow, --detectors and --scores-csv")
         if args.calls < 10:
             raise UsageError(f"--calls must be at least 10, got {args.calls}")
         figures = benchmark(args.calls, args.json)
@@ -130,23 +142,44 @@ def run(args: argparse.Namespace) -> int:
     for name, v in (("--poll", args.poll), ("--idle-timeout", args.idle_timeout)):
         if not (v == v and 0 < v < float("inf")):
             raise UsageError(f"{name} must be a positive number of seconds, got {v}")
-    from experiments.monitor import DEFAULT_DIR, iter_alarms_text, load_detectors, monitor
+    from experiments.monitor import (
+        DEFAULT_DIR,
+        iter_alarms_text,
+        load_detectors,
+        monitor,
+        score_meaning,
+        too_short,
+        write_scores_csv,
+    )
 
     folder = args.detectors if args.detectors is not None else DEFAULT_DIR
     detectors, trained_by = load_detectors(folder, args.runtime)
-    print(f"monitor {args.log}: {len(detectors)} detector(s) from {folder} "
-          f"({', '.join(f'{d.name} [{d.runtime}] > {d.threshold:.4g}' for d in detectors)})", flush=True)
+    print(f"monitor {args.log}: {len(detectors)} detector(s) from {folder}", flush=True)
+    for d in detectors:
+        print(f"  {d.name} [{d.runtime}]: alarm when score > {d.threshold:.4g}; score = {score_meaning(d)}", flush=True)
 
     def show(alarm: dict) -> None:
         print(next(iter_alarms_text([alarm])), flush=True)
 
+    def restarted(r: dict) -> None:
+        print(f"RESTART {args.log} {r['reason']}: read again from its first row (the old file reached row "
+              f"{r['after_row']}; {r['dropped_rows']} rows of an incomplete window dropped)", flush=True)
+
     res = monitor(args.log, detectors, follow=args.follow, poll_s=args.poll, idle_timeout_s=args.idle_timeout,
-                  on_alarm=show)
+                  on_alarm=show, on_restart=restarted)
     res.trained_by = trained_by
     s = res.summary()
     rate = s["log_row_rate_hz"]
+    if not s["windows"]:
+        raise ValueError(too_short(args.log, s["rows"], rate) + (f" (ended: {res.ended})" if args.follow else ""))
     print(f"ended: {res.ended}")
     print(f"{s['windows']} windows of {s['rows']} rows, {len(s['alarms'])} alarms")
+    for d in detectors:
+        sc = res.scores[d.name]
+        k = max(range(len(sc)), key=sc.__getitem__)
+        t0, t1 = res.window_t[k]
+        print(f"  {d.name}: largest score {sc[k]:.4g} (t = {t0:.3f}-{t1:.3f} s) against threshold {d.threshold:.4g}, "
+              f"{sum(v > d.threshold for v in sc)} of {len(sc)} windows above")
     if s["windows"]:
         print(f"per-window latency (one thread): p50 {s['latency_p50_ms']:.3f} ms, p99 {s['latency_p99_ms']:.3f} ms, "
               f"max {s['latency_max_ms']:.3f} ms")
@@ -154,4 +187,6 @@ def run(args: argparse.Namespace) -> int:
               f"{rate:,.1f} rows/s and a 1 kHz log's 1,000" if rate else "")
     if args.json is not None:
         write_json(args.json, {**s, "log": str(args.log), "detectors_dir": str(folder), "machine": _machine()})
+    if args.scores_csv is not None:
+        write_scores_csv(args.scores_csv, res)
     return 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from detectors.consistency import Consistency
 from detectors.lstm import LSTMDetector
 from detectors.torque_motion import TorqueMotion
 from detectors.tracking import Tracking
@@ -40,17 +41,21 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict:
     windows = make_windows(clean_tel, "train", stride=5)
     labelled = concat([windows, make_windows(attacked_tel, "attacked", stride=5, injection=attack)])
     dets = {"tracking.json": Tracking().fit(windows), "torque.json": TorqueMotion().fit(windows),
+            "consistency.json": Consistency().fit(windows),
             "lstm.pt": LSTMDetector(hidden=8, layers=1, max_epochs=2, balance=True).fit(labelled)}
     entries = {}
     for name, det in dets.items():
         det.save(folder / name)
-        kind = {"tracking.json": "tracking", "torque.json": "torque_motion", "lstm.pt": "lstm"}[name]
+        kind = {"tracking.json": "tracking", "torque.json": "torque_motion", "lstm.pt": "lstm",
+                "consistency.json": "consistency"}[name]
         entries[name] = (kind, float(det.score(windows).max()) * 1.5)
     save_thresholds(folder, entries, "tests/test_monitor.py (tiny detectors, not shipped)")
-    clean_log, attacked_log = folder / "clean.csv", folder / "attacked.csv"
+    clean_log, attacked_log, other_log = folder / "clean.csv", folder / "attacked.csv", folder / "other.csv"
     write_log(clean_log, resample_hold(test.clean, RATE))
     write_log(attacked_log, attacked_tel)
-    return {"dir": folder, "clean": clean_log, "attacked": attacked_log, "tel": resample_hold(test.clean, RATE)}
+    write_log(other_log, clean_tel)
+    return {"dir": folder, "clean": clean_log, "attacked": attacked_log, "other": other_log,
+            "tel": resample_hold(test.clean, RATE), "other_tel": clean_tel}
 
 
 def test_monitor_scores_are_the_detectors_offline_scores(logs: dict) -> None:
@@ -137,3 +142,134 @@ def test_a_cell_that_is_not_a_number_is_named(logs: dict, tmp_path) -> None:
     bad.write_text("\n".join(lines[:9] + [",".join(cells)] + lines[10:300]) + "\n")
     with pytest.raises(LogFormatError, match=r"row 10.*column 200.*not a number"):
         monitor(bad, dets)
+
+
+# ------------------------------------------------------------------ issue 25 item 3: a monitor that shows its scores
+
+
+def test_the_shipped_folder_holds_every_registered_window_detector() -> None:
+    from detectors.registry import REGISTRY
+    from experiments.monitor import DEFAULT_DIR, score_meaning
+    from experiments.train_detectors import SHIPPED
+
+    window = {name for name, sp in REGISTRY.items() if sp.scale == "window"}
+    assert set(SHIPPED) == window
+    dets, trained_by = load_detectors(DEFAULT_DIR, runtime="eager")
+    assert {d.kind for d in dets} == window and "consistency" in window
+    assert "train-detectors" in trained_by
+    assert all(score_meaning(d) and score_meaning(d) != "score" for d in dets)
+    lstm = next(d for d in dets if d.kind == "lstm")
+    assert "logit" in score_meaning(lstm) or "probability" in score_meaning(lstm)
+
+
+def test_json_and_scores_csv_carry_every_windows_score_and_threshold(logs: dict, tmp_path, capsys) -> None:
+    import csv
+    import json
+
+    from experiments.cli import main
+    from experiments.monitor import SCORES_CSV_COLUMNS
+
+    js, sc = tmp_path / "m.json", tmp_path / "scores.csv"
+    assert main(["monitor", str(logs["attacked"]), "--detectors", str(logs["dir"]), "--json", str(js),
+                 "--scores-csv", str(sc)]) == 0
+    out = capsys.readouterr().out
+    assert "largest score" in out and "against threshold" in out and "score = " in out
+    doc = json.loads(js.read_text())
+    dets, _ = load_detectors(logs["dir"])
+    n = len(logs["tel"]) // WINDOW_ROWS
+    assert doc["thresholds"] == {d.name: d.threshold for d in dets}
+    assert len(doc["per_window"]) == doc["windows"] == n
+    w = doc["per_window"][-1]
+    assert set(w["scores"]) == {d.name for d in dets} and w["t_end_s"] > w["t_start_s"]
+    assert sum(len(w["alarms"]) for w in doc["per_window"]) == len(doc["alarms"])
+    assert all(doc["detectors"][d.name]["score"] for d in dets)
+    with sc.open() as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == SCORES_CSV_COLUMNS == ("t_s", "detector", "score", "threshold", "alarm")
+    assert len(rows) - 1 == n * len(dets)
+    for _t_s, det, score, th, alarm in rows[1:]:
+        assert alarm == str(int(float(score) > float(th))) and float(th) == doc["thresholds"][det]
+    alarmed = {(float(t), d) for t, d, _, _, a in rows[1:] if a == "1"}
+    assert alarmed == {(a["t_end"], a["detector"]) for a in doc["alarms"]}
+
+
+def _inspect_and_monitor(path, folder, capsys) -> tuple[str, str]:
+    from experiments.cli import main
+
+    assert main(["inspect", str(path)]) == 2
+    inspect_err = capsys.readouterr().err.strip()
+    assert main(["monitor", str(path), "--detectors", str(folder)]) == 2
+    monitor_err = capsys.readouterr().err.strip()
+    return inspect_err.split(": error: ", 1)[1], monitor_err.split(": error: ", 1)[1]
+
+
+def test_a_log_in_radians_is_refused_as_inspect_refuses_it(logs: dict, tmp_path, capsys) -> None:
+    from twin.logformat import FIELD_COLUMNS
+
+    x = np.loadtxt(logs["clean"], delimiter=",", max_rows=400)
+    for f in ("jpos", "jpos_d", "mpos", "mpos_d"):
+        x[:, list(FIELD_COLUMNS[f])] = np.radians(x[:, list(FIELD_COLUMNS[f])])
+    rad = tmp_path / "radians.csv"
+    np.savetxt(rad, x, delimiter=",", fmt="%.17g")
+    inspect_msg, monitor_msg = _inspect_and_monitor(rad, logs["dir"], capsys)
+    assert monitor_msg == inspect_msg and "looks like metres" in monitor_msg
+
+
+def test_a_log_shorter_than_one_window_is_refused(logs: dict, tmp_path, capsys) -> None:
+    from experiments.cli import main
+
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(logs["clean"].read_text().splitlines()[: WINDOW_ROWS - 1]) + "\n")
+    assert main(["monitor", str(short), "--detectors", str(logs["dir"])]) == 2
+    err = capsys.readouterr().err
+    assert f"{WINDOW_ROWS - 1} complete rows, fewer than one detector window of {WINDOW_ROWS} rows" in err
+
+
+def _follow(live, dets, changes) -> object:
+    steps = iter(changes)
+
+    def change(_: float) -> None:
+        step = next(steps, None)
+        if step is not None:
+            step()
+    return monitor(live, dets, follow=True, poll_s=0.01, idle_timeout_s=0.03, sleep=change)
+
+
+def _whole(text: bytes) -> int:
+    return text.count(b"\n") // WINDOW_ROWS
+
+
+@pytest.mark.parametrize("how", ["truncated", "rewritten", "replaced", "rotated"])
+def test_follow_reads_a_log_truncated_rewritten_or_replaced_under_it_again(logs: dict, tmp_path, how: str) -> None:
+    import os
+
+    dets, _ = load_detectors(logs["dir"])
+    old, new = logs["clean"].read_bytes(), logs["other"].read_bytes()
+    lines = old.splitlines(keepends=True)
+    first = b"".join(lines[: 3 * WINDOW_ROWS + 40])  # three windows and 40 rows of a fourth
+    repl = new if how != "truncated" else b"".join(new.splitlines(keepends=True)[: 2 * WINDOW_ROWS + 5])
+    live = tmp_path / "live.csv"
+    live.write_bytes(first)
+
+    def swap() -> None:
+        if how in ("truncated", "rewritten"):  # in place: same file, new bytes
+            live.write_bytes(repl)
+        elif how == "replaced":  # written beside and renamed over it
+            (tmp_path / "tmp.csv").write_bytes(repl)
+            os.replace(tmp_path / "tmp.csv", live)
+        else:  # moved away; the new file appears on a later poll
+            os.rename(live, tmp_path / "live.csv.1")
+
+    changes = [swap] + ([lambda: live.write_bytes(repl)] if how == "rotated" else [])
+    res = _follow(live, dets, changes)
+    assert len(res.restarts) == 1
+    r = res.restarts[0]
+    assert r["after_window"] == 3 and r["dropped_rows"] == 40 and r["after_row"] == 3 * WINDOW_ROWS + 40
+    assert {"truncated": "truncated", "rewritten": "rewritten", "replaced": "replaced", "rotated": "replaced"}[how] \
+        in r["reason"]
+    assert res.windows == 3 + _whole(repl)
+    if how != "truncated":  # after the restart the windows are the new file's, scored from its first row
+        offline = make_windows(logs["other_tel"], "x", stride=30)
+        for d in dets:
+            np.testing.assert_allclose(res.scores[d.name][3:], d.detector.score(offline)[: _whole(repl)],
+                                       rtol=1e-4, atol=1e-4)
