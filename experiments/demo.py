@@ -1,9 +1,10 @@
 """The demo: real surgeon motion through the twin, four attacks, and the shipped detectors.
 
 One batched call (twin.trial.run_trials) replays a span of the vendored real teleoperation run
-(twin.commands.uiuc_teleop) at the shipped parameters and a load (500 g by default) as a clean
-twin and four attacked twins on the same commands, each attack on the shoulder (J1) from a third
-of the way into the span:
+(twin.commands.uiuc_teleop; the span starts ``offset_s`` into that recording) at the shipped
+parameters and a load (500 g by default) as a clean twin and four attacked twins on the same
+commands, each attack on the shoulder (J1) with its onset a third of the way into the span (run
+time, the recording's ``sim_time``: 0 at the span's first command):
 
 - ``A ramp``: the desired shoulder angle (command path) ramps to ``A_RAMP_DEG`` over ``A_RAMP_S``;
 - ``B step``: a capstan torque step on the shoulder motor, the torque whose static deviation
@@ -79,8 +80,14 @@ def demo_injections(duration_s: float, params: TwinParams, onset_s: float | None
     }
 
 
-def describe(name: str, inj: Injection | None) -> str:
-    """One line saying what a run is."""
+def when(onset_s: float, offset_s: float | None = None) -> str:
+    """An onset said both ways: run time and, given the span's offset, time into the real recording."""
+    out = f"t = {onset_s:.3g} s of the run"
+    return out + (f" ({offset_s + onset_s:.3g} s into the real recording)" if offset_s is not None else "")
+
+
+def describe(name: str, inj: Injection | None, offset_s: float | None = None) -> str:
+    """One line saying what a run is (``offset_s``: the span's start in the real recording, s)."""
     if inj is None:
         return "no injection: the twin replays the surgeon's commands"
     what = {
@@ -94,7 +101,7 @@ def describe(name: str, inj: Injection | None) -> str:
     else:
         size = f"{math.degrees(inj.magnitude):.4g} deg"
     shape = f"ramp to {size} over {inj.end - inj.onset:.3g} s" if inj.pattern == "ramp" else f"step of {size}"
-    return f"{shape} from {inj.onset:.3g} s; {what}"
+    return f"{shape} from {when(inj.onset, offset_s)}; {what}"
 
 
 @dataclass(frozen=True)
@@ -148,9 +155,16 @@ class Row:
 
     def peak_after(self, det: str, onset: float) -> float:
         """The largest score of the decisions at or after ``onset`` (NaN when there are none)."""
+        return self.peak_at_after(det, onset)[0]
+
+    def peak_at_after(self, det: str, onset: float) -> tuple[float, float]:
+        """(largest score, its decision time s) of the decisions at or after ``onset`` (NaNs when there are none)."""
         d = self.decisions[det]
-        on = d.t >= onset
-        return float(d.score[on].max()) if on.any() else float("nan")
+        on = np.flatnonzero(d.t >= onset)
+        if not len(on):
+            return float("nan"), float("nan")
+        k = on[np.argmax(d.score[on])]
+        return float(d.score[k]), float(d.t[k])
 
     def false_alarms(self, det: str, before: float | None = None) -> int:
         """Alarming decisions (before ``before`` s, when given)."""
@@ -214,6 +228,7 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
     """Run the demo (module docstring) and write ``out/demo.rrd`` and ``out/summary.md``.
 
     ``stage`` is called with each STAGES name as it starts (a progress bar)."""
+    from experiments.monitor import score_title
     from experiments.recording import record_comparison
     from twin.commands import uiuc_teleop
     from twin.trial import run_trials
@@ -264,7 +279,8 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
         "onset_s": onset, "joint": "J1 (shoulder)", "row_rate_hz": rate, "window_s": window_seconds(rate),
         "decisions_per_run": len(rows[0].decisions[det_names[0]].t) if det_names else 0,
         "detectors_dir": _shown(detectors_dir), "budgets": budgets, "thresholds": {detector_name(d): d.threshold for d in loaded},
-        "descriptions": {r.run: describe(r.run, r.injection) for r in rows},
+        "descriptions": {r.run: describe(r.run, r.injection, offset_s) for r in rows},
+        "score_titles": {detector_name(d): score_title(d) for d in loaded},
         "command": command,
     }
 
@@ -273,7 +289,9 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
     scores = {r.run: {d: (v.t, v.score) for d, v in r.decisions.items()} for r in rows}
     alarms = {r.run: {d: v.t[v.alarm] for d, v in r.decisions.items()} for r in rows}
     rrd = record_comparison(out / "demo.rrd", clean, attacked, scores=scores,
-                            thresholds=settings["thresholds"], alarms=alarms)
+                            thresholds=settings["thresholds"], alarms=alarms, titles=settings["score_titles"],
+                            description=recording_text(settings, trained_by),
+                            run_descriptions=settings["descriptions"])
     wall["recording_s"] = time.perf_counter() - t
 
     step("summary")
@@ -281,6 +299,25 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
     wall["total_s"] = time.perf_counter() - t_all
     write_summary(result)
     return result
+
+
+def recording_text(s: dict[str, Any], trained_by: str) -> str:
+    """The recording's text panel (Markdown): what the runs are, the two clocks, the detectors."""
+    lines = [
+        f"**raven2-twin demo**: {s['duration_s']:g} s of real surgeon motion ({s['commands']}, the vendored "
+        f"teleoperated RAVEN II run, starting {s['offset_s']:g} s into that recording) replayed by the twin at "
+        f"{s['load']}: a clean run and four attacks on {s['joint']}, all on the same commands.",
+        "",
+        f"**Time**: the timeline `sim_time` is run time (0 at the span's first command, "
+        f"{s['offset_s']:g} s into the recording). Every attack's onset is at {when(s['onset_s'], s['offset_s'])}.",
+        "",
+        f"**Scores**: each run's log ({s['row_rate_hz']:.4g} rows/s) is scored in non-overlapping windows of "
+        f"{s['window_s']:.3g} s by the detectors in `{s['detectors_dir']}` (trained on the twin's synthetic motion by "
+        f"`{trained_by}`); a point is a window's score at its last row. Per detector:",
+        "",
+    ]
+    lines += [f"- `{d}`: {t}; alarm above {s['thresholds'][d]:.4g}" for d, t in s["score_titles"].items()]
+    return "\n".join(lines)
 
 
 def _shown(path: str | Path) -> str:
@@ -302,9 +339,10 @@ def write_summary(result: DemoResult) -> Path:
         "",
         f"Command: `{s['command']}`",
         "",
-        f"Real surgeon motion ({s['commands']}: {s['duration_s']:g} s of the vendored teleoperated RAVEN II run "
-        f"from {s['offset_s']:g} s) replayed by the twin at {s['load']} with the shipped parameters, as a clean "
-        f"twin and four attacked twins on the same commands, every attack on {s['joint']} from {s['onset_s']:.3g} s. "
+        f"Real surgeon motion ({s['commands']}: {s['duration_s']:g} s of the vendored teleoperated RAVEN II run, "
+        f"starting {s['offset_s']:g} s into that recording) replayed by the twin at {s['load']} with the shipped "
+        f"parameters, as a clean twin and four attacked twins on the same commands, every attack on {s['joint']} "
+        f"with its onset at {when(s['onset_s'], s['offset_s'])}. "
         f"Each run is logged at {s['row_rate_hz']:.4g} rows/s and scored window by window (non-overlapping "
         f"{WINDOW_ROWS}-row windows of {s['window_s']:.3f} s, {s['decisions_per_run']} decisions per run) by the "
         f"detectors in `{s['detectors_dir']}` (trained by `{result.trained_by}`), each against its threshold.",
@@ -316,15 +354,26 @@ def write_summary(result: DemoResult) -> Path:
         "An alarm cell gives the first alarming decision at or after the onset, in seconds after it (a decision is "
         "made at its window's last row); the clean row gives its false alarms out of its decisions.",
         "",
-        "Peak score of the decisions from the onset on, against each detector's threshold (an alarm is a score "
-        "above it):",
+        "Peak score of the decisions from the onset on, with the run time of its decision, against each "
+        "detector's threshold (an alarm is a score above it). A peak marked \"= clean\" is the clean run's peak "
+        "(same window, same score to the digits shown): the attack did not raise that detector's largest score, the "
+        "surgeon's motion did.",
         "",
         "| injection | " + " | ".join(result.detectors) + " |",
         "|---|" + "---|" * len(result.detectors),
     ]
     onset = s["onset_s"]
-    lines += ["| " + r.run + " | " + " | ".join(f"{r.peak_after(d, onset):.4g} / {s['thresholds'][d]:.4g}"
-                                                 for d in result.detectors) + " |" for r in result.rows]
+    clean_row = next((r for r in result.rows if r.injection is None), None)
+
+    def peak_cell(r: Row, d: str) -> str:
+        v, t = r.peak_at_after(d, onset)
+        vc, tc = clean_row.peak_at_after(d, onset) if clean_row is not None else (math.nan, math.nan)
+        same = r is not clean_row and t == tc and math.isclose(v, vc, rel_tol=5e-4)  # equal to the digits shown
+        return f"{v:.4g} at {t:.3g} s{' (= clean)' if same else ''} / {s['thresholds'][d]:.4g}"
+
+    lines += ["| " + r.run + " | " + " | ".join(peak_cell(r, d) for d in result.detectors) + " |" for r in result.rows]
+    lines += ["", "What each score is:", ""]
+    lines += [f"- `{d}`: {t}" for d, t in s.get("score_titles", {}).items()]
     lines += [
         "",
         "## The runs",

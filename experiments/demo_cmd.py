@@ -89,8 +89,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     s = result.settings
-    print(f"{s['commands']} at {s['load']}; attacks on {s['joint']} from {s['onset_s']:.3g} s; log {s['row_rate_hz']:.4g} "
-          f"rows/s, {s['decisions_per_run']} decisions of {s['window_s']:.3f} s per run")
+    print(f"{s['commands']} at {s['load']}; attacks on {s['joint']} with onset at t = {s['onset_s']:.3g} s of the run; "
+          f"log {s['row_rate_hz']:.4g} rows/s, {s['decisions_per_run']} decisions of {s['window_s']:.3f} s per run")
     print(format_table(result))
     print(f"recording {result.paths['recording']}, summary {result.paths['summary']} "
           f"({result.wall_s['total_s']:.1f} s after start-up)")

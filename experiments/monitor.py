@@ -92,6 +92,24 @@ class Loaded:
     kind: str = ""
 
 
+#: A short title of each window detector's score with its unit (``score_title``), for plot panels.
+SCORE_TITLES = {
+    "torque_motion": "torque-to-motion residual, clean-training SDs",
+    "tracking": "servo tracking error, clean-training SDs",
+    "consistency": "log identity violation, x the largest clean residual",
+    "predictive": "tip forecast error, mm",
+}
+
+
+def score_title(d: Loaded) -> str:
+    """A short title of what ``d``'s score is, with its unit (``SCORE_TITLES``; the LSTM's logit or probability)."""
+    if d.kind == "lstm":
+        if getattr(d.detector.config, "score_output", "logit") == "logit":
+            return f"LSTM logit (log-odds; threshold {d.threshold:.3g} = probability {1 / (1 + math.exp(-d.threshold)):.3g})"
+        return "LSTM attack probability, 0-1"
+    return SCORE_TITLES.get(d.kind, f"{d.kind} score")
+
+
 def score_meaning(d: Loaded) -> str:
     """What ``d``'s score is, with its unit (``SCORE_MEANINGS``; the LSTM's logit or probability)."""
     if d.kind == "lstm":

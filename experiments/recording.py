@@ -306,9 +306,26 @@ def record_trial(
 
 # ------------------------------------------------------------------ several runs in one recording
 
-#: Colours of the runs of a comparison after the clean one (CLEAN_COLOR), in order.
-RUN_COLORS = ((230, 25, 75), (245, 130, 48), (0, 130, 200), (145, 30, 180), (70, 240, 240), (240, 50, 230))
-THRESHOLD_COLOR = (0, 0, 0)
+#: Colours of the runs of a comparison after the clean one (CLEAN_COLOR), in order: bright on
+#: Rerun's dark theme, and none of them the threshold's white.
+RUN_COLORS = ((230, 25, 75), (245, 130, 48), (66, 165, 245), (240, 50, 230), (70, 240, 240), (255, 225, 25))
+#: The names the colour key uses.
+COLOR_NAMES = {CLEAN_COLOR: "green", (230, 25, 75): "red", (245, 130, 48): "orange", (66, 165, 245): "light blue",
+               (240, 50, 230): "magenta", (70, 240, 240): "cyan", (255, 225, 25): "yellow"}
+#: Alarm thresholds: white, wider than the score lines (the viewer's background is near black).
+THRESHOLD_COLOR = (255, 255, 255)
+THRESHOLD_WIDTH = 3.0
+SCORE_WIDTH = 1.5
+#: Alarming windows on the score plots: a diamond in the run's colour at the window's score.
+ALARM_MARKER = "Diamond"
+ALARM_MARKER_SIZE = 7.0
+#: Radius (m) of the 3-D marker at the tip where an alarm was raised.
+ALARM_RADIUS_M = 0.004
+#: Vertical field of view (deg) the camera distance is computed for: below the viewer's default, so a
+#: narrow panel still holds the whole scene.
+CAMERA_FOV_DEG = 50.0
+#: The entity of the text panel that says what the recording holds.
+DESCRIPTION_ENTITY = "description"
 
 
 def _part(name: str) -> str:
@@ -320,16 +337,118 @@ def run_colors(names: list[str]) -> dict[str, tuple[int, int, int]]:
     return {n: RUN_COLORS[i % len(RUN_COLORS)] for i, n in enumerate(names)}
 
 
-def _comparison_blueprint(detectors: list[str]) -> rrb.Blueprint:
+def _basis(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(forward, right, true up) unit vectors of a camera at ``eye`` looking at ``target``."""
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, up)
+    right /= np.linalg.norm(right)
+    return fwd, right, np.cross(right, fwd)
+
+
+def camera(points: np.ndarray, fov_deg: float = CAMERA_FOV_DEG, up: tuple[float, float, float] = (1.0, 0.0, 0.0),
+           margin: float = 1.1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(eye position, look target, eye up), m: an orbital camera that holds every point (n, 3) in view.
+
+    It looks at the centre of the points' bounding box along their thinnest principal direction
+    (the scene's broad side towards the camera), tilted a quarter towards ``up``, from the distance
+    at which the points, ``margin`` times their extent, fit a square view of ``fov_deg`` (a wider
+    panel only adds room at the sides).
+    """
+    p = np.asarray(points, float).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    if not len(p):
+        raise ValueError("camera: no finite points to frame")
+    centre = (p.min(axis=0) + p.max(axis=0)) / 2
+    upv = np.asarray(up, float) / np.linalg.norm(up)
+    _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+    side = vt[-1] - np.dot(vt[-1], upv) * upv  # the thinnest direction, made horizontal
+    if np.linalg.norm(side) < 1e-6:
+        side = np.cross(upv, (0.0, 0.0, 1.0) if abs(upv[2]) < 0.9 else (0.0, 1.0, 0.0))
+    view = side / np.linalg.norm(side) + 0.25 * upv
+    view /= np.linalg.norm(view)
+    fwd, right, cam_up = _basis(centre + view, centre, upv)
+    rel = p - centre
+    x, y, z = np.abs(rel @ right), np.abs(rel @ cam_up), rel @ -fwd  # z: towards the camera
+    tan = np.tan(np.radians(fov_deg) / 2)
+    distance = float(np.max(margin * np.maximum(x, y) / tan + z))
+    distance = max(distance, 0.05)
+    return centre + distance * view, centre, upv
+
+
+def in_view(points: np.ndarray, eye: np.ndarray, target: np.ndarray, up: np.ndarray, fov_deg: float) -> np.ndarray:
+    """Whether each point (n, 3) lies in front of the camera inside a square view of ``fov_deg``."""
+    fwd, right, cam_up = _basis(np.asarray(eye, float), np.asarray(target, float), np.asarray(up, float))
+    d = np.asarray(points, float).reshape(-1, 3) - eye
+    depth = d @ fwd
+    tan = np.tan(np.radians(fov_deg) / 2)
+    return (depth > 0) & (np.abs(d @ right) <= tan * depth + 1e-12) & (np.abs(d @ cam_up) <= tan * depth + 1e-12)
+
+
+def visual_points(robot: yourdfpy.URDF, poses: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Points (m, frame 0) that bound the links' URDF visuals at every pose (``link_poses``): a box's
+    corners, a cylinder's end-cap rims, a sphere's axis extremes."""
+    out = []
+    for link, pose in poses.items():
+        local = []
+        for visual in robot.link_map[link].visuals:
+            origin = visual.origin if visual.origin is not None else np.eye(4)
+            g = visual.geometry
+            if g.box is not None:
+                h = np.asarray(g.box.size) / 2
+                corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+            elif g.cylinder is not None:
+                r, half = g.cylinder.radius, g.cylinder.length / 2
+                corners = np.array([[x, y, z] for z in (-half, half) for x, y in ((r, 0), (-r, 0), (0, r), (0, -r))])
+            elif g.sphere is not None:
+                corners = np.vstack([np.eye(3), -np.eye(3)]) * g.sphere.radius
+            else:
+                continue
+            local.append(corners @ origin[:3, :3].T + origin[:3, 3])
+        if local:
+            pts = np.concatenate(local)
+            out.append((pose[:, None, :3, :3] @ pts[None, :, :, None])[..., 0] + pose[:, None, :3, 3])
+    return np.concatenate([o.reshape(-1, 3) for o in out]) if out else np.zeros((0, 3))
+
+
+def _score_view(det: str, title: str | None, threshold: float | None) -> rrb.TimeSeriesView:
+    name = f"{det} score: {title}" if title else f"{det} score"
+    if threshold is not None:
+        name += f"; white line = alarm threshold {threshold:.4g}"
+    return rrb.TimeSeriesView(origin=f"plots/scores/{_part(det)}", name=name, plot_legend=rrb.PlotLegend(visible=False))
+
+
+def _comparison_blueprint(detectors: list[str], titles: Mapping[str, str], thresholds: Mapping[str, float],
+                          eye: tuple[np.ndarray, np.ndarray, np.ndarray]) -> rrb.Blueprint:
+    hidden = rrb.PlotLegend(visible=False)  # the colour key is in the text panel: no legend over the data
     plots = [
-        rrb.TimeSeriesView(origin="plots/true_tip_mm", name="physical tip displacement from clean (mm)"),
-        rrb.TimeSeriesView(origin="plots/reported_tip_mm", name="reported tip displacement from clean (mm)"),
+        rrb.TimeSeriesView(origin="plots/true_tip_mm", name="physical tip displacement from the clean run, mm",
+                           plot_legend=hidden),
+        rrb.TimeSeriesView(origin="plots/reported_tip_mm", name="reported tip displacement from the clean run, mm",
+                           plot_legend=hidden),
     ]
-    plots += [rrb.TimeSeriesView(origin=f"plots/scores/{_part(d)}", name=f"{d}: score and threshold")
-              for d in detectors]
-    scene = rrb.Vertical(rrb.Spatial3DView(origin="world", name="clean and attacked arms, tip paths (m)"),
-                         rrb.TextLogView(origin="events", name="injections and alarms"), row_shares=[3, 1])
-    return rrb.Blueprint(rrb.Horizontal(scene, rrb.Vertical(*plots), column_shares=[1, 1]), collapse_panels=True)
+    plots += [_score_view(d, titles.get(d), thresholds.get(d)) for d in detectors]
+    position, target, up = eye
+    view3d = rrb.Spatial3DView(
+        origin="world", name="clean arm and every run's skeleton, tip path and alarms (m)",
+        eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=position, look_target=target, eye_up=up))
+    scene = rrb.Vertical(view3d, rrb.TextDocumentView(origin=DESCRIPTION_ENTITY, name="what this recording shows"),
+                         rrb.TextLogView(origin="events", name="injections and alarms"), row_shares=[4, 5, 2])
+    # opens at the end of the run (every score, alarm and tip path drawn); the time panel scrubs back
+    return rrb.Blueprint(rrb.Horizontal(scene, rrb.Vertical(*plots), column_shares=[1, 1]),
+                         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+                         rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following"))
+
+
+def colour_key(runs: Mapping[str, tuple[int, int, int]], descriptions: Mapping[str, str] | None = None) -> str:
+    """The Markdown colour key of a comparison: each run's colour (and what it is), the threshold and the alarms."""
+    lines = ["**The runs**, by colour in every plot and in the 3-D view:", ""]
+    for name, color in runs.items():
+        what = (descriptions or {}).get(name)
+        lines.append(f"- {COLOR_NAMES.get(tuple(color), str(tuple(color)))}: **{name}**" + (f": {what}" if what else ""))
+    lines += ["", "White horizontal line: the detector's alarm threshold (a window alarms when its score is above it). "
+              "Diamonds: alarming windows, at the window's decision time (its last log row) and score. "
+              "Spheres in the 3-D view: where the run's physical tip was at each alarm."]
+    return "\n".join(lines)
 
 
 def record_comparison(
@@ -340,6 +459,9 @@ def record_comparison(
     thresholds: Mapping[str, float] | None = None,
     alarms: Mapping[str, Mapping[str, np.ndarray]] | None = None,
     rate_hz: float = 25.0,
+    titles: Mapping[str, str] | None = None,
+    description: str | None = None,
+    run_descriptions: Mapping[str, str] | None = None,
 ) -> Path:
     """Write one rerun recording (.rrd) of a clean run and several attacked runs of the same commands.
 
@@ -347,13 +469,18 @@ def record_comparison(
     run name to a trial on the same commands. Entities (``sim_time``, s; 3D in metres, frame 0):
     ``world/clean/arm/<link>`` the clean arm's URDF links, ``world/<run>/skeleton`` each run's
     (clean and attacked) joint-origin line strip at ``rate_hz``, ``world/<run>/tip_path`` its
-    whole true tip path, ``world/<run>/tip`` the current tip; ``plots/true_tip_mm/<run>`` the
-    physical (true) tip's distance from the clean one and ``plots/reported_tip_mm/<run>`` the
+    whole true tip path, ``world/<run>/tip`` the current tip, ``world/<run>/alarms`` the tip where
+    each alarm so far was raised (points, labelled with the detector); ``plots/true_tip_mm/<run>``
+    the physical (true) tip's distance from the clean one and ``plots/reported_tip_mm/<run>`` the
     distance between the tips the reported joints give (mm, at ``PLOT_RATE_HZ``);
     ``plots/scores/<detector>/<run>`` scores (``scores[run][detector]`` = (times s, scores)),
-    ``plots/scores/<detector>/threshold`` the alarm threshold, ``plots/scores/<detector>/alarms_<run>``
-    the alarming scores as points; ``events/<run>`` the injection and alarm texts
-    (``alarms[run][detector]`` = alarm times, s). The blueprint opens on the comparison.
+    ``plots/scores/<detector>/threshold`` the alarm threshold (white, ``THRESHOLD_COLOR``),
+    ``plots/scores/<detector>/alarms_<run>`` the alarming scores as diamonds; ``events/<run>`` the
+    injection and alarm texts (``alarms[run][detector]`` = alarm times, s); ``description`` a
+    Markdown text panel: ``description`` (what the recording is) and the colour key, with
+    ``run_descriptions[run]`` beside each run. ``titles[detector]`` says what its score is, with
+    its unit (the panel's title). The blueprint opens on the comparison with no legend over the
+    data and a camera that frames the whole arm and every tip path (``camera``).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -367,13 +494,24 @@ def record_comparison(
     colors = run_colors(list(attacked))
     frames = _every(time, rate_hz)
     idx = _every(time, PLOT_RATE_HZ)
+    chain = _chain(robot, TIP_LINK)
+    poses = link_poses(robot, ref.q_link[frames])
+    runs = [("clean", ref, CLEAN_COLOR, None)] + [(n, r.attacked_run, colors[n], r) for n, r in attacked.items()]
+    run_poses = {name: poses if run is ref else link_poses(robot, run.q_link[frames]) for name, run, _, _ in runs}
+    tips = {name: tip_position(run.q_link) for name, run, _, _ in runs}
+    scene = np.concatenate([np.concatenate([p[link][:, :3, 3] for link in chain]) for p in run_poses.values()]
+                           + [t[idx] for t in tips.values()] + [visual_points(robot, poses)])
+    eye = camera(scene)
     rec = rr.RecordingStream(APPLICATION_ID)
-    rec.save(path, default_blueprint=_comparison_blueprint(detectors))
+    rec.save(path, default_blueprint=_comparison_blueprint(detectors, titles or {}, thresholds or {}, eye))
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     try:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_X_UP, static=True)
-        poses = link_poses(robot, ref.q_link[frames])
+        key = colour_key({"clean": CLEAN_COLOR, **colors}, run_descriptions)
+        head, _, rest = (description or "").strip().partition("\n\n")  # the key after the first paragraph
+        text = "\n\n".join(part for part in (head, key, rest) if part)
+        rec.log(DESCRIPTION_ENTITY, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         for link, pose in poses.items():
             if link == robot.base_link:
                 continue
@@ -381,17 +519,15 @@ def record_comparison(
             quat = Rotation.from_matrix(pose[:, :3, :3]).as_quat()
             _send(rec, entity, time[frames], rr.Transform3D.columns(translation=pose[:, :3, 3], quaternion=quat))
             _log_link_visuals(rec, robot, link, entity)
-        chain = _chain(robot, TIP_LINK)
-        clean_tip = tip_position(ref.q_link)
+        clean_tip = tips["clean"]
         clean_rep = tip_position(clean.clean.jpos[idx])
-        runs = [("clean", ref, CLEAN_COLOR, None)] + [(n, r.attacked_run, colors[n], r) for n, r in attacked.items()]
-        for name, run, color, res in runs:
+        for name, _, color, res in runs:
             part = _part(name)
-            p = poses if run is ref else link_poses(robot, run.q_link[frames])
+            p = run_poses[name]
             strips = np.stack([p[link][:, :3, 3] for link in chain], axis=1)
             rec.log(f"world/{part}/skeleton", rr.LineStrips3D.from_fields(colors=[color], radii=0.0012), static=True)
             _send(rec, f"world/{part}/skeleton", time[frames], rr.LineStrips3D.columns(strips=list(strips)))
-            tip = clean_tip if run is ref else tip_position(run.q_link)
+            tip = tips[name]
             rec.log(f"world/{part}/tip_path", rr.LineStrips3D([tip[idx]], colors=[color], radii=0.0003), static=True)
             rec.log(f"world/{part}/tip", rr.Points3D.from_fields(colors=[color], radii=0.0015), static=True)
             _send(rec, f"world/{part}/tip", time[frames], rr.Points3D.columns(positions=tip[frames]))
@@ -404,15 +540,18 @@ def record_comparison(
             inj = res.injection
             if inj is not None:
                 unit, factor = _injection_label(inj)
-                text = (f"{name}: {inj.point} {inj.pattern} on {JOINTS[inj.joint]}, {factor * inj.magnitude:.4g} {unit} "
-                        f"from {inj.onset:.3f} s" + (f" (reached at {inj.end:.3f} s)" if inj.end is not None else ""))
+                text = (f"{name}: {inj.point} {inj.pattern} on {JOINTS[inj.joint]}, {factor * inj.magnitude:.4g} {unit}, "
+                        f"onset t = {inj.onset:.3f} s of the run" + (f" (reached at t = {inj.end:.3f} s)"
+                                                                       if inj.end is not None else ""))
                 _send(rec, f"events/{part}", [inj.onset], rr.TextLog.columns(text=[text], level=["WARN"]))
         t_span = np.array([time[0], time[-1]])
         for det in detectors:
             dpart = _part(det)
             if thresholds is not None and det in thresholds:
-                _series(rec, f"plots/scores/{dpart}/threshold", t_span, np.full(2, float(thresholds[det])),
-                        "threshold", THRESHOLD_COLOR)
+                entity = f"plots/scores/{dpart}/threshold"
+                rec.log(entity, rr.SeriesLines(names="alarm threshold", colors=[THRESHOLD_COLOR], widths=[THRESHOLD_WIDTH]),
+                        static=True)
+                _send(rec, entity, t_span, rr.Scalars.columns(scalars=np.full(2, float(thresholds[det]))))
             for name, color in [("clean", CLEAN_COLOR), *colors.items()]:
                 if det not in (scores or {}).get(name, {}):
                     continue
@@ -420,17 +559,41 @@ def record_comparison(
                 if st.shape != sv.shape or st.ndim != 1:
                     raise ValueError(f"scores[{name!r}][{det!r}]: times {st.shape} and scores {sv.shape} must be equal "
                                      "1-d arrays")
-                _series(rec, f"plots/scores/{dpart}/{_part(name)}", st, sv, name, color)
+                entity = f"plots/scores/{dpart}/{_part(name)}"
+                rec.log(entity, rr.SeriesLines(names=name, colors=[color], widths=[SCORE_WIDTH]), static=True)
+                _send(rec, entity, st, rr.Scalars.columns(scalars=sv))
                 at = np.sort(np.asarray((alarms or {}).get(name, {}).get(det, []), float).ravel())
                 if len(at):
                     hit = sv[np.clip(np.searchsorted(st, at), 0, len(st) - 1)]
                     entity = f"plots/scores/{dpart}/alarms_{_part(name)}"
-                    rec.log(entity, rr.SeriesPoints(names=f"{name} alarm", colors=[color], marker_sizes=[5.0]),
-                            static=True)
+                    rec.log(entity, rr.SeriesPoints(names=f"{name}: {det} alarm", colors=[color], markers=[ALARM_MARKER],
+                                                    marker_sizes=[ALARM_MARKER_SIZE]), static=True)
                     _send(rec, entity, at, rr.Scalars.columns(scalars=hit))
-                    text = [f"{name}: {det} alarm at {t:.3f} s (score {s:.4g})" for t, s in zip(at, hit)]
+                    text = [f"{name}: {det} alarm at t = {t:.3f} s (score {s:.4g} > threshold "
+                            f"{(thresholds or {}).get(det, float('nan')):.4g})" for t, s in zip(at, hit)]
                     _send(rec, f"events/{_part(name)}", at, rr.TextLog.columns(text=text, level=["ERROR"] * len(at)))
+        _log_alarm_markers(rec, time, tips, {"clean": CLEAN_COLOR, **colors}, alarms or {})
         rec.flush()
     finally:
         rec.disconnect()
     return path
+
+
+def _log_alarm_markers(rec: rr.RecordingStream, time: np.ndarray, tips: Mapping[str, np.ndarray],
+                       colors: Mapping[str, tuple[int, int, int]], alarms: Mapping[str, Mapping[str, np.ndarray]]) -> None:
+    """``world/<run>/alarms``: at each alarm time, every alarm of the run so far at the tip where it was raised."""
+    for name, per in alarms.items():
+        events = sorted((float(t), det) for det, ts in per.items() for t in np.asarray(ts, float).ravel())
+        if not events or name not in tips:
+            continue
+        at = np.array([t for t, _ in events])
+        k = np.clip(np.searchsorted(time, at), 0, len(time) - 1)
+        pos = tips[name][k]
+        labels = [f"{det} alarm" for _, det in events]
+        entity = f"world/{_part(name)}/alarms"
+        # labels are kept for hovering; drawn, a run's many alarms would stack them over the arm
+        rec.log(entity, rr.Points3D.from_fields(colors=[colors[name]], radii=ALARM_RADIUS_M, show_labels=False),
+                static=True)
+        n = np.arange(1, len(events) + 1)
+        _send(rec, entity, at, rr.Points3D.columns(positions=np.concatenate([pos[:i] for i in n]),
+                                                    labels=[lb for i in n for lb in labels[:i]]).partition(n))

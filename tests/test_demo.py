@@ -113,3 +113,19 @@ def test_comparison_refuses_runs_of_other_commands(tmp_path: Path) -> None:
     a, b = run_trials([uiuc_teleop(1.0, 10.0), uiuc_teleop(1.2, 10.0)], [None, None], threads=1)
     with pytest.raises(ValueError, match="time axis"):
         record_comparison(tmp_path / "x.rrd", a, {"other": b})
+
+
+def test_the_recording_and_summary_say_which_clock_a_time_is_on(demo: dict) -> None:
+    """Issue 25 item 1: "from 10 s" was both the offset into the real recording and the onset in the run."""
+    summary = (demo["out"] / "summary.md").read_text()
+    assert "starting 10 s into that recording" in summary
+    assert "onset at t = 1.5 s of the run (11.5 s into the real recording)" in summary
+    assert "from 10 s" not in summary and "from 1.5 s" not in summary
+    chunks = list(RrdReader(demo["out"] / "demo.rrd").stream().to_chunks())
+    (doc,) = [c.to_record_batch().to_pydict()["TextDocument:text"][0][0] for c in chunks if c.entity_path == "/description"]
+    assert "starting 10 s into that recording" in doc and "`sim_time` is run time" in doc
+    for run in RUNS:
+        assert f"**{run}**" in doc
+    for det in demo["json"]["settings"]["thresholds"]:
+        assert f"`{det}`:" in doc
+    assert "logit" in demo["json"]["settings"]["score_titles"]["lstm"]
