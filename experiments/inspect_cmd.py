@@ -2,7 +2,9 @@
 
 For a file: row count, duration, row rate from the timestamps, per-field ranges (degrees for
 rotary joints and motor angles, m for insertion, mm for the tip, Nm, DAC counts) and three
-consistency checks: reported and desired joints within the software limits; reported J1-J3
+consistency checks: reported and desired joints within the software limits, judged as the
+software does (it limits only the inverse kinematics' output, so overshoot is reported with its
+size and fails only beyond 3 deg, 7.5 mm on the insertion); reported J1-J3
 against the external encoders (correlation, judged only where the joint moved at least 1 deg
 on J1, J2 or 5 mm on J3; mean offset, largest difference); the logged tip (pos) against
 forward kinematics of the reported joints (largest error, mm). For a folder: one line per
@@ -48,6 +50,17 @@ MIN_ENCODER_CORRELATION = 0.99
 MIN_CORRELATION_RANGE = (1.0, 1.0, 5.0)
 #: Joint-limit tolerance (rad or m) for rounding at the boundary.
 LIMIT_TOLERANCE = 1e-9
+#: Overshoot beyond the software limits that passes, deg on the rotary joints. The RAVEN software
+#: limits only the inverse kinematics' output (raven2_sim ``apply_joint_limits``; the uw master
+#: copy has even that call commented out): nothing bounds the measured joints, and the real
+#: teleoperated run (data/uiuc_raven2_sim/teleop_range.csv) held its elbow up to 2.7 deg below
+#: its 45 deg limit whatever tool angle is assumed (``docs/motion.md``, the inspect margin), so
+#: a clean log may overshoot that far. 3 deg is that, rounded up; the twin's own clean logs stay
+#: far inside it (docs/motion.md).
+LIMIT_MARGIN_DEG = 3.0
+#: The same margin on the insertion, mm: the tip displacement of 3 deg at the real run's median
+#: depth past the RCM (0.143 m), 7.5 mm.
+LIMIT_MARGIN_MM = 7.5
 
 _DEG = 180.0 / np.pi
 #: Field -> (display unit per joint column, scale per column) for the range table.
@@ -72,13 +85,26 @@ def _display(tel: Telemetry) -> dict[str, tuple[list[str], list[str], np.ndarray
     }
 
 
+#: Per joint: (display unit, scale from SI) of an overshoot, and the margin in that unit.
+_OVERSHOOT_UNITS = [("mm", 1000.0) if k == 2 else ("deg", _DEG) for k in range(len(JOINTS))]
+_MARGINS = np.array([LIMIT_MARGIN_MM if k == 2 else LIMIT_MARGIN_DEG for k in range(len(JOINTS))])
+
+
 def _limits_check(tel: Telemetry) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+    """Overshoot of reported and desired joints beyond the software limits: rows outside, the
+    largest overshoot per joint (deg, insertion mm), pass while none exceeds the margin
+    (``LIMIT_MARGIN_DEG``, ``LIMIT_MARGIN_MM``)."""
+    out: dict[str, Any] = {"margin": {"rotary_deg": LIMIT_MARGIN_DEG, "insertion_mm": LIMIT_MARGIN_MM}}
     for name in ("jpos", "jpos_d"):
         q = getattr(tel, name)
-        outside = (q < LOWER - LIMIT_TOLERANCE) | (q > UPPER + LIMIT_TOLERANCE)
+        over = np.maximum(LOWER - q, 0.0) + np.maximum(q - UPPER, 0.0)
+        outside = over > LIMIT_TOLERANCE
+        size = over.max(axis=0) * np.array([scale for _, scale in _OVERSHOOT_UNITS])
         per_joint = {j: int(outside[:, k].sum()) for k, j in enumerate(JOINTS)}
-        out[name] = {"samples_outside": per_joint, "pass": not outside.any()}
+        overshoot = {j: {"max": float(size[k]), "unit": _OVERSHOOT_UNITS[k][0]} for k, j in enumerate(JOINTS)}
+        beyond = {j: int((over[:, k] * _OVERSHOOT_UNITS[k][1] > _MARGINS[k]).sum()) for k, j in enumerate(JOINTS)}
+        out[name] = {"samples_outside": per_joint, "max_overshoot": overshoot, "samples_beyond_margin": beyond,
+                     "pass": not any(beyond.values())}
     out["pass"] = all(out[n]["pass"] for n in ("jpos", "jpos_d"))
     return out
 
@@ -173,10 +199,14 @@ def format_file_summary(s: dict[str, Any]) -> str:
             lines.append(f"{name:<8} {col:<16} {r['min']:>14.6g} {r['max']:>14.6g}  {r['unit']}")
     c = s["checks"]
     lines += ["", "checks"]
+    margin = c["limits"]["margin"]
     for name in ("jpos", "jpos_d"):
-        bad = {j: n for j, n in c["limits"][name]["samples_outside"].items() if n}
-        outside = f" (outside: {bad})" if bad else ""
-        lines.append(f"  {name} within software limits: {_verdict(c['limits'][name]['pass'])}{outside}")
+        lim = c["limits"][name]
+        bad = [f"{j} {n} rows, up to {lim['max_overshoot'][j]['max']:.3g} {lim['max_overshoot'][j]['unit']}"
+               for j, n in lim["samples_outside"].items() if n]
+        outside = f" (outside: {', '.join(bad)})" if bad else ""
+        lines.append(f"  {name} within software limits + margin ({margin['rotary_deg']:g} deg, {margin['insertion_mm']:g} mm): "
+                     f"{_verdict(lim['pass'])}{outside}")
     for j in (JOINTS[k] for k in POSITIONING):
         e = c["encoders"][j]
         r = "n/a (constant)" if e["correlation"] is None else f"{e['correlation']:.6f}"
@@ -269,3 +299,89 @@ def run(args: argparse.Namespace) -> int:
         print("inspect: a consistency check FAILED (see above)" + ("; --lenient: exit 0" if args.lenient else ""))
         return 0 if args.lenient else EXIT_CHECK_FAILED
     return 0
+
+
+def real_overshoot_evidence(roll_step_deg: float = 10.0, wrist_step_deg: float = 5.0, every: int = 5) -> dict[str, Any]:
+    """How far the real teleoperated run's measured joints left the software limits whatever tool
+    angle is assumed: every ``every``-th usable tick of data/uiuc_raven2_sim/teleop_range.csv,
+    its tip (the software's ``pos``, from the measured joints) through the IK with the roll and
+    wrist on a grid (``roll_step_deg`` over +-180 deg, ``wrist_step_deg`` over +-70 deg; the jaws
+    do not move the tip), and per tick the smallest violation over the grid. Returns per joint
+    the ticks outside (scaled back by ``every``) and the largest such violation (deg, mm)."""
+    from twin.commands import teleop_usable
+    from twin.kinematics import HOME, IK_TOLERANCE_M, solve_positioning
+    from twin.realdata import read_teleop
+
+    tip = read_teleop().gold
+    _, usable, _ = teleop_usable()
+    rows = np.flatnonzero(usable)[::every]
+    best = np.full((len(rows), 3), np.inf)
+    for roll in np.radians(np.arange(-180.0, 180.0, roll_step_deg)):
+        for wrist in np.radians(np.arange(-70.0, 70.0 + 1e-9, wrist_step_deg)):
+            q, err = solve_positioning(tip[rows], np.array([roll, wrist, HOME[5], HOME[6]]))
+            v = np.maximum(LOWER[:3] - q[:, :3], 0.0) + np.maximum(q[:, :3] - UPPER[:3], 0.0)
+            v[~(err <= IK_TOLERANCE_M)] = np.inf
+            best = np.minimum(best, v)
+    out: dict[str, Any] = {"file": "data/uiuc_raven2_sim/teleop_range.csv", "ticks_examined": int(len(rows)), "every": every,
+                           "roll_step_deg": roll_step_deg, "wrist_step_deg": wrist_step_deg}
+    for k, name in enumerate(("shoulder", "elbow", "insertion")):
+        x = best[np.isfinite(best[:, k]), k] * (1000.0 if k == 2 else _DEG)
+        out[name] = {"ticks_outside": int((x > 0).sum() * every), "max_overshoot": float(x.max()) if len(x) else None,
+                     "unit": "mm" if k == 2 else "deg"}
+    return out
+
+
+def twin_overshoot_evidence(runs: tuple[tuple[str, float, float], ...] | None = None,
+                            loads: tuple[str, ...] = ("unloaded", "500g")) -> list[dict[str, Any]]:
+    """The largest overshoot of the twin's clean logs beyond the software limits: each (command
+    source, offset s, duration s) of ``runs`` (default: a 60 s sweep and teleop, and the real run's
+    usable spans) simulated on each load, then ``inspect_file``'s limit check."""
+    import tempfile
+
+    from experiments.cli import main as cli_main
+    from twin.commands import RATE_HZ, _spans, teleop_usable
+
+    if runs is None:
+        _, usable, _ = teleop_usable()
+        spans = [(a / RATE_HZ, (b - a) / RATE_HZ - 0.01) for a, b in _spans(usable) if b - a >= 2 * RATE_HZ]
+        runs = (("sweep", 0.0, 60.0), ("teleop", 0.0, 60.0), *(("uiuc-teleop", a, d) for a, d in spans))
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for source, offset, duration in runs:
+            for load in loads:
+                log = Path(tmp) / "log.csv"
+                argv = ["simulate", "--commands", source, "--duration", f"{duration:.3f}", "--load", load, "--out", str(log)]
+                if source == "uiuc-teleop":
+                    argv += ["--offset", f"{offset:.3f}"]
+                if cli_main(argv) != 0:
+                    raise RuntimeError(f"simulate failed: {' '.join(argv)}")
+                lim = inspect_file(log)["checks"]["limits"]
+                out.append({"commands": source, "offset_s": offset, "duration_s": duration, "load": load,
+                            "jpos_max_overshoot": lim["jpos"]["max_overshoot"],
+                            "jpos_rows_outside": lim["jpos"]["samples_outside"],
+                            "jpos_d_rows_outside": lim["jpos_d"]["samples_outside"], "pass": lim["pass"]})
+    return out
+
+
+def main_evidence(argv: list[str] | None = None) -> int:
+    """``python -m experiments.inspect_cmd --margin-evidence FILE``: the evidence behind the limit
+    margin (``real_overshoot_evidence``, ``twin_overshoot_evidence``) as JSON."""
+    import json
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.inspect_cmd")
+    ap.add_argument("--margin-evidence", required=True, type=Path, metavar="FILE.json")
+    args = ap.parse_args(argv)
+    real = real_overshoot_evidence()
+    twin = twin_overshoot_evidence()
+    doc = {"command": f"python -m experiments.inspect_cmd --margin-evidence {args.margin_evidence}",
+           "margin": {"rotary_deg": LIMIT_MARGIN_DEG, "insertion_mm": LIMIT_MARGIN_MM}, "real_run": real, "twin_clean_logs": twin}
+    args.margin_evidence.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"real run: elbow {real['elbow']['max_overshoot']:.3g} deg beyond on {real['elbow']['ticks_outside']} ticks, "
+          f"shoulder {real['shoulder']['max_overshoot']:.3g} deg; twin clean logs: "
+          + ", ".join(f"{r['commands']}@{r['offset_s']:g}/{r['load']}: "
+                      + "/".join(f"{o['max']:.2g}" for o in r["jpos_max_overshoot"].values()) for r in twin))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main_evidence())

@@ -158,28 +158,35 @@ class IKError(ValueError):
         self.index = index
 
 
-def wrist_ik(wrist: np.ndarray) -> np.ndarray:
+def wrist_ik(wrist: np.ndarray, elbow: int = 1, beyond: bool = True) -> np.ndarray:
     """J1, J2 (rad) and J3 (m), shape (..., 3), that put the wrist point (frame-4/5 origin) at
-    ``wrist`` (..., 3) m in frame 0; the branch with J2 in (0, 180) deg and the wrist beyond
-    the RCM (J3 < -SHAFT_OFFSET), the one inside the software limits.
+    ``wrist`` (..., 3) m in frame 0. The default branch (``elbow`` 1, ``beyond``) has J2 in
+    (0, 180) deg and the wrist beyond the RCM (J3 < -SHAFT_OFFSET), the one inside the software
+    limits; ``elbow`` -1 is the mirrored elbow (J2 in (-180, 0) deg, J1 turned to match) and
+    ``beyond`` False the wrist on the near side of the RCM (J3 > -SHAFT_OFFSET): the other three
+    of the software's four positioning solutions (``inv_kin``; its other four differ in the tool
+    joints, which the twin holds).
 
     The wrist point is (J3 + SHAFT_OFFSET) z3 = -depth z3, and z3's frame-0 z component depends on J2 alone
     (its cosine), so J2 comes from z, then J1 from the x-y direction. No limit check here.
     """
     w = np.asarray(wrist, float)
     depth = np.linalg.norm(w, axis=-1)
-    u = -w / np.maximum(depth, 1e-300)[..., None]  # z3 (the wrist is along -z3 from the RCM)
+    sign = -1.0 if beyond else 1.0
+    u = sign * w / np.maximum(depth, 1e-300)[..., None]  # z3 (beyond: the wrist is along -z3 from the RCM)
     a1, a2 = DH_ROWS[1][0], DH_ROWS[2][0]
     # z3 = Rz(th1) Rx(a1) Rz(th2) Rx(a2) e_z; its z component: -sin a1 sin a2 cos th2 + cos a1 cos a2
     c2 = (np.cos(a1) * np.cos(a2) - u[..., 2]) / (np.sin(a1) * np.sin(a2))
-    th2 = -np.arccos(np.clip(c2, -1.0, 1.0))  # J2 = th2 - 180 deg in (0, 180) deg: sin th2 < 0
+    th2 = -elbow * np.arccos(np.clip(c2, -1.0, 1.0))  # elbow 1: J2 = th2 - 180 deg in (0, 180) deg, sin th2 < 0
     # in frame 1: v = Rx(a1) Rz(th2) Rx(a2) e_z; th1 rotates v's x-y part onto u's
     vx = np.sin(th2) * np.sin(a2)
     vy = -np.cos(a1) * np.cos(th2) * np.sin(a2) - np.sin(a1) * np.cos(a2)
     th1 = np.arctan2(u[..., 1], u[..., 0]) - np.arctan2(vy, vx)
     j1 = np.mod(th1 - DH_ROWS[0][2] + np.pi, 2 * np.pi) - np.pi
     j2 = np.mod(th2 - DH_ROWS[1][2], 2 * np.pi)
-    return np.stack([j1, j2, -SHAFT_OFFSET - depth], axis=-1)
+    if elbow != 1:
+        j2 = np.mod(j2 + np.pi, 2 * np.pi) - np.pi
+    return np.stack([j1, j2, -SHAFT_OFFSET + sign * depth], axis=-1)
 
 
 def _tool_offset(tool: np.ndarray) -> np.ndarray:
@@ -190,10 +197,12 @@ def _tool_offset(tool: np.ndarray) -> np.ndarray:
     return (np.linalg.inv(f0[2]) @ f0[5])[:3, 3] - np.array([0.0, 0.0, SHAFT_OFFSET])
 
 
-def solve_positioning(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
+def solve_positioning(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: int = 20, elbow: int = 1,
+                      beyond: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Joint set points (n, 7) for tip positions (n, 3) m in frame 0 with the tool joints at
     ``tool`` (4 values, rad), and each one's residual |FK - tip| (n,) m; no checks (see
-    ``positioning_ik``). Rows within ``RCM_CLEARANCE_M`` of the RCM get residual inf."""
+    ``positioning_ik``). Rows within ``RCM_CLEARANCE_M`` of the RCM get residual inf. ``elbow``
+    and ``beyond`` pick the branch (``wrist_ik``; default: the one inside the limits)."""
     p = np.atleast_2d(np.asarray(tip, float))
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"tip positions must be shaped (n, 3) m, got {np.shape(tip)}")
@@ -208,8 +217,9 @@ def solve_positioning(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: 
     q[:, 3:] = tool
     # |tip| fixes d3 (the branch with the tip beyond the RCM, along -z3); the tip's direction
     # gives J1, J2, exactly for a straight wrist
-    q[:, :3] = wrist_ik(safe)
-    q[:, 2] = -SHAFT_OFFSET - o[2] - np.sqrt(np.maximum(np.sum(safe**2, axis=1) - o[0] ** 2 - o[1] ** 2, 0.0))
+    q[:, :3] = wrist_ik(safe, elbow, beyond)
+    root = np.sqrt(np.maximum(np.sum(safe**2, axis=1) - o[0] ** 2 - o[1] ** 2, 0.0))
+    q[:, 2] = -SHAFT_OFFSET - o[2] + (-root if beyond else root)
     for _ in range(iterations):
         f = frames(q)
         res = safe - f[:, 5, :3, 3]
@@ -257,3 +267,79 @@ def positioning_ik(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: int
                 f"tip position {i} ({p[i] * 1e3} mm in frame 0) needs {names[j]} = {q[i, j] * scale:.4g} {unit}, "
                 f"outside its software limits [{LOWER[j] * scale:.4g}, {UPPER[j] * scale:.4g}] {unit}", i)
     return q
+
+
+#: The software's branch metric weighs insertion (m) by this against angles (rad): ``check_solutions``
+#: adds (100 x the d3 difference)^2 to the squared theta differences (raven2 / raven2_sim ``r2_kinematics.cpp``).
+IK_INSERTION_WEIGHT = 100.0
+#: Largest branch metric (rad^2) at which the software accepts the nearest solution (``check_solutions``:
+#: ``eps = M_PI``); beyond it the IK fails and the set point holds.
+IK_BRANCH_MAX = np.pi
+#: The software's four positioning branches (``elbow``, ``beyond`` of ``wrist_ik``).
+IK_BRANCHES = ((1, True), (-1, True), (1, False), (-1, False))
+
+
+def _thetas(q: np.ndarray) -> np.ndarray:
+    """The software's DH thetas of J1, J2 (``joint2theta``: offset, wrapped to [-pi, pi]) and d3 (m)."""
+    th = np.array(q[..., :3], float)
+    th[..., 0] += DH_ROWS[0][2]
+    th[..., 1] += DH_ROWS[1][2]
+    th[..., :2] = np.mod(th[..., :2] + np.pi, 2 * np.pi) - np.pi
+    return th
+
+
+def software_ik(tip: np.ndarray, current: np.ndarray, tool: np.ndarray = HOME[3:],
+                iterations: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint set points (n, 7) for a path of tip positions (n, 3) m in frame 0, as the RAVEN
+    software's ``r2_inv_kin`` makes them tick by tick (raven2_sim, the UIUC rig's copy).
+
+    Each tick solves the four positioning branches (``IK_BRANCHES``; the tool joints held at
+    ``tool``), picks the valid one nearest the current joints in the software's metric (squared
+    DH-theta differences of J1 and J2 plus (``IK_INSERTION_WEIGHT`` x the d3 difference)^2), and
+    saturates it at the software limits ``LOWER``-``UPPER`` (``apply_joint_limits``). Where no
+    branch is valid (the tip within ``RCM_CLEARANCE_M`` of the RCM or no convergence) or the
+    nearest is farther than ``IK_BRANCH_MAX``, the IK fails and the set point holds. The current
+    joints of tick k are the set point of tick k - 1 (the twin's stand-in for the measured joints
+    the software compares with); of tick 0, ``current`` (7 values). Returns the set points, a
+    (n,) mask of the ticks where the IK failed and the set point held, and a (n,) mask of the
+    ticks whose solution the limits saturated."""
+    p = np.atleast_2d(np.asarray(tip, float))
+    sols, ok = [], []
+    for elbow, beyond in IK_BRANCHES:
+        q, err = solve_positioning(p, tool, iterations, elbow, beyond)
+        sols.append(q)
+        ok.append(err <= IK_TOLERANCE_M)
+    qs = np.stack(sols, axis=1)  # (n, 4, 7)
+    valid = np.stack(ok, axis=1)
+    th = _thetas(qs)
+    th[..., 2] *= IK_INSERTION_WEIGHT
+    th[~valid] = np.inf
+    n, nb = len(p), len(IK_BRANCHES)
+    sat = np.minimum(np.maximum(qs, LOWER), UPPER)  # each branch saturated at the limits
+    sat_th = _thetas(sat)
+    sat_th[..., 2] *= IK_INSERTION_WEIGHT
+    th_list, sat_list = th.tolist(), sat_th.tolist()
+    choice = np.full(n, -1)
+    c = _thetas(np.asarray(current, float))
+    c[2] *= IK_INSERTION_WEIGHT
+    c0, c1, c2 = (float(v) for v in c)
+    inf = float("inf")
+    for k in range(n):  # plain floats: the choice depends on the tick before
+        best, dbest = -1, inf
+        for b in range(nb):
+            t0, t1, t2 = th_list[k][b]
+            d = (t0 - c0) ** 2 + (t1 - c1) ** 2 + (t2 - c2) ** 2
+            if d < dbest:
+                best, dbest = b, d
+        if best >= 0 and dbest <= IK_BRANCH_MAX:
+            choice[k] = best
+            c0, c1, c2 = sat_list[k][best]
+    held = choice < 0
+    idx = np.where(held, 0, choice)
+    out = sat[np.arange(n), idx]
+    raw = qs[np.arange(n), idx]
+    saturated = ~held & np.any(out != raw, axis=1)
+    # a held tick repeats the last chosen set point (tick 0 held: ``current``)
+    last = np.maximum.accumulate(np.where(held, -1, np.arange(n)))
+    out = np.where((last >= 0)[:, None], out[np.maximum(last, 0)], np.asarray(current, float))
+    return out, held, saturated
