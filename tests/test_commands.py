@@ -8,20 +8,31 @@ from twin.commands import (
     RECORDED_HIGH,
     RECORDED_LOW,
     SPEED_HIGH,
+    TELEOP_MOTION,
     Commands,
     from_time_series,
     hold,
+    peak_command_acceleration,
     sweep,
     teleop,
+    teleop_fold,
 )
 from twin.kinematics import HOME
 
 
-@pytest.mark.parametrize("make", [sweep, teleop])
-def test_generators_stay_in_the_recorded_ranges_and_are_deterministic(make):
+@pytest.mark.parametrize("make", [sweep, teleop_fold, teleop])
+def test_generators_stay_in_their_ranges_and_are_deterministic(make):
+    """sweep and teleop-fold keep to the Peng et al. recorded ranges; teleop to its box, fitted to
+    the real teleoperated run's workspace (wider: J1 2-60 deg, J2 47-116 deg, J3 0.30-0.44 m),
+    up to its tremor (under 0.2 deg, 0.2 mm)."""
     c = make(60.0, seed=3)
     q = c.jpos_d[:, :3]
-    assert np.all(q >= RECORDED_LOW - 1e-9) and np.all(q <= RECORDED_HIGH + 1e-9)
+    if make is teleop:
+        slack = np.array([0.2 * np.pi / 180, 0.2 * np.pi / 180, 2e-4])
+        low, high = np.array(TELEOP_MOTION.box_low) - slack, np.array(TELEOP_MOTION.box_high) + slack
+    else:
+        low, high = RECORDED_LOW, RECORDED_HIGH
+    assert np.all(q >= low - 1e-9) and np.all(q <= high + 1e-9)
     np.testing.assert_array_equal(c.jpos_d, make(60.0, seed=3).jpos_d)
     assert not np.array_equal(c.jpos_d, make(60.0, seed=4).jpos_d)
 
@@ -80,3 +91,20 @@ def test_bad_commands_are_refused_with_the_tick_and_joint():
     with pytest.raises(ValueError, match="positive number of seconds"):
         sweep(-1.0)
 
+
+
+def test_teleop_is_smooth_at_the_range_edges_where_teleop_fold_kinks():
+    """The fold reflects the path at the range edges with a kink; teleop's sub-movements end on
+    targets inside its box, so its 1 ms command accelerations stay near the real run's (7.5e3 deg/s^2
+    on its usable spans, docs/motion.md)."""
+    new = max(peak_command_acceleration(teleop(60.0, seed=s)) for s in range(3))
+    old = max(peak_command_acceleration(teleop_fold(60.0, seed=s)) for s in range(3))
+    assert new < 1.5e4 < 5e4 < old
+
+
+def test_teleop_holds_still_in_its_pauses_and_keeps_the_tool_in_reach():
+    c = teleop(60.0, seed=1, tremor_deg=0.0)
+    step = np.abs(np.diff(c.jpos_d, axis=0)).max(axis=1)
+    assert 0.3 < np.mean(step == 0.0) < 0.7  # every joint still, tool joints too
+    tool = np.degrees(c.jpos_d[:, 3:] - c.jpos_d[0, 3:])
+    assert np.abs(tool).max() <= 15.0 + 1e-9  # targets within 3 SD of TOOL_WANDER (5 deg)

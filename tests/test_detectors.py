@@ -44,7 +44,7 @@ from detectors.windows import (
     window_end_time,
 )
 from twin.commands import SPEED_HIGH, sweep
-from twin.commands import teleop as _teleop
+from twin.commands import teleop_fold as _teleop
 from twin.injection import Injection, torque_for_deviation
 from twin.params import TwinParams
 from twin.telemetry import Telemetry, resample_hold

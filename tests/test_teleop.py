@@ -24,6 +24,8 @@ from twin.kinematics import (
     IKError,
     frames,
     positioning_ik,
+    software_ik,
+    solve_positioning,
     tip_position,
     wrist_ik,
 )
@@ -69,6 +71,29 @@ def test_ik_errors_name_the_point() -> None:
         positioning_ik(far)
     with pytest.raises(IKError, match="not finite"):
         positioning_ik(np.array([[np.nan, 0.0, 0.0]]))
+
+
+def test_software_ik_takes_the_branch_nearest_the_current_joints_saturates_and_holds() -> None:
+    """As the software's r2_inv_kin: the valid branch nearest the joints of the tick before,
+    saturated at the limits, the set point held where the IK fails."""
+    q = np.tile(HOME, (50, 1))
+    q[:, 0] += np.radians(np.linspace(0, 10, 50))  # a smooth path inside the limits
+    path = tip_position(q)
+    out, held, sat = software_ik(path, q[0])
+    assert np.abs(out - q).max() < 1e-8 and not held.any() and not sat.any()
+    mirrored, err = solve_positioning(path[:1], elbow=-1)  # the same tip on the mirrored elbow
+    assert err[0] <= IK_TOLERANCE_M and mirrored[0, 1] < 0
+    out, held, sat = software_ik(path, mirrored[0])  # nearest that branch: J2 saturates at 45 deg,
+    assert out[0, 1] == LOWER[1] and sat[0]  # and from the saturated joints the inside branch is nearer
+    assert np.abs(out[1:] - q[1:]).max() < 1e-8 and not sat[1:].any()
+    shallow = np.tile(HOME, (4, 1))
+    shallow[:, 2] = [0.236, 0.233, 0.228, 0.0]  # towards and past the 0.23 m insertion limit, then far past
+    t = tip_position(shallow)
+    tips = np.vstack([t[:2], [[1e-4, 0.0, 0.0]], t[2:]])  # the RCM between: the IK fails
+    out, held, sat = software_ik(tips, shallow[0])
+    assert held.tolist() == [False, False, True, False, True] and np.array_equal(out[2], out[1])
+    assert sat.tolist() == [False, False, False, True, False] and out[3, 2] == LOWER[2]
+    assert np.array_equal(out[4], out[3])  # 0.23 m away in one tick: no branch near enough, the set point holds
 
 
 def test_pos_frame_is_frame0_on_the_real_run() -> None:
