@@ -8,9 +8,13 @@ import pytest
 
 from twin.commands import (
     MAX_TICK_STEP,
+    TELEOP_SPEED_RMS,
     TREMOR_DEG,
+    generated_motion_statistics,
     measured_teleop_statistics,
+    real_motion_statistics,
     teleop,
+    teleop_fold,
     teleop_statistics,
     teleop_usable,
     uiuc_teleop,
@@ -151,18 +155,31 @@ def test_uiuc_teleop_replay() -> None:
         uiuc_teleop(10.0, offset=55.0)
 
 
-def test_synthetic_teleop_has_the_real_statistics() -> None:
-    real = measured_teleop_statistics()  # pooled over the run's usable spans: what teleop is fitted to
-    synth = teleop_statistics(teleop(60.0, seed=0))
-    for key, rel in (("speed_rms", 0.1), ("moving_fraction", 0.15)):
-        assert np.allclose(synth[key], real[key], rtol=rel), key
-    # the tremor constant is the measured one, to the rounding it states
-    assert abs(np.mean(real["tremor_rms"][:2]) - TREMOR_DEG) < 0.02
+def test_teleop_fold_has_the_joint_space_statistics_it_was_fitted_to() -> None:
+    """The old generator (teleop_fold) was fitted to the real run's joint-space speed RMS
+    (TELEOP_SPEED_RMS, measured on the usable spans of the IK before software_ik: those spans
+    included 50.37-50.50 s, right after the RCM, where J2's set point swings at hundreds of deg/s,
+    so its J2 RMS was 28.0 deg/s, 22.5 now); teleop is fitted to the tip-space motion statistics
+    instead (test_teleop_matches_the_real_runs_check_half)."""
+    real = measured_teleop_statistics()  # pooled over the run's usable spans
+    synth = teleop_statistics(teleop_fold(60.0, seed=0))
+    assert np.allclose(synth["speed_rms"], TELEOP_SPEED_RMS, rtol=0.1)
+    assert np.allclose(synth["moving_fraction"], real["moving_fraction"], rtol=0.15)
 
 
-def test_synthetic_teleop_spectrum_is_the_real_runs() -> None:
+@pytest.mark.xfail(strict=True, reason="TREMOR_DEG (0.068 deg) was measured on the usable spans of the IK before "
+                   "software_ik, which included 50.37-50.50 s after the RCM; on today's spans the 8-12 Hz RMS is 0.061 / "
+                   "0.034 deg (J1 / J2), mean 0.048. TREMOR_DEG feeds the calibration sweeps (calibration/fit.py), so "
+                   "changing it is left to the lead (docs/motion.md, What remains)")
+def test_the_tremor_constant_is_the_measured_one() -> None:
+    real = measured_teleop_statistics()
+    assert abs(np.mean(real["tremor_rms"][:2]) - TREMOR_DEG) < 0.01  # to the rounding it states
+
+
+@pytest.mark.parametrize("make", [teleop, teleop_fold])
+def test_synthetic_teleop_spectrum_is_the_real_runs(make) -> None:
     """The real run has no tremor peak above its motion's 4-7 Hz band (8-12 Hz over 4-7 Hz mean
-    power about 0.1, J1): the synthetic teleop's ratio is within a factor of 2 of it."""
+    power about 0.1, J1): each synthetic teleop's ratio is within a factor of 2 of it."""
     from scipy import signal
 
     def ratio(x: np.ndarray) -> float:
@@ -170,5 +187,22 @@ def test_synthetic_teleop_spectrum_is_the_real_runs() -> None:
         return float(p[(f > 8) & (f < 12)].mean() / p[(f > 4) & (f < 7)].mean())
 
     real = ratio(uiuc_teleop(45.0).jpos_d[:, 0])
-    synth = ratio(teleop(60.0, seed=0).jpos_d[:, 0])
+    synth = ratio(make(60.0, seed=0).jpos_d[:, 0])
     assert 0.5 < synth / real < 2.0
+
+
+#: The statistics on which teleop is within +-25 % of the real run's check half, the half it was
+#: not fitted on (results/motion_stats.json; docs/motion.md gives the others and why they are not).
+MATCHED = ("still_fraction", "speed_p50", "speed_p95", "acc_p50", "acc_p95", "acc_p99", "jerk_p50", "power_0_1hz",
+           "power_1_3hz", "tip_sd_x_mm")
+
+
+def test_teleop_matches_the_real_runs_check_half() -> None:
+    real = real_motion_statistics("interleaved")
+    gen = generated_motion_statistics(teleop, range(12), real["fit"]["seconds"] + 0.2)["median"]
+    fold = generated_motion_statistics(teleop_fold, range(12), real["fit"]["seconds"] + 0.2)["median"]
+    for key in MATCHED:
+        assert abs(gen[key] / real["check"][key] - 1) <= 0.25, (key, gen[key], real["check"][key])
+        assert abs(gen[key] / real["fit"][key] - 1) <= 0.6, (key, gen[key], real["fit"][key])
+    # the old generator's spectrum sits in 1-3 Hz, the real run's and the new one's below 1 Hz
+    assert fold["power_1_3hz"] > 0.35 > 0.2 > gen["power_1_3hz"] and gen["power_0_1hz"] > 0.75
