@@ -4,7 +4,7 @@ For a file: row count, duration, row rate from the timestamps, per-field ranges 
 rotary joints and motor angles, m for insertion, mm for the tip, Nm, DAC counts) and three
 consistency checks: reported and desired joints within the software limits, judged as the
 software does (it limits only the inverse kinematics' output, so overshoot is reported with its
-size and fails only beyond 3 deg, 7.5 mm on the insertion); reported J1-J3
+size and fails only beyond 5 deg, 12.5 mm on the insertion); reported J1-J3
 against the external encoders (correlation, judged only where the joint moved at least 1 deg
 on J1, J2 or 5 mm on J3; mean offset, largest difference); the logged tip (pos) against
 forward kinematics of the reported joints (largest error, mm). For a folder: one line per
@@ -52,15 +52,17 @@ MIN_CORRELATION_RANGE = (1.0, 1.0, 5.0)
 LIMIT_TOLERANCE = 1e-9
 #: Overshoot beyond the software limits that passes, deg on the rotary joints. The RAVEN software
 #: limits only the inverse kinematics' output (raven2_sim ``apply_joint_limits``; the uw master
-#: copy has even that call commented out): nothing bounds the measured joints, and the real
-#: teleoperated run (data/uiuc_raven2_sim/teleop_range.csv) held its elbow up to 2.7 deg below
-#: its 45 deg limit whatever tool angle is assumed (``docs/motion.md``, the inspect margin), so
-#: a clean log may overshoot that far. 3 deg is that, rounded up; the twin's own clean logs stay
-#: far inside it (docs/motion.md).
-LIMIT_MARGIN_DEG = 3.0
-#: The same margin on the insertion, mm: the tip displacement of 3 deg at the real run's median
-#: depth past the RCM (0.143 m), 7.5 mm.
-LIMIT_MARGIN_MM = 7.5
+#: copy has even that call commented out): nothing bounds the measured joints. Two measurements
+#: (``python -m experiments.inspect_cmd --margin-evidence``, results/motion_stats.inspect_margin.json,
+#: docs/motion.md): the real teleoperated run (data/uiuc_raven2_sim/teleop_range.csv) held its
+#: elbow up to 2.7 deg below its 45 deg limit whatever tool angle is assumed, and the twin
+#: replaying that run (uiuc-teleop) overshoots the elbow limit by up to 2.6 deg where the
+#: saturated set point stops at it. 5 deg is about twice both.
+LIMIT_MARGIN_DEG = 5.0
+#: The same margin on the insertion, mm: the tip displacement of 5 deg at the real run's median
+#: depth past the RCM (0.143 m), 12.5 mm (neither the real run nor the twin overshoots the
+#: insertion limits).
+LIMIT_MARGIN_MM = 12.5
 
 _DEG = 180.0 / np.pi
 #: Field -> (display unit per joint column, scale per column) for the range table.
@@ -315,14 +317,20 @@ def real_overshoot_evidence(roll_step_deg: float = 10.0, wrist_step_deg: float =
     tip = read_teleop().gold
     _, usable, _ = teleop_usable()
     rows = np.flatnonzero(usable)[::every]
+    # the grid holds the tool angles of the replay (roll 0, wrist 0), so only ticks whose replay leaves
+    # the limits can leave them whatever the tool angle
+    q0, err0 = solve_positioning(tip[rows], HOME[3:])
+    examined = len(rows)
+    rows = rows[(err0 <= IK_TOLERANCE_M) & np.any((q0[:, :3] < LOWER[:3]) | (q0[:, :3] > UPPER[:3]), axis=1)]
     best = np.full((len(rows), 3), np.inf)
     for roll in np.radians(np.arange(-180.0, 180.0, roll_step_deg)):
-        for wrist in np.radians(np.arange(-70.0, 70.0 + 1e-9, wrist_step_deg)):
+        for wrist in np.radians(np.arange(-70.0, 70.0 + 1e-9, wrist_step_deg)):  # includes roll 0, wrist 0
             q, err = solve_positioning(tip[rows], np.array([roll, wrist, HOME[5], HOME[6]]))
             v = np.maximum(LOWER[:3] - q[:, :3], 0.0) + np.maximum(q[:, :3] - UPPER[:3], 0.0)
             v[~(err <= IK_TOLERANCE_M)] = np.inf
             best = np.minimum(best, v)
-    out: dict[str, Any] = {"file": "data/uiuc_raven2_sim/teleop_range.csv", "ticks_examined": int(len(rows)), "every": every,
+    out: dict[str, Any] = {"file": "data/uiuc_raven2_sim/teleop_range.csv", "ticks_examined": examined, "every": every,
+                           "ticks_outside_with_the_replays_tool": int(len(rows) * every),
                            "roll_step_deg": roll_step_deg, "wrist_step_deg": wrist_step_deg}
     for k, name in enumerate(("shoulder", "elbow", "insertion")):
         x = best[np.isfinite(best[:, k]), k] * (1000.0 if k == 2 else _DEG)
