@@ -13,7 +13,7 @@ import pytest
 from experiments.campaign import CampaignConfig
 from experiments.campaign.sessions import simulate_session, twin_sessions
 from twin.autonomous import correction_ticks, positioning_tip, run_continued, shifted, step_response
-from twin.commands import hold, teleop, uiuc_teleop
+from twin.commands import hold, teleop_fold, uiuc_teleop
 from twin.injection import Injection
 from twin.kinematics import tip_mm_per_unit, tip_position
 from twin.model import Twin
@@ -61,7 +61,7 @@ def test_clean_tracking_and_settling_are_measured():
 
 def test_tracking_stays_bounded_on_fast_synthetic_motion(twin):
     # the synthetic teleop starts with moves the servo cannot follow; the anti-windup keeps the loop stable
-    path = teleop(6.0, seed=3)
+    path = teleop_fold(6.0, seed=3)  # the motion this bound was set on (the old generator)
     r = run_continued(twin, "autonomous", [(path, None)], RATE)[0]
     err = np.linalg.norm(positioning_tip(telemetry_from_run(r.raw).jpos, path.jpos_d) - tip_position(path.jpos_d), axis=1)
     assert np.sqrt(np.mean(err[2000:] ** 2)) * 1e3 < 3.0

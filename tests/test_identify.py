@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calibration.identify import ArxFit, IdentificationError, fit_arx, identify, lead_frames, portmanteau, torque_motion
-from twin.commands import Commands, hold, teleop
+from twin.commands import Commands, hold, teleop, teleop_fold
 from twin.kinematics import HOME
 from twin.params import CreepParams, TwinParams
 from twin.telemetry import resample_hold
@@ -29,7 +29,7 @@ def linear_twin():
         q = np.tile(HOME, (3000, 1))
         q[1000:, j] += v * np.arange(2000) / 1000
         ramps.append((j, v, Commands(q, f"ramp J{j + 1}")))
-    sessions = [teleop(25.0, seed=i, tremor_deg=0.02, speed_rms=SLOW) for i in range(3)]
+    sessions = [teleop_fold(25.0, seed=i, tremor_deg=0.02, speed_rms=SLOW) for i in range(3)]
     step_runs = run_trials([c for _, _, c in steps], [None] * len(steps), params=LINEAR)
     session_runs = run_trials(sessions, [None] * len(sessions), params=LINEAR)
     truth = {}
@@ -44,7 +44,7 @@ def linear_twin():
         steady, before = r.clean.time > 2.0, (r.clean.time > 0.5) & (r.clean.time < 1.0)  # (gravity-model offset)
         truth[j]["lag_frames"] = float((err[steady].mean() - err[before].mean()) / v * 660)
     logs = [resample_hold(r.clean, 660.0) for r in session_runs]
-    smooth = run_trials([teleop(25.0, seed=10 + i, tremor_deg=0.0, speed_rms=SLOW) for i in range(2)], [None] * 2,
+    smooth = run_trials([teleop_fold(25.0, seed=10 + i, tremor_deg=0.0, speed_rms=SLOW) for i in range(2)], [None] * 2,
                         params=LINEAR)
     return truth, identify(logs), identify([resample_hold(r.clean, 660.0) for r in smooth])
 

@@ -14,7 +14,8 @@ from detectors.evaluation import auc
 from detectors.predictive import PREFIX, Predictive, realised_displacement
 from detectors.registry import spec
 from detectors.windows import HORIZON, WINDOW, WindowSet, concat, draw_onset, make_windows
-from twin.commands import sweep, teleop
+from twin.commands import sweep
+from twin.commands import teleop_fold as teleop  # the motion these residual bounds were set on (the old generator)
 from twin.injection import Injection
 from twin.kinematics import tip_position
 from twin.telemetry import Telemetry, resample_hold

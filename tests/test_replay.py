@@ -5,7 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twin.commands import Commands, hold, sweep, teleop
+from twin.commands import Commands, hold, sweep
+from twin.commands import teleop_fold as teleop  # the motion these tolerances were set on (the old generator)
 from twin.control import EStop
 from twin.injection import Injection, torque_for_deviation
 from twin.model import Twin
