@@ -1,9 +1,12 @@
 """Master commands: desired joint positions jpos_d at the 1 kHz control rate.
 
 Generators: ``hold`` (the arm holds still), ``sweep`` (all positioning joints back and forth
-across the ranges and at the speeds of the public calibration recordings), ``teleop`` (band-limited surgeon motion with tremor
-and pauses); replay of the ``jpos_d`` columns of a 252-column log; and ``uiuc_teleop``, real
-surgeon motion (the vendored teleoperated run's gold tool positions through the inverse kinematics).
+across the ranges and at the speeds of the public calibration recordings), ``teleop`` (surgeon motion fitted
+to the real teleoperated run: sub-movements, pauses, tremor; ``teleop_fold``, the generator before it, kept for
+comparison); replay of the ``jpos_d`` columns of a 252-column log; and ``uiuc_teleop``, real surgeon motion (the
+vendored teleoperated run's gold tool positions through the software's inverse kinematics). The motion
+statistics that compare them (``motion_statistics``, ``motion_report``; docs/motion.md):
+``python -m twin.commands --motion-stats FILE.json --figure FILE.png``.
 """
 
 from __future__ import annotations
