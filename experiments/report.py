@@ -196,8 +196,11 @@ def controls_figure(controls: dict[str, Any], out: Path, name: str) -> str | Non
     fig, ax = plt.subplots(figsize=(max(4.0, 0.75 * len(items)), 3.0))
     ax.axhspan(0.45, 0.55, color="0.9")
     for i, (_label, auc, ci, retrained) in enumerate(items):
-        err = None if ci[0] is None else [[auc - ci[0]], [ci[1] - auc]]
-        ax.errorbar(i, auc, yerr=err, fmt="o" if retrained else "s", color="C0" if retrained else "C3", capsize=3)
+        color = "C0" if retrained else "C3"
+        if ci[0] is not None:  # a percentile bootstrap interval need not contain its point estimate: drawn as it is
+            ax.vlines(i, ci[0], ci[1], color=color)
+            ax.hlines([ci[0], ci[1]], i - 0.1, i + 0.1, color=color)
+        ax.plot(i, auc, "o" if retrained else "s", color=color)
     ax.set_xticks(range(len(items)), [t[0] for t in items], fontsize=6)
     ax.set_ylabel("AUC", fontsize=8)
     ax.set_ylim(0.3, 1.02)
