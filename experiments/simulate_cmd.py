@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from twin.commands import Commands
     from twin.trial import TrialResult
 
-GENERATORS = ("sweep", "teleop", "hold", "uiuc-teleop")
+GENERATORS = ("sweep", "teleop", "teleop-fold", "hold", "uiuc-teleop")
 #: The replay engines (twin.trial.ENGINES, read from its source without importing mujoco).
 ENGINES: tuple[str, ...] = source_constant("twin.trial", "ENGINES")
 #: Options that only mean something with --inject: (attribute, flag).
@@ -41,7 +41,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``simulate`` subcommand."""
     p = subparsers.add_parser("simulate", help="simulate a session (optionally with an injection) and write its log",
                               description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--commands", default=None, metavar="{sweep,teleop,hold,uiuc-teleop,PATH.csv}",
+    p.add_argument("--commands", default=None, metavar="{sweep,teleop,teleop-fold,hold,uiuc-teleop,PATH.csv}",
                    help="master commands: a generator, the vendored real teleoperated run (uiuc-teleop, through "
                    "the inverse kinematics), or the jpos_d of a 252-column log (replayed at its own "
                    "timestamps); default: sweep, or hold for --load idle")
@@ -109,7 +109,7 @@ def parse_joint(text: str) -> int:
 
 def make_commands(spec: str | None, duration: float, load: str, seed: int, offset: float = 0.0) -> Commands:
     """Commands from a generator name, the real run (``uiuc-teleop`` from ``offset`` s) or a log path."""
-    from twin.commands import from_log, hold, sweep, teleop, uiuc_teleop
+    from twin.commands import from_log, hold, sweep, teleop, teleop_fold, uiuc_teleop
 
     holds_still = LOADS[load][1]
     spec = spec or ("hold" if holds_still else "sweep")
@@ -119,6 +119,8 @@ def make_commands(spec: str | None, duration: float, load: str, seed: int, offse
         return sweep(duration, seed)
     if spec == "teleop":
         return teleop(duration, seed)
+    if spec == "teleop-fold":  # the synthetic teleop before it was fitted to the real run, for comparison
+        return teleop_fold(duration, seed)
     if spec == "hold":
         return hold(duration)
     if spec == "uiuc-teleop":
