@@ -19,7 +19,10 @@ a saved folder (default models/detectors/, ``raven2-twin train-detectors``) agai
 Per run: the peak physical tip displacement from the clean run (true tip, from the link state) and
 the peak reported one (the tips the reported joints give, forward kinematics), both mm over the
 whole run at 1 kHz; per detector whether it alarms after the onset and when (the first alarming
-decision at or after the onset, s after it); for the clean run its false alarms.
+decision at or after the onset, s after it); for the clean run its false alarms; and whether the
+software build's own e-stop would have stopped the robot (its DAC command past the e-stop level
+before the clip, twin.control.estop_tripped), s after the onset: the robot's own safety stop is a
+detector too, one the twin records and runs past (docs/rigs.md).
 """
 
 from __future__ import annotations
@@ -146,6 +149,8 @@ class Row:
     physical_mm: float
     reported_mm: float
     decisions: dict[str, Decisions]
+    #: s of the run when the software build's e-stop would have stopped the robot (twin.control.estop_tripped), or None
+    estop_s: float | None = None
 
     def first_alarm_after(self, det: str, onset: float) -> float | None:
         """Seconds from ``onset`` to the first alarming decision at or after it (None: none)."""
@@ -203,10 +208,13 @@ def _cell(row: Row, det: str, onset: float) -> str:
 def table_rows(result: DemoResult) -> tuple[list[str], list[list[str]]]:
     """Header and cells of the printed table."""
     onset = result.settings["onset_s"]
-    head = ["injection", "physical tip mm (peak)", "reported tip mm (peak)"] + [f"{d} alarm" for d in result.detectors]
+    head = ["injection", "physical tip mm (peak)", "reported tip mm (peak)"] + [f"{d} alarm" for d in result.detectors] \
+        + ["robot e-stop"]
     body = []
     for r in result.rows:
-        body.append([r.run, f"{r.physical_mm:.3f}", f"{r.reported_mm:.3f}"] + [_cell(r, d, onset) for d in result.detectors])
+        stop = "no" if r.estop_s is None else f"yes, {r.estop_s - (0.0 if r.injection is None else onset):+.2f} s"
+        body.append([r.run, f"{r.physical_mm:.3f}", f"{r.reported_mm:.3f}"] + [_cell(r, d, onset) for d in result.detectors]
+                    + [stop])
     return head, body
 
 
@@ -261,10 +269,10 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
 
     t = time.perf_counter()
     step("score")
-    rows = [Row("clean", None, 0.0, 0.0, score_run(clean.clean, loaded, rate, "clean"))]
+    rows = [Row("clean", None, 0.0, 0.0, score_run(clean.clean, loaded, rate, "clean"), clean.clean_run.estop_s)]
     for name, res in attacked.items():
         phys, rep = displacement_mm(clean, res)
-        rows.append(Row(name, res.injection, phys, rep, score_run(res.attacked, loaded, rate, name)))
+        rows.append(Row(name, res.injection, phys, rep, score_run(res.attacked, loaded, rate, name), res.attacked_run.estop_s))
     wall["score_s"] = time.perf_counter() - t
 
     onset = next(iter(injections.values())).onset
@@ -352,7 +360,9 @@ def write_summary(result: DemoResult) -> Path:
         "Physical tip: peak distance of the true tip (link state) from the clean run's; reported tip: peak distance "
         "between the tips the reported joints give (forward kinematics); both mm, over the whole run at 1 kHz. "
         "An alarm cell gives the first alarming decision at or after the onset, in seconds after it (a decision is "
-        "made at its window's last row); the clean row gives its false alarms out of its decisions.",
+        "made at its window's last row); the clean row gives its false alarms out of its decisions. Robot e-stop: "
+        "when the software build's own e-stop would have stopped the robot (a DAC command past the e-stop level "
+        "before the soft clip), s after the onset; the twin records it and runs on.",
         "",
         "Peak score of the decisions from the onset on, with the run time of its decision, against each "
         "detector's threshold (an alarm is a score above it). A peak marked \"= clean\" is the clean run's peak "

@@ -38,7 +38,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=dur, metavar="S", help=f"span of the real run, s (default {dur:g})")
     p.add_argument("--offset", type=float, default=off, metavar="S",
                    help=f"where the span starts in the real run, s (default {off:g}; usable spans 0-48.076 and "
-                   "50.372-60.94 s)")
+                   "50.502-60.94 s)")
     p.add_argument("--load", default=load, help=f"payload (default {load})")
     p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (default: the shipped calibration)")
