@@ -5,6 +5,7 @@ reference loop), the detector's inference latency and the command line's start-u
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import statistics
@@ -18,6 +19,7 @@ import numpy as np
 from experiments.cli import add_mkdir_option, check_output
 from experiments.jsonio import json_text, write_json
 from twin.params import LOADS, TwinParams
+from twin.rig import RIGS
 from twin.throughput import mj_step_rate
 
 _REPO = Path(__file__).resolve().parents[1]
@@ -42,11 +44,12 @@ def cli_help_seconds(repeats: int = 5) -> dict:
 
 
 def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0,
-              detector_latency: bool = True) -> dict:
+              detector_latency: bool = True, rig: str | None = None) -> dict:
     """Measure the figures of the README's benchmark table (see ``add_parser``); with
     ``detector_latency`` also the fast path's single-thread batch-1 inference p50/p99 (ms),
     eager PyTorch beside the faster variants, measured in the same run; and the command line's
-    start-up (``cli_help_seconds``)."""
+    start-up (``cli_help_seconds``). ``rig``: the software build the engines run (twin.rig; default:
+    the shipped parameter file's)."""
     import mujoco
 
     from twin.autonomous import run_continued
@@ -56,6 +59,8 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
 
     threads = threads or os.cpu_count() or 1
     params = TwinParams.default()
+    if rig is not None:
+        params = dataclasses.replace(params, rig=rig)
     step_rate = mj_step_rate(load)
     trials = 4 * threads
     cmds = [sweep(seconds, seed=i) for i in range(trials)]
@@ -95,6 +100,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,
+        "rig": params.rig,
         "detector_latency": latency,
         **cli_help_seconds(),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
@@ -111,6 +117,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="simulated seconds per batched trial (default 10)")
     p.add_argument("--threads", type=int, default=None, help="threads for the batched engine (default: all cores)")
     p.add_argument("--no-latency", action="store_true", help="skip the detector inference latency (default: measure it)")
+    p.add_argument("--rig", choices=list(RIGS), default=None,
+                   help="the RAVEN software build the engines run (twin.rig; default: the shipped parameter file's)")
     p.add_argument("--cli-only", action="store_true",
                    help="measure only the command line's start-up (cli_help_s, a few seconds; default: everything)")
     add_mkdir_option(p)
@@ -126,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
     if args.cli_only:
         ignored = [flag for flag, given in (("--load", args.load != "500g"), ("--seconds", args.seconds != 10.0),
-                                            ("--threads", args.threads is not None), ("--no-latency", args.no_latency))
+                                            ("--threads", args.threads is not None), ("--no-latency", args.no_latency),
+                                            ("--rig", args.rig is not None))
                    if given]
         if ignored:
             raise ValueError(f"{', '.join(ignored)} with --cli-only would do nothing: drop "
@@ -134,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         figures = {**cli_help_seconds(), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                    f"python {platform.python_version()}"}
     else:
-        figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency)
+        figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency, rig=args.rig)
     print(json_text(figures), end="")
     if args.json is not None:
         write_json(args.json, figures)
