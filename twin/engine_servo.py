@@ -79,7 +79,7 @@ void raven_servo_control(const mjModel* m, mjData* d) {
     mjtNum kp = u[2], kd = u[3], step = u[4], npc = u[5], clip = u[6], h = u[7];
     int latency = (int)u[8], truncate = (int)u[9], fact = (int)u[10], fctrl = (int)u[11];
     mjtNum ki = u[12];
-    int iact = (int)u[13], ictrl = (int)u[14];
+    int iact = (int)u[13], ictrl = (int)u[14], xctrl = (int)u[15];
     mjtNum q = d->qpos[adr];
     mjtNum now = rint(q / step) * step;
     mjtNum diff;  /* the estimate's change over the tick (rad) */
@@ -102,7 +102,7 @@ void raven_servo_control(const mjModel* m, mjData* d) {
       mjtNum err = d->ctrl[i] - now;
       mjtNum integral = d->act[iact] + err * h;
       d->ctrl[ictrl] = err;
-      tau = kp * err - kd * diff / h + ki * integral + d->ctrl[(int)u[15]];
+      tau = kp * err - kd * diff / h + ki * integral + d->ctrl[xctrl];
     } else {
       tau = d->ctrl[i] - kp * now - kd * diff / h;
     }

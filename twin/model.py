@@ -86,7 +86,7 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
             clip = rig.clip[k] * NM_PER_COUNT[k] if limited else 0.0
             name, n = JOINTS[k], GEARBOX[k]
             callback = quantised_servo and params.substeps == 1
-            if g.ki[k] > 0 and not (callback and rig.name != LEGACY.name):
+            if g.ki[k] > 0 and not integral_in_callback(params, quantised_servo):
                 # MuJoCo's PID plugin: F = kp e + kd de/dt + ki int(e), e = ctrl - l, l = q / N, so
                 # ctrl is mpos_d / N and each gain is the RAVEN gain times N.
                 instance = root.extension.add("plugin", plugin="mujoco.pid").add("instance", name=f"{name}_pid")
@@ -137,6 +137,13 @@ def build_mjcf(load: str = "unloaded", params: TwinParams | None = None, servo_i
     return root
 
 
+def integral_in_callback(params: TwinParams, quantised_servo: bool = True) -> bool:
+    """Whether the motors with an integral term (the tool) run the RAVEN law in twin.engine_servo's
+    C callback (one physics step per tick, the quantised servo, a source build) rather than MuJoCo's
+    PID plugin (the legacy rig keeps the plugin, which reproduces the twin before the rigs)."""
+    return quantised_servo and params.substeps == 1 and params.rig != LEGACY.name
+
+
 def compile_mjcf(root: mjcf.RootElement) -> mujoco.MjModel:
     """Compile an element tree to a MjModel."""
     return mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
@@ -169,12 +176,13 @@ class Twin:
             np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{j}_servo") for j in JOINTS])
             if self.servo_in_engine else np.array([], int)
         )
-        #: Motors whose in-engine servo is MuJoCo's PID plugin (those with an integral term).
-        callback = self.quantised_servo and self.params.substeps == 1 and self.params.rig != LEGACY.name
+        #: Motors whose in-engine servo is MuJoCo's PID plugin (those with an integral term, on the
+        #: legacy rig or sub-stepped physics).
+        callback = integral_in_callback(self.params, self.quantised_servo)
         has_ki = np.asarray(self.params.servo_gains.ki) > 0
         self.servo_is_pid = has_ki & (not callback) if self.servo_in_engine else np.zeros(N_JOINTS, bool)
         #: Motors whose in-engine servo is the callback's law with an integral term: its control
-        #: input is the set point (motor rad), the feed-forward goes to the plain motor
+        #: input is the set point (motor rad), the rest of its law comes in on ``act_extra``
         self.servo_integral = has_ki & callback if self.servo_in_engine else np.zeros(N_JOINTS, bool)
         #: Motors whose in-engine servo is the quantised RAVEN PD of twin.engine_servo (the others'
         #: have exact velocity); its control input is capstan Nm, not a position.
@@ -182,32 +190,33 @@ class Twin:
             if self.servo_in_engine else np.zeros(N_JOINTS, bool)
         g = self.params.servo_gains
         rig = self.params.rig_spec
+
+        def actuator(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+
+        #: per callback servo the act address of its filter's first of six activations (twin.rig), or -1
+        self.filter_act = np.full(N_JOINTS, -1)
+        #: per callback servo with KI the act address of its integral, or -1
+        self.integral_act = np.full(N_JOINTS, -1)
+        #: and the actuator whose ctrl carries the rest of its law (feed-forward, C-loop's -KD d(dm)/dt), or -1
+        self.act_extra = np.full(N_JOINTS, -1)
+        filter_ctrl, integral_ctrl = np.full(N_JOINTS, -1), np.full(N_JOINTS, -1)
         for k in np.flatnonzero(self.servo_quantised):
-            act = self.act_servo[k]
-            filt = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_filter0") if rig.state_filter else -1
-            integ = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_integral") if self.servo_integral[k] else -1
+            if rig.state_filter:
+                filter_ctrl[k] = actuator(f"{JOINTS[k]}_filter0")
+                self.filter_act[k] = m.actuator_actadr[filter_ctrl[k]]
+            if self.servo_integral[k]:
+                integral_ctrl[k] = actuator(f"{JOINTS[k]}_integral")
+                self.integral_act[k] = m.actuator_actadr[integral_ctrl[k]]
+                self.act_extra[k] = actuator(f"{JOINTS[k]}_extra")
             fields = {"tag": SERVO_TAG, "qpos_adr": float(self.qpos_rotor[k]), "kp": g.kp[k], "kd": g.kd[k],
                       "step": 2 * np.pi / MOTOR_ENCODER_CPR, "nm_per_count": NM_PER_COUNT[k],
                       "clip_counts": float(min(rig.clip[k], UNCLIPPED)), "h": TICK, "latency": float(rig.latency_ticks),
                       "truncate": float(rig.dac_rounding == "truncate"),
-                      "filter_act": float(m.actuator_actadr[filt]) if filt >= 0 else -1.0, "filter_ctrl": float(filt),
-                      "ki": g.ki[k], "integral_act": float(m.actuator_actadr[integ]) if integ >= 0 else -1.0,
-                      "integral_ctrl": float(integ),
-                      "extra_ctrl": float(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_extra"))
-                      if integ >= 0 else -1.0}
-            m.actuator_user[act] = [fields[f] for f in SERVO_USER_FIELDS]
-        #: per servo motor the act address of its integral (callback servos with KI), or -1
-        self.integral_act = np.full(N_JOINTS, -1)
-        #: and the actuator whose ctrl carries the rest of its law (feed-forward, C-loop's -KD d(dm)/dt), or -1
-        self.act_extra = np.full(N_JOINTS, -1)
-        for k in np.flatnonzero(self.servo_integral):
-            self.integral_act[k] = m.actuator_actadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_integral")]
-            self.act_extra[k] = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_extra")
-        #: per servo motor the state-vector offsets of its filter's six activations (twin.rig), or -1
-        self.filter_act = np.full(N_JOINTS, -1)
-        if rig.state_filter:
-            for k in np.flatnonzero(self.servo_quantised):
-                self.filter_act[k] = m.actuator_actadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{JOINTS[k]}_filter0")]
+                      "filter_act": float(self.filter_act[k]), "filter_ctrl": float(filter_ctrl[k]), "ki": g.ki[k],
+                      "integral_act": float(self.integral_act[k]), "integral_ctrl": float(integral_ctrl[k]),
+                      "extra_ctrl": float(self.act_extra[k])}
+            m.actuator_user[self.act_servo[k]] = [fields[f] for f in SERVO_USER_FIELDS]
         self.tendon = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, c) for c in CABLES])
         self.tip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")
         self.springlength0 = m.tendon_lengthspring[self.tendon].copy()

@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from twin.timebase import TICK
+from twin.kinematics import GRAVITY
 from twin.transmission import (
     COUPLING,
     DAC_ESTOP,
@@ -39,7 +39,6 @@ from twin.transmission import (
     GEARBOX,
     N_JOINTS,
     NM_PER_COUNT,
-    POSITIONING,
     TRANSMISSION,
     joint_forces_to_capstan,
 )
@@ -125,7 +124,7 @@ class Rig:
     @property
     def gravity_g(self) -> float:
         """m/s^2 of the compensation's gravity model."""
-        return SOFTWARE_G if self.gravity == "diagonal" else 9.81
+        return SOFTWARE_G if self.gravity == "diagonal" else float(-GRAVITY[0])
 
 
 GRAVITY_MODES = ("diagonal", "coupled", "off")
@@ -214,12 +213,20 @@ class StateFilter:
         x = np.asarray(x, float)
         if self._x is None:
             self._x, self._y = [x.copy()] * 3, [x.copy()] * 3
-        b0, b1, b2, b3 = LPF_B
-        a1, a2, a3 = LPF_A
-        y = b0 * x + b1 * self._x[0] + b2 * self._x[1] + b3 * self._x[2] + a1 * self._y[0] + a2 * self._y[1] + a3 * self._y[2]
+        y = lowpass_step(x, self._x, self._y)
         self._x = [x.copy(), self._x[0], self._x[1]]
         self._y = [y, self._y[0], self._y[1]]
         return y
+
+
+def lowpass_step(x: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """One tick of the software's low-pass, in its direct form: the filtered angle from this
+    tick's raw angle ``x`` and the three raw (``xs``) and filtered (``ys``) angles before it,
+    newest first (anything indexable [0], [1], [2] with ``x``'s shape). The reference loop's
+    ``StateFilter``, the C callback and realcheck's tool replay compute this same sum in this order."""
+    b0, b1, b2, b3 = LPF_B
+    a1, a2, a3 = LPF_A
+    return b0 * x + b1 * xs[0] + b2 * xs[1] + b3 * xs[2] + a1 * ys[0] + a2 * ys[1] + a3 * ys[2]
 
 
 def lowpass(x: np.ndarray, history: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -246,20 +253,11 @@ def lowpass(x: np.ndarray, history: tuple[np.ndarray, np.ndarray] | None = None)
     return y
 
 
-def state_estimate(rig: Rig, mpos_raw: np.ndarray, mpos_before: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The build's (mpos, mvel) from raw angles (n, ...) sampled every 1 ms tick: filtered or raw,
-    and the 1 ms difference (rad/s; the first tick's from ``mpos_before``, else zero)."""
-    m = lowpass(mpos_raw) if rig.state_filter else np.asarray(mpos_raw, float)
-    first = m[:1] if mpos_before is None else np.asarray(mpos_before, float)[None]
-    return m, np.diff(np.vstack([first, m]), axis=0) / TICK
-
-
 __all__ = [
     "DAC_SIGN",
     "LEGACY",
     "LPF_A",
     "LPF_B",
-    "POSITIONING",
     "PUBLIC_LOGS",
     "RIGS",
     "SOFTWARE_G",
@@ -268,6 +266,6 @@ __all__ = [
     "StateFilter",
     "get_rig",
     "lowpass",
+    "lowpass_step",
     "oppose_grip_shift",
-    "state_estimate",
 ]
