@@ -45,6 +45,7 @@ from mujoco import rollout
 
 from calibration.identify import r_squared
 from twin.commands import Commands
+from twin.control import estop_tripped, pid_torque, software_dac
 from twin.kinematics import HOME, LOWER, UPPER
 from twin.model import Twin
 from twin.params import TICK, TwinParams
@@ -56,7 +57,7 @@ from twin.realdata import (
     ServoRecording,
     motors_to_positioning_joints,
 )
-from twin.rig import LPF_A, LPF_B, get_rig, lowpass
+from twin.rig import LPF_A, LPF_B, get_rig, lowpass, lowpass_step
 from twin.transmission import CAPSTAN_RADIUS, COUPLING, NM_PER_COUNT, POSITIONING, TOOL_ON_INSERTION, TRANSMISSION
 
 HORIZON_S = 0.1  #: s, restart period and prediction horizon of check (a)
@@ -311,23 +312,22 @@ class DacPlant:
         out[:, self._qvel[tw.dof_rotor]] += dv @ COUPLING.T
         return out
 
-    def _tool_law(self, gains: tuple[np.ndarray, np.ndarray, np.ndarray], y_now: np.ndarray, y_prev: np.ndarray,
-                  integral: np.ndarray) -> np.ndarray:
-        """The tool motors' written torque (Nm, (nb, 4)) of the rig's PD(+I) on filtered angles
-        of all motors this tick and last; ``integral`` (motor rad s) is updated in place."""
-        kp, kd, ki = gains
+    def _tool_law(self, y_now: np.ndarray, y_prev: np.ndarray, integral: np.ndarray) -> np.ndarray:
+        """The tool motors' written torque (Nm, (nb, 4)) of the rig's law (twin.control's PID and
+        DAC) on filtered angles of all motors this tick and last; ``integral`` (motor rad s, (nb, 4))
+        is updated in place; ticks whose command trips the rig's e-stop are counted."""
         home = TRANSMISSION[_TOOLS] * HOME[_TOOLS]
         sp = home + y_now[:, 2:3] / TOOL_ON_INSERTION
         sp_prev = home + y_prev[:, 2:3] / TOOL_ON_INSERTION
-        err = sp - y_now[:, _TOOLS]
-        integral += err * TICK
-        mvel = (y_now[:, _TOOLS] - y_prev[:, _TOOLS]) / TICK
-        ff = self.params.servo_gains.velocity_feedforward
-        tau = kp * err + kd * (ff * (sp - sp_prev) / TICK - mvel) + ki * integral
-        counts = self.rig.dac_counts(np.concatenate([np.zeros((len(tau), 3)), tau], axis=1))[:, _TOOLS]
-        self.estop_ticks += int(np.sum(np.any(np.abs(counts) > self.rig.estop_counts, axis=1)))
-        clip = self.rig.clip[_TOOLS]
-        return np.clip(counts, -clip, clip) * NM_PER_COUNT[_TOOLS]
+        err, mvel, mvel_d, total = (np.zeros((len(y_now), 7)) for _ in range(4))
+        err[:, _TOOLS] = sp - y_now[:, _TOOLS]
+        integral += err[:, _TOOLS] * TICK
+        mvel[:, _TOOLS] = (y_now[:, _TOOLS] - y_prev[:, _TOOLS]) / TICK
+        mvel_d[:, _TOOLS] = (sp - sp_prev) / TICK
+        total[:, _TOOLS] = integral
+        tau = pid_torque(self.params.servo_gains, err, mvel, mvel_d, total)  # zero on the positioning motors
+        self.estop_ticks += int(np.sum(estop_tripped(self.rig, tau)))
+        return software_dac(self.rig, tau)[:, _TOOLS] * NM_PER_COUNT[_TOOLS]
 
     def replay(self, r: Restarts, models: mujoco.MjModel | list[mujoco.MjModel] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Replay every segment of ``r`` (for each model of ``models``, segments innermost):
@@ -357,11 +357,9 @@ class DacPlant:
             out, _ = rollout.rollout(batch, self._datas, state, ctrl)
             raw = out[:, :, self._rotor_pos[_P]]
         else:
-            g = self.params.servo_gains
-            gains = tuple(np.asarray(v, float)[_TOOLS] for v in (g.kp, g.kd, g.ki))
             raw = np.empty((nb, r.h, 3))
             integral = np.zeros((nb, 4))
-            pending = self._tool_law(gains, yh[:, 1], yh[:, 2], np.zeros((nb, 4)))  # the law of the row before
+            pending = self._tool_law(yh[:, 1], yh[:, 2], np.zeros((nb, 4)))  # the law of the row before
             ctrl = np.zeros((nb, 1, self.model.nu))
             self.tool_pull = np.empty((nb, r.h))
             x_now, y_now = xh[:, 0], yh[:, 0]
@@ -370,16 +368,13 @@ class DacPlant:
                     x_prev3 = xh
                     x_now = state[:, self._rotor_pos]
                     if self.rig.state_filter:
-                        b0, b1, b2, b3 = LPF_B
-                        a1, a2, a3 = LPF_A
-                        y_new = (b0 * x_now + b1 * x_prev3[:, 0] + b2 * x_prev3[:, 1] + b3 * x_prev3[:, 2]
-                                 + a1 * yh[:, 0] + a2 * yh[:, 1] + a3 * yh[:, 2])
+                        y_new = lowpass_step(x_now, np.moveaxis(x_prev3, 1, 0), np.moveaxis(yh, 1, 0))
                     else:
                         y_new = x_now
                     xh = np.concatenate([x_now[:, None], xh[:, :2]], axis=1)
                     yh = np.concatenate([y_new[:, None], yh[:, :2]], axis=1)
                     y_now = y_new
-                tau = self._tool_law(gains, y_now, yh[:, 1], integral)
+                tau = self._tool_law(y_now, yh[:, 1], integral)
                 applied = pending if self.rig.latency_ticks else tau
                 pending = tau
                 ctrl[:, 0, act[_TOOLS]] = applied

@@ -238,12 +238,10 @@ def test_tool_pd_follows_the_insertion_and_changes_it():
     plant = rc.DacPlant(TwinParams(), rig="uiuc-2015")
     m3 = np.array([[1.0, 2.0, 900.0]])
     y = plant.all_motors(m3)
-    gains = tuple(np.asarray(v, float)[[3, 4, 5, 6]] for v in (plant.params.servo_gains.kp, plant.params.servo_gains.kd,
-                                                                 plant.params.servo_gains.ki))
-    assert np.abs(plant._tool_law(gains, y, y, np.zeros((1, 4)))).max() == 0.0
+    assert np.abs(plant._tool_law(y, y, np.zeros((1, 4)))).max() == 0.0
     lag = y.copy()
     lag[0, 3] -= 0.05  # the roll motor 0.05 rad behind its set point
-    tau = plant._tool_law(gains, lag, lag, np.zeros((1, 4)))
+    tau = plant._tool_law(lag, lag, np.zeros((1, 4)))
     assert tau[0, 0] > 0 and np.all(tau[0, 1:] == 0)
     # uiuc-2015's jaw gains (KP 0.02, KI 0) reach the tool law
     assert plant.params.servo_gains.kp[5] == 0.02 and plant.params.servo_gains.ki[5] == 0.0
