@@ -40,7 +40,7 @@ import numpy as np
 
 from calibration.identify import torque_motion
 from twin.commands import Commands, sweep, teleop
-from twin.control import control_torque, dac_write
+from twin.control import control_torque, software_dac
 from twin.kinematics import gravity_torque
 from twin.model import Twin
 from twin.params import TICK, TwinParams
@@ -48,10 +48,8 @@ from twin.replay import SETTLE_S, _plan, gravity_feedforward, run_batched, run_r
 from twin.telemetry import Telemetry, resample_hold
 from twin.timebase import DECIMATION
 from twin.transmission import (
-    DAC_SOFT_CLIP,
     NM_PER_COUNT,
     POSITIONING,
-    joint_forces_to_capstan,
     joints_to_motors,
     motors_to_joints,
     quantise_motor,
@@ -103,16 +101,20 @@ def agreement(reference: Telemetry, other: Telemetry, log_rate_hz: float) -> dic
 def ingredients(twin: Twin, commands: Commands, ref_q_rotor: np.ndarray, ref_tau: np.ndarray) -> dict[str, list[float]]:
     """Each of the batched engine's departures from the reference law, applied alone to the
     reference's own states: RMS change of the written torque over the reference's torque RMS
-    (J1-J3; the first tick, whose velocity needs the settle, is left out)."""
-    gains = twin.params.gains
+    (J1-J3; the first tick, whose velocity needs the settle, is left out). The law is the twin's
+    rig's (twin.rig: its gravity, DAC rule and clip, and its latency: the torque written at tick k
+    is the command of tick k - 1)."""
+    gains = twin.params.servo_gains
+    rig = twin.params.rig_spec
     plan = _plan(commands, None, SETTLE_S, gains.setpoint_delay_ticks)
     keep = slice(plan.settle, None)
     setpoint = plan.setpoint[keep]
     m_true = ref_q_rotor
     m_q = quantise_motor(m_true)
     jpos_rep = motors_to_joints(m_q)
-    grav_rep = joint_forces_to_capstan(gravity_torque(jpos_rep))
-    grav_ff = gravity_feedforward(plan.setpoint)[keep]
+    grav_rep = rig.gravity_to_capstan(gravity_torque(jpos_rep, g=rig.gravity_g))
+    grav_ff = gravity_feedforward(plan.setpoint, rig=rig)[keep]
+    clip_nm = rig.clip * NM_PER_COUNT
 
     def law(m_p: np.ndarray, m_v: np.ndarray, grav: np.ndarray, sp: np.ndarray = setpoint,
             dac: bool = True, clip: bool = True) -> np.ndarray:
@@ -121,10 +123,12 @@ def ingredients(twin: Twin, commands: Commands, ref_q_rotor: np.ndarray, ref_tau
         tau = control_torque(gains, m_p, m_d, grav) + np.asarray(gains.kd) * (
             np.diff(np.vstack([m_p[:1], m_p]), axis=0) - np.diff(np.vstack([m_v[:1], m_v]), axis=0)) / TICK
         if not clip:
-            return np.round(tau / NM_PER_COUNT) * NM_PER_COUNT if dac else tau
-        if not dac:
-            return np.clip(tau, -DAC_SOFT_CLIP * NM_PER_COUNT, DAC_SOFT_CLIP * NM_PER_COUNT)
-        return dac_write(tau)[1]
+            written = rig.dac_counts(tau) * NM_PER_COUNT if dac else tau
+        elif not dac:
+            written = np.clip(tau, -clip_nm, clip_nm)
+        else:
+            written = software_dac(rig, tau) * NM_PER_COUNT
+        return np.vstack([np.zeros((1, written.shape[1])), written[:-1]]) if rig.latency_ticks else written
 
     full = law(m_q, m_q, grav_rep)
     scale = _rms(ref_tau[1:, :3])
@@ -139,7 +143,7 @@ def ingredients(twin: Twin, commands: Commands, ref_q_rotor: np.ndarray, ref_tau
         "engine_law_on_reference_states": law(m_true, m_true, grav_ff, dac=False),
     }
     out = {k: (_rms((v - ref_tau)[1:, :3]) / scale).tolist() for k, v in variants.items()}
-    out["clipped_fraction"] = np.mean(np.abs(full[:, :3]) >= DAC_SOFT_CLIP[:3] * NM_PER_COUNT[:3] - 1e-12, axis=0).tolist()
+    out["clipped_fraction"] = np.mean(np.abs(full[:, :3]) >= clip_nm[:3] - 1e-12, axis=0).tolist()
     return out
 
 
