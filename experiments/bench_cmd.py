@@ -20,7 +20,7 @@ from experiments.cli import add_mkdir_option, check_output
 from experiments.jsonio import json_text, write_json
 from twin.params import LOADS, TwinParams
 from twin.rig import RIGS
-from twin.throughput import mj_step_rate
+from twin.throughput import mj_step_rate, stage_efficiency
 
 _REPO = Path(__file__).resolve().parents[1]
 
@@ -97,6 +97,8 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "python_ticks_per_s": (python_seconds + SETTLE_S) * 1000 / py_wall,
         "physics_limit_ticks_per_s": limit,
         "batched_vs_physics_limit": limit / batched,
+        "efficiency": {"batched": stage_efficiency(int(ticks), wall, step_rate, threads, substeps),
+                       "autonomous": stage_efficiency(int(ticks), auto_wall, step_rate, threads, substeps)},
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,

@@ -63,7 +63,8 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
                    help="twin parameter file (default: the shipped calibration)")
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all cores)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="where the sessions are simulated: this process (default, --workers 1), local worker "
+                   help="where the sessions and the clean hours (one job per load) are simulated: this process "
+                   "(default, --workers 1), local worker "
                    "processes (--workers N), or Ray tasks (optional extra [ray]; RAY_ADDRESS picks a cluster, else a "
                    "local instance of --workers CPUs); the report's numbers are the same, resumption likewise")
     p.add_argument("--workers", type=int, default=None,

@@ -106,7 +106,10 @@ def tiny(mode: str) -> SequentialConfig:
 @pytest.mark.parametrize("mode", ["teleoperation", "autonomous"])
 def test_sequential_evaluation_end_to_end(tmp_path, mode):
     cfg = tiny(mode)
-    rep = run_sequential(cfg, tmp_path)
+    rep = run_sequential(cfg, tmp_path, step_rate_seconds=0.2)
+    eff = rep["timings"]["efficiency"]  # every simulated stage against the mj_step rate of this run
+    assert {"sessions", "clean_hours", "persistent_trials", "adaptive"} <= set(eff)
+    assert all(e["ticks"] > 0 and 0.0 < e["efficiency"] < 1.5 for e in eff.values())
     budgets = rep["sequential_budgets"]["sequential_cusum[torque_motion]"]["budgets"]
     assert budgets[0]["budget_per_h"] == 100.0 and budgets[0]["threshold"] is not None
     assert all(not b["estimable"] for b in budgets)  # a minute of clean hours estimates nothing
@@ -128,6 +131,7 @@ def test_sequential_evaluation_end_to_end(tmp_path, mode):
     # the same configuration resumes every stage and gives the same numbers
     again = run_sequential(cfg, tmp_path)
     assert again["rows"] == rep["rows"] and again["adaptive"] == rep["adaptive"]
+    assert again["timings"]["efficiency"] == {}  # nothing simulated in the resumed run
 
 
 def test_bad_configurations_are_refused():

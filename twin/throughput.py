@@ -26,3 +26,30 @@ def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
     t = time.perf_counter()
     rollout.rollout(twin.model, data, state0, control)
     return nstep / (time.perf_counter() - t)
+
+
+def cores_available() -> int:
+    """CPUs this process may run on (its affinity where the platform tells it, else the count)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        return os.cpu_count() or 1
+
+
+def stage_efficiency(ticks: int, wall_s: float, mj_step_per_s: float | None, parallel: int, substeps: int) -> dict:
+    """A stage's physics cost against the physics limit, both from the same run.
+
+    ``ticks``: 1 kHz control ticks the stage stepped (each ``substeps`` mj_steps); ``wall_s``: its
+    wall time (s); ``mj_step_per_s``: the raw single-thread rate measured in the same run
+    (``mj_step_rate``); ``parallel``: the cores the stage could use (threads x workers, at most
+    the machine's). ``limit_s`` = ticks x substeps / (mj_step_per_s x parallel) is the time MuJoCo
+    alone needs on those cores; ``efficiency`` = limit_s / wall_s (1: nothing but physics, at
+    full use of the cores). None where the rate was not measured or nothing was stepped.
+    """
+    limit = None if not mj_step_per_s or ticks <= 0 else ticks * substeps / (mj_step_per_s * parallel)
+    return {"ticks": int(ticks), "wall_s": float(wall_s), "parallel": int(parallel), "substeps": int(substeps),
+            "mj_step_per_s": mj_step_per_s, "limit_s": limit,
+            "efficiency": None if limit is None or wall_s <= 0 else limit / wall_s,
+            "mj_step_equivalents": None if not mj_step_per_s else float(wall_s * mj_step_per_s)}

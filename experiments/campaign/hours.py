@@ -47,6 +47,7 @@ from twin.timebase import ticks as tick_count
 from twin.trial import telemetry_from_run
 
 MANIFEST = "manifest.json"
+TIMING = "timing.json"  #: run metadata of the stage, apart from its results (manifest and chunks)
 
 
 @dataclass(frozen=True)
@@ -134,87 +135,162 @@ def _scored(t_start: np.ndarray, cfg: CampaignConfig, rate: float) -> np.ndarray
     return same & (np.mod(t_start + 1e-9, seg) >= cfg.scored_from_s)
 
 
-def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads: int | None = None,
-                   progress: Callable[[float], None] | None = None) -> dict[str, Any]:
-    """Simulate every lane and write its windows under ``root``; returns the manifest (also
-    written as ``root/manifest.json`` last, so a folder without one is incomplete). ``progress``
-    gets simulated lane-seconds done."""
+@dataclass
+class LoadHours:
+    """One load's clean hours, as a job returns them: its chunk files' names in order, the
+    arrays of those not yet written (``chunks``, empty when the job wrote them itself), the
+    decisions per split, the ticks it stepped and its wall time (s)."""
+
+    load: str
+    files: list[str]
+    chunks: list[dict[str, np.ndarray]]
+    decisions: dict[str, int]
+    ticks: int
+    seconds: float
+
+
+def simulate_load(cfg: CampaignConfig, params: TwinParams, load: str, threads: int | None = None,
+                  root: Path | None = None, progress: Callable[[float], None] | None = None) -> LoadHours:
+    """Simulate every lane of ``load`` (one batched call per chunk, all its lanes together) and
+    cut its windows: an executor's job. With ``root`` each chunk file is written there as it is
+    made (in this process); without, the arrays come back in ``LoadHours.chunks`` for the caller
+    to write (a worker process or a Ray task). ``progress`` gets simulated lane-seconds done."""
     t0 = time.perf_counter()
     rate = twin_rate(cfg, params)
-    lanes = hour_lanes(cfg)
     rows_per_window = DECIMATION * WINDOW
     seg_ticks = tick_count(cfg.clean_segment_s)
     chunk_ticks = tick_count(cfg.clean_chunk_s)
     delay = params.gains.setpoint_delay_ticks
-    files: list[str] = []
-    counts = {s: 0 for s in HOUR_SPLITS}
-    for load in sorted({ln.load for ln in lanes}, key=cfg.loads.index):
-        twin = Twin(load, params, servo_in_engine=True)
-        states = [_LaneState(ln) for ln in lanes if ln.load == load]
-        n_chunks = max(int(round(ls.lane.seconds / cfg.clean_chunk_s)) for ls in states)
-        for c in range(n_chunks):
-            active = [ls for ls in states if c * cfg.clean_chunk_s < ls.lane.seconds - 1e-9]
-            tick0 = c * chunk_ticks
-            trials = []
-            for ls in active:
-                seg = tick0 // seg_ticks
-                if seg != ls.segment:
-                    ls.commands = session_commands(ls.lane.generator, cfg.clean_segment_s, ls.lane.seed * 1000 + seg,
-                                                   ls.pose)
-                    ls.segment = seg
-                a = tick0 - seg * seg_ticks
-                piece = ls.commands.jpos_d[a: a + chunk_ticks]
-                if len(piece) < chunk_ticks:  # a chunk crossing a segment's end: continue with the next segment
-                    raise ValueError("CampaignConfig: clean_chunk_s must divide clean_segment_s")
-                trials.append(Commands(piece, f"{ls.lane.name}[{tick0}:]"))
-            first = c == 0
-            if cfg.mode == "autonomous":  # the controller's state is carried from chunk to chunk
-                cont = run_continued(twin, "autonomous", [(t, None) for t in trials], rate,
-                                     start=None if first else [ls.auto for ls in active], tick0=tick0, threads=threads)
-                runs = [r.raw for r in cont]
-                for ls, r in zip(active, cont):
-                    ls.auto = r.state
+    out = LoadHours(load, [], [], {s: 0 for s in HOUR_SPLITS}, 0, 0.0)
+    twin = Twin(load, params, servo_in_engine=True)
+    states = [_LaneState(ln) for ln in hour_lanes(cfg) if ln.load == load]
+    n_chunks = max(int(round(ls.lane.seconds / cfg.clean_chunk_s)) for ls in states)
+    for c in range(n_chunks):
+        active = [ls for ls in states if c * cfg.clean_chunk_s < ls.lane.seconds - 1e-9]
+        tick0 = c * chunk_ticks
+        trials = []
+        for ls in active:
+            seg = tick0 // seg_ticks
+            if seg != ls.segment:
+                ls.commands = session_commands(ls.lane.generator, cfg.clean_segment_s, ls.lane.seed * 1000 + seg,
+                                               ls.pose)
+                ls.segment = seg
+            a = tick0 - seg * seg_ticks
+            piece = ls.commands.jpos_d[a: a + chunk_ticks]
+            if len(piece) < chunk_ticks:  # a chunk crossing a segment's end: continue with the next segment
+                raise ValueError("CampaignConfig: clean_chunk_s must divide clean_segment_s")
+            trials.append(Commands(piece, f"{ls.lane.name}[{tick0}:]"))
+        first = c == 0
+        if cfg.mode == "autonomous":  # the controller's state is carried from chunk to chunk
+            cont = run_continued(twin, "autonomous", [(t, None) for t in trials], rate,
+                                 start=None if first else [ls.auto for ls in active], tick0=tick0, threads=threads)
+            runs = [r.raw for r in cont]
+            for ls, r in zip(active, cont):
+                ls.auto = r.state
+        else:
+            runs = run_batched(twin, [(t, None) for t in trials], threads=threads,
+                               settle_s=SETTLE_S if first else 0.0,
+                               start=None if first else [ls.state for ls in active],
+                               history=None if first else [ls.history for ls in active])
+        out.ticks += sum(r.ticks for r in runs)
+        obs_parts = []
+        for ls, cmds, run in zip(active, trials, runs):
+            ls.history = (cmds.jpos_d if ls.history is None else np.vstack([ls.history, cmds.jpos_d]))[-(delay + 1):]
+            ls.state = (run.final_state, run.creep)
+            ls.pose = cmds.jpos_d[-1]
+            ls.buffer = _cat(ls.buffer, logged_rows(run, tick0, rate, cfg.torque_logging))
+            n_win = len(ls.buffer) // rows_per_window
+            if n_win == 0:
+                continue
+            cut = ls.buffer.take(slice(0, n_win * rows_per_window))
+            ls.buffer = ls.buffer.take(slice(n_win * rows_per_window, None))
+            ls.buffer_row0 += n_win * rows_per_window
+            obs, cmd = windows_both(cut, ls.lane.name, np.arange(n_win, dtype=np.int64) * WINDOW)
+            keep = _scored(obs.t_start, cfg, rate)
+            seg_of = np.floor(obs.t_start / cfg.clean_segment_s + 1e-9).astype(np.int64)
+            split = np.array(ls.lane.segment_splits, dtype=object)[np.minimum(seg_of, len(ls.lane.segment_splits) - 1)]
+            obs_parts.append((split[keep], obs.take(keep), cmd[keep]))
+            for name in HOUR_SPLITS:
+                out.decisions[name] += int(np.sum(split[keep] == name))
+        if obs_parts:
+            name = f"{load}-{c:05d}.npz"
+            arrays = _chunk_arrays(obs_parts)
+            if root is None:
+                out.chunks.append(arrays)
             else:
-                runs = run_batched(twin, [(t, None) for t in trials], threads=threads,
-                                   settle_s=SETTLE_S if first else 0.0,
-                                   start=None if first else [ls.state for ls in active],
-                                   history=None if first else [ls.history for ls in active])
-            obs_parts = []
-            for ls, cmds, run in zip(active, trials, runs):
-                ls.history = (cmds.jpos_d if ls.history is None else np.vstack([ls.history, cmds.jpos_d]))[-(delay + 1):]
-                ls.state = (run.final_state, run.creep)
-                ls.pose = cmds.jpos_d[-1]
-                ls.buffer = _cat(ls.buffer, logged_rows(run, tick0, rate, cfg.torque_logging))
-                n_win = len(ls.buffer) // rows_per_window
-                if n_win == 0:
-                    continue
-                cut = ls.buffer.take(slice(0, n_win * rows_per_window))
-                ls.buffer = ls.buffer.take(slice(n_win * rows_per_window, None))
-                ls.buffer_row0 += n_win * rows_per_window
-                obs, cmd = windows_both(cut, ls.lane.name, np.arange(n_win, dtype=np.int64) * WINDOW)
-                keep = _scored(obs.t_start, cfg, rate)
-                seg_of = np.floor(obs.t_start / cfg.clean_segment_s + 1e-9).astype(np.int64)
-                split = np.array(ls.lane.segment_splits, dtype=object)[np.minimum(seg_of, len(ls.lane.segment_splits) - 1)]
-                obs_parts.append((split[keep], obs.take(keep), cmd[keep]))
-                for name in HOUR_SPLITS:
-                    counts[name] += int(np.sum(split[keep] == name))
-            if obs_parts:
-                name = f"{load}-{c:05d}.npz"
-                _save_chunk(root / name, obs_parts)
-                files.append(name)
+                _save_chunk(root / name, arrays)
+            out.files.append(name)
+        if progress is not None:
+            progress(len(active) * cfg.clean_chunk_s)
+    out.seconds = time.perf_counter() - t0
+    return out
+
+
+def _load_record(root: Path, load: str) -> Path:
+    """Where a finished load's record lives (written after its chunk files: a load without one is redone)."""
+    return root / f"load-{load}.json"
+
+
+def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads: int | None = None,
+                   progress: Callable[[float], None] | None = None, executor: Any | None = None) -> dict[str, Any]:
+    """Simulate every lane and write its windows under ``root``; returns the manifest (also
+    written as ``root/manifest.json`` last, so a folder without one is incomplete).
+
+    One job per load (``simulate_load``), on ``executor`` (experiments.executor; None or a local
+    one of one worker: in this process, chunk by chunk); each finished load's files and record
+    (``load-<load>.json``: its files, decisions, ticks and wall time) are written as it ends, so a
+    rerun redoes only the loads not finished. The chunk files and the manifest do not depend on
+    where the jobs ran (the manifest holds no timing; ``timing.json`` beside it does: the stage's
+    wall time, ticks and each load's). ``progress`` gets simulated lane-seconds done (chunk by
+    chunk in this process, load by load on workers)."""
+    t0 = time.perf_counter()
+    rate = twin_rate(cfg, params)
+    lanes = hour_lanes(cfg)
+    loads = sorted({ln.load for ln in lanes}, key=cfg.loads.index)
+    seconds_of = {ld: sum(ln.seconds for ln in lanes if ln.load == ld) for ld in loads}
+    done: dict[str, dict[str, Any]] = {}
+    for load in loads:
+        rec = _load_record(root, load)
+        if rec.is_file():
+            done[load] = json.loads(rec.read_text())
             if progress is not None:
-                progress(len(active) * cfg.clean_chunk_s)
+                progress(seconds_of[load])
+
+    def finished(load: str, res: LoadHours) -> None:  # in this process: write the load's files, then its record
+        for name, arrays in zip(res.files, res.chunks):
+            _save_chunk(root / name, arrays)
+        done[load] = {"files": res.files, "decisions": res.decisions, "ticks": res.ticks, "seconds": res.seconds}
+        write_text(_load_record(root, load), json.dumps(done[load], indent=1) + "\n")
+
+    todo = [ld for ld in loads if ld not in done]
+    in_process = executor is None or (getattr(executor, "name", "") == "local" and getattr(executor, "workers", 0) == 1)
+    if in_process:
+        for load in todo:
+            finished(load, simulate_load(cfg, params, load, threads, root, progress))
+    elif todo:
+        def landed(k: int, res: LoadHours) -> None:
+            finished(todo[k], res)
+            if progress is not None:
+                progress(seconds_of[todo[k]])
+
+        executor.run(simulate_load, [(cfg, params, load, threads) for load in todo], on_done=landed)
+    counts = {s: sum(done[ld]["decisions"][s] for ld in loads) for s in HOUR_SPLITS}
     manifest = {
-        "files": files, "decisions": counts, "row_rate_hz": rate, "decisions_per_hour": decisions_per_hour(rate),
+        "files": [f for ld in loads for f in done[ld]["files"]], "decisions": counts, "row_rate_hz": rate,
+        "decisions_per_hour": decisions_per_hour(rate),
         "hours": {s: counts[s] / decisions_per_hour(rate) for s in HOUR_SPLITS},
-        "lanes": [dataclasses.asdict(ln) for ln in lanes], "seconds": time.perf_counter() - t0,
+        "lanes": [dataclasses.asdict(ln) for ln in lanes],
     }
+    timing = {"seconds": time.perf_counter() - t0, "ticks": sum(int(done[ld]["ticks"]) for ld in loads),
+              "loads": {ld: {"ticks": done[ld]["ticks"], "seconds": done[ld]["seconds"]} for ld in loads},
+              "resumed_loads": [ld for ld in loads if ld not in todo]}
+    write_text(root / TIMING, json.dumps(timing, indent=1) + "\n")
     write_text(root / MANIFEST, json.dumps(manifest, indent=1) + "\n")
     return manifest
 
 
-def _save_chunk(path: Path, parts: list[tuple[np.ndarray, WindowSet, np.ndarray]]) -> None:
-    arrays = {
+def _chunk_arrays(parts: list[tuple[np.ndarray, WindowSet, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {
         "split": np.concatenate([s for s, _, _ in parts]).astype(str),
         "session": np.concatenate([w.session for _, w, _ in parts]).astype(str),
         "t_start": np.concatenate([w.t_start for _, w, _ in parts]),
@@ -222,9 +298,19 @@ def _save_chunk(path: Path, parts: list[tuple[np.ndarray, WindowSet, np.ndarray]
         "aux": np.concatenate([w.aux for _, w, _ in parts]).astype(np.float32),
         "x_cmd": np.concatenate([c for _, _, c in parts]).astype(np.float32),
     }
+
+
+def _save_chunk(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """One chunk's windows as an NPZ, atomically (np.savez stamps no time: same arrays, same bytes)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
+
+
+def load_timing(root: Path) -> dict[str, Any] | None:
+    """The run record of a finished clean-hours folder (wall time, ticks), or None."""
+    path = root / TIMING
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def load_manifest(root: Path) -> dict[str, Any] | None:

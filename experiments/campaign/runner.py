@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -44,7 +45,7 @@ from experiments.campaign.config import (
     evaluation_key,
     stage_key,
 )
-from experiments.campaign.hours import hour_lanes, load_manifest, score_hours, simulate_hours
+from experiments.campaign.hours import hour_lanes, load_manifest, load_timing, score_hours, simulate_hours
 from experiments.campaign.rows import empty_row, evaluate_row
 from experiments.campaign.sessions import (
     SessionData,
@@ -59,6 +60,7 @@ from experiments.campaign.sessions import (
 from experiments.jsonio import finite
 from twin.atomic import write_text
 from twin.params import TwinParams
+from twin.throughput import stage_efficiency
 from twin.timebase import common_rate, decisions_per_hour
 
 #: The stream whose detectors carry the negative controls (the paper's reported stream).
@@ -127,6 +129,39 @@ def _provenance(data: str | Path | None, specs: list[SessionSpec], params: TwinP
     return {"logs": [[f, Path(f).stat().st_size, Path(f).stat().st_mtime_ns] for f in files]}
 
 
+EFFICIENCY_NOTE = ("per simulated stage computed in this run: ticks stepped, wall s, the cores it could use (parallel), "
+                   "limit_s = ticks x substeps / (mj_step_per_s x parallel), the time MuJoCo alone needs, and "
+                   "efficiency = limit_s / wall_s (twin.throughput.stage_efficiency); a stage resumed from its files "
+                   "counts only what this run computed")
+
+
+def job_parallelism(executor: Any, threads: int | None) -> tuple[int | None, int]:
+    """Threads each simulation job runs with, and the cores a stage could use.
+
+    In this process a job uses ``threads`` (default: all cores); with local worker processes or
+    Ray tasks each job gets ``threads`` or, by default, the cores shared out among the workers
+    (at least 1), so the workers do not oversubscribe the machine."""
+    from twin.throughput import cores_available
+
+    cores = cores_available()
+    if executor.name == "ray":
+        cpus = int(executor.describe().get("cpus", cores)) or cores
+        return threads or 1, cpus
+    workers = getattr(executor, "workers", 1)
+    if workers == 1:
+        return threads, min(cores, threads or cores)
+    per_job = threads or max(1, cores // workers)
+    return per_job, min(cores, workers * per_job)
+
+
+def _efficiency_line(stage: str, e: dict[str, Any]) -> str:
+    """One line of --progress output on a finished stage's physics efficiency."""
+    if e["efficiency"] is None:
+        return f"{stage}: {e['ticks']:,} ticks in {e['wall_s']:.1f} s (mj_step rate not measured: no efficiency)"
+    return (f"{stage}: {e['ticks']:,} ticks in {e['wall_s']:.1f} s on {e['parallel']} core(s), "
+            f"{e['efficiency']:.2f} of the physics limit ({e['limit_s']:.1f} s at {e['mj_step_per_s']:,.0f} mj_step/s)")
+
+
 def _session_job(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams, threads: int | None,
                  data: str | Path | None) -> SessionData:
     """One session's windows: simulated by the twin, or read from real logs (an executor's job)."""
@@ -143,6 +178,7 @@ def run_campaign(
     progress: bool = False,
     step_rate_seconds: float = 0.0,
     executor: Any | None = None,
+    step_rate: float | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a campaign; returns the report (rows, alarm budgets, controls, config, timings).
 
@@ -150,7 +186,8 @@ def run_campaign(
     injected analytically; no clean hours, so no alarm budget is estimable); otherwise the twin
     simulates every session and the clean hours with ``params`` (default TwinParams.default()).
     ``step_rate_seconds`` > 0: first measure the raw single-thread ``mj_step`` rate of the model
-    over that much simulated time (twin.throughput.mj_step_rate), kept in the report's timings.
+    over that much simulated time (twin.throughput.mj_step_rate), kept in the report's timings
+    with each simulated stage's efficiency against it; ``step_rate``: a rate measured already.
     ``executor`` (experiments.executor; default: this process): where the sessions not yet on disk
     are simulated (local processes, a Ray cluster); each is written as it finishes, and the
     numbers do not depend on where it ran.
@@ -170,11 +207,22 @@ def run_campaign(
                                                      "campaign_version": CAMPAIGN_VERSION, "config": cfg.to_dict()},
                                                     indent=1) + "\n")
     wall: dict[str, float] = {}
-    step_rate = None
-    if step_rate_seconds > 0:
+    if step_rate is None and step_rate_seconds > 0:
         from twin.throughput import mj_step_rate
 
         step_rate = mj_step_rate("500g", step_rate_seconds)
+    from experiments.executor import LocalExecutor
+
+    executor = executor or LocalExecutor(1)
+    job_threads, parallel = job_parallelism(executor, threads)
+    efficiency: dict[str, dict[str, Any]] = {}
+
+    def tell(msg: str) -> None:  # a stage's summary: in the log, or under the progress bars
+        if progress and log is None:
+            from tqdm import tqdm
+
+            tqdm.write(msg, file=sys.stderr)
+        say(msg)
     # -- 1. sessions --
     t0 = time.perf_counter()
     sessions: list[tuple[SessionSpec, SessionData]] = []
@@ -197,16 +245,17 @@ def run_campaign(
         bar.update(1)
 
     if todo:
-        from experiments.executor import LocalExecutor
-
         say(f"{'simulating' if data is None else 'reading'} {len(todo)} session(s)")
-        (executor or LocalExecutor(1)).run(_session_job, [(cfg, specs[i], params, threads, data) for i in todo],
-                                           on_done=finished)
+        executor.run(_session_job, [(cfg, specs[i], params, job_threads, data) for i in todo], on_done=finished)
     for i, spec in enumerate(specs):
         gen_seconds[spec.split] += done[i].seconds
         sessions.append((spec, done[i]))
     bar.close()
     wall["sessions_s"] = time.perf_counter() - t0
+    if data is None and todo:
+        efficiency["sessions"] = stage_efficiency(sum(done[i].ticks for i in todo), wall["sessions_s"], step_rate,
+                                                  parallel, params.substeps)
+        tell(_efficiency_line("sessions", efficiency["sessions"]))
     # -- 2. clean hours --
     t0 = time.perf_counter()
     manifest = None
@@ -216,9 +265,15 @@ def run_campaign(
             lanes = hour_lanes(cfg)
             say(f"simulating {sum(ln.seconds for ln in lanes) / 3600:.2f} clean hours in {len(lanes)} lanes")
             bar = _bar(progress, sum(ln.seconds for ln in lanes), "clean hours", "lane-s")
-            manifest = simulate_hours(cfg, params, st.hours_root, threads, progress=bar.update)
+            manifest = simulate_hours(cfg, params, st.hours_root, job_threads, progress=bar.update, executor=executor)
             bar.close()
             st.computed.append("clean hours")
+            timing = load_timing(st.hours_root) or {}
+            resumed_ticks = sum(int(v["ticks"]) for k, v in timing.get("loads", {}).items()
+                                if k in timing.get("resumed_loads", []))
+            efficiency["clean_hours"] = stage_efficiency(int(timing.get("ticks", 0)) - resumed_ticks,
+                                                         time.perf_counter() - t0, step_rate, parallel, params.substeps)
+            tell(_efficiency_line("clean hours", efficiency["clean_hours"]))
         else:
             st.resumed.append("clean hours")
     wall["clean_hours_s"] = time.perf_counter() - t0
@@ -242,6 +297,8 @@ def run_campaign(
     report = build_report(cfg, st, sessions, results, gen_seconds, points, data, manifest, wall,
                           time.perf_counter() - t_run)
     report["timings"]["mj_step_per_s"] = step_rate
+    report["timings"]["efficiency"] = finite(efficiency)
+    report["timings"]["efficiency_note"] = EFFICIENCY_NOTE
     write_text(st.root / "report.json", json.dumps(report, indent=1) + "\n")
     return report
 
@@ -417,7 +474,7 @@ def build_report(cfg: CampaignConfig, st: Stages, sessions: list[tuple[SessionSp
     timings = {
         "data_generation_s": sum(gen_seconds.values()),
         "data_generation_by_split_s": gen_seconds,
-        "clean_hours_simulation_s": None if manifest is None else manifest.get("seconds"),
+        "clean_hours_simulation_s": None if st.hours_root is None else (load_timing(st.hours_root) or {}).get("seconds"),
         "stages_this_run_s": wall,
         "this_run_wall_s": run_wall,
         "fit_s": {f"{s}/{d}": r.get("info", {}).get("fit_seconds") for (s, d), r in results.items()},

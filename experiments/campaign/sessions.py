@@ -129,6 +129,7 @@ class SessionData:
     x_cmd: dict[str, np.ndarray]
     seconds: float
     row_rate_hz: float  #: rows/s of the session's log(s), from which its frames and windows were cut
+    ticks: int = 0  #: 1 kHz ticks the twin stepped to make it (0 for real logs), its physics cost
 
     ROLES = ("clean", "injected", "injected_clean")
 
@@ -141,7 +142,8 @@ class SessionData:
 def save_session(path: Path, data: SessionData) -> None:
     """Store a session's windows as one NPZ (strings as unicode arrays, no pickles), atomically."""
     arrays: dict[str, np.ndarray] = {"level": data.level, "physical_mm": data.physical_mm,
-                                     "seconds": np.array(data.seconds), "row_rate_hz": np.array(data.row_rate_hz)}
+                                     "seconds": np.array(data.seconds), "row_rate_hz": np.array(data.row_rate_hz),
+                                     "ticks": np.array(data.ticks, np.int64)}
     for role in SessionData.ROLES:
         ws = getattr(data, role)
         for f in fields(WindowSet):
@@ -166,7 +168,8 @@ def load_session(path: Path) -> SessionData:
         sets = {role: load_window_set(z, role) for role in SessionData.ROLES}
         return SessionData(**sets, level=z["level"], physical_mm=z["physical_mm"],
                            x_cmd={r: z[f"{r}.x_cmd"] for r in SessionData.ROLES},
-                           seconds=float(z["seconds"]), row_rate_hz=float(z["row_rate_hz"]))
+                           seconds=float(z["seconds"]), row_rate_hz=float(z["row_rate_hz"]),
+                           ticks=int(z["ticks"]) if "ticks" in z else 0)
 
 
 @dataclass(frozen=True)
@@ -272,7 +275,7 @@ def physical_displacement_mm(attacked: RawRun, clean: RawRun, frame_times: np.nd
 
 
 def _assemble(clean: tuple[WindowSet, np.ndarray], parts: list[tuple[WindowSet, np.ndarray, WindowSet, np.ndarray, int, float]],
-              empty: tuple[WindowSet, np.ndarray], seconds: float, rate: float) -> SessionData:
+              empty: tuple[WindowSet, np.ndarray], seconds: float, rate: float, ticks: int = 0) -> SessionData:
     if parts:
         inj, twin_ = concat([p[0] for p in parts]), concat([p[2] for p in parts])
         inj_cmd, twin_cmd = np.concatenate([p[1] for p in parts]), np.concatenate([p[3] for p in parts])
@@ -282,7 +285,7 @@ def _assemble(clean: tuple[WindowSet, np.ndarray], parts: list[tuple[WindowSet, 
         inj, inj_cmd, twin_, twin_cmd = empty[0], empty[1], empty[0], empty[1]
         level, phys = np.zeros(0, np.int64), np.zeros(0)
     return SessionData(clean[0], inj, twin_, level, phys,
-                       {"clean": clean[1], "injected": inj_cmd, "injected_clean": twin_cmd}, seconds, rate)
+                       {"clean": clean[1], "injected": inj_cmd, "injected_clean": twin_cmd}, seconds, rate, ticks)
 
 
 def twin_rate(cfg: CampaignConfig, params: TwinParams) -> float:
@@ -406,7 +409,8 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
         obs_twin, cmd_twin = twins[s]
         phys = 0.0 if run is None else physical_displacement_mm(run, base, att.time[::DECIMATION], p.injection, a / TICKS_PER_S)
         parts.append((obs, cmd, obs_twin, cmd_twin, p.level, phys * float(obs.label[0])))
-    return _assemble(clean, parts, empty, time.perf_counter() - t_begin, rate)
+    ticks = full.ticks + sum(r.ticks for r in results.values())
+    return _assemble(clean, parts, empty, time.perf_counter() - t_begin, rate, ticks)
 
 
 def _offset(tel: Telemetry, ticks: int) -> Telemetry:

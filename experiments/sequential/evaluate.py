@@ -85,7 +85,9 @@ from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.config import code_fingerprint
 from experiments.campaign.hours import Lane, iter_hours, load_manifest
+from experiments.campaign.runner import EFFICIENCY_NOTE, job_parallelism
 from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
+from experiments.executor import LocalExecutor
 from experiments.jsonio import finite
 from experiments.sequential.streams import clean_state, run_streams, window_end_times
 from twin.atomic import atomic_path, write_text
@@ -93,6 +95,7 @@ from twin.autonomous import check_mode
 from twin.injection import POINTS, Injection, nominal_magnitude
 from twin.model import Twin
 from twin.params import TwinParams
+from twin.throughput import stage_efficiency
 from twin.timebase import TICKS_PER_S, decisions_per_hour, frame_rate, window_seconds
 
 #: Sources whose text decides the trials' and the adaptive runs' numbers.
@@ -293,8 +296,10 @@ def _trial_specs(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams
 
 
 def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Any],
-                      root: Path, threads: int | None, progress: bool) -> list[dict[str, Any]]:
-    """Simulate (or load) every test session's trials; per trial its meta and the stored file."""
+                      root: Path, threads: int | None, progress: bool,
+                      tally: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+    """Simulate (or load) every test session's trials; per trial its meta and the stored file;
+    ``tally`` gets the ticks the engine stepped."""
     rate = twin_rate(ccfg, params)
     tests = [s for s in twin_sessions(ccfg) if s.split == "test"][: cfg.sessions]
     if len(tests) < cfg.sessions:
@@ -313,10 +318,10 @@ def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinP
         if not path.is_file():
             twin = twins.setdefault(s.load, Twin(s.load, params, servo_in_engine=True))
             cmds = session_commands(s.generator, t0 + cfg.horizon_s + 1.0, s.seed)
-            state = clean_state(twin, cfg.mode, cmds, tick0, rate, threads)
+            state = clean_state(twin, cfg.mode, cmds, tick0, rate, threads, tally=tally)
             streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None] + [i for _, i in specs],
                                   ["clean"] + [n for n, _ in specs], cfg.horizon_s, rate, ccfg.torque_logging,
-                                  cfg.segment_s, threads, progress=bar.update)
+                                  cfg.segment_s, threads, progress=bar.update, tally=tally)
             _save_streams(path, streams, dets, rate)
         else:
             bar.update((n_trials + 1) * cfg.horizon_s)
@@ -415,8 +420,9 @@ def goal(cfg: SequentialConfig, rows: list[dict[str, Any]]) -> list[dict[str, An
 
 def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Any],
              std: dict[str, Standardiser], budgets: dict[str, Any], root: Path, threads: int | None,
-             progress: bool) -> list[dict[str, Any]]:
-    """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm``."""
+             progress: bool, tally: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+    """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm``;
+    ``tally`` gets the ticks the engine stepped."""
     from detectors.sequential import cusum
 
     if cfg.adaptive_seconds <= 0 or not cfg.adaptive_points:
@@ -441,7 +447,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
         injs = [Injection(point, "ramp", joint, nominal_magnitude(point, joint, deg, params.gains), onset,
                           onset + cfg.adaptive_seconds) for deg in cfg.adaptive_final_deg]
         if not path.is_file():
-            state = state or clean_state(twin, cfg.mode, cmds, tick0, rate, threads)
+            state = state or clean_state(twin, cfg.mode, cmds, tick0, rate, threads, tally=tally)
 
             scored: dict[tuple[str, str], tuple[int, list[np.ndarray]]] = {}
 
@@ -467,7 +473,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
             streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None, *injs],
                                   ["clean"] + [f"{point}/{d:g}" for d in cfg.adaptive_final_deg],
                                   cfg.adaptive_seconds, rate, ccfg.torque_logging, cfg.segment_s, threads,
-                                  after_segment=stop, progress=bar.update)
+                                  after_segment=stop, progress=bar.update, tally=tally)
             _save_streams(path, streams, dets, rate)
         else:
             bar.update((len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds)
@@ -539,8 +545,11 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     wall: dict[str, float] = {}
     t = time.perf_counter()
     say(f"campaign {ccfg.name}: sessions, clean hours, fitted detectors")
-    report = run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say)
+    report = run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say, step_rate=step_rate)
     wall["campaign_s"] = time.perf_counter() - t
+    _, parallel = job_parallelism(LocalExecutor(1), threads)
+    stepped = {"persistent_trials": 0, "adaptive": 0}
+    efficiency = dict(report["timings"].get("efficiency", {}))
     root = out / f"sequential-{cfg.key()}"
     root.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
@@ -550,14 +559,19 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     wall["budgets_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("persistent trials")
-    meta = persistent_trials(cfg, ccfg, params, dets, root, threads, progress)
-    rows, clean_alarms = trial_rows(cfg, meta, budgets["detectors"], std, budgets["row_rate_hz"])
+    meta = persistent_trials(cfg, ccfg, params, dets, root, threads, progress,
+                             tally=lambda n: stepped.__setitem__("persistent_trials", stepped["persistent_trials"] + n))
     wall["persistent_trials_s"] = time.perf_counter() - t
+    rows, clean_alarms = trial_rows(cfg, meta, budgets["detectors"], std, budgets["row_rate_hz"])
     t = time.perf_counter()
     say("adaptive attacker")
     adapt = adaptive(cfg, ccfg, params, dets, std, budgets["detectors"], out / f"sequential-adaptive-{cfg.key('adaptive')}",
-                     threads, progress)
+                     threads, progress, tally=lambda n: stepped.__setitem__("adaptive", stepped["adaptive"] + n))
     wall["adaptive_s"] = time.perf_counter() - t
+    for stage, n in stepped.items():
+        if n:
+            efficiency[stage] = stage_efficiency(n, wall[f"{stage}_s"], step_rate, parallel, params.substeps)
+            say(f"{stage}: {efficiency[stage]['efficiency'] or float('nan'):.2f} of the physics limit")
     wall["this_run_wall_s"] = time.perf_counter() - t_run
     rep = finite({
         "mode": cfg.mode, "git": _git_state(), "config": cfg.to_dict(), "campaign_config": ccfg.to_dict(),
@@ -567,7 +581,7 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
         "clean_hours": {"hours": budgets["hours"], "decisions": budgets["decisions"]},
         "sequential_budgets": {sequential_name(d): v for d, v in budgets["detectors"].items()},
         "rows": rows, "goal": goal(cfg, rows), "clean_trial_alarms": clean_alarms, "adaptive": adapt,
-        "timings": {**wall, "mj_step_per_s": step_rate,
+        "timings": {**wall, "mj_step_per_s": step_rate, "efficiency": efficiency, "efficiency_note": EFFICIENCY_NOTE,
                     "note": "this run's stages; a resumed stage takes only the time to load it"},
         "campaign_timings": report["timings"],
         "definitions": __doc__,

@@ -67,12 +67,13 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
                 injections: Sequence[Injection | None], names: Sequence[str], seconds: float, rate: float,
                 torque_logging: str = "execution", segment_s: float = 30.0, threads: int | None = None,
                 after_segment: Callable[[list[Stream]], bool] | None = None,
-                progress: Callable[[float], None] | None = None) -> list[Stream]:
+                progress: Callable[[float], None] | None = None,
+                tally: Callable[[int], None] | None = None) -> list[Stream]:
     """Streams of ``seconds`` from session tick ``tick0`` (state ``start``) along the session's
     path ``path`` (its commands from tick 0), one per injection (session clock; None: a clean
     stream), plus the clean trial they are measured against (always simulated, not returned
     unless one of ``injections`` is None). ``after_segment`` may stop the run early (return
-    True); ``progress`` gets simulated trial-seconds."""
+    True); ``progress`` gets simulated trial-seconds; ``tally`` the ticks the engine stepped."""
     n_total = tick_count(seconds)
     if tick0 + n_total > path.n:
         raise ValueError(f"run_streams: {seconds} s from tick {tick0} runs past the path's {path.n} ticks")
@@ -89,6 +90,8 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
         piece = Commands(path.jpos_d[a:a + n], f"{path.source}[{a}:{a + n}]")
         jobs = [(piece, None)] + [(piece, shifted(injections[i], a / TICKS_PER_S)) for i in simulate]
         runs = run_continued(twin, mode, jobs, rate, start=states, tick0=a, threads=threads)
+        if tally is not None:
+            tally(sum(r.raw.ticks for r in runs))
         states = [r.state for r in runs]
         clean = runs[0].raw
         clean_rows = logged_rows(clean, a, rate, torque_logging)
@@ -122,12 +125,16 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
     return streams
 
 
-def clean_state(twin: Twin, mode: str, path: Commands, tick: int, rate: float, threads: int | None = None) -> AutoState:
-    """The clean session's state at ``tick`` (its run from rest at the first command)."""
+def clean_state(twin: Twin, mode: str, path: Commands, tick: int, rate: float, threads: int | None = None,
+                tally: Callable[[int], None] | None = None) -> AutoState:
+    """The clean session's state at ``tick`` (its run from rest at the first command); ``tally``
+    gets the ticks the engine stepped."""
     if not 0 < tick < path.n:
         raise ValueError(f"clean_state: tick {tick} outside the path's {path.n} ticks")
     head = Commands(path.jpos_d[: tick + 2], f"{path.source}[:{tick + 2}]")
     run = run_continued(twin, mode, [(head, None)], rate, snapshots=[tick], threads=threads)[0]
+    if tally is not None:
+        tally(run.raw.ticks)
     return run.snapshots[tick]
 
 
