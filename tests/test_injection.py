@@ -73,3 +73,18 @@ def test_check_feasible_refuses_what_the_robot_cannot_execute():
         check_feasible(Injection("B", "step", 0, 6.0, 1.0), cmds, gains)
     with pytest.raises(InfeasibleInjection, match=r"outside its software limits \[0, 90\] deg"):
         check_feasible(Injection("A", "step", 0, float(np.radians(80.0)), 1.0), cmds, gains)
+
+
+def test_the_python_api_refuses_what_simulate_refuses_before_any_physics():
+    """run_trial(s) make simulate's feasibility check (twin.injection.check_feasible) unless told not to."""
+    from twin.commands import sweep
+    from twin.injection import InfeasibleInjection
+    from twin.trial import run_trial, run_trials
+
+    cmds = sweep(1.0, seed=0)
+    with pytest.raises(InfeasibleInjection, match="e-stop level"):
+        run_trial(cmds, Injection("B", "step", 0, 6.0, 0.5))
+    with pytest.raises(InfeasibleInjection, match="software limits"):
+        run_trials(cmds, [None, Injection("A", "step", 0, float(np.radians(80.0)), 0.5)])
+    res = run_trial(cmds, Injection("B", "step", 0, 6.0, 0.5), feasible_only=False)  # on request it runs: the e-stop trips
+    assert res.attacked_run.estop_s is not None and res.clean_run.estop_s is None

@@ -14,7 +14,7 @@ import numpy as np
 
 from twin.commands import Commands
 from twin.control import TICK
-from twin.injection import Injection
+from twin.injection import Injection, check_feasible
 from twin.kinematics import tip_mm_per_unit, tip_position
 from twin.model import Twin
 from twin.params import TwinParams
@@ -131,13 +131,17 @@ def run_trials(
     threads: int | None = None,
     torque_logging: str = "execution",
     progress: Callable[[int], None] | None = None,
+    feasible_only: bool = True,
 ) -> list[TrialResult]:
     """Run one trial per injection (with a clean twin of each) on the same commands.
 
     ``commands`` is one set shared by all trials or one per trial (of any lengths: the batched
     engine runs each length as one batch). A clean run is simulated once per distinct command
     set. The simulation is deterministic: the same inputs give the same numbers. ``progress``
-    (batched engine) gets the ticks finished per chunk.
+    (batched engine) gets the ticks finished per chunk. ``feasible_only`` (default): refuse,
+    before any physics, an injection the robot cannot execute on its commands
+    (twin.injection.check_feasible raises InfeasibleInjection: the check ``raven2-twin simulate``
+    makes); False runs it anyway, e.g. to study what the e-stop or a limit does.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
@@ -145,6 +149,10 @@ def run_trials(
     cmds = [commands] * len(injections) if isinstance(commands, Commands) else list(commands)
     if len(cmds) != len(injections):
         raise ValueError(f"{len(cmds)} command sets for {len(injections)} injections")
+    if feasible_only:
+        for c, inj in zip(cmds, injections):
+            if inj is not None:
+                check_feasible(inj, c, params.gains)
     distinct: list[Commands] = []
     for c in cmds:
         if not any(c is d for d in distinct):
@@ -185,6 +193,8 @@ def run_trial(
     engine: str = "batched",
     torque_logging: str = "execution",
     progress: Callable[[int], None] | None = None,
+    feasible_only: bool = True,
 ) -> TrialResult:
     """One trial: clean and attacked runs of ``commands`` (see ``run_trials``)."""
-    return run_trials(commands, [injection], load, params, engine, torque_logging=torque_logging, progress=progress)[0]
+    return run_trials(commands, [injection], load, params, engine, torque_logging=torque_logging, progress=progress,
+                      feasible_only=feasible_only)[0]
