@@ -155,7 +155,10 @@ def test_the_uiuc_rig_filters_in_both_engines_and_the_log_shows_it():
         # mpos is no longer on the encoder grid, and mvel is its 1 ms difference
         off_grid = np.abs(tel.mpos[:, :3] / step - np.round(tel.mpos[:, :3] / step))
         assert np.median(off_grid) > 0.05
-        np.testing.assert_allclose(tel.mvel[1:], np.diff(tel.mpos, axis=0) / TICK, rtol=1e-9, atol=1e-9)
+        # (to the log's float32 degrees: the rig's default sensor, twin.sensor, differences the
+        # software's float32 angle in rad, and the log rounds both columns to float32 degrees)
+        ulp = np.spacing(np.abs(np.degrees(tel.mpos)).astype(np.float32)).astype(float) * DEG
+        assert np.all(np.abs(tel.mvel[1:] - np.diff(tel.mpos, axis=0) / TICK) <= 2 * (ulp[1:] + ulp[:-1]) / TICK + 1e-9)
     assert np.abs(bat.q_link - ref.q_link)[:, :2].max() < 0.05 * DEG
     # a planted fault: the raw encoder angle is far from what the filtered rig logs
     raw_grid = quantise_motor(ref.q_rotor)

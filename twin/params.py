@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.rig import DEFAULT_RIG, Rig, get_rig
+from twin.sensor import Sensor, get_sensor, sensor_for
 from twin.timebase import TICK
 from twin.transmission import N_JOINTS
 
@@ -145,6 +146,9 @@ class TwinParams:
     #: the RAVEN software build the twin's control path and telemetry emulate (twin.rig): the
     #: public logs' by default; calibration on the UIUC recordings runs ``uiuc-2015``
     rig: str = DEFAULT_RIG
+    #: the sensor model of the telemetry (twin.sensor: ``exact`` or ``uiuc-2015``, the UIUC build's
+    #: fitted float32 sensor); None: the rig's default (twin.sensor.DEFAULT_SENSOR, docs/sensors.md)
+    sensor: str | None = None
     #: what calibration found and how (hypothesis, fitted log rate, cost); not used by the physics
     calibration: dict = field(default_factory=dict, compare=False)
 
@@ -153,11 +157,18 @@ class TwinParams:
             raise ValueError(f"TwinParams.log_rate_hz: expected rows per second in (0, {1.0 / TICK:g}] "
                              f"(the 1 kHz telemetry is the fastest a log can be), got {self.log_rate_hz}")
         get_rig(self.rig)  # a clear error for an unknown build
+        if self.sensor is not None:
+            get_sensor(self.sensor)
 
     @property
     def rig_spec(self) -> Rig:
         """The ``Rig`` preset this parameter set names."""
         return get_rig(self.rig)
+
+    @property
+    def sensor_spec(self) -> Sensor:
+        """The telemetry's sensor model: ``sensor`` or the rig's default."""
+        return sensor_for(self.rig, self.sensor)
 
     @property
     def servo_gains(self) -> ServoGains:

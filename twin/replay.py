@@ -88,6 +88,8 @@ class RawRun:
     #: s, the first tick whose command tripped the rig's e-stop (settle included; the twin runs on
     #: as if it were disabled, twin.control.estop_tripped), None if none
     estop_s: float | None = None
+    #: the twin.sensor model its telemetry reads through (None: the rig's default)
+    sensor: str | None = None
 
     def take(self, index: np.ndarray | slice) -> RawRun:
         """The ticks at ``index`` (creep and final state kept)."""
@@ -216,6 +218,7 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     return RawRun(
         plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep,
         twin.get_state(), tau_law[keep], dac_cmd[keep], mpos_sw[keep], rig.name, _first_estop(rig, plan.time, tau_law),
+        twin.params.sensor,
     )
 
 
@@ -436,7 +439,8 @@ def run_batched(
         runs.append(
             RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[keep], tau_w[keep],
                    np.round(tau_w[keep] / NM_PER_COUNT).astype(np.int64), creep[i].copy(), state0[i].copy(),
-                   tau_law[keep], dac_cmd[keep].astype(np.int64), mpos_sw[keep], rig.name, _first_estop(rig, p.time, tau_law))
+                   tau_law[keep], dac_cmd[keep].astype(np.int64), mpos_sw[keep], rig.name, _first_estop(rig, p.time, tau_law),
+                   twin.params.sensor)
         )
     return runs
 

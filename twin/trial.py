@@ -13,15 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.commands import Commands
-from twin.control import TICK
 from twin.injection import Injection
 from twin.kinematics import tip_mm_per_unit, tip_position
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.replay import RawRun, run_batched, run_reference
 from twin.rig import DAC_SIGN, LEGACY, get_rig
+from twin.sensor import read, sensor_for
 from twin.telemetry import Telemetry
-from twin.transmission import NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_external, quantise_motor
+from twin.transmission import NM_PER_COUNT, joints_to_motors, quantise_external, quantise_motor
 
 ENGINES = ("reference", "batched")
 
@@ -31,22 +31,24 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
 
     Reported joints come from the software's motor angles (4000-cpr encoders, low-passed on a
     filtered rig) through the rigid coupling (cable stretch is invisible in them); mvel is their
-    1 ms difference; an observation-path injection (C, C-loop, C-consistent) is written by
-    ``Injection.edit_log``. On the source's builds (twin.rig) tau is the float law before
-    truncation and clip and dac_val the commanded counts in the software's sign
-    (``twin.rig.DAC_SIGN``); ``torque_logging`` ``execution`` adds a torque injection to both (the
-    log carries it), ``controller`` logs the software's own values. On the legacy rig (and runs
-    made before the rigs) tau is the torque as written (``execution``) or the controller's
-    written torque (``controller``), dac the written counts in the twin's sign.
+    1 ms difference. The run's sensor (twin.sensor: ``exact``, or the UIUC build's fitted float32
+    sensor; the rig's default unless the parameters name one) computes these columns. An
+    observation-path injection (C, C-loop, C-consistent) is written by ``Injection.edit_log``.
+    On the source's builds (twin.rig) tau is the float law before truncation and clip and
+    dac_val the commanded counts in the software's sign (``twin.rig.DAC_SIGN``);
+    ``torque_logging`` ``execution`` adds a torque injection to both (the log carries it),
+    ``controller`` logs the software's own values. On the legacy rig (and runs made before the
+    rigs) tau is the torque as written (``execution``) or the controller's written torque
+    (``controller``), dac the written counts in the twin's sign.
     """
     if torque_logging not in ("execution", "controller"):
         raise ValueError(f"torque_logging {torque_logging!r}: expected 'execution' or 'controller'")
     rig = get_rig(raw.rig or LEGACY.name)
     legacy = rig.log_tau == "written" or raw.tau_law is None
-    mpos = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw.copy()
-    jpos = motors_to_joints(mpos)
+    software = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw
+    sensed = read(sensor_for(rig.name, raw.sensor), rig, raw.q_rotor, software)
+    jpos = sensed.jpos
     tip = tip_position(jpos)  # the software's pos field, computed before a C injection edits jpos
-    mvel = np.vstack([np.zeros((1, 7)), np.diff(mpos, axis=0) / TICK])
     if legacy:
         tau = raw.tau_written.copy() if torque_logging == "execution" else raw.tau_ctrl.copy()
         dac = raw.dac.copy()
@@ -60,10 +62,10 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
         time=raw.time.copy(),
         jpos=jpos,
         jpos_d=raw.jpos_d.copy(),
-        mpos=mpos,
+        mpos=sensed.mpos,
         mpos_d=joints_to_motors(raw.jpos_d),
-        mvel=mvel,
-        jvel=motors_to_joints(mvel),
+        mvel=sensed.mvel,
+        jvel=sensed.jvel,
         tau=tau,
         dac=dac,
         enc=quantise_external(raw.q_link[:, :3]),
