@@ -58,6 +58,7 @@ from twin.realdata import (
     motors_to_positioning_joints,
 )
 from twin.rig import LPF_A, LPF_B, get_rig, lowpass, lowpass_step
+from twin.telemetry import Telemetry
 from twin.transmission import CAPSTAN_RADIUS, COUPLING, NM_PER_COUNT, POSITIONING, TOOL_ON_INSERTION, TRANSMISSION
 
 HORIZON_S = 0.1  #: s, restart period and prediction horizon of check (a)
@@ -220,6 +221,8 @@ class DacPlant:
         #: the tool motors' pull on the insertion carriage (N, (nbatch, h): the sum of their cable
         #: tensions from the written torques) on each step of the last replay; None without the tool PD
         self.tool_pull: np.ndarray | None = None
+        #: the positioning motors' raw (unfiltered) angles after each step of the last replay, rad (nbatch, h, 3)
+        self.raw: np.ndarray | None = None
 
     def torque(self, dac: np.ndarray) -> np.ndarray:
         """Capstan Nm (n, nu) for DAC counts (n, 3): the recorded robot's sign, gain and offset."""
@@ -385,6 +388,7 @@ class DacPlant:
                 raw[:, i] = state[:, self._rotor_pos[_P]]
         if not np.all(np.isfinite(raw)):
             raise ValueError("the DAC-driven twin diverged (non-finite state)")
+        self.raw = raw
         xh0 = np.tile(r.xhist[:, :, _P], (len(models), 1, 1))
         yh0 = np.tile(r.yhist[:, :, _P], (len(models), 1, 1))
         if self.rig.state_filter:
@@ -770,17 +774,23 @@ def best_delay(u: np.ndarray, y: np.ndarray, keep: np.ndarray, max_lag: int) -> 
     return best
 
 
+def servo_telemetry(rec: ServoRecording, params: TwinParams, engine: str = "batched") -> Telemetry:
+    """The twin's clean 1 kHz telemetry (``twin.trial``'s path, unloaded) following the recorded
+    set point (``servo_commands``) on ``params``' rig: one row per recorded row."""
+    from twin.trial import run_trial
+
+    tel = run_trial(servo_commands(rec), None, load="unloaded", params=params, engine=engine).clean
+    if len(tel) != len(rec.mpos_d):
+        raise ValueError(f"twin returned {len(tel)} rows for {len(rec.mpos_d)} set points")
+    return tel
+
+
 def servo_check(rec: ServoRecording, params: TwinParams | None = None, engine: str = "batched",
                 rig: str = DEFAULT_RIG) -> tuple[dict, dict]:
     """The twin's closed loop on the recorded set point, run by the engine on ``rig`` (the
     parameters' ``rig`` set to it): scores and the trace (motor deg)."""
-    from twin.trial import run_trial
-
     params = replace(params or TwinParams(), rig=rig)
-    result = run_trial(servo_commands(rec), None, load="unloaded", params=params, engine=engine)
-    twin_mpos = result.clean.mpos[:, 0]
-    if len(twin_mpos) != len(rec.mpos_d):
-        raise ValueError(f"twin returned {len(twin_mpos)} rows for {len(rec.mpos_d)} set points")
+    twin_mpos = servo_telemetry(rec, params, engine).mpos[:, 0]
     excl = servo_exclusion(rec)
     out = servo_scores(rec, twin_mpos, excl)
     out["engine"] = engine

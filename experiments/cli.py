@@ -40,6 +40,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("experiments.bench_cmd", "measure twin throughput, detector latency and command-line start-up"),
     "bench-io": ("experiments.bench_io", "measure 252-column log read throughput with and without the cache"),
     "realcheck": ("experiments.realcheck_cmd", "check the twin against real 1 kHz RAVEN II recordings"),
+    "sim2real": ("experiments.sim2real_cmd", "the shipped detectors' clean scores on real recordings against the twin's"),
     "monitor": ("experiments.monitor_cmd", "run the saved window detectors over a (growing) 252-column log"),
     "demo": ("experiments.demo_cmd", "real surgeon motion, four attacks and the shipped detectors: a table, a recording"),
     "train-detectors": ("experiments.train_detectors_cmd", "train the shipped window detectors and their alarm thresholds"),
