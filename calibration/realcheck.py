@@ -493,7 +493,7 @@ def align_model_output(li: ModelOutput, rec: DacRecording) -> tuple[np.ndarray, 
     """The published model's velocities on the recording's rows, and which rows have one.
 
     Alignment rule: the model's row i is the recording's row i (both start at the robot's angles
-    at row 1: the vendored files agree to 1e-4 rad). A model output with one row fewer than the
+    at row 1: the vendored files' first rows agree to 1.2e-4 rad). A model output with one row fewer than the
     recording has no state after the last DAC row: it covers rows 1..n-1 and the last row is left
     out of the model's correlations only. Any other length is an error naming both files."""
     n = len(rec.time)

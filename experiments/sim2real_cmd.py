@@ -33,9 +33,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def command_line(args: argparse.Namespace) -> str:
+    """The command that reproduces ``args`` (options at their default left out)."""
+    words = ["raven2-twin sim2real"]
+    if Path(args.uiuc) != DEFAULT_UIUC_DIR:
+        words.append(f"--uiuc {args.uiuc}")
+    if args.params != "shipped":
+        words.append(f"--params {args.params}")
+    if Path(args.detectors) != shipped_detectors_dir():
+        words.append(f"--detectors {args.detectors}")
+    if args.rig != "uiuc-2015":
+        words.append(f"--rig {args.rig}")
+    return " ".join([*words, f"--json {args.json}", f"--trace-dir {args.trace_dir}"])
+
+
 def run(args: argparse.Namespace) -> int:
     """Score, print the table, write JSON and traces."""
-    import sys
     import time
 
     from experiments.sim2real import sim2real, table
@@ -51,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     result["params"] = str(args.params)
     result["detectors_dir"] = str(args.detectors)
     result["wall_s"] = time.perf_counter() - t0
-    result["command"] = "raven2-twin " + " ".join(sys.argv[1:])
+    result["command"] = command_line(args)
     result["mj_step_per_s"] = mj_step_rate("unloaded", 5.0)
     result["mj_step_rule"] = "twin.throughput.mj_step_rate('unloaded', 5.0) after the scores, same run, single thread"
     print(f"sim2real of {args.params} on {args.uiuc}, rig {args.rig}, windows at {result['log_rate_hz']:g} rows/s "
