@@ -439,7 +439,7 @@ def table(result: dict) -> str:
             r = e["ratio"][k]
             band = ("yes" if e["in_band"][k] else "NO") if k in e["in_band"] else ""
             lines.append(f"{name if k == 'p50' else '':<14} {e['windows'] if k == 'p50' else '':>7} {k:>8} "
-                         f"{e['real'][k]:>10.3f} {e['twin'][k]:>10.3f} {'-' if r is None else f'{r:.3f}':>9} {band:>7}")
+                         f"{e['real'][k]:>10.3f} {e['twin'][k]:>10.3f} {'-' if r is None else f'{r:.3f}':>9} {band:>7}".rstrip())
     return "\n".join(lines)
 
 

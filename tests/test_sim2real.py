@@ -157,3 +157,16 @@ def test_realcheck_accepts_the_vendored_li_file():
     assert len(li.time) in (len(rec.time), len(rec.time) - 1) and rows.sum() == len(li.time)
     assert np.abs(li.mpos[0] - rec.mpos[0]).max() < 1.2e-4
     np.testing.assert_array_equal(vel[rows], li.mvel)
+
+
+def test_the_committed_table_and_traces_are_the_committed_json():
+    """docs/sim2real.md and results/sim2real.txt show the table ``table`` prints from results/sim2real.json;
+    the committed traces hold one row per window of it."""
+    root = Path(__file__).resolve().parents[1]
+    doc = json.loads((root / "results" / "sim2real.json").read_text())
+    printed = s2r.table(doc)
+    assert printed in (root / "docs" / "sim2real.md").read_text()
+    assert printed in (root / "results" / "sim2real.txt").read_text()
+    for name, e in doc["detectors"].items():
+        lines = (root / "results" / "sim2real_traces" / f"sim2real_{name}.csv").read_text().splitlines()
+        assert lines[0] == "t_s,score_real,score_twin" and len(lines) == e["windows"] + 1
