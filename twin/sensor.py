@@ -87,10 +87,13 @@ UIUC_2015_SENSOR = Sensor(
            "the forms from fwd_cable_coupling.cpp and state_estimate.cpp",
 )
 SENSORS: dict[str, Sensor] = {s.name: s for s in (EXACT, UIUC_2015_SENSOR)}
-#: The sensor each rig logs through when the parameters name none: the UIUC build's fitted one
-#: where the recordings constrain it; the public build and the legacy twin keep the exact sensor
-#: (no public 1 kHz log of jpos and mpos has been checked; docs/sensors.md)
-DEFAULT_SENSOR: dict[str, str] = {"uiuc-2015": "uiuc-2015", "public-logs": "exact", "legacy": "exact"}
+#: The sensor each rig logs through when the parameters name none. The fitted sensor is the
+#: software's own sensing, not the UIUC rig's: its float32 arithmetic (facts section 9) and its
+#: coupling constants (tr1 136.196 is the source's 12.25 x 63.095 / 5.675, where the facts round to
+#: 136.20) are common to both builds; only the state-estimate filter is the UIUC build's, and
+#: ``read`` applies it only on a rig that has it. So the public build logs through it too (issue 20
+#: item 5: the campaigns' clean telemetry); the legacy twin keeps the exact sensor, bit for bit.
+DEFAULT_SENSOR: dict[str, str] = {"uiuc-2015": "uiuc-2015", "public-logs": "uiuc-2015", "legacy": "exact"}
 
 
 def get_sensor(name: str) -> Sensor:
