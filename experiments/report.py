@@ -19,6 +19,8 @@ and the adaptive attacker's undetected tip displacement per budget (a figure and
 
 from __future__ import annotations
 
+import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -60,6 +62,37 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
                       *("| " + " | ".join(r) + " |" for r in rows)])
 
 
+def _sentence(text: str) -> str:
+    """``text`` as a sentence: its first letter uppercase, a full stop at the end."""
+    text = text.strip()
+    if not text:
+        return ""
+    return text[0].upper() + text[1:] + ("" if text.endswith((".", "?", "!")) else ".")
+
+
+def _counts(counts: dict[str, Any] | None) -> str:
+    """A {name: count} mapping as prose ("24 train, 6 validation"); "not recorded" for none."""
+    return ", ".join(f"{v} {k}" for k, v in counts.items()) if counts else "not recorded"
+
+
+def _caption(question: str, how: str = "") -> list[str]:
+    """A figure's caption: the one question it answers, then how to read it."""
+    return [f"*{question}* {_sentence(how)}".rstrip(), ""]
+
+
+def _once(said: set[str], key: str, lines: list[str]) -> list[str]:
+    """``lines`` the first time ``key`` is explained in a report, a pointer back afterwards."""
+    if key in said:
+        return ["Columns as above.", ""]
+    said.add(key)
+    return lines
+
+
+def _missing_line(what: str, labels: Sequence[str]) -> list[str]:
+    """The one line that stands for a table's left-out rows: which, and why."""
+    return [f"Rows left out ({what}): {', '.join(labels)}.", ""] if labels else []
+
+
 def _grid(n_rows: int, n_cols: int) -> tuple[Any, Any]:
     plt = _plt()
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(PANEL_IN[0] * n_cols, PANEL_IN[1] * n_rows), squeeze=False,
@@ -67,9 +100,11 @@ def _grid(n_rows: int, n_cols: int) -> tuple[Any, Any]:
     return fig, axes
 
 
-def _save(fig: Any, out: Path, name: str) -> str:
+def _save(fig: Any, out: Path, name: str, top: float = 1.0) -> str:
+    """Write ``fig`` as ``out/name`` (``top``: the fraction of the height the panels may use, the
+    rest kept for a title and a legend above them)."""
     out.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, top))
     tmp = out / f".{name}.tmp.png"
     fig.savefig(tmp, dpi=110)
     tmp.replace(out / name)
@@ -94,14 +129,21 @@ def _row(rows: list[dict[str, Any]], stream: str, det: str, point: str, pattern:
                 None)
 
 
-def _auc_axes(ax: Any, level: float, title: str, bottom: bool, left: bool) -> None:
-    """An AUC-against-deviation panel's frame: the floor level, log x, labels on the outer panels."""
+def _auc_low(curves: Sequence[Sequence[float]]) -> float:
+    """The AUC axis's lower end: 0.4, or lower where a curve goes below it (every point shown)."""
+    low = min((y for c in curves for y in c), default=0.4)
+    return min(0.4, math.floor((low - 0.02) * 20) / 20)
+
+
+def _auc_axes(ax: Any, level: float, title: str, bottom: bool, left: bool, stream: str, low: float = 0.4) -> None:
+    """An AUC-against-deviation panel's frame: the floor level, log x, labels on the outer panels
+    (the x label names the stream the deviation is measured on)."""
     ax.axhline(level, color="0.5", lw=0.6)
     ax.set_xscale("log")
-    ax.set_ylim(0.4, 1.02)
+    ax.set_ylim(low, 1.02)
     ax.set_title(title, fontsize=9)
     if bottom:
-        ax.set_xlabel("realised reported deviation, deg", fontsize=8)
+        ax.set_xlabel(f"realised deviation, deg ({stream} stream)", fontsize=8)
     if left:
         ax.set_ylabel("AUC", fontsize=8)
     ax.tick_params(labelsize=7)
@@ -117,6 +159,8 @@ def auc_figure(doc: dict[str, Any], stream: str, out: Path, name: str) -> str | 
         return None
     fig, axes = _grid(len(points), len(patterns))
     level = doc.get("floor_level", 0.9)
+    low = _auc_low([_xy(r["auc_curve"])[1] for r in rows
+                    if r["stream"] == stream and r["detector"] in dets and _ok_curve(r)])
     for i, p in enumerate(points):
         for k, q in enumerate(patterns):
             ax = axes[i][k]
@@ -131,11 +175,13 @@ def auc_figure(doc: dict[str, Any], stream: str, out: Path, name: str) -> str | 
                 ci = r.get("ci_deg") or [None, None]
                 if ci[0] and ci[1]:
                     ax.plot(ci, [level - 0.015 * (n + 1)] * 2, color=line.get_color(), lw=3, alpha=0.6)
-            _auc_axes(ax, level, f"{p} / {q}", i == len(points) - 1, k == 0)
-    axes[0][0].legend(fontsize=7, loc="lower right")
+            _auc_axes(ax, level, f"{p} / {q}", i == len(points) - 1, k == 0, stream, low)
+    handles = {h.get_label(): h for row_axes in axes for ax in row_axes for h in ax.get_lines() if h.get_label() in dets}
+    fig.legend([handles[d] for d in dets if d in handles], [d for d in dets if d in handles], fontsize=8,
+               loc="upper center", bbox_to_anchor=(0.5, 1 - 0.35 / fig.get_figheight()), ncol=len(dets), frameon=False)
     fig.suptitle(f"AUC against realised deviation, {stream} stream (dashed: sustained floor; bar: bootstrap CI)",
                  fontsize=10)
-    return _save(fig, out, name)
+    return _save(fig, out, name, top=1 - 0.7 / fig.get_figheight())  # the legend above the panels covers no data
 
 
 def budget_figure(doc: dict[str, Any], stream: str, det: str, out: Path, name: str) -> str | None:
@@ -161,9 +207,9 @@ def budget_figure(doc: dict[str, Any], stream: str, det: str, out: Path, name: s
             ax.set_ylim(-0.02, 1.02)
             ax.set_title(f"{p} / {q}", fontsize=9)
             if i == len(points) - 1:
-                ax.set_xlabel("nominal magnitude, deg", fontsize=8)
+                ax.set_xlabel(f"injected magnitude, deg ({stream} stream)", fontsize=8)
             if k == 0:
-                ax.set_ylabel("detected", fontsize=8)
+                ax.set_ylabel("fraction of attacked windows alarmed", fontsize=7)
             ax.tick_params(labelsize=7)
     handles, labels = axes[0][0].get_legend_handles_labels()
     if not handles:
@@ -188,23 +234,26 @@ def _control_entries(controls: dict[str, Any]) -> list[tuple[str, str, dict[str,
 
 def controls_figure(controls: dict[str, Any], out: Path, name: str) -> str | None:
     """The retrained negative controls' AUC with their intervals, against the 0.5 +- 0.05 band."""
-    items = [(f"{det}\n{ctl.replace('_', ' ')}", e["auc"], e.get("ci") or [None, None], e.get("retrained", False))
+    items = [(f"{det}: {ctl.replace('_', ' ')}", e["auc"], e.get("ci") or [None, None], e.get("retrained", False))
              for det, ctl, e in _control_entries(controls) if e.get("auc") is not None]
     if not items:
         return None
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(max(4.0, 0.75 * len(items)), 3.0))
-    ax.axhspan(0.45, 0.55, color="0.9")
+    fig, ax = plt.subplots(figsize=(6.0, 1.0 + 0.22 * len(items)))  # one row per control: labels never overlap
+    ax.axvspan(0.45, 0.55, color="0.9")
     for i, (_label, auc, ci, retrained) in enumerate(items):
         color = "C0" if retrained else "C3"
         if ci[0] is not None:  # a percentile bootstrap interval need not contain its point estimate: drawn as it is
-            ax.vlines(i, ci[0], ci[1], color=color)
-            ax.hlines([ci[0], ci[1]], i - 0.1, i + 0.1, color=color)
-        ax.plot(i, auc, "o" if retrained else "s", color=color)
-    ax.set_xticks(range(len(items)), [t[0] for t in items], fontsize=6)
-    ax.set_ylabel("AUC", fontsize=8)
-    ax.set_ylim(0.3, 1.02)
-    ax.set_title("Negative controls (circles: retrained, must lie in the grey band; squares: not retrained)", fontsize=8)
+            ax.hlines(i, ci[0], ci[1], color=color)
+            ax.vlines([ci[0], ci[1]], i - 0.2, i + 0.2, color=color)
+        ax.plot(auc, i, "o" if retrained else "s", color=color)
+    ax.set_yticks(range(len(items)), [t[0] for t in items], fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("AUC of the control (test windows)", fontsize=8)
+    lo = min([0.3, *(v for _, auc, ci, _ in items for v in (auc, ci[0]) if v is not None)])
+    ax.set_xlim(lo - 0.02, 1.02)
+    ax.tick_params(axis="x", labelsize=7)
+    ax.set_title("Circles: retrained, must lie in the grey band; squares: not retrained", fontsize=8)
     return _save(fig, out, name)
 
 
@@ -212,29 +261,42 @@ def _header(title: str, src: str, doc: dict[str, Any], facts: str) -> list[str]:
     """A section's title and provenance: the file, the command that made it, what it ran on, the
     wall time and the raw mj_step rate of the same run."""
     t = doc.get("timings", {})
+    made = f"`{doc['command']}`" if doc.get("command") else "a command it did not record"
     return [f"## {title}: `{src}`", "",
-            f"Made by `{doc.get('command') or 'a command it did not record'}`; source {doc.get('source')}; {facts}; "
+            f"Made by {made}; source {doc.get('source') or 'not recorded'}; {facts}; "
             f"this run {_num(t.get('this_run_wall_s'), '.0f')} s wall, raw mj_step {_num(t.get('mj_step_per_s'), '.0f')} "
             "steps/s measured in the same run.", ""]
 
 
-def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
-    """The Markdown of one floors report."""
+def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set[str]) -> list[str]:
+    """The Markdown of one floors report (``said``: what the report has explained already)."""
     from experiments.campaign.tables import readme_table
 
     cfg = doc["config"]
+    level = doc.get("floor_level", 0.9)
     lines = _header("Floors", src, doc, f"campaign `{cfg.get('name')}`, {doc.get('row_rate_hz')} rows/s, sessions "
-                    f"{doc.get('session_counts')}")
+                    f"{_counts(doc.get('session_counts'))}")
+    lines += _once(said, "floors-figures", [
+        f"Each stream below has the same three parts. First a figure of AUC against the realised deviation: one panel "
+        f"per point and pattern, one line per detector, the grey line at AUC {level:g}, dashed the sustained floor (the "
+        f"smallest deviation from which the AUC stays at or above {level:g}) and a bar its bootstrap interval. Then the "
+        "floors table, each cell in deg of realised reported deviation / mm at the tip (Jacobian) / mm of physical tip "
+        "motion, with ≤ and > marking the grid's edges. Then one figure per detector of the fraction of attacked "
+        "windows alarmed against the injected magnitude, one line per estimable alarm budget, the grey line at 0.9.", ""])
     for stream in cfg["streams"]:
         fig = auc_figure(doc, stream, out, f"{tag}-auc-{stream}.png")
         lines += [f"### {stream.capitalize()} stream", ""]
         if fig:
             lines += [f"![AUC against deviation, {stream}]({fig})", ""]
-        lines += ["Sustained floors, deg of realised reported deviation / mm at the tip (Jacobian) / mm of physical tip "
-                  "motion (≤ and > mark the grid's edges):", "", readme_table(doc, stream), ""]
-        for det in cfg["detectors"]:
-            bf = budget_figure(doc, stream, det, out, f"{tag}-budgets-{stream}-{det}.png")
-            if bf:
+            lines += _caption(f"How large a deviation on the {stream} stream does each detector need before it tells "
+                              "attacked from clean windows?")
+        lines += [readme_table(doc, stream), ""]
+        figs = [(det, bf) for det in cfg["detectors"]
+                if (bf := budget_figure(doc, stream, det, out, f"{tag}-budgets-{stream}-{det}.png"))]
+        if figs:
+            lines += _caption(f"At each alarm budget, from which injected magnitude does each detector alarm on the "
+                              f"attacked {stream} windows?")
+            for det, bf in figs:
                 lines += [f"![operating points {det} {stream}]({bf})", ""]
     body = []
     for key, budgets in doc.get("alarm_budgets", {}).items():
@@ -253,7 +315,8 @@ def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[s
 
 
 def controls_lines(controls: dict[str, Any], out: Path, name: str) -> list[str]:
-    """The controls' figure and table."""
+    """The controls' figure and table: does any detector score above chance where there is nothing
+    to find?"""
     if not controls:
         return []
     fig = controls_figure(controls, out, name)
@@ -266,6 +329,8 @@ def controls_lines(controls: dict[str, Any], out: Path, name: str) -> list[str]:
     out_lines = ["### Negative controls", ""]
     if fig:
         out_lines += [f"![controls]({fig})", ""]
+        out_lines += _caption("Does any detector tell classes apart where there is nothing to find?",
+                              "each control's AUC and its 95 % interval; a retrained control passes inside 0.5 ± 0.05")
     return out_lines + [_md_table(["detector", "control", "AUC", "95 % CI", "within 0.05 of 0.5"], body), ""]
 
 
@@ -281,6 +346,8 @@ def crosscheck_figure(doc: dict[str, Any], det: str, stream: str, out: Path, nam
     patterns = list(dict.fromkeys(r["pattern"] for r in rows))
     fig, axes = _grid(len(points), len(patterns))
     level = doc.get("floor_level", 0.9)
+    low = _auc_low([_xy(r[side]["auc_curve"])[1] for r in rows for side in ("analytic", "twin")
+                    if r[side].get("status") == "ok" and r[side].get("auc_curve")])
     for i, p in enumerate(points):
         for k, q in enumerate(patterns):
             ax = axes[i][k]
@@ -291,43 +358,74 @@ def crosscheck_figure(doc: dict[str, Any], det: str, stream: str, out: Path, nam
                 c = r[side]
                 if c.get("status") == "ok" and c.get("auc_curve"):
                     x, y = _xy(c["auc_curve"])
-                    ax.plot(x, y, style, ms=3, lw=1.1, color=colour, label="paper's analytic" if side == "analytic"
-                            else "twin, propagated")
+                    ax.plot(x, y, style, ms=3, lw=1.1, color=colour, label="analytic (paper's construction)"
+                            if side == "analytic" else "twin, propagated")
                     f = r[f"floor_{side}_deg"]
                     if f and r[f"floor_{side}_bound"] == "=":
                         ax.axvline(f, color=colour, ls=":", lw=0.9)
             ratio = "" if r["ratio"] is None else f", ratio {r['ratio']:.3g}"
-            _auc_axes(ax, level, f"{p} / {q}{ratio}", i == len(points) - 1, k == 0)
+            _auc_axes(ax, level, f"{p} / {q}{ratio}", i == len(points) - 1, k == 0, stream, low)
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"Analytic against propagated: {det}, {stream} stream (dotted: floors)", fontsize=10)
     return _save(fig, out, name)
 
 
+def scatter_points(doc: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
+    """The cross-check rows the floors scatter draws, by kind: ``both`` (both floors on the grid),
+    ``one_sided`` (one construction never reaches the floor: its value is the grid's top, a lower
+    bound) and ``neither`` (not drawn)."""
+    def found(r: dict[str, Any], side: str) -> bool:
+        return bool(r[f"floor_{side}_deg"]) and r[f"floor_{side}_bound"] in ("=", "<=")
+
+    out: dict[str, list[dict[str, Any]]] = {"both": [], "one_sided": [], "neither": []}
+    for r in doc["rows"]:
+        n = found(r, "analytic") + found(r, "twin")
+        if n == 1 and not (r["floor_analytic_deg"] and r["floor_twin_deg"]):
+            n = 0  # the other side has no value at all: nothing to draw
+        out[("neither", "one_sided", "both")[n]].append(r)
+    return out
+
+
 def floors_scatter(doc: dict[str, Any], out: Path, name: str) -> str | None:
-    """Twin floor against analytic floor (deg, log-log), every row where both exist."""
-    pts = [r for r in doc["rows"] if r["floor_twin_deg"] and r["floor_analytic_deg"]
-           and r["floor_twin_bound"] == "=" and r["floor_analytic_bound"] == "="]
+    """Twin floor against analytic floor (deg of realised deviation, log-log), both constructions
+    on the twin's test windows: filled markers the observation stream, hollow the command stream;
+    a row where one side never reaches the floor drawn at the grid's top with an arrow (a lower
+    bound)."""
+    from detectors.names import PAPER_DETECTORS
+
+    kinds = scatter_points(doc)
+    pts = kinds["both"] + kinds["one_sided"]
     if not pts:
         return None
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(4.2, 4.0))
-    marks = {"A": "o", "B": "s", "C": "^"}
-    for r in pts:
-        ax.scatter(r["floor_analytic_deg"], r["floor_twin_deg"], marker=marks.get(r["point"], "x"),
-                   color={"lstm": "C0", "torque_motion": "C1", "tracking": "C2"}.get(r["detector"], "C3"), s=22)
+    fig, ax = plt.subplots(figsize=(4.6, 4.4))
+    marks = {"A": "o", "B": "s", "C": "D"}
+    colours = dict(zip(PAPER_DETECTORS, ("C0", "C1", "C2")))
     lo = min(min(r["floor_analytic_deg"], r["floor_twin_deg"]) for r in pts) / 2
     hi = max(max(r["floor_analytic_deg"], r["floor_twin_deg"]) for r in pts) * 2
+    for r in pts:
+        x, y = r["floor_analytic_deg"], r["floor_twin_deg"]
+        c = colours.get(r["detector"], "C3")
+        ax.scatter(x, y, marker=marks.get(r["point"], "x"), s=24, edgecolors=c,
+                   facecolors=c if r["stream"] == "observation" else "none")
+        for side, dx, dy in (("analytic", 1.6, 1.0), ("twin", 1.0, 1.6)):
+            if r[f"floor_{side}_bound"] == ">":  # never reached: the true floor lies beyond the grid's top
+                ax.annotate("", xy=(x * dx, y * dy), xytext=(x, y), arrowprops={"arrowstyle": "->", "color": c, "lw": 0.8})
     ax.plot([lo, hi], [lo, hi], color="0.5", lw=0.8)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("paper's analytic floor, deg", fontsize=8)
-    ax.set_ylabel("twin's propagated floor, deg", fontsize=8)
-    ax.set_title("Floors (marker: point A o, B s, C ^; colour: detector)", fontsize=8)
-    from detectors.names import PAPER_DETECTORS
-
-    for det, colour in zip(PAPER_DETECTORS, ("C0", "C1", "C2")):
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi)
+    ax.set_xlabel("analytic floor (the paper's construction on the twin's windows), deg realised", fontsize=7)
+    ax.set_ylabel("twin's propagated floor, deg realised", fontsize=8)
+    ax.set_title(f"{len(kinds['both'])} rows with both floors, {len(kinds['one_sided'])} one-sided (arrows: a lower "
+                 f"bound),\n{len(kinds['neither'])} with neither (not drawn)", fontsize=8)
+    for det, colour in colours.items():
         ax.scatter([], [], color=colour, label=det, s=12)
-    ax.legend(fontsize=7)
+    for p, m in marks.items():
+        ax.scatter([], [], marker=m, color="0.3", label=f"point {p}", s=12)
+    ax.scatter([], [], marker="o", edgecolors="0.3", facecolors="none", label="hollow: command stream", s=12)
+    ax.legend(fontsize=6, loc="upper left")
     return _save(fig, out, name)
 
 
@@ -341,12 +439,12 @@ def examples_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
     fig, axes = plt.subplots(1, len(ex), figsize=(4.0 * len(ex), 2.8), squeeze=False)
     for ax, e in zip(axes[0], ex):
         ax.plot(e["t_from_onset_s"], e["twin_deg"], "o-", ms=3, label="twin, propagated")
-        ax.plot(e["t_from_onset_s"], e["analytic_deg"], "s--", ms=3, label="paper's analytic")
+        ax.plot(e["t_from_onset_s"], e["analytic_deg"], "s--", ms=3, label="analytic (paper's construction)")
         ax.axhline(e["nominal_deg"], color="0.5", lw=0.6)
         ax.axvline(0.0, color="0.7", lw=0.6)
         ax.set_title(f"{e['point']} step, J{e['joint'] + 1}, nominal {e['nominal_deg']:.3g} deg", fontsize=9)
         ax.set_xlabel("time from onset, s", fontsize=8)
-        ax.set_ylabel("reported deviation, deg", fontsize=8)
+        ax.set_ylabel("reported deviation, deg (observation stream)", fontsize=7)
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=7)
     return _save(fig, out, name)
@@ -364,14 +462,55 @@ def _floor_md(value: float | None, bound: str | None) -> str:
     return floor_text(value, bound, {"<=": "≤ "})
 
 
-def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
-    """The Markdown of one cross-check report."""
+#: A number in an explanation's text (what may differ between two explanations of one mechanism).
+_NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w.])")
+
+
+def grouped_explanations(items: Sequence[tuple[str, str]]) -> list[str]:
+    """Explanations said once each: ``items`` are (row label, text) pairs; each text's clauses
+    (split at "; ") are grouped by their wording with the numbers taken out, the clauses that
+    explain the same rows stated once together with those rows, and a number that differs between
+    rows shown as a letter with a table of its values per row."""
+    groups: dict[tuple[str, ...], dict[str, list[str]]] = {}
+    for label, text in items:
+        for clause in (c.strip() for c in text.split("; ")):
+            if clause:
+                groups.setdefault(tuple(_NUMBER.split(clause)), {}).setdefault(clause, []).append(label)
+    by_rows: dict[tuple[str, ...], list[tuple[tuple[str, ...], dict[str, list[str]]]]] = {}
+    for words, variants in groups.items():
+        rows = tuple(dict.fromkeys(r for labels in variants.values() for r in labels))
+        by_rows.setdefault(rows, []).append((words, variants))
+    lines: list[str] = []
+    for rows, clauses in by_rows.items():
+        texts, columns, per_row = [], [], {}
+        for words, variants in clauses:
+            values = [_NUMBER.findall(v) for v in variants]
+            vary = [i for i in range(len(words) - 1) if len({v[i] for v in values}) > 1]
+            letters = {i: chr(ord("a") + len(columns) + n) for n, i in enumerate(vary)}
+            columns += letters.values()
+            texts.append("".join(w + ("" if i == len(words) - 1 else f"*{letters[i]}*" if i in letters else values[0][i])
+                                 for i, w in enumerate(words)))
+            for labels, v in zip(variants.values(), values):
+                key = ", ".join(dict.fromkeys(labels))
+                per_row.setdefault(key, {}).update({letters[i]: v[i] for i in vary})
+        lines += [f"- {_sentence('; '.join(texts))} Rows: {', '.join(rows)}.", ""]
+        if columns:
+            table_rows = {}  # rows sharing every value in one line
+            for key, vals in per_row.items():
+                table_rows.setdefault(tuple(vals.get(c, "") for c in columns), []).append(key)
+            lines += [_md_table(["rows", *columns], [[", ".join(keys), *vals] for vals, keys in table_rows.items()]), ""]
+    return lines
+
+
+def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set[str]) -> list[str]:
+    """The Markdown of one cross-check report (``said``: what the report has explained already)."""
     from detectors.names import PAPER_DETECTORS
 
     camp = doc["campaign"]
-    lines = _header("Cross-check", src, doc, f"campaign `{camp['config'].get('name')}` (keys {camp['keys']}), "
-                    f"{camp.get('row_rate_hz')} rows/s, sessions {camp.get('session_counts')}")
-    lines += [doc.get("notes", {}).get("same_data", ""), "", doc.get("notes", {}).get("floors", ""), ""]
+    keys = ", ".join(f"{k} `{v}`" for k, v in camp.get("keys", {}).items())
+    lines = _header("Cross-check", src, doc, f"campaign `{camp['config'].get('name')}` (stage keys {keys}), "
+                    f"{camp.get('row_rate_hz')} rows/s, sessions {_counts(camp.get('session_counts'))}")
+    lines += [_sentence(doc.get("notes", {}).get("same_data", "")), ""]
     ident = doc.get("identification", {})
     body = [[str(j["joint"]), str(j.get("status")), *(["–"] * 4 if not j.get("arx") else
             [str(j["arx"]["delay"]), _num(j["arx"]["r2_position"], ".6f"), _num(j["arx"]["dc_gain"], ".4f"),
@@ -383,25 +522,44 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
               f"{_num(ident.get('rate_hz'))} rows/s), the paper's orders (na 6, nb 4):", "",
               _md_table(["joint", "status", "ARX delay (rows)", "held-out R² (position)", "DC gain",
                          "rise to 90 % (rows)", "torque gain (rad or m / frame / Nm)"], body), ""]
-    for stream in ("observation", "command"):
-        for det in PAPER_DETECTORS:
-            fig = crosscheck_figure(doc, det, stream, out, f"{tag}-xc-{stream}-{det}.png")
-            if fig:
-                lines += [f"![analytic vs propagated {det} {stream}]({fig})", ""]
+    figs = [(det, stream, fig) for stream in ("observation", "command") for det in PAPER_DETECTORS
+            if (fig := crosscheck_figure(doc, det, stream, out, f"{tag}-xc-{stream}-{det}.png"))]
+    if figs:
+        lines += _caption("Does the paper's analytic construction give a detector the same AUC curve as the twin's "
+                          "propagated attack?", "one figure per detector and stream, one panel per point and pattern; "
+                          "dotted: each construction's floor")
+        for det, stream, fig in figs:
+            lines += [f"![analytic vs propagated {det} {stream}]({fig})", ""]
+    level = doc.get("floor_level", 0.9)
+    shown, left = [], []
+    for r in doc["rows"]:
+        cells = [_floor_md(r["floor_analytic_deg"], r["floor_analytic_bound"]),
+                 _floor_md(r["floor_twin_deg"], r["floor_twin_bound"]), _ratio_text(r),
+                 _floor_md(r.get("floor_analytic_nominal_deg"), r["floor_analytic_bound"]),
+                 _floor_md(r.get("floor_twin_nominal_deg"), r["floor_twin_bound"]), _ratio_text(r, "ratio_nominal")]
+        if r["floor_analytic_bound"] == ">" and r["floor_twin_bound"] == ">":
+            left.append(f"{r['stream']} {r['detector']} {r['point']} {r['pattern']}")
+        else:
+            shown.append([r["point"], r["pattern"], r["stream"], r["detector"], *cells])
+    lines += ["### Floors, analytic against propagated", "",
+              f"Sustained AUC {level:g} floors on the nominal grid, in deg of each construction's own realised reported "
+              "deviation (twin: against the window's clean twin; analytic: the edit itself) and in deg injected (the "
+              "attacker's magnitude: rad, or for B the torque whose static deviation is that many degrees). The ratio is "
+              "twin / analytic; none: that construction never reaches the floor on the grid; ≤: reached at the grid's "
+              "first magnitude.", "",
+              _md_table(["point", "pattern", "stream", "detector", "analytic, realised", "twin, realised", "ratio",
+                         "analytic, injected", "twin, injected", "ratio, injected"], shown), ""]
+    lines += _missing_line("neither construction reaches the floor on the grid, so there is no floor and no ratio", left)
     sc = floors_scatter(doc, out, f"{tag}-xc-floors.png")
     if sc:
+        kinds = scatter_points(doc)
         lines += [f"![floors]({sc})", ""]
-    body = [[r["point"], r["pattern"], r["stream"], r["detector"], _floor_md(r["floor_analytic_deg"], r["floor_analytic_bound"]),
-             _floor_md(r["floor_twin_deg"], r["floor_twin_bound"]), _ratio_text(r),
-             _floor_md(r.get("floor_analytic_nominal_deg"), r["floor_analytic_bound"]),
-             _floor_md(r.get("floor_twin_nominal_deg"), r["floor_twin_bound"]), _ratio_text(r, "ratio_nominal")]
-            for r in doc["rows"]]
-    lines += ["### Floors, analytic against propagated", "",
-              "Sustained AUC 0.9 floors: in deg of each construction's realised reported deviation, and in deg injected "
-              "(the attacker's magnitude: rad, or for B the torque whose static deviation is that many degrees); "
-              "ratio = twin / analytic.", "",
-              _md_table(["point", "pattern", "stream", "detector", "analytic, realised", "twin, realised", "ratio",
-                         "analytic, injected", "twin, injected", "ratio, injected"], body), ""]
+        lines += _caption("Where both constructions give a floor, does the twin's agree with the analytic one?",
+                          f"the table's floors in deg realised, both constructions on the twin's test windows: "
+                          f"{len(kinds['both'])} rows with both floors, {len(kinds['one_sided'])} where one side never "
+                          "reaches it (drawn at the grid's top with an arrow, a lower bound), the rows left out above "
+                          "not drawn; filled markers the observation stream, hollow the command stream; grey the "
+                          "diagonal")
     lines += paper_table_lines(doc["tables"])
     if doc.get("millimetres"):
         mm = doc["millimetres"]
@@ -417,6 +575,8 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
     ef = examples_figure(doc, out, f"{tag}-xc-examples.png")
     if ef:
         lines += ["### The servo's realised deviation against the analytic one", "", f"![examples]({ef})", ""]
+        lines += _caption("Over one window, does the twin's servo realise the deviation the analytic model predicts "
+                          "for the same injection?", "grey: the injected (nominal) magnitude; the onset at 0 s")
         for e in doc["examples"]:
             lines.append(f"- {e['point']} step on J{e['joint'] + 1} at nominal {e['nominal_deg']:.3g} deg "
                          f"({e['magnitude_si']:.3g} {e['magnitude_unit']}), session {e['session']}: realised "
@@ -432,12 +592,18 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
                   "Median over the windows of each level (every other level shown; all in the JSON):", "",
                   _md_table(["point", "pattern", "nominal deg", "twin deg", "analytic deg", "median ratio"], body), ""]
     if doc.get("explanations"):
-        lines += ["### Large ratios and what explains them", ""]
-        for e in doc["explanations"]:
-            lines.append(f"- **{e['point']} / {e['pattern']}, {e['detector']}** (twin / analytic: realised "
-                         f"{_ratio_text(e)}, injected {_ratio_text(e, 'ratio_nominal')}): {e['cause']}. Realised "
-                         f"deviation at the floors: {e['realised_deviation_at_floors']}.")
-        lines.append("")
+        def label(e: dict[str, Any]) -> str:
+            return f"{e['point']} {e['pattern']} {e['detector']}"
+
+        body = [[e["point"], e["pattern"], e["detector"], _ratio_text(e), _ratio_text(e, "ratio_nominal"),
+                 "; ".join(dict.fromkeys(e["realised_deviation_at_floors"].split("; ")))] for e in doc["explanations"]]
+        lines += ["### Large ratios and what explains them", "",
+                  "The observation stream's rows whose ratio lies far from 1 on either axis (twin / analytic), with the "
+                  "median realised deviation both constructions give the same injections at the levels of the floors:",
+                  "", _md_table(["point", "pattern", "detector", "ratio, realised", "ratio, injected",
+                                 "realised deviation at the floors"], body), "",
+                  "What explains them, each mechanism once with the rows it explains:", ""]
+        lines += grouped_explanations([(label(e), e["cause"]) for e in doc["explanations"]])
     lines += controls_lines(camp.get("controls", {}), out, f"{tag}-controls.png")
     return lines
 
@@ -456,12 +622,12 @@ def paper_table_lines(tables: dict[str, Any]) -> list[str]:
             _cellv(c["analytic_mm"]), _cellv(c["twin_mm"]), paper(c["paper_budget_mm"]), _cellv(c["analytic_budget_mm"]),
             _cellv(c["twin_budget_mm"])] for c in tables["patterns"]]
     return ["### The paper's tables beside the twin's", "",
-            f"**Coverage** (mm at the tip). {tables['coverage_note']}.", "",
+            f"**Coverage**: {_sentence(tables['coverage_note'])}", "",
             _md_table(["feature", "point", "paper", "twin, analytic", "twin, propagated", "propagated, physical mm"], cov),
-            "", f"**Command against observation stream** (deg). {tables['cmdstream_note']}.", "",
+            "", f"**Command against observation stream** (deg): {_sentence(tables['cmdstream_note'])}", "",
             _md_table(["pattern", "command: paper", "command: analytic", "command: propagated", "observation: paper",
                        "observation: analytic", "observation: propagated"], cmd),
-            "", f"**Patterns** (point C). {tables['patterns_note']}.", "",
+            "", f"**Patterns**: {_sentence(tables['patterns_note'])}", "",
             _md_table(["pattern", "paper deg", "analytic deg", "propagated deg", "paper mm", "analytic mm",
                        "propagated mm", "paper mm at budget", "analytic mm at budget", "propagated mm at budget"], pat), ""]
 
@@ -501,8 +667,9 @@ def adaptive_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
     return _save(fig, out, name)
 
 
-def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> list[str]:
-    """The Markdown of one sequential report: budgets, the 1 mm goal, the adaptive attacker."""
+def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set[str]) -> list[str]:
+    """The Markdown of one sequential report: budgets, the 1 mm goal, the adaptive attacker
+    (``said``: what the report has explained already)."""
     ch = doc.get("clean_hours", {}).get("hours", {})
     lines = _header("Sequential detection", src, doc, f"mode `{doc['mode']}`, {doc.get('row_rate_hz')} rows/s, clean "
                     f"hours {ch.get('calibration')} (calibration) + {ch.get('measurement')} (measurement), commit "
@@ -516,18 +683,22 @@ def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
             resplit = "–" if r is None else f"{r['q50']:.3g} [{r['q05']:.3g}, {r['q95']:.3g}]"
             body.append([det, f"{x['budget_per_h']:g}", _num(x["threshold"]), _num(x["rate_per_h"]), ci, resplit,
                          "yes" if x["estimable"] else "no"])
-    lines += ["### Sequential alarm budgets", "",
-              "rate/h and its CI: this split's measurement hours; re-splits: the measured rate's median and 5-95 % "
-              "range over random re-splits of the same clean streams (which hours set the threshold).", "",
-              _md_table(["detector", "budget/h", "threshold", "rate/h", "95 % CI", "re-splits rate/h", "estimable"],
+    lines += ["### Sequential alarm budgets", ""]
+    lines += _once(said, "sequential-budgets", [
+        "The rate/h and its CI come from this split's measurement hours; the re-splits column gives the measured "
+        "rate's median and 5-95 % range over random re-splits of the same clean streams (which hours set the "
+        "threshold).", ""])
+    lines += [_md_table(["detector", "budget/h", "threshold", "rate/h", "95 % CI", "re-splits rate/h", "estimable"],
                         body), ""]
     body = [[det, cond, f"{r['budget_per_h']:g}", f"{r['hours']:.3g}", str(r["alarms"]), _num(r["rate_per_h"]),
              f"[{r['rate_ci'][0]:.3g}, {r['rate_ci'][1]:.3g}]"]
             for det, b in doc.get("sequential_budgets", {}).items()
             for cond, rows in b.get("rate_by_condition", {}).items() for r in rows]
     if body:
-        lines += ["Measured rate per procedure type (lane generator/load, measurement hours only):", "",
-                  _md_table(["detector", "condition", "budget/h", "hours", "alarms", "rate/h", "95 % CI"], body), ""]
+        lines += ["Measured rate per procedure type:", ""]
+        lines += _once(said, "sequential-conditions", ["Each condition is a lane's generator/load, on the measurement "
+                                                       "hours only.", ""])
+        lines += [_md_table(["detector", "condition", "budget/h", "hours", "alarms", "rate/h", "95 % CI"], body), ""]
     body = []
     for g in doc.get("goal", []):
         frac = g["caught_before_1mm_fraction"]
@@ -535,9 +706,10 @@ def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
                 f"{frac:.2f} of {g['trials_crossing_1mm']}" if frac is not None else "no threshold")
         body.append([g["point"], g["pattern"], g["detector"], f"{g['budget_per_h']:g}", what,
                      "yes" if g["estimable"] else "no"])
-    lines += ["### Caught before the physical tip moved 1 mm", "",
-              "Fraction of the persistent trials that move the tip 1 mm whose alarm came first:", "",
-              _md_table(["point", "pattern", "detector", "budget/h", "caught before 1 mm", "budget estimable"], body), ""]
+    lines += ["### Caught before the physical tip moved 1 mm", ""]
+    lines += _once(said, "sequential-goal", ["Each cell is the fraction of the persistent trials that move the tip 1 mm "
+                                             "whose alarm came first.", ""])
+    lines += [_md_table(["point", "pattern", "detector", "budget/h", "caught before 1 mm", "budget estimable"], body), ""]
     fig = adaptive_figure(doc, out, f"{tag}-adaptive.png")
     body = [[a["point"], a["detector"], f"{a['budget_per_h']:g}", _num(a["undetected_tip_mm"]),
              "no alarm (lower bound)" if a["censored"] else "alarm", "yes" if a.get("set_by_false_alarm") else "no"]
@@ -545,6 +717,13 @@ def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str) -> li
     lines += ["### The adaptive attacker", ""]
     if fig:
         lines += [f"![adaptive]({fig})", ""]
+        dets = ", ".join(dict.fromkeys(a["detector"] for a in doc.get("adaptive", [])))
+        lines += _caption(f"How far can an attacker who adapts to the detector move the tip unseen by {dets} "
+                          f"({doc['mode']})?",
+                          "" if "sequential-adaptive" in said else
+                          "the largest undetected physical tip displacement per alarm budget, one panel per point; "
+                          "hollow: the run ended without an alarm (a lower bound); grey: 1 mm")
+        said.add("sequential-adaptive")
     lines += [_md_table(["point", "detector", "budget/h", "undetected tip mm", "run ended by", "alarm also on the clean "
                          "stream"], body), ""]
     return lines
@@ -566,13 +745,14 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
              "command quoted there; nothing is recomputed here. Regenerate with `raven2-twin report "
              + " ".join(str(p) for p, _, _ in docs) + f" --out {out}`.", ""]
     used: set[str] = set()
+    said: set[str] = set()
     for p, doc, kind in docs:
         tag = p.stem
         while tag in used:
             tag += "_"
         used.add(tag)
         section = {"crosscheck": crosscheck_section, "sequential": sequential_section}.get(kind, floors_section)
-        lines += section(doc, str(p), out, tag)
+        lines += section(doc, str(p), out, tag, said)
     md = out / "report.md"
     out.mkdir(parents=True, exist_ok=True)
     write_text(md, "\n".join(lines) + "\n")

@@ -55,7 +55,7 @@ def test_a_committed_report_regenerates_byte_for_byte(md, tmp_path, monkeypatch)
     for p in paths:
         (tmp_path / p).symlink_to(ROOT / p)
 
-    def drawn_not_written(fig, folder, name):  # the figure is drawn (so its name is decided), not rendered to PNG
+    def drawn_not_written(fig, folder, name, top=1.0):  # the figure is drawn (so its name is decided), not rendered to PNG
         report_module._plt().close(fig)
         return name
 
