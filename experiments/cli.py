@@ -21,7 +21,7 @@ import importlib.util
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 # calibrate_cmd and inspect_cmd (issue 19's files) import the strict-JSON writer from here; its home is jsonio
 from experiments.jsonio import json_text, write_json  # noqa: F401
@@ -142,6 +142,30 @@ def check_input(path: Path, option: str, folder_ok: bool = False) -> None:
 # ---------------------------------------------------------------------------- parser and main
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, ``raven2-twin CMD: error: ...``, and a pointer
+    to ``--help`` (not the whole usage block); the subparsers it makes are of the same kind."""
+
+    #: The subcommand named on the command line (set by build_parser), for errors the top level finds.
+    chosen: str | None = None
+
+    def error(self, message: str) -> NoReturn:
+        prog = f"raven2-twin {self.chosen}" if self.prog == "raven2-twin" and self.chosen else self.prog
+        self.exit(EXIT_USAGE, f"{prog}: error: {message} (see '{prog} --help')\n")
+
+
+class Once(argparse.Action):
+    """An option that may be given once: a second occurrence is an error naming both values
+    (argparse would keep the last silently)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        if getattr(namespace, self.dest, None) is not None:
+            parser.error(f"{option_string} given twice ({getattr(namespace, self.dest)}, then {values}): "
+                         f"one per session, expected it once")
+        setattr(namespace, self.dest, values)
+
+
 def _chosen(argv: list[str]) -> str | None:
     """The subcommand named in ``argv`` (the first word that is one), if any."""
     return next((a for a in argv if a in SUBCOMMANDS), None)
@@ -149,9 +173,10 @@ def _chosen(argv: list[str]) -> str | None:
 
 def build_parser(only: str | None = None, every: bool = False) -> argparse.ArgumentParser:
     """The parser: every subcommand listed; ``only`` (or, with ``every``, all) given its options."""
-    parser = argparse.ArgumentParser(prog="raven2-twin", description="RAVEN II digital-twin integrity testbed. "
+    parser = OneLineParser(prog="raven2-twin", description="RAVEN II digital-twin integrity testbed. "
                                      "Run 'raven2-twin COMMAND --help' for a command's options. Documentation: "
                                      "README.md and docs/ in the project.")
+    parser.chosen = only
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, text) in SUBCOMMANDS.items():
         if every or name == only:
@@ -162,7 +187,9 @@ def build_parser(only: str | None = None, every: bool = False) -> argparse.Argum
 
 
 #: Library wording -> the command line's (library messages name Python keywords, users type flags).
-FLAG_WORDING = {"read with tolerate_truncated_last_row=True to drop it": "pass --tolerate-truncated to drop it"}
+FLAG_WORDING = {"read with tolerate_truncated_last_row=True to drop it": "pass --tolerate-truncated to drop it",
+                "(a later onset, or another part of the commands)": "(a later --onset, or for --commands uiuc-teleop "
+                "another --offset)"}
 
 
 def _message(exc: BaseException) -> str:

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from experiments.cli import UsageError, add_mkdir_option, check_output, plain, source_constant
+from experiments.cli import Once, UsageError, add_mkdir_option, check_output, plain, source_constant
 from experiments.jsonio import write_json
 from twin.injection import PATTERNS, POINTS, InfeasibleInjection, Injection, check_feasible, display_unit, torque_for_deviation
 from twin.params import LOADS, TwinParams
@@ -29,6 +29,8 @@ if TYPE_CHECKING:
     from twin.trial import TrialResult
 
 GENERATORS = ("sweep", "teleop", "teleop-fold", "hold", "uiuc-teleop")
+#: Session length of the generators and of uiuc-teleop when --duration is not given, s.
+DEFAULT_DURATION_S = 60.0
 #: The replay engines (twin.trial.ENGINES, read from its source without importing mujoco).
 ENGINES: tuple[str, ...] = source_constant("twin.trial", "ENGINES")
 #: Options that only mean something with --inject: (attribute, flag).
@@ -47,7 +49,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "timestamps); default: sweep, or hold for --load idle")
     p.add_argument("--offset", type=float, default=0.0, metavar="S",
                    help="with --commands uiuc-teleop: where in the real run to start, s (default 0)")
-    p.add_argument("--duration", type=float, default=60.0, metavar="S", help="session length, s (default 60)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help=f"session length, s (default {DEFAULT_DURATION_S:g}; for --commands PATH.csv the log's length, "
+                   "and no longer than it)")
     p.add_argument("--load", choices=list(LOADS), default="500g",
                    help="load condition (default 500g; idle: the arm holds still)")
     p.add_argument("--seed", type=int, default=0, help="seed of the command generator and noise (default 0)")
@@ -68,24 +72,26 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", choices=list(RIGS), default=None,
                    help="the RAVEN software build to emulate (twin.rig, docs/rigs.md; default: the parameter file's, "
                         f"{DEFAULT_RIG} for the shipped one)")
-    p.add_argument("--inject", choices=POINTS, default=None,
+    p.add_argument("--inject", choices=POINTS, default=None, action=Once,
                    help="injection point: A desired pose, B motor torque, C reported pose (log only), C-loop reported "
-                   "pose fed back to the controller (default: none, a clean session)")
-    p.add_argument("--pattern", choices=PATTERNS, default=None,
+                   "pose fed back to the controller (default: none, a clean session); one injection per session, "
+                   "so --inject and its options may be given once each")
+    p.add_argument("--pattern", choices=PATTERNS, default=None, action=Once,
                    help="with --inject: step (holds the magnitude), ramp (reaches it at --ramp-end), noise (Gaussian "
                    "of that RMS); default step")
-    p.add_argument("--joint", default=None, help=f"with --inject: joint 1-7 or a name ({', '.join(JOINTS)}); default 1")
+    p.add_argument("--joint", default=None, action=Once,
+                   help=f"with --inject: joint 1-7 or a name ({', '.join(JOINTS)}); default 1")
     mag = p.add_mutually_exclusive_group()
-    mag.add_argument("--magnitude-deg", type=float, metavar="DEG",
+    mag.add_argument("--magnitude-deg", type=float, metavar="DEG", action=Once,
                      help="with --inject: deviation, deg (rotary joints); for B the torque whose static deviation "
                      "against the servo's stiffness is this (one magnitude is required with --inject)")
-    mag.add_argument("--magnitude-mm", type=float, metavar="MM", help="with --inject: deviation, mm "
+    mag.add_argument("--magnitude-mm", type=float, metavar="MM", action=Once, help="with --inject: deviation, mm "
                      "(insertion joint; required there)")
-    mag.add_argument("--magnitude-nm", type=float, metavar="NM", help="with --inject B: capstan torque, Nm "
+    mag.add_argument("--magnitude-nm", type=float, metavar="NM", action=Once, help="with --inject B: capstan torque, Nm "
                      "(instead of --magnitude-deg)")
-    p.add_argument("--onset", type=float, default=None, metavar="S",
+    p.add_argument("--onset", type=float, default=None, metavar="S", action=Once,
                    help="with --inject: injection onset, s from the start (default: mid-session)")
-    p.add_argument("--ramp-end", type=float, default=None, metavar="S",
+    p.add_argument("--ramp-end", type=float, default=None, metavar="S", action=Once,
                    help="with --pattern ramp: time the ramp reaches the magnitude, s (default onset + one detector "
                    "window at the log's rate: 30 frames of 5 rows)")
     p.add_argument("--torque-logging", choices=("execution", "controller"), default="execution",
@@ -107,10 +113,23 @@ def parse_joint(text: str) -> int:
     raise UsageError(f"--joint {text!r}: expected 1-{len(JOINTS)} or one of {', '.join(JOINTS)}")
 
 
-def make_commands(spec: str | None, duration: float, load: str, seed: int, offset: float = 0.0) -> Commands:
-    """Commands from a generator name, the real run (``uiuc-teleop`` from ``offset`` s) or a log path."""
+def make_commands(spec: str | None, duration: float | None, load: str, seed: int, offset: float = 0.0) -> Commands:
+    """Commands from a generator name, the real run (``uiuc-teleop`` from ``offset`` s) or a log
+    path; ``duration`` s (None: DEFAULT_DURATION_S, for a log its whole length; a log shorter than
+    ``duration`` is refused, naming its length)."""
     from twin.commands import from_log, hold, sweep, teleop, teleop_fold, uiuc_teleop
 
+    path = Path(spec) if spec is not None and spec not in GENERATORS else None
+    if path is not None:
+        if not path.is_file():
+            raise UsageError(f"--commands {spec!r}: not a generator ({', '.join(GENERATORS)}) and no such file")
+        whole = from_log(path)
+        if duration is not None and duration > whole.duration + 1e-3:
+            raise UsageError(f"--duration {duration:g} s is longer than the command log {path} ({whole.duration:.3f} s "
+                             f"of jpos_d): expected at most {whole.duration:.3f}, or leave --duration out to replay the "
+                             "whole log")
+        return whole if duration is None else from_log(path, duration)
+    duration = DEFAULT_DURATION_S if duration is None else duration
     holds_still = LOADS[load][1]
     spec = spec or ("hold" if holds_still else "sweep")
     if holds_still and spec != "hold":
@@ -128,10 +147,7 @@ def make_commands(spec: str | None, duration: float, load: str, seed: int, offse
             return uiuc_teleop(duration, offset)
         except ValueError as e:
             raise UsageError(f"--commands uiuc-teleop --offset {offset} --duration {duration}: {e}") from None
-    path = Path(spec)
-    if not path.is_file():
-        raise UsageError(f"--commands {spec!r}: not a generator ({', '.join(GENERATORS)}) and no such file")
-    return from_log(path, duration)
+    raise AssertionError(f"unhandled generator {spec!r}")
 
 
 def check_injection_options(args: argparse.Namespace) -> None:
@@ -262,7 +278,7 @@ def run(args: argparse.Namespace) -> int:
     from twin.telemetry import resample_hold
     from twin.trial import run_trial
 
-    if not np.isfinite(args.duration) or args.duration <= 0:
+    if args.duration is not None and (not np.isfinite(args.duration) or args.duration <= 0):
         raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
     check_injection_options(args)
     for path, flag in ((args.out, "--out"), (args.clean_out, "--clean-out"), (args.rrd, "--rrd"), (args.json, "--json")):
@@ -280,6 +296,9 @@ def run(args: argparse.Namespace) -> int:
         args.commands = "uiuc-teleop"  # the real teleoperated tool path
     if args.offset != 0.0 and args.commands != "uiuc-teleop":
         raise UsageError("--offset is for --commands uiuc-teleop: it would do nothing")
+    if autonomous and args.inject is not None and args.pattern == "noise":  # an option conflict: before any physics
+        raise UsageError("--mode autonomous does not support --pattern noise (twin.autonomous): use step or ramp, or "
+                         "--mode teleoperation")
     commands = make_commands(args.commands, args.duration, args.load, args.seed, args.offset)
     injection = make_injection(args, params, commands.duration)
     if injection is not None:
@@ -289,8 +308,6 @@ def run(args: argparse.Namespace) -> int:
         if autonomous:
             from twin.autonomous import run_trial as run_autonomous
 
-            if injection is not None and injection.pattern == "noise":
-                raise UsageError("--mode autonomous does not support --pattern noise (twin.autonomous)")
             result = run_autonomous(commands, injection, args.load, params, args.torque_logging, rate,
                                     progress=bar.update)
         else:

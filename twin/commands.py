@@ -348,10 +348,11 @@ def from_time_series(time: np.ndarray, jpos_d: np.ndarray, source: str) -> Comma
 
 def from_log(path: str | Path, duration: float | None = None) -> Commands:
     """Replay the ``jpos_d`` columns of a 252-column log (its own timestamps, rebased to 0),
-    resampled to 1 kHz; at most ``duration`` s of it."""
+    resampled to 1 kHz; at most ``duration`` s of it. The whole log is read and checked as
+    ``raven2-twin inspect`` reads it (every column finite, plausible units), not only jpos_d."""
     from twin.dataset import read_log_cached
 
-    tel = read_log_cached(path, columns=["jpos_d"])
+    tel = read_log_cached(path)
     cmd = from_time_series(tel.time - tel.time[0], tel.jpos_d, f"log {path}")
     if duration is None:
         return cmd

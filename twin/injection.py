@@ -235,4 +235,32 @@ def check_feasible(injection: Injection, commands: Commands, gains: ServoGains) 
             f"injection {injection.point} on {JOINTS[j]}: a deviation of {profile[k] * scale:+.4g} {unit} at "
             f"t = {commands.time[k]:.3f} s moves the joint from {commands.jpos_d[k, j] * scale:.4g} to "
             f"{moved[k] * scale:.4g} {unit}, outside its software limits [{low * scale:.4g}, {high * scale:.4g}] {unit}: "
-            f"expected a magnitude that keeps the joint inside them")
+            + _what_fits(injection, commands, profile, on, scale, unit))
+
+
+def _what_fits(injection: Injection, commands: Commands, profile: np.ndarray, on: np.ndarray, scale: float,
+               unit: str) -> str:
+    """What an infeasible injection could be instead: the largest magnitude of the same pattern
+    that keeps the joint inside its limits (the profile is linear in the magnitude, the noise's
+    draws fixed by its seed), or, where the commanded path itself sits on a limit in the injected
+    span (no magnitude of that sign fits), where and what would."""
+    j = injection.joint
+    path = commands.jpos_d[:, j]
+    room = np.where(profile > 0, UPPER[j] - path, path - LOWER[j])
+    push = on & (profile != 0)
+    ratio = float(np.min(np.maximum(room[push], 0.0) / np.abs(profile[push])))
+    if ratio > 1e-9:
+        most = abs(injection.magnitude) * ratio * (1 - 1e-6) * (1 if injection.point == "B" else scale)
+        step = 10.0 ** (math.floor(math.log10(most)) - 3)  # four significant digits, rounded down: it is accepted
+        shown = f"{math.floor(most / step) * step:.4g} {'Nm' if injection.point == 'B' else unit}"
+        return f"expected a magnitude that keeps the joint inside them: at most {shown} for this {injection.pattern}"
+    pinned = on & ((np.abs(path - LOWER[j]) < 1e-9) | (np.abs(path - UPPER[j]) < 1e-9))
+    t = commands.time[pinned]
+    where = f"from t = {t[0]:.3f} s to {t[-1]:.3f} s" if t.size else "in the injected span"
+    side = "lower" if pinned.any() and abs(path[np.argmax(pinned)] - LOWER[j]) < 1e-9 else "upper"
+    inward = "+" if side == "lower" else "-"
+    two_sided = "noise goes both ways, so no noise magnitude fits" if injection.pattern == "noise" else \
+        "no magnitude of this sign fits"
+    return (f"the commands hold the joint at its {side} software limit at times {where} (the set point "
+            f"saturated there), and {two_sided}: inject on a stretch where the joint has room (a later onset, or "
+            f"another part of the commands), or a step or ramp of sign {inward}, which moves it inside")
