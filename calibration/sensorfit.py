@@ -33,12 +33,11 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import butter
 
-from detectors.consistency import JOINT_PER_COUNT
 from twin.realdata import read_dac, read_joint123
 from twin.rig import LPF_A, LPF_B, UIUC_2015, lowpass
 from twin.sensor import EXACT, UIUC_2015_SENSOR, Sensor, read
 from twin.timebase import TICK
-from twin.transmission import MOTOR_ENCODER_CPR, TRANSMISSION, motors_to_joints, quantise_motor
+from twin.transmission import JOINT_PER_COUNT, MOTOR_ENCODER_CPR, TRANSMISSION, motors_to_joints, quantise_motor
 
 DEG = np.pi / 180
 COUNT = 2 * np.pi / MOTOR_ENCODER_CPR

@@ -12,8 +12,10 @@ window (``WindowSet.aux`` holds mpos and pos, ``x`` the reported jpos), the resi
 - ``grid`` (7): mpos x 4000 / 2 pi minus the nearest integer, counts (the logged encoder values are
   whole counts; the twin's mpos is on the grid exactly, a real log's may sit at a fixed offset).
 
-Fitting on clean windows freezes, per residual channel, its median (``centre_``: a real log's fixed
-offsets, e.g. its software's own coupling constants) and ``scale_``: the largest |residual -
+Fitting on clean windows first fits the coupling the log's jpos was computed with
+(``fit_coupling``: the software's own constants, a line in the motor angles against the twin's
+coupling), then freezes, per residual channel, its median (``centre_``: a real log's fixed
+offsets) and ``scale_``: the largest |residual -
 centre| on the clean training frames, at least the configured floor (``floor_counts`` for the count
 channels, ``floor_um`` for fk: the float32 rounding of the stored windows is ~0.01-0.04 counts). A
 window's score is max over frames and channels of |residual - centre| / scale: 1 is the largest
@@ -36,10 +38,8 @@ import numpy as np
 from detectors.base import Detector
 from detectors.windows import AUX_MPOS, AUX_TIP, Normalizer, WindowSet, reported_joints
 from twin.kinematics import tip_position
-from twin.transmission import JOINTS, MOTOR_ENCODER_CPR, TRANSMISSION, motors_to_joints
+from twin.transmission import JOINT_PER_COUNT, JOINTS, MOTOR_ENCODER_CPR, motors_to_joints
 
-#: Joint units per encoder count of each joint's own motor (rad or m).
-JOINT_PER_COUNT = 2 * np.pi / MOTOR_ENCODER_CPR / TRANSMISSION
 #: Micrometres per metre.
 UM_PER_M = 1e6
 #: Names of the residual channels, in the order ``residuals`` returns them.
@@ -57,17 +57,51 @@ def _check(windows: WindowSet) -> None:
                          "WindowSet.aux: the log's mpos and pos columns are needed (read them with the jpos)")
 
 
-def residuals(windows: WindowSet) -> np.ndarray:
-    """Per-frame identity residuals (n, 30, 17): coupling (counts), fk (um), grid (counts); module docstring."""
+#: Which motors each joint's coupling reads (the nonzero pattern of the twin's C^-1): joint j's
+#: coupling correction (``Consistency.coupling_``) is fitted on these motors' angles only.
+COUPLING_PATTERN = np.abs(motors_to_joints(np.eye(7))).T > 0  # (joint, motor)
+
+
+def residuals(windows: WindowSet, coupling: np.ndarray | None = None) -> np.ndarray:
+    """Per-frame identity residuals (n, 30, 17): coupling (counts), fk (um), grid (counts); module
+    docstring. ``coupling`` (7, 8): a fitted correction of the coupling residual, counts per motor
+    rad and a constant per joint (``Consistency.coupling_``); None: the twin's coupling alone."""
     _check(windows)
     jpos = reported_joints(windows.x)
     mpos = windows.aux[:, :, AUX_MPOS].astype(float)
     tip = windows.aux[:, :, AUX_TIP].astype(float)
-    coupling = (jpos - motors_to_joints(mpos)) / JOINT_PER_COUNT
+    coupling_r = (jpos - motors_to_joints(mpos)) / JOINT_PER_COUNT
+    if coupling is not None:
+        coupling_r = coupling_r - (mpos @ coupling[:, :7].T + coupling[:, 7])
+    coupling = coupling_r
     fk = (tip - tip_position(jpos)) * UM_PER_M
     counts = mpos * (MOTOR_ENCODER_CPR / (2 * np.pi))
     grid = counts - np.round(counts)
     return np.concatenate([coupling, fk, grid], axis=2)
+
+
+def fit_coupling(clean: WindowSet) -> np.ndarray:
+    """The coupling the clean log's jpos was computed with, as a correction of the twin's (7, 8).
+
+    Per joint, the clean coupling residual (counts) regressed by least squares on the angles of
+    the motors its coupling reads (``COUPLING_PATTERN``) and a constant. The software computes
+    jpos from mpos with its own constants (twin.sensor: tr1 136.196 where the twin has 136.20), so
+    the residual against the twin's coupling is a line in the motor angles (up to a few counts at
+    the recorded angles), not a constant a median removes; on the twin's exact sensor the fit is
+    zero. A joint whose motors do not move in the training windows gets the constant only.
+    """
+    mpos = clean.aux[:, :, AUX_MPOS].astype(float).reshape(-1, 7)
+    r = residuals(clean)[:, :, :7].reshape(-1, 7)
+    out = np.zeros((7, 8))
+    for j in range(7):
+        motors = np.flatnonzero(COUPLING_PATTERN[j])
+        x = mpos[:, motors]
+        moving = x.max(axis=0) - x.min(axis=0) > 1e-6
+        design = np.column_stack([x[:, moving] - x[:, moving].mean(axis=0), np.ones(len(x))])
+        beta = np.linalg.lstsq(design, r[:, j], rcond=None)[0]
+        out[j, motors[moving]] = beta[:-1]
+        out[j, 7] = beta[-1] - float(x[:, moving].mean(axis=0) @ beta[:-1])
+    return out
 
 
 @dataclass(frozen=True)
@@ -96,7 +130,8 @@ class Consistency(Detector):
         clean = train.take(train.label == 0)
         if len(clean) == 0:
             raise ValueError("Consistency.fit: no clean training windows")
-        r = residuals(clean).reshape(-1, len(RESIDUALS))
+        self.coupling_ = fit_coupling(clean)
+        r = residuals(clean, self.coupling_).reshape(-1, len(RESIDUALS))
         centre = np.median(r, axis=0)
         floor = np.full(len(RESIDUALS), self.config.floor_um)
         floor[_COUNT_CHANNELS] = self.config.floor_counts
@@ -109,12 +144,19 @@ class Consistency(Detector):
         self._check_fitted()
         if len(windows) == 0:
             return np.zeros(0)
-        return np.abs(self.norm_.apply(residuals(windows))).max(axis=(1, 2))
+        return np.abs(self.norm_.apply(residuals(windows, self.coupling_))).max(axis=(1, 2))
+
+    def residuals(self, windows: WindowSet) -> np.ndarray:
+        """The residuals (n, 30, 17) with the fitted coupling correction, before centring (units of ``residuals``)."""
+        self._check_fitted()
+        return residuals(windows, self.coupling_)
 
     def _state(self) -> dict[str, Any]:
-        return {"norm": self.norm_.to_dict(), "residuals": list(RESIDUALS)}
+        return {"norm": self.norm_.to_dict(), "residuals": list(RESIDUALS), "coupling": self.coupling_.tolist()}
 
     def _restore(self, state: dict[str, Any]) -> None:
         if list(state.get("residuals", [])) != list(RESIDUALS):
             raise ValueError(f"Consistency model: residual channels {state.get('residuals')} differ from {list(RESIDUALS)}")
         self.norm_ = Normalizer.from_dict(state["norm"])
+        # models saved before the fitted coupling read the twin's coupling alone
+        self.coupling_ = np.asarray(state.get("coupling", np.zeros((7, 8))), float)

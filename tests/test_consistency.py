@@ -17,7 +17,7 @@ from detectors.windows import AUX_MPOS, WINDOW, WindowSet, concat, draw_onset, m
 from twin.commands import sweep, teleop
 from twin.injection import LOG_ONLY, OBSERVATION_POINTS, POINTS, Injection
 from twin.kinematics import tip_position
-from twin.params import TICK
+from twin.params import TICK, TwinParams
 from twin.telemetry import Telemetry, resample_hold
 from twin.transmission import EXTERNAL_LINEAR_RES, EXTERNAL_ROTARY_CPR, MOTOR_ENCODER_CPR, motors_to_joints
 from twin.trial import run_trials
@@ -26,10 +26,11 @@ RATE = 100.0  #: rows/s of the logs here (the twin's own rate)
 
 
 @functools.cache
-def clean_1khz(kind: str, seed: int) -> Telemetry:
-    """Clean 1 kHz telemetry of a 12 s session."""
+def clean_1khz(kind: str, seed: int, sensor: str | None = None) -> Telemetry:
+    """Clean 1 kHz telemetry of a 12 s session (``sensor``: twin.sensor's, None: the rig's default)."""
     gen = {"teleop": teleop, "sweep": sweep}[kind]
-    return run_trials(gen(12.0, seed=seed), [None], threads=2)[0].clean
+    params = replace(TwinParams.default(), sensor=sensor)
+    return run_trials(gen(12.0, seed=seed), [None], params=params, threads=2)[0].clean
 
 
 def log(tel: Telemetry) -> Telemetry:
@@ -65,11 +66,16 @@ def test_consistent_point_is_a_log_only_observation_point():
 def test_clean_windows_score_at_the_encoders_resolution():
     det = fitted()
     held_out = make_windows(log(clean_1khz("teleop", 3)), "t3")
-    r = residuals(held_out)
+    r = det.residuals(held_out) - det.norm_.mean  # with the fitted coupling, about the clean centre
     count = [i for i, n in enumerate(RESIDUALS) if not n.startswith("fk")]
     fk = [i for i, n in enumerate(RESIDUALS) if n.startswith("fk")]
-    # the stored windows are float32: clean residuals are their rounding, a few hundredths of a count
-    assert np.abs(r[:, :, count]).max() < 0.05 and np.abs(r[:, :, fk]).max() < 0.1  # counts, um
+    # the software's float32 and the stored windows' float32: clean residuals are their rounding, a
+    # few hundredths of a count, about 0.1 on the insertion (its motor near 50,000 deg, where one
+    # float32 step of the logged degrees is 0.04 counts)
+    assert np.abs(r[:, :, count]).max() < 0.15 and np.abs(r[:, :, fk]).max() < 0.1  # counts, um
+    assert np.abs(np.delete(r[:, :, count], [2, 9], axis=2)).max() < 0.05
+    # against the twin's coupling alone the software's constants leave a line of up to a few counts
+    assert np.abs(residuals(held_out)[:, :, :3]).max() > 0.5
     assert det.score(held_out).max() < 1.5  # 1 = the largest clean training residual
     # a window whose mpos is missing (a real log read without it) is an error, not a score
     bad = replace(held_out, aux=held_out.aux.copy())
@@ -110,7 +116,15 @@ def test_the_consistent_attacker_is_not_caught(pattern):
 
 
 def test_the_consistent_edit_keeps_every_identity_of_the_log():
-    tel = clean_1khz("sweep", 2)
+    """Exactly on the twin's exact sensor (where jpos is the twin's coupling of mpos in float64);
+    on the software's float32 sensor the fitted check sees no more than its clean rounding."""
+    det = fitted()
+    soft = clean_1khz("sweep", 2)
+    for pattern in ("step", "ramp", "noise"):
+        inj = Injection("C-consistent", pattern, 0, math.radians(0.3), 4.0, end=5.0 if pattern == "ramp" else None, seed=3)
+        edited = make_windows(log(inj.edit_log(soft)), "s2")
+        assert det.score(edited).max() <= 1.2 * max(det.score(make_windows(log(soft), "s2")).max(), 1.0)
+    tel = clean_1khz("sweep", 2, "exact")
     for pattern in ("step", "ramp", "noise"):
         inj = Injection("C-consistent", pattern, 0, math.radians(0.3), 4.0, end=5.0 if pattern == "ramp" else None, seed=3)
         a = inj.edit_log(tel)

@@ -104,7 +104,9 @@ def test_desired_pose_injection_realised_deviation_comes_from_the_simulation():
 
 
 def test_cable_stretch_shows_between_encoder_and_reported_joints():
-    twin = Twin("500g")
+    # the exact sensor: the software's own coupling constants (twin.sensor) shift the reported J1 by
+    # up to 0.002 deg at this pose, which the 0.0007 deg bound below would count as stretch
+    twin = Twin("500g", dataclasses.replace(TwinParams.default(), sensor="exact"))
     raw = run_reference(twin, hold(1.0))
     tel = telemetry_from_run(raw)
     tension = -twin.model.tendon_stiffness[twin.tendon[0]] * (twin.data.ten_length[twin.tendon[0]]

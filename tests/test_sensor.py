@@ -57,7 +57,8 @@ def test_the_code_carries_the_fitted_values_and_the_data_pick_4000_cpr_and_120_h
 
 def test_defaults_and_names():
     assert sensor_for("uiuc-2015") is UIUC_2015_SENSOR
-    assert sensor_for("public-logs") is EXACT and sensor_for("legacy") is EXACT
+    # the software's sensing on both builds (the filter is the rig's); the legacy twin keeps the exact one
+    assert sensor_for("public-logs") is UIUC_2015_SENSOR and sensor_for("legacy") is EXACT
     assert sensor_for("uiuc-2015", "exact") is EXACT
     assert dataclasses.replace(TwinParams(), rig="uiuc-2015").sensor_spec is UIUC_2015_SENSOR
     with pytest.raises(ValueError, match=r"unknown sensor 'x'.*exact, uiuc-2015"):

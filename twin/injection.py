@@ -145,7 +145,7 @@ def consistent_edit(tel: Telemetry, offsets: np.ndarray, offsets_tick_before: np
     """``tel`` as an attacker who moves the reported joints by ``offsets`` (n, 7; rad, m) writes it,
     keeping every identity the log carries (module docstring; detectors.consistency checks them).
 
-    mpos' = mpos + dm with dm = quantise_motor(mpos + C offsets) - mpos (whole encoder counts; C
+    mpos' = mpos + dm with dm = Q(mpos + C offsets) - Q(mpos) (Q: quantise_motor; whole encoder counts; C
     the coupling); jpos' = jpos + C^-1 dm; tip' = tip + FK(jpos') - FK(jpos); enc' = enc plus the
     J1-J3 part of C^-1 dm on the external encoders' grid; mvel' = mvel + (dm - dm_prev) / TICK and
     jvel' = jvel + C^-1 (dm - dm_prev) / TICK, dm_prev the motor offset one tick before: the
@@ -153,10 +153,13 @@ def consistent_edit(tel: Telemetry, offsets: np.ndarray, offsets_tick_before: np
     through the coupling on the previous sample's grid. Identities that held before the edit hold
     after it, whatever offsets a real log carries between its channels.
     """
-    dm = quantise_motor(tel.mpos + joints_to_motors(offsets)) - tel.mpos
+    # whole counts from the reading's own count (a float32-logged mpos sits off the grid by its
+    # rounding; on the exact sensor quantise_motor(mpos) is mpos, bit for bit)
+    on_grid = quantise_motor(tel.mpos)
+    dm = quantise_motor(tel.mpos + joints_to_motors(offsets)) - on_grid
     dq = motors_to_joints(dm)
     jpos = tel.jpos + dq
-    dm_prev = quantise_motor(tel.mpos + joints_to_motors(offsets_tick_before)) - tel.mpos
+    dm_prev = quantise_motor(tel.mpos + joints_to_motors(offsets_tick_before)) - on_grid
     if len(tel) > 1:
         one_tick = np.isclose(np.diff(tel.time), TICK, rtol=0.0, atol=1e-9)
         dm_prev[1:][one_tick] = dm[:-1][one_tick]

@@ -44,6 +44,8 @@ DAC_SOFT_CLIP = np.array([2500, 2500, 2000, 3000, 3000, 3800, 3800])
 DAC_ESTOP = 20000
 #: Motor encoder resolution (counts per motor revolution).
 MOTOR_ENCODER_CPR = 4000
+#: Joint units per encoder count of each joint's own motor (rad or m): one count through the transmission.
+JOINT_PER_COUNT = 2 * np.pi / MOTOR_ENCODER_CPR / TRANSMISSION
 #: External encoders: rotary counts per rev (J1, J2) and linear resolution (J3, m).
 EXTERNAL_ROTARY_CPR = 80000
 EXTERNAL_LINEAR_RES = 5e-6
