@@ -102,6 +102,19 @@ def add_read_options(p: argparse.ArgumentParser, cache_condition: str = "") -> N
                    help="drop a truncated last row (with a warning) instead of failing (default: fail)")
 
 
+def add_recording_options(p: argparse.ArgumentParser, params_help: str) -> None:
+    """``--uiuc DIR`` and ``--params``, the options of a command that replays the UIUC recordings
+    (realcheck, sim2real); ``params_help`` says what the command does with the parameters."""
+    from twin.resources import data_dir
+
+    p.add_argument("--uiuc", type=Path, default=data_dir(),
+                   help="folder with files named and laid out as the UIUC raven2_sim recordings (any subset; default: "
+                        "the vendored data/uiuc_raven2_sim)")
+    p.add_argument("--params", default="shipped",
+                   help=f"twin parameter file {params_help}, 'shipped' for the shipped calibration "
+                        "(models/raven2_params.json; default) or 'facts' for TwinParams() (the facts' values, nothing fitted)")
+
+
 def check_output(path: Path | None, option: str, mkdir: bool) -> None:
     """Refuse an output file path that is a folder, or whose folder does not exist (unless
     ``mkdir``: then the folder is created)."""

@@ -10,6 +10,7 @@ import json
 import math
 from pathlib import Path
 
+from experiments.cli import add_recording_options
 from experiments.jsonio import finite
 from twin.resources import data_dir
 
@@ -20,12 +21,7 @@ DEFAULT_UIUC_DIR = data_dir()
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``realcheck`` subcommand."""
     p = subparsers.add_parser("realcheck", help="DAC-to-motion and servo checks on real 1 kHz RAVEN II recordings")
-    p.add_argument("--uiuc", type=Path, default=DEFAULT_UIUC_DIR,
-                   help="folder with files named and laid out as the UIUC raven2_sim recordings "
-                        "(any subset; default: the vendored data/uiuc_raven2_sim)")
-    p.add_argument("--params", default="shipped",
-                   help="twin parameter file to check, 'shipped' for the shipped calibration (models/raven2_params.json; "
-                   "default) or 'facts' for TwinParams() (the facts' values, nothing fitted)")
+    add_recording_options(p, "to check")
     p.add_argument("--json", type=Path, required=True, help="write the result as JSON")
     p.add_argument("--rig", default="uiuc-2015",
                    help="the RAVEN software build to replay and run the recordings on (twin.rig: uiuc-2015, the "

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from experiments.cli import add_recording_options
 from experiments.jsonio import json_text
 from twin.resources import data_dir, shipped_detectors_dir
 
@@ -19,11 +20,7 @@ DEFAULT_UIUC_DIR = data_dir()
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``sim2real`` subcommand."""
     p = subparsers.add_parser("sim2real", help="the shipped detectors' clean scores on real recordings against the twin's")
-    p.add_argument("--uiuc", type=Path, default=DEFAULT_UIUC_DIR,
-                   help="folder with files named and laid out as the UIUC raven2_sim recordings (any subset; default: "
-                        "the vendored data/uiuc_raven2_sim)")
-    p.add_argument("--params", default="shipped",
-                   help="twin parameter file, 'shipped' (models/raven2_params.json; default) or 'facts' (TwinParams())")
+    add_recording_options(p, "to replay")
     p.add_argument("--detectors", type=Path, default=shipped_detectors_dir(),
                    help="folder of fitted detectors (default: the shipped models/detectors)")
     p.add_argument("--rig", default="uiuc-2015", help="the RAVEN build the twin runs (default uiuc-2015, the recordings' own)")
