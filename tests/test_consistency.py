@@ -115,6 +115,18 @@ def test_the_consistent_attacker_is_not_caught(pattern):
     assert det.score(consistent).max() <= 1.2 * max(clean_max, 1.0)
 
 
+def test_the_consistent_attacker_writes_the_softwares_coupling():
+    """At 2.5 deg (about 3,800 shoulder counts) the twin's coupling constants, 2.7e-5 off the
+    software's, would leave 0.1 counts: twice the check's scale. The attacker writes jpos with the
+    software's constants (twin.sensor.log_coupling), so the check sees its clean rounding only."""
+    det = fitted()
+    tel = clean_1khz("teleop", 3)
+    clean_max = det.score(make_windows(log(tel), "t3")).max()
+    big = injected_windows(tel, "C-consistent", "step", math.radians(2.5))
+    assert np.all(big.deviation > math.radians(2.0))
+    assert det.score(big).max() <= 1.2 * max(clean_max, 1.0)
+
+
 def test_the_consistent_edit_keeps_every_identity_of_the_log():
     """Exactly on the twin's exact sensor (where jpos is the twin's coupling of mpos in float64);
     on the software's float32 sensor the fitted check sees no more than its clean rounding."""

@@ -145,25 +145,35 @@ def consistent_edit(tel: Telemetry, offsets: np.ndarray, offsets_tick_before: np
     """``tel`` as an attacker who moves the reported joints by ``offsets`` (n, 7; rad, m) writes it,
     keeping every identity the log carries (module docstring; detectors.consistency checks them).
 
-    mpos' = mpos + dm with dm = Q(mpos + C offsets) - Q(mpos) (Q: quantise_motor; whole encoder counts; C
-    the coupling); jpos' = jpos + C^-1 dm; tip' = tip + FK(jpos') - FK(jpos); enc' = enc plus the
-    J1-J3 part of C^-1 dm on the external encoders' grid; mvel' = mvel + (dm - dm_prev) / TICK and
-    jvel' = jvel + C^-1 (dm - dm_prev) / TICK, dm_prev the motor offset one tick before: the
+    mpos' = mpos + dm with dm = Q(mpos + C offsets) - Q(mpos) (Q: quantise_motor; whole encoder
+    counts; C the coupling); jpos' = jpos + S dm, S the coupling the log's jpos was written with
+    (twin.sensor.log_coupling: the twin's C^-1 on the exact sensor, else the software's constants);
+    tip' = tip + FK(jpos') - FK(jpos); enc' = enc plus the J1-J3 part of S dm on the external
+    encoders' grid; mvel' = mvel + (dm - dm_prev) / TICK and jvel' = jvel + S (dm - dm_prev) / TICK
+    (the software's jvel: each positioning motor's own mvel / tr), dm_prev the motor offset one tick before: the
     previous sample's where it is that tick (1 kHz telemetry), else ``offsets_tick_before``
     through the coupling on the previous sample's grid. Identities that held before the edit hold
     after it, whatever offsets a real log carries between its channels.
     """
+    from twin.sensor import log_coupling, software_joints
+
     # whole counts from the reading's own count (a float32-logged mpos sits off the grid by its
     # rounding; on the exact sensor quantise_motor(mpos) is mpos, bit for bit)
     on_grid = quantise_motor(tel.mpos)
     dm = quantise_motor(tel.mpos + joints_to_motors(offsets)) - on_grid
-    dq = motors_to_joints(dm)
+    # jpos through the coupling the log was written with (the twin's on the exact sensor, else the
+    # software's constants, twin.sensor.log_coupling): the attacker knows the robot's software
+    coupling = log_coupling(tel.mpos, tel.jpos)
+    dq = motors_to_joints(dm) if coupling is None else software_joints(dm, coupling)
     jpos = tel.jpos + dq
     dm_prev = quantise_motor(tel.mpos + joints_to_motors(offsets_tick_before)) - on_grid
     if len(tel) > 1:
         one_tick = np.isclose(np.diff(tel.time), TICK, rtol=0.0, atol=1e-9)
         dm_prev[1:][one_tick] = dm[:-1][one_tick]
     dv = (dm - dm_prev) / TICK
+    djv = motors_to_joints(dv)
+    if coupling is not None:  # the software's jvel: each positioning motor's mvel / tr (twin.sensor)
+        djv[:, :3] = dv[:, :3] / np.asarray(coupling[:3])
     return replace(
         tel,
         jpos=jpos,
@@ -171,7 +181,7 @@ def consistent_edit(tel: Telemetry, offsets: np.ndarray, offsets_tick_before: np
         tip=tel.tip + tip_position(jpos) - tip_position(tel.jpos),
         enc=tel.enc + quantise_external(dq[:, :3]),
         mvel=tel.mvel + dv,
-        jvel=tel.jvel + motors_to_joints(dv),
+        jvel=tel.jvel + djv,
     )
 
 

@@ -153,6 +153,30 @@ def software_coupling32(m32: np.ndarray, coupling: tuple[float, ...] | None) -> 
     return q
 
 
+def software_joints(m: np.ndarray, coupling: tuple[float, ...] | None) -> np.ndarray:
+    """Joints (n, 7) from motor angles (n, 7), rad: the source's forward coupling with ``coupling``
+    = (tr1, tr2, tr4, c01, c02, c12) on J1-J3 in float64 (``software_coupling32``'s form), the twin's
+    coupling on the tool (and on J1-J3 when None). Linear in ``m``, so it also maps motor offsets
+    and velocities (without ``jvel_diagonal``)."""
+    m = np.asarray(m, float)
+    q = motors_to_joints(m)
+    if coupling is not None:
+        tr1, tr2, tr4, c01, c02, c12 = coupling
+        th1 = m[..., 0] / tr1
+        th2 = m[..., 1] / tr2 - c01 * th1
+        q[..., 0], q[..., 1] = th1, th2
+        q[..., 2] = m[..., 2] / tr4 - c02 * th1 - c12 * th2
+    return q
+
+
+def log_coupling(mpos: np.ndarray, jpos: np.ndarray) -> tuple[float, ...] | None:
+    """The coupling a log's jpos was computed with from its mpos, as an attacker who edits every
+    copy consistently takes it: None (the twin's) where jpos is exactly the twin's coupling of
+    mpos (the exact sensor), else the RAVEN software's constants (``UIUC_2015_SENSOR.coupling``:
+    the software's sensing, on either build)."""
+    return None if np.array_equal(jpos, motors_to_joints(mpos)) else UIUC_2015_SENSOR.coupling
+
+
 def read(sensor: Sensor, rig: Rig, q_rotor: np.ndarray, mpos_sw: np.ndarray) -> Reading:
     """The sensed columns of a run: ``q_rotor`` the true rotor angles (n, 7) rad, ``mpos_sw`` the
     angle the twin's software computed (float64, the rig's filter applied)."""
@@ -174,4 +198,4 @@ def read(sensor: Sensor, rig: Rig, q_rotor: np.ndarray, mpos_sw: np.ndarray) -> 
     return Reading(logged(m), logged(jpos), logged(mvel), logged(jvel))
 
 __all__ = ["DEFAULT_SENSOR", "EXACT", "SENSORS", "STEP", "UIUC_2015_SENSOR", "Reading", "Sensor", "get_sensor",
-           "logged", "lowpass_float32", "read", "sensor_for", "software_coupling32"]
+           "log_coupling", "logged", "lowpass_float32", "read", "sensor_for", "software_coupling32", "software_joints"]
