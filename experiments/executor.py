@@ -7,8 +7,8 @@ picklable arguments, their results come back **in job order** whatever order the
 its result file atomically at once (a job that was finished is never lost, and a rerun resumes).
 The numbers do not depend on the executor: each job computes the same thing wherever it runs.
 
-- ``local`` (default): ``workers`` = 1 runs the jobs here, one after another; more uses a pool of
-  that many local processes.
+- ``local`` (default): a pool of ``workers`` local processes (default: the cores); ``workers`` = 1
+  runs the jobs here, one after another.
 - ``ray`` (optional extra, ``pip install -e ".[ray]"``): each job is a Ray task on the cluster at
   ``address`` (``RAY_ADDRESS`` or a local instance started for the run). The cluster's nodes need
   this package installed (the same version), as any Ray job does.
@@ -134,10 +134,13 @@ class RayExecutor:
 
 
 def make_executor(name: str = "local", workers: int | None = None, address: str | None = None) -> LocalExecutor | RayExecutor:
-    """The executor ``name`` (``local`` or ``ray``); ``workers``: local processes (default 1) or,
-    for a local Ray instance, its CPUs (default: all)."""
+    """The executor ``name`` (``local`` or ``ray``); ``workers``: local processes (default: the
+    cores this process may use; 1 runs the jobs in this process) or, for a local Ray instance, its
+    CPUs (default: all)."""
     if name == "local":
-        return LocalExecutor(workers or 1)
+        from twin.throughput import cores_available
+
+        return LocalExecutor(workers or cores_available())
     if name == "ray":
         return RayExecutor(address, num_cpus=workers)
     raise ValueError(f"unknown executor {name!r}: expected one of {', '.join(EXECUTORS)}")

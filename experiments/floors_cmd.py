@@ -61,14 +61,16 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
                    help=f"folder for stage files; a rerun with the same configuration resumes (default {DEFAULT_OUT})")
     p.add_argument("--params", type=Path, default=None, metavar="FILE.json",
                    help="twin parameter file (default: the shipped calibration)")
-    p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all cores)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="simulation threads per job (default: the cores shared out among the workers)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="where the sessions and the clean hours (one job per load) are simulated: this process "
-                   "(default, --workers 1), local worker "
-                   "processes (--workers N), or Ray tasks (optional extra [ray]; RAY_ADDRESS picks a cluster, else a "
-                   "local instance of --workers CPUs); the report's numbers are the same, resumption likewise")
+                   help="where the sessions and the clean hours (one job per load) are simulated: local worker "
+                   "processes (default; --workers 1 runs them in this process) or Ray tasks (optional extra [ray]; "
+                   "RAY_ADDRESS picks a cluster, else a local instance of --workers CPUs); the report's numbers are "
+                   "the same, resumption likewise")
     p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default 1) or a local Ray instance's CPUs (default: all)")
+                   help="local worker processes or a local Ray instance's CPUs (default: all cores; on 2 cores two "
+                   "workers ran the quick preset's sessions at 0.58 of the physics limit, this process at 0.41)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bars with counts and time left on stderr (default: when stderr is a terminal)")
     p.add_argument("--write-config", type=Path, default=None, metavar="FILE.json",
