@@ -49,7 +49,7 @@ from calibration.realcheck import (
     servo_telemetry,
     write_trace,
 )
-from detectors.consistency import RESIDUALS, Consistency, residuals
+from detectors.consistency import RESIDUALS, Consistency
 from detectors.registry import spec
 from detectors.torque_motion import TorqueMotion
 from detectors.tracking import Tracking, aligned_residuals
@@ -215,7 +215,7 @@ def _per_channel(r: np.ndarray) -> np.ndarray:
 def consistency_channels(det: Consistency, ws: WindowSet) -> np.ndarray:
     """|normalised residual| maxed over frames, per recorded channel (n, len(CONSISTENCY_CHANNELS))."""
     idx = [RESIDUALS.index(c) for c in CONSISTENCY_CHANNELS]
-    return _per_channel(det.norm_.apply(residuals(ws))[:, :, idx])
+    return _per_channel(det.norm_.apply(det.residuals(ws))[:, :, idx])
 
 
 def tracking_channels(det: Tracking, ws: WindowSet) -> np.ndarray:
@@ -286,8 +286,8 @@ def score_consistency(det: Consistency, joint: JointRecording, dac: DacRecording
     cr, ct = consistency_channels(det, ws_real), consistency_channels(det, ws_twin)
     real, twin = cr.max(axis=1), ct.max(axis=1)
     # the measured causes: each channel's residual on the recording against the shipped centre and scale
-    r_all = residuals(ws_real).reshape(-1, len(RESIDUALS))
-    t_all = residuals(ws_twin).reshape(-1, len(RESIDUALS))
+    r_all = det.residuals(ws_real).reshape(-1, len(RESIDUALS))  # with the shipped check's fitted coupling
+    t_all = det.residuals(ws_twin).reshape(-1, len(RESIDUALS))
     causes = {}
     for c in CONSISTENCY_CHANNELS:
         i = RESIDUALS.index(c)
@@ -301,7 +301,7 @@ def score_consistency(det: Consistency, joint: JointRecording, dac: DacRecording
     # refitted on the robot's constant coupling offsets would give); the shipped scale unchanged
     own = []
     for ws in (ws_real, ws_twin):
-        r = residuals(ws)
+        r = det.residuals(ws)
         coupling = [RESIDUALS.index(c) for c in CONSISTENCY_CHANNELS if c.startswith("coupling")]
         centre = det.norm_.mean.copy()
         centre[coupling] = np.median(r[:, :, coupling].reshape(-1, len(coupling)), axis=0)
