@@ -62,36 +62,46 @@ def _check(windows: WindowSet) -> None:
 COUPLING_PATTERN = np.abs(motors_to_joints(np.eye(7))).T > 0  # (joint, motor)
 
 
-def residuals(windows: WindowSet, coupling: np.ndarray | None = None) -> np.ndarray:
+def residuals(windows: WindowSet, correction: np.ndarray | None = None) -> np.ndarray:
     """Per-frame identity residuals (n, 30, 17): coupling (counts), fk (um), grid (counts); module
-    docstring. ``coupling`` (7, 8): a fitted correction of the coupling residual, counts per motor
+    docstring. ``correction`` (7, 8): a fitted correction of the coupling residual, counts per motor
     rad and a constant per joint (``Consistency.coupling_``); None: the twin's coupling alone."""
     _check(windows)
     jpos = reported_joints(windows.x)
     mpos = windows.aux[:, :, AUX_MPOS].astype(float)
     tip = windows.aux[:, :, AUX_TIP].astype(float)
-    coupling_r = (jpos - motors_to_joints(mpos)) / JOINT_PER_COUNT
-    if coupling is not None:
-        coupling_r = coupling_r - (mpos @ coupling[:, :7].T + coupling[:, 7])
-    coupling = coupling_r
+    coupling = (jpos - motors_to_joints(mpos)) / JOINT_PER_COUNT
     fk = (tip - tip_position(jpos)) * UM_PER_M
     counts = mpos * (MOTOR_ENCODER_CPR / (2 * np.pi))
     grid = counts - np.round(counts)
-    return np.concatenate([coupling, fk, grid], axis=2)
+    r = np.concatenate([coupling, fk, grid], axis=2)
+    return r if correction is None else corrected(r, mpos, correction)
 
 
-def fit_coupling(clean: WindowSet) -> np.ndarray:
-    """The coupling the clean log's jpos was computed with, as a correction of the twin's (7, 8).
+def corrected(r: np.ndarray, mpos: np.ndarray, correction: np.ndarray) -> np.ndarray:
+    """Residuals ``r`` (..., 17) with the fitted coupling ``correction`` (7, 8) taken from their
+    coupling channels at the motor angles ``mpos`` (..., 7, rad)."""
+    out = r.copy()
+    out[..., :7] = r[..., :7] - (mpos @ correction[:, :7].T + correction[:, 7])
+    return out
+
+
+def fit_coupling(raw: np.ndarray, mpos: np.ndarray) -> np.ndarray:
+    """The coupling the clean log's jpos was computed with, as a correction of the twin's (7, 8),
+    from clean windows' ``residuals`` against the twin's coupling alone (..., 17) and their motor
+    angles ``mpos`` (..., 7, rad).
 
     Per joint, the clean coupling residual (counts) regressed by least squares on the angles of
     the motors its coupling reads (``COUPLING_PATTERN``) and a constant. The software computes
     jpos from mpos with its own constants (twin.sensor: tr1 136.196 where the twin has 136.20), so
     the residual against the twin's coupling is a line in the motor angles (up to a few counts at
     the recorded angles), not a constant a median removes; on the twin's exact sensor the fit is
-    zero. A joint whose motors do not move in the training windows gets the constant only.
+    zero. A joint whose motors do not move in the training windows gets the constant only. (The
+    source's six constants themselves are fitted by calibration.sensorfit.fit_coupling; this form
+    assumes none of them and covers every joint and a homing offset.)
     """
-    mpos = clean.aux[:, :, AUX_MPOS].astype(float).reshape(-1, 7)
-    r = residuals(clean)[:, :, :7].reshape(-1, 7)
+    mpos = mpos.reshape(-1, 7)
+    r = raw[..., :7].reshape(-1, 7)
     out = np.zeros((7, 8))
     for j in range(7):
         motors = np.flatnonzero(COUPLING_PATTERN[j])
@@ -130,8 +140,10 @@ class Consistency(Detector):
         clean = train.take(train.label == 0)
         if len(clean) == 0:
             raise ValueError("Consistency.fit: no clean training windows")
-        self.coupling_ = fit_coupling(clean)
-        r = residuals(clean, self.coupling_).reshape(-1, len(RESIDUALS))
+        raw = residuals(clean)  # against the twin's coupling, once: the fit and the scales read it
+        mpos = clean.aux[:, :, AUX_MPOS].astype(float)
+        self.coupling_ = fit_coupling(raw, mpos)
+        r = corrected(raw, mpos, self.coupling_).reshape(-1, len(RESIDUALS))
         centre = np.median(r, axis=0)
         floor = np.full(len(RESIDUALS), self.config.floor_um)
         floor[_COUNT_CHANNELS] = self.config.floor_counts

@@ -32,6 +32,9 @@ class Executor(Protocol):
     """Runs independent jobs ``fn(*args)`` and returns their results in job order."""
 
     name: str
+    #: whether the jobs run in the calling process (one after another), where callbacks and
+    #: progress can reach them directly
+    in_process: bool
 
     def run(self, fn: Callable[..., T], jobs: Sequence[tuple[Any, ...]],
             on_done: Callable[[int, T], None] | None = None) -> list[T]:
@@ -52,6 +55,11 @@ class LocalExecutor:
         if workers < 1:
             raise ValueError(f"local executor: workers must be >= 1, got {workers}")
         self.workers = workers
+
+    @property
+    def in_process(self) -> bool:
+        """One worker: the jobs run here, one after another."""
+        return self.workers == 1
 
     def run(self, fn: Callable[..., T], jobs: Sequence[tuple[Any, ...]],
             on_done: Callable[[int, T], None] | None = None) -> list[T]:
@@ -84,6 +92,7 @@ class RayExecutor:
     instance with ``num_cpus`` CPUs, started here and shut down by ``close``)."""
 
     name = "ray"
+    in_process = False
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None, cpus_per_job: float = 1.0) -> None:
         try:

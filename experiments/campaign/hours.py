@@ -263,8 +263,7 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
         write_text(_load_record(root, load), json.dumps(done[load], indent=1) + "\n")
 
     todo = [ld for ld in loads if ld not in done]
-    in_process = executor is None or (getattr(executor, "name", "") == "local" and getattr(executor, "workers", 0) == 1)
-    if in_process:
+    if executor is None or executor.in_process:
         for load in todo:
             finished(load, simulate_load(cfg, params, load, threads, root, progress))
     elif todo:

@@ -60,7 +60,7 @@ from experiments.campaign.sessions import (
 from experiments.jsonio import finite
 from twin.atomic import write_text
 from twin.params import TwinParams
-from twin.throughput import stage_efficiency
+from twin.throughput import cores_available, stage_efficiency
 from twin.timebase import common_rate, decisions_per_hour
 
 #: The stream whose detectors carry the negative controls (the paper's reported stream).
@@ -141,20 +141,17 @@ def job_parallelism(executor: Any, threads: int | None) -> tuple[int | None, int
     In this process a job uses ``threads`` (default: all cores); with local worker processes or
     Ray tasks each job gets ``threads`` or, by default, the cores shared out among the workers
     (at least 1), so the workers do not oversubscribe the machine."""
-    from twin.throughput import cores_available
-
     cores = cores_available()
     if executor.name == "ray":
         cpus = int(executor.describe().get("cpus", cores)) or cores
         return threads or 1, cpus
-    workers = getattr(executor, "workers", 1)
-    if workers == 1:
+    if executor.in_process:
         return threads, min(cores, threads or cores)
-    per_job = threads or max(1, cores // workers)
-    return per_job, min(cores, workers * per_job)
+    per_job = threads or max(1, cores // executor.workers)
+    return per_job, min(cores, executor.workers * per_job)
 
 
-def _efficiency_line(stage: str, e: dict[str, Any]) -> str:
+def efficiency_line(stage: str, e: dict[str, Any]) -> str:
     """One line of --progress output on a finished stage's physics efficiency."""
     if e["efficiency"] is None:
         return f"{stage}: {e['ticks']:,} ticks in {e['wall_s']:.1f} s (mj_step rate not measured: no efficiency)"
@@ -255,7 +252,7 @@ def run_campaign(
     if data is None and todo:
         efficiency["sessions"] = stage_efficiency(sum(done[i].ticks for i in todo), wall["sessions_s"], step_rate,
                                                   parallel, params.substeps)
-        tell(_efficiency_line("sessions", efficiency["sessions"]))
+        tell(efficiency_line("sessions", efficiency["sessions"]))
     # -- 2. clean hours --
     t0 = time.perf_counter()
     manifest = None
@@ -273,7 +270,7 @@ def run_campaign(
                                 if k in timing.get("resumed_loads", []))
             efficiency["clean_hours"] = stage_efficiency(int(timing.get("ticks", 0)) - resumed_ticks,
                                                          time.perf_counter() - t0, step_rate, parallel, params.substeps)
-            tell(_efficiency_line("clean hours", efficiency["clean_hours"]))
+            tell(efficiency_line("clean hours", efficiency["clean_hours"]))
         else:
             st.resumed.append("clean hours")
     wall["clean_hours_s"] = time.perf_counter() - t0

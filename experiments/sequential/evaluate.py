@@ -85,7 +85,7 @@ from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.config import code_fingerprint
 from experiments.campaign.hours import Lane, iter_hours, load_manifest
-from experiments.campaign.runner import EFFICIENCY_NOTE, job_parallelism
+from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism
 from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
 from experiments.jsonio import finite
@@ -548,7 +548,12 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     report = run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say, step_rate=step_rate)
     wall["campaign_s"] = time.perf_counter() - t
     _, parallel = job_parallelism(LocalExecutor(1), threads)
-    stepped = {"persistent_trials": 0, "adaptive": 0}
+    stepped = {"persistent_trials": 0, "adaptive": 0}  # ticks the engine stepped, per stage
+
+    def counter(stage: str) -> Callable[[int], None]:
+        def add(ticks: int) -> None:
+            stepped[stage] += ticks
+        return add
     efficiency = dict(report["timings"].get("efficiency", {}))
     root = out / f"sequential-{cfg.key()}"
     root.mkdir(parents=True, exist_ok=True)
@@ -559,19 +564,18 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     wall["budgets_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("persistent trials")
-    meta = persistent_trials(cfg, ccfg, params, dets, root, threads, progress,
-                             tally=lambda n: stepped.__setitem__("persistent_trials", stepped["persistent_trials"] + n))
+    meta = persistent_trials(cfg, ccfg, params, dets, root, threads, progress, tally=counter("persistent_trials"))
     wall["persistent_trials_s"] = time.perf_counter() - t
     rows, clean_alarms = trial_rows(cfg, meta, budgets["detectors"], std, budgets["row_rate_hz"])
     t = time.perf_counter()
     say("adaptive attacker")
     adapt = adaptive(cfg, ccfg, params, dets, std, budgets["detectors"], out / f"sequential-adaptive-{cfg.key('adaptive')}",
-                     threads, progress, tally=lambda n: stepped.__setitem__("adaptive", stepped["adaptive"] + n))
+                     threads, progress, tally=counter("adaptive"))
     wall["adaptive_s"] = time.perf_counter() - t
     for stage, n in stepped.items():
         if n:
             efficiency[stage] = stage_efficiency(n, wall[f"{stage}_s"], step_rate, parallel, params.substeps)
-            say(f"{stage}: {efficiency[stage]['efficiency'] or float('nan'):.2f} of the physics limit")
+            say(efficiency_line(stage.replace("_", " "), efficiency[stage]))
     wall["this_run_wall_s"] = time.perf_counter() - t_run
     rep = finite({
         "mode": cfg.mode, "git": _git_state(), "config": cfg.to_dict(), "campaign_config": ccfg.to_dict(),
