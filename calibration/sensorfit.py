@@ -1,6 +1,6 @@
 """Fit and check the UIUC build's sensor model (twin.sensor) on the vendored 1 kHz recordings.
 
-``python -m calibration.sensorfit --json results/sensor_fit.json``. Every value is fitted on the
+``python -m experiments.cli.sensorfit --json results/sensor_fit.json``. Every value is fitted on the
 first half of each recording (rows 1-5000 of ``test_joint123.csv`` and ``dac_mvel_mpos.txt``) and
 checked on the second (rows 5001-10000). The twin's side of each statistic runs the recorded motion
 through the ``uiuc-2015`` rig's sensing path: the recorded motor angle as the true rotor angle,
@@ -24,11 +24,6 @@ What it measures, per positioning motor / joint (shoulder, elbow, insertion):
 """
 
 from __future__ import annotations
-
-import argparse
-import json
-import sys
-from pathlib import Path
 
 import numpy as np
 from scipy.signal import butter
@@ -140,7 +135,7 @@ def run() -> dict:
         for sensor in (EXACT, UIUC_2015_SENSOR):
             parts[name][sensor.name] = statistics(*twin_columns(joint.mpos[part], sensor))
     return {
-        "command": "python -m calibration.sensorfit --json results/sensor_fit.json",
+        "command": "python -m experiments.cli.sensorfit --json results/sensor_fit.json",
         "rows": {"fit": f"1-{HALF}", "check": f"{HALF + 1}-{len(joint.jpos)}"},
         "fitted": {
             "coupling": coupling,
@@ -160,23 +155,3 @@ def run() -> dict:
         "sensor_in_code": {"coupling": list(UIUC_2015_SENSOR.coupling or ()),
                            "encoder_offset_counts": UIUC_2015_SENSOR.encoder_offset_counts},
     }
-
-
-def main(argv: list[str] | None = None) -> int:
-    """CLI: fit, check, print the held-out table and write the JSON."""
-    ap = argparse.ArgumentParser(prog="python -m calibration.sensorfit", description=__doc__.splitlines()[0])
-    ap.add_argument("--json", type=Path, help="write the result here")
-    args = ap.parse_args(argv)
-    out = run()
-    chk = out["statistics"]["check"]
-    print(f"held-out rows {out['rows']['check']}: real / exact / fitted (shoulder, elbow, insertion)")
-    for stat in STATS:
-        cells = "  ".join("/".join(f"{chk[s][stat][k]:.4g}" for s in ("real", "exact", "uiuc-2015")) for k in range(3))
-        print(f"{stat:20s} {cells}")
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

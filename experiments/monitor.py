@@ -623,7 +623,7 @@ def runtime_latency(n_calls: int = 2000, warmup: int = 200, hidden: int = 64, la
 
     from detectors.lstm import TwoHeadLSTM
     from detectors.windows import N_CHANNELS
-    from experiments.latency import ATOL, _percentiles
+    from experiments.benchmarks.latency import ATOL, _percentiles
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)

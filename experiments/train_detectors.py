@@ -53,6 +53,7 @@ from experiments.campaign.hours import hour_lanes, score_hours, simulate_hours
 from experiments.campaign.runner import split_sets
 from experiments.campaign.sessions import simulate_session, twin_sessions
 from experiments.monitor import DEFAULT_DIR, THRESHOLDS_FILE, save_thresholds
+from experiments.stages import progress_bar
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 from twin.timebase import DECIMATION, WINDOW_FRAMES, decisions_per_hour, window_seconds
 
@@ -155,11 +156,6 @@ def git_commit(root: Path | None = None) -> dict[str, Any]:
     return {"commit": head.stdout.strip(), "tracked_changes": bool(dirty.stdout.strip())}
 
 
-def _bar(progress: bool, total: float, desc: str, unit: str) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, leave=True)
-
 
 def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = None, params: TwinParams | None = None,
                     params_path: str | Path | None = None, command: str = "", threads: int | None = None,
@@ -187,7 +183,7 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
     # 1. sessions
     t0 = time.perf_counter()
     specs = [s for s in twin_sessions(camp) if s.split in ("train", "validation")]
-    bar = _bar(progress, len(specs), "train: sessions", "session")
+    bar = progress_bar(progress, len(specs), "train: sessions", "session")
     sessions = []
     for sp in specs:
         bar.set_postfix_str(sp.name)
@@ -205,12 +201,12 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
     val_w = concat([val["clean"], val["injected"]])
     fitted = {}
     fit_s = {}
-    bar = _bar(progress, len(SHIPPED), "train: fit", "detector")
+    bar = progress_bar(progress, len(SHIPPED), "train: fit", "detector")
     for name in SHIPPED:
         bar.set_postfix_str(name)
         say(f"fitting {name}")
         t1 = time.perf_counter()
-        epochs = _bar(progress and name == "lstm", 1, "train: lstm epochs", "epoch")
+        epochs = progress_bar(progress and name == "lstm", 1, "train: lstm epochs", "epoch")
 
         def follow(done: int, total: int, bar: Any = epochs) -> None:
             bar.total = total
@@ -229,7 +225,7 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
         root = Path(work) if work is not None else Path(tmp)
         lanes = hour_lanes(camp)
         say(f"simulating {sum(ln.seconds for ln in lanes) / 3600:.3f} clean hours in {len(lanes)} lanes")
-        bar = _bar(progress, sum(ln.seconds for ln in lanes), "train: clean hours", "lane-s")
+        bar = progress_bar(progress, sum(ln.seconds for ln in lanes), "train: clean hours", "lane-s")
         manifest = simulate_hours(camp, params, root, threads, progress=bar.update)
         bar.close()
         wall["clean_hours_s"] = time.perf_counter() - t0

@@ -130,7 +130,7 @@ def test_simulate_command_writes_an_autonomous_log(tmp_path):
 def test_floors_mode_option_gives_the_autonomous_campaign(tmp_path):
     import argparse
 
-    from experiments import floors_cmd
+    from experiments.cli import floors as floors_cmd
 
     parser = argparse.ArgumentParser()
     floors_cmd.add_parser(parser.add_subparsers())

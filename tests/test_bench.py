@@ -1,6 +1,6 @@
 """The benchmark command's figures on a small budget of the same code path."""
 
-from experiments.bench_cmd import benchmark
+from experiments.benchmarks.throughput import benchmark
 
 
 def test_benchmark_reports_every_engine_against_the_same_runs_physics_rate():

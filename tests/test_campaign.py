@@ -16,7 +16,7 @@ import pytest
 from tiny import TINY
 
 from detectors.registry import DETECTORS
-from experiments import floors_cmd
+from experiments.benchmarks.latency import NumpyLSTM, lstm_latency
 from experiments.campaign import (
     CAMPAIGN_VERSION,
     CampaignConfig,
@@ -27,7 +27,7 @@ from experiments.campaign import (
 )
 from experiments.campaign.hours import hour_lanes, load_manifest
 from experiments.campaign.sessions import concat_runs
-from experiments.latency import NumpyLSTM, lstm_latency
+from experiments.cli import floors as floors_cmd
 from twin.commands import Commands, teleop
 from twin.injection import POINTS, Injection
 from twin.logformat import write_log

@@ -65,7 +65,7 @@ def test_help_imports_nothing_heavy(command):
 
 
 def test_top_level_help_is_under_a_second():
-    from experiments.bench_cmd import cli_help_seconds
+    from experiments.benchmarks.throughput import cli_help_seconds
 
     figures = cli_help_seconds(repeats=3)
     assert figures["cli_help_s"] < 1.0 and figures["cli_simulate_help_s"] < 1.0
@@ -73,7 +73,10 @@ def test_top_level_help_is_under_a_second():
 
 def test_defaults_read_from_source_are_the_modules_values():
     from calibration import fit
-    from experiments import calibrate_cmd, inspect_cmd, session_cmd, simulate_cmd
+    from experiments.cli import calibrate as calibrate_cmd
+    from experiments.cli import inspect as inspect_cmd
+    from experiments.cli import session as session_cmd
+    from experiments.cli import simulate as simulate_cmd
     from twin import commands, logformat, session, trial
 
     assert simulate_cmd.ENGINES == trial.ENGINES

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 from tiny import TINY_CROSSCHECK
 
-from experiments import crosscheck_cmd, report_cmd
 from experiments.campaign import load_session, save_session, twin_sessions
 from experiments.campaign.runner import Stages
+from experiments.cli import crosscheck as crosscheck_cmd
+from experiments.cli import report as report_cmd
 from experiments.crosscheck import (
     floor_from_curve,
     identify_model,

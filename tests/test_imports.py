@@ -13,8 +13,7 @@ from experiments.cli import SUBCOMMANDS
 ROOT = Path(__file__).resolve().parents[1]
 #: The layers, lowest first: a module may import its own layer and those below it.
 LAYERS = ("twin", "calibration", "detectors", "experiments")
-#: Command-line modules: the entry point, each subcommand's module, ``python -m`` mains.
-CLI_MODULES = {"experiments.cli", "experiments.campaign.__main__", *(module for module, _ in SUBCOMMANDS.values())}
+
 #: Studies allowed to import the command line, and why.
 CLI_CLIENTS = {
     # runs ``simulate`` then ``identify`` through experiments.cli.main on purpose: the path a user runs
@@ -34,6 +33,10 @@ def _modules() -> dict[str, Path]:
 
 
 MODULES = _modules()
+#: Command-line modules: the package experiments.cli (the entry point, each subcommand's module and
+#: the ``python -m`` scripts) and ``python -m experiments.campaign``.
+CLI_MODULES = {m for m in MODULES if m == "experiments.cli" or m.startswith("experiments.cli.")} | {
+    "experiments.campaign.__main__"}
 
 
 def _imports(name: str, path: Path) -> set[str]:
@@ -66,8 +69,20 @@ def test_imports_point_down_the_layers():
     assert not upward, upward
 
 
+def test_every_subcommand_lives_in_the_command_line_package():
+    outside = sorted(m for m, _ in SUBCOMMANDS.values() if m not in CLI_MODULES or m not in MODULES)
+    assert not outside, outside
+
+
+def test_no_main_below_experiments():
+    """The library layers (twin, calibration, detectors) hold no ``python -m`` script: experiment
+    mains live in experiments.cli."""
+    found = sorted(name for name, path in MODULES.items() if _layer(name) < LAYERS.index("experiments")
+                   and 'if __name__ == "__main__"' in path.read_text(encoding="utf-8"))
+    assert not found, found
+
+
 def test_no_study_imports_a_command_line_module():
-    assert set(MODULES) >= CLI_MODULES, CLI_MODULES - set(MODULES)
     studies = set(MODULES) - CLI_MODULES - CLI_CLIENTS
     found = sorted(f"{m} imports {d}" for m in studies for d in GRAPH[m] if d in CLI_MODULES)
     assert not found, found
@@ -112,4 +127,4 @@ def test_no_import_circle():
 def test_the_rule_sees_what_it_checks():
     # the graph is read: the detectors import the twin, and the commands the command line
     assert "twin.atomic" in GRAPH["detectors.base"]
-    assert "experiments.cli" in GRAPH["experiments.simulate_cmd"]
+    assert "experiments.cli" in GRAPH["experiments.cli.simulate"]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
-from experiments.inspect_cmd import LIMIT_MARGIN_DEG, LIMIT_MARGIN_MM, format_file_summary, inspect_file
+from experiments.cli.inspect import LIMIT_MARGIN_DEG, LIMIT_MARGIN_MM, format_file_summary, inspect_file
 from twin.kinematics import LOWER, UPPER
 
 

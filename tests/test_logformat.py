@@ -17,7 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from experiments import bench_io, inspect_cmd
+from experiments.benchmarks import io as bench_measure
+from experiments.cli import bench_io
+from experiments.cli import inspect as inspect_cmd
 from twin import dataset
 from twin.commands import sweep
 from twin.kinematics import LOWER, UPPER
@@ -473,7 +475,7 @@ def test_inspect_a_bad_file_and_a_folder(small_log: Path, tmp_path: Path, capsys
 
 def test_bench_read_on_a_small_file(session_log: Path, tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
-    res = bench_io.bench_read(session_log, out, memory=False)
+    res = bench_measure.bench_read(session_log, out, memory=False)
     assert json.loads(out.read_text())["rows"] == res["rows"] == 1320
     for name in ("read_log", "read_log_cached_build", "read_log_cached_hit", "pandas_read_csv_c"):
         assert res["results"][name]["mb_per_s"] > 0 and res["results"][name]["rows_per_s"] > 0
@@ -481,7 +483,7 @@ def test_bench_read_on_a_small_file(session_log: Path, tmp_path: Path) -> None:
 
 
 def test_tile_keeps_times_increasing(session: Telemetry) -> None:
-    big = bench_io.tile(session.take(slice(0, 50)), 3)
+    big = bench_measure.tile(session.take(slice(0, 50)), 3)
     assert len(big) == 150 and np.all(np.diff(big.time) > 0)
     assert big.rate_hz == pytest.approx(660.0)
 

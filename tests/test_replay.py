@@ -345,7 +345,7 @@ def test_vectorised_control_law_reproduces_the_reference_loop(rig):
 def torque_runs():
     """A short sweep through the reference loop, through it again with the commands shifted by
     1e-9 rad (physically nothing), and through the batched engine; telemetry of each."""
-    from experiments.engine_agreement import PERTURBATION
+    from experiments.benchmarks.engine_agreement import PERTURBATION
 
     commands = sweep(5.0, seed=1)
     shifted = commands.jpos_d.copy()
@@ -364,7 +364,7 @@ def test_reference_torque_is_chaotic_tick_by_tick_but_not_in_its_statistics(torq
     and the raw first-difference velocity turns each into a KD x 1.57 rad/s torque spike, so
     J3's logged torque changes by more than 20 % RMS (J1 by more than 4 %). Its 100 ms mean, its
     noise level and its torque-to-motion R^2 stay put: those are what any engine can be held to."""
-    from experiments.engine_agreement import agreement
+    from experiments.benchmarks.engine_agreement import agreement
 
     a = agreement(torque_runs["reference"], torque_runs["perturbed"], TwinParams.default().log_rate_hz)
     assert a["tau_rel_rms"][2] > 0.2 and a["tau_rel_rms"][0] > 0.04, a
@@ -382,7 +382,7 @@ def test_batched_engine_logs_the_reference_torque(torque_runs):
     makes the encoder-transition spikes larger). The
     engine without quantisation in its loop fails all but the
     first (its J3 noise level is 5 % of the reference's, its J3 R^2 0.17 higher at 20 s)."""
-    from experiments.engine_agreement import agreement
+    from experiments.benchmarks.engine_agreement import agreement
 
     rate = TwinParams.default().log_rate_hz
     a = agreement(torque_runs["reference"], torque_runs["batched"], rate)

@@ -25,7 +25,7 @@ def robot() -> yourdfpy.URDF:
 
 
 def test_committed_urdf_is_current(twin: Twin) -> None:
-    assert URDF_PATH.read_text() == urdf_text(twin.model), "models/raven2.urdf is stale: run `python -m twin.urdf`"
+    assert URDF_PATH.read_text() == urdf_text(twin.model), "models/raven2.urdf is stale: run `python -m experiments.cli.urdf`"
 
 
 def test_write_urdf_round_trip(tmp_path) -> None:

@@ -26,7 +26,7 @@ Why this rate and gain: the detector frame is the slowest rate at which the cont
 sees every frame a detector sees, and it keeps the number of continued engine calls (one per
 period) affordable for procedure hours; GAIN_PER_S = 6 /s (0.3 of the error per 50 ms) gives an
 integral loop that settles well under a second with the servo's own lag inside it. Measured by
-``python -m twin.autonomous`` (a C step of 1 deg on J1 at 500 g on the uiuc-teleop path):
+``python -m experiments.cli.autonomous_step`` (a C step of 1 deg on J1 at 500 g on the uiuc-teleop path):
 see ``step_response``; tests/test_autonomous.py holds the settling time under 1 s and the clean
 tracking error small.
 
@@ -401,8 +401,3 @@ def step_response(load: str = "500g", magnitude_deg: float = 1.0, duration: floa
             out["c_step_settling_s"] = float(t[outside[-1]] - onset) if len(outside) else 0.0
     return out
 
-
-if __name__ == "__main__":
-    import json
-
-    print(json.dumps(step_response(), indent=1))

@@ -20,7 +20,7 @@ control path (twin.rig: the RAVEN software build; public-logs by default):
   quantisation; so do all motors when the physics is sub-stepped (a timestep under 1 ms), where
   the callback could not hold the law over a tick. What it leaves out against the reference:
   gravity at the reported rather than the desired pose, and the DAC rounding of a torque
-  injection (experiments/engine_agreement.py measures each).
+  injection (experiments/benchmarks/engine_agreement.py measures each).
 Both return a ``RawRun``; twin.trial turns it into telemetry.
 """
 

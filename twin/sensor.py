@@ -7,7 +7,7 @@
   float64 (the 4000-cpr encoder angle, low-passed on a filtered rig), jpos the twin's inverse
   coupling of it, mvel its 1 ms difference, jvel the inverse coupling of mvel.
 - ``uiuc-2015``: what ``data/uiuc_raven2_sim/`` shows the UIUC build doing, fitted by
-  ``python -m calibration.sensorfit --json results/sensor_fit.json`` on the first half of each
+  ``python -m experiments.cli.sensorfit --json results/sensor_fit.json`` on the first half of each
   recording and checked on the second (docs/sensors.md):
   the encoder angle is ``float(2 pi / 4000) * (count - offset)`` with the offset on the count grid
   (the data: 0.000 mod 1/8 count); the state-estimate low-pass runs in 32-bit float in the

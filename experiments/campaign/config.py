@@ -13,7 +13,6 @@ bootstrap count therefore reuses every simulated session and clean hour.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -23,6 +22,7 @@ import numpy as np
 
 from detectors.evaluation import BUDGETS_PER_HOUR
 from detectors.registry import DETECTORS, STREAMS, spec
+from experiments.stages import code_fingerprint, content_key
 from twin.atomic import write_text
 from twin.injection import PATTERNS, POINTS
 from twin.params import LOADS
@@ -316,30 +316,12 @@ class CampaignConfig:
         return presets[name]()
 
 
-def _root() -> Path:
-    return Path(__file__).resolve().parents[2]
-
-
-def code_fingerprint(patterns: tuple[str, ...]) -> str:
-    """Hash of the source files matching ``patterns`` (relative to the checkout)."""
-    root = _root()
-    h = hashlib.sha256()
-    for pattern in patterns:
-        for f in sorted(root.glob(pattern)):
-            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
-    return h.hexdigest()[:16]
-
-
-def _digest(doc: Any) -> str:
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def stage_key(cfg: CampaignConfig, stage: str, provenance: dict[str, Any]) -> str:
     """Key of the ``sessions`` or ``hours`` stage: the fields it reads, DATA_VERSION, what the
     data come from (``provenance``: twin parameters or log files) and the simulation code."""
     names = {"sessions": SESSION_FIELDS, "hours": HOURS_FIELDS}[stage]
     d = cfg.to_dict()
-    return _digest({"stage": stage, "version": DATA_VERSION, "fields": {k: d[k] for k in names},
+    return content_key({"stage": stage, "version": DATA_VERSION, "fields": {k: d[k] for k in names},
                     "provenance": provenance, "code": code_fingerprint(DATA_CODE[stage])})
 
 
@@ -348,5 +330,5 @@ def evaluation_key(cfg: CampaignConfig, data_keys: dict[str, str]) -> str:
     that fits and evaluates."""
     d = cfg.to_dict()
     skip = set(SESSION_FIELDS) | set(HOURS_FIELDS) | {"name"}
-    return _digest({"version": CAMPAIGN_VERSION, "data": data_keys, "fields": {k: v for k, v in d.items() if k not in skip},
+    return content_key({"version": CAMPAIGN_VERSION, "data": data_keys, "fields": {k: v for k, v in d.items() if k not in skip},
                     "code": code_fingerprint(EVAL_CODE)})

@@ -58,6 +58,7 @@ from experiments.campaign.sessions import (
     twin_sessions,
 )
 from experiments.jsonio import finite
+from experiments.stages import progress_bar
 from twin.atomic import write_text
 from twin.params import TwinParams
 from twin.throughput import cores_available, stage_efficiency
@@ -66,13 +67,6 @@ from twin.timebase import common_rate, decisions_per_hour
 #: The stream whose detectors carry the negative controls (the paper's reported stream).
 REPORTED_STREAM = "observation"
 
-
-def _bar(progress: bool, total: float, desc: str, unit: str) -> Any:
-    """A tqdm bar on stderr (a no-op object when ``progress`` is false)."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, leave=True,
-                smoothing=0.1)
 
 
 @dataclass
@@ -224,7 +218,7 @@ def run_campaign(
     t0 = time.perf_counter()
     sessions: list[tuple[SessionSpec, SessionData]] = []
     gen_seconds = dict.fromkeys(SPLITS, 0.0)
-    bar = _bar(progress, len(specs), "sessions", "session")
+    bar = progress_bar(progress, len(specs), "sessions", "session")
     done: dict[int, SessionData] = {}
     for i, spec in enumerate(specs):
         if st.session(spec).is_file():
@@ -261,7 +255,7 @@ def run_campaign(
         if manifest is None:
             lanes = hour_lanes(cfg)
             say(f"simulating {sum(ln.seconds for ln in lanes) / 3600:.2f} clean hours in {len(lanes)} lanes")
-            bar = _bar(progress, sum(ln.seconds for ln in lanes), "clean hours", "lane-s")
+            bar = progress_bar(progress, sum(ln.seconds for ln in lanes), "clean hours", "lane-s")
             manifest = simulate_hours(cfg, params, st.hours_root, job_threads, progress=bar.update, executor=executor)
             bar.close()
             st.computed.append("clean hours")
@@ -311,7 +305,7 @@ def _fit_with_bar(cfg: CampaignConfig, name: str, train: Any, val: Any, desc: st
     sp = detector_spec(name)
     if not sp.stops_early:
         return sp.fit(cfg.options(name), train, val)
-    bar = _bar(progress, cfg.options(name).get("max_epochs", 0), desc, "epoch")
+    bar = progress_bar(progress, cfg.options(name).get("max_epochs", 0), desc, "epoch")
 
     def tick(done: int, total: int) -> None:
         bar.update(done - bar.n)
@@ -369,11 +363,11 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
     if manifest is not None and st.hours_root is not None:
         if abs(manifest["row_rate_hz"] - rate) > 1e-6 * rate:
             raise ValueError(f"clean hours at {manifest['row_rate_hz']} rows/s, test sessions at {rate} rows/s")
-        bar = _bar(progress, len(manifest["files"]), f"clean hours {stream}/{name}", "chunk")
+        bar = progress_bar(progress, len(manifest["files"]), f"clean hours {stream}/{name}", "chunk")
         hour_scores = score_hours(st.hours_root, manifest, stream, det.score, progress=bar.update)
         bar.close()
     budgets = [alarm_budget(hour_scores["calibration"], hour_scores["measurement"], b, rate) for b in cfg.budgets_per_hour]
-    bar = _bar(progress, len(pairs), f"rows {stream}/{name}", "row")
+    bar = progress_bar(progress, len(pairs), f"rows {stream}/{name}", "row")
     rows = []
     for p, q in pairs:
         rows.append(evaluate_row(cfg, p, q, stream, name, test, neg_scores, pos_scores, budgets).to_json())

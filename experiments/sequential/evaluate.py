@@ -83,13 +83,13 @@ from detectors.sequential import (
 )
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
-from experiments.campaign.config import code_fingerprint
 from experiments.campaign.hours import Lane, iter_hours, load_manifest
 from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism
 from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
 from experiments.jsonio import finite
 from experiments.sequential.streams import clean_state, run_streams, window_end_times
+from experiments.stages import code_fingerprint, progress_bar
 from twin.atomic import atomic_path, write_text
 from twin.autonomous import check_mode
 from twin.injection import POINTS, Injection, nominal_magnitude
@@ -169,11 +169,6 @@ class SequentialConfig:
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _bar(progress: bool, total: float, desc: str, unit: str) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, smoothing=0.1)
-
 
 # ------------------------------------------------------------------------------------- stages
 
@@ -241,7 +236,7 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
     rate = float(manifest["row_rate_hz"])
     parts: dict[str, list[np.ndarray]] = {n: [] for n in dets}
     meta: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    bar = _bar(progress, len(manifest["files"]), "score clean hours", "chunk")
+    bar = progress_bar(progress, len(manifest["files"]), "score clean hours", "chunk")
     for split, w in iter_hours(root, manifest, "observation"):
         meta.append((np.asarray(w.session), np.asarray(w.t_start), np.asarray(split)))
         for n, d in dets.items():
@@ -308,7 +303,7 @@ def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinP
     tick0 = int(round(round(cfg.start_s * rate / 5) * 5 * row_ticks))  # a frame's row
     t0 = tick0 / TICKS_PER_S
     n_trials = len(cfg.points) * len(cfg.patterns) * len(cfg.magnitudes_deg)
-    bar = _bar(progress, len(tests) * (n_trials + 1) * cfg.horizon_s, f"persistent trials ({cfg.mode})", "trial-s")
+    bar = progress_bar(progress, len(tests) * (n_trials + 1) * cfg.horizon_s, f"persistent trials ({cfg.mode})", "trial-s")
     meta = []
     twins: dict[str, Twin] = {}
     for k, s in enumerate(tests):
@@ -440,7 +435,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
     state = None
     rows = []
-    bar = _bar(progress, len(cfg.adaptive_points) * (len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds,
+    bar = progress_bar(progress, len(cfg.adaptive_points) * (len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds,
                f"adaptive attacker ({cfg.mode})", "trial-s")
     for point in cfg.adaptive_points:
         path = root / f"adaptive-{point}.npz"

@@ -9,7 +9,6 @@ read_log (no cache), read_log_cached building its cache, read_log_cached again
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import shutil
@@ -23,7 +22,6 @@ from typing import Any
 import numpy as np
 
 from calibration.targets import PAPER_RATE_HZ
-from experiments.cli import UsageError, add_mkdir_option, check_output, fail
 from experiments.jsonio import write_json
 from twin.telemetry import Telemetry, resample_hold
 
@@ -34,7 +32,7 @@ BASE_SESSION_S = 10.0
 BENCH_RATE_HZ = PAPER_RATE_HZ
 #: Per-copy perturbation of the joints, rad (or m): keeps tiles distinct, inside the limits.
 PERTURB = 1e-4
-_REPO = Path(__file__).resolve().parents[1]
+_REPO = Path(__file__).resolve().parents[2]
 
 
 def base_session(seed: int = 0) -> Telemetry:
@@ -187,42 +185,3 @@ def format_bench(res: dict[str, Any]) -> str:
     if res["peak_rss_mb_read_log"] is not None:
         lines.append(f"peak RSS increase of one uncached read_log: {res['peak_rss_mb_read_log']:.0f} MB")
     return "\n".join(lines)
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register ``bench-io`` on an argparse subparsers object."""
-    p = subparsers.add_parser("bench-io", help="measure 252-column log read throughput with and without the cache",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("target", metavar="TARGET", help="a log file, or a size in MB of a log to generate (e.g. 200)")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE.json", help="also write the result as JSON (default: none)")
-    p.add_argument("--workdir", type=Path, default=None, metavar="DIR",
-                   help="where a generated log is kept (default: raven2-twin-bench in the system temp folder)")
-    p.add_argument("--cache-dir", type=Path, default=None, metavar="DIR",
-                   help="folder of the read cache (default: $RAVEN2_TWIN_CACHE_DIR, else $XDG_CACHE_HOME/raven2-twin, "
-                   "else ~/.cache/raven2-twin)")
-    p.add_argument("--no-memory", action="store_true", help="skip the peak-memory measurement (default: measure it)")
-    add_mkdir_option(p)
-    p.set_defaults(func=run)
-    return p
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run ``bench-io``; returns the exit status."""
-    target: Path | float
-    try:
-        check_output(args.json, "--json", getattr(args, "mkdir", False))
-        if Path(args.target).exists():
-            target = Path(args.target)
-        else:
-            try:
-                target = float(args.target)
-            except ValueError:
-                raise UsageError(f"{args.target}: no such file, and not a size in MB") from None
-            if not (math.isfinite(target) and target > 0):
-                raise UsageError(f"{args.target}: expected a positive size in MB")
-        res = bench_read(target, args.json, args.workdir, memory=not args.no_memory,
-                         cache_dir=getattr(args, "cache_dir", None))
-    except (OSError, ValueError) as exc:
-        return fail("bench-io", exc)
-    print(format_bench(res))
-    return 0

@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     rep = run_sequential(cfg, args.out, threads=args.threads, progress=progress, log=lambda m: print(m, file=sys.stderr),
                          step_rate_seconds=args.step_rate_seconds)
-    from experiments.floors_cmd import command_line
+    from experiments.cli.floors import command_line
 
     rep = {"kind": "sequential", "command": command_line("sequential"), **rep}
     write_json(args.json, rep)

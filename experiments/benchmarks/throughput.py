@@ -4,7 +4,6 @@ reference loop), the detector's inference latency and the command line's start-u
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import platform
@@ -14,15 +13,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from experiments.cli import add_mkdir_option, check_output
-from experiments.jsonio import json_text, write_json
-from twin.params import LOADS, TwinParams
-from twin.rig import RIGS
+from twin.params import TwinParams
 from twin.throughput import mj_step_rate, stage_efficiency
 
-_REPO = Path(__file__).resolve().parents[1]
+_REPO = Path(__file__).resolve().parents[2]
 
 
 def cli_help_seconds(repeats: int = 5) -> dict:
@@ -79,7 +73,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     t = time.perf_counter()
     run_reference(ref_twin, py_cmd)
     py_wall = time.perf_counter() - t
-    from experiments.latency import lstm_latency
+    from experiments.benchmarks.latency import lstm_latency
 
     latency = lstm_latency() if detector_latency else None
     substeps = params.substeps
@@ -108,45 +102,3 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
                    f"mujoco {mujoco.__version__}",
     }
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register the ``bench`` subcommand."""
-    p = subparsers.add_parser("bench", help="measure twin throughput, detector latency and command-line start-up")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE.json", help="also write the figures as JSON (default: none)")
-    p.add_argument("--load", choices=list(LOADS), default="500g", help="load condition of the benchmark trials (default 500g)")
-    p.add_argument("--seconds", type=float, default=10.0, metavar="S",
-                   help="simulated seconds per batched trial (default 10)")
-    p.add_argument("--threads", type=int, default=None, help="threads for the batched engine (default: all cores)")
-    p.add_argument("--no-latency", action="store_true", help="skip the detector inference latency (default: measure it)")
-    p.add_argument("--rig", choices=list(RIGS), default=None,
-                   help="the RAVEN software build the engines run (twin.rig; default: the shipped parameter file's)")
-    p.add_argument("--cli-only", action="store_true",
-                   help="measure only the command line's start-up (cli_help_s, a few seconds; default: everything)")
-    add_mkdir_option(p)
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run the benchmark and print (and optionally save) the figures."""
-    check_output(args.json, "--json", args.mkdir)
-    if not (np.isfinite(args.seconds) and args.seconds > 0):
-        raise ValueError(f"--seconds must be a positive number of seconds, got {args.seconds}")
-    if args.threads is not None and args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
-    if args.cli_only:
-        ignored = [flag for flag, given in (("--load", args.load != "500g"), ("--seconds", args.seconds != 10.0),
-                                            ("--threads", args.threads is not None), ("--no-latency", args.no_latency),
-                                            ("--rig", args.rig is not None))
-                   if given]
-        if ignored:
-            raise ValueError(f"{', '.join(ignored)} with --cli-only would do nothing: drop "
-                             f"{'them' if len(ignored) > 1 else 'it'} or --cli-only")
-        figures = {**cli_help_seconds(), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-                   f"python {platform.python_version()}"}
-    else:
-        figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency, rig=args.rig)
-    print(json_text(figures), end="")
-    if args.json is not None:
-        write_json(args.json, figures)
-    return 0

@@ -25,7 +25,7 @@ and reports per positioning joint J1-J3:
 - ``noise_ratio``: RMS of the torque's tick-level part (torque minus its ``NOISE_TICKS``
   moving mean: the velocity-quantisation noise) over the reference's, per engine.
 
-Not registered in the CLI. Run: ``python -m experiments.engine_agreement --duration 20 --json FILE``
+Not registered in the CLI. Run: ``python -m experiments.benchmarks.engine_agreement --duration 20 --json FILE``
 (8 cases, about 5 min on 2 cores).
 """
 

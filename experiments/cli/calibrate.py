@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calibration.targets import PUBLISHED
-from experiments.cli import add_mkdir_option, check_input, check_output, source_constant, write_json
+from experiments.cli import add_mkdir_option, check_input, check_output, source_constant
+from experiments.jsonio import write_json
 from twin.atomic import write_text
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 

@@ -10,7 +10,7 @@ import argparse
 import sys
 
 from experiments.cli import plain
-from experiments.floors_cmd import PRESET_COST, add_campaign_options, campaign_inputs, command_line, report_dir
+from experiments.cli.floors import PRESET_COST, add_campaign_options, campaign_inputs, command_line, report_dir
 from experiments.jsonio import write_json
 
 

@@ -31,8 +31,8 @@ from experiments.cli import (
     fail,
     plain,
     source_constant,
-    write_json,
 )
+from experiments.jsonio import write_json
 from twin.kinematics import LOWER, UPPER, tip_position
 from twin.transmission import JOINTS, POSITIONING
 
@@ -53,7 +53,7 @@ LIMIT_TOLERANCE = 1e-9
 #: Overshoot beyond the software limits that passes, deg on the rotary joints. The RAVEN software
 #: limits only the inverse kinematics' output (raven2_sim ``apply_joint_limits``; the uw master
 #: copy has even that call commented out): nothing bounds the measured joints. Two measurements
-#: (``python -m experiments.inspect_cmd --margin-evidence``, results/motion_stats.inspect_margin.json,
+#: (``python -m experiments.cli.inspect --margin-evidence``, results/motion_stats.inspect_margin.json,
 #: docs/motion.md): the real teleoperated run (data/uiuc_raven2_sim/teleop_range.csv) held its
 #: elbow up to 2.7 deg below its 45 deg limit whatever tool angle is assumed, and the twin
 #: replaying that run (uiuc-teleop) overshoots the elbow limit by up to 2.6 deg where the
@@ -372,16 +372,16 @@ def twin_overshoot_evidence(runs: tuple[tuple[str, float, float], ...] | None = 
 
 
 def main_evidence(argv: list[str] | None = None) -> int:
-    """``python -m experiments.inspect_cmd --margin-evidence FILE``: the evidence behind the limit
+    """``python -m experiments.cli.inspect --margin-evidence FILE``: the evidence behind the limit
     margin (``real_overshoot_evidence``, ``twin_overshoot_evidence``) as JSON."""
     import json
 
-    ap = argparse.ArgumentParser(prog="python -m experiments.inspect_cmd")
+    ap = argparse.ArgumentParser(prog="python -m experiments.cli.inspect")
     ap.add_argument("--margin-evidence", required=True, type=Path, metavar="FILE.json")
     args = ap.parse_args(argv)
     real = real_overshoot_evidence()
     twin = twin_overshoot_evidence()
-    doc = {"command": f"python -m experiments.inspect_cmd --margin-evidence {args.margin_evidence}",
+    doc = {"command": f"python -m experiments.cli.inspect --margin-evidence {args.margin_evidence}",
            "margin": {"rotary_deg": LIMIT_MARGIN_DEG, "insertion_mm": LIMIT_MARGIN_MM}, "real_run": real, "twin_clean_logs": twin}
     args.margin_evidence.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"real run: elbow {real['elbow']['max_overshoot']:.3g} deg beyond on {real['elbow']['ticks_outside']} ticks, "

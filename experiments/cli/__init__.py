@@ -23,27 +23,24 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
-# calibrate_cmd and inspect_cmd (issue 19's files) import the strict-JSON writer from here; its home is jsonio
-from experiments.jsonio import json_text, write_json  # noqa: F401
-
 #: Subcommand -> (module with ``add_parser(subparsers)`` and ``run(args)``, one-line help).
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("experiments.simulate_cmd", "simulate a session (optionally with an injection) and write its log"),
-    "inspect": ("experiments.inspect_cmd", "summarise a 252-column log or a folder of recordings; exit 1 on a failed check"),
-    "identify": ("experiments.identify_cmd", "lead, ARX, DC gain, ETFE, validation and torque fit of J1-J3"),
-    "calibrate": ("experiments.calibrate_cmd", "fit the twin's free parameters to telemetry signatures"),
-    "session": ("experiments.session_cmd", "simulate hour-scale sessions as hourly 252-column logs (resumable)"),
-    "floors": ("experiments.floors_cmd", "attack campaign: detection floors, operating points, negative controls"),
-    "sequential": ("experiments.sequential_cmd", "sequential (CUSUM) detection of persistent attacks, adaptive attacker"),
-    "crosscheck": ("experiments.crosscheck_cmd", "the paper's ARX-analytic floors against the twin's propagated floors"),
-    "report": ("experiments.report_cmd", "a Markdown report with figures from floors, crosscheck or sequential JSON"),
-    "bench": ("experiments.bench_cmd", "measure twin throughput, detector latency and command-line start-up"),
-    "bench-io": ("experiments.bench_io", "measure 252-column log read throughput with and without the cache"),
-    "realcheck": ("experiments.realcheck_cmd", "check the twin against real 1 kHz RAVEN II recordings"),
-    "sim2real": ("experiments.sim2real_cmd", "the shipped detectors' clean scores on real recordings against the twin's"),
-    "monitor": ("experiments.monitor_cmd", "run the saved window detectors over a (growing) 252-column log"),
-    "demo": ("experiments.demo_cmd", "real surgeon motion, four attacks and the shipped detectors: a table, a recording"),
-    "train-detectors": ("experiments.train_detectors_cmd", "train the shipped window detectors and their alarm thresholds"),
+    "simulate": ("experiments.cli.simulate", "simulate a session (optionally with an injection) and write its log"),
+    "inspect": ("experiments.cli.inspect", "summarise a 252-column log or a folder of recordings; exit 1 on a failed check"),
+    "identify": ("experiments.cli.identify", "lead, ARX, DC gain, ETFE, validation and torque fit of J1-J3"),
+    "calibrate": ("experiments.cli.calibrate", "fit the twin's free parameters to telemetry signatures"),
+    "session": ("experiments.cli.session", "simulate hour-scale sessions as hourly 252-column logs (resumable)"),
+    "floors": ("experiments.cli.floors", "attack campaign: detection floors, operating points, negative controls"),
+    "sequential": ("experiments.cli.sequential", "sequential (CUSUM) detection of persistent attacks, adaptive attacker"),
+    "crosscheck": ("experiments.cli.crosscheck", "the paper's ARX-analytic floors against the twin's propagated floors"),
+    "report": ("experiments.cli.report", "a Markdown report with figures from floors, crosscheck or sequential JSON"),
+    "bench": ("experiments.cli.bench", "measure twin throughput, detector latency and command-line start-up"),
+    "bench-io": ("experiments.cli.bench_io", "measure 252-column log read throughput with and without the cache"),
+    "realcheck": ("experiments.cli.realcheck", "check the twin against real 1 kHz RAVEN II recordings"),
+    "sim2real": ("experiments.cli.sim2real", "the shipped detectors' clean scores on real recordings against the twin's"),
+    "monitor": ("experiments.cli.monitor", "run the saved window detectors over a (growing) 252-column log"),
+    "demo": ("experiments.cli.demo", "real surgeon motion, four attacks and the shipped detectors: a table, a recording"),
+    "train-detectors": ("experiments.cli.train_detectors", "train the shipped window detectors and their alarm thresholds"),
 }
 #: Modules a parser must not import (seconds of start-up between them).
 HEAVY_MODULES = ("torch", "scipy", "mujoco", "rerun", "pyarrow", "dm_control")
@@ -247,6 +244,3 @@ def _expected() -> tuple[type[BaseException], ...]:
             found.append(getattr(sys.modules[module], name))
     return tuple(found)
 
-
-if __name__ == "__main__":
-    sys.exit(main())
