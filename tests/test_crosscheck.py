@@ -17,6 +17,7 @@ from experiments.campaign.runner import Stages
 from experiments.cli import crosscheck as crosscheck_cmd
 from experiments.cli import report as report_cmd
 from experiments.crosscheck import (
+    CrosscheckReport,
     floor_from_curve,
     identify_model,
     ratio_of,
@@ -24,6 +25,7 @@ from experiments.crosscheck import (
     training_logs,
     twin_analytic_session,
 )
+from experiments.records import Bound, Floor, RatioKind
 from twin.analytic import AnalyticModel, JointModel, analytic_offsets, held, window_rows
 from twin.commands import teleop
 from twin.injection import Injection
@@ -42,7 +44,7 @@ def out_dir(tmp_path_factory) -> Path:
 
 
 @functools.cache
-def crosscheck(root: str) -> dict:
+def crosscheck(root: str) -> CrosscheckReport:
     return run_crosscheck(TINY, root)
 
 
@@ -80,10 +82,16 @@ def test_floor_from_curve_and_ratio_kinds():
     assert floor_from_curve([[0.01, 0.95], [0.1, 1.0]]) == (0.01, "<=")
     assert floor_from_curve([[0.01, 0.5], [0.1, 0.6]]) == (None, ">")
     assert floor_from_curve([[0.01, 0.5], [0.1, 0.95], [1.0, 0.85], [3.0, 0.97]])[0] > 1.0  # the sustained crossing
-    ok = {"status": "ok", "floor_deg": 0.2, "floor_bound": "="}
-    assert ratio_of(ok, {**ok, "floor_deg": 0.1}) == (pytest.approx(2.0), "=")
-    assert ratio_of({**ok, "floor_bound": "<="}, ok)[1] == "<="
-    assert ratio_of({**ok, "floor_bound": ">", "floor_deg": None}, ok)[1].startswith("twin never reaches")
+    ok = Floor(Bound.EXACT, nominal_deg=0.4, deg=0.2)
+    assert ratio_of(ok, replace(ok, deg=0.1)) == (pytest.approx(2.0), RatioKind.EXACT)
+    assert ratio_of(ok, replace(ok, nominal_deg=0.8), "nominal_deg") == (pytest.approx(0.5), RatioKind.EXACT)
+    assert ratio_of(replace(ok, bound=Bound.AT_MOST), ok)[1] is RatioKind.AT_MOST
+    assert ratio_of(ok, replace(ok, bound=Bound.AT_MOST))[1] is RatioKind.AT_LEAST
+    above = Floor(Bound.ABOVE, nominal_deg=1.0, deg=None)
+    assert ratio_of(above, ok) == (None, RatioKind.TWIN_NONE)
+    assert ratio_of(ok, above) == (None, RatioKind.ANALYTIC_NONE)
+    assert ratio_of(above, above) == (None, RatioKind.UNDETERMINED)
+    assert ratio_of(None, ok) == (None, RatioKind.UNDETERMINED)  # a row not evaluated has no floor to divide
 
 
 def check_rederivable(doc: dict) -> int:
@@ -116,7 +124,11 @@ def check_rederivable(doc: dict) -> int:
 
 
 def test_crosscheck_on_the_twin(out_dir):
-    doc = crosscheck(str(out_dir))
+    report = crosscheck(str(out_dir))
+    doc = report.to_json()
+    assert CrosscheckReport.from_json(doc) == report  # the typed report round-trips
+    assert json.loads((out_dir / f"eval-{report.results.campaign.keys['evaluation']}" / "crosscheck.json").read_text()) == doc
+    assert all(isinstance(r.ratio_kind, RatioKind) and isinstance(r.ratio_nominal_kind, RatioKind) for r in report.rows)
     assert doc["kind"] == "crosscheck" and doc["points"] == ["A", "B", "C"]
     assert {r["point"] for r in doc["rows"]} == {"A", "B", "C"}  # C-loop has no analytic construction
     assert check_rederivable(doc) >= 5
@@ -130,8 +142,7 @@ def test_crosscheck_on_the_twin(out_dir):
 
 
 def test_analytic_c_windows_are_the_twins(out_dir):
-    doc = crosscheck(str(out_dir))
-    k = doc["campaign"]["keys"]
+    k = crosscheck(str(out_dir)).results.campaign.keys
     st = Stages(out_dir, k["sessions"], k["hours"], k["evaluation"])
     params = TwinParams.default()
     specs = twin_sessions(TINY)
@@ -162,7 +173,10 @@ def test_crosscheck_on_logs_laid_out_like_the_deposit(tmp_path):
         write_log(folder / f"session{seed}.csv", tel)
     cfg = replace(TINY, detectors=("torque_motion", "tracking"), streams=("observation",), train_seeds=(1, 2),
                   validation_seeds=(), test_seeds=(4, 5))
-    doc = run_crosscheck(cfg, tmp_path / "out", data=tmp_path / "deposit")
+    report = run_crosscheck(cfg, tmp_path / "out", data=tmp_path / "deposit")
+    assert all(r.ratio_kind is RatioKind.NO_TWIN for r in report.rows)
+    doc = report.to_json()
+    assert CrosscheckReport.from_json(doc) == report
     assert doc["source"].startswith("logs under") and doc["points"] == ["A", "B", "C"]
     assert doc["rows"] and all(r["floor_twin_deg"] is None and r["ratio"] is None for r in doc["rows"])
     assert all("did not simulate" in r["ratio_kind"] for r in doc["rows"])
@@ -182,6 +196,10 @@ def test_crosscheck_and_report_commands(out_dir, tmp_path, capsys):
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "xc.json").read_text())
     assert doc["timings"]["mj_step_per_s"] > 1000
+    report = CrosscheckReport.load(tmp_path / "xc.json")
+    assert report.to_json() == doc
+    assert report.results == crosscheck(str(out_dir)).results  # resumed: the same results
+    assert report.metadata.resumed == ["analytic model"] and report.metadata.computed == []
     md = (tmp_path / "xc-report" / "report.md").read_text()
     assert "The paper's tables beside the twin's" in md and "millimetre" in md
     pngs = sorted(p.name for p in (tmp_path / "xc-report").glob("*.png"))
@@ -194,6 +212,13 @@ def test_crosscheck_and_report_commands(out_dir, tmp_path, capsys):
     args = parser.parse_args(["report", str(bad), "--out", str(tmp_path / "r")])
     with pytest.raises(ValueError, match=r"bad\.json: not a floors, crosscheck or sequential report"):
         args.func(args)
+
+
+def test_two_runs_of_one_configuration_give_the_same_results(out_dir, tmp_path):
+    """A second run from scratch in another folder: every result equal, only the run's metadata differs."""
+    first, second = crosscheck(str(out_dir)), run_crosscheck(TINY, tmp_path)
+    assert second.metadata.computed == ["analytic model"] and second.metadata.campaign.output != first.metadata.campaign.output
+    assert second.results == first.results
 
 
 def test_the_committed_crosscheck_rederives():

@@ -32,14 +32,14 @@ def run(args: argparse.Namespace) -> int:
 
     executor = make_executor(args.executor, args.workers)
     try:
-        doc = run_crosscheck(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
-                             executor=executor, step_rate_seconds=5.0 if args.data is None else 0.0,
-                             command=command_line("crosscheck"),
-                             log=None if progress else lambda m: print(f"crosscheck: {m}", file=sys.stderr, flush=True))
+        report = run_crosscheck(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
+                                executor=executor, step_rate_seconds=5.0 if args.data is None else 0.0,
+                                command=command_line("crosscheck"),
+                                log=None if progress else lambda m: print(f"crosscheck: {m}", file=sys.stderr, flush=True))
     finally:
         close(executor)
-    write_json(args.json, doc, indent=1)
-    print(format_crosscheck(doc))
+    write_json(args.json, report.to_json(), indent=1)
+    print(format_crosscheck(report))
     where = report_dir(args)
     if where is not None:
         from experiments.report import write_report
