@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.crosscheck import CrosscheckReport, ratio_text, readme_table
+from experiments.crosscheck import PAPER, CrosscheckReport, ratio_text, readme_table
 from experiments.crosscheck.record import join_timings, split_timings
 from experiments.records import Bound, RatioKind, load_report
 
@@ -49,6 +49,11 @@ def test_results_and_metadata_are_apart(path):
     a, b = CrosscheckReport.from_json(doc), CrosscheckReport.from_json(other)
     assert a.results == b.results and a.metadata != b.metadata
     assert b.to_json() == other
+
+
+@pytest.mark.parametrize("path", COMMITTED, ids=lambda p: p.name)
+def test_a_committed_crosscheck_quotes_the_papers_values(path):
+    assert CrosscheckReport.load(path).results.paper == PAPER
 
 
 def test_ratio_kinds_are_the_enum():

@@ -26,7 +26,9 @@ from experiments.crosscheck.record import (
     Explanation,
     MillimetreFigure,
     Millimetres,
+    PaperPattern,
     PaperTables,
+    PaperValues,
     PatternCell,
     TableFloor,
 )
@@ -44,17 +46,16 @@ LARGE_RATIO = 2.0
 PAPER_MM_PER_DEG = 7.47
 
 #: The paper's values (LaTeX source, tables coverage, cmdstream and patterns), mm or deg; None: "none".
-PAPER = {
-    "coverage_mm": {  # rows: feature; columns: point; strings are the paper's qualitative cells
+PAPER = PaperValues(
+    coverage_mm={  # rows: feature; columns: point; strings are the paper's qualitative cells
         "torque_motion": {"A": "no", "B": "likely no", "C": 0.81},
         "tracking": {"A": 2.85, "B": 0.53, "C": 1.35},
     },
-    "cmdstream_deg": {"step": (0.0389, 0.0190), "ramp": (None, 0.1740), "noise": (None, 0.0041)},
-    "patterns": {"step": {"deg": 0.0190, "mm": 0.142, "budget_mm": None},
-                 "ramp": {"deg": 0.1740, "mm": 1.300, "budget_mm": None},
-                 "noise": {"deg": 0.0041, "mm": 0.031, "budget_mm": None}},
-    "other_mm": {"command-stream step (0.0389 deg)": (0.0389, 0.29), "session-scale drift": (None, 0.65)},
-}
+    cmdstream_deg={"step": (0.0389, 0.0190), "ramp": (None, 0.1740), "noise": (None, 0.0041)},
+    patterns={"step": PaperPattern(0.0190, 0.142, None), "ramp": PaperPattern(0.1740, 1.300, None),
+              "noise": PaperPattern(0.0041, 0.031, None)},
+    other_mm={"command-stream step (0.0389 deg)": (0.0389, 0.29), "session-scale drift": (None, 0.65)},
+)
 #: The alarm budget of the patterns table's "floor at a fixed alarm budget" row (alarms per hour).
 FIXED_BUDGET_PER_H = 20.0
 
@@ -277,19 +278,19 @@ def paper_tables(twin_rows: Sequence[Row], analytic_rows: Sequence[Row]) -> Pape
     for det in RESIDUAL_DETECTORS:
         for point in ("A", "B", "C"):
             twin = _get(twin_rows, point, "step", obs, det)
-            coverage.append(CoverageCell(det, point, "step", PAPER["coverage_mm"][det][point],
+            coverage.append(CoverageCell(det, point, "step", PAPER.coverage_mm[det][point],
                                          _floor(_get(analytic_rows, point, "step", obs, det), "mm"), _floor(twin, "mm"),
                                          _floor(twin, "mm_physical")))
     cmdstream = []
-    for pattern, (p_cmd, p_obs) in PAPER["cmdstream_deg"].items():
+    for pattern, (p_cmd, p_obs) in PAPER.cmdstream_deg.items():
         cmdstream.append(CommandStreamCell(pattern, p_cmd, p_obs, _floor(_get(analytic_rows, "A", pattern, cmd, "lstm")),
                                            _floor(_get(twin_rows, "A", pattern, cmd, "lstm")),
                                            _floor(_get(analytic_rows, "C", pattern, obs, "lstm")),
                                            _floor(_get(twin_rows, "C", pattern, obs, "lstm"))))
     patterns = []
-    for pattern, pv in PAPER["patterns"].items():
+    for pattern, pv in PAPER.patterns.items():
         a, t = _get(analytic_rows, "C", pattern, obs, "lstm"), _get(twin_rows, "C", pattern, obs, "lstm")
-        patterns.append(PatternCell(pattern, pv["deg"], pv["mm"], pv["budget_mm"], _floor(a), _floor(a, "mm"), _floor(t),
+        patterns.append(PatternCell(pattern, pv.deg, pv.mm, pv.budget_mm, _floor(a), _floor(a, "mm"), _floor(t),
                                     _floor(t, "mm"), _budget_floor(a, FIXED_BUDGET_PER_H, "mm"),
                                     _budget_floor(t, FIXED_BUDGET_PER_H, "mm")))
     return PaperTables(

@@ -35,10 +35,16 @@ CONTROL_TIMING_KEYS = ("seconds", "fit_seconds")
 R = TypeVar("R")
 
 
-def _keys(d: object, names: Iterable[str], where: str) -> dict[str, Any]:
-    """``d`` checked to be a JSON object with exactly the keys ``names`` (ValueError naming ``where``)."""
+def _object(d: object, where: str) -> dict[str, Any]:
+    """``d`` checked to be a JSON object (ValueError naming ``where``)."""
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
+    return d
+
+
+def _keys(d: object, names: Iterable[str], where: str) -> dict[str, Any]:
+    """``d`` checked to be a JSON object with exactly the keys ``names`` (ValueError naming ``where``)."""
+    d = _object(d, where)
     want = list(names)
     if set(d) != set(want):
         missing, extra = [k for k in want if k not in d], [k for k in d if k not in want]
@@ -427,6 +433,55 @@ class PatternCell(_Plain):
 
 
 @dataclass(frozen=True)
+class PaperPattern(_Plain):
+    """The paper's floor of one pattern (its patterns table): deg, tip mm, mm at a fixed budget."""
+
+    deg: float
+    mm: float
+    budget_mm: float | None
+
+    @classmethod
+    def from_json(cls, d: object, where: str = "pattern") -> PaperPattern:
+        return cls._read(d, where)
+
+
+def _pairs(d: object, where: str) -> dict[str, tuple[float | None, float | None]]:
+    out = {}
+    for k, v in _object(d, where).items():
+        if not isinstance(v, list) or len(v) != 2:
+            raise ValueError(f"{where}.{k}: expected a pair [deg, mm] or [command, observation], got {v!r}")
+        out[k] = (v[0], v[1])
+    return out
+
+
+@dataclass(frozen=True)
+class PaperValues:
+    """The paper's published values (its LaTeX source), None where it says "none": the coverage
+    table (feature -> point -> tip mm, or the paper's qualitative cell), the command- against
+    observation-stream floors (pattern -> (command, observation) deg), the patterns table and its
+    other millimetre figures (figure -> (deg or None, mm))."""
+
+    coverage_mm: dict[str, dict[str, float | str]]
+    cmdstream_deg: dict[str, tuple[float | None, float | None]]
+    patterns: dict[str, PaperPattern]
+    other_mm: dict[str, tuple[float | None, float | None]]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"coverage_mm": {k: dict(v) for k, v in self.coverage_mm.items()},
+                "cmdstream_deg": {k: list(v) for k, v in self.cmdstream_deg.items()},
+                "patterns": {k: v.to_json() for k, v in self.patterns.items()},
+                "other_mm": {k: list(v) for k, v in self.other_mm.items()}}
+
+    @classmethod
+    def from_json(cls, d: object, where: str = "paper") -> PaperValues:
+        d = _keys(d, ("coverage_mm", "cmdstream_deg", "patterns", "other_mm"), where)
+        patterns = _object(d["patterns"], f"{where}.patterns")
+        return cls(_object(d["coverage_mm"], f"{where}.coverage_mm"), _pairs(d["cmdstream_deg"], f"{where}.cmdstream_deg"),
+                   {k: PaperPattern.from_json(v, f"{where}.patterns.{k}") for k, v in patterns.items()},
+                   _pairs(d["other_mm"], f"{where}.other_mm"))
+
+
+@dataclass(frozen=True)
 class PaperTables(_Plain):
     """The paper's three tables beside both constructions, each with what its cells are."""
 
@@ -684,7 +739,7 @@ class CrosscheckResults:
     identification, the points compared, the rows (both floors and ratios), the analytic side's
     campaign rows, the realised deviations per level, the example windows, the explanations of the
     large ratios, the paper's tables beside both, the millimetres (None for logs), the paper's
-    values (mm or deg, as the campaign's PAPER) and the notes."""
+    values (experiments.crosscheck.compare.PAPER) and the notes."""
 
     crosscheck_version: int
     source: str
@@ -700,7 +755,7 @@ class CrosscheckResults:
     explanations: list[Explanation]
     tables: PaperTables
     millimetres: Millimetres | None
-    paper: dict[str, Any]
+    paper: PaperValues
     notes: dict[str, str]
 
 
@@ -746,7 +801,7 @@ class CrosscheckReport:
                "deviation_ratios": [x.to_json() for x in r.deviation_ratios],
                "examples": [x.to_json() for x in r.examples], "explanations": [x.to_json() for x in r.explanations],
                "tables": r.tables.to_json(), "millimetres": None if r.millimetres is None else r.millimetres.to_json(),
-               "paper": r.paper, "timings": m.timings.to_json(), "notes": r.notes}
+               "paper": r.paper.to_json(), "timings": m.timings.to_json(), "notes": r.notes}
         if r.crosscheck_version >= 2:
             out |= {"resumed": list(m.resumed or []), "computed": list(m.computed or [])}
         return out
@@ -754,8 +809,7 @@ class CrosscheckReport:
     @classmethod
     def from_json(cls, d: object, where: str = "crosscheck report") -> CrosscheckReport:
         """Inverse of ``to_json`` (ValueError naming the field that does not fit)."""
-        if not isinstance(d, dict):
-            raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
+        d = _object(d, where)
         version = d.get("crosscheck_version")
         if d.get("kind") != cls.KIND or version not in READABLE_VERSIONS:
             raise ValueError(f"{where}: not a cross-check report of a layout this code reads (kind {d.get('kind')!r}, "
@@ -775,7 +829,7 @@ class CrosscheckReport:
             _each(d["explanations"], Explanation.from_json, f"{where}.explanations"),
             PaperTables.from_json(d["tables"], f"{where}.tables"),
             None if d["millimetres"] is None else Millimetres.from_json(d["millimetres"], f"{where}.millimetres"),
-            d["paper"], d["notes"])
+            PaperValues.from_json(d["paper"], f"{where}.paper"), d["notes"])
         run = CrosscheckRun(d["command"], camp, CrosscheckTimings.from_json(d["timings"], f"{where}.timings"),
                             d.get("resumed"), d.get("computed"))
         return cls(results, run)

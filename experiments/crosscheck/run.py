@@ -158,7 +158,7 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     results = CrosscheckResults(
         CROSSCHECK_VERSION, "twin" if data is None else f"logs under {data}", FLOOR_LEVEL, camp.part, model, ident, points,
         rows, analytic_rows, ratios, examples, explain(rows, ratios, model, params.gains) if data is None else [],
-        paper_tables(twin_rows, analytic_rows), millimetres(twin_sd) if data is None else None, finite(PAPER), NOTES)
+        paper_tables(twin_rows, analytic_rows), millimetres(twin_sd) if data is None else None, PAPER, NOTES)
     timings = CrosscheckTimings(t_ident, t_build, t_eval, time.perf_counter() - t_run, camp.this_run_wall_s,
                                 camp.mj_step_per_s)
     run = CrosscheckRun(command or " ".join(["raven2-twin", *sys.argv[1:]]), camp.run, timings, **store.provenance())
