@@ -64,6 +64,7 @@ def _each(items: object, read: Callable[[Any, str], R], where: str) -> list[R]:
 
 
 def enum_of(kind: type[Enum], value: object, where: str) -> Any:
+    """``kind(value)``, or ValueError naming ``where`` and the values the enum has."""
     try:
         return kind(value)
     except ValueError:
