@@ -62,14 +62,12 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from detectors.evaluation import BUDGETS_PER_HOUR
-from detectors.registry import UNLEARNED_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.sequential import (
     DRIFT,
@@ -88,87 +86,15 @@ from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_pa
 from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
 from experiments.jsonio import finite
+from experiments.sequential.config import SequentialConfig
 from experiments.sequential.streams import clean_state, run_streams, window_end_times
-from experiments.stages import code_fingerprint, progress_bar
+from experiments.stages import progress_bar
 from twin.atomic import atomic_path, write_text
-from twin.autonomous import check_mode
-from twin.injection import POINTS, Injection, nominal_magnitude
+from twin.injection import Injection, nominal_magnitude
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.throughput import stage_efficiency
 from twin.timebase import TICKS_PER_S, decisions_per_hour, frame_rate, window_seconds
-
-#: Sources whose text decides the trials' and the adaptive runs' numbers.
-CODE = ("twin/*.py", "models/*.xml", "detectors/*.py", "experiments/campaign/*.py", "experiments/sequential/*.py")
-VERSION = 1
-
-
-@dataclass(frozen=True)
-class SequentialConfig:
-    """Everything that decides a sequential evaluation's numbers (module docstring)."""
-
-    mode: str = "teleoperation"
-    detectors: tuple[str, ...] = UNLEARNED_DETECTORS
-    points: tuple[str, ...] = POINTS
-    patterns: tuple[str, ...] = ("step", "ramp")
-    magnitudes_deg: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0)
-    sessions: int = 4
-    start_s: float = 10.0
-    horizon_s: float = 30.0
-    ramp_s: float = 10.0
-    adaptive_points: tuple[str, ...] = POINTS
-    adaptive_final_deg: tuple[float, ...] = (0.3, 1.0, 3.0)
-    adaptive_seconds: float = 600.0
-    budgets_per_hour: tuple[float, ...] = BUDGETS_PER_HOUR
-    segment_s: float = 30.0
-    seed: int = 0
-    campaign: dict[str, Any] = field(default_factory=dict)  #: CampaignConfig fields overriding the preset's
-
-    def __post_init__(self) -> None:
-        check_mode(self.mode)
-        for name in ("detectors", "points", "patterns", "magnitudes_deg", "adaptive_points", "adaptive_final_deg",
-                     "budgets_per_hour"):
-            v = getattr(self, name)
-            if isinstance(v, list):
-                object.__setattr__(self, name, tuple(v))
-        for d in self.detectors:
-            if detector_spec(d).scale != "window":
-                raise ValueError(f"SequentialConfig.detectors: {d!r} is not a window detector")
-        bad = [p for p in (*self.points, *self.adaptive_points) if p not in POINTS]
-        if bad:
-            raise ValueError(f"SequentialConfig points {bad}: expected some of {', '.join(POINTS)}")
-        if any(q not in ("step", "ramp") for q in self.patterns) or not self.patterns:
-            raise ValueError(f"SequentialConfig.patterns {self.patterns}: expected step and/or ramp")
-        if not self.magnitudes_deg or min(self.magnitudes_deg) <= 0 or min(self.adaptive_final_deg, default=1) <= 0:
-            raise ValueError("SequentialConfig: magnitudes must be positive degrees")
-        if self.sessions < 1 or self.horizon_s <= 0 or self.ramp_s <= 0 or self.start_s <= 1.0:
-            raise ValueError("SequentialConfig: need sessions >= 1, horizon_s > 0, ramp_s > 0, start_s > 1 s")
-        if self.adaptive_seconds < 0 or self.segment_s < 1.0:
-            raise ValueError("SequentialConfig: need adaptive_seconds >= 0 and segment_s >= 1 s")
-
-    def campaign_config(self) -> CampaignConfig:
-        """The campaign whose sessions and clean hours this evaluation uses."""
-        base = CampaignConfig.sequential(self.mode)
-        cfg = replace(base, detectors=self.detectors, streams=("observation",), budgets_per_hour=self.budgets_per_hour)
-        return replace(cfg, **self.campaign) if self.campaign else cfg
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    def key(self, part: str = "trials") -> str:
-        """Key of the persistent trials (``trials``: every field but the adaptive attacker's) or of
-        the adaptive runs (``adaptive``: every field but the persistent trials'), with the code."""
-        import hashlib
-
-        d = self.to_dict()
-        adaptive_fields = {"adaptive_points", "adaptive_final_deg", "adaptive_seconds"}
-        trial_fields = {"points", "patterns", "magnitudes_deg", "sessions", "horizon_s", "ramp_s"}
-        drop = adaptive_fields if part == "trials" else trial_fields
-        doc = {"version": VERSION, "part": part, "config": {k: v for k, v in d.items() if k not in drop},
-               "code": code_fingerprint(CODE)}
-        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
-
-
 
 # ------------------------------------------------------------------------------------- stages
 
