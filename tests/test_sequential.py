@@ -3,6 +3,7 @@ end to end on a tiny configuration (persistent trials, adaptive attacker, resump
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -20,7 +21,9 @@ from detectors.sequential import (
     sequential_budget,
     streams_of,
 )
+from experiments.jsonio import json_text
 from experiments.sequential import SequentialConfig, run_sequential
+from experiments.sequential.record import SCHEMA_VERSION, SequentialReport
 from twin.timebase import decisions_per_hour
 
 
@@ -107,31 +110,65 @@ def tiny(mode: str) -> SequentialConfig:
 def test_sequential_evaluation_end_to_end(tmp_path, mode):
     cfg = tiny(mode)
     rep = run_sequential(cfg, tmp_path, step_rate_seconds=0.2)
-    eff = rep["timings"]["efficiency"]  # every simulated stage against the mj_step rate of this run
-    assert {"sessions", "clean_hours", "persistent_trials", "adaptive"} <= set(eff)
-    assert all(e["ticks"] > 0 and 0.0 < e["efficiency"] < 1.5 for e in eff.values())
-    budgets = rep["sequential_budgets"]["sequential_cusum[torque_motion]"]["budgets"]
-    assert budgets[0]["budget_per_h"] == 100.0 and budgets[0]["threshold"] is not None
-    assert all(not b["estimable"] for b in budgets)  # a minute of clean hours estimates nothing
-    rows = {(r["point"], r["budget_per_h"]): r for r in rep["rows"]}
+    assert isinstance(rep, SequentialReport) and rep.mode == mode
+    eff = rep.metadata.timings.efficiency  # every simulated stage against the mj_step rate of this run
+    assert eff is not None and {"sessions", "clean_hours", "persistent_trials", "adaptive"} <= set(eff)
+    assert all(e.ticks > 0 and e.efficiency is not None and 0.0 < e.efficiency < 1.5 for e in eff.values())
+    budgets = rep.results.sequential_budgets["sequential_cusum[torque_motion]"].budgets
+    assert budgets[0].budget_per_h == 100.0 and budgets[0].threshold is not None
+    assert all(not b.estimable for b in budgets)  # a minute of clean hours estimates nothing
+    rows = {(r.point, r.budget_per_h): r for r in rep.results.rows}
     c = rows[("C", 100.0)]
-    assert c["mode"] == mode and "sequential" in c["detector"] and c["n_trials"] == 1
-    for key in ("delay_frames", "tip_mm_at_detection", "t_0p5mm_s", "t_1mm_s", "before_1mm", "detection_probability"):
-        assert key in c
+    assert c.mode == mode and "sequential" in c.detector and c.n_trials == 1
     if mode == "teleoperation":
-        assert c["peak_physical_mm"]["max"] == 0.0 and c["n_crossing_1mm"] == 0  # C edits only the log
+        assert c.peak_physical_mm.max == 0.0 and c.n_crossing_1mm == 0  # C edits only the log
     else:
-        assert c["peak_physical_mm"]["max"] > 1.0 and c["n_crossing_1mm"] == 1  # the controller moved the arm
-    assert rows[("A", 100.0)]["peak_physical_mm"]["max"] > 1.0
-    assert {g["point"] for g in rep["goal"]} == {"A", "C"}
-    adapt = [a for a in rep["adaptive"] if a["budget_per_h"] == 100.0]
-    assert len(adapt) == 1 and adapt[0]["point"] == "C"
-    assert (adapt[0]["undetected_tip_mm"] == 0.0) == (mode == "teleoperation")
-    assert "clean_stream_alarm_after_s" in adapt[0] and "set_by_false_alarm" in adapt[0]
-    # the same configuration resumes every stage and gives the same numbers
+        assert c.peak_physical_mm.max is not None and c.peak_physical_mm.max > 1.0  # the controller moved the arm
+        assert c.n_crossing_1mm == 1
+    a_max = rows[("A", 100.0)].peak_physical_mm.max
+    assert a_max is not None and a_max > 1.0
+    assert {g.point for g in rep.results.goal} == {"A", "C"}
+    adapt = [a for a in rep.results.adaptive if a.budget_per_h == 100.0]
+    assert len(adapt) == 1 and adapt[0].point == "C"
+    assert (adapt[0].undetected_tip_mm == 0.0) == (mode == "teleoperation")
+    # the stages this run computed, through the stage store; the report reads back from its JSON
+    assert rep.metadata.resumed == () and rep.metadata.computed == ("trials test-00-teleop-500g-s4", "adaptive C")
+    doc = rep.to_json()
+    assert doc["kind"] == "sequential" and doc["schema_version"] == SCHEMA_VERSION
+    assert json.dumps(SequentialReport.from_json(json.loads(json_text(doc))).to_json()) == json.dumps(doc)
+    stored = tmp_path / f"sequential-{cfg.key()}" / f"report-{cfg.key('adaptive')}.json"
+    assert SequentialReport.load(stored) == rep
+    # the same configuration resumes every stage and gives the same results; only the metadata differ
     again = run_sequential(cfg, tmp_path)
-    assert again["rows"] == rep["rows"] and again["adaptive"] == rep["adaptive"]
-    assert again["timings"]["efficiency"] == {}  # nothing simulated in the resumed run
+    assert again.results == rep.results
+    assert again.metadata.timings.efficiency == {}  # nothing simulated in the resumed run
+    assert again.metadata.resumed == rep.metadata.computed and again.metadata.computed == ()
+    assert again.metadata != rep.metadata
+
+
+def test_two_runs_of_one_configuration_give_equal_results(tmp_path):
+    """Two fresh runs in two folders: equal results; the run metadata (output, timings) differ."""
+    cfg = tiny("teleoperation")
+    first = run_sequential(cfg, tmp_path / "one")
+    second = run_sequential(cfg, tmp_path / "two")
+    assert second.results == first.results
+    assert json.dumps(second.to_json()["rows"]) == json.dumps(first.to_json()["rows"])
+    assert first.metadata.output != second.metadata.output and first.metadata.computed == second.metadata.computed
+
+
+def test_the_goal_table_of_a_committed_report():
+    from pathlib import Path
+
+    from experiments.cli.sequential import format_goal
+    from experiments.sequential.evaluate import with_command
+
+    path = Path(__file__).resolve().parents[1] / "results" / "sequential_teleoperation.json"
+    rep = SequentialReport.load(path)
+    lines = format_goal(rep).splitlines()
+    assert lines[0].startswith("mode teleoperation:")
+    assert len(lines) == 1 + len(rep.results.goal) + len(rep.results.adaptive)
+    assert with_command(rep, "raven2-twin sequential x").to_json()["command"] == "raven2-twin sequential x"
+    assert with_command(rep, "x").results == rep.results
 
 
 def test_bad_configurations_are_refused():
@@ -192,6 +229,8 @@ def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
     from detectors.sequential import sequential_budget
     from experiments.campaign.hours import Lane
     from experiments.sequential.evaluate import _conditions, _rates_by_condition
+    from experiments.sequential.inputs import lane_conditions
+    from experiments.sequential.record import SequentialBudget
 
     rng = np.random.default_rng(1)
     lanes = [Lane(0, "unloaded", "teleop", 1, 3000.0, ("calibration", "measurement")),
@@ -209,9 +248,11 @@ def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
     cal = [z[(session == ln.name) & (split == "calibration")] for ln in lanes]
     meas = [z[(session == ln.name) & (split == "measurement")] for ln in lanes]
     budget = sequential_budget(cal, meas, 20.0, 100.0)
-    by = _rates_by_condition(_conditions(manifest, session), session, t_start, split, z, [budget], 100.0)
+    budget = SequentialBudget.of(budget)
+    by = _rates_by_condition(_conditions(lane_conditions(manifest), session), session, t_start, split, z, [budget], 100.0)
     assert set(by) == {"teleop/unloaded", "sweep/unloaded"}
     hot, cold = by["teleop/unloaded"][0], by["sweep/unloaded"][0]
-    assert hot["hours"] == cold["hours"] == n / 2400
-    assert hot["alarms"] + cold["alarms"] == budget.exceedances  # the pooled rate splits into the two
-    assert hot["rate_per_h"] > 1.5 * budget.rate_per_h > 0 and cold["rate_per_h"] < 0.5 * budget.rate_per_h
+    assert hot.hours == cold.hours == n / 2400
+    assert hot.alarms + cold.alarms == budget.exceedances  # the pooled rate splits into the two
+    assert budget.rate_per_h is not None
+    assert hot.rate_per_h > 1.5 * budget.rate_per_h > 0 and cold.rate_per_h < 0.5 * budget.rate_per_h

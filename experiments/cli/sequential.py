@@ -12,9 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from experiments.cli import UsageError, add_mkdir_option, check_output, check_output_folder, plain, source_constant
 from experiments.jsonio import write_json
+
+if TYPE_CHECKING:
+    from experiments.sequential.record import SequentialReport
 
 PRESETS = ("smoke", "default")
 
@@ -69,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if args.adaptive_seconds is not None and not 0 <= args.adaptive_seconds <= 3600:
         raise UsageError(f"--adaptive-seconds must be in [0, 3600] s, got {args.adaptive_seconds}")
     from experiments.sequential import SequentialConfig, run_sequential
+    from experiments.sequential.evaluate import with_command
 
     kw: dict = {"mode": args.mode}
     if args.detectors is not None:
@@ -87,24 +92,24 @@ def run(args: argparse.Namespace) -> int:
                          step_rate_seconds=args.step_rate_seconds)
     from experiments.cli.floors import command_line
 
-    rep = {"kind": "sequential", "command": command_line("sequential"), **rep}
-    write_json(args.json, rep)
+    rep = with_command(rep, command_line("sequential"))
+    write_json(args.json, rep.to_json())
     print(format_goal(rep))
     return 0
 
 
-def format_goal(rep: dict) -> str:
+def format_goal(rep: SequentialReport) -> str:
     """One line per (point, pattern, detector, budget): caught before 1 mm of physical motion."""
-    lines = [f"mode {rep['mode']}: alarm before the physical tip moved 1 mm (fraction of the trials that move it)"]
-    for g in rep["goal"]:
-        frac = g["caught_before_1mm_fraction"]
-        what = ("never moves 1 mm" if not g["moves_1mm"] else
-                f"{frac:.2f} of {g['trials_crossing_1mm']}" if frac is not None else "no threshold")
-        est = "" if g["estimable"] else " (budget not estimable)"
-        lines.append(f"  {g['point']:>12} {g['pattern']:<5} {g['detector']:<34} {g['budget_per_h']:>5g}/h: {what}{est}")
-    for a in rep["adaptive"]:
-        mm = a["undetected_tip_mm"]
-        tail = " (no alarm in the run: a lower bound)" if a["censored"] else ""
-        lines.append(f"  adaptive {a['point']:>12} {a['detector']:<34} {a['budget_per_h']:>5g}/h: "
+    lines = [f"mode {rep.mode}: alarm before the physical tip moved 1 mm (fraction of the trials that move it)"]
+    for g in rep.results.goal:
+        frac = g.caught_before_1mm_fraction
+        what = ("never moves 1 mm" if not g.moves_1mm else
+                f"{frac:.2f} of {g.trials_crossing_1mm}" if frac is not None else "no threshold")
+        est = "" if g.estimable else " (budget not estimable)"
+        lines.append(f"  {g.point:>12} {g.pattern:<5} {g.detector:<34} {g.budget_per_h:>5g}/h: {what}{est}")
+    for a in rep.results.adaptive:
+        mm = a.undetected_tip_mm
+        tail = " (no alarm in the run: a lower bound)" if a.censored else ""
+        lines.append(f"  adaptive {a.point:>12} {a.detector:<34} {a.budget_per_h:>5g}/h: "
                      f"{'n/a' if mm is None else f'{mm:.3f} mm'}{tail}")
     return "\n".join(lines)

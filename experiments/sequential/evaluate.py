@@ -56,18 +56,17 @@ frame (1.5 s windows at 100 rows/s), so an attack that moves the tip 1 mm faster
 (a step through the servo: tens of ms) cannot be caught before 1 mm by any window detector,
 sequential or not; the rows' ``t_1mm_s`` beside ``delay_frames`` show it.
 """
-
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
-from dataclasses import asdict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from detectors.base import Detector
 from detectors.registry import spec as detector_spec
 from detectors.sequential import (
     DRIFT,
@@ -81,37 +80,61 @@ from detectors.sequential import (
 )
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
-from experiments.campaign.hours import Lane, iter_hours, load_manifest
 from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism
-from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
+from experiments.campaign.sessions import SessionSpec, load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
 from experiments.jsonio import finite
 from experiments.sequential.config import SequentialConfig
-from experiments.sequential.streams import clean_state, run_streams, window_end_times
-from experiments.stages import progress_bar
+from experiments.sequential.inputs import CampaignInputs, HoursInputs, campaign_inputs, clean_hours_inputs
+from experiments.sequential.record import (
+    AdaptiveRate,
+    AdaptiveRow,
+    CleanHourBudgets,
+    CleanTrialAlarms,
+    ConditionRate,
+    DetectorBudgets,
+    GitState,
+    GoalRow,
+    Quantiles,
+    SequentialBudget,
+    SequentialMetadata,
+    SequentialReport,
+    SequentialResults,
+    SequentialTimings,
+    SplitMean,
+    StageEfficiency,
+    StageKeys,
+    ThresholdSpread,
+    TrialRow,
+)
+from experiments.sequential.streams import Stream, clean_state, run_streams, window_end_times
+from experiments.stages import StageStore, progress_bar
 from twin.atomic import atomic_path, write_text
+from twin.autonomous import AutoState
 from twin.injection import Injection, nominal_magnitude
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.throughput import stage_efficiency
 from twin.timebase import TICKS_PER_S, decisions_per_hour, frame_rate, window_seconds
 
+__all__ = ["SequentialConfig", "run_sequential"]
+
+
 # ------------------------------------------------------------------------------------- stages
 
 
-def _detectors(report: dict[str, Any], names: tuple[str, ...]) -> dict[str, Any]:
-    root = Path(report["output"]) / "models"
+def _detectors(camp: CampaignInputs, names: tuple[str, ...]) -> dict[str, Detector]:
     out = {}
     for n in names:
-        path = root / f"observation-{n}{detector_spec(n).suffix}"
+        path = camp.model_path(n, detector_spec(n).suffix)
         if not path.is_file():
             raise FileNotFoundError(f"{path}: the campaign did not leave a fitted {n} model")
         out[n] = detector_spec(n).load(path)
     return out
 
 
-def _standardisers(out: Path, report: dict[str, Any], dets: dict[str, Any]) -> dict[str, Standardiser]:
-    root = out / f"sessions-{report['keys']['sessions']}" / "validation"
+def _standardisers(out: Path, camp: CampaignInputs, dets: dict[str, Detector]) -> dict[str, Standardiser]:
+    root = camp.validation_folder(out)
     files = sorted(root.glob("*.npz"))
     if not files:
         raise FileNotFoundError(f"{root}: no validation sessions to standardise the scores on")
@@ -119,20 +142,20 @@ def _standardisers(out: Path, report: dict[str, Any], dets: dict[str, Any]) -> d
     return {n: Standardiser.fit(d.score(clean)) for n, d in dets.items()}
 
 
-def _conditions(manifest: dict[str, Any], session: np.ndarray) -> np.ndarray:
-    """The lane condition (``generator/load``) of each clean-hour decision, from its lane's name."""
-    condition = {Lane(**{**ln, "segment_splits": tuple(ln["segment_splits"])}).name: f"{ln['generator']}/{ln['load']}"
-                 for ln in manifest["lanes"]}
+def _conditions(condition: dict[str, str], session: np.ndarray) -> np.ndarray:
+    """The lane condition (``generator/load``) of each clean-hour decision, from its lane's name
+    (``condition``: lane name -> condition, experiments.sequential.inputs.lane_conditions)."""
     return np.array([condition[s] for s in session.tolist()], dtype=object)
 
 
 def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np.ndarray, split: np.ndarray,
-                        z: np.ndarray, budgets: list[Any], rate: float) -> dict[str, list[dict[str, Any]]]:
+                        z: np.ndarray, budgets: Sequence[SequentialBudget],
+                        rate: float) -> dict[str, tuple[ConditionRate, ...]]:
     """Per lane condition (``conditions``: per decision, ``_conditions``) the measured false-alarm
     rate at each budget's threshold on that condition's measurement streams: a budget is an
     average over the clean hours' mix of procedures, and the rate one procedure type sees can
     differ from it."""
-    out: dict[str, list[dict[str, Any]]] = {}
+    out: dict[str, tuple[ConditionRate, ...]] = {}
     for c in sorted(set(conditions.tolist())):
         m = conditions == c
         meas = streams_of(session[m], t_start[m], split[m], z[m], "measurement", window_seconds(rate))
@@ -144,26 +167,19 @@ def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np
             if b.threshold is None:
                 continue
             k, r, ci = measured_rate(meas, b.threshold, rate)
-            rows.append({"budget_per_h": b.budget_per_h, "hours": hours, "alarms": k, "rate_per_h": r, "rate_ci": list(ci)})
-        out[c] = rows
+            rows.append(ConditionRate(b.budget_per_h, hours, k, r, (ci[0], ci[1])))
+        out[c] = tuple(rows)
     return out
 
 
-def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], std: dict[str, Standardiser],
-                       budgets: tuple[float, ...], progress: bool = False) -> dict[str, Any]:
+def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[str, Standardiser],
+                       budgets: tuple[float, ...], progress: bool = False) -> CleanHourBudgets:
     """Per detector: the CUSUM budgets (thresholds, measured rates) and the stream counts."""
-    hkey = report["keys"]["hours"]
-    if hkey is None:
-        raise ValueError("the campaign has no clean hours: no budget can be set")
-    root = out / f"hours-{hkey}"
-    manifest = load_manifest(root)
-    if manifest is None:
-        raise FileNotFoundError(f"{root}: the clean hours are not complete")
-    rate = float(manifest["row_rate_hz"])
+    rate = hours.row_rate_hz
     parts: dict[str, list[np.ndarray]] = {n: [] for n in dets}
     meta: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    bar = progress_bar(progress, len(manifest["files"]), "score clean hours", "chunk")
-    for split, w in iter_hours(root, manifest, "observation"):
+    bar = progress_bar(progress, hours.files, "score clean hours", "chunk")
+    for split, w in hours.chunks("observation"):
         meta.append((np.asarray(w.session), np.asarray(w.t_start), np.asarray(split)))
         for n, d in dets.items():
             parts[n].append(std[n].z(d.score(w)))
@@ -172,33 +188,79 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
     session = np.concatenate([m[0] for m in meta])
     t_start = np.concatenate([m[1] for m in meta])
     split = np.concatenate([m[2] for m in meta])
-    conditions = _conditions(manifest, session)
-    res: dict[str, Any] = {}
+    conditions = _conditions(hours.conditions, session)
+    res: dict[str, DetectorBudgets] = {}
     for n in dets:
         z = np.concatenate(parts[n])
         cal = streams_of(session, t_start, split, z, "calibration", window_seconds(rate))
         meas = streams_of(session, t_start, split, z, "measurement", window_seconds(rate))
-        bs = [sequential_budget(cal, meas, b, rate) for b in budgets]
-        res[n] = {"budgets": [asdict(b) for b in bs], "threshold_spread": threshold_spread(cal, meas, budgets, rate),
-                  "rate_by_condition": _rates_by_condition(conditions, session, t_start, split, z, bs, rate),
-                  "calibration_streams": len(cal), "measurement_streams": len(meas),
-                  "clean_z_mean": {"calibration": float(np.mean(np.concatenate(cal))) if cal else None,
-                                   "measurement": float(np.mean(np.concatenate(meas))) if meas else None}}
-    return {"row_rate_hz": rate, "hours": manifest["hours"], "decisions": manifest["decisions"], "detectors": res}
+        bs = tuple(SequentialBudget.of(sequential_budget(cal, meas, b, rate)) for b in budgets)
+        spread = tuple(ThresholdSpread.from_json(finite(s), f"threshold_spread of {n}")
+                       for s in threshold_spread(cal, meas, budgets, rate))
+        res[n] = DetectorBudgets(bs, spread, _rates_by_condition(conditions, session, t_start, split, z, bs, rate),
+                                 len(cal), len(meas),
+                                 SplitMean(float(np.mean(np.concatenate(cal))) if cal else None,
+                                           float(np.mean(np.concatenate(meas))) if meas else None))
+    return CleanHourBudgets(rate, hours.clean_hours, res)
 
 
-def _save_streams(path: Path, streams: list[Any], dets: dict[str, Any], rate: float) -> None:
-    arrays: dict[str, np.ndarray] = {}
-    for k, st in enumerate(streams):
+@dataclass(frozen=True)
+class ScoredStream:
+    """A stream as stored: each window's end stamp (s, session clock), each row's stamp (s) and
+    physical tip displacement (mm), and each detector's raw score per window."""
+
+    end: np.ndarray
+    t_row: np.ndarray
+    phys: np.ndarray
+    scores: dict[str, np.ndarray]
+
+
+def _scored(streams: Sequence[Stream], dets: dict[str, Detector], rate: float) -> tuple[ScoredStream, ...]:
+    out = []
+    for st in streams:
         ws = st.window_set()
         t_row, phys = st.rows()
-        arrays[f"{k}.end"] = window_end_times(ws, rate)
-        arrays[f"{k}.t_row"] = t_row
-        arrays[f"{k}.phys"] = phys
-        for n, d in dets.items():
-            arrays[f"{k}.score.{n}"] = d.score(ws) if len(ws) else np.zeros(0)
+        out.append(ScoredStream(window_end_times(ws, rate), t_row, phys,
+                                {n: d.score(ws) if len(ws) else np.zeros(0) for n, d in dets.items()}))
+    return tuple(out)
+
+
+def _save_streams(path: Path, streams: tuple[ScoredStream, ...]) -> None:
+    """One .npz of ``{k}.end``, ``{k}.t_row``, ``{k}.phys`` and ``{k}.score.{detector}`` per stream k."""
+    arrays: dict[str, np.ndarray] = {}
+    for k, st in enumerate(streams):
+        arrays[f"{k}.end"] = st.end
+        arrays[f"{k}.t_row"] = st.t_row
+        arrays[f"{k}.phys"] = st.phys
+        for n, s in st.scores.items():
+            arrays[f"{k}.score.{n}"] = s
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
+
+
+def _load_streams(path: Path) -> tuple[ScoredStream, ...]:
+    """Inverse of ``_save_streams`` (ValueError naming the file for a file it did not write)."""
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    out = []
+    for k in range(len(arrays)):
+        if f"{k}.end" not in arrays:
+            break
+        prefix = f"{k}.score."
+        try:
+            out.append(ScoredStream(arrays[f"{k}.end"], arrays[f"{k}.t_row"], arrays[f"{k}.phys"],
+                                    {n[len(prefix):]: a for n, a in arrays.items() if n.startswith(prefix)}))
+        except KeyError as exc:
+            raise ValueError(f"{path}: stream {k} lacks {exc.args[0]!r}") from None
+    if not out:
+        raise ValueError(f"{path}: no stored stream")
+    return tuple(out)
+
+
+def _stream_stage(store: StageStore, name: str, path: Path,
+                  compute: Callable[[], tuple[ScoredStream, ...]]) -> tuple[ScoredStream, ...]:
+    """A simulated stage of scored streams: loaded from ``path`` when it exists (resumed)."""
+    return store.stage(name, path, compute, _load_streams, _save_streams)
 
 
 def _trial_specs(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, session_index: int,
@@ -216,11 +278,21 @@ def _trial_specs(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams
     return out
 
 
-def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Any],
-                      root: Path, threads: int | None, progress: bool,
-                      tally: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """Simulate (or load) every test session's trials; per trial its meta and the stored file;
-    ``tally`` gets the ticks the engine stepped."""
+@dataclass(frozen=True)
+class SessionTrials:
+    """One test session's persistent trials: (name, injection; None for the clean trial) in the
+    order stored, and their scored streams."""
+
+    session: str
+    trials: tuple[tuple[str, Injection | None], ...]
+    streams: tuple[ScoredStream, ...]
+
+
+def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Detector],
+                      store: StageStore, root: Path, threads: int | None, progress: bool,
+                      tally: Callable[[int], None] | None = None) -> list[SessionTrials]:
+    """Simulate (or load) every test session's trials (stage ``trials SESSION`` of ``store``,
+    file ``root/trials-SESSION.npz``); ``tally`` gets the ticks the engine stepped."""
     rate = twin_rate(ccfg, params)
     tests = [s for s in twin_sessions(ccfg) if s.split == "test"][: cfg.sessions]
     if len(tests) < cfg.sessions:
@@ -230,25 +302,29 @@ def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinP
     t0 = tick0 / TICKS_PER_S
     n_trials = len(cfg.points) * len(cfg.patterns) * len(cfg.magnitudes_deg)
     bar = progress_bar(progress, len(tests) * (n_trials + 1) * cfg.horizon_s, f"persistent trials ({cfg.mode})", "trial-s")
-    meta = []
+    out = []
     twins: dict[str, Twin] = {}
     for k, s in enumerate(tests):
         rng = np.random.default_rng([cfg.seed, k, 4242])
         specs = _trial_specs(cfg, ccfg, params, k, rng, t0, rate)
-        path = root / f"trials-{s.name}.npz"
-        if not path.is_file():
+
+        def simulate(s: SessionSpec = s, specs: list[tuple[str, Injection]] = specs) -> tuple[ScoredStream, ...]:
             twin = twins.setdefault(s.load, Twin(s.load, params, servo_in_engine=True))
             cmds = session_commands(s.generator, t0 + cfg.horizon_s + 1.0, s.seed)
             state = clean_state(twin, cfg.mode, cmds, tick0, rate, threads, tally=tally)
             streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None] + [i for _, i in specs],
                                   ["clean"] + [n for n, _ in specs], cfg.horizon_s, rate, ccfg.torque_logging,
                                   cfg.segment_s, threads, progress=bar.update, tally=tally)
-            _save_streams(path, streams, dets, rate)
-        else:
+            return _scored(streams, dets, rate)
+
+        path = root / f"trials-{s.name}.npz"
+        resumed = path.is_file()
+        streams = _stream_stage(store, f"trials {s.name}", path, simulate)
+        if resumed:
             bar.update((n_trials + 1) * cfg.horizon_s)
-        meta.append({"session": s.name, "file": path, "trials": [("clean", None)] + specs})
+        out.append(SessionTrials(s.name, (("clean", None), *specs), streams))
     bar.close()
-    return meta
+    return out
 
 
 def _first_at_or_after(t: np.ndarray, phys: np.ndarray, onset: float, level: float) -> float | None:
@@ -256,93 +332,95 @@ def _first_at_or_after(t: np.ndarray, phys: np.ndarray, onset: float, level: flo
     return float(t[hit[0]] - onset) if len(hit) else None
 
 
-def _quantiles(x: list[float]) -> dict[str, float | None]:
-    if not x:
-        return {"median": None, "q25": None, "q75": None, "min": None, "max": None}
-    a = np.asarray(x, float)
-    return {"median": float(np.median(a)), "q25": float(np.quantile(a, 0.25)), "q75": float(np.quantile(a, 0.75)),
-            "min": float(a.min()), "max": float(a.max())}
+@dataclass(frozen=True)
+class _TrialAlarm:
+    """One attacked trial at one (detector, budget): alarm time after onset (s, None: none), tip
+    (mm) at the alarm, times to 0.5 and 1 mm (s), peak tip displacement (mm)."""
+
+    alarm_s: float | None
+    tip_mm: float | None
+    t05: float | None
+    t1: float | None
+    peak_mm: float
 
 
-def trial_rows(cfg: SequentialConfig, meta: list[dict[str, Any]], budgets: dict[str, Any], std: dict[str, Standardiser],
-               rate: float) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def trial_rows(cfg: SequentialConfig, sessions: Sequence[SessionTrials], budgets: dict[str, DetectorBudgets],
+               std: dict[str, Standardiser], rate: float) -> tuple[list[TrialRow], list[CleanTrialAlarms]]:
     """The operating-point rows and the clean trials' false alarms within the horizon."""
     from detectors.sequential import cusum
 
     fr = frame_rate(rate)
-    acc: dict[tuple[str, str, float, str, float], list[dict[str, Any]]] = {}
+    acc: dict[tuple[str, str, float, str, float], list[_TrialAlarm]] = {}
     clean_alarms = []
-    for m in meta:
-        with np.load(m["file"]) as z:
-            for k, (name, inj) in enumerate(m["trials"]):
-                end, t_row, phys = z[f"{k}.end"], z[f"{k}.t_row"], z[f"{k}.phys"]
-                for det in cfg.detectors:
-                    path = cusum(std[det].z(z[f"{k}.score.{det}"]))[0]
-                    hs = [b["threshold"] for b in budgets[det]["budgets"]]
-                    firsts = first_crossings(path, hs)
-                    if inj is None:
-                        clean_alarms.append({"session": m["session"], "detector": det,
-                                             "alarms_within_horizon": {str(b["budget_per_h"]): f is not None
-                                                                       for b, f in zip(budgets[det]["budgets"], firsts)}})
-                        continue
-                    deg = float(name.split("/")[2])
-                    t05 = _first_at_or_after(t_row, phys, inj.onset, 0.5)
-                    t1 = _first_at_or_after(t_row, phys, inj.onset, 1.0)
-                    for b, f in zip(budgets[det]["budgets"], firsts):
-                        t_alarm = None if f is None else float(end[f])
-                        at = None
-                        if t_alarm is not None:
-                            at = float(phys[min(len(phys) - 1, int(np.searchsorted(t_row, t_alarm - 1e-9)))])
-                        acc.setdefault((inj.point, inj.pattern, deg, det, b["budget_per_h"]), []).append({
-                            "alarm_s": None if t_alarm is None else t_alarm - inj.onset, "tip_mm": at,
-                            "t05": t05, "t1": t1, "peak_mm": float(phys[t_row >= inj.onset].max(initial=0.0))})
+    for m in sessions:
+        for (name, inj), st in zip(m.trials, m.streams):
+            end, t_row, phys = st.end, st.t_row, st.phys
+            for det in cfg.detectors:
+                path = cusum(std[det].z(st.scores[det]))[0]
+                bs = budgets[det].budgets
+                firsts = first_crossings(path, budgets[det].thresholds())
+                if inj is None:
+                    clean_alarms.append(CleanTrialAlarms(m.session, det, {b.budget_per_h: f is not None
+                                                                          for b, f in zip(bs, firsts)}))
+                    continue
+                deg = float(name.split("/")[2])
+                t05 = _first_at_or_after(t_row, phys, inj.onset, 0.5)
+                t1 = _first_at_or_after(t_row, phys, inj.onset, 1.0)
+                for b, f in zip(bs, firsts):
+                    t_alarm = None if f is None else float(end[f])
+                    at = None
+                    if t_alarm is not None:
+                        at = float(phys[min(len(phys) - 1, int(np.searchsorted(t_row, t_alarm - 1e-9)))])
+                    acc.setdefault((inj.point, inj.pattern, deg, det, b.budget_per_h), []).append(_TrialAlarm(
+                        None if t_alarm is None else t_alarm - inj.onset, at, t05, t1,
+                        float(phys[t_row >= inj.onset].max(initial=0.0))))
     rows = []
     for (point, pattern, deg, det, bph), trials in sorted(acc.items(), key=lambda kv: (cfg.points.index(kv[0][0]),
                                                                                       kv[0][1], kv[0][2], kv[0][3],
                                                                                       -kv[0][4])):
-        b = next(x for x in budgets[det]["budgets"] if x["budget_per_h"] == bph)
-        alarmed = [t for t in trials if t["alarm_s"] is not None]
-        crossing = [t for t in trials if t["t1"] is not None]
-        before = [t for t in crossing if t["alarm_s"] is not None and t["alarm_s"] < t["t1"]]
-        rows.append({
-            "mode": cfg.mode, "point": point, "pattern": pattern, "magnitude_deg": deg,
-            "detector": sequential_name(det), "base_detector": det, "budget_per_h": bph,
-            "threshold": b["threshold"], "estimable": b["estimable"], "rate_per_h": b["rate_per_h"],
-            "rate_ci": b["rate_ci"], "n_trials": len(trials),
-            "detection_probability": len(alarmed) / len(trials) if b["threshold"] is not None else None,
-            "delay_frames": _quantiles([t["alarm_s"] * fr for t in alarmed]),
-            "tip_mm_at_detection": _quantiles([t["tip_mm"] for t in alarmed]),
-            "peak_physical_mm": _quantiles([t["peak_mm"] for t in trials]),
-            "t_0p5mm_s": _quantiles([t["t05"] for t in trials if t["t05"] is not None])["median"],
-            "t_1mm_s": _quantiles([t["t1"] for t in trials if t["t1"] is not None])["median"],
-            "n_crossing_1mm": len(crossing),
-            "before_1mm": len(before) / len(crossing) if crossing and b["threshold"] is not None else None,
-        })
+        b = budgets[det].budget(bph)
+        alarmed = [t for t in trials if t.alarm_s is not None]
+        crossing = [t for t in trials if t.t1 is not None]
+        before = [t for t in crossing if t.alarm_s is not None and t.alarm_s < t.t1]
+        rows.append(TrialRow(
+            mode=cfg.mode, point=point, pattern=pattern, magnitude_deg=deg, detector=sequential_name(det),
+            base_detector=det, budget_per_h=bph, threshold=b.threshold, estimable=b.estimable, rate_per_h=b.rate_per_h,
+            rate_ci=b.rate_ci, n_trials=len(trials),
+            detection_probability=len(alarmed) / len(trials) if b.threshold is not None else None,
+            delay_frames=Quantiles.of([t.alarm_s * fr for t in alarmed if t.alarm_s is not None]),
+            tip_mm_at_detection=Quantiles.of([t.tip_mm for t in alarmed if t.tip_mm is not None]),
+            peak_physical_mm=Quantiles.of([t.peak_mm for t in trials]),
+            t_0p5mm_s=Quantiles.of([t.t05 for t in trials if t.t05 is not None]).median,
+            t_1mm_s=Quantiles.of([t.t1 for t in trials if t.t1 is not None]).median,
+            n_crossing_1mm=len(crossing),
+            before_1mm=len(before) / len(crossing) if crossing and b.threshold is not None else None,
+        ))
     return rows, clean_alarms
 
 
-def goal(cfg: SequentialConfig, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def goal(cfg: SequentialConfig, rows: Sequence[TrialRow]) -> list[GoalRow]:
     """Per (point, pattern, detector, budget): caught before 1 mm (module docstring)."""
     out = []
-    keys = sorted({(r["point"], r["pattern"], r["detector"], r["budget_per_h"]) for r in rows},
+    keys = sorted({(r.point, r.pattern, r.detector, r.budget_per_h) for r in rows},
                   key=lambda k: (cfg.points.index(k[0]), k[1], k[2], -k[3]))
     for p, q, d, b in keys:
-        rs = [r for r in rows if (r["point"], r["pattern"], r["detector"], r["budget_per_h"]) == (p, q, d, b)]
-        crossing = sum(r["n_crossing_1mm"] for r in rs)
-        caught = sum(round(r["before_1mm"] * r["n_crossing_1mm"]) for r in rs if r["before_1mm"] is not None)
-        est = all(r["estimable"] for r in rs)
-        frac = caught / crossing if crossing and rs[0]["threshold"] is not None else None
-        out.append({"mode": cfg.mode, "point": p, "pattern": q, "detector": d, "budget_per_h": b, "estimable": est,
-                    "moves_1mm": crossing > 0, "trials_crossing_1mm": crossing, "caught_before_1mm_fraction": frac,
-                    "caught_before_1mm": bool(est and frac is not None and frac >= 1.0),
-                    "magnitudes_moving_1mm": [r["magnitude_deg"] for r in rs if r["n_crossing_1mm"] > 0]})
+        rs = [r for r in rows if (r.point, r.pattern, r.detector, r.budget_per_h) == (p, q, d, b)]
+        crossing = sum(r.n_crossing_1mm for r in rs)
+        caught = sum(round(r.before_1mm * r.n_crossing_1mm) for r in rs if r.before_1mm is not None)
+        est = all(r.estimable for r in rs)
+        frac = caught / crossing if crossing and rs[0].threshold is not None else None
+        out.append(GoalRow(mode=cfg.mode, point=p, pattern=q, detector=d, budget_per_h=b, estimable=est,
+                           moves_1mm=crossing > 0, trials_crossing_1mm=crossing, caught_before_1mm_fraction=frac,
+                           caught_before_1mm=bool(est and frac is not None and frac >= 1.0),
+                           magnitudes_moving_1mm=tuple(r.magnitude_deg for r in rs if r.n_crossing_1mm > 0)))
     return out
 
 
-def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Any],
-             std: dict[str, Standardiser], budgets: dict[str, Any], root: Path, threads: int | None,
-             progress: bool, tally: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm``;
+def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Detector],
+             std: dict[str, Standardiser], budgets: dict[str, DetectorBudgets], store: StageStore, root: Path,
+             threads: int | None, progress: bool, tally: Callable[[int], None] | None = None) -> list[AdaptiveRow]:
+    """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm``; each
+    point's runs are stage ``adaptive POINT`` of ``store`` (file ``root/adaptive-POINT.npz``);
     ``tally`` gets the ticks the engine stepped."""
     from detectors.sequential import cusum
 
@@ -355,24 +433,24 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     t0 = tick0 / TICKS_PER_S
     onset = t0 + 0.5 * window_seconds(rate)
     joint = ccfg.joint_of("ramp")
-    top = {d: max((b["threshold"] for b in budgets[d]["budgets"] if b["threshold"] is not None), default=None)
-           for d in cfg.detectors}
+    top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None) for d in cfg.detectors}
     twin = Twin(s.load, params, servo_in_engine=True)
     cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
-    state = None
+    states: list[AutoState] = []  # the clean session's state at tick0, simulated once for every point that needs it
     rows = []
     bar = progress_bar(progress, len(cfg.adaptive_points) * (len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds,
-               f"adaptive attacker ({cfg.mode})", "trial-s")
+                       f"adaptive attacker ({cfg.mode})", "trial-s")
     for point in cfg.adaptive_points:
         path = root / f"adaptive-{point}.npz"
         injs = [Injection(point, "ramp", joint, nominal_magnitude(point, joint, deg, params.gains), onset,
                           onset + cfg.adaptive_seconds) for deg in cfg.adaptive_final_deg]
-        if not path.is_file():
-            state = state or clean_state(twin, cfg.mode, cmds, tick0, rate, threads, tally=tally)
 
+        def simulate(point: str = point, injs: list[Injection] = injs) -> tuple[ScoredStream, ...]:
+            if not states:
+                states.append(clean_state(twin, cfg.mode, cmds, tick0, rate, threads, tally=tally))
             scored: dict[tuple[str, str], tuple[int, list[np.ndarray]]] = {}
 
-            def stop(streams: list[Any], scored: dict = scored) -> bool:
+            def stop(streams: list[Stream]) -> bool:
                 """Whether every ramp has crossed every detector's highest threshold (the windows
                 are scored once each, as they arrive: a window's score does not depend on others)."""
                 done = True
@@ -391,51 +469,53 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                             done = False
                 return done
 
-            streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None, *injs],
+            streams = run_streams(twin, cfg.mode, cmds, states[0], tick0, [None, *injs],
                                   ["clean"] + [f"{point}/{d:g}" for d in cfg.adaptive_final_deg],
                                   cfg.adaptive_seconds, rate, ccfg.torque_logging, cfg.segment_s, threads,
                                   after_segment=stop, progress=bar.update, tally=tally)
-            _save_streams(path, streams, dets, rate)
-        else:
+            return _scored(streams, dets, rate)
+
+        resumed = path.is_file()
+        streams = _stream_stage(store, f"adaptive {point}", path, simulate)
+        if resumed:
             bar.update((len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds)
-        with np.load(path) as z:
-            for det in cfg.detectors:
-                for b in budgets[det]["budgets"]:
-                    best: dict[str, Any] | None = None
-                    per_rate = []
-                    fc = first_crossings(cusum(std[det].z(z[f"0.score.{det}"]))[0], [b["threshold"]])[0]
-                    t_clean = None if fc is None else float(z["0.end"][fc]) - onset  # the clean stream's own alarm
-                    for k, (deg, inj) in enumerate(zip(cfg.adaptive_final_deg, injs), start=1):
-                        end, t_row, phys = z[f"{k}.end"], z[f"{k}.t_row"], z[f"{k}.phys"]
-                        f = first_crossings(cusum(std[det].z(z[f"{k}.score.{det}"]))[0], [b["threshold"]])[0]
-                        t_alarm = None if f is None else float(end[f])
-                        upto = (t_row >= inj.onset) & (t_row < (np.inf if t_alarm is None else t_alarm))
-                        reached = float(phys[upto].max(initial=0.0))
-                        after = None if t_alarm is None else t_alarm - inj.onset
-                        entry = {"final_deg": deg, "rate_deg_per_s": deg / cfg.adaptive_seconds, "alarm_after_s": after,
-                                 "simulated_s": float(t_row[-1] - inj.onset) if len(t_row) else 0.0,
-                                 "undetected_tip_mm": reached, "censored": t_alarm is None,
-                                 "before_clean_alarm": None if after is None else
-                                 (t_clean is None or after < t_clean - 1e-9)}
-                        per_rate.append(entry)
-                        if best is None or reached > best["undetected_tip_mm"]:
-                            best = entry
-                    rows.append({"mode": cfg.mode, "point": point, "detector": sequential_name(det), "base_detector": det,
-                                 "budget_per_h": b["budget_per_h"], "estimable": b["estimable"],
-                                 "threshold": b["threshold"],
-                                 "undetected_tip_mm": None if b["threshold"] is None or best is None
-                                 else best["undetected_tip_mm"],
-                                 "censored": None if best is None else best["censored"],
-                                 "best_rate_deg_per_s": None if best is None else best["rate_deg_per_s"],
-                                 "clean_stream_alarm_after_s": t_clean,
-                                 "set_by_false_alarm": None if best is None or best["alarm_after_s"] is None
-                                 else not best["before_clean_alarm"],
-                                 "rates": per_rate})
+        clean = streams[0]
+        for det in cfg.detectors:
+            for b in budgets[det].budgets:
+                best: AdaptiveRate | None = None
+                per_rate = []
+                fc = first_crossings(cusum(std[det].z(clean.scores[det]))[0], [b.threshold])[0]
+                t_clean = None if fc is None else float(clean.end[fc]) - onset  # the clean stream's own alarm
+                for deg, inj, st in zip(cfg.adaptive_final_deg, injs, streams[1:]):
+                    end, t_row, phys = st.end, st.t_row, st.phys
+                    f = first_crossings(cusum(std[det].z(st.scores[det]))[0], [b.threshold])[0]
+                    t_alarm = None if f is None else float(end[f])
+                    upto = (t_row >= inj.onset) & (t_row < (np.inf if t_alarm is None else t_alarm))
+                    reached = float(phys[upto].max(initial=0.0))
+                    after = None if t_alarm is None else t_alarm - inj.onset
+                    entry = AdaptiveRate(final_deg=deg, rate_deg_per_s=deg / cfg.adaptive_seconds, alarm_after_s=after,
+                                         simulated_s=float(t_row[-1] - inj.onset) if len(t_row) else 0.0,
+                                         undetected_tip_mm=reached, censored=t_alarm is None,
+                                         before_clean_alarm=None if after is None else
+                                         (t_clean is None or after < t_clean - 1e-9))
+                    per_rate.append(entry)
+                    if best is None or reached > best.undetected_tip_mm:
+                        best = entry
+                rows.append(AdaptiveRow(
+                    mode=cfg.mode, point=point, detector=sequential_name(det), base_detector=det,
+                    budget_per_h=b.budget_per_h, estimable=b.estimable, threshold=b.threshold,
+                    undetected_tip_mm=None if b.threshold is None or best is None else best.undetected_tip_mm,
+                    censored=None if best is None else best.censored,
+                    best_rate_deg_per_s=None if best is None else best.rate_deg_per_s,
+                    clean_stream_alarm_after_s=t_clean,
+                    set_by_false_alarm=None if best is None or best.alarm_after_s is None
+                    else not best.before_clean_alarm,
+                    rates=tuple(per_rate)))
     bar.close()
     return rows
 
 
-def _git_state() -> dict[str, Any]:
+def _git_state() -> GitState:
     """The checkout's commit and whether its tracked files differ from it (None outside git)."""
     import subprocess
 
@@ -445,18 +525,20 @@ def _git_state() -> dict[str, Any]:
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
                                text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": head.strip(), "dirty": bool(dirty.strip())}
+        return GitState(None, None)
+    return GitState(head.strip(), bool(dirty.strip()))
 
 
 def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | None = None, threads: int | None = None,
                    progress: bool = False, log: Callable[[str], None] | None = None,
-                   step_rate_seconds: float = 0.0) -> dict[str, Any]:
-    """Run (or resume) the sequential evaluation of ``cfg``; returns the report (JSON-safe)."""
+                   step_rate_seconds: float = 0.0) -> SequentialReport:
+    """Run (or resume) the sequential evaluation of ``cfg`` with its stage files under ``out``;
+    returns the report, as its JSON reads back (also written to ``out/sequential-KEY/report-KEY.json``)."""
     say = log or (lambda _m: None)
     t_run = time.perf_counter()
     params = params or TwinParams.default()
     out = Path(out)
+    store = StageStore(out)
     step_rate = None
     if step_rate_seconds > 0:
         from twin.throughput import mj_step_rate
@@ -466,7 +548,8 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     wall: dict[str, float] = {}
     t = time.perf_counter()
     say(f"campaign {ccfg.name}: sessions, clean hours, fitted detectors")
-    report = run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say, step_rate=step_rate)
+    camp = campaign_inputs(run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say,
+                                        step_rate=step_rate))
     wall["campaign_s"] = time.perf_counter() - t
     _, parallel = job_parallelism(LocalExecutor(1), threads)
     stepped = {"persistent_trials": 0, "adaptive": 0}  # ticks the engine stepped, per stage
@@ -475,41 +558,48 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
         def add(ticks: int) -> None:
             stepped[stage] += ticks
         return add
-    efficiency = dict(report["timings"].get("efficiency", {}))
-    root = out / f"sequential-{cfg.key()}"
+    efficiency: dict[str, StageEfficiency] = dict(camp.efficiency)
+    keys = StageKeys(cfg.key("trials"), cfg.key("adaptive"))
+    root = store.folder("sequential", keys.trials)
     root.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
-    dets = _detectors(report, cfg.detectors)
-    std = _standardisers(out, report, dets)
-    budgets = clean_hour_budgets(out, report, dets, std, cfg.budgets_per_hour, progress)
+    dets = _detectors(camp, cfg.detectors)
+    std = _standardisers(out, camp, dets)
+    budgets = clean_hour_budgets(clean_hours_inputs(camp.hours_folder(out)), dets, std, cfg.budgets_per_hour, progress)
     wall["budgets_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("persistent trials")
-    meta = persistent_trials(cfg, ccfg, params, dets, root, threads, progress, tally=counter("persistent_trials"))
+    sessions = persistent_trials(cfg, ccfg, params, dets, store, root, threads, progress,
+                                 tally=counter("persistent_trials"))
     wall["persistent_trials_s"] = time.perf_counter() - t
-    rows, clean_alarms = trial_rows(cfg, meta, budgets["detectors"], std, budgets["row_rate_hz"])
+    rows, clean_alarms = trial_rows(cfg, sessions, budgets.detectors, std, budgets.row_rate_hz)
     t = time.perf_counter()
     say("adaptive attacker")
-    adapt = adaptive(cfg, ccfg, params, dets, std, budgets["detectors"], out / f"sequential-adaptive-{cfg.key('adaptive')}",
-                     threads, progress, tally=counter("adaptive"))
+    adapt = adaptive(cfg, ccfg, params, dets, std, budgets.detectors, store,
+                     store.folder("sequential-adaptive", keys.adaptive), threads, progress, tally=counter("adaptive"))
     wall["adaptive_s"] = time.perf_counter() - t
     for stage, n in stepped.items():
         if n:
-            efficiency[stage] = stage_efficiency(n, wall[f"{stage}_s"], step_rate, parallel, params.substeps)
-            say(efficiency_line(stage.replace("_", " "), efficiency[stage]))
+            efficiency[stage] = StageEfficiency(**stage_efficiency(n, wall[f"{stage}_s"], step_rate, parallel,
+                                                                   params.substeps))
+            say(efficiency_line(stage.replace("_", " "), efficiency[stage].to_json()))
     wall["this_run_wall_s"] = time.perf_counter() - t_run
-    rep = finite({
-        "mode": cfg.mode, "git": _git_state(), "config": cfg.to_dict(), "campaign_config": ccfg.to_dict(),
-        "campaign_keys": report["keys"],
-        "keys": {"trials": cfg.key("trials"), "adaptive": cfg.key("adaptive")}, "drift": DRIFT,
-        "row_rate_hz": budgets["row_rate_hz"],
-        "clean_hours": {"hours": budgets["hours"], "decisions": budgets["decisions"]},
-        "sequential_budgets": {sequential_name(d): v for d, v in budgets["detectors"].items()},
-        "rows": rows, "goal": goal(cfg, rows), "clean_trial_alarms": clean_alarms, "adaptive": adapt,
-        "timings": {**wall, "mj_step_per_s": step_rate, "efficiency": efficiency, "efficiency_note": EFFICIENCY_NOTE,
-                    "note": "this run's stages; a resumed stage takes only the time to load it"},
-        "campaign_timings": report["timings"],
-        "definitions": __doc__,
-    })
-    write_text(root / f"report-{cfg.key('adaptive')}.json", json.dumps(rep, indent=1) + "\n")
-    return rep
+    results = SequentialResults(
+        config=cfg, campaign_config=ccfg.to_dict(), campaign_keys=camp.keys, keys=keys, drift=DRIFT,
+        row_rate_hz=budgets.row_rate_hz, clean_hours=budgets.clean_hours,
+        sequential_budgets={sequential_name(d): v for d, v in budgets.detectors.items()}, rows=tuple(rows),
+        goal=tuple(goal(cfg, rows)), clean_trial_alarms=tuple(clean_alarms), adaptive=tuple(adapt), definitions=__doc__)
+    timings = SequentialTimings(**wall, mj_step_per_s=step_rate, efficiency=efficiency, efficiency_note=EFFICIENCY_NOTE,
+                                note="this run's stages; a resumed stage takes only the time to load it")
+    prov = store.provenance()
+    metadata = SequentialMetadata(command=None, git=_git_state(), timings=timings, campaign_timings=camp.timings,
+                                  output=str(out), resumed=tuple(prov["resumed"]), computed=tuple(prov["computed"]))
+    # as the JSON reads back: numpy numbers as Python's, no NaN (experiments.jsonio.finite)
+    report = SequentialReport.from_json(finite(SequentialReport(results, metadata).to_json()))
+    write_text(root / f"report-{keys.adaptive}.json", json.dumps(report.to_json(), indent=1) + "\n")
+    return report
+
+
+def with_command(report: SequentialReport, command: str) -> SequentialReport:
+    """``report`` with the command line that ran it (run metadata)."""
+    return replace(report, metadata=replace(report.metadata, command=command))
