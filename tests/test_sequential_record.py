@@ -105,3 +105,20 @@ def test_config_keys_are_the_content_keys_of_the_same_document():
     assert SequentialConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="unexpected"):
         SequentialConfig.from_dict({**cfg.to_dict(), "extra": 1})
+
+
+def test_the_records_are_a_leaf_the_one_report_reader_may_import():
+    """experiments.records.load_report may read a sequential report into these records: the record
+    module reaches neither experiments.records nor the campaign's runner (no circle)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_imports import GRAPH
+
+    seen, todo = set(), ["experiments.sequential.record"]
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += sorted(GRAPH.get(m, ()))
+    assert "experiments.records" not in seen and "experiments.campaign.runner" not in seen, sorted(seen)

@@ -14,7 +14,7 @@ from typing import Any
 from detectors.evaluation import BUDGETS_PER_HOUR
 from detectors.registry import UNLEARNED_DETECTORS
 from detectors.registry import spec as detector_spec
-from experiments.campaign import CampaignConfig
+from experiments.campaign.config import CampaignConfig
 from experiments.stages import code_fingerprint, content_key
 from twin.autonomous import check_mode
 from twin.injection import POINTS

@@ -21,6 +21,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
+from detectors.evaluation import AlarmBudget
 from experiments.sequential.config import SequentialConfig
 
 #: Version of the sequential report's JSON layout.
@@ -89,7 +90,7 @@ class SequentialBudget:
     reason: str
 
     @classmethod
-    def of(cls, b: Any) -> SequentialBudget:
+    def of(cls, b: AlarmBudget) -> SequentialBudget:
         """From a detectors.evaluation.AlarmBudget (numpy numbers as Python numbers)."""
         v = {n: getattr(b, n) for n in _names(cls)}
         num = {n: (x.item() if hasattr(x, "item") else x) for n, x in v.items()}
