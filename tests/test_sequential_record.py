@@ -45,6 +45,9 @@ def test_every_committed_sequential_report_round_trips(path):
     assert all(isinstance(b, DetectorBudgets) for b in r.sequential_budgets.values())
     assert all(isinstance(x, SequentialBudget) for b in r.sequential_budgets.values() for x in b.budgets)
     assert len(r.rows) == len(doc["rows"]) and len(r.goal) == len(doc["goal"])
+    b = next(iter(r.sequential_budgets.values())).budgets[-1]  # 1/h: every committed budget is estimable there
+    assert b.estimable and b.calibration_hours == pytest.approx(r.clean_hours.hours["calibration"])
+    assert b.measurement_hours == pytest.approx(r.clean_hours.hours["measurement"])
 
 
 def test_results_and_metadata_are_apart():

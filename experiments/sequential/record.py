@@ -89,6 +89,16 @@ class SequentialBudget:
     estimable: bool
     reason: str
 
+    @property
+    def calibration_hours(self) -> float:
+        """Clean procedure hours the threshold was set on."""
+        return self.calibration_decisions / self.decisions_per_h
+
+    @property
+    def measurement_hours(self) -> float:
+        """Clean procedure hours the rate was measured on."""
+        return self.clean_decisions / self.decisions_per_h
+
     @classmethod
     def of(cls, b: AlarmBudget) -> SequentialBudget:
         """From a detectors.evaluation.AlarmBudget (numpy numbers as Python numbers)."""
