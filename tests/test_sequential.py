@@ -256,3 +256,26 @@ def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
     assert hot.alarms + cold.alarms == budget.exceedances  # the pooled rate splits into the two
     assert budget.rate_per_h is not None
     assert hot.rate_per_h > 1.5 * budget.rate_per_h > 0 and cold.rate_per_h < 0.5 * budget.rate_per_h
+
+
+def test_the_command_writes_the_report_it_was_given_with_its_command_line(tmp_path, monkeypatch, capsys):
+    """``raven2-twin sequential`` writes run_sequential's report, with the command line as metadata, and
+    the file reads back into the same report (run_sequential replaced by a committed report's)."""
+    import argparse
+    from pathlib import Path
+
+    import experiments.sequential as seq
+    from experiments.cli import sequential as cli
+
+    committed = SequentialReport.load(Path(__file__).resolve().parents[1] / "results" / "sequential_autonomous.json")
+    given = SequentialReport.from_json({**committed.to_json(), "command": None, "schema_version": SCHEMA_VERSION})
+    monkeypatch.setattr(seq, "run_sequential", lambda cfg, out, **kw: given)
+    parser = argparse.ArgumentParser()
+    cli.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["sequential", "--mode", "autonomous", "--json", str(tmp_path / "r.json"),
+                              "--out", str(tmp_path / "out")])
+    assert cli.run(args) == 0
+    written = SequentialReport.load(tmp_path / "r.json")
+    assert written.results == given.results and written.schema_version == SCHEMA_VERSION
+    assert written.metadata.command is not None and written.metadata.command.startswith("raven2-twin sequential")
+    assert capsys.readouterr().out.splitlines()[0].startswith("mode autonomous:")
