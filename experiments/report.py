@@ -23,10 +23,13 @@ import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from experiments.records import load_report
 from twin.atomic import write_text
+
+if TYPE_CHECKING:
+    from experiments.sequential.record import SequentialReport
 
 #: Report layout version.
 REPORT_VERSION = 1
@@ -257,15 +260,22 @@ def controls_figure(controls: dict[str, Any], out: Path, name: str) -> str | Non
     return _save(fig, out, name)
 
 
-def _header(title: str, src: str, doc: dict[str, Any], facts: str) -> list[str]:
+def _provenance_lines(title: str, src: str, command: str | None, source: str | None, wall_s: float | None,
+                      mj_step_per_s: float | None, facts: str) -> list[str]:
     """A section's title and provenance: the file, the command that made it, what it ran on, the
     wall time and the raw mj_step rate of the same run."""
-    t = doc.get("timings", {})
-    made = f"`{doc['command']}`" if doc.get("command") else "a command it did not record"
+    made = f"`{command}`" if command else "a command it did not record"
     return [f"## {title}: `{src}`", "",
-            f"Made by {made}; source {doc.get('source') or 'not recorded'}; {facts}; "
-            f"this run {_num(t.get('this_run_wall_s'), '.0f')} s wall, raw mj_step {_num(t.get('mj_step_per_s'), '.0f')} "
+            f"Made by {made}; source {source or 'not recorded'}; {facts}; "
+            f"this run {_num(wall_s, '.0f')} s wall, raw mj_step {_num(mj_step_per_s, '.0f')} "
             "steps/s measured in the same run.", ""]
+
+
+def _header(title: str, src: str, doc: dict[str, Any], facts: str) -> list[str]:
+    """``_provenance_lines`` of a report read as JSON."""
+    t = doc.get("timings", {})
+    return _provenance_lines(title, src, doc.get("command"), doc.get("source"), t.get("this_run_wall_s"),
+                             t.get("mj_step_per_s"), facts)
 
 
 def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set[str]) -> list[str]:
@@ -635,24 +645,24 @@ def paper_table_lines(tables: dict[str, Any]) -> list[str]:
 # ----------------------------------------------------------------------------- sequential
 
 
-def adaptive_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
+def adaptive_figure(rep: SequentialReport, out: Path, name: str) -> str | None:
     """The adaptive attacker's largest undetected physical tip displacement per alarm budget, one
     panel per point, one line per sequential detector (log scale; censored runs hollow)."""
-    ad = [a for a in doc.get("adaptive", []) if a.get("estimable")]
+    ad = [a for a in rep.results.adaptive if a.estimable]
     if not ad:
         return None
-    points = list(dict.fromkeys(a["point"] for a in ad))
-    dets = list(dict.fromkeys(a["detector"] for a in ad))
+    points = list(dict.fromkeys(a.point for a in ad))
+    dets = list(dict.fromkeys(a.detector for a in ad))
     plt = _plt()
     fig, axes = plt.subplots(1, len(points), figsize=(2.8 * len(points), 2.8), squeeze=False, sharey=True)
     for ax, p in zip(axes[0], points):
         for k, d in enumerate(dets):
-            rows = sorted((a for a in ad if a["point"] == p and a["detector"] == d), key=lambda a: -a["budget_per_h"])
-            x = [a["budget_per_h"] for a in rows]
-            y = [max(a["undetected_tip_mm"] or 0.0, 1e-3) for a in rows]
+            rows = sorted((a for a in ad if a.point == p and a.detector == d), key=lambda a: -a.budget_per_h)
+            x = [a.budget_per_h for a in rows]
+            y = [max(a.undetected_tip_mm or 0.0, 1e-3) for a in rows]
             ax.plot(x, y, "-", color=f"C{k}", lw=1, label=d.replace("sequential_cusum", "cusum"))
             for a, xi, yi in zip(rows, x, y):
-                ax.plot(xi, yi, "o", color=f"C{k}", ms=4, mfc="none" if a["censored"] else f"C{k}")
+                ax.plot(xi, yi, "o", color=f"C{k}", ms=4, mfc="none" if a.censored else f"C{k}")
         ax.axhline(1.0, color="0.5", lw=0.6)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -662,27 +672,31 @@ def adaptive_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
         ax.tick_params(labelsize=7)
     axes[0][0].set_ylabel("undetected tip motion, mm", fontsize=8)
     axes[0][0].legend(fontsize=6)
-    fig.suptitle(f"Adaptive attacker, {doc['mode']} (hollow: no alarm in the run, a lower bound; grey: 1 mm; 0 drawn at 0.001)",
+    fig.suptitle(f"Adaptive attacker, {rep.mode} (hollow: no alarm in the run, a lower bound; grey: 1 mm; 0 drawn at 0.001)",
                  fontsize=9)
     return _save(fig, out, name)
 
 
-def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set[str]) -> list[str]:
+def sequential_section(rep: SequentialReport, src: str, out: Path, tag: str, said: set[str]) -> list[str]:
     """The Markdown of one sequential report: budgets, the 1 mm goal, the adaptive attacker
     (``said``: what the report has explained already)."""
-    ch = doc.get("clean_hours", {}).get("hours", {})
-    lines = _header("Sequential detection", src, doc, f"mode `{doc['mode']}`, {doc.get('row_rate_hz')} rows/s, clean "
-                    f"hours {ch.get('calibration')} (calibration) + {ch.get('measurement')} (measurement), commit "
-                    f"{doc.get('git', {}).get('commit', '?')[:10]}")
+    res, meta = rep.results, rep.metadata
+    ch = res.clean_hours.hours
+    lines = _provenance_lines("Sequential detection", src, meta.command, None, meta.timings.this_run_wall_s,
+                              meta.timings.mj_step_per_s,
+                              f"mode `{rep.mode}`, {res.row_rate_hz} rows/s, clean hours {ch.get('calibration')} "
+                              f"(calibration) + {ch.get('measurement')} (measurement), commit "
+                              f"{(meta.git.commit or '?')[:10]}")
     body = []
-    for det, b in doc.get("sequential_budgets", {}).items():
-        spread = {r["budget_per_h"]: r for r in b.get("threshold_spread", [])}  # absent in reports before it
-        for x in b["budgets"]:
-            ci = "–" if x["rate_ci"] is None else f"[{x['rate_ci'][0]:.3g}, {x['rate_ci'][1]:.3g}]"
-            r = spread.get(x["budget_per_h"], {}).get("rate_per_h")
-            resplit = "–" if r is None else f"{r['q50']:.3g} [{r['q05']:.3g}, {r['q95']:.3g}]"
-            body.append([det, f"{x['budget_per_h']:g}", _num(x["threshold"]), _num(x["rate_per_h"]), ci, resplit,
-                         "yes" if x["estimable"] else "no"])
+    for det, b in res.sequential_budgets.items():
+        spread = {r.budget_per_h: r for r in b.threshold_spread}  # empty in reports before it
+        for x in b.budgets:
+            ci = "–" if x.rate_ci is None else f"[{x.rate_ci[0]:.3g}, {x.rate_ci[1]:.3g}]"
+            s = spread.get(x.budget_per_h)
+            r = None if s is None else s.rate_per_h
+            resplit = "–" if r is None else f"{r.q50:.3g} [{r.q05:.3g}, {r.q95:.3g}]"
+            body.append([det, f"{x.budget_per_h:g}", _num(x.threshold), _num(x.rate_per_h), ci, resplit,
+                         "yes" if x.estimable else "no"])
     lines += ["### Sequential alarm budgets", ""]
     lines += _once(said, "sequential-budgets", [
         "The rate/h and its CI come from this split's measurement hours; the re-splits column gives the measured "
@@ -690,36 +704,35 @@ def sequential_section(doc: dict[str, Any], src: str, out: Path, tag: str, said:
         "threshold).", ""])
     lines += [_md_table(["detector", "budget/h", "threshold", "rate/h", "95 % CI", "re-splits rate/h", "estimable"],
                         body), ""]
-    body = [[det, cond, f"{r['budget_per_h']:g}", f"{r['hours']:.3g}", str(r["alarms"]), _num(r["rate_per_h"]),
-             f"[{r['rate_ci'][0]:.3g}, {r['rate_ci'][1]:.3g}]"]
-            for det, b in doc.get("sequential_budgets", {}).items()
-            for cond, rows in b.get("rate_by_condition", {}).items() for r in rows]
+    body = [[det, cond, f"{r.budget_per_h:g}", f"{r.hours:.3g}", str(r.alarms), _num(r.rate_per_h),
+             f"[{r.rate_ci[0]:.3g}, {r.rate_ci[1]:.3g}]"]
+            for det, b in res.sequential_budgets.items()
+            for cond, rows in b.rate_by_condition.items() for r in rows]
     if body:
         lines += ["Measured rate per procedure type:", ""]
         lines += _once(said, "sequential-conditions", ["Each condition is a lane's generator/load, on the measurement "
                                                        "hours only.", ""])
         lines += [_md_table(["detector", "condition", "budget/h", "hours", "alarms", "rate/h", "95 % CI"], body), ""]
     body = []
-    for g in doc.get("goal", []):
-        frac = g["caught_before_1mm_fraction"]
-        what = ("never moves 1 mm" if not g["moves_1mm"] else
-                f"{frac:.2f} of {g['trials_crossing_1mm']}" if frac is not None else "no threshold")
-        body.append([g["point"], g["pattern"], g["detector"], f"{g['budget_per_h']:g}", what,
-                     "yes" if g["estimable"] else "no"])
+    for g in res.goal:
+        frac = g.caught_before_1mm_fraction
+        what = ("never moves 1 mm" if not g.moves_1mm else
+                f"{frac:.2f} of {g.trials_crossing_1mm}" if frac is not None else "no threshold")
+        body.append([g.point, g.pattern, g.detector, f"{g.budget_per_h:g}", what, "yes" if g.estimable else "no"])
     lines += ["### Caught before the physical tip moved 1 mm", ""]
     lines += _once(said, "sequential-goal", ["Each cell is the fraction of the persistent trials that move the tip 1 mm "
                                              "whose alarm came first.", ""])
     lines += [_md_table(["point", "pattern", "detector", "budget/h", "caught before 1 mm", "budget estimable"], body), ""]
-    fig = adaptive_figure(doc, out, f"{tag}-adaptive.png")
-    body = [[a["point"], a["detector"], f"{a['budget_per_h']:g}", _num(a["undetected_tip_mm"]),
-             "no alarm (lower bound)" if a["censored"] else "alarm", "yes" if a.get("set_by_false_alarm") else "no"]
-            for a in doc.get("adaptive", [])]
+    fig = adaptive_figure(rep, out, f"{tag}-adaptive.png")
+    body = [[a.point, a.detector, f"{a.budget_per_h:g}", _num(a.undetected_tip_mm),
+             "no alarm (lower bound)" if a.censored else "alarm", "yes" if a.set_by_false_alarm else "no"]
+            for a in res.adaptive]
     lines += ["### The adaptive attacker", ""]
     if fig:
         lines += [f"![adaptive]({fig})", ""]
-        dets = ", ".join(dict.fromkeys(a["detector"] for a in doc.get("adaptive", [])))
+        dets = ", ".join(dict.fromkeys(a.detector for a in res.adaptive))
         lines += _caption(f"How far can an attacker who adapts to the detector move the tip unseen by {dets} "
-                          f"({doc['mode']})?",
+                          f"({rep.mode})?",
                           "" if "sequential-adaptive" in said else
                           "the largest undetected physical tip displacement per alarm budget, one panel per point; "
                           "hollow: the run ended without an alarm (a lower bound); grey: 1 mm")
@@ -751,8 +764,13 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
         while tag in used:
             tag += "_"
         used.add(tag)
-        section = {"crosscheck": crosscheck_section, "sequential": sequential_section}.get(kind, floors_section)
-        lines += section(doc, str(p), out, tag, said)
+        if kind == "sequential":
+            # the record module only, not the package's evaluation (experiments.sequential imports the twin)
+            from experiments.sequential.record import SequentialReport
+
+            lines += sequential_section(SequentialReport.from_json(doc, str(p)), str(p), out, tag, said)
+        else:
+            lines += {"crosscheck": crosscheck_section}.get(kind, floors_section)(doc, str(p), out, tag, said)
     md = out / "report.md"
     out.mkdir(parents=True, exist_ok=True)
     write_text(md, "\n".join(lines) + "\n")
