@@ -55,7 +55,7 @@ from detectors.windows import (
 )
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.rows import evaluate_row
-from experiments.campaign.runner import REPORTED_STREAM, Stages, split_sets
+from experiments.campaign.runner import REPORTED_STREAM, SplitSet, Stages, split_sets
 from experiments.campaign.sessions import (
     SessionData,
     SessionSpec,
@@ -560,14 +560,14 @@ def millimetres(twin_sessions_data: list[SessionData]) -> dict[str, Any]:
 
 
 def _analytic_rows(cfg: CampaignConfig, st: Stages, report: dict[str, Any], stream: str, name: str,
-                   test: dict[str, Any], points: Sequence[str], out: list[dict[str, Any]]) -> None:
+                   test: SplitSet, points: Sequence[str], out: list[dict[str, Any]]) -> None:
     """The analytic windows' rows of one (stream, detector), scored by the campaign's fitted
     detector against the campaign's negatives and budgets (appended to ``out``)."""
     sp = detector_spec(name)
     if not sp.applies_to(stream) or not st.model(stream, name).is_file():
         return
     det = sp.load(st.model(stream, name))
-    neg, pos = det.score(test["clean"]), det.score(test["injected"])
+    neg, pos = det.score(test.clean), det.score(test.injected)
     budgets = budgets_of(report, stream, name)
     for p in points:
         for q in cfg.patterns:
@@ -583,9 +583,10 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     say = log or (lambda _m: None)
     t_run = time.perf_counter()
     params = params or TwinParams.default()
-    report = run_campaign(cfg, out, data=data, threads=threads, params=params, log=log, progress=progress,
-                          executor=executor, step_rate_seconds=step_rate_seconds)
-    st = Stages(Path(out), report["keys"]["sessions"], report["keys"]["hours"], report["keys"]["evaluation"])
+    campaign = run_campaign(cfg, out, data=data, threads=threads, params=params, log=log, progress=progress,
+                            executor=executor, step_rate_seconds=step_rate_seconds)
+    st = Stages.of(out, campaign.keys)
+    report = campaign.to_json()
     specs = twin_sessions(cfg) if data is None else data_sessions(data, cfg)
     t0 = time.perf_counter()
     say("identifying the analytic model on the clean training sessions")
@@ -613,6 +614,8 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     analytic_rows: list[dict[str, Any]] = []
     for stream in cfg.streams:
         test = split_sets(list(zip(tests, analytic_sd)), "test", stream)
+        if test is None:
+            raise ValueError(f"campaign {cfg.name}: no test sessions to cross-check")
         for name in (d for d in cfg.detectors if d in PAPER_DETECTORS):
             _analytic_rows(cfg, st, report, stream, name, test, points, analytic_rows)
             say(f"analytic rows {stream}/{name}")

@@ -28,6 +28,7 @@ from experiments.campaign import (
 from experiments.campaign.hours import hour_lanes, load_manifest
 from experiments.campaign.sessions import concat_runs
 from experiments.cli import floors as floors_cmd
+from experiments.records import CampaignReport
 from twin.commands import Commands, teleop
 from twin.injection import POINTS, Injection
 from twin.logformat import write_log
@@ -45,19 +46,8 @@ OP_KEYS = {"budget_per_h", "threshold", "clean_decisions", "exceedances", "rate_
            "floor_deg", "floor_mm"}
 
 
-def strip_volatile(report: dict) -> dict:
-    """The report without what may differ between runs of the same configuration (timings, paths)."""
-    out = {k: v for k, v in report.items() if k not in ("timings", "resumed", "computed", "output")}
-    out["controls"] = {d: {k: v for k, v in c.items() if k != "seconds"} for d, c in report["controls"].items()}
-    for c in out["controls"].values():
-        for k in ("zero_magnitude", "shuffled_labels"):
-            c[k] = {a: b for a, b in c[k].items() if a != "fit_seconds"}
-    out["detector_info"] = {k: {a: b for a, b in v.items() if "seconds" not in a} for k, v in report["detector_info"].items()}
-    return out
-
-
 @functools.cache
-def first_run(root: str) -> tuple[dict, float]:
+def first_run(root: str) -> tuple[CampaignReport, float]:
     t = time.perf_counter()
     report = run_campaign(TINY, root)
     return report, time.perf_counter() - t
@@ -125,7 +115,10 @@ def test_c_from_the_clean_run_equals_the_simulated_c():
 
 
 def test_campaign_rows_budgets_controls_and_tables(out_dir):
-    report, _ = first_run(str(out_dir))
+    typed, _ = first_run(str(out_dir))
+    report = typed.to_json()  # the JSON the campaign writes
+    assert CampaignReport.from_json(report) == typed and json.loads((Path(typed.metadata.output) / "report.json")
+                                                                   .read_text()) == report
     assert report["campaign_version"] == CAMPAIGN_VERSION and report["points_evaluated"] == ["A", "C", "C-loop"]
     rows = report["rows"]
     assert len(rows) == 3 * 3 * 2 * len(DETECTORS)  # every (point, pattern, stream, detector)
@@ -165,15 +158,16 @@ def test_campaign_rows_budgets_controls_and_tables(out_dir):
             assert cd[k]["retrained"] is retrained and 0.0 <= cd[k]["auc"] <= 1.0 and len(cd[k]["ci"]) == 2
     info = report["detector_info"]["observation/lstm"]
     assert len(info["val_history"]) == info["epochs"] and info["stopped"] in ("early stopping", "max_epochs")
-    text = format_table(report)
+    text = format_table(typed)
+    assert text == format_table(report)
     assert "Detection floors, observation stream" in text and "Negative controls" in text and "Alarm budgets" in text
-    assert "| C-loop | step |" in readme_table(report)
+    assert "| C-loop | step |" in readme_table(typed)
     json.dumps(report, allow_nan=False)
 
 
 def test_injected_windows_are_stored_with_realised_and_physical_deviation(out_dir):
     report, _ = first_run(str(out_dir))
-    root = Path(report["output"]).parent / f"sessions-{report['keys']['sessions']}"
+    root = Path(report.metadata.output).parent / f"sessions-{report.keys.sessions}"
     test_files = sorted((root / "test").glob("*.npz"))
     assert len(test_files) == 3
     sd = load_session(test_files[0])
@@ -196,15 +190,17 @@ def test_injected_windows_are_stored_with_realised_and_physical_deviation(out_di
 
 def test_clean_hours_are_consecutive_decisions_of_every_lane(out_dir):
     report, _ = first_run(str(out_dir))
-    root = Path(report["output"]).parent / f"hours-{report['keys']['hours']}"
+    root = Path(report.metadata.output).parent / f"hours-{report.keys.hours}"
     manifest = load_manifest(root)
+    assert manifest.to_json() == json.loads((root / "manifest.json").read_text())
+    assert manifest.lanes == hour_lanes(TINY)
     lanes = hour_lanes(TINY)
     assert len(lanes) == 2 and all(ln.segment_splits == ("measurement", "calibration", "measurement") for ln in lanes)
     win = window_seconds(660.0)
     per_segment = int((TINY.clean_segment_s - TINY.scored_from_s) // win)  # a segment's first 0.5 s is not scored
     for split, segments in (("calibration", 2), ("measurement", 4)):
-        assert abs(manifest["decisions"][split] - segments * per_segment) <= segments
-    z = np.load(root / manifest["files"][0])
+        assert abs(manifest.decisions[split] - segments * per_segment) <= segments
+    z = np.load(root / manifest.files[0])
     first = (z["session"] == z["session"][0]) & (z["t_start"] < TINY.clean_segment_s)
     t = z["t_start"][first]
     assert np.allclose(np.diff(t), win, atol=1.5e-3) and t[0] >= TINY.scored_from_s
@@ -227,25 +223,26 @@ def test_rerun_resumes_and_gives_identical_numbers(out_dir):
     t = time.perf_counter()
     again = run_campaign(TINY, out_dir)
     second_s = time.perf_counter() - t
-    assert again["computed"] == [] and len(again["resumed"]) > 0
+    assert again.metadata.computed == [] and len(again.metadata.resumed) > 0
     assert second_s < 0.5 * first_s
-    assert strip_volatile(again) == strip_volatile(report)
+    assert again.results == report.results  # the run's times and stages are metadata: nothing to strip
 
 
 def test_same_config_from_scratch_is_deterministic(out_dir, tmp_path):
     report, _ = first_run(str(out_dir))
     fresh = run_campaign(TINY, tmp_path / "fresh")
-    assert fresh["resumed"] == []
-    assert strip_volatile(fresh) == strip_volatile(report)
+    assert fresh.metadata.resumed == []
+    assert fresh.results == report.results
+    assert fresh.to_json() != report.to_json()  # they differ in their metadata (times, the output folder)
 
 
 def test_a_changed_bootstrap_count_reuses_every_simulated_session(out_dir):
     report, _ = first_run(str(out_dir))
     changed = run_campaign(replace(TINY, n_boot=11), out_dir)
-    assert changed["keys"]["sessions"] == report["keys"]["sessions"] and changed["keys"]["hours"] == report["keys"]["hours"]
-    assert changed["keys"]["evaluation"] != report["keys"]["evaluation"]
-    assert not any(s.startswith(("session", "clean hours")) for s in changed["computed"])
-    assert any(s.startswith("results") for s in changed["computed"])
+    assert changed.keys.sessions == report.keys.sessions and changed.keys.hours == report.keys.hours
+    assert changed.keys.evaluation != report.keys.evaluation
+    assert not any(s.startswith(("session", "clean hours")) for s in changed.metadata.computed)
+    assert any(s.startswith("results") for s in changed.metadata.computed)
 
 
 def test_changed_twin_parameters_resimulate(out_dir):
@@ -255,8 +252,8 @@ def test_changed_twin_parameters_resimulate(out_dir):
     from experiments.campaign.runner import _provenance
 
     specs = []
-    assert stage_key(TINY, "sessions", _provenance(None, specs, params)) != report["keys"]["sessions"].split("-", 1)[1]
-    assert stage_key(TINY, "hours", _provenance(None, specs, params)) != report["keys"]["hours"].split("-", 1)[1]
+    assert stage_key(TINY, "sessions", _provenance(None, specs, params)) != report.keys.sessions.split("-", 1)[1]
+    assert stage_key(TINY, "hours", _provenance(None, specs, params)) != report.keys.hours.split("-", 1)[1]
 
 
 def test_floors_subcommand_with_a_config_file(out_dir, tmp_path, capsys):
@@ -281,13 +278,13 @@ def test_real_logs_evaluate_c_only(tmp_path):
         write_log(folder / f"session{seed}.csv", tel)
     cfg = replace(TINY, points=("C",), streams=("observation",), detectors=("torque_motion", "slow_path"),
                   train_seeds=(1,), validation_seeds=(), test_seeds=(4, 5))
-    report = run_campaign(cfg, tmp_path / "out", data=folder)
-    assert report["points_evaluated"] == ["C"] and "A, B and C-loop" in report["points_note"]
-    assert report["session_counts"] == {"train": 1, "validation": 0, "test": 2}
-    row = next(r for r in report["rows"] if (r["pattern"], r["detector"]) == ("step", "torque_motion"))
-    assert row["status"] == "ok" and report["clean_hours"] is None
-    assert not any(op["estimable"] for op in row["operating_points"])
-    np.testing.assert_allclose([m for m, _ in row["auc_curve"]], cfg.magnitudes_deg, rtol=1e-4)
+    report = run_campaign(cfg, tmp_path / "out", data=folder).results
+    assert report.points_evaluated == ["C"] and "A, B and C-loop" in report.points_note
+    assert report.session_counts == {"train": 1, "validation": 0, "test": 2}
+    row = next(r for r in report.rows if (r.pattern, r.detector) == ("step", "torque_motion"))
+    assert row.evaluated and report.clean_hours is None and report.keys.hours is None
+    assert not any(op.estimable for op in row.operating_points)
+    np.testing.assert_allclose([m for m, _ in row.auc_curve], cfg.magnitudes_deg, rtol=1e-4)
 
 
 def test_latency_variants_agree_with_eager():

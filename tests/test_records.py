@@ -76,3 +76,61 @@ def test_results_readme_indexes_every_committed_result():
     names = [p.name + ("/" if p.is_dir() else "") for p in RESULTS.iterdir() if p.name != "README.md"]
     missing = [n for n in names if f"`{n}`" not in index]
     assert not missing, f"results/README.md does not index {missing}"
+
+
+def _floors(path: Path) -> bool:
+    doc = json.loads(path.read_text())
+    return path.name.startswith("floors") or (isinstance(doc, dict) and doc.get("kind") == "floors")
+
+
+FLOORS = [p for p in JSON_FILES if _floors(p)]
+
+
+@pytest.mark.parametrize("path", FLOORS, ids=lambda p: p.name)
+def test_every_committed_floors_file_is_a_typed_report_that_writes_back_unchanged(path):
+    from experiments.records import CampaignReport
+
+    doc = json.loads(path.read_text())
+    if doc.get("campaign_version", 0) < 2:  # floors_quick_v3.json: an older layout, not read as a report at all
+        with pytest.raises(ValueError, match="campaign_version"):
+            CampaignReport.from_json(doc, path.name)
+        return
+    report = load_report(path)
+    typed = report.campaign
+    assert isinstance(typed, CampaignReport) and typed.rows == report.rows
+    assert json.dumps(typed.to_json()) == json.dumps(doc)  # key for key, in order
+    assert set(typed.metadata.to_json()) | {"command"} <= set(RUN_METADATA) | {"command"}
+    assert not set(typed.results.to_json()) & set(RUN_METADATA)
+    assert CampaignReport.from_json(json.loads(json.dumps(doc))) == typed
+
+
+def test_the_typed_report_compares_results_not_run_times():
+    import dataclasses
+
+    from experiments.records import CampaignReport
+
+    doc = json.loads((RESULTS / "floors_quick.json").read_text())
+    other = json.loads(json.dumps(doc))
+    other["timings"]["this_run_wall_s"] += 1.0
+    other["output"] = "elsewhere"
+    for c in other["controls"].values():
+        c["seconds"] += 1.0
+        c["zero_magnitude"]["fit_seconds"] += 1.0
+    for info in other["detector_info"].values():
+        if info:
+            info["fit_seconds"] = None if info["fit_seconds"] is None else info["fit_seconds"] + 1.0
+            info["score_seconds"] += 1.0
+    a, b = CampaignReport.from_json(doc), CampaignReport.from_json(other)
+    assert a.results == b.results and a.metadata != b.metadata
+    assert json.dumps(b.to_json()) == json.dumps(other)
+    rows = [dataclasses.replace(r, auc=[0.5 for _ in r.auc]) if r.evaluated else r for r in a.rows]
+    assert dataclasses.replace(a.results, rows=rows) != a.results  # a result that differs is seen
+
+
+def test_a_floors_report_of_another_layout_is_refused_naming_the_file():
+    from experiments.records import CampaignReport
+
+    doc = json.loads((RESULTS / "floors_quick.json").read_text())
+    del doc["alarm_budgets"]
+    with pytest.raises(ValueError, match=r"x\.json: not a campaign report.*alarm_budgets"):
+        CampaignReport.from_json(doc, "x.json")

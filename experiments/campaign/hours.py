@@ -35,6 +35,7 @@ import numpy as np
 from detectors.windows import WINDOW, WindowSet, window_set
 from experiments.campaign.config import HOUR_SPLITS, CampaignConfig
 from experiments.campaign.sessions import session_commands, twin_rate, windows_both
+from experiments.records import HoursCount
 from twin.atomic import atomic_path, write_text
 from twin.autonomous import AutoState, run_continued
 from twin.commands import Commands
@@ -65,6 +66,87 @@ class Lane:
     @property
     def name(self) -> str:
         return f"lane{self.index}-{self.generator}-{self.load}"
+
+    def to_json(self) -> dict[str, Any]:
+        """The manifest's JSON of this lane (dataclasses.asdict, the splits a list)."""
+        d = dataclasses.asdict(self)
+        d["segment_splits"] = list(self.segment_splits)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Lane:
+        """Inverse of ``to_json``."""
+        return cls(d["index"], d["load"], d["generator"], d["seed"], d["seconds"], tuple(d["segment_splits"]))
+
+
+@dataclass(frozen=True)
+class HoursManifest:
+    """A finished clean-hours folder's contents: its chunk files in scoring order, the decisions
+    per split, the row rate (rows/s), decisions per hour, the hours per split and the lanes."""
+
+    files: list[str]
+    decisions: dict[str, int]
+    row_rate_hz: float
+    decisions_per_hour: float
+    hours: dict[str, float]
+    lanes: list[Lane]
+
+    def to_json(self) -> dict[str, Any]:
+        """``manifest.json`` as written (key for key)."""
+        return {"files": list(self.files), "decisions": dict(self.decisions), "row_rate_hz": self.row_rate_hz,
+                "decisions_per_hour": self.decisions_per_hour, "hours": dict(self.hours),
+                "lanes": [ln.to_json() for ln in self.lanes]}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any], where: str = MANIFEST) -> HoursManifest:
+        """Inverse of ``to_json`` (ValueError naming ``where`` and the field for a malformed one)."""
+        try:
+            return cls(list(d["files"]), dict(d["decisions"]), float(d["row_rate_hz"]), float(d["decisions_per_hour"]),
+                       dict(d["hours"]), [Lane.from_json(ln) for ln in d["lanes"]])
+        except KeyError as exc:
+            raise ValueError(f"{where}: no field {exc}") from None
+
+    def count(self) -> HoursCount:
+        """The decisions and hours a report states (experiments.records.HoursCount)."""
+        return HoursCount(dict(self.decisions), dict(self.hours), self.row_rate_hz, self.decisions_per_hour)
+
+
+@dataclass(frozen=True)
+class LoadTiming:
+    """One load's share of the clean hours: ticks stepped and wall time (s) when it was simulated."""
+
+    ticks: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class HoursTiming:
+    """``timing.json``, the clean-hours stage's run record (apart from its results): the stage's
+    wall time (s) in the run that finished it, the ticks stepped, each load's and the loads that run
+    found already done."""
+
+    seconds: float
+    ticks: int
+    loads: dict[str, LoadTiming]
+    resumed_loads: list[str]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"seconds": self.seconds, "ticks": self.ticks,
+                "loads": {ld: {"ticks": t.ticks, "seconds": t.seconds} for ld, t in self.loads.items()},
+                "resumed_loads": list(self.resumed_loads)}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any], where: str = TIMING) -> HoursTiming:
+        try:
+            return cls(d["seconds"], int(d["ticks"]), {ld: LoadTiming(int(t["ticks"]), t["seconds"])
+                                                       for ld, t in d["loads"].items()}, list(d["resumed_loads"]))
+        except KeyError as exc:
+            raise ValueError(f"{where}: no field {exc}") from None
+
+    @property
+    def computed_ticks(self) -> int:
+        """Ticks of the loads simulated in the run that finished the stage (not found done)."""
+        return self.ticks - sum(t.ticks for ld, t in self.loads.items() if ld in self.resumed_loads)
 
 
 def segment_splits(n_calibration: int, n_measurement: int) -> tuple[str, ...]:
@@ -226,13 +308,23 @@ def simulate_load(cfg: CampaignConfig, params: TwinParams, load: str, threads: i
     return out
 
 
+@dataclass(frozen=True)
+class LoadRecord:
+    """``load-<load>.json``: a finished load's chunk files, decisions per split, ticks and wall time (s)."""
+
+    files: list[str]
+    decisions: dict[str, int]
+    ticks: int
+    seconds: float
+
+
 def _load_record(root: Path, load: str) -> Path:
     """Where a finished load's record lives (written after its chunk files: a load without one is redone)."""
     return root / f"load-{load}.json"
 
 
 def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads: int | None = None,
-                   progress: Callable[[float], None] | None = None, executor: Any | None = None) -> dict[str, Any]:
+                   progress: Callable[[float], None] | None = None, executor: Any | None = None) -> HoursManifest:
     """Simulate every lane and write its windows under ``root``; returns the manifest (also
     written as ``root/manifest.json`` last, so a folder without one is incomplete).
 
@@ -248,19 +340,20 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
     lanes = hour_lanes(cfg)
     loads = sorted({ln.load for ln in lanes}, key=cfg.loads.index)
     seconds_of = {ld: sum(ln.seconds for ln in lanes if ln.load == ld) for ld in loads}
-    done: dict[str, dict[str, Any]] = {}
+    done: dict[str, LoadRecord] = {}
     for load in loads:
         rec = _load_record(root, load)
         if rec.is_file():
-            done[load] = json.loads(rec.read_text())
+            d = json.loads(rec.read_text())
+            done[load] = LoadRecord(list(d["files"]), dict(d["decisions"]), int(d["ticks"]), d["seconds"])
             if progress is not None:
                 progress(seconds_of[load])
 
     def finished(load: str, res: LoadHours) -> None:  # in this process: write the load's files, then its record
         for name, arrays in zip(res.files, res.chunks):
             _save_chunk(root / name, arrays)
-        done[load] = {"files": res.files, "decisions": res.decisions, "ticks": res.ticks, "seconds": res.seconds}
-        write_text(_load_record(root, load), json.dumps(done[load], indent=1) + "\n")
+        done[load] = LoadRecord(res.files, res.decisions, res.ticks, res.seconds)
+        write_text(_load_record(root, load), json.dumps(dataclasses.asdict(done[load]), indent=1) + "\n")
 
     todo = [ld for ld in loads if ld not in done]
     if executor is None or executor.in_process:
@@ -273,18 +366,14 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
                 progress(seconds_of[todo[k]])
 
         executor.run(simulate_load, [(cfg, params, load, threads) for load in todo], on_done=landed)
-    counts = {s: sum(done[ld]["decisions"][s] for ld in loads) for s in HOUR_SPLITS}
-    manifest = {
-        "files": [f for ld in loads for f in done[ld]["files"]], "decisions": counts, "row_rate_hz": rate,
-        "decisions_per_hour": decisions_per_hour(rate),
-        "hours": {s: counts[s] / decisions_per_hour(rate) for s in HOUR_SPLITS},
-        "lanes": [dataclasses.asdict(ln) for ln in lanes],
-    }
-    timing = {"seconds": time.perf_counter() - t0, "ticks": sum(int(done[ld]["ticks"]) for ld in loads),
-              "loads": {ld: {"ticks": done[ld]["ticks"], "seconds": done[ld]["seconds"]} for ld in loads},
-              "resumed_loads": [ld for ld in loads if ld not in todo]}
-    write_text(root / TIMING, json.dumps(timing, indent=1) + "\n")
-    write_text(root / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    counts = {s: sum(done[ld].decisions[s] for ld in loads) for s in HOUR_SPLITS}
+    manifest = HoursManifest([f for ld in loads for f in done[ld].files], counts, rate, decisions_per_hour(rate),
+                             {s: counts[s] / decisions_per_hour(rate) for s in HOUR_SPLITS}, lanes)
+    timing = HoursTiming(time.perf_counter() - t0, sum(done[ld].ticks for ld in loads),
+                         {ld: LoadTiming(done[ld].ticks, done[ld].seconds) for ld in loads},
+                         [ld for ld in loads if ld not in todo])
+    write_text(root / TIMING, json.dumps(timing.to_json(), indent=1) + "\n")
+    write_text(root / MANIFEST, json.dumps(manifest.to_json(), indent=1) + "\n")
     return manifest
 
 
@@ -306,27 +395,27 @@ def _save_chunk(path: Path, arrays: dict[str, np.ndarray]) -> None:
         np.savez(fh, **arrays)
 
 
-def load_timing(root: Path) -> dict[str, Any] | None:
+def load_timing(root: Path) -> HoursTiming | None:
     """The run record of a finished clean-hours folder (wall time, ticks), or None."""
     path = root / TIMING
-    return json.loads(path.read_text()) if path.is_file() else None
+    return HoursTiming.from_json(json.loads(path.read_text()), str(path)) if path.is_file() else None
 
 
-def load_manifest(root: Path) -> dict[str, Any] | None:
-    """The manifest of a finished clean-hours folder, or None."""
+def load_manifest(root: Path) -> HoursManifest | None:
+    """The manifest of a finished clean-hours folder, or None when it is not finished."""
     path = root / MANIFEST
-    return json.loads(path.read_text()) if path.is_file() else None
+    return HoursManifest.from_json(json.loads(path.read_text()), str(path)) if path.is_file() else None
 
 
-def iter_hours(root: Path, manifest: dict[str, Any], stream: str) -> Iterator[tuple[np.ndarray, WindowSet]]:
+def iter_hours(root: Path, manifest: HoursManifest, stream: str) -> Iterator[tuple[np.ndarray, WindowSet]]:
     """(split per window, windows as ``stream`` reads them), one chunk file at a time."""
-    for name in manifest["files"]:
+    for name in manifest.files:
         with np.load(root / name, allow_pickle=False) as z:
             x = z["x"] if stream == "observation" else z["x_cmd"]
             yield z["split"], window_set(x, z["session"], z["t_start"], aux=z["aux"])
 
 
-def score_hours(root: Path, manifest: dict[str, Any], stream: str, score: Callable[[WindowSet], np.ndarray],
+def score_hours(root: Path, manifest: HoursManifest, stream: str, score: Callable[[WindowSet], np.ndarray],
                 progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
     """Scores of every clean-hour decision per split, streamed chunk by chunk."""
     out: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}

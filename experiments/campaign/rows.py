@@ -17,7 +17,7 @@ and the floor at that budget (90 % detected), when the budget is estimable.
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,9 +30,37 @@ from detectors.evaluation import (
     grid_floor,
     on_realised,
 )
-from detectors.windows import WindowSet
+from detectors.evaluation import Floor as GridFloor
+from detectors.windows import WindowSet, concat
 from experiments.campaign.config import MIN_CI_SESSIONS, CampaignConfig
+from experiments.campaign.sessions import SessionData, SessionSpec
 from experiments.records import FLOOR_AXES, Bound, Floor, OperatingPoint, Row
+from twin.timebase import common_rate
+
+
+@dataclass(frozen=True, eq=False)
+class SplitSet:
+    """One split's windows as a stream reads them: the clean windows (negatives), the injected
+    windows with their clean twins, each injected window's magnitude level (index into the grid,
+    -1: off the grid) and physical tip displacement (mm), and the split's row rate (rows/s)."""
+
+    clean: WindowSet
+    injected: WindowSet
+    injected_clean: WindowSet
+    level: np.ndarray
+    physical_mm: np.ndarray
+    row_rate_hz: float
+
+
+def split_sets(data: list[tuple[SessionSpec, SessionData]], split: str, stream: str) -> SplitSet | None:
+    """One split's windows as ``stream`` reads them (``SplitSet``); None when the split has no sessions."""
+    items = [d for s, d in data if s.split == split]
+    if not items:
+        return None
+    views = {role: concat([d.view(role, stream) for d in items]) for role in SessionData.ROLES}
+    return SplitSet(views["clean"], views["injected"], views["injected_clean"],
+                    np.concatenate([d.level for d in items]), np.concatenate([d.physical_mm for d in items]),
+                    common_rate([d.row_rate_hz for d in items], f"the {split} split"))
 
 
 def empty_row(point: str, pattern: str, joint: int, stream: str, detector: str, status: str, note: str) -> Row:
@@ -42,18 +70,18 @@ def empty_row(point: str, pattern: str, joint: int, stream: str, detector: str, 
                floor_first=Floor(), ci_deg=[None, None], ci_none_fraction=None, ci_sessions=0, operating_points=[])
 
 
-def _floor(f: Any, grid: np.ndarray, axes: dict[str, np.ndarray]) -> Floor:
+def _floor(f: GridFloor, grid: np.ndarray, axes: dict[str, np.ndarray]) -> Floor:
     """A nominal-grid floor (detectors.evaluation.grid_floor) on every axis."""
     return Floor(Bound(f.bound), f.value, *(on_realised(f.value, grid, axes[a]) for a in FLOOR_AXES))
 
 
-def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, detector: str, test: dict[str, Any],
+def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, detector: str, test: SplitSet,
                  neg_scores: np.ndarray, pos_scores: np.ndarray, budgets: list[AlarmBudget]) -> Row:
     """One row: curve, floors (sustained and first, bounds marked), CI, the alarm budgets' rows."""
     grid = cfg.magnitudes_deg
-    pos: WindowSet = test["injected"]
-    neg: WindowSet = test["clean"]
-    level, phys = test["level"], test["physical_mm"]
+    pos: WindowSet = test.injected
+    neg: WindowSet = test.clean
+    level, phys = test.level, test.physical_mm
     sel = (pos.point == point) & (pos.pattern == pattern) & (level >= 0)
     by_level = [np.flatnonzero(sel & (level == i)) for i in range(len(grid))]
     joint = cfg.joint_of(pattern)

@@ -15,12 +15,13 @@ counts and the time left on every long stage when ``progress`` is true.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ import numpy as np
 
 from detectors.evaluation import (
     FLOOR_LEVEL,
+    AlarmBudget,
     ControlData,
     alarm_budget,
     auc,
@@ -36,7 +38,7 @@ from detectors.evaluation import (
 )
 from detectors.registry import RESIDUAL_DETECTORS
 from detectors.registry import spec as detector_spec
-from detectors.windows import concat
+from detectors.windows import WindowSet, concat
 from experiments.campaign.config import (
     CAMPAIGN_VERSION,
     HOUR_SPLITS,
@@ -45,8 +47,8 @@ from experiments.campaign.config import (
     evaluation_key,
     stage_key,
 )
-from experiments.campaign.hours import hour_lanes, load_manifest, load_timing, score_hours, simulate_hours
-from experiments.campaign.rows import empty_row, evaluate_row
+from experiments.campaign.hours import HoursManifest, hour_lanes, load_manifest, load_timing, score_hours, simulate_hours
+from experiments.campaign.rows import SplitSet, empty_row, evaluate_row, split_sets
 from experiments.campaign.sessions import (
     SessionData,
     SessionSpec,
@@ -58,39 +60,63 @@ from experiments.campaign.sessions import (
     twin_sessions,
 )
 from experiments.jsonio import finite
-from experiments.stages import progress_bar
+from experiments.records import (
+    CampaignKeys,
+    CampaignMetadata,
+    CampaignReport,
+    CampaignResults,
+    CampaignTimings,
+    Comparison,
+    ComparisonCell,
+    ControlAUC,
+    DetectorControls,
+    DetectorInfo,
+    Efficiency,
+    LearningPoint,
+    Row,
+    budget_from_json,
+    budget_to_json,
+)
+from experiments.stages import StageStore, progress_bar
 from twin.atomic import write_text
 from twin.params import TwinParams
 from twin.throughput import cores_available, stage_efficiency
-from twin.timebase import common_rate, decisions_per_hour
+from twin.timebase import decisions_per_hour
 
 #: The stream whose detectors carry the negative controls (the paper's reported stream).
 REPORTED_STREAM = "observation"
 
 
 
-@dataclass
-class Stages:
-    """Where a campaign's stage files live, and what this run loaded rather than computed."""
+class Stages(StageStore):
+    """The campaign's stage store (experiments.stages.StageStore): where its stage files live under
+    ``out`` (``sessions-<key>``, ``hours-<key>``, ``eval-<key>``), and what this run loaded
+    (``resumed``) rather than computed."""
 
-    out: Path
-    sessions_key: str
-    hours_key: str | None
-    eval_key: str
-    resumed: list[str] = field(default_factory=list)
-    computed: list[str] = field(default_factory=list)
+    def __init__(self, out: Path, sessions_key: str, hours_key: str | None, eval_key: str) -> None:
+        super().__init__(Path(out))
+        self.sessions_key, self.hours_key, self.eval_key = sessions_key, hours_key, eval_key
+
+    @classmethod
+    def of(cls, out: str | Path, keys: CampaignKeys) -> Stages:
+        """The stages of a campaign whose report states ``keys``."""
+        return cls(Path(out), keys.sessions, keys.hours, keys.evaluation)
+
+    @property
+    def keys(self) -> CampaignKeys:
+        return CampaignKeys(self.sessions_key, self.hours_key, self.eval_key)
 
     @property
     def sessions_root(self) -> Path:
-        return self.out / f"sessions-{self.sessions_key}"
+        return self.folder("sessions", self.sessions_key)
 
     @property
     def hours_root(self) -> Path | None:
-        return None if self.hours_key is None else self.out / f"hours-{self.hours_key}"
+        return None if self.hours_key is None else self.folder("hours", self.hours_key)
 
     @property
     def root(self) -> Path:
-        return self.out / f"eval-{self.eval_key}"
+        return self.folder("eval", self.eval_key)
 
     def session(self, spec: SessionSpec) -> Path:
         return self.sessions_root / spec.split / f"{spec.name.replace('/', '__')}.npz"
@@ -103,17 +129,27 @@ class Stages:
         return self.root / "results" / f"{stream}-{detector}.json"
 
 
-def split_sets(data: list[tuple[SessionSpec, SessionData]], split: str, stream: str) -> dict[str, Any]:
-    """One split's windows as ``stream`` reads them: clean, injected, injected_clean, level,
-    physical_mm, row_rate_hz; {} when the split has no sessions."""
-    items = [d for s, d in data if s.split == split]
-    if not items:
-        return {}
-    out: dict[str, Any] = {role: concat([d.view(role, stream) for d in items]) for role in SessionData.ROLES}
-    out["level"] = np.concatenate([d.level for d in items])
-    out["physical_mm"] = np.concatenate([d.physical_mm for d in items])
-    out["row_rate_hz"] = common_rate([d.row_rate_hz for d in items], f"the {split} split")
-    return out
+@dataclass(frozen=True)
+class DetectorResult:
+    """The evaluation stage's result for one (stream, detector): its rows, alarm budgets, negative
+    controls (reported stream; None otherwise or when not run) and diagnostics (None when the
+    detector was not fitted); ``results/<stream>-<detector>.json`` in the evaluation folder."""
+
+    rows: list[Row]
+    alarm_budgets: list[AlarmBudget]
+    controls: DetectorControls | None
+    info: DetectorInfo | None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"rows": [r.to_json() for r in self.rows], "alarm_budgets": [budget_to_json(b) for b in self.alarm_budgets],
+                "controls": {} if self.controls is None else self.controls.to_json(),
+                "info": {} if self.info is None else self.info.to_json()}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any], where: str = "result") -> DetectorResult:
+        return cls([Row.from_json(r) for r in d["rows"]], [budget_from_json(b, where) for b in d["alarm_budgets"]],
+                   DetectorControls.from_json(d["controls"]) if d["controls"] else None,
+                   DetectorInfo.from_json(d["info"]) if d["info"] else None)
 
 
 def _provenance(data: str | Path | None, specs: list[SessionSpec], params: TwinParams) -> dict[str, Any]:
@@ -145,7 +181,7 @@ def job_parallelism(executor: Any, threads: int | None) -> tuple[int | None, int
     return per_job, min(cores, executor.workers * per_job)
 
 
-def efficiency_line(stage: str, e: dict[str, Any]) -> str:
+def efficiency_line(stage: str, e: Efficiency) -> str:
     """One line of --progress output on a finished stage's physics efficiency."""
     if e["efficiency"] is None:
         return f"{stage}: {e['ticks']:,} ticks in {e['wall_s']:.1f} s (mj_step rate not measured: no efficiency)"
@@ -170,8 +206,10 @@ def run_campaign(
     step_rate_seconds: float = 0.0,
     executor: Any | None = None,
     step_rate: float | None = None,
-) -> dict[str, Any]:
-    """Run (or resume) a campaign; returns the report (rows, alarm budgets, controls, config, timings).
+) -> CampaignReport:
+    """Run (or resume) a campaign; returns its report (experiments.records.CampaignReport:
+    rows, alarm budgets, controls, config, keys; timings and the stages resumed in its metadata),
+    also written as ``eval-<key>/report.json``.
 
     ``data``: a folder of real 252-column logs to use as the benign sessions (point C only,
     injected analytically; no clean hours, so no alarm budget is estimable); otherwise the twin
@@ -194,9 +232,8 @@ def run_campaign(
     hkey = f"{cfg.name}-{stage_key(cfg, 'hours', prov)}" if want_hours else None
     ekey = f"{cfg.name}-{evaluation_key(cfg, {'sessions': skey, 'hours': hkey or ''})}"
     st = Stages(Path(out), skey, hkey, ekey)
-    write_text(st.root / "config.json", json.dumps({"keys": {"sessions": skey, "hours": hkey, "evaluation": ekey},
-                                                     "campaign_version": CAMPAIGN_VERSION, "config": cfg.to_dict()},
-                                                    indent=1) + "\n")
+    write_text(st.root / "config.json", json.dumps({"keys": st.keys.to_json(), "campaign_version": CAMPAIGN_VERSION,
+                                                     "config": cfg.to_dict()}, indent=1) + "\n")
     wall: dict[str, float] = {}
     if step_rate is None and step_rate_seconds > 0:
         from twin.throughput import mj_step_rate
@@ -206,7 +243,7 @@ def run_campaign(
 
     executor = executor or LocalExecutor(1)
     job_threads, parallel = job_parallelism(executor, threads)
-    efficiency: dict[str, dict[str, Any]] = {}
+    efficiency: dict[str, Efficiency] = {}
 
     def tell(msg: str) -> None:  # a stage's summary: in the log, or under the progress bars
         if progress and log is None:
@@ -223,14 +260,14 @@ def run_campaign(
     for i, spec in enumerate(specs):
         if st.session(spec).is_file():
             done[i] = load_session(st.session(spec))
-            st.resumed.append(f"session {spec.name}")
+            st.note(f"session {spec.name}", resumed=True)
             bar.update(1)
     todo = [i for i in range(len(specs)) if i not in done]
 
     def finished(k: int, sd: SessionData) -> None:  # in this process, as each job ends: write it at once
         spec = specs[todo[k]]
         save_session(st.session(spec), sd)
-        st.computed.append(f"session {spec.name}")
+        st.note(f"session {spec.name}", resumed=False)
         done[todo[k]] = sd
         bar.set_postfix_str(spec.name)
         bar.update(1)
@@ -258,49 +295,52 @@ def run_campaign(
             bar = progress_bar(progress, sum(ln.seconds for ln in lanes), "clean hours", "lane-s")
             manifest = simulate_hours(cfg, params, st.hours_root, job_threads, progress=bar.update, executor=executor)
             bar.close()
-            st.computed.append("clean hours")
-            timing = load_timing(st.hours_root) or {}
-            resumed_ticks = sum(int(v["ticks"]) for k, v in timing.get("loads", {}).items()
-                                if k in timing.get("resumed_loads", []))
-            efficiency["clean_hours"] = stage_efficiency(int(timing.get("ticks", 0)) - resumed_ticks,
+            st.note("clean hours", resumed=False)
+            timing = load_timing(st.hours_root)
+            efficiency["clean_hours"] = stage_efficiency(0 if timing is None else timing.computed_ticks,
                                                          time.perf_counter() - t0, step_rate, parallel, params.substeps)
             tell(efficiency_line("clean hours", efficiency["clean_hours"]))
         else:
-            st.resumed.append("clean hours")
+            st.note("clean hours", resumed=True)
     wall["clean_hours_s"] = time.perf_counter() - t0
     # -- 3. evaluation --
     t0 = time.perf_counter()
-    results: dict[tuple[str, str], dict[str, Any]] = {}
+    results: dict[tuple[str, str], DetectorResult] = {}
     for stream in cfg.streams:
         sets = {split: split_sets(sessions, split, stream) for split in SPLITS}
         for name in cfg.detectors:
+            def evaluate(stream: str = stream, name: str = name, sets: dict[str, SplitSet | None] = sets
+                         ) -> DetectorResult:
+                say(f"{stream} / {name}")
+                return evaluate_detector(cfg, st, stream, name, sets, points, manifest, progress)
+
             rpath = st.result(stream, name)
-            if rpath.is_file():
-                results[(stream, name)] = json.loads(rpath.read_text())
-                st.resumed.append(f"results {stream}/{name}")
-                continue
-            say(f"{stream} / {name}")
-            res = evaluate_detector(cfg, st, stream, name, sets, points, manifest, progress)
-            write_text(rpath, json.dumps(finite(res), indent=1) + "\n")
-            st.computed.append(f"results {stream}/{name}")
-            results[(stream, name)] = json.loads(rpath.read_text())
+            st.stage(f"results {stream}/{name}", rpath, evaluate, _load_result, _save_result)
+            results[(stream, name)] = _load_result(rpath)  # as read back: a computed and a resumed run agree
     wall["evaluation_s"] = time.perf_counter() - t0
     report = build_report(cfg, st, sessions, results, gen_seconds, points, data, manifest, wall,
-                          time.perf_counter() - t_run)
-    report["timings"]["mj_step_per_s"] = step_rate
-    report["timings"]["efficiency"] = finite(efficiency)
-    report["timings"]["efficiency_note"] = EFFICIENCY_NOTE
-    write_text(st.root / "report.json", json.dumps(report, indent=1) + "\n")
-    return report
+                          time.perf_counter() - t_run, step_rate, efficiency)
+    doc = report.to_json()
+    write_text(st.root / "report.json", json.dumps(doc, indent=1) + "\n")
+    return CampaignReport.from_json(json.loads(json.dumps(doc)), str(st.root / "report.json"))
 
 
-def _control_data(split: dict[str, Any]) -> ControlData | None:
-    if not split or not len(split["injected"]):
+def _load_result(path: Path) -> DetectorResult:
+    return DetectorResult.from_json(json.loads(path.read_text()), str(path))
+
+
+def _save_result(path: Path, res: DetectorResult) -> None:
+    write_text(path, json.dumps(finite(res.to_json()), indent=1) + "\n")
+
+
+def _control_data(split: SplitSet | None) -> ControlData | None:
+    if split is None or not len(split.injected):
         return None
-    return ControlData(split["clean"], split["injected"], split["injected_clean"])
+    return ControlData(split.clean, split.injected, split.injected_clean)
 
 
-def _fit_with_bar(cfg: CampaignConfig, name: str, train: Any, val: Any, desc: str, progress: bool) -> Any:
+def _fit_with_bar(cfg: CampaignConfig, name: str, train: WindowSet, val: WindowSet | None, desc: str,
+                  progress: bool) -> Any:
     """Fit detector ``name`` with a bar over its epochs (when it trains in epochs)."""
     sp = detector_spec(name)
     if not sp.stops_early:
@@ -315,23 +355,24 @@ def _fit_with_bar(cfg: CampaignConfig, name: str, train: Any, val: Any, desc: st
     return det
 
 
-def _fit(cfg: CampaignConfig, st: Stages, stream: str, name: str, train: Any, val: Any, control: str = "",
-         progress: bool = False) -> tuple[Any, float | None]:
-    """Fit (or load) one detector; returns it and the fit time (None when loaded)."""
+def _fit(cfg: CampaignConfig, st: Stages, stream: str, name: str, train: WindowSet, val: WindowSet | None,
+         control: str = "", progress: bool = False) -> tuple[Any, float | None]:
+    """Fit (or load) one detector through the stage store; returns it and the fit time (None when loaded)."""
     sp = detector_spec(name)
-    path = st.model(stream, name, control)
-    if path.is_file():
-        st.resumed.append(f"model {stream}/{name}{'/' + control if control else ''}")
-        return sp.load(path), None
-    t = time.perf_counter()
-    det = _fit_with_bar(cfg, name, train, val, f"fit {stream}/{name}{'/' + control if control else ''}", progress)
-    seconds = time.perf_counter() - t
-    det.save(path)
-    st.computed.append(f"model {stream}/{name}{'/' + control if control else ''}")
-    return det, seconds
+    label = f"{stream}/{name}{'/' + control if control else ''}"
+    seconds: list[float] = []
+
+    def fit() -> Any:
+        t = time.perf_counter()
+        det = _fit_with_bar(cfg, name, train, val, f"fit {label}", progress)
+        seconds.append(time.perf_counter() - t)
+        return det
+
+    det = st.stage(f"model {label}", st.model(stream, name, control), fit, sp.load, lambda p, d: d.save(p))
+    return det, seconds[0] if seconds else None
 
 
-def _cells(w: Any) -> dict[str, int]:
+def _cells(w: WindowSet) -> dict[str, int]:
     pos = w.label == 1
     keys = [f"{p}/{q}" for p, q in zip(w.point[pos].tolist(), w.pattern[pos].tolist())]
     out: dict[str, int] = {}
@@ -340,82 +381,81 @@ def _cells(w: Any) -> dict[str, int]:
     return dict(sorted(out.items()))
 
 
-def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, sets: dict[str, dict[str, Any]],
-                      points: Sequence[str], manifest: dict[str, Any] | None, progress: bool) -> dict[str, Any]:
+def _control(d: dict[str, Any]) -> ControlAUC:
+    """detectors.evaluation's control entry (plain values) as a ControlAUC."""
+    return ControlAUC.from_json(finite(d))
+
+
+def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, sets: dict[str, SplitSet | None],
+                      points: Sequence[str], manifest: HoursManifest | None, progress: bool) -> DetectorResult:
     """Fit (or load) one detector on one stream, score the test sessions and the clean hours,
     evaluate every row; on the reported stream run the negative controls."""
     sp = detector_spec(name)
     pairs = [(p, q) for p in points for q in cfg.patterns]
     if sp.scale != "window" or not sp.applies_to(stream):
         status, note = ("not run", sp.scale_note) if sp.scale != "window" else ("not applicable", sp.stream_note)
-        return {"rows": [empty_row(p, q, cfg.joint_of(q), stream, name, status, note).to_json() for p, q in pairs],
-                "alarm_budgets": [], "controls": {}, "info": {}}
+        return DetectorResult([empty_row(p, q, cfg.joint_of(q), stream, name, status, note) for p, q in pairs], [], None,
+                              None)
     train, val, test = sets["train"], sets["validation"], sets["test"]
-    fit_on = concat([train["clean"], train["injected"]])
-    val_w = concat([val["clean"], val["injected"]]) if val else None
+    if train is None or test is None:
+        raise ValueError(f"campaign {cfg.name}: the {'train' if train is None else 'test'} split has no sessions")
+    fit_on = concat([train.clean, train.injected])
+    val_w = concat([val.clean, val.injected]) if val is not None else None
     det, fit_seconds = _fit(cfg, st, stream, name, fit_on, val_w, progress=progress)
     t1 = time.perf_counter()
-    neg_scores = det.score(test["clean"])
-    pos_scores = det.score(test["injected"])
-    rate = test["row_rate_hz"]
+    neg_scores = det.score(test.clean)
+    pos_scores = det.score(test.injected)
+    rate = test.row_rate_hz
     # alarm budgets: thresholds on calibration hours, false alarms measured on measurement hours
     hour_scores = {s: np.zeros(0) for s in HOUR_SPLITS}
     if manifest is not None and st.hours_root is not None:
-        if abs(manifest["row_rate_hz"] - rate) > 1e-6 * rate:
-            raise ValueError(f"clean hours at {manifest['row_rate_hz']} rows/s, test sessions at {rate} rows/s")
-        bar = progress_bar(progress, len(manifest["files"]), f"clean hours {stream}/{name}", "chunk")
+        if abs(manifest.row_rate_hz - rate) > 1e-6 * rate:
+            raise ValueError(f"clean hours at {manifest.row_rate_hz} rows/s, test sessions at {rate} rows/s")
+        bar = progress_bar(progress, len(manifest.files), f"clean hours {stream}/{name}", "chunk")
         hour_scores = score_hours(st.hours_root, manifest, stream, det.score, progress=bar.update)
         bar.close()
     budgets = [alarm_budget(hour_scores["calibration"], hour_scores["measurement"], b, rate) for b in cfg.budgets_per_hour]
     bar = progress_bar(progress, len(pairs), f"rows {stream}/{name}", "row")
     rows = []
     for p, q in pairs:
-        rows.append(evaluate_row(cfg, p, q, stream, name, test, neg_scores, pos_scores, budgets).to_json())
+        rows.append(evaluate_row(cfg, p, q, stream, name, test, neg_scores, pos_scores, budgets))
         bar.update(1)
     bar.close()
     score_seconds = time.perf_counter() - t1
-    attacked_auc = auc(pos_scores[test["level"] >= 0], neg_scores)
-    controls: dict[str, Any] = {}
+    attacked_auc = auc(pos_scores[test.level >= 0], neg_scores)
+    controls = None
     if stream == REPORTED_STREAM:
         t2 = time.perf_counter()
         ctrain, cval, ctest = _control_data(train), _control_data(val), _control_data(test)
         if ctrain is not None and ctest is not None:
-            def fresh(tr: Any, va: Any) -> Any:
+            def fresh(tr: WindowSet, va: WindowSet | None) -> Any:
                 return _fit_with_bar(cfg, name, tr, va, f"control fit {stream}/{name}", progress)
-            controls = retrained_controls(fresh, det, ctrain, cval, ctest, seed=cfg.seed, n_boot=cfg.n_boot)
-            controls["attacked"] = {"auc": attacked_auc, "retrained": False, "n_pos": int(np.sum(test["level"] >= 0)),
-                                    "n_neg": len(test["clean"])}
-            controls["seconds"] = time.perf_counter() - t2
+            got = retrained_controls(fresh, det, ctrain, cval, ctest, seed=cfg.seed, n_boot=cfg.n_boot)
+            attacked = ControlAUC(attacked_auc, None, False, int(np.sum(test.level >= 0)), len(test.clean))
+            controls = DetectorControls(_control(got["zero_magnitude"]), _control(got["shuffled_labels"]),
+                                        _control(got["restored_channel"]), attacked, time.perf_counter() - t2)
     curve = (learning_curve(cfg, name, val_w, test, fit_on, progress)
              if sp.fits_on == "labelled" and stream == REPORTED_STREAM else [])
     diag = None
     if val_w is not None and (val_w.label == 1).any() and (val_w.label == 0).any():
         diag = labelled_auc(det.score(val_w), val_w.label)
-    info: dict[str, Any] = {
-        "fits_on": sp.fits_on, "fit_seconds": fit_seconds, "score_seconds": score_seconds,
-        "n_train_windows": int(len(fit_on) if sp.fits_on == "labelled" else int((fit_on.label == 0).sum())),
-        "train_cells": _cells(fit_on) if sp.fits_on == "labelled" else {},
-        "validation_auc": diag, "test_auc_pooled": attacked_auc, "learning_curve": curve,
-    }
-    for attr in ("loss_history_", "val_history_", "val_cls_history_", "best_epoch_", "stopped_", "epochs_",
-                 "train_seconds_"):
-        if hasattr(det, attr):
-            info[attr.rstrip("_")] = getattr(det, attr)
-    alarm = [{"budget_per_h": b.budget_per_h, "threshold": b.threshold, "fpr": b.fpr, "decisions_per_h": b.decisions_per_h,
-              "calibration_decisions": b.calibration_decisions, "clean_decisions": b.clean_decisions,
-              "expected_exceedances": b.expected_exceedances, "exceedances": b.exceedances, "rate_per_h": b.rate_per_h,
-              "rate_ci": None if b.rate_ci is None else list(b.rate_ci), "estimable": b.estimable, "reason": b.reason}
-             for b in budgets]
-    return {"rows": rows, "alarm_budgets": alarm, "controls": controls, "info": info}
+    history = {attr.rstrip("_"): getattr(det, attr) for attr in ("loss_history_", "val_history_", "val_cls_history_",
+                                                                 "best_epoch_", "stopped_", "epochs_", "train_seconds_")
+               if hasattr(det, attr)}
+    info = DetectorInfo(
+        sp.fits_on, int(len(fit_on) if sp.fits_on == "labelled" else int((fit_on.label == 0).sum())),
+        _cells(fit_on) if sp.fits_on == "labelled" else {}, diag, attacked_auc, curve, **history,
+        fit_seconds=fit_seconds, score_seconds=score_seconds)
+    return DetectorResult(rows, budgets, controls, info)
 
 
-def learning_curve(cfg: CampaignConfig, name: str, val_w: Any, test: dict[str, Any], fit_on: Any,
-                   progress: bool = False) -> list[dict[str, Any]]:
+def learning_curve(cfg: CampaignConfig, name: str, val_w: WindowSet | None, test: SplitSet, fit_on: WindowSet,
+                   progress: bool = False) -> list[LearningPoint]:
     """The detector retrained on the first fraction of the training sessions (each of
     ``cfg.learning_curve``), its pooled test AUC: whether more data would help (the detector
     trained on all of them is the campaign's own, ``test_auc_pooled``)."""
     sessions = sorted(set(np.asarray(fit_on.session).tolist()), key=str)
-    neg, pos = test["clean"], test["injected"].take(test["level"] >= 0)
+    neg, pos = test.clean, test.injected.take(test.level >= 0)
     out = []
     for f in cfg.learning_curve:
         keep = set(sessions[: max(1, math.ceil(f * len(sessions)))])
@@ -423,87 +463,74 @@ def learning_curve(cfg: CampaignConfig, name: str, val_w: Any, test: dict[str, A
         if not ((sub.label == 1).any() and (sub.label == 0).any()):
             continue
         det = _fit_with_bar(cfg, name, sub, val_w, f"learning curve {name} {f:g}", progress)
-        out.append({"fraction": f, "sessions": len(keep), "n_windows": len(sub),
-                    "test_auc": auc(det.score(pos), det.score(neg)), "epochs": getattr(det, "epochs_", None)})
+        out.append(LearningPoint(f, len(keep), len(sub), auc(det.score(pos), det.score(neg)), getattr(det, "epochs_", None)))
     return out
 
 
-def _comparison(rows: list[dict[str, Any]], points: Sequence[str], patterns: Sequence[str]) -> dict[str, Any]:
+def _comparison(rows: list[Row], points: Sequence[str], patterns: Sequence[str]) -> Comparison:
     """Whether the learned detector's floor (observation stream) is below both residuals', per cell."""
     cells, wins, losses = {}, 0, 0
     for p in points:
         for q in patterns:
-            got = {r["detector"]: r for r in rows if (r["stream"], r["point"], r["pattern"]) == (REPORTED_STREAM, p, q)
-                   and r["status"] == "ok"}
+            got = {r.detector: r for r in rows if (r.stream, r.point, r.pattern) == (REPORTED_STREAM, p, q) and r.evaluated}
             if "lstm" not in got:
                 continue
             others = [got[d] for d in RESIDUAL_DETECTORS if d in got]
             if not others:
                 continue
-            best = min(others, key=lambda r: r["floor_nominal_deg"])
-            lstm_better = got["lstm"]["floor_nominal_deg"] < best["floor_nominal_deg"]
-            cells[f"{p}/{q}"] = {"lstm_floor_deg": got["lstm"]["floor_deg"], "lstm_bound": got["lstm"]["floor_bound"],
-                                 "best_residual": best["detector"], "residual_floor_deg": best["floor_deg"],
-                                 "residual_bound": best["floor_bound"], "lstm_lower": lstm_better}
+            best = min(others, key=lambda r: r.floor.nominal_deg)
+            lstm = got["lstm"].floor
+            lstm_better = lstm.nominal_deg < best.floor.nominal_deg
+            cells[f"{p}/{q}"] = ComparisonCell(lstm.deg, None if lstm.bound is None else lstm.bound.value, best.detector,
+                                               best.floor.deg, None if best.floor.bound is None else best.floor.bound.value,
+                                               lstm_better)
             wins += int(lstm_better)
-            losses += int(got["lstm"]["floor_nominal_deg"] > best["floor_nominal_deg"])
-    return {"cells": cells, "lstm_lower_floor": wins, "residual_lower_floor": losses,
-            "note": "floors compared on the nominal grid (sustained crossing of AUC 0.9, observation stream)"}
+            losses += int(lstm.nominal_deg > best.floor.nominal_deg)
+    return Comparison(cells, wins, losses,
+                      "floors compared on the nominal grid (sustained crossing of AUC 0.9, observation stream)")
+
+
+CONTROLS_NOTE = ("per detector on the observation stream: zero_magnitude and shuffled_labels (within sessions) "
+                 "retrain the detector from scratch with the same options and budget and score the held-out "
+                 "test sessions' control view (passes: AUC within 0.05 of 0.5); restored_channel rescores the "
+                 "fitted detector with the attacked joint's position channels restored from clean twins that "
+                 "are not among the negatives (exact for C only: for A, B and C-loop the torques keep the "
+                 "attack); attacked: the fitted detector's pooled AUC")
+TIMINGS_NOTE = "stage times are as recorded when each stage was computed (a resumed stage keeps its original time)"
 
 
 def build_report(cfg: CampaignConfig, st: Stages, sessions: list[tuple[SessionSpec, SessionData]],
-                 results: dict[tuple[str, str], dict[str, Any]], gen_seconds: dict[str, float], points: Sequence[str],
-                 data: str | Path | None, manifest: dict[str, Any] | None, wall: dict[str, float],
-                 run_wall: float) -> dict[str, Any]:
-    """The campaign's report (JSON-safe)."""
-    rows = [{**r, "mode": cfg.mode} for res in results.values() for r in res["rows"]]
-    controls = {d: res["controls"] for (s, d), res in results.items() if s == REPORTED_STREAM and res.get("controls")}
+                 results: dict[tuple[str, str], DetectorResult], gen_seconds: dict[str, float], points: Sequence[str],
+                 data: str | Path | None, manifest: HoursManifest | None, wall: dict[str, float], run_wall: float,
+                 step_rate: float | None = None, efficiency: dict[str, Efficiency] | None = None) -> CampaignReport:
+    """The campaign's report from its stages' results (``step_rate``: the raw mj_step rate measured,
+    ``efficiency``: the simulated stages' efficiency in this run)."""
+    rows = [dataclasses.replace(r, mode=cfg.mode) for res in results.values() for r in res.rows]
+    controls = {d: res.controls for (s, d), res in results.items() if s == REPORTED_STREAM and res.controls is not None}
     counts = {split: sum(1 for s, _ in sessions if s.split == split) for split in SPLITS}
     windows = {split: {"clean": sum(len(d.clean) for s, d in sessions if s.split == split),
                        "injected": sum(len(d.injected) for s, d in sessions if s.split == split)} for split in SPLITS}
-    rate = sessions[0][1].row_rate_hz if sessions else None
-    timings = {
-        "data_generation_s": sum(gen_seconds.values()),
-        "data_generation_by_split_s": gen_seconds,
-        "clean_hours_simulation_s": None if st.hours_root is None else (load_timing(st.hours_root) or {}).get("seconds"),
-        "stages_this_run_s": wall,
-        "this_run_wall_s": run_wall,
-        "fit_s": {f"{s}/{d}": r.get("info", {}).get("fit_seconds") for (s, d), r in results.items()},
-        "score_and_rows_s": {f"{s}/{d}": r.get("info", {}).get("score_seconds") for (s, d), r in results.items()},
-        "controls_s": {d: c.get("seconds") for d, c in controls.items()},
-        "note": "stage times are as recorded when each stage was computed (a resumed stage keeps its original time)",
-    }
-    return finite({
-        "keys": {"sessions": st.sessions_key, "hours": st.hours_key, "evaluation": st.eval_key},
-        "campaign_version": CAMPAIGN_VERSION,
-        "config": cfg.to_dict(),
-        "mode": cfg.mode,
-        "source": "twin" if data is None else f"logs under {data}",
-        "row_rate_hz": rate,
-        "decisions_per_hour": None if rate is None else decisions_per_hour(rate),
-        "floor_level": FLOOR_LEVEL,
-        "points_evaluated": list(points),
-        "points_note": ("" if data is None else "real logs: only C (observation path) is evaluated, injected analytically "
-                        "into jpos; A, B and C-loop need the twin to propagate through servo and cables; no clean hours, "
-                        "so no alarm budget is estimable"),
-        "sessions": {split: [s.name for s, _ in sessions if s.split == split] for split in SPLITS},
-        "session_counts": counts,
-        "windows": windows,
-        "clean_hours": None if manifest is None else {k: manifest[k] for k in ("decisions", "hours", "row_rate_hz",
-                                                                                 "decisions_per_hour")},
-        "rows": rows,
-        "alarm_budgets": {f"{s}/{d}": r.get("alarm_budgets", []) for (s, d), r in results.items()},
-        "controls": controls,
-        "controls_note": ("per detector on the observation stream: zero_magnitude and shuffled_labels (within sessions) "
-                          "retrain the detector from scratch with the same options and budget and score the held-out "
-                          "test sessions' control view (passes: AUC within 0.05 of 0.5); restored_channel rescores the "
-                          "fitted detector with the attacked joint's position channels restored from clean twins that "
-                          "are not among the negatives (exact for C only: for A, B and C-loop the torques keep the "
-                          "attack); attacked: the fitted detector's pooled AUC"),
-        "detector_info": {f"{s}/{d}": r.get("info", {}) for (s, d), r in results.items()},
-        "lstm_vs_residuals": _comparison(rows, points, cfg.patterns),
-        "timings": timings,
-        "resumed": list(st.resumed),
-        "computed": list(st.computed),
-        "output": str(st.root),
-    })
+    rate = float(sessions[0][1].row_rate_hz) if sessions else None
+    hours_timing = None if st.hours_root is None else load_timing(st.hours_root)
+    timings = CampaignTimings(
+        data_generation_s=sum(gen_seconds.values()), data_generation_by_split_s=gen_seconds,
+        clean_hours_simulation_s=None if hours_timing is None else hours_timing.seconds, stages_this_run_s=wall,
+        this_run_wall_s=run_wall,
+        fit_s={f"{s}/{d}": None if r.info is None else r.info.fit_seconds for (s, d), r in results.items()},
+        score_and_rows_s={f"{s}/{d}": None if r.info is None else r.info.score_seconds for (s, d), r in results.items()},
+        controls_s={d: c.seconds for d, c in controls.items()}, note=TIMINGS_NOTE, mj_step_per_s=step_rate,
+        efficiency=finite(efficiency or {}), efficiency_note=EFFICIENCY_NOTE)
+    res = CampaignResults(
+        keys=st.keys, campaign_version=CAMPAIGN_VERSION, config=cfg, mode=cfg.mode,
+        source="twin" if data is None else f"logs under {data}", row_rate_hz=rate,
+        decisions_per_hour=None if rate is None else decisions_per_hour(rate), floor_level=FLOOR_LEVEL,
+        points_evaluated=list(points),
+        points_note=("" if data is None else "real logs: only C (observation path) is evaluated, injected analytically "
+                     "into jpos; A, B and C-loop need the twin to propagate through servo and cables; no clean hours, "
+                     "so no alarm budget is estimable"),
+        sessions={split: [s.name for s, _ in sessions if s.split == split] for split in SPLITS},
+        session_counts=counts, windows=windows, clean_hours=None if manifest is None else manifest.count(), rows=rows,
+        alarm_budgets={f"{s}/{d}": r.alarm_budgets for (s, d), r in results.items()}, controls=controls,
+        controls_note=CONTROLS_NOTE, detector_info={f"{s}/{d}": r.info for (s, d), r in results.items()},
+        lstm_vs_residuals=_comparison(rows, points, cfg.patterns))
+    return CampaignReport(res, CampaignMetadata(timings, list(st.resumed), list(st.computed), str(st.root)))

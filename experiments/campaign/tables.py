@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from detectors.evaluation import FLOOR_LEVEL
-from experiments.records import Bound, Row
+from experiments.records import CONTROLS, Bound, CampaignReport, Floor, Row
 
 #: A floor's bound as the README's Markdown marks it.
 _HTML_MARK = {Bound.EXACT: "", Bound.ABOVE: "&gt; ", Bound.AT_MOST: "&le; "}
@@ -15,40 +15,46 @@ def _num(x: float | None) -> str:
     return "?" if x is None else f"{x:.3g}"
 
 
-def floor_text(row: dict[str, Any], prefix: str = "floor") -> str:
+def as_report(report: CampaignReport | dict[str, Any]) -> CampaignReport:
+    """``report`` typed: a CampaignReport as it is, a floors JSON document (as read from a file) through
+    ``CampaignReport.from_json``."""
+    return report if isinstance(report, CampaignReport) else CampaignReport.from_json(report)
+
+
+def floor_text(f: Floor) -> str:
     """A floor as text: ``0.012° / 0.018 mm / 0.019 mm phys``, bounds as ``<= x`` or ``> x``."""
-    bound = row.get(f"{prefix}_bound")
-    if bound is None:
+    if f.bound is None:
         return "none"
-    mark = "" if bound == "=" else f"{bound} "
-    return (f"{mark}{_num(row.get(f'{prefix}_deg'))}° / {mark}{_num(row.get(f'{prefix}_mm'))} mm / "
-            f"{mark}{_num(row.get(f'{prefix}_mm_physical'))} mm phys")
+    mark = "" if f.bound is Bound.EXACT else f"{f.bound.value} "
+    return f"{mark}{_num(f.deg)}° / {mark}{_num(f.mm)} mm / {mark}{_num(f.mm_physical)} mm phys"
 
 
-def cell(row: dict[str, Any] | None) -> str:
+def cell(row: Row | None) -> str:
     """A floors-table cell: the sustained floor, and the first crossing where it differs."""
     if row is None:
         return "-"
-    if row["status"] != "ok":
-        return {"not run": "not run", "not applicable": "n/a"}.get(row["status"], row["status"])
-    text = floor_text(row)
-    if row.get("floor_first_nominal_deg") != row.get("floor_nominal_deg"):
-        text += f" (first {row['floor_first_bound'] if row['floor_first_bound'] != '=' else ''}{_num(row['floor_first_deg'])}°)"
+    if not row.evaluated:
+        return {"not run": "not run", "not applicable": "n/a"}.get(row.status, row.status)
+    text = floor_text(row.floor)
+    first = row.floor_first
+    if first.nominal_deg != row.floor.nominal_deg:
+        mark = "" if first.bound is Bound.EXACT else ("None" if first.bound is None else first.bound.value)
+        text += f" (first {mark}{_num(first.deg)}°)"
     return text
 
 
-def op_cell(row: dict[str, Any] | None) -> str:
+def op_cell(row: Row | None) -> str:
     """Floors at each alarm budget (deg; n/e = not estimable)."""
-    if row is None or row["status"] != "ok":
+    if row is None or not row.evaluated:
         return cell(row)
     parts = []
-    for op in row["operating_points"]:
-        if not op["estimable"]:
+    for op in row.operating_points:
+        if not op.estimable:
             v = "n/e"
         else:
-            mark = "" if op["floor_bound"] == "=" else op["floor_bound"]
-            v = f"{mark}{_num(op['floor_deg'])}°"
-        parts.append(f"{op['budget_per_h']:g}:{v}")
+            mark = "" if op.floor.bound is Bound.EXACT else ("None" if op.floor.bound is None else op.floor.bound.value)
+            v = f"{mark}{_num(op.floor.deg)}°"
+        parts.append(f"{op.budget_per_h:g}:{v}")
     return " ".join(parts)
 
 
@@ -58,23 +64,23 @@ def _table(title: str, header: list[str], body: list[list[str]]) -> str:
     return "\n".join([title, line(header), "  ".join("-" * w for w in width), *(line(r) for r in body)])
 
 
-def _row(rows: list[dict[str, Any]], stream: str, det: str, point: str, pattern: str) -> dict[str, Any] | None:
-    return next((r for r in rows if (r["stream"], r["detector"], r["point"], r["pattern"]) == (stream, det, point, pattern)),
-                None)
+def _row(rows: list[Row], stream: str, det: str, point: str, pattern: str) -> Row | None:
+    return next((r for r in rows if (r.stream, r.detector, r.point, r.pattern) == (stream, det, point, pattern)), None)
 
 
-def format_table(report: dict[str, Any]) -> str:
+def format_table(report: CampaignReport | dict[str, Any]) -> str:
     """The paper-style tables: per stream, rows point x pattern, columns detectors, cells the
     sustained floor in deg of realised reported deviation / mm at the tip (Jacobian) / mm of
     physical tip motion; then the floors at each alarm budget, the budgets and the controls."""
-    cfg = report["config"]
-    rows = report["rows"]
+    rep = as_report(report)
+    res, cfg = rep.results, rep.config
+    rows = res.rows
     out = []
-    dets = list(cfg["detectors"])
-    for stream in cfg["streams"]:
+    dets = list(cfg.detectors)
+    for stream in cfg.streams:
         body, ops = [], []
-        for point in report["points_evaluated"]:
-            for pattern in cfg["patterns"]:
+        for point in res.points_evaluated:
+            for pattern in cfg.patterns:
                 body.append([point, pattern, *(cell(_row(rows, stream, d, point, pattern)) for d in dets)])
                 ops.append([point, pattern, *(op_cell(_row(rows, stream, d, point, pattern)) for d in dets
                                               if d != "slow_path")])
@@ -84,49 +90,47 @@ def format_table(report: dict[str, Any]) -> str:
         out.append(_table(f"Floors at alarm budgets, {stream} stream (alarms/h: floor; n/e = not estimable)",
                           ["point", "pattern", *[d for d in dets if d != "slow_path"]], ops))
     budget_rows = []
-    for key, budgets in report.get("alarm_budgets", {}).items():
+    for key, budgets in res.alarm_budgets.items():
         for b in budgets:
-            ci = "-" if b["rate_ci"] is None else f"[{b['rate_ci'][0]:.3g}, {b['rate_ci'][1]:.3g}]"
-            budget_rows.append([key, f"{b['budget_per_h']:g}", _num(b["threshold"]), str(b["clean_decisions"]),
-                                f"{b['expected_exceedances']:.3g}", "-" if b["exceedances"] is None else str(b["exceedances"]),
-                                _num(b["rate_per_h"]), ci,
-                                "yes" if b["estimable"] else "no"])
+            ci = "-" if b.rate_ci is None else f"[{b.rate_ci[0]:.3g}, {b.rate_ci[1]:.3g}]"
+            budget_rows.append([key, f"{b.budget_per_h:g}", _num(b.threshold), str(b.clean_decisions),
+                                f"{b.expected_exceedances:.3g}", "-" if b.exceedances is None else str(b.exceedances),
+                                _num(b.rate_per_h), ci, "yes" if b.estimable else "no"])
     if budget_rows:
         out.append(_table("Alarm budgets (threshold on calibration hours; false alarms measured on measurement hours; "
                           "Clopper-Pearson 95 %)",
                           ["stream/detector", "budget/h", "threshold", "decisions", "expected", "alarms", "rate/h",
                            "95 % CI", "estimable"], budget_rows))
     ctl = []
-    for det, c in report.get("controls", {}).items():
-        for name in ("zero_magnitude", "shuffled_labels", "restored_channel"):
-            if name in c:
-                e = c[name]
-                ci = "-" if e["ci"][0] is None else f"[{e['ci'][0]:.3f}, {e['ci'][1]:.3f}]"
-                verdict = ("pass" if e.get("passes") else "FAIL") if e["retrained"] else "-"
-                ctl.append([det, name, f"{e['auc']:.3f}", ci, "yes" if e["retrained"] else "no", verdict])
-        if "attacked" in c:
-            ctl.append([det, "attacked", f"{c['attacked']['auc']:.3f}", "-", "no", "-"])
+    for det, c in res.controls.items():
+        for name in CONTROLS:
+            e = getattr(c, name)
+            ci = "-" if e.ci is None or e.ci[0] is None else f"[{e.ci[0]:.3f}, {e.ci[1]:.3f}]"
+            verdict = ("pass" if e.passes else "FAIL") if e.retrained else "-"
+            ctl.append([det, name, f"{e.auc:.3f}", ci, "yes" if e.retrained else "no", verdict])
+        ctl.append([det, "attacked", f"{c.attacked.auc:.3f}", "-", "no", "-"])
     if ctl:
         out.append(_table("Negative controls (observation stream, every point and pattern pooled)",
                           ["detector", "control", "AUC", "95 % CI", "retrained", "within 0.05 of 0.5"], ctl))
-    t = report["timings"]
-    out.append(f"Data generation {t['data_generation_s']:.1f} s; this run {t['this_run_wall_s']:.1f} s wall; "
-               f"{len(report['resumed'])} stage(s) resumed from {report['output']}")
+    t, meta = rep.metadata.timings, rep.metadata
+    out.append(f"Data generation {t.data_generation_s:.1f} s; this run {t.this_run_wall_s:.1f} s wall; "
+               f"{len(meta.resumed)} stage(s) resumed from {meta.output}")
     return "\n\n".join(out)
 
 
-def readme_table(report: dict[str, Any], stream: str = "observation") -> str:
+def readme_table(report: CampaignReport | dict[str, Any], stream: str = "observation") -> str:
     """The README's floors table (markdown) from a report: sustained floors, deg / mm / physical mm."""
-    cfg = report["config"]
+    rep = as_report(report)
+    cfg = rep.config
     rows: dict[tuple[str, str, str, str], Row] = {}
-    for r in map(Row.from_json, report["rows"]):
+    for r in rep.rows:
         rows.setdefault((r.stream, r.detector, r.point, r.pattern), r)  # the first, as _row finds it
-    dets = [d for d in cfg["detectors"] if d != "slow_path"]
+    dets = [d for d in cfg.detectors if d != "slow_path"]
     names = {"lstm": "LSTM fast path", "torque_motion": "torque-to-motion", "tracking": "tracking error"}
     lines = ["| point | pattern | " + " | ".join(names.get(d, d) for d in dets) + " |",
              "|---|---|" + "---|" * len(dets)]
-    for point in report["points_evaluated"]:
-        for pattern in cfg["patterns"]:
+    for point in rep.results.points_evaluated:
+        for pattern in cfg.patterns:
             cells = []
             for d in dets:
                 r = rows.get((stream, d, point, pattern))

@@ -144,8 +144,10 @@ def run(args: argparse.Namespace) -> int:
                               log=None if progress else lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
     finally:
         close(executor)
-    report = {"kind": "floors", "command": command_line("floors"), **report}
-    write_json(args.json, report, indent=1)
+    import dataclasses
+
+    report = dataclasses.replace(report, metadata=dataclasses.replace(report.metadata, command=command_line("floors")))
+    write_json(args.json, report.to_json(), indent=1)
     print(format_table(report))
     where = report_dir(args)
     if where is not None:

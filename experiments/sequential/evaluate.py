@@ -83,7 +83,7 @@ from detectors.sequential import (
 )
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
-from experiments.campaign.hours import Lane, iter_hours, load_manifest
+from experiments.campaign.hours import HoursManifest, iter_hours, load_manifest
 from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism
 from experiments.campaign.sessions import load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
@@ -193,10 +193,9 @@ def _standardisers(out: Path, report: dict[str, Any], dets: dict[str, Any]) -> d
     return {n: Standardiser.fit(d.score(clean)) for n, d in dets.items()}
 
 
-def _conditions(manifest: dict[str, Any], session: np.ndarray) -> np.ndarray:
+def _conditions(manifest: HoursManifest, session: np.ndarray) -> np.ndarray:
     """The lane condition (``generator/load``) of each clean-hour decision, from its lane's name."""
-    condition = {Lane(**{**ln, "segment_splits": tuple(ln["segment_splits"])}).name: f"{ln['generator']}/{ln['load']}"
-                 for ln in manifest["lanes"]}
+    condition = {ln.name: f"{ln.generator}/{ln.load}" for ln in manifest.lanes}
     return np.array([condition[s] for s in session.tolist()], dtype=object)
 
 
@@ -233,10 +232,10 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
     manifest = load_manifest(root)
     if manifest is None:
         raise FileNotFoundError(f"{root}: the clean hours are not complete")
-    rate = float(manifest["row_rate_hz"])
+    rate = manifest.row_rate_hz
     parts: dict[str, list[np.ndarray]] = {n: [] for n in dets}
     meta: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    bar = progress_bar(progress, len(manifest["files"]), "score clean hours", "chunk")
+    bar = progress_bar(progress, len(manifest.files), "score clean hours", "chunk")
     for split, w in iter_hours(root, manifest, "observation"):
         meta.append((np.asarray(w.session), np.asarray(w.t_start), np.asarray(split)))
         for n, d in dets.items():
@@ -258,7 +257,7 @@ def clean_hour_budgets(out: Path, report: dict[str, Any], dets: dict[str, Any], 
                   "calibration_streams": len(cal), "measurement_streams": len(meas),
                   "clean_z_mean": {"calibration": float(np.mean(np.concatenate(cal))) if cal else None,
                                    "measurement": float(np.mean(np.concatenate(meas))) if meas else None}}
-    return {"row_rate_hz": rate, "hours": manifest["hours"], "decisions": manifest["decisions"], "detectors": res}
+    return {"row_rate_hz": rate, "hours": manifest.hours, "decisions": manifest.decisions, "detectors": res}
 
 
 def _save_streams(path: Path, streams: list[Any], dets: dict[str, Any], rate: float) -> None:
@@ -540,7 +539,7 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     wall: dict[str, float] = {}
     t = time.perf_counter()
     say(f"campaign {ccfg.name}: sessions, clean hours, fitted detectors")
-    report = run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say, step_rate=step_rate)
+    report = run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say, step_rate=step_rate).to_json()
     wall["campaign_s"] = time.perf_counter() - t
     _, parallel = job_parallelism(LocalExecutor(1), threads)
     stepped = {"persistent_trials": 0, "adaptive": 0}  # ticks the engine stepped, per stage
