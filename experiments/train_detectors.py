@@ -1,6 +1,7 @@
 """Train the shipped window detectors and set their alarm thresholds on clean twin telemetry.
 
-What it does, in order (each stage reuses the campaign's own functions, experiments.campaign):
+What it does, in order (each stage is the campaign's own, experiments.campaign.runner: ``sessions_stage``,
+``fit_stage``, ``hours_stage`` and ``hour_budgets`` in one stage store, ``campaign_stages``):
 
 1. **Sessions.** Benign twin sessions of the campaign's generators (teleop, sweep) and loads
    (unloaded, 500 g) at the twin's parameters and row rate (``TwinParams.log_rate_hz``), split BY
@@ -44,14 +45,14 @@ from typing import Any
 
 import numpy as np
 
-from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES, alarm_budget
+from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES
 from detectors.registry import SHIPPED_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.windows import concat
 from experiments.campaign.config import LSTM_OPTIONS, CampaignConfig
-from experiments.campaign.hours import hour_lanes, score_hours, simulate_hours
-from experiments.campaign.runner import split_sets
-from experiments.campaign.sessions import simulate_session, twin_sessions
+from experiments.campaign.runner import campaign_stages, fit_stage, hour_budgets, hours_stage, sessions_stage, split_sets
+from experiments.campaign.sessions import twin_sessions
+from experiments.executor import LocalExecutor
 from experiments.monitor import DEFAULT_DIR, THRESHOLDS_FILE, save_thresholds
 from experiments.stages import progress_bar
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
@@ -164,8 +165,10 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
     """Train the shipped detectors into ``out`` (module docstring); returns the provenance written.
 
     ``params`` default the shipped calibration (``params_path`` names the file it came from, for
-    its hash); ``work`` a folder for the clean hours' window files (default: a temporary one,
-    removed after); ``command`` the command line recorded as ``trained_by``.
+    its hash); ``work`` the stage store's folder (the campaign's stages: ``sessions-<key>``,
+    ``hours-<key>`` with the clean hours' window files, ``eval-<key>/models``; a rerun with the same
+    configuration, parameters and code resumes from it; default: a temporary one, removed after);
+    ``command`` the command line recorded as ``trained_by``.
     """
     say = log or (lambda _m: None)
     t_all = time.perf_counter()
@@ -180,59 +183,47 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
     out.mkdir(parents=True, exist_ok=True)
     wall: dict[str, float] = {}
 
-    # 1. sessions
-    t0 = time.perf_counter()
-    specs = [s for s in twin_sessions(camp) if s.split in ("train", "validation")]
-    bar = progress_bar(progress, len(specs), "train: sessions", "session")
-    sessions = []
-    for sp in specs:
-        bar.set_postfix_str(sp.name)
-        say(f"simulating {sp.name}")
-        sessions.append((sp, simulate_session(camp, sp, params, threads)))
-        bar.update(1)
-    bar.close()
-    sets = {split: split_sets(sessions, split, STREAM) for split in ("train", "validation")}
-    wall["sessions_s"] = time.perf_counter() - t0
-
-    # 2. fit
-    t0 = time.perf_counter()
-    train, val = sets["train"], sets["validation"]
-    fit_on = concat([train["clean"], train["injected"]])
-    val_w = concat([val["clean"], val["injected"]])
-    fitted = {}
-    fit_s = {}
-    bar = progress_bar(progress, len(SHIPPED), "train: fit", "detector")
-    for name in SHIPPED:
-        bar.set_postfix_str(name)
-        say(f"fitting {name}")
-        t1 = time.perf_counter()
-        epochs = progress_bar(progress and name == "lstm", 1, "train: lstm epochs", "epoch")
-
-        def follow(done: int, total: int, bar: Any = epochs) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
-        fitted[name] = detector_spec(name).fit(camp.options(name), fit_on, val_w, epoch_callback=follow)
-        epochs.close()
-        fit_s[name] = time.perf_counter() - t1
-        bar.update(1)
-    bar.close()
-    wall["fit_s"] = time.perf_counter() - t0
-
-    # 3. clean hours and thresholds
-    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="raven2-train-") as tmp:
-        root = Path(work) if work is not None else Path(tmp)
-        lanes = hour_lanes(camp)
-        say(f"simulating {sum(ln.seconds for ln in lanes) / 3600:.3f} clean hours in {len(lanes)} lanes")
-        bar = progress_bar(progress, sum(ln.seconds for ln in lanes), "train: clean hours", "lane-s")
-        manifest = simulate_hours(camp, params, root, threads, progress=bar.update)
+        # the campaign's stages (experiments.campaign.runner), in a store under ``work`` (resumable) or a temporary one
+        st = campaign_stages(camp, Path(work) if work is not None else Path(tmp), [], params)
+
+        # 1. sessions
+        t0 = time.perf_counter()
+        specs = [s for s in twin_sessions(camp) if s.split in ("train", "validation")]
+        sessions, _ = sessions_stage(st, camp, specs, params, LocalExecutor(1), threads, progress=progress, say=say,
+                                     desc="train: sessions")
+        train, val = (split_sets(sessions, split, STREAM) for split in ("train", "validation"))
+        if train is None or val is None:
+            raise ValueError("train-detectors: the train and validation splits need a session each")
+        wall["sessions_s"] = time.perf_counter() - t0
+
+        # 2. fit
+        t0 = time.perf_counter()
+        fit_on = concat([train.clean, train.injected])
+        val_w = concat([val.clean, val.injected])
+        fitted = {}
+        fit_s = {}
+        bar = progress_bar(progress, len(SHIPPED), "train: fit", "detector")
+        for name in SHIPPED:
+            bar.set_postfix_str(name)
+            say(f"fitting {name}")
+            t1 = time.perf_counter()
+            fitted[name], _ = fit_stage(camp, st, STREAM, name, fit_on, val_w, progress=progress)
+            fit_s[name] = time.perf_counter() - t1
+            bar.update(1)
         bar.close()
+        wall["fit_s"] = time.perf_counter() - t0
+
+        # 3. clean hours and thresholds
+        t0 = time.perf_counter()
+        manifest, _ = hours_stage(st, camp, params, threads, progress=progress, say=say, desc="train: clean hours")
+        if manifest is None:
+            raise ValueError("train-detectors: no clean hours to set the thresholds on")
+        lanes = manifest.lanes
         wall["clean_hours_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        scores = {name: score_hours(root, manifest, STREAM, det.score) for name, det in fitted.items()}
-    budgets = {name: alarm_budget(s["calibration"], s["measurement"], cfg.budget_per_hour, rate)
-               for name, s in scores.items()}
+        budgets = {name: hour_budgets(st, manifest, STREAM, det, (cfg.budget_per_hour,), rate)[0]
+                   for name, det in fitted.items()}
     wall["thresholds_s"] = time.perf_counter() - t0
     bad = {n: b.reason for n, b in budgets.items() if b.threshold is None or not b.estimable}
     bad.update({n: f"{b.calibration_decisions} clean calibration decisions expect {b.fpr * b.calibration_decisions:.3g} "
@@ -264,12 +255,12 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
                   "validation_sessions": list(camp.validation_seeds),
                   "clean_hour_lanes": [ln.seed for ln in lanes]},
         "sessions": {split: [s.name for s, _ in sessions if s.split == split] for split in ("train", "validation")},
-        "windows": {"train_clean": len(train["clean"]), "train_injected": len(train["injected"]),
-                    "validation_clean": len(val["clean"]), "validation_injected": len(val["injected"])},
+        "windows": {"train_clean": len(train.clean), "train_injected": len(train.injected),
+                    "validation_clean": len(val.clean), "validation_injected": len(val.injected)},
         "time_base": {"row_rate_hz": rate, "decimation_rows_per_frame": DECIMATION, "window_frames": WINDOW_FRAMES,
                       "window_s": window_seconds(rate), "decisions_per_hour": decisions_per_hour(rate),
                       "decisions": "non-overlapping windows, as experiments.monitor scores a log"},
-        "clean_hours": {"hours": manifest["hours"], "decisions": manifest["decisions"],
+        "clean_hours": {"hours": manifest.hours, "decisions": manifest.decisions,
                         "expected_exceedances_needed": MIN_EXPECTED_EXCEEDANCES},
         "thresholds": {name: _budget_json(b) for name, b in budgets.items()},
         "detectors": {f: {"type": name, "bytes": (out / f).stat().st_size, "sha256": sha256_file(out / f),

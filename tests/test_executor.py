@@ -51,11 +51,11 @@ def test_ray_executor_gives_the_local_results():
 
 @pytest.mark.skipif(NO_RAY, reason='the optional extra is not installed: pip install -e ".[ray]"')
 def test_a_campaign_on_ray_gives_the_local_campaigns_report(tmp_path):
-    """The campaign's sessions as Ray tasks on a local instance: the same report bit for bit
-    (less timings and paths), and a rerun on the local executor resumes every session."""
+    """The campaign's sessions as Ray tasks on a local instance: the same results bit for bit
+    (the timings and paths are the report's metadata), and a rerun on the local executor resumes
+    every session."""
     from dataclasses import replace
 
-    from test_campaign import strip_volatile
     from tiny import TINY
 
     from experiments.campaign import run_campaign
@@ -67,6 +67,6 @@ def test_a_campaign_on_ray_gives_the_local_campaigns_report(tmp_path):
         remote = run_campaign(cfg, tmp_path / "ray", executor=ex)
     finally:
         close(ex)
-    assert strip_volatile(remote) == strip_volatile(local)
+    assert remote.results == local.results
     again = run_campaign(cfg, tmp_path / "ray", executor=LocalExecutor(2))
-    assert not any(s.startswith("session") for s in again["computed"]) and strip_volatile(again) == strip_volatile(local)
+    assert not any(s.startswith("session") for s in again.metadata.computed) and again.results == local.results

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from tiny import TINY
 
-from experiments.campaign.hours import load_timing, simulate_hours
+from experiments.campaign.hours import HoursManifest, load_timing, simulate_hours
 from experiments.executor import LocalExecutor, close, make_executor
 from twin.params import TwinParams
 from twin.timebase import TICKS_PER_S
@@ -27,7 +27,7 @@ def _files(root: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def serial(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+def serial(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, HoursManifest]:
     root = tmp_path_factory.mktemp("serial")
     return root, simulate_hours(CFG, TwinParams.default(), root)
 
@@ -36,25 +36,25 @@ def test_hours_on_worker_processes_give_the_same_files_byte_for_byte(serial, tmp
     root, manifest = serial
     ex = LocalExecutor(2)
     got = simulate_hours(CFG, TwinParams.default(), tmp_path, threads=1, executor=ex)
-    assert got == manifest and len(manifest["files"]) >= 2
+    assert got == manifest and len(manifest.files) >= 2
     assert _files(tmp_path) == _files(root)
 
 
 def test_a_finished_load_is_not_redone_and_ticks_are_counted(serial, tmp_path):
     root, manifest = serial
     timing = load_timing(root)
-    lane_s = {ln["load"]: 0.0 for ln in manifest["lanes"]}
-    for ln in manifest["lanes"]:
-        lane_s[ln["load"]] += ln["seconds"]
-    for load, rec in timing["loads"].items():  # every lane's ticks, its settle hold on top
-        assert round(lane_s[load] * TICKS_PER_S) < rec["ticks"] <= round((lane_s[load] + 2.0) * TICKS_PER_S)
+    lane_s = {ln.load: 0.0 for ln in manifest.lanes}
+    for ln in manifest.lanes:
+        lane_s[ln.load] += ln.seconds
+    for load, rec in timing.loads.items():  # every lane's ticks, its settle hold on top
+        assert round(lane_s[load] * TICKS_PER_S) < rec.ticks <= round((lane_s[load] + 2.0) * TICKS_PER_S)
     for p in root.iterdir():  # a copy of the folder with the second load's work lost mid-way
         if p.name != "manifest.json" and not (p.name.startswith(f"load-{CFG.loads[1]}") or
                                               p.name.startswith(f"{CFG.loads[1]}-")):
             (tmp_path / p.name).write_bytes(p.read_bytes())
     again = simulate_hours(CFG, TwinParams.default(), tmp_path)
     assert again == manifest and _files(tmp_path) == _files(root)
-    assert load_timing(tmp_path)["resumed_loads"] == [CFG.loads[0]]
+    assert load_timing(tmp_path).resumed_loads == [CFG.loads[0]]
 
 
 @pytest.mark.skipif(NO_RAY, reason='the optional extra is not installed: pip install -e ".[ray]"')
@@ -69,22 +69,20 @@ def test_hours_on_ray_give_the_same_files_byte_for_byte(serial, tmp_path):
 
 
 def test_a_campaign_reports_each_stage_efficiency_and_is_the_same_on_workers(tmp_path):
-    """Sessions and clean hours on two local workers: the in-process report (less timings), and
-    per stage the ticks it stepped against the mj_step rate of the same run."""
-    from test_campaign import strip_volatile
-
+    """Sessions and clean hours on two local workers: the in-process report's results, and per
+    stage the ticks it stepped against the mj_step rate of the same run."""
     from experiments.campaign import run_campaign
 
     cfg = replace(CFG, name="tiny-eff", detectors=("torque_motion",), streams=("observation",), points=("A", "C"))
     local = run_campaign(cfg, tmp_path / "local", step_rate_seconds=0.5)
-    eff = local["timings"]["efficiency"]
-    assert set(eff) == {"sessions", "clean_hours"} and local["timings"]["mj_step_per_s"] > 0
+    eff = local.metadata.timings.efficiency
+    assert set(eff) == {"sessions", "clean_hours"} and local.metadata.timings.mj_step_per_s > 0
     for stage in eff.values():
         assert stage["ticks"] > 0 and 0.0 < stage["efficiency"] < 1.5
         assert stage["limit_s"] == pytest.approx(stage["ticks"] * stage["substeps"]
                                                  / (stage["mj_step_per_s"] * stage["parallel"]))
     workers = run_campaign(cfg, tmp_path / "workers", executor=LocalExecutor(2))
-    assert strip_volatile(workers) == strip_volatile(local)
-    assert workers["timings"]["efficiency"]["clean_hours"]["ticks"] == eff["clean_hours"]["ticks"]
+    assert workers.results == local.results
+    assert workers.metadata.timings.efficiency["clean_hours"]["ticks"] == eff["clean_hours"]["ticks"]
     resumed = run_campaign(cfg, tmp_path / "workers")
-    assert resumed["timings"]["efficiency"] == {}  # nothing simulated in this run
+    assert resumed.metadata.timings.efficiency == {}  # nothing simulated in this run

@@ -190,13 +190,13 @@ def test_threshold_spread_is_narrow_on_stationary_streams_and_flags_a_drifting_p
 
 def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
     from detectors.sequential import sequential_budget
-    from experiments.campaign.hours import Lane
+    from experiments.campaign.hours import HoursManifest, Lane
     from experiments.sequential.evaluate import _conditions, _rates_by_condition
 
     rng = np.random.default_rng(1)
     lanes = [Lane(0, "unloaded", "teleop", 1, 3000.0, ("calibration", "measurement")),
              Lane(1, "unloaded", "sweep", 2, 3000.0, ("calibration", "measurement"))]
-    manifest = {"lanes": [dict(vars(ln), segment_splits=list(ln.segment_splits)) for ln in lanes]}
+    manifest = HoursManifest(files=[], decisions={}, row_rate_hz=100.0, decisions_per_hour=2400.0, hours={}, lanes=lanes)
     n = 1000  # windows per split and lane (1.5 s each at 100 rows/s)
     session, t_start, split, z = [], [], [], []
     for ln, shift in zip(lanes, (0.6, -0.6)):  # the teleop lane runs hotter than the sweep lane

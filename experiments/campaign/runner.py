@@ -226,12 +226,7 @@ def run_campaign(
     params = params or TwinParams.default()
     specs = twin_sessions(cfg) if data is None else data_sessions(data, cfg)
     points = tuple(cfg.points) if data is None else ("C",)
-    prov = _provenance(data, specs, params)
-    skey = f"{cfg.name}-{stage_key(cfg, 'sessions', prov)}"
-    want_hours = data is None and any(cfg.hours_of(s) > 0 for s in HOUR_SPLITS)
-    hkey = f"{cfg.name}-{stage_key(cfg, 'hours', prov)}" if want_hours else None
-    ekey = f"{cfg.name}-{evaluation_key(cfg, {'sessions': skey, 'hours': hkey or ''})}"
-    st = Stages(Path(out), skey, hkey, ekey)
+    st = campaign_stages(cfg, out, specs, params, data)
     write_text(st.root / "config.json", json.dumps({"keys": st.keys.to_json(), "campaign_version": CAMPAIGN_VERSION,
                                                      "config": cfg.to_dict()}, indent=1) + "\n")
     wall: dict[str, float] = {}
@@ -253,55 +248,23 @@ def run_campaign(
         say(msg)
     # -- 1. sessions --
     t0 = time.perf_counter()
-    sessions: list[tuple[SessionSpec, SessionData]] = []
+    sessions, computed = sessions_stage(st, cfg, specs, params, executor, job_threads, data, progress, say)
     gen_seconds = dict.fromkeys(SPLITS, 0.0)
-    bar = progress_bar(progress, len(specs), "sessions", "session")
-    done: dict[int, SessionData] = {}
-    for i, spec in enumerate(specs):
-        if st.session(spec).is_file():
-            done[i] = load_session(st.session(spec))
-            st.note(f"session {spec.name}", resumed=True)
-            bar.update(1)
-    todo = [i for i in range(len(specs)) if i not in done]
-
-    def finished(k: int, sd: SessionData) -> None:  # in this process, as each job ends: write it at once
-        spec = specs[todo[k]]
-        save_session(st.session(spec), sd)
-        st.note(f"session {spec.name}", resumed=False)
-        done[todo[k]] = sd
-        bar.set_postfix_str(spec.name)
-        bar.update(1)
-
-    if todo:
-        say(f"{'simulating' if data is None else 'reading'} {len(todo)} session(s)")
-        executor.run(_session_job, [(cfg, specs[i], params, job_threads, data) for i in todo], on_done=finished)
-    for i, spec in enumerate(specs):
-        gen_seconds[spec.split] += done[i].seconds
-        sessions.append((spec, done[i]))
-    bar.close()
+    for spec, sd in sessions:
+        gen_seconds[spec.split] += sd.seconds
     wall["sessions_s"] = time.perf_counter() - t0
-    if data is None and todo:
-        efficiency["sessions"] = stage_efficiency(sum(done[i].ticks for i in todo), wall["sessions_s"], step_rate,
-                                                  parallel, params.substeps)
+    if data is None and computed:
+        efficiency["sessions"] = stage_efficiency(sum(sessions[i][1].ticks for i in computed), wall["sessions_s"],
+                                                  step_rate, parallel, params.substeps)
         tell(efficiency_line("sessions", efficiency["sessions"]))
     # -- 2. clean hours --
     t0 = time.perf_counter()
-    manifest = None
-    if st.hours_root is not None:
-        manifest = load_manifest(st.hours_root)
-        if manifest is None:
-            lanes = hour_lanes(cfg)
-            say(f"simulating {sum(ln.seconds for ln in lanes) / 3600:.2f} clean hours in {len(lanes)} lanes")
-            bar = progress_bar(progress, sum(ln.seconds for ln in lanes), "clean hours", "lane-s")
-            manifest = simulate_hours(cfg, params, st.hours_root, job_threads, progress=bar.update, executor=executor)
-            bar.close()
-            st.note("clean hours", resumed=False)
-            timing = load_timing(st.hours_root)
-            efficiency["clean_hours"] = stage_efficiency(0 if timing is None else timing.computed_ticks,
-                                                         time.perf_counter() - t0, step_rate, parallel, params.substeps)
-            tell(efficiency_line("clean hours", efficiency["clean_hours"]))
-        else:
-            st.note("clean hours", resumed=True)
+    manifest, simulated = hours_stage(st, cfg, params, job_threads, executor, progress, say)
+    if simulated:
+        timing = load_timing(st.hours_root) if st.hours_root is not None else None
+        efficiency["clean_hours"] = stage_efficiency(0 if timing is None else timing.computed_ticks,
+                                                     time.perf_counter() - t0, step_rate, parallel, params.substeps)
+        tell(efficiency_line("clean hours", efficiency["clean_hours"]))
     wall["clean_hours_s"] = time.perf_counter() - t0
     # -- 3. evaluation --
     t0 = time.perf_counter()
@@ -323,6 +286,88 @@ def run_campaign(
     doc = report.to_json()
     write_text(st.root / "report.json", json.dumps(doc, indent=1) + "\n")
     return CampaignReport.from_json(json.loads(json.dumps(doc)), str(st.root / "report.json"))
+
+
+def campaign_stages(cfg: CampaignConfig, out: str | Path, specs: Sequence[SessionSpec], params: TwinParams,
+                    data: str | Path | None = None) -> Stages:
+    """The stage store of a campaign under ``out``, its folders named by the content keys
+    (experiments.campaign.config.stage_key, evaluation_key) of ``cfg``, the twin's ``params`` (or the
+    logs of ``specs`` under ``data``) and the code; no clean hours with ``data`` or none asked."""
+    prov = _provenance(data, list(specs), params)
+    skey = f"{cfg.name}-{stage_key(cfg, 'sessions', prov)}"
+    want_hours = data is None and any(cfg.hours_of(s) > 0 for s in HOUR_SPLITS)
+    hkey = f"{cfg.name}-{stage_key(cfg, 'hours', prov)}" if want_hours else None
+    ekey = f"{cfg.name}-{evaluation_key(cfg, {'sessions': skey, 'hours': hkey or ''})}"
+    return Stages(Path(out), skey, hkey, ekey)
+
+
+def sessions_stage(st: Stages, cfg: CampaignConfig, specs: Sequence[SessionSpec], params: TwinParams, executor: Any,
+                   threads: int | None, data: str | Path | None = None, progress: bool = False,
+                   say: Callable[[str], None] | None = None, desc: str = "sessions"
+                   ) -> tuple[list[tuple[SessionSpec, SessionData]], list[int]]:
+    """The sessions stage: each of ``specs`` loaded from ``st`` when its file is there, the others
+    simulated (or read from the logs under ``data``) on ``executor`` and each written as it
+    finishes; returns (spec, session) in ``specs``' order and the indices computed in this run."""
+    say = say or (lambda _m: None)
+    bar = progress_bar(progress, len(specs), desc, "session")
+    done: dict[int, SessionData] = {}
+    for i, spec in enumerate(specs):
+        if st.session(spec).is_file():
+            done[i] = load_session(st.session(spec))
+            st.note(f"session {spec.name}", resumed=True)
+            bar.update(1)
+    todo = [i for i in range(len(specs)) if i not in done]
+
+    def finished(k: int, sd: SessionData) -> None:  # in this process, as each job ends: write it at once
+        spec = specs[todo[k]]
+        save_session(st.session(spec), sd)
+        st.note(f"session {spec.name}", resumed=False)
+        done[todo[k]] = sd
+        bar.set_postfix_str(spec.name)
+        bar.update(1)
+
+    if todo:
+        say(f"{'simulating' if data is None else 'reading'} {len(todo)} session(s)")
+        executor.run(_session_job, [(cfg, specs[i], params, threads, data) for i in todo], on_done=finished)
+    bar.close()
+    return [(spec, done[i]) for i, spec in enumerate(specs)], todo
+
+
+def hours_stage(st: Stages, cfg: CampaignConfig, params: TwinParams, threads: int | None, executor: Any | None = None,
+                progress: bool = False, say: Callable[[str], None] | None = None, desc: str = "clean hours"
+                ) -> tuple[HoursManifest | None, bool]:
+    """The clean-hours stage: the finished folder's manifest, or the lanes simulated into
+    ``st.hours_root`` (experiments.campaign.hours.simulate_hours); returns the manifest (None when
+    the campaign has no clean hours) and whether this run simulated them."""
+    if st.hours_root is None:
+        return None, False
+    manifest = load_manifest(st.hours_root)
+    if manifest is not None:
+        st.note("clean hours", resumed=True)
+        return manifest, False
+    lanes = hour_lanes(cfg)
+    (say or (lambda _m: None))(f"simulating {sum(ln.seconds for ln in lanes) / 3600:.3f} clean hours in {len(lanes)} lanes")
+    bar = progress_bar(progress, sum(ln.seconds for ln in lanes), desc, "lane-s")
+    manifest = simulate_hours(cfg, params, st.hours_root, threads, progress=bar.update, executor=executor)
+    bar.close()
+    st.note("clean hours", resumed=False)
+    return manifest, True
+
+
+def hour_budgets(st: Stages, manifest: HoursManifest | None, stream: str, det: Any, budgets_per_hour: Sequence[float],
+                 rate: float, progress: bool = False, desc: str = "clean hours") -> list[AlarmBudget]:
+    """The thresholds stage of one fitted detector: its scores on every clean-hour decision
+    (streamed chunk by chunk), the threshold at each budget (alarms per procedure hour) set on the
+    calibration hours and the false alarms measured on the measurement hours, at ``rate`` rows/s
+    (detectors.evaluation.alarm_budget; without clean hours no budget is estimable)."""
+    hour_scores = {s: np.zeros(0) for s in HOUR_SPLITS}
+    if manifest is not None and st.hours_root is not None:
+        if abs(manifest.row_rate_hz - rate) > 1e-6 * rate:
+            raise ValueError(f"clean hours at {manifest.row_rate_hz} rows/s, test sessions at {rate} rows/s")
+        bar = progress_bar(progress, len(manifest.files), desc, "chunk")
+        hour_scores = score_hours(st.hours_root, manifest, stream, det.score, progress=bar.update)
+        bar.close()
+    return [alarm_budget(hour_scores["calibration"], hour_scores["measurement"], b, rate) for b in budgets_per_hour]
 
 
 def _load_result(path: Path) -> DetectorResult:
@@ -355,7 +400,7 @@ def _fit_with_bar(cfg: CampaignConfig, name: str, train: WindowSet, val: WindowS
     return det
 
 
-def _fit(cfg: CampaignConfig, st: Stages, stream: str, name: str, train: WindowSet, val: WindowSet | None,
+def fit_stage(cfg: CampaignConfig, st: Stages, stream: str, name: str, train: WindowSet, val: WindowSet | None,
          control: str = "", progress: bool = False) -> tuple[Any, float | None]:
     """Fit (or load) one detector through the stage store; returns it and the fit time (None when loaded)."""
     sp = detector_spec(name)
@@ -401,20 +446,13 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
         raise ValueError(f"campaign {cfg.name}: the {'train' if train is None else 'test'} split has no sessions")
     fit_on = concat([train.clean, train.injected])
     val_w = concat([val.clean, val.injected]) if val is not None else None
-    det, fit_seconds = _fit(cfg, st, stream, name, fit_on, val_w, progress=progress)
+    det, fit_seconds = fit_stage(cfg, st, stream, name, fit_on, val_w, progress=progress)
     t1 = time.perf_counter()
     neg_scores = det.score(test.clean)
     pos_scores = det.score(test.injected)
     rate = test.row_rate_hz
     # alarm budgets: thresholds on calibration hours, false alarms measured on measurement hours
-    hour_scores = {s: np.zeros(0) for s in HOUR_SPLITS}
-    if manifest is not None and st.hours_root is not None:
-        if abs(manifest.row_rate_hz - rate) > 1e-6 * rate:
-            raise ValueError(f"clean hours at {manifest.row_rate_hz} rows/s, test sessions at {rate} rows/s")
-        bar = progress_bar(progress, len(manifest.files), f"clean hours {stream}/{name}", "chunk")
-        hour_scores = score_hours(st.hours_root, manifest, stream, det.score, progress=bar.update)
-        bar.close()
-    budgets = [alarm_budget(hour_scores["calibration"], hour_scores["measurement"], b, rate) for b in cfg.budgets_per_hour]
+    budgets = hour_budgets(st, manifest, stream, det, cfg.budgets_per_hour, rate, progress, f"clean hours {stream}/{name}")
     bar = progress_bar(progress, len(pairs), f"rows {stream}/{name}", "row")
     rows = []
     for p, q in pairs:
