@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES
+from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES, AlarmBudget
 from detectors.registry import SHIPPED_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.windows import concat
@@ -274,7 +274,9 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
     return prov
 
 
-def _budget_json(b: Any) -> dict[str, Any]:
+def _budget_json(b: AlarmBudget) -> dict[str, Any]:
+    """provenance.json's shape of an alarm budget (dataclasses.asdict's order and two notes; the campaign
+    writes the same fields in experiments.records.BUDGET_KEYS' order: the committed files keep each)."""
     d = dataclasses.asdict(b)
     d["threshold_set_on"] = "calibration clean hours"
     d["rate_measured_on"] = "measurement clean hours (other lanes, other seeds)"

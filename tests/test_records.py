@@ -99,7 +99,7 @@ def test_every_committed_floors_file_is_a_typed_report_that_writes_back_unchange
     typed = report.campaign
     assert isinstance(typed, CampaignReport) and typed.rows == report.rows
     assert json.dumps(typed.to_json()) == json.dumps(doc)  # key for key, in order
-    assert set(typed.metadata.to_json()) | {"command"} <= set(RUN_METADATA) | {"command"}
+    assert set(typed.metadata.to_json()) <= set(RUN_METADATA)  # (the command, when there is one, leads the JSON)
     assert not set(typed.results.to_json()) & set(RUN_METADATA)
     assert CampaignReport.from_json(json.loads(json.dumps(doc))) == typed
 

@@ -11,6 +11,11 @@ Keys (experiments/campaign/config.py): the data stages are keyed by the fields t
 twin's parameters (or the logs' identities) and the simulation code; the evaluation by both
 data keys, the evaluation fields and the evaluation code. Progress bars (tqdm, on stderr) show
 counts and the time left on every long stage when ``progress`` is true.
+
+The stages are functions of one stage store (``Stages``, an experiments.stages.StageStore named by
+``campaign_stages``): ``sessions_stage``, ``hours_stage``, ``fit_stage`` and ``hour_budgets``
+(thresholds on the clean hours), which experiments.train_detectors composes too; the report is an
+experiments.records.CampaignReport.
 """
 
 from __future__ import annotations
