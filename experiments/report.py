@@ -23,13 +23,11 @@ import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from experiments.records import load_report
+from experiments.reports import Report, load_report
+from experiments.sequential.record import SequentialReport
 from twin.atomic import write_text
-
-if TYPE_CHECKING:
-    from experiments.sequential.record import SequentialReport
 
 #: Report layout version.
 REPORT_VERSION = 1
@@ -749,28 +747,22 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
     """Write ``out/report.md`` and its PNG figures from floors and cross-check JSON reports;
     returns the Markdown's path. ValueError naming the file for anything else."""
     out = Path(out)
-    docs = []
-    for p in map(Path, paths):
-        report = load_report(p)
-        docs.append((p, report.doc, report.kind))
+    reports: list[Report] = [load_report(p) for p in map(Path, paths)]
     lines = ["# RAVEN II twin: results report", "",
              "Every figure and table below is drawn from the JSON named in its section header, which was made by the "
              "command quoted there; nothing is recomputed here. Regenerate with `raven2-twin report "
-             + " ".join(str(p) for p, _, _ in docs) + f" --out {out}`.", ""]
+             + " ".join(str(r.path) for r in reports) + f" --out {out}`.", ""]
     used: set[str] = set()
     said: set[str] = set()
-    for p, doc, kind in docs:
-        tag = p.stem
+    for r in reports:
+        tag = r.path.stem
         while tag in used:
             tag += "_"
         used.add(tag)
-        if kind == "sequential":
-            # the record module only, not the package's evaluation (experiments.sequential imports the twin)
-            from experiments.sequential.record import SequentialReport
-
-            lines += sequential_section(SequentialReport.from_json(doc, str(p)), str(p), out, tag, said)
+        if isinstance(r.record, SequentialReport):
+            lines += sequential_section(r.record, str(r.path), out, tag, said)
         else:
-            lines += {"crosscheck": crosscheck_section}.get(kind, floors_section)(doc, str(p), out, tag, said)
+            lines += {"crosscheck": crosscheck_section}.get(r.kind, floors_section)(r.doc, str(r.path), out, tag, said)
     md = out / "report.md"
     out.mkdir(parents=True, exist_ok=True)
     write_text(md, "\n".join(lines) + "\n")

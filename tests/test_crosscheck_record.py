@@ -11,7 +11,8 @@ import pytest
 
 from experiments.crosscheck import PAPER, CrosscheckReport, ratio_text, readme_table
 from experiments.crosscheck.record import join_timings, split_timings
-from experiments.records import Bound, RatioKind, load_report
+from experiments.records import Bound, RatioKind
+from experiments.reports import load_report
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED = sorted((ROOT / "results").glob("crosscheck*.json"))

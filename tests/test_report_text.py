@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from experiments import report as report_module
-from experiments.records import load_report
+from experiments.reports import load_report
 
 ROOT = Path(__file__).resolve().parents[1]
 

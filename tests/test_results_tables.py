@@ -12,7 +12,7 @@ import pytest
 
 from experiments.campaign.tables import readme_table
 from experiments.crosscheck import readme_table as crosscheck_table
-from experiments.records import load_report
+from experiments.reports import load_report
 
 ROOT = Path(__file__).resolve().parents[1]
 #: ``python -m MODULE results/X.json`` in a document -> the table function that command prints.

@@ -111,7 +111,7 @@ def test_config_keys_are_the_content_keys_of_the_same_document():
 
 
 def test_the_records_are_a_leaf_the_one_report_reader_may_import():
-    """experiments.records.load_report may read a sequential report into these records: the record
+    """experiments.reports.load_report may read a sequential report into these records: the record
     module reaches neither experiments.records nor the campaign's runner (no circle)."""
     import sys
 

@@ -1,17 +1,21 @@
-"""The one place the cross-check reads the campaign's report (experiments.campaign.run_campaign's
-result): its stage folders, its rows and alarm budgets typed, the results and run metadata it
-reports. When the campaign returns a typed report, this module is the one to change."""
+"""The one place the cross-check reads the campaign's report (experiments.records.CampaignReport,
+run_campaign's result): its stage folders, its rows and alarm budgets typed, the results and run
+metadata it reports (the campaign's config, controls and timings are recorded as the campaign
+wrote them, so they are taken from its JSON)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from detectors.evaluation import AlarmBudget
 from experiments.campaign.runner import Stages
 from experiments.crosscheck.record import CampaignPart, CampaignRun, budget_from_json, split_timings
 from experiments.records import Row
+
+if TYPE_CHECKING:
+    from experiments.records import CampaignReport
 
 
 @dataclass(frozen=True)
@@ -32,8 +36,9 @@ class CampaignSide:
         return self.part.alarm_budgets.get(f"{stream}/{detector}", [])
 
 
-def campaign_side(report: dict[str, Any], out: str | Path) -> CampaignSide:
+def campaign_side(campaign: CampaignReport, out: str | Path) -> CampaignSide:
     """Read run_campaign's report (written under ``out``); ValueError naming the key it lacks."""
+    report = campaign.to_json()  # the parts recorded verbatim: config, controls, timings
     try:
         keys = report["keys"]
         timings = report["timings"]
@@ -42,8 +47,8 @@ def campaign_side(report: dict[str, Any], out: str | Path) -> CampaignSide:
                    for k, v in report.get("alarm_budgets", {}).items()}
         part = CampaignPart(keys, report["config"], report["row_rate_hz"], report["session_counts"], controls, budgets)
         run = CampaignRun(report["output"], timings, control_timings)
-        rows = [Row.from_json(r) for r in report["rows"]]
-        return CampaignSide(Stages(Path(out), keys["sessions"], keys["hours"], keys["evaluation"]), part, run, rows,
+        rows: list[Row] = list(campaign.rows)
+        return CampaignSide(Stages.of(Path(out), campaign.keys), part, run, rows,
                             timings["this_run_wall_s"], timings.get("mj_step_per_s"))
     except KeyError as exc:
         raise ValueError(f"the campaign's report under {out} has no {exc} (not a report of this code's campaign)") from None

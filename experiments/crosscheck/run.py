@@ -19,7 +19,7 @@ from detectors.registry import PAPER_DETECTORS
 from detectors.registry import spec as detector_spec
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.rows import evaluate_row
-from experiments.campaign.runner import split_sets
+from experiments.campaign.runner import SplitSet, split_sets
 from experiments.campaign.sessions import SessionData, SessionSpec, data_sessions, load_session, twin_sessions
 from experiments.crosscheck.campaign_side import CampaignSide, campaign_side
 from experiments.crosscheck.compare import (
@@ -86,7 +86,7 @@ def model_stage(store: StageStore, cfg: CampaignConfig, camp: CampaignSide, spec
                                                                                      f"{path}: identification")
 
 
-def _analytic_rows(cfg: CampaignConfig, camp: CampaignSide, stream: str, name: str, test: dict[str, Any],
+def _analytic_rows(cfg: CampaignConfig, camp: CampaignSide, stream: str, name: str, test: SplitSet,
                    points: list[str]) -> list[Row]:
     """The analytic windows' rows of one (stream, detector), scored by the campaign's fitted
     detector against the campaign's negatives and budgets (``test``: the campaign's split_sets)."""
@@ -95,7 +95,7 @@ def _analytic_rows(cfg: CampaignConfig, camp: CampaignSide, stream: str, name: s
     if not sp.applies_to(stream) or not path.is_file():
         return []
     det = sp.load(path)
-    neg, pos = det.score(test["clean"]), det.score(test["injected"])
+    neg, pos = det.score(test.clean), det.score(test.injected)
     budgets = camp.budgets(stream, name)
     return [evaluate_row(cfg, p, q, stream, name, test, neg, pos, budgets) for p in points for q in cfg.patterns]
 
@@ -146,6 +146,8 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     analytic_rows: list[Row] = []
     for stream in cfg.streams:
         test = split_sets(list(zip(tests, analytic_sd)), "test", stream)
+        if test is None:
+            raise ValueError(f"campaign {cfg.name}: no test sessions to cross-check")
         for name in (d for d in cfg.detectors if d in PAPER_DETECTORS):
             analytic_rows += _analytic_rows(cfg, camp, stream, name, test, points)
             say(f"analytic rows {stream}/{name}")

@@ -64,7 +64,7 @@ def readme_table(report: CrosscheckReport | dict[str, Any], stream: str = REPORT
     html = {"<=": "&le; ", ">=": "&ge; "}
     lines = ["| point | pattern | detector | analytic, realised deg | twin, realised deg | ratio | analytic, injected deg "
              "| twin, injected deg | ratio |", "|---|---|---|---|---|---|---|---|---|"]
-    if not isinstance(report, CrosscheckReport):  # the JSON, as ``python -m`` and experiments.records.load_report give it
+    if not isinstance(report, CrosscheckReport):  # the JSON, as ``python -m`` and experiments.reports.load_report give it
         report = CrosscheckReport.from_json(report)
     for r in report.rows:
         if r.stream != stream or (r.analytic.bound == Bound.ABOVE and r.twin.bound == Bound.ABOVE):

@@ -1,6 +1,6 @@
-"""The one place the sequential evaluation reads the campaign's JSON: its report (keys, output
-folder, timings) and its clean hours' manifest (row rate, hours, decisions, lanes, chunk files).
-When the campaign's records change shape, this module is the one edit.
+"""The one place the sequential evaluation reads the campaign's records: its report (keys, output
+folder, timings; experiments.records.CampaignReport) and its clean hours' manifest (row rate,
+hours, decisions, lanes, chunk files; experiments.campaign.hours.HoursManifest).
 """
 
 from __future__ import annotations
@@ -8,13 +8,16 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from detectors.windows import WindowSet
-from experiments.campaign.hours import Lane, iter_hours, load_manifest
+from experiments.campaign.hours import HoursManifest, iter_hours, load_manifest
 from experiments.sequential.record import CleanHours, StageEfficiency
+
+if TYPE_CHECKING:
+    from experiments.records import CampaignReport
 
 
 @dataclass(frozen=True)
@@ -41,11 +44,11 @@ class CampaignInputs:
         return out / f"hours-{self.keys['hours']}"
 
 
-def campaign_inputs(report: dict[str, Any]) -> CampaignInputs:
+def campaign_inputs(report: CampaignReport) -> CampaignInputs:
     """The fields of ``run_campaign``'s report the sequential evaluation reads."""
-    timings = report["timings"]
+    timings = report.metadata.timings.to_json()
     eff = timings.get("efficiency", {})
-    return CampaignInputs(dict(report["keys"]), Path(report["output"]), timings,
+    return CampaignInputs(report.keys.to_json(), Path(report.metadata.output), timings,
                           {k: StageEfficiency.from_json(e, f"campaign timings.efficiency.{k}") for k, e in eff.items()})
 
 
@@ -58,17 +61,16 @@ class HoursInputs:
     clean_hours: CleanHours  #: hours and decisions per split
     files: int  #: chunk files
     conditions: dict[str, str]  #: lane name -> its condition, ``generator/load``
-    manifest: dict[str, Any]  #: the manifest as written (handed back to experiments.campaign.hours only)
+    manifest: HoursManifest  #: the manifest (handed back to experiments.campaign.hours.iter_hours)
 
     def chunks(self, stream: str) -> Iterator[tuple[np.ndarray, WindowSet]]:
         """(split per window, windows of ``stream``), one chunk file at a time."""
         return iter_hours(self.root, self.manifest, stream)
 
 
-def lane_conditions(manifest: dict[str, Any]) -> dict[str, str]:
+def lane_conditions(manifest: HoursManifest) -> dict[str, str]:
     """Lane name -> ``generator/load`` of the lanes of a clean-hours manifest."""
-    return {Lane(**{**ln, "segment_splits": tuple(ln["segment_splits"])}).name: f"{ln['generator']}/{ln['load']}"
-            for ln in manifest["lanes"]}
+    return {ln.name: f"{ln.generator}/{ln.load}" for ln in manifest.lanes}
 
 
 def clean_hours_inputs(root: Path) -> HoursInputs:
@@ -76,5 +78,5 @@ def clean_hours_inputs(root: Path) -> HoursInputs:
     manifest = load_manifest(root)
     if manifest is None:
         raise FileNotFoundError(f"{root}: the clean hours are not complete")
-    return HoursInputs(root, float(manifest["row_rate_hz"]), CleanHours(manifest["hours"], manifest["decisions"]),
-                       len(manifest["files"]), lane_conditions(manifest), manifest)
+    return HoursInputs(root, manifest.row_rate_hz, CleanHours(dict(manifest.hours), dict(manifest.decisions)),
+                       len(manifest.files), lane_conditions(manifest), manifest)
