@@ -38,12 +38,12 @@ from typing import Any
 import numpy as np
 
 from detectors.windows import WINDOW, make_windows
-from experiments.monitor import DEFAULT_DIR, WINDOW_ROWS, Loaded, load_detectors
+from experiments.monitor import DEFAULT_DIR, Loaded, load_detectors
 from twin.injection import Injection, nominal_magnitude
-from twin.kinematics import tip_position
+from twin.kinematics import MM_PER_M, tip_position
 from twin.params import TwinParams
 from twin.telemetry import Telemetry, resample_hold
-from twin.timebase import window_seconds
+from twin.timebase import DECIMATION, WINDOW_ROWS, window_seconds
 from twin.trial import TrialResult
 
 #: Default span of the real run (s): inside its first usable span (0-48.076 s).
@@ -136,7 +136,7 @@ def score_run(tel: Telemetry, detectors: list[Loaded], rate_hz: float, name: str
                          f"{WINDOW_ROWS}-row window ({window_seconds(rate_hz):.3f} s); use a longer span")
     starts = np.arange(n_win, dtype=np.int64) * WINDOW
     ws = make_windows(log, name, starts=starts)
-    t_end = log.time[starts * (WINDOW_ROWS // WINDOW) + WINDOW_ROWS - 1]
+    t_end = log.time[starts * DECIMATION + WINDOW_ROWS - 1]
     return {detector_name(d): Decisions(t_end, np.asarray(d.detector.score(ws), float), d.threshold) for d in detectors}
 
 
@@ -182,7 +182,7 @@ def displacement_mm(clean: TrialResult, res: TrialResult) -> tuple[float, float]
     the true tip from the link state, and the tip the reported joints give."""
     true = np.linalg.norm(tip_position(res.attacked_run.q_link) - tip_position(clean.clean_run.q_link), axis=1)
     rep = np.linalg.norm(tip_position(res.attacked.jpos) - tip_position(clean.clean.jpos), axis=1)
-    return 1000.0 * float(true.max()), 1000.0 * float(rep.max())
+    return MM_PER_M * float(true.max()), MM_PER_M * float(rep.max())
 
 
 @dataclass

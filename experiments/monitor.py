@@ -44,11 +44,9 @@ from twin.logformat import FIELD_COLUMNS, N_COLUMNS, TIME_COLUMN, UM_PER_M, LogF
 from twin.logformat import _check_units as check_units  # inspect's units check, the same message
 from twin.resources import shipped_detectors_dir
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION, row_rate
+from twin.timebase import MS_PER_S, WINDOW_ROWS, row_rate, window_seconds
 from twin.transmission import JOINTS, N_JOINTS
 
-#: Rows per detector window (30 frames of every 5th row).
-WINDOW_ROWS = WINDOW * DECIMATION
 #: The default folder of shipped detectors (filled by ``raven2-twin train-detectors``).
 DEFAULT_DIR = shipped_detectors_dir()
 THRESHOLDS_FILE = "thresholds.json"
@@ -466,7 +464,7 @@ class MonitorResult:
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: alarms, every window's scores with the thresholds, latency p50/p99
         (ms), rows/s processed, the log's rate, restarts of a followed file."""
-        lat = np.asarray(self.latency_s) * 1e3
+        lat = np.asarray(self.latency_s) * MS_PER_S
         busy = float(np.sum(self.latency_s)) + self.read_s
         t = np.concatenate(self.times) if self.times else np.zeros(0)
         return {
@@ -513,7 +511,7 @@ def write_scores_csv(path: str | Path, res: MonitorResult) -> Path:
 
 def too_short(path: str | Path, rows: int, rate_hz: float | None) -> str:
     """The message for a log that holds no complete window."""
-    rate = f" ({WINDOW_ROWS / rate_hz:.3g} s at its {rate_hz:.4g} rows/s)" if rate_hz else ""
+    rate = f" ({window_seconds(rate_hz):.3g} s at its {rate_hz:.4g} rows/s)" if rate_hz else ""
     return (f"{path}: {rows} complete row{'s' if rows != 1 else ''}, fewer than one detector window of {WINDOW_ROWS} "
             f"rows{rate}: nothing to score")
 

@@ -35,7 +35,7 @@ import yourdfpy
 from scipy.spatial.transform import Rotation
 
 from twin.injection import Injection
-from twin.kinematics import tip_position
+from twin.kinematics import MM_PER_M, display_unit, tip_position
 from twin.transmission import JOINTS
 from twin.trial import TrialResult
 from twin.urdf import ROOT_LINK, TIP_LINK, URDF_PATH
@@ -47,7 +47,7 @@ CLEAN_COLOR = (60, 180, 75)
 ATTACKED_COLOR = (230, 25, 75)
 DESIRED_COLOR = (128, 128, 128)
 ALARM_COLOR = (255, 140, 0)
-_PLOT_JOINTS = ((0, "J1_deg", np.degrees), (1, "J2_deg", np.degrees), (2, "J3_mm", lambda x: 1000.0 * np.asarray(x)))
+_PLOT_JOINTS = ((0, "J1_deg", np.degrees), (1, "J2_deg", np.degrees), (2, "J3_mm", lambda x: MM_PER_M * np.asarray(x)))
 
 
 def _every(time: np.ndarray, rate_hz: float) -> np.ndarray:
@@ -197,7 +197,7 @@ def _log_telemetry(rec: rr.RecordingStream, result: TrialResult, idx: np.ndarray
     att, clean = result.attacked, result.clean
     t = att.time[idx]
     dev = tip_position(result.attacked_run.q_link[idx]) - tip_position(result.clean_run.q_link[idx])
-    dev_mm = 1000.0 * np.linalg.norm(dev, axis=1)
+    dev_mm = MM_PER_M * np.linalg.norm(dev, axis=1)
     _series(rec, "plots/deviation_mm", t, dev_mm, "true tip deviation (mm)", ATTACKED_COLOR)
     for j, label, conv in _PLOT_JOINTS:
         _series(rec, f"plots/jpos/{label}/reported", t, conv(att.jpos[idx, j]), "reported", ATTACKED_COLOR)
@@ -212,7 +212,7 @@ def _injection_label(inj: Injection) -> tuple[str, float]:
     """(plot unit suffix, factor from the injection's units) for an injection."""
     if inj.point == "B":
         return "Nm", 1.0
-    return ("mm", 1000.0) if inj.joint == 2 else ("deg", float(np.degrees(1.0)))
+    return display_unit(inj.joint)
 
 
 def _log_injection(rec: rr.RecordingStream, result: TrialResult, idx: np.ndarray) -> None:
@@ -226,7 +226,8 @@ def _log_injection(rec: rr.RecordingStream, result: TrialResult, idx: np.ndarray
     text = f"injection {label} on {JOINTS[inj.joint]}: {factor * inj.magnitude:.4g} {unit} from {inj.onset:.3f} s"
     dev = result.deviation
     if dev is not None:
-        reported = f"{1000.0 * dev.reported:.4g} mm" if inj.joint == 2 else f"{np.degrees(dev.reported):.4g} deg"
+        joint_unit, scale = display_unit(inj.joint)
+        reported = f"{scale * dev.reported:.4g} {joint_unit}"
         text += f" (realised: reported {reported}, tip {dev.tip_mm:.4g} mm, true tip {dev.physical_tip_mm:.4g} mm)"
     _send(rec, "events/injection", [inj.onset], rr.TextLog.columns(text=[text], level=["WARN"]))
 
@@ -533,8 +534,8 @@ def record_comparison(
             _send(rec, f"world/{part}/tip", time[frames], rr.Points3D.columns(positions=tip[frames]))
             if res is None:
                 continue
-            true_mm = 1000.0 * np.linalg.norm(tip[idx] - clean_tip[idx], axis=1)
-            rep_mm = 1000.0 * np.linalg.norm(tip_position(res.attacked.jpos[idx]) - clean_rep, axis=1)
+            true_mm = MM_PER_M * np.linalg.norm(tip[idx] - clean_tip[idx], axis=1)
+            rep_mm = MM_PER_M * np.linalg.norm(tip_position(res.attacked.jpos[idx]) - clean_rep, axis=1)
             _series(rec, f"plots/true_tip_mm/{part}", time[idx], true_mm, name, color)
             _series(rec, f"plots/reported_tip_mm/{part}", time[idx], rep_mm, name, color)
             inj = res.injection

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from twin.kinematics import HOME, LOWER, UPPER
+from twin.kinematics import HOME, LOWER, MM_PER_M, UPPER
+from twin.timebase import TICKS_PER_S
 from twin.transmission import JOINTS, N_JOINTS
 
-RATE_HZ = 1000.0  #: control rate, Hz
 _DEG = np.pi / 180.0
 #: Joint ranges seen in the Peng et al. recordings (J1, J2 rad; J3 m).
 RECORDED_LOW = np.array([20 * _DEG, 55 * _DEG, 0.33])
@@ -66,18 +66,18 @@ class Commands:
     @property
     def time(self) -> np.ndarray:
         """Tick times from 0, s."""
-        return np.arange(self.n) / RATE_HZ
+        return np.arange(self.n) / TICKS_PER_S
 
     @property
     def duration(self) -> float:
         """Length in s."""
-        return self.n / RATE_HZ
+        return self.n / TICKS_PER_S
 
 
 def _ticks(duration: float) -> int:
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration must be a positive number of seconds, got {duration}")
-    return max(2, int(round(duration * RATE_HZ)))
+    return max(2, int(round(duration * TICKS_PER_S)))
 
 
 def hold(duration: float, pose: np.ndarray = HOME) -> Commands:
@@ -92,7 +92,7 @@ def _min_jerk(s: np.ndarray) -> np.ndarray:
 def _tremor(n: int, rng: np.random.Generator, tremor_deg: float) -> np.ndarray:
     """(n, 3) physiological tremor: band-passed 8-12 Hz noise of ``tremor_deg`` RMS on J1, J2 and
     the same arc at 0.07 m depth on J3 (m)."""
-    band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=RATE_HZ, output="sos")
+    band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=TICKS_PER_S, output="sos")
     tremor = signal.sosfiltfilt(band, rng.standard_normal((n, 3)), axis=0)
     tremor *= (tremor_deg * _DEG) / np.maximum(tremor.std(axis=0), 1e-12)
     tremor[:, 2] *= 0.07
@@ -127,9 +127,9 @@ def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: 
     direction = np.where(cur == mid, rng.choice([-1.0, 1.0], 3), np.sign(mid - cur))
     k = 0
     while k < n:
-        length = int(np.ceil(rng.uniform(*SWEEP_MOVE_S) * RATE_HZ))
+        length = int(np.ceil(rng.uniform(*SWEEP_MOVE_S) * TICKS_PER_S))
         # minimum jerk peaks at 1.875 x the mean speed: distance = peak speed x duration / 1.875
-        distance = rng.uniform(SPEED_LOW, SPEED_HIGH) * (length / RATE_HZ) / 1.875
+        distance = rng.uniform(SPEED_LOW, SPEED_HIGH) * (length / TICKS_PER_S) / 1.875
         target = cur + direction * distance
         beyond = ((target > RECORDED_HIGH) & (direction > 0)) | ((target < RECORDED_LOW) & (direction < 0))
         direction = np.where(beyond, -direction, direction)
@@ -138,7 +138,7 @@ def sweep(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg: 
         end = min(n, k + length)
         q[k:end, :3] = cur + seg[: end - k] * (target - cur)
         k, cur = end, target
-        pause = int(rng.uniform(0.2, 1.0) * RATE_HZ)
+        pause = int(rng.uniform(0.2, 1.0) * TICKS_PER_S)
         q[k : k + pause, :3] = cur
         k += pause
     if tremor_deg > 0:
@@ -174,20 +174,20 @@ def teleop_fold(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor
     """
     n = _ticks(duration)
     rng = np.random.default_rng(seed)
-    lowpass = signal.butter(4, 2.0, fs=RATE_HZ, output="sos")
+    lowpass = signal.butter(4, 2.0, fs=TICKS_PER_S, output="sos")
     vel = signal.sosfiltfilt(lowpass, rng.standard_normal((n, 3)), axis=0)
     gate = np.ones(n)
-    k = int(rng.uniform(*TELEOP_MOVE_S) * RATE_HZ)
+    k = int(rng.uniform(*TELEOP_MOVE_S) * TICKS_PER_S)
     while k < n:
-        length = int(rng.uniform(*TELEOP_PAUSE_S) * RATE_HZ)
+        length = int(rng.uniform(*TELEOP_PAUSE_S) * TICKS_PER_S)
         gate[k : k + length] = 0.0
-        k += length + int(rng.uniform(*TELEOP_MOVE_S) * RATE_HZ)
+        k += length + int(rng.uniform(*TELEOP_MOVE_S) * TICKS_PER_S)
     window = np.hanning(201)
     gate = np.convolve(gate, window / window.sum(), mode="same")
     vel *= gate[:, None]
     target = np.asarray(speed_rms, float) * _TELEOP_UNIT_SI
     vel *= target / np.maximum(np.sqrt(np.mean(vel**2, axis=0)), 1e-12)
-    path = np.asarray(start, float)[:3] + np.cumsum(vel, axis=0) / RATE_HZ
+    path = np.asarray(start, float)[:3] + np.cumsum(vel, axis=0) / TICKS_PER_S
     low, span = RECORDED_LOW, RECORDED_HIGH - RECORDED_LOW
     path = path + _tremor(n, rng, tremor_deg) * gate[:, None]
     q = np.tile(np.asarray(start, float), (n, 1))
@@ -251,7 +251,7 @@ _NOISE_BURN_S = 2.0
 def _filtered_noise(rng: np.random.Generator, n: int, cols: int, sos: np.ndarray) -> np.ndarray:
     """(n, cols) zero-phase filtered white noise of unit SD per column, without edge transients
     (``_NOISE_BURN_S`` of noise on each side is filtered and dropped)."""
-    burn = int(_NOISE_BURN_S * RATE_HZ)
+    burn = int(_NOISE_BURN_S * TICKS_PER_S)
     x = signal.sosfiltfilt(sos, rng.standard_normal((n + 2 * burn, cols)), axis=0)[burn : burn + n]
     return x / np.maximum(x.std(axis=0), 1e-12)
 
@@ -274,15 +274,15 @@ def _submovement_path(n: int, start: np.ndarray, rng: np.random.Generator, m: Te
     pose = start.copy()
     k = 0
     while k < n:
-        episode_end = k + int(m.episode_s * np.exp(m.episode_sigma * rng.standard_normal()) * RATE_HZ)
+        episode_end = k + int(m.episode_s * np.exp(m.episode_sigma * rng.standard_normal()) * TICKS_PER_S)
         seg_start, prev_end = k, k
         while seg_start < min(episode_end, n):
             quick = rng.uniform() < m.quick_p
-            length = int(np.exp(rng.uniform(*np.log(m.quick_s if quick else m.sub_s))) * RATE_HZ)
+            length = int(np.exp(rng.uniform(*np.log(m.quick_s if quick else m.sub_s))) * TICKS_PER_S)
             step_mm = m.quick_mm if quick else m.step_mm
             end = max(seg_start + length, prev_end + 1)
             pose[:3] = target[:3]
-            jac = tip_jacobian(pose)[:, :3] * 1e3  # mm per joint unit
+            jac = tip_jacobian(pose)[:, :3] * MM_PER_M  # mm per joint unit
             for _ in range(20):
                 direction = rng.standard_normal(3)
                 dp = direction / np.linalg.norm(direction) * step_mm * np.exp(m.step_sigma * rng.standard_normal())
@@ -302,7 +302,7 @@ def _submovement_path(n: int, start: np.ndarray, rng: np.random.Generator, m: Te
                 gate[a:b] = 1.0
             target, prev_end = new, end
             seg_start = seg_start + max(1, int(m.overlap * (end - seg_start)))
-        k = prev_end + int(m.pause_s * np.exp(m.pause_sigma * rng.standard_normal()) * RATE_HZ)
+        k = prev_end + int(m.pause_s * np.exp(m.pause_sigma * rng.standard_normal()) * TICKS_PER_S)
     q += start + np.cumsum(steps[:n], axis=0)
     return q, gate
 
@@ -326,7 +326,7 @@ def teleop(duration: float, seed: int = 0, start: np.ndarray = HOME, tremor_deg:
     amp = motion.tremor_deg if tremor_deg is None else tremor_deg
     q = path
     if amp > 0:
-        band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=RATE_HZ, output="sos")
+        band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=TICKS_PER_S, output="sos")
         tremor = _filtered_noise(rng, n, 3, band) * (amp * _DEG)
         tremor[:, 2] *= 0.07
         window = np.hanning(201)
@@ -341,7 +341,7 @@ def from_time_series(time: np.ndarray, jpos_d: np.ndarray, source: str) -> Comma
     if np.any(np.diff(time) <= 0):
         row = int(np.argmax(np.diff(time) <= 0)) + 1
         raise ValueError(f"{source}: time does not increase at sample {row + 1}")
-    grid = time[0] + np.arange(int(np.floor((time[-1] - time[0]) * RATE_HZ)) + 1) / RATE_HZ
+    grid = time[0] + np.arange(int(np.floor((time[-1] - time[0]) * TICKS_PER_S)) + 1) / TICKS_PER_S
     q = np.column_stack([np.interp(grid, time, jpos_d[:, j]) for j in range(N_JOINTS)])
     return Commands(q, source)
 
@@ -356,7 +356,7 @@ def from_log(path: str | Path, duration: float | None = None) -> Commands:
     cmd = from_time_series(tel.time - tel.time[0], tel.jpos_d, f"log {path}")
     if duration is None:
         return cmd
-    return Commands(cmd.jpos_d[: max(2, int(round(duration * RATE_HZ)))], cmd.source)
+    return Commands(cmd.jpos_d[: max(2, int(round(duration * TICKS_PER_S)))], cmd.source)
 
 
 #: Largest set-point step per 1 ms tick that ``uiuc_teleop`` replays (rad, rad, m): 1 deg and
@@ -424,20 +424,20 @@ def uiuc_teleop(duration: float | None = None, offset: float = 0.0, path: str | 
     src = Path(path) if path is not None else DATA_DIR / TELEOP_FILE
     q, usable, _ = teleop_usable(src, tool)
     n = len(q)
-    if not np.isfinite(offset) or offset < 0 or offset * RATE_HZ >= n - 1:
-        raise ValueError(f"{src}: offset {offset} s is outside the run (0 to {(n - 2) / RATE_HZ:.3f} s)")
-    start = int(round(offset * RATE_HZ))
+    if not np.isfinite(offset) or offset < 0 or offset * TICKS_PER_S >= n - 1:
+        raise ValueError(f"{src}: offset {offset} s is outside the run (0 to {(n - 2) / TICKS_PER_S:.3f} s)")
+    start = int(round(offset * TICKS_PER_S))
     stop = n if duration is None else start + _ticks(duration)
     if stop > n:
-        raise ValueError(f"{src}: {offset} s + {duration} s runs past the end of the run ({n / RATE_HZ:.3f} s); "
-                         f"at most {(n - start) / RATE_HZ:.3f} s from offset {offset} s")
+        raise ValueError(f"{src}: {offset} s + {duration} s runs past the end of the run ({n / TICKS_PER_S:.3f} s); "
+                         f"at most {(n - start) / TICKS_PER_S:.3f} s from offset {offset} s")
     bad = ~usable[start:stop]
     if bad.any():
         first = start + int(np.argmax(bad))
         last = start + len(bad) - 1 - int(np.argmax(bad[::-1]))
-        spans = ", ".join(f"{a / RATE_HZ:.3f}-{b / RATE_HZ:.3f} s" for a, b in _spans(usable) if b - a >= 2 * RATE_HZ)
+        spans = ", ".join(f"{a / TICKS_PER_S:.3f}-{b / TICKS_PER_S:.3f} s" for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S)
         raise ValueError(
-            f"{src}: rows {first + 2}-{last + 2} (t = {first / RATE_HZ:.3f}-{last / RATE_HZ:.3f} s) cannot be replayed: "
+            f"{src}: rows {first + 2}-{last + 2} (t = {first / TICKS_PER_S:.3f}-{last / TICKS_PER_S:.3f} s) cannot be replayed: "
             f"the tool passes close to the RCM, where the shaft's direction is undefined (the IK fails or "
             f"steps by more than 1 deg / 1 mm per tick); usable spans of 2 s or more: {spans}")
     tag = "" if duration is None else f", duration={duration:g}"
@@ -451,17 +451,17 @@ def teleop_statistics(commands: Commands) -> dict:
     the 8-12 Hz tremor band's RMS (the ``_tremor`` band filter: 2nd-order Butterworth band-pass,
     zero phase) with J3 also as the arc at 0.07 m, in deg, as ``_tremor`` states it."""
     q = np.asarray(commands.jpos_d, float)[:, :3]
-    scale = np.array([1 / _DEG, 1 / _DEG, 1e3])
-    low = signal.butter(4, 5.0, fs=RATE_HZ, output="sos")
-    band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=RATE_HZ, output="sos")
-    speed = np.abs(np.gradient(signal.sosfiltfilt(low, q, axis=0), axis=0)) * RATE_HZ * scale
+    scale = np.array([1 / _DEG, 1 / _DEG, MM_PER_M])
+    low = signal.butter(4, 5.0, fs=TICKS_PER_S, output="sos")
+    band = signal.butter(2, [8.0, 12.0], btype="bandpass", fs=TICKS_PER_S, output="sos")
+    speed = np.abs(np.gradient(signal.sosfiltfilt(low, q, axis=0), axis=0)) * TICKS_PER_S * scale
     tremor = signal.sosfiltfilt(band, q - q.mean(axis=0), axis=0).std(axis=0) * scale
     out: dict = {"source": commands.source, "duration_s": commands.duration, "joints": ["J1 deg", "J2 deg", "J3 mm"]}
     out["speed_p50"], out["speed_p90"], out["speed_p99"] = (np.percentile(speed, p, axis=0).tolist() for p in (50, 90, 99))
     out["speed_rms"] = np.sqrt(np.mean(speed**2, axis=0)).tolist()
     out["moving_fraction"] = np.mean(speed > 0.2, axis=0).tolist()
     out["tremor_rms"] = tremor.tolist()
-    out["tremor_rms_j3_arc_deg_at_70mm"] = float(tremor[2] / 1e3 / 0.07 / _DEG)
+    out["tremor_rms_j3_arc_deg_at_70mm"] = float(tremor[2] / MM_PER_M / 0.07 / _DEG)
     return out
 
 
@@ -469,13 +469,14 @@ def measured_teleop_statistics(path: str | Path | None = None) -> dict:
     """``teleop_statistics`` of every usable span of 2 s or more of the real run, pooled by
     duration weights, with the spans; the source of ``TREMOR_DEG``."""
     q, usable, saturated = teleop_usable(path)
-    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * RATE_HZ]
+    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S]
     parts = [teleop_statistics(Commands(q[a:b], f"uiuc-teleop[{a}:{b}]")) for a, b in spans]
     w = np.array([p["duration_s"] for p in parts])
     keys = ["speed_p50", "speed_p90", "speed_p99", "speed_rms", "moving_fraction", "tremor_rms"]
     pooled = {k: (np.average([p[k] for p in parts], axis=0, weights=w)).tolist() for k in keys}
     pooled["tremor_rms"] = np.sqrt(np.average(np.square([p["tremor_rms"] for p in parts]), axis=0, weights=w)).tolist()
-    return {"file": "data/uiuc_raven2_sim/teleop_range.csv", "usable_spans_s": [[a / RATE_HZ, b / RATE_HZ] for a, b in spans],
+    return {"file": "data/uiuc_raven2_sim/teleop_range.csv",
+            "usable_spans_s": [[a / TICKS_PER_S, b / TICKS_PER_S] for a, b in spans],
             "saturated_ticks": saturated, "joints": ["J1 deg", "J2 deg", "J3 mm"], **pooled,
             "tremor_deg_j1_j2_mean": float(np.mean(pooled["tremor_rms"][:2])), "spans": parts}
 
@@ -495,7 +496,7 @@ MOTION_BANDS_HZ = ((0.0, 1.0), (1.0, 3.0), (3.0, 8.0), (8.0, 12.0))
 MOTION_WELCH = 4096
 
 
-def tip_derivatives(tip: np.ndarray, rate_hz: float = RATE_HZ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def tip_derivatives(tip: np.ndarray, rate_hz: float = TICKS_PER_S) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The one derivative rule of the motion statistics, for real and generated paths alike.
 
     ``tip`` (n, 3) m is a tip path on a uniform grid of ``rate_hz`` (the real run's rows are on
@@ -508,13 +509,13 @@ def tip_derivatives(tip: np.ndarray, rate_hz: float = RATE_HZ) -> tuple[np.ndarr
     p = np.asarray(tip, float)
     sos = signal.butter(4, MOTION_SMOOTH_HZ, fs=rate_hz, output="sos")
     smooth = signal.sosfiltfilt(sos, p, axis=0)
-    vel = np.gradient(smooth, axis=0) * rate_hz * 1e3
+    vel = np.gradient(smooth, axis=0) * rate_hz * MM_PER_M
     acc = np.gradient(vel, axis=0) * rate_hz
     jerk = np.gradient(acc, axis=0) * rate_hz
     return smooth, vel, acc, jerk
 
 
-def motion_statistics(pieces: list[np.ndarray], rate_hz: float = RATE_HZ) -> dict:
+def motion_statistics(pieces: list[np.ndarray], rate_hz: float = TICKS_PER_S) -> dict:
     """Surgeon-motion statistics of one sample set: tip paths ``pieces`` (each (n, 3) m, uniform
     grid, at least 1 s), pooled.
 
@@ -537,7 +538,7 @@ def motion_statistics(pieces: list[np.ndarray], rate_hz: float = RATE_HZ) -> dic
         speed.append(np.linalg.norm(v[keep], axis=1))
         acc.append(np.linalg.norm(a[keep], axis=1))
         jerk.append(np.linalg.norm(j[keep], axis=1))
-        pos.append(tip[keep] * 1e3)
+        pos.append(tip[keep] * MM_PER_M)
         f, pw = signal.welch(v[keep], fs=rate_hz, nperseg=min(MOTION_WELCH, len(v[keep])), axis=0, detrend="constant")
         pw = pw.sum(axis=1) * len(v[keep])  # power density x length: pieces add as their energy
         shares.append([float(pw[(f >= lo) & (f < hi)].sum()) for lo, hi in MOTION_BANDS_HZ])
@@ -574,7 +575,7 @@ def real_motion_halves(split: str = "interleaved", path: str | Path | None = Non
     first and the second 30.47 s."""
     q, usable, _ = teleop_usable(path)
     n = len(q)
-    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * RATE_HZ]
+    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S]
     if split == "interleaved":
         edges = np.linspace(0, n, MOTION_BLOCKS + 1).round().astype(int)
         blocks = {"fit": [(edges[i], edges[i + 1]) for i in range(0, MOTION_BLOCKS, 2)],
@@ -585,7 +586,7 @@ def real_motion_halves(split: str = "interleaved", path: str | Path | None = Non
         raise ValueError(f"split {split!r}: expected interleaved or contiguous")
     out: dict[str, list[tuple[int, int]]] = {}
     for name, parts in blocks.items():
-        out[name] = [(max(a, s0), min(b, s1)) for a, b in parts for s0, s1 in spans if min(b, s1) - max(a, s0) >= RATE_HZ]
+        out[name] = [(max(a, s0), min(b, s1)) for a, b in parts for s0, s1 in spans if min(b, s1) - max(a, s0) >= TICKS_PER_S]
     return out
 
 
@@ -597,7 +598,8 @@ def real_motion_statistics(split: str = "interleaved", path: str | Path | None =
 
     q, _, _ = teleop_usable(path)
     tip = tip_position(q)
-    return {name: {**motion_statistics([tip[a:b] for a, b in spans]), "spans_s": [[a / RATE_HZ, b / RATE_HZ] for a, b in spans]}
+    return {name: {**motion_statistics([tip[a:b] for a, b in spans]),
+                   "spans_s": [[a / TICKS_PER_S, b / TICKS_PER_S] for a, b in spans]}
             for name, spans in real_motion_halves(split, path).items()}
 
 
@@ -677,14 +679,14 @@ def peak_command_acceleration(commands: Commands, smoothed: bool = True) -> floa
     if len(q) < 3:
         return 0.0
     if not smoothed:
-        return float(np.abs(np.diff(q, 2, axis=0)).max() * RATE_HZ**2)
-    sos = signal.butter(4, MOTION_SMOOTH_HZ, fs=RATE_HZ, output="sos")
-    acc = np.gradient(np.gradient(signal.sosfiltfilt(sos, q, axis=0), axis=0), axis=0) * RATE_HZ**2
-    trim = int(MOTION_TRIM_S * RATE_HZ)
+        return float(np.abs(np.diff(q, 2, axis=0)).max() * TICKS_PER_S**2)
+    sos = signal.butter(4, MOTION_SMOOTH_HZ, fs=TICKS_PER_S, output="sos")
+    acc = np.gradient(np.gradient(signal.sosfiltfilt(sos, q, axis=0), axis=0), axis=0) * TICKS_PER_S**2
+    trim = int(MOTION_TRIM_S * TICKS_PER_S)
     return float(np.abs(acc[trim : len(acc) - trim]).max())
 
 
-def _velocity_psd(pieces: list[np.ndarray], rate_hz: float = RATE_HZ) -> tuple[np.ndarray, np.ndarray]:
+def _velocity_psd(pieces: list[np.ndarray], rate_hz: float = TICKS_PER_S) -> tuple[np.ndarray, np.ndarray]:
     """Frequencies (Hz) and the velocity power density (x + y + z, (mm/s)^2/Hz) of tip paths, the
     pieces' spectra added in proportion to their lengths (as ``motion_statistics``)."""
     trim = int(MOTION_TRIM_S * rate_hz)
@@ -718,7 +720,7 @@ def motion_report(seeds: range = range(12)) -> dict:
                      "within_25pct_of_fit": bool(abs(g / fit - 1) <= 0.25),
                      "real_halves_within_25pct": bool(abs(chk / fit - 1) <= 0.25)})
     q, usable, _ = teleop_usable()
-    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * RATE_HZ]
+    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S]
     peak = {}
     for smoothed in (True, False):
         peak["smoothed" if smoothed else "raw_1ms"] = {
@@ -736,7 +738,7 @@ def motion_report(seeds: range = range(12)) -> dict:
 
 
 def _speeds(pieces: list[np.ndarray]) -> np.ndarray:
-    trim = int(MOTION_TRIM_S * RATE_HZ)
+    trim = int(MOTION_TRIM_S * TICKS_PER_S)
     out = [np.linalg.norm(tip_derivatives(p)[1][trim : len(p) - trim], axis=1) for p in pieces]
     return np.concatenate(out)
 

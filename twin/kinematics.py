@@ -10,6 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 _DEG = np.pi / 180.0
+#: mm per m: the one home of the metre-to-millimetre factor of tip distances and insertion (display only;
+#: the twin computes in SI).
+MM_PER_M = 1000.0
+#: Index of the insertion joint (J3, prismatic, m) in the twin's joint order; the others are rotary (rad).
+INSERTION = 2
 #: Modified DH rows (alpha(i-1) rad, a(i-1) m, theta offset rad, d offset m, joint index or
 #: None, joint type). theta_i = q + offset for revolute rows; d_i = q + offset for prismatic.
 DH_ROWS: tuple[tuple[float, float, float, float, int | None, str], ...] = (
@@ -89,13 +94,19 @@ def tip_jacobian(q: np.ndarray) -> np.ndarray:
     return point_jacobian(q, 6, np.zeros(3))
 
 
+def display_unit(joint: int) -> tuple[str, float]:
+    """Display unit of joint ``joint`` (0-based) and its SI-to-display factor: mm on the insertion
+    (``MM_PER_M``), deg on the rotary joints."""
+    return ("mm", MM_PER_M) if joint == INSERTION else ("deg", float(np.degrees(1.0)))
+
+
 def tip_mm_per_unit(q: np.ndarray) -> np.ndarray:
     """Tip displacement per unit deviation of each joint at pose q, mm per rad (or per m).
 
     ``tip_mm_per_unit(q)[..., j] * dq`` is the tip displacement in mm of a deviation dq on
     joint j alone, from the Jacobian at that pose (DESIGN.md: never one constant).
     """
-    return 1000.0 * np.linalg.norm(tip_jacobian(q), axis=-2)
+    return MM_PER_M * np.linalg.norm(tip_jacobian(q), axis=-2)
 
 
 #: The controller's gravity model (facts section 3): masses (kg) and COMs in frames 1..3.
@@ -255,8 +266,8 @@ def positioning_ik(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: int
         i = int(np.argmax(bad))
         r = float(np.linalg.norm(p[i])) if np.isfinite(p[i]).all() else float("nan")
         if np.isinf(err[i]):
-            raise IKError(f"tip position {i} ({p[i]} m, {r * 1e3:.3f} mm from the RCM) is not finite or too close "
-                          f"to the RCM (at least {RCM_CLEARANCE_M * 1e3:g} mm, beyond the tool's lateral offset, "
+            raise IKError(f"tip position {i} ({p[i]} m, {r * MM_PER_M:.3f} mm from the RCM) is not finite or too close "
+                          f"to the RCM (at least {RCM_CLEARANCE_M * MM_PER_M:g} mm, beyond the tool's lateral offset, "
                           f"is needed): the shaft's direction is undefined", i)
         raise IKError(f"inverse kinematics did not converge at tip position {i} ({p[i]} m): residual "
                       f"{err[i]:.3g} m after {iterations} Newton steps (a singular pose?)", i)
@@ -267,7 +278,7 @@ def positioning_ik(tip: np.ndarray, tool: np.ndarray = HOME[3:], iterations: int
             i, j = (int(v) for v in np.argwhere(out)[0])
             unit, scale = ("m", 1.0) if j == 2 else ("deg", 180 / np.pi)
             raise IKError(
-                f"tip position {i} ({p[i] * 1e3} mm in frame 0) needs {names[j]} = {q[i, j] * scale:.4g} {unit}, "
+                f"tip position {i} ({p[i] * MM_PER_M} mm in frame 0) needs {names[j]} = {q[i, j] * scale:.4g} {unit}, "
                 f"outside its software limits [{LOWER[j] * scale:.4g}, {UPPER[j] * scale:.4g}] {unit}", i)
     return q
 

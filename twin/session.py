@@ -32,10 +32,13 @@ from twin.model import Twin
 from twin.params import LOADS, TwinParams
 from twin.replay import SETTLE_S, run_batched
 from twin.telemetry import creep_feature, pair_feature, resample_hold
+from twin.timebase import seconds, ticks, twin_log_rate
 from twin.trial import telemetry_from_run
 
 SESSION_VERSION = 1
 GENERATORS: dict[str, Callable[..., Commands]] = {"sweep": sweep, "teleop": teleop}
+#: Generator seeds per session seed: hour h of session seed s draws its commands with seed s * SEEDS_PER_SESSION + h.
+SEEDS_PER_SESSION = 1000
 
 
 @dataclass(frozen=True)
@@ -76,7 +79,7 @@ def _key(config: SessionConfig, params: TwinParams) -> str:
 def _hour_commands(config: SessionConfig, hour: int, start: np.ndarray) -> Commands:
     if LOADS[config.load][1]:
         return hold(config.hour_s, start)
-    return GENERATORS[config.commands](config.hour_s, seed=config.seed * 1000 + hour, start=start)
+    return GENERATORS[config.commands](config.hour_s, seed=config.seed * SEEDS_PER_SESSION + hour, start=start)
 
 
 @dataclass(frozen=True)
@@ -101,8 +104,9 @@ def run_session(
     ``progress`` is called with (hour, simulated seconds done in that hour).
     """
     params = params or TwinParams.default()
+    rate = twin_log_rate(params.log_rate_hz, config.log_rate_hz)  # checked: rows/s in (0, 1 kHz]
     if config.log_rate_hz is None:  # the twin's own row rate, recorded with its parameters
-        config = dataclasses.replace(config, log_rate_hz=params.log_rate_hz)
+        config = dataclasses.replace(config, log_rate_hz=rate)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     key = _key(config, params)
@@ -120,7 +124,7 @@ def run_session(
         history = saved["history"]
         points = [HourPoint(**p) for p in json.loads(str(saved["points"]))]
     started = time.perf_counter()
-    n_chunk = int(round(config.chunk_s * 1000))
+    n_chunk = ticks(config.chunk_s)
     for hour in range(hour0, config.hours):
         commands = _hour_commands(config, hour, pose)
         sums = np.zeros(4)  # e1 sum, d sum, d^2 sum, rows
@@ -133,13 +137,13 @@ def run_session(
                 history = (chunk.jpos_d if first else np.vstack([history, chunk.jpos_d]))[-(delay + 1):]
                 state, creep = run.final_state, run.creep
                 tel = telemetry_from_run(run)
-                tel = dataclasses.replace(tel, time=tel.time + hour * config.hour_s + k / 1000.0)
+                tel = dataclasses.replace(tel, time=tel.time + hour * config.hour_s + seconds(k))
                 logged = resample_hold(tel, config.log_rate_hz, origin=0.0)
                 log.append(logged)
                 e1, d = creep_feature(logged), pair_feature(logged)
                 sums += [e1.sum(), d.sum(), (d**2).sum(), len(d)]
                 if progress is not None:
-                    progress(hour, (k + chunk.n) / 1000.0)
+                    progress(hour, seconds(k + chunk.n))
         pose = commands.jpos_d[-1]
         mean_d = sums[1] / sums[3]
         points.append(HourPoint(hour, float(sums[0] / sums[3]), float(mean_d),

@@ -26,15 +26,39 @@ import numpy as np
 TICKS_PER_S = 1000
 #: s, the control period (one 1 kHz tick); twin.params re-exports it for the control path
 TICK = 1.0 / TICKS_PER_S
+#: ms per s: the one home of the second-to-millisecond factor (periods and latencies shown in ms).
+MS_PER_S = 1000.0
 #: Log rows per detector frame: the paper decimates its logs by 5 (plain subsampling).
 DECIMATION = 5
 #: Frames per detector window (the paper's 30).
 WINDOW_FRAMES = 30
+#: Log rows per detector window: WINDOW_FRAMES frames of DECIMATION rows (the stride of non-overlapping windows).
+WINDOW_ROWS = WINDOW_FRAMES * DECIMATION
 
 
 def ticks(seconds: float) -> int:
     """The whole number of control ticks nearest to ``seconds`` (s)."""
     return int(round(seconds * TICKS_PER_S))
+
+
+def seconds(ticks: int | np.ndarray) -> float | np.ndarray:
+    """The time (s) of ``ticks`` control ticks: ticks / TICKS_PER_S (exact where the tick count is)."""
+    return ticks / TICKS_PER_S
+
+
+def check_log_rate(rate_hz: float, what: str = "log rate") -> float:
+    """``rate_hz`` as a float, if it is rows per second in (0, TICKS_PER_S] (the 1 kHz telemetry is
+    the fastest a log can be); ValueError naming ``what`` otherwise."""
+    r = float(rate_hz)
+    if not (np.isfinite(r) and 0 < r <= TICKS_PER_S):
+        raise ValueError(f"{what} must be rows per second in (0, {TICKS_PER_S}] (the telemetry is 1 kHz), got {rate_hz}")
+    return r
+
+
+def twin_log_rate(own_hz: float, rate_hz: float | None = None, what: str = "log rate") -> float:
+    """Rows per second of a log the twin writes: ``rate_hz`` if given, else the twin's own
+    (``own_hz``: twin.params.TwinParams.log_rate_hz), checked by ``check_log_rate``."""
+    return check_log_rate(own_hz if rate_hz is None else rate_hz, what)
 
 
 def row_rate(time: np.ndarray) -> float:

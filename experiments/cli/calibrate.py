@@ -15,6 +15,7 @@ from experiments.cli import add_mkdir_option, check_input, check_output, source_
 from experiments.jsonio import write_json
 from twin.atomic import write_text
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
+from twin.timebase import TICKS_PER_S
 
 if TYPE_CHECKING:
     from twin.commands import Commands
@@ -284,13 +285,13 @@ def _profile_rate(args: argparse.Namespace) -> int:
 
 
 def _rates(text: str) -> tuple[float, ...]:
-    """``--rates``: comma-separated row rates in (0, 1000] rows/s, increasing."""
+    """``--rates``: comma-separated row rates in (0, TICKS_PER_S] rows/s, increasing."""
     try:
         rates = tuple(float(x) for x in text.split(","))
     except ValueError:
         raise ValueError(f"--rates: expected comma-separated numbers of rows/s, got {text!r}") from None
-    if not rates or not all(np.isfinite(r) and 0 < r <= 1000 for r in rates) or list(rates) != sorted(set(rates)):
-        raise ValueError(f"--rates: expected increasing rates in (0, 1000] rows/s, got {text!r}")
+    if not rates or not all(np.isfinite(r) and 0 < r <= TICKS_PER_S for r in rates) or list(rates) != sorted(set(rates)):
+        raise ValueError(f"--rates: expected increasing rates in (0, {TICKS_PER_S}] rows/s, got {text!r}")
     return rates
 
 

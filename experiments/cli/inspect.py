@@ -33,7 +33,8 @@ from experiments.cli import (
     source_constant,
 )
 from experiments.jsonio import write_json
-from twin.kinematics import LOWER, UPPER, tip_position
+from twin.kinematics import LOWER, MM_PER_M, UPPER, display_unit, tip_position
+from twin.timebase import MS_PER_S, TICKS_PER_S
 from twin.transmission import JOINTS, POSITIONING
 
 if TYPE_CHECKING:
@@ -83,12 +84,12 @@ def _display(tel: Telemetry) -> dict[str, tuple[list[str], list[str], np.ndarray
         "tau": (motors, ["Nm"] * 7, tel.tau),
         "dac": (motors, ["counts"] * 7, np.asarray(tel.dac, float)),
         "enc": (["J1", "J2", "J3"], ["deg", "deg", "m"], tel.enc * _JOINT_SCALE[:3]),
-        "tip": (["x", "y", "z"], ["mm"] * 3, tel.tip * 1000.0),
+        "tip": (["x", "y", "z"], ["mm"] * 3, tel.tip * MM_PER_M),
     }
 
 
 #: Per joint: (display unit, scale from SI) of an overshoot, and the margin in that unit.
-_OVERSHOOT_UNITS = [("mm", 1000.0) if k == 2 else ("deg", _DEG) for k in range(len(JOINTS))]
+_OVERSHOOT_UNITS = [display_unit(k) for k in range(len(JOINTS))]
 _MARGINS = np.array([LIMIT_MARGIN_MM if k == 2 else LIMIT_MARGIN_DEG for k in range(len(JOINTS))])
 
 
@@ -116,7 +117,7 @@ def _encoder_check(tel: Telemetry) -> dict[str, Any]:
     verdicts = []
     for k in POSITIONING:
         rep, enc = tel.jpos[:, k], tel.enc[:, k]
-        scale, unit = (1000.0, "mm") if k == 2 else (_DEG, "deg")
+        unit, scale = display_unit(k)
         diff = (enc - rep) * scale
         r = float(np.corrcoef(rep, enc)[0, 1]) if rep.std() > 0 and enc.std() > 0 else None
         moved = float(np.ptp(rep) * scale)
@@ -136,7 +137,7 @@ def _encoder_check(tel: Telemetry) -> dict[str, Any]:
 
 
 def _tip_check(tel: Telemetry) -> dict[str, Any]:
-    err = np.linalg.norm(tip_position(tel.jpos) - tel.tip, axis=1) * 1000.0
+    err = np.linalg.norm(tip_position(tel.jpos) - tel.tip, axis=1) * MM_PER_M
     return {"max_error_mm": float(err.max()), "mean_error_mm": float(err.mean()), "pass": bool(err.max() <= TIP_TOLERANCE_MM)}
 
 
@@ -191,8 +192,8 @@ def format_file_summary(s: dict[str, Any]) -> str:
         f"file      {s['file']}",
         f"size      {s['bytes'] / 1e6:.1f} MB, {s['rows']} rows{dropped}",
         f"duration  {s['duration_s']:.3f} s from t = {s['start_s']:.6f} s",
-        f"rate      {rate} (from timestamps; median interval {1e3 * (s['median_interval_s'] or 0):.3f} ms, "
-        f"max {1e3 * (s['max_interval_s'] or 0):.3f} ms)",
+        f"rate      {rate} (from timestamps; median interval {MS_PER_S * (s['median_interval_s'] or 0):.3f} ms, "
+        f"max {MS_PER_S * (s['max_interval_s'] or 0):.3f} ms)",
         "",
         f"{'field':<8} {'column':<16} {'min':>14} {'max':>14}  unit",
     ]
@@ -333,7 +334,7 @@ def real_overshoot_evidence(roll_step_deg: float = 10.0, wrist_step_deg: float =
                            "ticks_outside_with_the_replays_tool": int(len(rows) * every),
                            "roll_step_deg": roll_step_deg, "wrist_step_deg": wrist_step_deg}
     for k, name in enumerate(("shoulder", "elbow", "insertion")):
-        x = best[np.isfinite(best[:, k]), k] * (1000.0 if k == 2 else _DEG)
+        x = best[np.isfinite(best[:, k]), k] * display_unit(k)[1]
         out[name] = {"ticks_outside": int((x > 0).sum() * every), "max_overshoot": float(x.max()) if len(x) else None,
                      "unit": "mm" if k == 2 else "deg"}
     return out
@@ -347,11 +348,11 @@ def twin_overshoot_evidence(runs: tuple[tuple[str, float, float], ...] | None = 
     import tempfile
 
     from experiments.cli import main as cli_main
-    from twin.commands import RATE_HZ, _spans, teleop_usable
+    from twin.commands import _spans, teleop_usable
 
     if runs is None:
         _, usable, _ = teleop_usable()
-        spans = [(a / RATE_HZ, (b - a) / RATE_HZ - 0.01) for a, b in _spans(usable) if b - a >= 2 * RATE_HZ]
+        spans = [(a / TICKS_PER_S, (b - a) / TICKS_PER_S - 0.01) for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S]
         runs = (("sweep", 0.0, 60.0), ("teleop", 0.0, 60.0), *(("uiuc-teleop", a, d) for a, d in spans))
     out = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -26,7 +26,6 @@ run. The top level imports nothing heavy.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 from pathlib import Path
@@ -94,14 +93,17 @@ def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
     from detectors.windows import concat, make_windows
     from experiments.monitor import load_detectors, monitor, save_thresholds
     from twin.commands import sweep
-    from twin.injection import Injection
+    from twin.injection import Injection, nominal_magnitude
     from twin.logformat import write_log
+    from twin.params import TwinParams
     from twin.telemetry import resample_hold
+    from twin.timebase import TICKS_PER_S
     from twin.trial import run_trial
 
-    attack = Injection("C", "step", joint=0, magnitude=math.radians(0.5), onset=seconds / 2)
+    attack = Injection("C", "step", joint=0, magnitude=nominal_magnitude("C", 0, 0.5, TwinParams.default().gains),
+                       onset=seconds / 2)
     trial = run_trial(sweep(seconds, seed), attack, "500g")
-    clean, tel = resample_hold(trial.clean, 1000.0), resample_hold(trial.attacked, 1000.0)
+    clean, tel = resample_hold(trial.clean, TICKS_PER_S), resample_hold(trial.attacked, TICKS_PER_S)
     windows = concat([make_windows(clean, "clean"), make_windows(tel, "attacked", injection=attack)])
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
