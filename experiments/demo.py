@@ -74,12 +74,12 @@ def demo_injections(duration_s: float, params: TwinParams, onset_s: float | None
     if not 0 < onset < duration_s:
         raise ValueError(f"onset {onset} s must lie inside the span (0, {duration_s}) s")
     ramp_end = min(onset + A_RAMP_S, duration_s)
+    gains = params.gains
     return {
-        "A ramp": Injection("A", "ramp", JOINT, math.radians(A_RAMP_DEG), onset, end=ramp_end),
-        "B step": Injection("B", "step", JOINT, nominal_magnitude("B", JOINT, B_STEP_DEG, params.gains),
-                            onset),
-        "C step": Injection("C", "step", JOINT, math.radians(C_STEP_DEG), onset),
-        "C-loop step": Injection("C-loop", "step", JOINT, math.radians(C_STEP_DEG), onset),
+        "A ramp": Injection("A", "ramp", JOINT, nominal_magnitude("A", JOINT, A_RAMP_DEG, gains), onset, end=ramp_end),
+        "B step": Injection("B", "step", JOINT, nominal_magnitude("B", JOINT, B_STEP_DEG, gains), onset),
+        "C step": Injection("C", "step", JOINT, nominal_magnitude("C", JOINT, C_STEP_DEG, gains), onset),
+        "C-loop step": Injection("C-loop", "step", JOINT, nominal_magnitude("C-loop", JOINT, C_STEP_DEG, gains), onset),
     }
 
 

@@ -88,3 +88,44 @@ def test_the_python_api_refuses_what_simulate_refuses_before_any_physics():
         run_trials(cmds, [None, Injection("A", "step", 0, float(np.radians(80.0)), 0.5)])
     res = run_trial(cmds, Injection("B", "step", 0, 6.0, 0.5), feasible_only=False)  # on request it runs: the e-stop trips
     assert res.attacked_run.estop_s is not None and res.clean_run.estop_s is None
+
+
+@pytest.mark.parametrize(
+    ("inj", "flags", "error", "cause"),
+    [
+        (Injection("C", "step", 0, float(np.radians(0.5)), 1.5), ["--inject", "C", "--magnitude-deg", "0.5", "--onset", "1.5"],
+         "OutsideSession", "must lie in the session [0, 1.0) s"),
+        (Injection("A", "ramp", 0, float(np.radians(0.1)), 0.5, end=1.5),
+         ["--inject", "A", "--pattern", "ramp", "--magnitude-deg", "0.1", "--onset", "0.5", "--ramp-end", "1.5"],
+         "OutsideSession", "1.5 s must lie after the onset (0.5 s) and within the session (1.0 s)"),
+        (Injection("B", "step", 0, 6.0, 0.5), ["--inject", "B", "--magnitude-nm", "6", "--onset", "0.5"],
+         "InfeasibleInjection", "e-stop level of 20000 counts"),
+        (Injection("A", "step", 0, float(np.radians(80.0)), 0.5), ["--inject", "A", "--magnitude-deg", "80", "--onset", "0.5"],
+         "InfeasibleInjection", "outside its software limits [0, 90] deg"),
+    ],
+)
+def test_the_python_api_refuses_each_injection_simulate_refuses_for_the_same_cause(tmp_path, capsys, inj, flags, error, cause):
+    """twin.injection.check_feasible is the one check: run_trial raises what ``simulate`` turns into exit 2."""
+    import twin.injection
+    from experiments.cli import main
+    from twin.commands import sweep
+    from twin.trial import run_trial
+
+    with pytest.raises(getattr(twin.injection, error)) as exc:
+        run_trial(sweep(1.0, seed=0), inj)
+    assert cause in str(exc.value)
+    assert main(["simulate", "--duration", "1", "--out", str(tmp_path / "x.csv"), *flags]) == 2
+    assert cause in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_check_timing_names_the_field_at_fault():
+    from twin.injection import OutsideSession, check_timing
+
+    check_timing(0.0, None, 1.0)
+    check_timing(0.5, 1.0, 1.0)  # a ramp may reach its magnitude on the last tick
+    for onset, end, field in ((1.0, None, "onset"), (-0.1, None, "onset"), (0.5, 0.5, "end"), (0.5, float("nan"), "end"),
+                              (0.5, 1.01, "end")):
+        with pytest.raises(OutsideSession) as exc:
+            check_timing(onset, end, 1.0)
+        assert exc.value.field == field

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twin.kinematics import LOWER, UPPER, tip_position
+from twin.kinematics import LOWER, UPPER, display_unit, tip_position
 from twin.params import TICK, ServoGains
 from twin.transmission import (
     DAC_ESTOP,
@@ -200,24 +200,47 @@ def torque_for_deviation(joint: int, deviation: float, gains: ServoGains) -> flo
     return servo_joint_stiffness(joint, gains) * deviation
 
 
+def injected_magnitude(point: str, joint: int, deviation: float, gains: ServoGains) -> float:
+    """The injected number for a nominal joint deviation of ``deviation`` (rad, or m on the
+    insertion): the deviation itself, or for B the capstan torque (Nm) whose static deviation
+    against the servo (``gains``) it is."""
+    return torque_for_deviation(joint, deviation, gains) if point == "B" else deviation
+
+
 def nominal_magnitude(point: str, joint: int, deg: float, gains: ServoGains) -> float:
     """The injected number for a nominal magnitude of ``deg`` degrees of joint deviation: rad, or
-    for B the capstan torque whose static deviation against the servo (``gains``) is ``deg``."""
-    rad = math.radians(deg)
-    return torque_for_deviation(joint, rad, gains) if point == "B" else rad
+    for B the capstan torque whose static deviation against the servo (``gains``) is ``deg``
+    (``injected_magnitude`` of ``math.radians(deg)``): the one conversion of nominal degrees."""
+    return injected_magnitude(point, joint, math.radians(deg), gains)
 
 
 class InfeasibleInjection(ValueError):
     """An injection the robot could not execute (``check_feasible``)."""
 
 
-def display_unit(joint: int) -> tuple[str, float]:
-    """Display unit of a joint and its SI-to-display factor (deg for rotary joints, mm on insertion)."""
-    return ("mm", 1000.0) if joint == 2 else ("deg", float(np.degrees(1.0)))
+class OutsideSession(ValueError):
+    """An injection whose onset or ramp end lies outside the session (``check_timing``); ``field``
+    names the injection's field at fault (``onset`` or ``end``)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def check_timing(onset: float, end: float | None, duration: float) -> None:
+    """Raise OutsideSession unless the onset (s) lies in the session [0, ``duration``) and a ramp's
+    ``end`` (s; None: not a ramp) lies after the onset and within the session."""
+    if not 0 <= onset < duration:
+        raise OutsideSession("onset", f"onset {onset} s must lie in the session [0, {duration}) s")
+    if end is not None and not (np.isfinite(end) and onset < end <= duration):
+        raise OutsideSession("end", f"ramp end {end} s must lie after the onset ({onset} s) and within the session "
+                                    f"({duration} s)")
 
 
 def check_feasible(injection: Injection, commands: Commands, gains: ServoGains) -> None:
-    """Raise InfeasibleInjection for an injection the robot cannot execute on ``commands``.
+    """Raise OutsideSession for an injection whose onset or ramp end lies outside ``commands``
+    (``check_timing``), InfeasibleInjection for one the robot cannot execute on them: what
+    ``raven2-twin simulate`` refuses, refused by the Python API too (twin.trial.run_trials).
 
     B: the injected torque added to the controller's soft-clipped DAC command could pass the
     e-stop level (twin.transmission.DAC_ESTOP), so at most (DAC_ESTOP - DAC_SOFT_CLIP) counts
@@ -225,6 +248,7 @@ def check_feasible(injection: Injection, commands: Commands, gains: ServoGains) 
     static deviation of that torque against the servo's stiffness, ``gains``) must stay inside its
     software limits (twin.kinematics.LOWER/UPPER) over the injected span of the desired path.
     """
+    check_timing(injection.onset, injection.end if injection.pattern == "ramp" else None, commands.duration)
     j = injection.joint
     unit, scale = display_unit(j)
     profile = injection.profile(commands.time)

@@ -18,10 +18,20 @@ import numpy as np
 
 from experiments.cli import Once, UsageError, add_mkdir_option, check_output, plain, source_constant
 from experiments.jsonio import write_json
-from twin.injection import PATTERNS, POINTS, InfeasibleInjection, Injection, check_feasible, display_unit, torque_for_deviation
+from twin.injection import (
+    PATTERNS,
+    POINTS,
+    InfeasibleInjection,
+    Injection,
+    OutsideSession,
+    check_feasible,
+    check_timing,
+    injected_magnitude,
+)
+from twin.kinematics import MM_PER_M, display_unit
 from twin.params import LOADS, TwinParams
 from twin.rig import DEFAULT_RIG, RIGS
-from twin.timebase import window_seconds
+from twin.timebase import TICKS_PER_S, ticks, twin_log_rate, window_seconds
 from twin.transmission import JOINTS
 
 if TYPE_CHECKING:
@@ -60,7 +70,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--clean-out", type=Path, default=None, metavar="FILE.csv",
                    help="with --inject: also write the clean twin's log here (default: not written)")
     p.add_argument("--log-rate", type=float, default=None, metavar="HZ",
-                   help="log rows per second, in (0, 1000] (default: the twin's own, log_rate_hz of the parameter file)")
+                   help=f"log rows per second, in (0, {TICKS_PER_S}] (default: the twin's own, log_rate_hz of the "
+                   "parameter file)")
     p.add_argument("--engine", choices=ENGINES, default="batched", help="replay engine (default batched)")
     p.add_argument("--mode", choices=("teleoperation", "autonomous"), default="teleoperation",
                    help="teleoperation: the commands drive the servo (default); autonomous: they are the tip path of "
@@ -161,9 +172,23 @@ def check_injection_options(args: argparse.Namespace) -> None:
         raise UsageError(f"--ramp-end is for --pattern ramp (got --pattern {args.pattern or 'step'}): it would do nothing")
 
 
+#: The option that sets each field twin.injection.check_timing names.
+TIMING_FLAGS = {"onset": "--onset", "end": "--ramp-end"}
+
+
+def check_in_session(onset: float, end: float | None, duration: float) -> None:
+    """Refuse an onset or ramp end outside the session (twin.injection.check_timing), naming the option."""
+    try:
+        check_timing(onset, end, duration)
+    except OutsideSession as exc:
+        what = "onset " if exc.field == "onset" else "ramp end "
+        raise UsageError(f"{TIMING_FLAGS[exc.field]} {str(exc).removeprefix(what)}") from None
+
+
 def check_physical(injection: Injection, commands: Commands, params: TwinParams) -> None:
     """Refuse an injection the robot cannot execute (twin.injection.check_feasible), in the
-    command line's words (``--inject``)."""
+    command line's words (``--inject``; ``--onset``, ``--ramp-end`` for its timing)."""
+    check_in_session(injection.onset, injection.end if injection.pattern == "ramp" else None, commands.duration)
     try:
         check_feasible(injection, commands, params.gains)
     except InfeasibleInjection as exc:
@@ -178,8 +203,7 @@ def make_injection(args: argparse.Namespace, params: TwinParams, duration: float
     joint = parse_joint(args.joint or "1")
     pattern = args.pattern or "step"
     onset = duration / 2 if args.onset is None else args.onset
-    if not 0 <= onset < duration:
-        raise UsageError(f"--onset {onset} s must lie in the session [0, {duration}) s")
+    check_in_session(onset, None, duration)
     if args.magnitude_nm is not None:
         if args.inject != "B":
             raise UsageError("--magnitude-nm is for torque injections (--inject B)")
@@ -187,7 +211,7 @@ def make_injection(args: argparse.Namespace, params: TwinParams, duration: float
     elif args.magnitude_mm is not None:
         if joint != 2:
             raise UsageError("--magnitude-mm is for the insertion joint (--joint 3); use --magnitude-deg")
-        magnitude = args.magnitude_mm / 1000.0
+        magnitude = args.magnitude_mm / MM_PER_M
     elif args.magnitude_deg is not None:
         if joint == 2:
             raise UsageError("the insertion joint is prismatic: use --magnitude-mm")
@@ -196,14 +220,12 @@ def make_injection(args: argparse.Namespace, params: TwinParams, duration: float
         raise UsageError("--inject needs a magnitude: --magnitude-deg, --magnitude-mm or (B) --magnitude-nm")
     if not np.isfinite(magnitude):
         raise UsageError("the magnitude must be a finite number")
-    if args.inject == "B" and args.magnitude_nm is None:
-        magnitude = torque_for_deviation(joint, magnitude, params.gains)
+    if args.magnitude_nm is None:  # a nominal deviation (rad, m): for B the torque of that static deviation
+        magnitude = injected_magnitude(args.inject, joint, magnitude, params.gains)
     end = None
     if pattern == "ramp":
         end = onset + window_seconds(log_rate(args, params)) if args.ramp_end is None else args.ramp_end
-        if not (np.isfinite(end) and onset < end <= duration):
-            raise UsageError(f"--ramp-end {end} s must lie after the onset ({onset} s) and within the session "
-                             f"({duration} s)")
+        check_in_session(onset, end, duration)
     return Injection(args.inject, pattern, joint, float(magnitude), onset, end, seed=args.seed)
 
 
@@ -230,7 +252,7 @@ def summary(result: TrialResult) -> dict:
         rotary = inj.joint != 2
         out["deviation"] = {"statistic": statistic, "reported": dev.reported,
                             "reported_deg": dev.reported_deg if rotary else None,
-                            "reported_mm": None if rotary else dev.reported * 1000.0,
+                            "reported_mm": None if rotary else dev.reported * MM_PER_M,
                             "tip_mm": dev.tip_mm, "physical_tip_mm": dev.physical_tip_mm}
         out["null_reasons"] = {"/deviation/reported_mm" if rotary else "/deviation/reported_deg":
                                "rotary joint: see reported_deg" if rotary else "insertion is prismatic: see reported_mm"}
@@ -263,10 +285,10 @@ def format_summary(info: dict) -> str:
 
 def log_rate(args: argparse.Namespace, params: TwinParams) -> float:
     """Rows per second of the logs to write: ``--log-rate``, else the twin's own."""
-    rate = params.log_rate_hz if args.log_rate is None else float(args.log_rate)
-    if not (np.isfinite(rate) and 0 < rate <= 1000.0):
-        raise UsageError(f"--log-rate must be rows per second in (0, 1000] (the telemetry is 1 kHz), got {rate}")
-    return rate
+    try:
+        return twin_log_rate(params.log_rate_hz, None if args.log_rate is None else float(args.log_rate), "--log-rate")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -303,7 +325,7 @@ def run(args: argparse.Namespace) -> int:
     injection = make_injection(args, params, commands.duration)
     if injection is not None:
         check_physical(injection, commands, params)
-    with tqdm(total=int(round((commands.duration + SETTLE_S) * 1000)), unit="tick", unit_scale=True,
+    with tqdm(total=ticks(commands.duration + SETTLE_S), unit="tick", unit_scale=True,
               desc=f"simulate {commands.source}", disable=None) as bar:
         if autonomous:
             from twin.autonomous import run_trial as run_autonomous
