@@ -8,6 +8,8 @@ how its fitted model is stored: the one place that maps a detector's name to its
 ``stream_note``. ``scale`` ``window`` detectors score windows; ``session`` detectors (the slow
 path) test hours of one session and are not run on window campaigns (``scale_note``).
 ``stops_early``: its ``fit`` takes validation windows and stops training on them.
+``score_meaning`` / ``score_title``: what a window score is, with its unit, at length and as a plot
+title (experiments.monitor; empty where it depends on the fitted model, as the LSTM's output does).
 Options (a campaign's ``detector_options[name]``) are the keyword arguments of ``config_type``.
 """
 
@@ -47,6 +49,8 @@ class DetectorSpec:
     stops_early: bool = False
     stream_note: str = ""
     scale_note: str = ""
+    score_meaning: str = ""
+    score_title: str = ""
 
     def make(self, options: dict[str, Any] | None = None) -> Detector | SessionDetector:
         """An unfitted detector with ``options`` (keyword arguments of ``config_type``)."""
@@ -87,17 +91,30 @@ class DetectorSpec:
 
 REGISTRY: dict[str, DetectorSpec] = {
     "lstm": DetectorSpec("lstm", LSTMDetector, LSTMConfig, "labelled", STREAMS, ".pt", stops_early=True),
-    "torque_motion": DetectorSpec("torque_motion", TorqueMotion, TorqueMotionConfig, "clean", STREAMS, ".json"),
+    "torque_motion": DetectorSpec(
+        "torque_motion", TorqueMotion, TorqueMotionConfig, "clean", STREAMS, ".json",
+        score_meaning="torque-to-motion residual: largest |residual| over frames and J1-J3, in clean-training SDs",
+        score_title="torque-to-motion residual, clean-training SDs",
+    ),
     "tracking": DetectorSpec(
         "tracking", Tracking, TrackingConfig, "clean", ("observation",), ".json",
         stream_note="not applicable: on the command stream the tracking error would compare jpos_d with itself",
+        score_meaning="servo tracking error: largest |lead-aligned residual| over frames and J1-J3, in clean-training SDs",
+        score_title="servo tracking error, clean-training SDs",
     ),
     "consistency": DetectorSpec(
         "consistency", Consistency, ConsistencyConfig, "clean", ("observation",), ".json",
         stream_note="not applicable: on the command stream jpos is replaced by jpos_d, which no identity ties to the "
         "encoders",
+        score_meaning="log identity violation (jpos vs motor encoders vs pos): largest |residual| in units of the "
+        "largest clean-training residual (1 = the largest clean one)",
+        score_title="log identity violation, x the largest clean residual",
     ),
-    "predictive": DetectorSpec("predictive", Predictive, PredictiveConfig, "clean", STREAMS, ".pt", stops_early=True),
+    "predictive": DetectorSpec(
+        "predictive", Predictive, PredictiveConfig, "clean", STREAMS, ".pt", stops_early=True,
+        score_meaning="tip forecast error: distance between forecast and realised tip displacement, mm",
+        score_title="tip forecast error, mm",
+    ),
     "slow_path": DetectorSpec(
         "slow_path", SlowPath, SlowPathConfig, "clean", ("observation",), ".json", scale="session",
         scale_note="not run: the slow path is session-scale (chunk means over hours of one session); the campaign's "

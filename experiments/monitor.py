@@ -58,14 +58,6 @@ RUNTIME_ATOL = 1e-4
 _FIELDS_NEEDED = ("jpos", "jpos_d", "tau", "tip", "mpos")
 #: Bytes at the start of a followed log compared on every poll: a file rewritten in place shows there.
 HEAD_BYTES = 4096
-#: What each window detector's score is, with its unit (``score_meaning``; the LSTM's depends on its output).
-SCORE_MEANINGS = {
-    "torque_motion": "torque-to-motion residual: largest |residual| over frames and J1-J3, in clean-training SDs",
-    "tracking": "servo tracking error: largest |lead-aligned residual| over frames and J1-J3, in clean-training SDs",
-    "consistency": "log identity violation (jpos vs motor encoders vs pos): largest |residual| in units of the "
-                   "largest clean-training residual (1 = the largest clean one)",
-    "predictive": "tip forecast error: distance between forecast and realised tip displacement, mm",
-}
 
 
 class NoDetectorsError(FileNotFoundError):
@@ -91,33 +83,31 @@ class Loaded:
     kind: str = ""
 
 
-#: A short title of each window detector's score with its unit (``score_title``), for plot panels.
-SCORE_TITLES = {
-    "torque_motion": "torque-to-motion residual, clean-training SDs",
-    "tracking": "servo tracking error, clean-training SDs",
-    "consistency": "log identity violation, x the largest clean residual",
-    "predictive": "tip forecast error, mm",
-}
+def _declared(kind: str, field: str) -> str:
+    """The registry's ``field`` (score_meaning or score_title) of detector ``kind``; "<kind> score" where none."""
+    sp = _window_specs().get(kind)
+    return getattr(sp, field) if sp is not None and getattr(sp, field) else f"{kind} score"
 
 
 def score_title(d: Loaded) -> str:
-    """A short title of what ``d``'s score is, with its unit (``SCORE_TITLES``; the LSTM's logit or probability)."""
+    """A short title of what ``d``'s score is, with its unit, for plot panels (detectors.registry's
+    ``score_title``; the LSTM's logit or probability)."""
     if d.kind == "lstm":
         if getattr(d.detector.config, "score_output", "logit") == "logit":
             return f"LSTM logit (log-odds; threshold {d.threshold:.3g} = probability {1 / (1 + math.exp(-d.threshold)):.3g})"
         return "LSTM attack probability, 0-1"
-    return SCORE_TITLES.get(d.kind, f"{d.kind} score")
+    return _declared(d.kind, "score_title")
 
 
 def score_meaning(d: Loaded) -> str:
-    """What ``d``'s score is, with its unit (``SCORE_MEANINGS``; the LSTM's logit or probability)."""
+    """What ``d``'s score is, with its unit (detectors.registry's ``score_meaning``; the LSTM's logit or probability)."""
     if d.kind == "lstm":
         if getattr(d.detector.config, "score_output", "logit") == "logit":
             p = 1.0 / (1.0 + math.exp(-d.threshold))
             return (f"LSTM attack logit (log-odds, unitless; probability = sigmoid(logit), the threshold "
                     f"{d.threshold:.3g} is a probability of {p:.3g})")
         return "LSTM attack probability (sigmoid of the classification logit, 0-1)"
-    return SCORE_MEANINGS.get(d.kind, f"{d.kind} score")
+    return _declared(d.kind, "score_meaning")
 
 
 def save_thresholds(folder: str | Path, entries: dict[str, tuple[str, float]], trained_by: str) -> Path:

@@ -55,7 +55,9 @@ def test_table_has_the_five_runs(demo: dict) -> None:
     body = [ln.split("  ")[0].strip() for ln in lines[head + 2: head + 2 + len(RUNS)]]
     assert body == list(RUNS)
     assert [r["run"] for r in demo["json"]["rows"]] == list(RUNS)
-    for d in ("torque_motion", "tracking", "lstm"):
+    from detectors.names import PAPER_DETECTORS
+
+    for d in PAPER_DETECTORS:
         assert f"{d} alarm" in lines[head]
 
 

@@ -79,6 +79,11 @@ def benchmark(calls: int, json_path: Path | None = None) -> dict:
     return out
 
 
+#: The throughput benchmark's file of each of the paper's detectors (its JSON's keys) and their options.
+BENCH_FILES = {"lstm": "lstm.pt", "torque_motion": "torque.json", "tracking": "tracking.json"}
+BENCH_OPTIONS = {"lstm": {"max_epochs": 1}}
+
+
 def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
     """The monitor over a simulated 1 kHz log (a sweep at 500 g with a 0.5 deg C step on the
     shoulder from half-way) with the paper-size LSTM (hidden 64, 2 layers; trained one epoch on
@@ -87,9 +92,7 @@ def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
     latency, alarms and rows/s processed against the log's 1,000."""
     import tempfile
 
-    from detectors.lstm import LSTMDetector
-    from detectors.torque_motion import TorqueMotion
-    from detectors.tracking import Tracking
+    from detectors.registry import PAPER_DETECTORS, spec
     from detectors.windows import concat, make_windows
     from experiments.monitor import load_detectors, monitor, save_thresholds
     from twin.commands import sweep
@@ -108,8 +111,8 @@ def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         entries = {}
-        for name, kind, det in (("lstm.pt", "lstm", LSTMDetector(max_epochs=1)),
-                                ("torque.json", "torque_motion", TorqueMotion()), ("tracking.json", "tracking", Tracking())):
+        for kind in PAPER_DETECTORS:
+            name, det = BENCH_FILES[kind], spec(kind).make(BENCH_OPTIONS.get(kind))
             det.fit(windows).save(folder / name)
             entries[name] = (kind, float(det.score(windows.take(windows.label == 0)).max()))
         save_thresholds(folder, entries, "raven2-twin monitor --benchmark (benchmark detectors, not shipped)")
