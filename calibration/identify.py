@@ -13,6 +13,7 @@ independence, each a portmanteau test at the 1 % level over ``VALIDATION_LAGS`` 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from scipy import signal, stats
@@ -224,8 +225,86 @@ def split_sessions(sessions: list[Telemetry], fraction: float = 0.7) -> tuple[li
     return [tel.take(slice(0, n))], [tel.take(slice(n, None))]
 
 
+@dataclass(frozen=True)
+class FrequencyCheck:
+    """|H| of the ARX against the empirical transfer function (ETFE) of the held-out data, and
+    their coherence, at 1 and 10 Hz (unitless gains; joint units per joint unit)."""
+
+    arx_mag_1hz: float
+    arx_mag_10hz: float
+    etfe_mag_1hz: float
+    etfe_mag_10hz: float
+    coherence_1hz: float
+    coherence_10hz: float
+
+
+@dataclass(frozen=True)
+class JointIdentification:
+    """One positioning joint's identification (``joint`` counts from 1). A joint whose command
+    does not move has only ``status``; the other fields are None for it (``identified``)."""
+
+    joint: int
+    status: str
+    lead_frames: int | None = None  #: rows of the log by which jpos_d leads jpos
+    lead_residual_reduction: float | None = None  #: fraction of the tracking-residual SD the lead removes
+    arx: ArxFit | None = None
+    dc_gain_step: float | None = None  #: the ARX's unit-step response after 4000 rows
+    rise90_frames: int | None = None  #: rows from the step to 90 % of the DC gain (None: never)
+    etfe: FrequencyCheck | None = None
+    whiteness_ok: bool | None = None
+    whiteness_p: float | None = None
+    input_independence_ok: bool | None = None
+    input_independence_p: float | None = None
+    torque_motion: TorqueMotionFit | None = None  #: on the detector frames
+    lead_ok: bool | None = None  #: whether aligning by the lead reduces the tracking residual
+
+    @property
+    def identified(self) -> bool:
+        """Whether the joint moved enough to be identified."""
+        return self.arx is not None
+
+    def to_json(self) -> dict[str, Any]:
+        """The joint's entry of ``raven2-twin identify``'s JSON, keys in today's order."""
+        if self.arx is None:
+            return {"joint": self.joint, "status": self.status}
+        fit = self.arx
+        return {"joint": self.joint, "lead_frames": self.lead_frames, "lead_residual_reduction": self.lead_residual_reduction,
+                "arx": {"na": fit.na, "nb": fit.nb, "delay": fit.delay, "r2_position": fit.r2_position,
+                        "r2_displacement": fit.r2_displacement, "dc_gain": fit.dc_gain, "dc_gain_step": self.dc_gain_step,
+                        "rise90_frames": self.rise90_frames, "a": list(fit.a), "b": list(fit.b)},
+                "etfe": asdict(self.etfe) if self.etfe is not None else None,
+                "whiteness_ok": self.whiteness_ok, "whiteness_p": self.whiteness_p,
+                "input_independence_ok": self.input_independence_ok, "input_independence_p": self.input_independence_p,
+                "torque_motion": asdict(self.torque_motion) if self.torque_motion is not None else None,
+                "lead_ok": self.lead_ok, "status": self.status}
+
+
+@dataclass(frozen=True)
+class Identification:
+    """``identification``'s result: J1-J3 of sessions at one row rate (rows/s); frame counts are rows of these logs."""
+
+    rate_hz: float
+    frames: int  #: rows over all sessions
+    torque_fit_rate_hz: float  #: rows/s of the detector frames the torque fit ran on
+    sessions: int
+    split: str  #: how the held-out data was chosen
+    joints: tuple[JointIdentification, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON of ``raven2-twin identify`` (before its ``files`` and ``units``), keys in today's order."""
+        return {"rate_hz": self.rate_hz, "frames": self.frames, "torque_fit_rate_hz": self.torque_fit_rate_hz,
+                "sessions": self.sessions, "split": self.split, "joints": [j.to_json() for j in self.joints]}
+
+
 def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, decimate: int | None = None) -> dict:
-    """Identify J1-J3 from sessions at one log rate; the keys of ``raven2-twin identify``.
+    """``identification(...).to_json()``: the result as the JSON dict of ``raven2-twin identify``,
+    for the readers not yet moved to the typed record."""
+    return identification(sessions, na, nb, decimate).to_json()
+
+
+def identification(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4,
+                   decimate: int | None = None) -> Identification:
+    """Identify J1-J3 from sessions at one log rate.
 
     With ``na``/``nb`` given (default: the paper's 6 and 4) the orders are fixed and only the
     delay is chosen on held-out data; with None both are chosen on held-out data. The torque
@@ -248,50 +327,39 @@ def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, 
     joints = []
     for j in range(3):
         u_all = np.concatenate([s.jpos_d[:, j] for s in sessions])
-        entry: dict = {"joint": j + 1}
         if np.std(u_all) < MOTION_SD_MIN[j]:
-            entry["status"] = "not identifiable: the joint's command does not move (SD below " \
-                              f"{MOTION_SD_MIN[j]:.3g}); no ARX, lead or gain is reported"
-            joints.append(entry)
+            joints.append(JointIdentification(j + 1, "not identifiable: the joint's command does not move (SD below "
+                                              f"{MOTION_SD_MIN[j]:.3g}); no ARX, lead or gain is reported"))
             continue
         leads = [lead_frames(s.jpos_d[:, j], s.jpos[:, j], s.time) for s in sessions]
         weights = np.array([len(s) for s in sessions], float)
-        entry["lead_frames"] = int(np.round(np.average([lag for lag, _ in leads], weights=weights)))
-        entry["lead_residual_reduction"] = float(np.average([r for _, r in leads], weights=weights))
+        lead = int(np.round(np.average([lag for lag, _ in leads], weights=weights)))
+        reduction = float(np.average([r for _, r in leads], weights=weights))
         tr = [(s.jpos[:, j], s.jpos_d[:, j]) for s in train]
         ho = [(s.jpos[:, j], s.jpos_d[:, j]) for s in held]
         fit = select_arx(tr, ho) if na is None or nb is None else fixed_arx(tr, ho, na, nb)
         rise = fit.rise90_frames()
-        entry["arx"] = {"na": fit.na, "nb": fit.nb, "delay": fit.delay, "r2_position": fit.r2_position,
-                        "r2_displacement": fit.r2_displacement, "dc_gain": fit.dc_gain,
-                        "dc_gain_step": float(fit.step_response(4000)[-1]), "rise90_frames": rise,
-                        "a": list(fit.a), "b": list(fit.b)}
+        step = float(fit.step_response(4000)[-1])
         u_h = np.concatenate([s.jpos_d[:, j] for s in held])
         y_h = np.concatenate([s.jpos[:, j] for s in held])
         spectra = etfe(u_h, y_h, rate)
         h = fit.frequency_response(np.array([1.0, 10.0]), rate)
-        entry["etfe"] = {"arx_mag_1hz": float(abs(h[0])), "arx_mag_10hz": float(abs(h[1])),
-                         "etfe_mag_1hz": spectra["etfe_mag_1hz"], "etfe_mag_10hz": spectra["etfe_mag_10hz"],
-                         "coherence_1hz": spectra["coherence_1hz"], "coherence_10hz": spectra["coherence_10hz"]}
+        freq = FrequencyCheck(float(abs(h[0])), float(abs(h[1])), spectra["etfe_mag_1hz"], spectra["etfe_mag_10hz"],
+                              spectra["coherence_1hz"], spectra["coherence_10hz"])
         res = np.concatenate([y[max(fit.na, fit.delay + fit.nb):] - fit.predict(y, u) for y, u in ho])
         u_res = np.concatenate([np.diff(u)[max(fit.na, fit.delay + fit.nb) - 1:] for _, u in ho])
         p_white, white = portmanteau(res)
         p_cross, cross = portmanteau(res, u_res)
-        entry["whiteness_ok"] = bool(white)
-        entry["whiteness_p"] = p_white
-        entry["input_independence_ok"] = bool(cross)
-        entry["input_independence_p"] = p_cross
         dec = [s.decimate(factor) for s in sessions]
         tm = torque_motion([(d.jpos[:, j], d.tau[:, j]) for d in dec])
-        entry["torque_motion"] = asdict(tm)
         # a lead that makes the aligned residual worse is not a servo lag (on smooth commands the
         # velocity cross-correlation can lock onto friction-delayed move onsets instead)
-        entry["lead_ok"] = bool(entry["lead_residual_reduction"] > 0)
+        lead_ok = bool(reduction > 0)
         problems = ([] if white and cross else ["ARX failed validation: do not trust it"]) + \
-            ([] if entry["lead_ok"] else ["aligning by the lead increases the tracking residual: the lead is not a "
-                                          "servo lag on this motion"])
-        entry["status"] = "; ".join(problems) or "ok"
-        joints.append(entry)
-    return {"rate_hz": rate, "frames": int(frames), "torque_fit_rate_hz": rate / factor, "sessions": len(sessions),
-            "split": "by session" if len(sessions) >= 2 else "single log: first 70 % / last 30 %",
-            "joints": joints}
+            ([] if lead_ok else ["aligning by the lead increases the tracking residual: the lead is not a "
+                                 "servo lag on this motion"])
+        joints.append(JointIdentification(
+            j + 1, "; ".join(problems) or "ok", lead, reduction, fit, step, rise, freq, bool(white), p_white, bool(cross),
+            p_cross, tm, lead_ok))
+    return Identification(rate, int(frames), rate / factor, len(sessions),
+                          "by session" if len(sessions) >= 2 else "single log: first 70 % / last 30 %", tuple(joints))

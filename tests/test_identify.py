@@ -144,3 +144,36 @@ def test_a_lead_that_worsens_the_aligned_residual_is_flagged():
         assert e["lead_ok"] == (e["lead_residual_reduction"] > 0)
         assert ("lead is not a servo lag" in e["status"]) == (not e["lead_ok"])
     assert all(e["lead_ok"] for e in shaky)
+
+
+#: The keys of ``raven2-twin identify``'s JSON, in order (its readers: experiments.crosscheck,
+#: twin.analytic.AnalyticModel.from_identification, calibration.targets.signatures_of).
+RESULT_KEYS = ["rate_hz", "frames", "torque_fit_rate_hz", "sessions", "split", "joints"]
+JOINT_KEYS = ["joint", "lead_frames", "lead_residual_reduction", "arx", "etfe", "whiteness_ok", "whiteness_p",
+              "input_independence_ok", "input_independence_p", "torque_motion", "lead_ok", "status"]
+ARX_KEYS = ["na", "nb", "delay", "r2_position", "r2_displacement", "dc_gain", "dc_gain_step", "rise90_frames", "a", "b"]
+ETFE_KEYS = ["arx_mag_1hz", "arx_mag_10hz", "etfe_mag_1hz", "etfe_mag_10hz", "coherence_1hz", "coherence_10hz"]
+TM_KEYS = ["slope", "intercept", "r2", "residual_sd", "displacement_sd"]
+
+
+def test_the_typed_identification_is_the_json_record():
+    from calibration.identify import Identification, JointIdentification, identification
+    from experiments.jsonio import json_text
+
+    runs = run_trials([teleop(12.0, seed=1), hold(12.0)], [None, None])
+    moving, still = (resample_hold(r.clean, 100.0) for r in runs)
+    rec = identification([moving])
+    assert isinstance(rec, Identification) and all(isinstance(j, JointIdentification) for j in rec.joints)
+    assert json_text(rec.to_json()) == json_text(identify([moving]))  # identify() is its JSON form
+    out = rec.to_json()
+    assert list(out) == RESULT_KEYS and [e["joint"] for e in out["joints"]] == [1, 2, 3]
+    for e, j in zip(out["joints"], rec.joints):
+        assert j.identified and list(e) == JOINT_KEYS
+        assert list(e["arx"]) == ARX_KEYS and list(e["etfe"]) == ETFE_KEYS and list(e["torque_motion"]) == TM_KEYS
+        assert e["arx"]["a"] == list(j.arx.a) and e["arx"]["dc_gain"] == j.arx.dc_gain
+        assert e["lead_frames"] == j.lead_frames and e["status"] == j.status
+    idle = identification([still])
+    assert not any(j.identified for j in idle.joints)
+    assert all(list(e) == ["joint", "status"] for e in idle.to_json()["joints"])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        rec.rate_hz = 1.0  # type: ignore[misc]

@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from calibration.targets import PAPER_NA, PAPER_NB
 from experiments.cli import add_mkdir_option, add_read_options, check_input, check_output, plain
 from experiments.jsonio import write_json
+
+if TYPE_CHECKING:
+    from calibration.identify import Identification
 
 #: The printed table's columns: header -> meaning (printed under the table).
 LEGEND = {
@@ -72,23 +76,23 @@ def _fmt(value: object, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def format_table(result: dict) -> str:
+def format_table(result: Identification) -> str:
     """The identification as a table with its legend."""
-    lines = [f"rate {result['rate_hz']:.2f} rows/s, {result['frames']} rows, {result['sessions']} session(s), "
-             f"held-out split {result['split']}",
+    lines = [f"rate {result.rate_hz:.2f} rows/s, {result.frames} rows, {result.sessions} session(s), "
+             f"held-out split {result.split}",
              f"{'joint':>5} {'lead':>5} {'reduct':>7} {'na/nb/d':>8} {'R2 pos':>9} {'R2 disp':>8} {'DC':>7} {'rise90':>6} "
              f"{'|H| 1Hz arx/etfe':>17} {'coh':>5} {'white':>5} {'tm R2':>6}  status"]
-    for e in result["joints"]:
-        if "arx" not in e:
-            lines.append(f"{e['joint']:>5}  {e['status']}")
+    for e in result.joints:
+        if e.arx is None or e.etfe is None or e.torque_motion is None:
+            lines.append(f"{e.joint:>5}  {e.status}")
             continue
-        a, f, t = e["arx"], e["etfe"], e["torque_motion"]
+        a, f, t = e.arx, e.etfe, e.torque_motion
         lines.append(
-            f"{e['joint']:>5} {e['lead_frames']:>5} {e['lead_residual_reduction']:>7.3f} "
-            f"{a['na']}/{a['nb']}/{a['delay']:<4} {_fmt(a['r2_position'], '>9.6f')} {_fmt(a['r2_displacement'], '>8.3f')} "
-            f"{_fmt(a['dc_gain'], '>7.4f')} {a['rise90_frames']!s:>6} "
-            f"{_fmt(f['arx_mag_1hz'], '>8.3f')}/{_fmt(f['etfe_mag_1hz'], '<8.3f')} {_fmt(f['coherence_1hz'], '>5.2f')} "
-            f"{e['whiteness_ok']!s:>5} {_fmt(t['r2'], '>6.3f')}  {e['status']}")
+            f"{e.joint:>5} {e.lead_frames:>5} {e.lead_residual_reduction:>7.3f} "
+            f"{a.na}/{a.nb}/{a.delay:<4} {_fmt(a.r2_position, '>9.6f')} {_fmt(a.r2_displacement, '>8.3f')} "
+            f"{_fmt(a.dc_gain, '>7.4f')} {e.rise90_frames!s:>6} "
+            f"{_fmt(f.arx_mag_1hz, '>8.3f')}/{_fmt(f.etfe_mag_1hz, '<8.3f')} {_fmt(f.coherence_1hz, '>5.2f')} "
+            f"{e.whiteness_ok!s:>5} {_fmt(t.r2, '>6.3f')}  {e.status}")
     lines += ["", "legend (rows: rows of these logs, at the rate above):"]
     lines += [f"  {k:<8} {v}" for k, v in LEGEND.items()]
     return "\n".join(lines)
@@ -99,17 +103,15 @@ def run(args: argparse.Namespace) -> int:
     for path in args.paths:
         check_input(path, "LOG")
     check_output(args.json, "--json", args.mkdir)
-    from calibration.identify import identify
+    from calibration.identify import identification
     from twin.dataset import read_log_cached
 
     sessions = [read_log_cached(p, args.cache_dir, tolerate_truncated_last_row=args.tolerate_truncated)
                 for p in args.paths]
     na, nb = (None, None) if args.select_orders else (PAPER_NA, PAPER_NB)
-    result = identify(sessions, na, nb)
-    result["files"] = [str(p) for p in args.paths]
-    result["units"] = UNITS
+    result = identification(sessions, na, nb)
     print(format_table(result))
     if args.json is not None:
-        write_json(args.json, result)
+        write_json(args.json, {**result.to_json(), "files": [str(p) for p in args.paths], "units": UNITS})
     return 0
 
