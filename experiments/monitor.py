@@ -31,7 +31,7 @@ import math
 import os
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -418,14 +418,58 @@ def rows_to_telemetry(x: np.ndarray) -> Telemetry:
                      enc=np.zeros((n, 3)), tip=cols("tip") / UM_PER_M)
 
 
+@dataclass(frozen=True)
+class Alarm:
+    """One alarm: a window's score above its detector's threshold. ``window`` counts the log's
+    scored windows from 0; ``t_start``, ``t_end`` its first and last row's timestamps (s; the
+    decision is at ``t_end``); ``detector`` the detector's file in the folder; ``joint`` the
+    positioning joint whose residual made the score (``-`` for the LSTM: ``alarm_joint``)."""
+
+    window: int
+    t_start: float
+    t_end: float
+    detector: str
+    score: float
+    threshold: float
+    joint: str
+
+    def to_json(self) -> dict[str, Any]:
+        """The alarm as the monitor's JSON writes it (``alarms[]``)."""
+        return {"window": self.window, "t_start": self.t_start, "t_end": self.t_end, "detector": self.detector,
+                "score": self.score, "threshold": self.threshold, "joint": self.joint}
+
+    def text(self) -> str:
+        """The alarm as one printed line."""
+        return (f"ALARM t = {self.t_start:.3f}-{self.t_end:.3f} s  {self.detector}  joint {self.joint}  "
+                f"score {self.score:.4g} > {self.threshold:.4g}")
+
+
+@dataclass(frozen=True)
+class WindowDecision:
+    """One scored window: its index, first and last row's timestamps (s; the decision is at
+    ``t_end_s``), each detector's score, and the detectors that alarmed (score > threshold), in
+    the folder's order."""
+
+    window: int
+    t_start_s: float
+    t_end_s: float
+    scores: dict[str, float]
+    alarms: tuple[str, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """The decision as the monitor's JSON writes it (``per_window[]``)."""
+        return {"window": self.window, "t_start_s": self.t_start_s, "t_end_s": self.t_end_s, "scores": dict(self.scores),
+                "alarms": list(self.alarms)}
+
+
 @dataclass
 class MonitorResult:
-    """What a monitor run saw: alarms (dicts), per-window latencies (s), every window's scores per
+    """What a monitor run saw: alarms (``Alarm``), per-window latencies (s), every window's scores per
     detector with its start and end time (s), the detectors' thresholds, rows, their timestamps
     (of the file as last read), the files' restarts (``LogTail.restarts``) and the time spent
     reading and parsing (s)."""
 
-    alarms: list[dict[str, Any]] = field(default_factory=list)
+    alarms: list[Alarm] = field(default_factory=list)
     latency_s: list[float] = field(default_factory=list)
     windows: int = 0
     rows: int = 0
@@ -441,14 +485,12 @@ class MonitorResult:
     runtimes: dict[str, str] = field(default_factory=dict)
     trained_by: str = ""
 
-    def per_window(self) -> list[dict[str, Any]]:
-        """One record per scored window: index, start and end time (s; the decision is at the end),
-        each detector's score and the detectors that alarmed (score > threshold)."""
+    def per_window(self) -> list[WindowDecision]:
+        """One decision per scored window (``WindowDecision``)."""
         out = []
         for i, (t0, t1) in enumerate(self.window_t):
             sc = {name: v[i] for name, v in self.scores.items()}
-            out.append({"window": i, "t_start_s": t0, "t_end_s": t1, "scores": sc,
-                        "alarms": [n for n, v in sc.items() if v > self.thresholds[n]]})
+            out.append(WindowDecision(i, t0, t1, sc, tuple(n for n, v in sc.items() if v > self.thresholds[n])))
         return out
 
     def summary(self) -> dict[str, Any]:
@@ -458,11 +500,11 @@ class MonitorResult:
         busy = float(np.sum(self.latency_s)) + self.read_s
         t = np.concatenate(self.times) if self.times else np.zeros(0)
         return {
-            "windows": self.windows, "rows": self.rows, "alarms": self.alarms, "ended": self.ended,
+            "windows": self.windows, "rows": self.rows, "alarms": [a.to_json() for a in self.alarms], "ended": self.ended,
             "thresholds": self.thresholds,
             "detectors": {n: {"threshold": th, "score": self.meanings.get(n, ""), "runtime": self.runtimes.get(n)}
                           for n, th in self.thresholds.items()},
-            "per_window": self.per_window(),
+            "per_window": [w.to_json() for w in self.per_window()],
             "restarts": self.restarts,
             "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
             "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
@@ -493,9 +535,9 @@ def write_scores_csv(path: str | Path, res: MonitorResult) -> Path:
         out = csv.writer(fh)
         out.writerow(SCORES_CSV_COLUMNS)
         for w in res.per_window():
-            for name, score in w["scores"].items():
+            for name, score in w.scores.items():
                 th = res.thresholds[name]
-                out.writerow([repr(w["t_end_s"]), name, repr(score), repr(th), int(score > th)])
+                out.writerow([repr(w.t_end_s), name, repr(score), repr(th), int(score > th)])
     return path
 
 
@@ -507,7 +549,7 @@ def too_short(path: str | Path, rows: int, rate_hz: float | None) -> str:
 
 
 def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, poll_s: float = 0.2,
-            idle_timeout_s: float = 10.0, on_alarm: Callable[[dict[str, Any]], None] | None = None,
+            idle_timeout_s: float = 10.0, on_alarm: Callable[[Alarm], None] | None = None,
             sleep: Callable[[float], None] = time.sleep,
             on_restart: Callable[[dict[str, Any]], None] | None = None) -> MonitorResult:
     """Score every complete window of ``path`` (non-overlapping, ``WINDOW_ROWS`` rows).
@@ -569,7 +611,7 @@ def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, pol
 
 
 def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult,
-                  on_alarm: Callable[[dict[str, Any]], None] | None) -> None:
+                  on_alarm: Callable[[Alarm], None] | None) -> None:
     t = time.perf_counter()
     ws = make_windows(rows_to_telemetry(block), "monitor", starts=np.array([0]))
     verdicts = [(d, float(d.scorer(ws)[0])) for d in detectors]
@@ -582,8 +624,7 @@ def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult
     for d, score in verdicts:
         res.scores.setdefault(d.name, []).append(score)
         if score > d.threshold:
-            alarm = {"window": res.windows - 1, "t_start": t_start, "t_end": t_end, "detector": d.name, "score": score,
-                     "threshold": d.threshold, "joint": alarm_joint(d.detector, ws)}
+            alarm = Alarm(res.windows - 1, t_start, t_end, d.name, score, d.threshold, alarm_joint(d.detector, ws))
             res.alarms.append(alarm)
             if on_alarm is not None:
                 on_alarm(alarm)
@@ -665,9 +706,3 @@ def runtime_latency(n_calls: int = 2000, warmup: int = 200, hidden: int = 64, la
             "hidden": hidden, "layers": layers, "batch": 1, "window": [WINDOW, N_CHANNELS], "threads": 1,
             "torch": torch.__version__}
 
-
-def iter_alarms_text(alarms: list[dict[str, Any]]) -> Iterator[str]:
-    """One printed line per alarm."""
-    for a in alarms:
-        yield (f"ALARM t = {a['t_start']:.3f}-{a['t_end']:.3f} s  {a['detector']}  joint {a['joint']}  "
-               f"score {a['score']:.4g} > {a['threshold']:.4g}")

@@ -75,11 +75,11 @@ def test_monitor_scores_are_the_detectors_offline_scores(logs: dict) -> None:
 def test_monitor_alarms_after_the_onset_with_the_joint(logs: dict) -> None:
     dets, _ = load_detectors(logs["dir"])
     res = monitor(logs["attacked"], dets)
-    track = [a for a in res.alarms if a["detector"] == "tracking.json"]
+    track = [a for a in res.alarms if a.detector == "tracking.json"]
     assert track, "a 0.5 deg C step on the shoulder must alarm the tracking error"
-    assert all(a["t_end"] >= ONSET for a in track)  # nothing before the injection
-    assert min(a["t_start"] for a in track) <= ONSET + 0.15  # the window holding the onset, or the next
-    assert {a["joint"] for a in track} == {"shoulder"}
+    assert all(a.t_end >= ONSET for a in track)  # nothing before the injection
+    assert min(a.t_start for a in track) <= ONSET + 0.15  # the window holding the onset, or the next
+    assert {a.joint for a in track} == {"shoulder"}
 
 
 def test_fast_runtimes_match_the_detector(logs: dict) -> None:
@@ -273,3 +273,27 @@ def test_follow_reads_a_log_truncated_rewritten_or_replaced_under_it_again(logs:
         for d in dets:
             np.testing.assert_allclose(res.scores[d.name][3:], d.detector.score(offline)[: _whole(repl)],
                                        rtol=1e-4, atol=1e-4)
+
+
+def test_alarms_and_decisions_are_typed_records_written_as_before(logs: dict) -> None:
+    """MonitorResult holds frozen Alarm and WindowDecision records; the JSON keeps its keys and order."""
+    import dataclasses
+
+    from experiments.monitor import Alarm, WindowDecision
+
+    dets, _ = load_detectors(logs["dir"])
+    seen: list[Alarm] = []
+    res = monitor(logs["attacked"], dets, on_alarm=seen.append)
+    assert res.alarms and seen == res.alarms and all(isinstance(a, Alarm) for a in res.alarms)
+    s = res.summary()
+    assert s["alarms"] == [a.to_json() for a in res.alarms]
+    assert all(list(a) == ["window", "t_start", "t_end", "detector", "score", "threshold", "joint"] for a in s["alarms"])
+    decisions = res.per_window()
+    assert all(isinstance(w, WindowDecision) for w in decisions) and len(decisions) == res.windows
+    assert all(list(w) == ["window", "t_start_s", "t_end_s", "scores", "alarms"] for w in s["per_window"])
+    # every alarm is its window's decision, and nothing else alarmed
+    assert {(a.window, a.detector) for a in res.alarms} == {(w.window, n) for w in decisions for n in w.alarms}
+    a = res.alarms[0]
+    assert a.text().startswith(f"ALARM t = {a.t_start:.3f}-{a.t_end:.3f} s  {a.detector}  joint {a.joint}")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.score = 0.0  # type: ignore[misc]

@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{name} must be a positive number of seconds, got {v}")
     from experiments.monitor import (
         DEFAULT_DIR,
-        iter_alarms_text,
+        Alarm,
         load_detectors,
         monitor,
         score_meaning,
@@ -164,8 +164,8 @@ def run(args: argparse.Namespace) -> int:
     for d in detectors:
         print(f"  {d.name} [{d.runtime}]: alarm when score > {d.threshold:.4g}; score = {score_meaning(d)}", flush=True)
 
-    def show(alarm: dict) -> None:
-        print(next(iter_alarms_text([alarm])), flush=True)
+    def show(alarm: Alarm) -> None:
+        print(alarm.text(), flush=True)
 
     def restarted(r: dict) -> None:
         print(f"RESTART {args.log} {r['reason']}: read again from its first row (the old file reached row "
