@@ -111,3 +111,30 @@ def test_the_scan_sees_every_spelling():
         f.write_text("a = 1000\nb = 1000.0 * x  # 1000 in a comment\nc = 1e3\nd = '1000'\ne = 1_000\nf = 1000.5\n"
                      "g = 0o1750 + 1000j\n")
         assert [line for line, _ in _thousands(f)] == [1, 2, 3, 5, 7]
+
+
+def test_the_time_and_unit_homes_say_what_the_copies_said():
+    import numpy as np
+    import pytest
+
+    from twin.kinematics import MM_PER_M, display_unit
+    from twin.timebase import (
+        DECIMATION,
+        TICKS_PER_S,
+        WINDOW_FRAMES,
+        WINDOW_ROWS,
+        check_log_rate,
+        seconds,
+        ticks,
+        twin_log_rate,
+    )
+
+    k = np.arange(0, 5_000_000, 7)
+    assert np.array_equal(seconds(k), k / 1000.0)  # the quotient the copies computed, bit for bit (not k * TICK)
+    assert all(ticks(seconds(int(n))) == n for n in k[:1000])
+    assert WINDOW_ROWS == WINDOW_FRAMES * DECIMATION == 150 and TICKS_PER_S == 1000
+    assert display_unit(2) == ("mm", MM_PER_M) and display_unit(0) == ("deg", 180 / np.pi)
+    assert twin_log_rate(100.0) == 100.0 and twin_log_rate(100.0, 660) == 660.0 and twin_log_rate(100.0, 1000) == 1000.0
+    for bad in (0.0, -1.0, 1000.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"--log-rate must be rows per second in \(0, 1000\]"):
+            check_log_rate(bad, "--log-rate")

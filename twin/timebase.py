@@ -41,9 +41,9 @@ def ticks(seconds: float) -> int:
     return int(round(seconds * TICKS_PER_S))
 
 
-def seconds(ticks: int | np.ndarray) -> float | np.ndarray:
-    """The time (s) of ``ticks`` control ticks: ticks / TICKS_PER_S (exact where the tick count is)."""
-    return ticks / TICKS_PER_S
+def seconds(n: int | np.ndarray) -> float | np.ndarray:
+    """The time (s) of ``n`` control ticks: n / TICKS_PER_S, the correctly rounded quotient (not n * TICK)."""
+    return n / TICKS_PER_S
 
 
 def check_log_rate(rate_hz: float, what: str = "log rate") -> float:
