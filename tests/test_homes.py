@@ -123,6 +123,7 @@ def test_the_time_and_unit_homes_say_what_the_copies_said():
         TICKS_PER_S,
         WINDOW_FRAMES,
         WINDOW_ROWS,
+        WINDOW_SPAN_ROWS,
         check_log_rate,
         seconds,
         ticks,
@@ -132,7 +133,7 @@ def test_the_time_and_unit_homes_say_what_the_copies_said():
     k = np.arange(0, 5_000_000, 7)
     assert np.array_equal(seconds(k), k / 1000.0)  # the quotient the copies computed, bit for bit (not k * TICK)
     assert all(ticks(seconds(int(n))) == n for n in k[:1000])
-    assert WINDOW_ROWS == WINDOW_FRAMES * DECIMATION == 150 and TICKS_PER_S == 1000
+    assert WINDOW_ROWS == WINDOW_FRAMES * DECIMATION == 150 and WINDOW_SPAN_ROWS == 146 and TICKS_PER_S == 1000
     assert display_unit(2) == ("mm", MM_PER_M) and display_unit(0) == ("deg", 180 / np.pi)
     assert twin_log_rate(100.0) == 100.0 and twin_log_rate(100.0, 660) == 660.0 and twin_log_rate(100.0, 1000) == 1000.0
     for bad in (0.0, -1.0, 1000.5, float("nan"), float("inf")):

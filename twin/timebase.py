@@ -34,6 +34,8 @@ DECIMATION = 5
 WINDOW_FRAMES = 30
 #: Log rows per detector window: WINDOW_FRAMES frames of DECIMATION rows (the stride of non-overlapping windows).
 WINDOW_ROWS = WINDOW_FRAMES * DECIMATION
+#: Log rows a window spans, its first frame's row to its last's, inclusive: (WINDOW_FRAMES - 1) x DECIMATION + 1.
+WINDOW_SPAN_ROWS = (WINDOW_FRAMES - 1) * DECIMATION + 1
 
 
 def ticks(seconds: float) -> int:
