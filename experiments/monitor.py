@@ -31,7 +31,7 @@ import math
 import os
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,11 +44,9 @@ from twin.logformat import FIELD_COLUMNS, N_COLUMNS, TIME_COLUMN, UM_PER_M, LogF
 from twin.logformat import _check_units as check_units  # inspect's units check, the same message
 from twin.resources import shipped_detectors_dir
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION, row_rate
+from twin.timebase import MS_PER_S, WINDOW_ROWS, row_rate, window_seconds
 from twin.transmission import JOINTS, N_JOINTS
 
-#: Rows per detector window (30 frames of every 5th row).
-WINDOW_ROWS = WINDOW * DECIMATION
 #: The default folder of shipped detectors (filled by ``raven2-twin train-detectors``).
 DEFAULT_DIR = shipped_detectors_dir()
 THRESHOLDS_FILE = "thresholds.json"
@@ -60,14 +58,6 @@ RUNTIME_ATOL = 1e-4
 _FIELDS_NEEDED = ("jpos", "jpos_d", "tau", "tip", "mpos")
 #: Bytes at the start of a followed log compared on every poll: a file rewritten in place shows there.
 HEAD_BYTES = 4096
-#: What each window detector's score is, with its unit (``score_meaning``; the LSTM's depends on its output).
-SCORE_MEANINGS = {
-    "torque_motion": "torque-to-motion residual: largest |residual| over frames and J1-J3, in clean-training SDs",
-    "tracking": "servo tracking error: largest |lead-aligned residual| over frames and J1-J3, in clean-training SDs",
-    "consistency": "log identity violation (jpos vs motor encoders vs pos): largest |residual| in units of the "
-                   "largest clean-training residual (1 = the largest clean one)",
-    "predictive": "tip forecast error: distance between forecast and realised tip displacement, mm",
-}
 
 
 class NoDetectorsError(FileNotFoundError):
@@ -93,33 +83,31 @@ class Loaded:
     kind: str = ""
 
 
-#: A short title of each window detector's score with its unit (``score_title``), for plot panels.
-SCORE_TITLES = {
-    "torque_motion": "torque-to-motion residual, clean-training SDs",
-    "tracking": "servo tracking error, clean-training SDs",
-    "consistency": "log identity violation, x the largest clean residual",
-    "predictive": "tip forecast error, mm",
-}
+def _declared(kind: str, field: str) -> str:
+    """The registry's ``field`` (score_meaning or score_title) of detector ``kind``; "<kind> score" where none."""
+    sp = _window_specs().get(kind)
+    return getattr(sp, field) if sp is not None and getattr(sp, field) else f"{kind} score"
 
 
 def score_title(d: Loaded) -> str:
-    """A short title of what ``d``'s score is, with its unit (``SCORE_TITLES``; the LSTM's logit or probability)."""
+    """A short title of what ``d``'s score is, with its unit, for plot panels (detectors.registry's
+    ``score_title``; the LSTM's logit or probability)."""
     if d.kind == "lstm":
         if getattr(d.detector.config, "score_output", "logit") == "logit":
             return f"LSTM logit (log-odds; threshold {d.threshold:.3g} = probability {1 / (1 + math.exp(-d.threshold)):.3g})"
         return "LSTM attack probability, 0-1"
-    return SCORE_TITLES.get(d.kind, f"{d.kind} score")
+    return _declared(d.kind, "score_title")
 
 
 def score_meaning(d: Loaded) -> str:
-    """What ``d``'s score is, with its unit (``SCORE_MEANINGS``; the LSTM's logit or probability)."""
+    """What ``d``'s score is, with its unit (detectors.registry's ``score_meaning``; the LSTM's logit or probability)."""
     if d.kind == "lstm":
         if getattr(d.detector.config, "score_output", "logit") == "logit":
             p = 1.0 / (1.0 + math.exp(-d.threshold))
             return (f"LSTM attack logit (log-odds, unitless; probability = sigmoid(logit), the threshold "
                     f"{d.threshold:.3g} is a probability of {p:.3g})")
         return "LSTM attack probability (sigmoid of the classification logit, 0-1)"
-    return SCORE_MEANINGS.get(d.kind, f"{d.kind} score")
+    return _declared(d.kind, "score_meaning")
 
 
 def save_thresholds(folder: str | Path, entries: dict[str, tuple[str, float]], trained_by: str) -> Path:
@@ -430,14 +418,58 @@ def rows_to_telemetry(x: np.ndarray) -> Telemetry:
                      enc=np.zeros((n, 3)), tip=cols("tip") / UM_PER_M)
 
 
+@dataclass(frozen=True)
+class Alarm:
+    """One alarm: a window's score above its detector's threshold. ``window`` counts the log's
+    scored windows from 0; ``t_start``, ``t_end`` its first and last row's timestamps (s; the
+    decision is at ``t_end``); ``detector`` the detector's file in the folder; ``joint`` the
+    positioning joint whose residual made the score (``-`` for the LSTM: ``alarm_joint``)."""
+
+    window: int
+    t_start: float
+    t_end: float
+    detector: str
+    score: float
+    threshold: float
+    joint: str
+
+    def to_json(self) -> dict[str, Any]:
+        """The alarm as the monitor's JSON writes it (``alarms[]``)."""
+        return {"window": self.window, "t_start": self.t_start, "t_end": self.t_end, "detector": self.detector,
+                "score": self.score, "threshold": self.threshold, "joint": self.joint}
+
+    def text(self) -> str:
+        """The alarm as one printed line."""
+        return (f"ALARM t = {self.t_start:.3f}-{self.t_end:.3f} s  {self.detector}  joint {self.joint}  "
+                f"score {self.score:.4g} > {self.threshold:.4g}")
+
+
+@dataclass(frozen=True)
+class WindowDecision:
+    """One scored window: its index, first and last row's timestamps (s; the decision is at
+    ``t_end_s``), each detector's score, and the detectors that alarmed (score > threshold), in
+    the folder's order."""
+
+    window: int
+    t_start_s: float
+    t_end_s: float
+    scores: dict[str, float]
+    alarms: tuple[str, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """The decision as the monitor's JSON writes it (``per_window[]``)."""
+        return {"window": self.window, "t_start_s": self.t_start_s, "t_end_s": self.t_end_s, "scores": dict(self.scores),
+                "alarms": list(self.alarms)}
+
+
 @dataclass
 class MonitorResult:
-    """What a monitor run saw: alarms (dicts), per-window latencies (s), every window's scores per
+    """What a monitor run saw: alarms (``Alarm``), per-window latencies (s), every window's scores per
     detector with its start and end time (s), the detectors' thresholds, rows, their timestamps
     (of the file as last read), the files' restarts (``LogTail.restarts``) and the time spent
     reading and parsing (s)."""
 
-    alarms: list[dict[str, Any]] = field(default_factory=list)
+    alarms: list[Alarm] = field(default_factory=list)
     latency_s: list[float] = field(default_factory=list)
     windows: int = 0
     rows: int = 0
@@ -453,28 +485,26 @@ class MonitorResult:
     runtimes: dict[str, str] = field(default_factory=dict)
     trained_by: str = ""
 
-    def per_window(self) -> list[dict[str, Any]]:
-        """One record per scored window: index, start and end time (s; the decision is at the end),
-        each detector's score and the detectors that alarmed (score > threshold)."""
+    def per_window(self) -> list[WindowDecision]:
+        """One decision per scored window (``WindowDecision``)."""
         out = []
         for i, (t0, t1) in enumerate(self.window_t):
             sc = {name: v[i] for name, v in self.scores.items()}
-            out.append({"window": i, "t_start_s": t0, "t_end_s": t1, "scores": sc,
-                        "alarms": [n for n, v in sc.items() if v > self.thresholds[n]]})
+            out.append(WindowDecision(i, t0, t1, sc, tuple(n for n, v in sc.items() if v > self.thresholds[n])))
         return out
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: alarms, every window's scores with the thresholds, latency p50/p99
         (ms), rows/s processed, the log's rate, restarts of a followed file."""
-        lat = np.asarray(self.latency_s) * 1e3
+        lat = np.asarray(self.latency_s) * MS_PER_S
         busy = float(np.sum(self.latency_s)) + self.read_s
         t = np.concatenate(self.times) if self.times else np.zeros(0)
         return {
-            "windows": self.windows, "rows": self.rows, "alarms": self.alarms, "ended": self.ended,
+            "windows": self.windows, "rows": self.rows, "alarms": [a.to_json() for a in self.alarms], "ended": self.ended,
             "thresholds": self.thresholds,
             "detectors": {n: {"threshold": th, "score": self.meanings.get(n, ""), "runtime": self.runtimes.get(n)}
                           for n, th in self.thresholds.items()},
-            "per_window": self.per_window(),
+            "per_window": [w.to_json() for w in self.per_window()],
             "restarts": self.restarts,
             "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
             "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
@@ -505,21 +535,21 @@ def write_scores_csv(path: str | Path, res: MonitorResult) -> Path:
         out = csv.writer(fh)
         out.writerow(SCORES_CSV_COLUMNS)
         for w in res.per_window():
-            for name, score in w["scores"].items():
+            for name, score in w.scores.items():
                 th = res.thresholds[name]
-                out.writerow([repr(w["t_end_s"]), name, repr(score), repr(th), int(score > th)])
+                out.writerow([repr(w.t_end_s), name, repr(score), repr(th), int(score > th)])
     return path
 
 
 def too_short(path: str | Path, rows: int, rate_hz: float | None) -> str:
     """The message for a log that holds no complete window."""
-    rate = f" ({WINDOW_ROWS / rate_hz:.3g} s at its {rate_hz:.4g} rows/s)" if rate_hz else ""
+    rate = f" ({window_seconds(rate_hz):.3g} s at its {rate_hz:.4g} rows/s)" if rate_hz else ""
     return (f"{path}: {rows} complete row{'s' if rows != 1 else ''}, fewer than one detector window of {WINDOW_ROWS} "
             f"rows{rate}: nothing to score")
 
 
 def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, poll_s: float = 0.2,
-            idle_timeout_s: float = 10.0, on_alarm: Callable[[dict[str, Any]], None] | None = None,
+            idle_timeout_s: float = 10.0, on_alarm: Callable[[Alarm], None] | None = None,
             sleep: Callable[[float], None] = time.sleep,
             on_restart: Callable[[dict[str, Any]], None] | None = None) -> MonitorResult:
     """Score every complete window of ``path`` (non-overlapping, ``WINDOW_ROWS`` rows).
@@ -581,7 +611,7 @@ def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, pol
 
 
 def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult,
-                  on_alarm: Callable[[dict[str, Any]], None] | None) -> None:
+                  on_alarm: Callable[[Alarm], None] | None) -> None:
     t = time.perf_counter()
     ws = make_windows(rows_to_telemetry(block), "monitor", starts=np.array([0]))
     verdicts = [(d, float(d.scorer(ws)[0])) for d in detectors]
@@ -594,8 +624,7 @@ def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult
     for d, score in verdicts:
         res.scores.setdefault(d.name, []).append(score)
         if score > d.threshold:
-            alarm = {"window": res.windows - 1, "t_start": t_start, "t_end": t_end, "detector": d.name, "score": score,
-                     "threshold": d.threshold, "joint": alarm_joint(d.detector, ws)}
+            alarm = Alarm(res.windows - 1, t_start, t_end, d.name, score, d.threshold, alarm_joint(d.detector, ws))
             res.alarms.append(alarm)
             if on_alarm is not None:
                 on_alarm(alarm)
@@ -677,9 +706,3 @@ def runtime_latency(n_calls: int = 2000, warmup: int = 200, hidden: int = 64, la
             "hidden": hidden, "layers": layers, "batch": 1, "window": [WINDOW, N_CHANNELS], "threads": 1,
             "torch": torch.__version__}
 
-
-def iter_alarms_text(alarms: list[dict[str, Any]]) -> Iterator[str]:
-    """One printed line per alarm."""
-    for a in alarms:
-        yield (f"ALARM t = {a['t_start']:.3f}-{a['t_end']:.3f} s  {a['detector']}  joint {a['joint']}  "
-               f"score {a['score']:.4g} > {a['threshold']:.4g}")

@@ -26,7 +26,6 @@ run. The top level imports nothing heavy.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 from pathlib import Path
@@ -80,6 +79,11 @@ def benchmark(calls: int, json_path: Path | None = None) -> dict:
     return out
 
 
+#: The throughput benchmark's file of each of the paper's detectors (its JSON's keys) and their options.
+BENCH_FILES = {"lstm": "lstm.pt", "torque_motion": "torque.json", "tracking": "tracking.json"}
+BENCH_OPTIONS = {"lstm": {"max_epochs": 1}}
+
+
 def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
     """The monitor over a simulated 1 kHz log (a sweep at 500 g with a 0.5 deg C step on the
     shoulder from half-way) with the paper-size LSTM (hidden 64, 2 layers; trained one epoch on
@@ -88,26 +92,27 @@ def monitor_throughput(seconds: float = 30.0, seed: int = 0) -> dict:
     latency, alarms and rows/s processed against the log's 1,000."""
     import tempfile
 
-    from detectors.lstm import LSTMDetector
-    from detectors.torque_motion import TorqueMotion
-    from detectors.tracking import Tracking
+    from detectors.registry import PAPER_DETECTORS, spec
     from detectors.windows import concat, make_windows
     from experiments.monitor import load_detectors, monitor, save_thresholds
     from twin.commands import sweep
-    from twin.injection import Injection
+    from twin.injection import Injection, nominal_magnitude
     from twin.logformat import write_log
+    from twin.params import TwinParams
     from twin.telemetry import resample_hold
+    from twin.timebase import TICKS_PER_S
     from twin.trial import run_trial
 
-    attack = Injection("C", "step", joint=0, magnitude=math.radians(0.5), onset=seconds / 2)
+    attack = Injection("C", "step", joint=0, magnitude=nominal_magnitude("C", 0, 0.5, TwinParams.default().gains),
+                       onset=seconds / 2)
     trial = run_trial(sweep(seconds, seed), attack, "500g")
-    clean, tel = resample_hold(trial.clean, 1000.0), resample_hold(trial.attacked, 1000.0)
+    clean, tel = resample_hold(trial.clean, TICKS_PER_S), resample_hold(trial.attacked, TICKS_PER_S)
     windows = concat([make_windows(clean, "clean"), make_windows(tel, "attacked", injection=attack)])
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         entries = {}
-        for name, kind, det in (("lstm.pt", "lstm", LSTMDetector(max_epochs=1)),
-                                ("torque.json", "torque_motion", TorqueMotion()), ("tracking.json", "tracking", Tracking())):
+        for kind in PAPER_DETECTORS:
+            name, det = BENCH_FILES[kind], spec(kind).make(BENCH_OPTIONS.get(kind))
             det.fit(windows).save(folder / name)
             entries[name] = (kind, float(det.score(windows.take(windows.label == 0)).max()))
         save_thresholds(folder, entries, "raven2-twin monitor --benchmark (benchmark detectors, not shipped)")
@@ -145,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{name} must be a positive number of seconds, got {v}")
     from experiments.monitor import (
         DEFAULT_DIR,
-        iter_alarms_text,
+        Alarm,
         load_detectors,
         monitor,
         score_meaning,
@@ -159,8 +164,8 @@ def run(args: argparse.Namespace) -> int:
     for d in detectors:
         print(f"  {d.name} [{d.runtime}]: alarm when score > {d.threshold:.4g}; score = {score_meaning(d)}", flush=True)
 
-    def show(alarm: dict) -> None:
-        print(next(iter_alarms_text([alarm])), flush=True)
+    def show(alarm: Alarm) -> None:
+        print(alarm.text(), flush=True)
 
     def restarted(r: dict) -> None:
         print(f"RESTART {args.log} {r['reason']}: read again from its first row (the old file reached row "
