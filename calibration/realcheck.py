@@ -46,7 +46,7 @@ from mujoco import rollout
 from calibration.identify import r_squared
 from twin.commands import Commands
 from twin.control import estop_tripped, pid_torque, software_dac
-from twin.kinematics import HOME, LOWER, UPPER
+from twin.kinematics import HOME, LOWER, MM_PER_M, UPPER
 from twin.model import Twin
 from twin.params import TICK, TwinParams
 from twin.realdata import (
@@ -59,6 +59,7 @@ from twin.realdata import (
 )
 from twin.rig import LPF_A, LPF_B, get_rig, lowpass, lowpass_step
 from twin.telemetry import Telemetry
+from twin.timebase import MS_PER_S
 from twin.transmission import CAPSTAN_RADIUS, COUPLING, NM_PER_COUNT, POSITIONING, TOOL_ON_INSERTION, TRANSMISSION
 
 HORIZON_S = 0.1  #: s, restart period and prediction horizon of check (a)
@@ -610,8 +611,8 @@ def insertion_diagnostic(rec: DacRecording, plant: DacPlant, cutoff_hz: float = 
     # jaw 2 is never clipped (the clip loop stops one motor short): it is bounded by the e-stop
     clip_n = np.minimum(plant.rig.clip[_TOOLS], plant.rig.estop_counts) * NM_PER_COUNT[_TOOLS] / CAPSTAN_RADIUS[_TOOLS]
     pull = plant.tool_pull
-    return {"lowpass_hz": cutoff_hz, "carriage_range_mm": float(1e3 * np.ptp(rec.jpos[:, ins])),
-            "carriage_velocity_sd_mm_s": float(1e3 * np.std(v)),
+    return {"lowpass_hz": cutoff_hz, "carriage_range_mm": float(MM_PER_M * np.ptp(rec.jpos[:, ins])),
+            "carriage_velocity_sd_mm_s": float(MM_PER_M * np.std(v)),
             "dac_force_mean_n": float(f_dac.mean()), "dac_force_sd_n": float(f_dac.std()),
             "model": {"effective_mass_kg": m_eff, "link_mass_kg": link_mass, "viscous_n_s_per_m": float(c_eff),
                       "coulomb_n": float(f_c), "gravity_n": gravity},
@@ -646,7 +647,7 @@ def dac_gravity_diagnostic(rec: DacRecording, cutoff_hz: float = 1.0) -> dict:
     out: dict = {"lowpass_hz": cutoff_hz, "joint_range_deg_or_mm": {
         "J1": np.degrees([rec.jpos[:, 0].min(), rec.jpos[:, 0].max()]).tolist(),
         "J2": np.degrees([rec.jpos[:, 1].min(), rec.jpos[:, 1].max()]).tolist(),
-        "J3": (1e3 * np.array([rec.jpos[:, 2].min(), rec.jpos[:, 2].max()])).tolist()}, "motors": {}}
+        "J3": (MM_PER_M * np.array([rec.jpos[:, 2].min(), rec.jpos[:, 2].max()])).tolist()}, "motors": {}}
     for k in range(3):
         t = filtfilt(b, a, tau[:, k])
         g = grav[:, k]
@@ -740,7 +741,7 @@ def servo_scores(rec: ServoRecording, twin_mpos: np.ndarray, excl: ServoExclusio
         entry: dict = {"rows_scored": int(keep.sum())}
         for who, y in (("robot", rec.mpos), ("twin", twin_mpos)):
             lag, red = masked_lead(rec.mpos_d, y, keep, max_lag)
-            entry[who] = {"lead_ms": lag * TICK * 1e3, "alignment_sd_reduction": red,
+            entry[who] = {"lead_ms": lag * TICK * MS_PER_S, "alignment_sd_reduction": red,
                           "tracking_sd_motor_deg": float(np.degrees(np.std((rec.mpos_d - y)[keep])))}
         e_robot = (rec.mpos_d - rec.mpos)[keep]
         e_twin = (rec.mpos_d - twin_mpos)[keep]
@@ -748,7 +749,7 @@ def servo_scores(rec: ServoRecording, twin_mpos: np.ndarray, excl: ServoExclusio
         entry["lead_difference_ms"] = entry["twin"]["lead_ms"] - entry["robot"]["lead_ms"]
         out[part] = entry
     delay = best_delay(rec.mpos_d, rec.mpos, excl.keep & (np.arange(n) < split), max_lag)
-    out["pure_delay_ms"] = delay * TICK * 1e3
+    out["pure_delay_ms"] = delay * TICK * MS_PER_S
     out["pure_delay_rule"] = ("the whole-tick delay d of the set point that best predicts the robot's mpos (least "
                               "squares, mpos[r] ~ mpos_d[r - d]) on the fit part's scored rows, applied to both parts")
     for part, rows in (("fit", np.arange(n) < split), ("held_out", np.arange(n) >= split)):
@@ -896,5 +897,5 @@ def transmission_check(rec: JointRecording) -> dict:
     gap = np.abs(q - rec.jpos).max(axis=0)
     ratio = float(np.polyfit(rec.jpos[:, 0], rec.mpos[:, 0], 1)[0])
     return {"max_gap_deg_j1_j2": [float(np.degrees(gap[0])), float(np.degrees(gap[1]))],
-            "max_gap_mm_j3": float(gap[2] * 1e3), "shoulder_ratio_fitted": ratio,
+            "max_gap_mm_j3": float(gap[2] * MM_PER_M), "shoulder_ratio_fitted": ratio,
             "shoulder_ratio_facts": float(TRANSMISSION[0])}

@@ -40,12 +40,10 @@ from torch import nn
 
 from detectors.lstm import EarlyStopping, TorchNetDetector, TwoHeadLSTM, _Threads
 from detectors.windows import HORIZON, N_CHANNELS, WINDOW, Normalizer, WindowSet, reported_joints
-from twin.kinematics import tip_position
+from twin.kinematics import MM_PER_M, tip_position
 
 #: Frames the forecast is made from: the window's first third, before any campaign onset.
 PREFIX = WINDOW - HORIZON
-#: Millimetres per metre.
-MM_PER_M = 1000.0
 
 
 @dataclass(frozen=True)

@@ -30,14 +30,7 @@ HOMES = {
 #: 1000s each; lower a count when a copy is folded, never raise one.
 PENDING = {
     "calibration/plantfit.py": 1,  # LOG_BOUNDS 1e3: a bound, not a unit
-    "calibration/realcheck.py": 6,  # m -> mm, s -> ms
-    "detectors/predictive.py": 1,  # its own MM_PER_M
-    "experiments/benchmarks/latency.py": 1,  # s -> ms
     "experiments/benchmarks/throughput.py": 4,  # ticks per s
-    "experiments/campaign/config.py": 2,  # ticks per s
-    "experiments/campaign/hours.py": 1,  # seeds per session (twin.session.SEEDS_PER_SESSION)
-    "experiments/campaign/sessions.py": 1,  # m -> mm
-    "experiments/sequential/streams.py": 1,  # m -> mm
     "experiments/train_detectors.py": 2,  # first training seed
     "twin/autonomous.py": 3,  # m -> mm
     "twin/logformat.py": 1,  # a plausibility bound of logged degrees

@@ -37,7 +37,7 @@ from scipy import signal
 
 from twin.injection import Injection
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION, WINDOW_FRAMES
+from twin.timebase import DECIMATION, WINDOW_SPAN_ROWS
 
 #: Points with an analytic construction (the paper's three).
 ANALYTIC_POINTS: tuple[str, ...] = ("A", "B", "C")
@@ -122,7 +122,7 @@ def held_stamps(grid: np.ndarray, times: np.ndarray) -> np.ndarray:
 def window_rows(first_row: int, row_rate_hz: float, origin: float = 0.0) -> np.ndarray:
     """The logging instants (s) of the rows a window spans in a log of ``row_rate_hz`` rows/s
     whose rows are at ``origin + k / rate`` (twin.telemetry.resample_hold), from row ``first_row``."""
-    return origin + (first_row + np.arange((WINDOW_FRAMES - 1) * DECIMATION + 1)) / row_rate_hz
+    return origin + (first_row + np.arange(WINDOW_SPAN_ROWS)) / row_rate_hz
 
 
 def analytic_offsets(injection: Injection, model: AnalyticModel, grid: np.ndarray, rows: np.ndarray

@@ -15,7 +15,7 @@ import numpy as np
 
 from twin.rig import DEFAULT_RIG, Rig, get_rig
 from twin.sensor import Sensor, get_sensor, sensor_for
-from twin.timebase import TICK
+from twin.timebase import TICK, check_log_rate
 from twin.transmission import N_JOINTS
 
 # TICK: s, the RAVEN control period (1 kHz); its home is twin.timebase, twin.control and the engines import it here
@@ -153,9 +153,7 @@ class TwinParams:
     calibration: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.log_rate_hz) and 0 < self.log_rate_hz <= 1.0 / TICK):
-            raise ValueError(f"TwinParams.log_rate_hz: expected rows per second in (0, {1.0 / TICK:g}] "
-                             f"(the 1 kHz telemetry is the fastest a log can be), got {self.log_rate_hz}")
+        check_log_rate(self.log_rate_hz, "TwinParams.log_rate_hz")
         get_rig(self.rig)  # a clear error for an unknown build
         if self.sensor is not None:
             get_sensor(self.sensor)

@@ -29,6 +29,7 @@ import torch
 
 from detectors.lstm import TwoHeadLSTM
 from detectors.windows import N_CHANNELS, WINDOW
+from twin.timebase import MS_PER_S
 
 #: Tolerance of the agreement check against eager PyTorch.
 ATOL = 1e-5
@@ -79,7 +80,7 @@ class NumpyLSTM:
 
 
 def _percentiles(times_s: list[float]) -> dict[str, float]:
-    ms = np.asarray(times_s) * 1000.0
+    ms = np.asarray(times_s) * MS_PER_S
     return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
             "mean_ms": float(ms.mean()), "min_ms": float(ms.min())}
 

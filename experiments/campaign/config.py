@@ -26,6 +26,7 @@ from experiments.stages import code_fingerprint, content_key
 from twin.atomic import write_text
 from twin.injection import PATTERNS, POINTS
 from twin.params import LOADS
+from twin.timebase import TICKS_PER_S
 
 #: Bump when the campaign's report for the same configuration and data changes.
 CAMPAIGN_VERSION = 2
@@ -184,7 +185,8 @@ class CampaignConfig:
         if not (0 < self.clean_chunk_s <= self.clean_segment_s) or self.scored_from_s >= self.clean_segment_s:
             raise ValueError("CampaignConfig: need 0 < clean_chunk_s <= clean_segment_s and scored_from_s < clean_segment_s")
         ratio = self.clean_segment_s / self.clean_chunk_s
-        if abs(ratio - round(ratio)) > 1e-9 or abs(self.clean_chunk_s * 1000 - round(self.clean_chunk_s * 1000)) > 1e-6:
+        chunk_ticks = self.clean_chunk_s * TICKS_PER_S
+        if abs(ratio - round(ratio)) > 1e-9 or abs(chunk_ticks - round(chunk_ticks)) > 1e-6:
             raise ValueError(f"CampaignConfig: clean_chunk_s {self.clean_chunk_s} must be whole milliseconds and divide "
                              f"clean_segment_s {self.clean_segment_s}")
 

@@ -42,8 +42,9 @@ from twin.commands import Commands
 from twin.model import Twin
 from twin.params import LOADS, TwinParams
 from twin.replay import SETTLE_S, RawRun, run_batched
+from twin.session import SEEDS_PER_SESSION
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION, TICKS_PER_S, decisions_per_hour, window_seconds
+from twin.timebase import TICKS_PER_S, WINDOW_ROWS, decisions_per_hour, window_seconds
 from twin.timebase import ticks as tick_count
 from twin.trial import telemetry_from_run
 
@@ -239,7 +240,7 @@ def simulate_load(cfg: CampaignConfig, params: TwinParams, load: str, threads: i
     to write (a worker process or a Ray task). ``progress`` gets simulated lane-seconds done."""
     t0 = time.perf_counter()
     rate = twin_rate(cfg, params)
-    rows_per_window = DECIMATION * WINDOW
+    rows_per_window = WINDOW_ROWS
     seg_ticks = tick_count(cfg.clean_segment_s)
     chunk_ticks = tick_count(cfg.clean_chunk_s)
     delay = params.gains.setpoint_delay_ticks
@@ -254,7 +255,7 @@ def simulate_load(cfg: CampaignConfig, params: TwinParams, load: str, threads: i
         for ls in active:
             seg = tick0 // seg_ticks
             if seg != ls.segment:
-                ls.commands = session_commands(ls.lane.generator, cfg.clean_segment_s, ls.lane.seed * 1000 + seg,
+                ls.commands = session_commands(ls.lane.generator, cfg.clean_segment_s, ls.lane.seed * SEEDS_PER_SESSION + seg,
                                                ls.pose)
                 ls.segment = seg
             a = tick0 - seg * seg_ticks

@@ -59,12 +59,12 @@ from twin.atomic import atomic_path
 from twin.autonomous import AutoState, concat_runs, run_continued
 from twin.commands import Commands, hold, sweep, teleop
 from twin.injection import Injection, nominal_magnitude
-from twin.kinematics import tip_position
+from twin.kinematics import MM_PER_M, tip_position
 from twin.model import Twin
 from twin.params import LOADS, ServoGains, TwinParams
 from twin.replay import SETTLE_S, RawRun, run_batched
 from twin.telemetry import Telemetry, resample_hold
-from twin.timebase import DECIMATION, TICKS_PER_S, common_rate, frame_rate
+from twin.timebase import DECIMATION, TICKS_PER_S, WINDOW_SPAN_ROWS, common_rate, frame_rate, twin_log_rate
 from twin.timebase import ticks as tick_count
 from twin.trial import telemetry_from_run
 
@@ -270,7 +270,7 @@ def physical_displacement_mm(attacked: RawRun, clean: RawRun, frame_times: np.nd
     on = frame_times >= injection.onset - 1e-12
     if not on.any():
         return 0.0
-    d = np.linalg.norm(tip_position(attacked.q_link[ticks[on]]) - tip_position(clean.q_link[ticks[on]]), axis=1) * 1000.0
+    d = np.linalg.norm(tip_position(attacked.q_link[ticks[on]]) - tip_position(clean.q_link[ticks[on]]), axis=1) * MM_PER_M
     return float(np.sqrt(np.mean(d**2))) if injection.pattern == "noise" else float(np.max(d))
 
 
@@ -289,8 +289,8 @@ def _assemble(clean: tuple[WindowSet, np.ndarray], parts: list[tuple[WindowSet, 
 
 
 def twin_rate(cfg: CampaignConfig, params: TwinParams) -> float:
-    """Rows/s of the twin's logs in this campaign."""
-    return params.log_rate_hz if cfg.log_rate_hz is None else cfg.log_rate_hz
+    """Rows/s of the twin's logs in this campaign (twin.timebase.twin_log_rate)."""
+    return twin_log_rate(params.log_rate_hz, cfg.log_rate_hz, "CampaignConfig.log_rate_hz")
 
 
 @dataclass(frozen=True)
@@ -320,7 +320,7 @@ def plan_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams) -> 
     n_frames = int(math.floor((commands.n - 1) / TICKS_PER_S * rate)) // DECIMATION + 1
     starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
     negatives, hosts = split_windows(spec.split, starts)
-    piece_ticks = _tick_of_row(DECIMATION * (WINDOW - 1), rate) + 2 + tick_count(PIECE_MARGIN_S)
+    piece_ticks = _tick_of_row(WINDOW_SPAN_ROWS - 1, rate) + 2 + tick_count(PIECE_MARGIN_S)
     first_tick = {int(s): max(0, _tick_of_row(DECIMATION * int(s), rate) - 1) for s in hosts.tolist()}
     hosts = np.array([s for s in hosts.tolist() if first_tick[s] + piece_ticks <= commands.n], np.int64)
     plan = plan_injections(cfg, spec.split, hosts, rng, params.gains, cfg.points, rate)
@@ -388,7 +388,7 @@ def simulate_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams,
             progress(len(batch))
     clean_piece = {s: results[i] for i, (s, _) in enumerate(jobs) if _ is None}
     attacked_piece = {id(p): results[i] for i, (_, p) in enumerate(jobs) if p is not None}
-    rows = DECIMATION * (WINDOW - 1) + 1
+    rows = WINDOW_SPAN_ROWS
     parts = []
     clean_tel, clean_rows = {}, {}
     for s in used:

@@ -26,13 +26,11 @@ from experiments.campaign.hours import logged_rows
 from twin.autonomous import AutoState, run_continued, shifted
 from twin.commands import Commands
 from twin.injection import Injection
-from twin.kinematics import tip_position
+from twin.kinematics import MM_PER_M, tip_position
 from twin.model import Twin
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION, TICKS_PER_S
+from twin.timebase import TICKS_PER_S, WINDOW_ROWS, WINDOW_SPAN_ROWS
 from twin.timebase import ticks as tick_count
-
-ROWS_PER_WINDOW = DECIMATION * WINDOW
 
 
 @dataclass
@@ -106,16 +104,16 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
                 rows, phys = clean_rows, np.zeros(len(clean_rows))
             else:
                 rows = logged_rows(run.raw, a, rate, torque_logging)
-                phys = np.linalg.norm(tip_position(run.raw.q_link[ticks]) - clean_tip, axis=1) * 1000.0
+                phys = np.linalg.norm(tip_position(run.raw.q_link[ticks]) - clean_tip, axis=1) * MM_PER_M
             if inj is not None:
                 rows = inj.edit_log(rows)
             st.row_time.append(rows.time)
             st.physical_mm.append(phys)
             st.buffer = _cat(st.buffer, rows)
-            n_win = len(st.buffer) // ROWS_PER_WINDOW
+            n_win = len(st.buffer) // WINDOW_ROWS
             if n_win:
-                cut = st.buffer.take(slice(0, n_win * ROWS_PER_WINDOW))
-                st.buffer = st.buffer.take(slice(n_win * ROWS_PER_WINDOW, None))
+                cut = st.buffer.take(slice(0, n_win * WINDOW_ROWS))
+                st.buffer = st.buffer.take(slice(n_win * WINDOW_ROWS, None))
                 st.windows.append(make_windows(cut, st.name, starts=np.arange(n_win, dtype=np.int64) * WINDOW))
         done += n
         if progress is not None:
@@ -140,6 +138,6 @@ def clean_state(twin: Twin, mode: str, path: Commands, tick: int, rate: float, t
 
 def window_end_times(ws: WindowSet, rate: float) -> np.ndarray:
     """Stamp (s) of each window's last frame: when a monitor can decide on it."""
-    return np.asarray(ws.t_start, float) + (WINDOW - 1) * DECIMATION / rate
+    return np.asarray(ws.t_start, float) + (WINDOW_SPAN_ROWS - 1) / rate
 
 
