@@ -41,8 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, stats
 
-from calibration.identify import IdentificationError, identify
-from calibration.targets import ABSOLUTE, PAPER_NA, PAPER_NB, PAPER_RATE_HZ, PUBLISHED, Signature, signatures_of
+from calibration.identify import IdentificationError, identification
+from calibration.targets import ABSOLUTE, PAPER_NA, PAPER_NB, PAPER_RATE_HZ, PUBLISHED, Signature
 from twin.commands import TREMOR_DEG, Commands, sweep
 from twin.params import DEFAULT_LOG_RATE_HZ, TwinParams
 from twin.telemetry import Telemetry, resample_hold
@@ -104,7 +104,7 @@ def twin_signatures(params: TwinParams, log_rate_hz: float, commands: list[Comma
     """Signatures of twin sessions driven by ``commands``, logged at ``log_rate_hz``."""
     results = run_trials(commands, [None] * len(commands), load, params, "batched", threads)
     sessions = [resample_hold(r.clean, log_rate_hz) for r in results]
-    return signatures_of(identify(sessions, PAPER_NA, PAPER_NB, decimate=DECIMATION))
+    return identification(sessions, PAPER_NA, PAPER_NB, decimate=DECIMATION).signatures()
 
 
 def cost(signatures: dict[tuple[str, int], float | None], targets: tuple[Signature, ...] = PUBLISHED) -> float:
@@ -424,8 +424,8 @@ def rate_profile(telemetry: list[Telemetry], rates: tuple[float, ...] = PROFILE_
     rows = []
     for rate in rates:
         try:
-            sig = signatures_of(identify([resample_hold(t, rate) for t in telemetry], PAPER_NA, PAPER_NB,
-                                         decimate=DECIMATION))
+            sig = identification([resample_hold(t, rate) for t in telemetry], PAPER_NA, PAPER_NB,
+                                 decimate=DECIMATION).signatures()
         except IdentificationError as exc:
             rows.append({"rate_hz": float(rate), "cost": None, "within": 0, "of": len(targets), "error": str(exc)})
             continue
@@ -458,7 +458,7 @@ def best_rate(profile: list[dict], refine: Callable[[tuple[float, ...]], list[di
 
 def targets_from_data(sessions: list[Telemetry]) -> tuple[Signature, ...]:
     """Signatures of real logs as targets (their own rate, the paper's orders), same tolerances."""
-    measured = signatures_of(identify(sessions, PAPER_NA, PAPER_NB, decimate=DECIMATION))
+    measured = identification(sessions, PAPER_NA, PAPER_NB, decimate=DECIMATION).signatures()
     out = []
     for s in PUBLISHED:
         v = measured.get((s.name, s.joint))

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from scipy import signal, stats
 
+from twin.analytic import AnalyticModel, JointModel
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, common_rate
 
@@ -295,11 +296,25 @@ class Identification:
         return {"rate_hz": self.rate_hz, "frames": self.frames, "torque_fit_rate_hz": self.torque_fit_rate_hz,
                 "sessions": self.sessions, "split": self.split, "joints": [j.to_json() for j in self.joints]}
 
+    def signatures(self) -> dict[tuple[str, int], float | None]:
+        """The calibration signatures of this identification, keyed by (name, joint)
+        (calibration.targets.signatures_of, which reads them from the JSON form)."""
+        from calibration.targets import signatures_of
 
-def identify(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4, decimate: int | None = None) -> dict:
-    """``identification(...).to_json()``: the result as the JSON dict of ``raven2-twin identify``,
-    for the readers not yet moved to the typed record."""
-    return identification(sessions, na, nb, decimate).to_json()
+        return signatures_of(self.to_json())
+
+    def analytic_model(self, torque_logging: str = "execution") -> AnalyticModel:
+        """The paper's analytic construction (twin.analytic.AnalyticModel) of the identified joints:
+        each one's ARX and torque-to-motion slope at this identification's row rate; joints that
+        could not be identified are left out."""
+        joints = {}
+        for j in self.joints:
+            if j.arx is None:
+                continue
+            if j.torque_motion is None:
+                raise ValueError(f"J{j.joint}: an ARX but no torque-to-motion fit, so no analytic model")
+            joints[j.joint - 1] = JointModel(tuple(j.arx.a), tuple(j.arx.b), int(j.arx.delay), float(j.torque_motion.slope))
+        return AnalyticModel(float(self.rate_hz), joints, torque_logging)
 
 
 def identification(sessions: list[Telemetry], na: int | None = 6, nb: int | None = 4,

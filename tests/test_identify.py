@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from calibration.identify import ArxFit, IdentificationError, fit_arx, identify, lead_frames, portmanteau, torque_motion
+from calibration.identify import ArxFit, IdentificationError, fit_arx, identification, lead_frames, portmanteau, torque_motion
 from twin.commands import Commands, hold, teleop, teleop_fold
 from twin.kinematics import HOME
 from twin.params import CreepParams, TwinParams
@@ -47,6 +47,11 @@ def linear_twin():
     smooth = run_trials([teleop_fold(25.0, seed=10 + i, tremor_deg=0.0, speed_rms=SLOW) for i in range(2)], [None] * 2,
                         params=LINEAR)
     return truth, identify(logs), identify([resample_hold(r.clean, 660.0) for r in smooth])
+
+
+def identify(sessions, na=6, nb=4, decimate=None):
+    """The JSON form of ``identification`` (what ``raven2-twin identify`` writes), read by the tests below."""
+    return identification(sessions, na, nb, decimate).to_json()
 
 
 def test_identification_recovers_the_twins_servo(linear_twin):
@@ -146,8 +151,8 @@ def test_a_lead_that_worsens_the_aligned_residual_is_flagged():
     assert all(e["lead_ok"] for e in shaky)
 
 
-#: The keys of ``raven2-twin identify``'s JSON, in order (its readers: experiments.crosscheck,
-#: twin.analytic.AnalyticModel.from_identification, calibration.targets.signatures_of).
+#: The keys of ``raven2-twin identify``'s JSON, in order (its readers: experiments.crosscheck's record,
+#: calibration.targets.signatures_of, experiments.defaults_check).
 RESULT_KEYS = ["rate_hz", "frames", "torque_fit_rate_hz", "sessions", "split", "joints"]
 JOINT_KEYS = ["joint", "lead_frames", "lead_residual_reduction", "arx", "etfe", "whiteness_ok", "whiteness_p",
               "input_independence_ok", "input_independence_p", "torque_motion", "lead_ok", "status"]
@@ -158,13 +163,16 @@ TM_KEYS = ["slope", "intercept", "r2", "residual_sd", "displacement_sd"]
 
 def test_the_typed_identification_is_the_json_record():
     from calibration.identify import Identification, JointIdentification, identification
-    from experiments.jsonio import json_text
 
     runs = run_trials([teleop(12.0, seed=1), hold(12.0)], [None, None])
     moving, still = (resample_hold(r.clean, 100.0) for r in runs)
     rec = identification([moving])
     assert isinstance(rec, Identification) and all(isinstance(j, JointIdentification) for j in rec.joints)
-    assert json_text(rec.to_json()) == json_text(identify([moving]))  # identify() is its JSON form
+    sig = rec.signatures()
+    assert sig[("dc_gain", 1)] == rec.joints[0].arx.dc_gain and sig[("lead_frames", 2)] == rec.joints[1].lead_frames
+    assert sig[("torque_motion_r2", 3)] == rec.joints[2].torque_motion.r2
+    model = rec.analytic_model()
+    assert sorted(model.joints) == [0, 1, 2] and model.joints[0].a == rec.joints[0].arx.a
     out = rec.to_json()
     assert list(out) == RESULT_KEYS and [e["joint"] for e in out["joints"]] == [1, 2, 3]
     for e, j in zip(out["joints"], rec.joints):

@@ -78,19 +78,6 @@ class AnalyticModel:
     joints: dict[int, JointModel]
     torque_logging: str = "execution"
 
-    @classmethod
-    def from_identification(cls, ident: dict[str, Any], torque_logging: str = "execution") -> AnalyticModel:
-        """From calibration.identify.identify's result (its ``rate_hz`` and per-joint ``arx`` and
-        ``torque_motion``); joints it could not identify are left out."""
-        joints = {}
-        for entry in ident["joints"]:
-            if "arx" not in entry:
-                continue
-            arx = entry["arx"]
-            joints[int(entry["joint"]) - 1] = JointModel(tuple(arx["a"]), tuple(arx["b"]), int(arx["delay"]),
-                                                         float(entry["torque_motion"]["slope"]))
-        return cls(float(ident["rate_hz"]), joints, torque_logging)
-
     def joint(self, j: int) -> JointModel:
         """The model of joint ``j`` (ValueError naming what was identified otherwise)."""
         if j not in self.joints:

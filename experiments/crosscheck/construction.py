@@ -65,11 +65,11 @@ def training_logs(cfg: CampaignConfig, specs: Sequence[SessionSpec], params: Twi
 
 def identify_model(logs: list[Telemetry], torque_logging: str) -> tuple[AnalyticModel, Identification]:
     """The paper's ARX (na 6, nb 4, delay chosen on held-out sessions) and torque-to-motion
-    gains of J1-J3 from clean logs (calibration.identify.identify), and what it was identified on."""
-    from calibration.identify import identify
+    gains of J1-J3 from clean logs (calibration.identify.identification), and what it was identified on."""
+    from calibration.identify import identification
 
-    ident = identify(logs)
-    return AnalyticModel.from_identification(ident, torque_logging), Identification.of(ident)
+    ident = identification(logs)
+    return ident.analytic_model(torque_logging), Identification.of(ident)
 
 
 

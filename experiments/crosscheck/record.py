@@ -18,11 +18,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 from detectors.evaluation import AlarmBudget
 from experiments.records import Bound, Floor, RatioKind, Row
 from twin.analytic import AnalyticModel, JointModel
+
+if TYPE_CHECKING:
+    from calibration.identify import Identification as CalibrationIdentification
 
 #: Version of the cross-check report's layout: 1 without, 2 with the run's stage provenance
 #: (top-level ``resumed`` and ``computed``, run metadata).
@@ -584,8 +587,10 @@ class Identification(_Plain):
     joints: list[IdentifiedJoint]
 
     @classmethod
-    def of(cls, ident: dict[str, Any]) -> Identification:
-        """From calibration.identify.identify's result."""
+    def of(cls, identified: CalibrationIdentification) -> Identification:
+        """From calibration.identify.identification's record (the parts the cross-check reports, read
+        from its JSON form)."""
+        ident = identified.to_json()
         return cls(ident["rate_hz"], ident["frames"], ident["sessions"],
                    [IdentifiedJoint(e.get("joint"), e.get("status"), e.get("lead_frames"),
                                     ArxSummary(**{k: e["arx"][k] for k in (f.name for f in fields(ArxSummary))})
