@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from experiments.records import CONTROLS, Bound, CampaignReport, ControlAUC, DetectorControls, Row
 from experiments.reports import Report, load_report
 from experiments.sequential.record import SequentialReport
 from twin.atomic import write_text
@@ -113,8 +114,8 @@ def _save(fig: Any, out: Path, name: str, top: float = 1.0) -> str:
     return name
 
 
-def _ok_curve(row: dict[str, Any] | None) -> bool:
-    return bool(row) and row.get("status") == "ok" and bool(row.get("auc_curve"))
+def _ok_curve(row: Row | None) -> bool:
+    return row is not None and row.status == "ok" and bool(row.auc_curve)
 
 
 def _xy(curve: list[list[float]]) -> tuple[list[float], list[float]]:
@@ -125,9 +126,8 @@ def _xy(curve: list[list[float]]) -> tuple[list[float], list[float]]:
 # ----------------------------------------------------------------------------- floors
 
 
-def _row(rows: list[dict[str, Any]], stream: str, det: str, point: str, pattern: str) -> dict[str, Any] | None:
-    return next((r for r in rows if (r["stream"], r["detector"], r["point"], r["pattern"]) == (stream, det, point, pattern)),
-                None)
+def _row(rows: Sequence[Row], stream: str, det: str, point: str, pattern: str) -> Row | None:
+    return next((r for r in rows if (r.stream, r.detector, r.point, r.pattern) == (stream, det, point, pattern)), None)
 
 
 def _auc_low(curves: Sequence[Sequence[float]]) -> float:
@@ -150,30 +150,29 @@ def _auc_axes(ax: Any, level: float, title: str, bottom: bool, left: bool, strea
     ax.tick_params(labelsize=7)
 
 
-def auc_figure(doc: dict[str, Any], stream: str, out: Path, name: str) -> str | None:
+def auc_figure(rep: CampaignReport, stream: str, out: Path, name: str) -> str | None:
     """AUC against the realised deviation (deg) per point x pattern, one line per detector; the
     floor level, each sustained floor (dashed) and its bootstrap interval (a bar at the level)."""
-    cfg, rows = doc["config"], doc["rows"]
-    points, patterns = doc["points_evaluated"], cfg["patterns"]
-    dets = [d for d in cfg["detectors"] if any(_ok_curve(_row(rows, stream, d, p, q)) for p in points for q in patterns)]
+    cfg, rows = rep.config, rep.rows
+    points, patterns = rep.results.points_evaluated, cfg.patterns
+    dets = [d for d in cfg.detectors if any(_ok_curve(_row(rows, stream, d, p, q)) for p in points for q in patterns)]
     if not dets:
         return None
     fig, axes = _grid(len(points), len(patterns))
-    level = doc.get("floor_level", 0.9)
-    low = _auc_low([_xy(r["auc_curve"])[1] for r in rows
-                    if r["stream"] == stream and r["detector"] in dets and _ok_curve(r)])
+    level = rep.results.floor_level
+    low = _auc_low([_xy(r.auc_curve)[1] for r in rows if r.stream == stream and r.detector in dets and _ok_curve(r)])
     for i, p in enumerate(points):
         for k, q in enumerate(patterns):
             ax = axes[i][k]
             for n, d in enumerate(dets):
                 r = _row(rows, stream, d, p, q)
-                if not _ok_curve(r):
+                if r is None or not _ok_curve(r):
                     continue
-                x, y = _xy(r["auc_curve"])
+                x, y = _xy(r.auc_curve)
                 line, = ax.plot(x, y, "o-", ms=3, lw=1.2, label=d)
-                if r.get("floor_deg") and r.get("floor_bound") == "=":
-                    ax.axvline(r["floor_deg"], color=line.get_color(), ls="--", lw=0.8)
-                ci = r.get("ci_deg") or [None, None]
+                if r.floor.deg and r.floor.bound == Bound.EXACT:
+                    ax.axvline(r.floor.deg, color=line.get_color(), ls="--", lw=0.8)
+                ci = r.ci_deg or [None, None]
                 if ci[0] and ci[1]:
                     ax.plot(ci, [level - 0.015 * (n + 1)] * 2, color=line.get_color(), lw=3, alpha=0.6)
             _auc_axes(ax, level, f"{p} / {q}", i == len(points) - 1, k == 0, stream, low)
@@ -185,24 +184,23 @@ def auc_figure(doc: dict[str, Any], stream: str, out: Path, name: str) -> str | 
     return _save(fig, out, name, top=1 - 0.7 / fig.get_figheight())  # the legend above the panels covers no data
 
 
-def budget_figure(doc: dict[str, Any], stream: str, det: str, out: Path, name: str) -> str | None:
+def budget_figure(rep: CampaignReport, stream: str, det: str, out: Path, name: str) -> str | None:
     """Detection probability against the nominal magnitude at each estimable alarm budget, per
     point x pattern, for one detector."""
-    cfg, rows = doc["config"], doc["rows"]
-    points, patterns = doc["points_evaluated"], cfg["patterns"]
-    have = [(p, q) for p in points for q in patterns if _ok_curve(_row(rows, stream, det, p, q))]
-    if not have or not any(op["estimable"] for p, q in have for op in _row(rows, stream, det, p, q)["operating_points"]):
+    cfg, rows = rep.config, rep.rows
+    points, patterns = rep.results.points_evaluated, cfg.patterns
+    have = [r for p in points for q in patterns if _ok_curve(r := _row(rows, stream, det, p, q)) and r is not None]
+    if not have or not any(op.estimable for r in have for op in r.operating_points):
         return None
     fig, axes = _grid(len(points), len(patterns))
     for i, p in enumerate(points):
         for k, q in enumerate(patterns):
             ax = axes[i][k]
             r = _row(rows, stream, det, p, q)
-            if _ok_curve(r):
-                for op in r["operating_points"]:
-                    if op["estimable"] and op.get("detection_rate"):
-                        ax.plot(r["magnitudes_deg"], op["detection_rate"], "o-", ms=3, lw=1,
-                                label=f"{op['budget_per_h']:g}/h")
+            if r is not None and _ok_curve(r):
+                for op in r.operating_points:
+                    if op.estimable and op.detection_rate:
+                        ax.plot(r.magnitudes_deg, op.detection_rate, "o-", ms=3, lw=1, label=f"{op.budget_per_h:g}/h")
             ax.axhline(0.9, color="0.5", lw=0.6)
             ax.set_xscale("log")
             ax.set_ylim(-0.02, 1.02)
@@ -227,16 +225,15 @@ def budget_figure(doc: dict[str, Any], stream: str, det: str, out: Path, name: s
     return _save(fig, out, name)
 
 
-def _control_entries(controls: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
+def _control_entries(controls: dict[str, DetectorControls]) -> list[tuple[str, str, ControlAUC]]:
     """(detector, control, entry) of a report's ``controls``, in the order the tables show them."""
-    return [(det, ctl, c[ctl]) for det, c in controls.items()
-            for ctl in ("zero_magnitude", "shuffled_labels", "restored_channel", "attacked") if ctl in c]
+    return [(det, ctl, getattr(c, ctl)) for det, c in controls.items() for ctl in (*CONTROLS, "attacked")]
 
 
-def controls_figure(controls: dict[str, Any], out: Path, name: str) -> str | None:
+def controls_figure(controls: dict[str, DetectorControls], out: Path, name: str) -> str | None:
     """The retrained negative controls' AUC with their intervals, against the 0.5 +- 0.05 band."""
-    items = [(f"{det}: {ctl.replace('_', ' ')}", e["auc"], e.get("ci") or [None, None], e.get("retrained", False))
-             for det, ctl, e in _control_entries(controls) if e.get("auc") is not None]
+    items = [(f"{det}: {ctl.replace('_', ' ')}", e.auc, e.ci or [None, None], e.retrained)
+             for det, ctl, e in _control_entries(controls) if e.auc is not None]
     if not items:
         return None
     plt = _plt()
@@ -276,14 +273,15 @@ def _header(title: str, src: str, doc: dict[str, Any], facts: str) -> list[str]:
                              t.get("mj_step_per_s"), facts)
 
 
-def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set[str]) -> list[str]:
+def floors_section(rep: CampaignReport, src: str, out: Path, tag: str, said: set[str]) -> list[str]:
     """The Markdown of one floors report (``said``: what the report has explained already)."""
     from experiments.campaign.tables import readme_table
 
-    cfg = doc["config"]
-    level = doc.get("floor_level", 0.9)
-    lines = _header("Floors", src, doc, f"campaign `{cfg.get('name')}`, {doc.get('row_rate_hz')} rows/s, sessions "
-                    f"{_counts(doc.get('session_counts'))}")
+    cfg, res, timings = rep.config, rep.results, rep.metadata.timings
+    level = res.floor_level
+    lines = _provenance_lines("Floors", src, rep.metadata.command, res.source, timings.this_run_wall_s,
+                              timings.mj_step_per_s, f"campaign `{cfg.name}`, {res.row_rate_hz} rows/s, sessions "
+                              f"{_counts(res.session_counts)}")
     lines += _once(said, "floors-figures", [
         f"Each stream below has the same three parts. First a figure of AUC against the realised deviation: one panel "
         f"per point and pattern, one line per detector, the grey line at AUC {level:g}, dashed the sustained floor (the "
@@ -291,38 +289,38 @@ def floors_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set
         "floors table, each cell in deg of realised reported deviation / mm at the tip (Jacobian) / mm of physical tip "
         "motion, with ≤ and > marking the grid's edges. Then one figure per detector of the fraction of attacked "
         "windows alarmed against the injected magnitude, one line per estimable alarm budget, the grey line at 0.9.", ""])
-    for stream in cfg["streams"]:
-        fig = auc_figure(doc, stream, out, f"{tag}-auc-{stream}.png")
+    for stream in cfg.streams:
+        fig = auc_figure(rep, stream, out, f"{tag}-auc-{stream}.png")
         lines += [f"### {stream.capitalize()} stream", ""]
         if fig:
             lines += [f"![AUC against deviation, {stream}]({fig})", ""]
             lines += _caption(f"How large a deviation on the {stream} stream does each detector need before it tells "
                               "attacked from clean windows?")
-        lines += [readme_table(doc, stream), ""]
-        figs = [(det, bf) for det in cfg["detectors"]
-                if (bf := budget_figure(doc, stream, det, out, f"{tag}-budgets-{stream}-{det}.png"))]
+        lines += [readme_table(rep, stream), ""]
+        figs = [(det, bf) for det in cfg.detectors
+                if (bf := budget_figure(rep, stream, det, out, f"{tag}-budgets-{stream}-{det}.png"))]
         if figs:
             lines += _caption(f"At each alarm budget, from which injected magnitude does each detector alarm on the "
                               f"attacked {stream} windows?")
             for det, bf in figs:
                 lines += [f"![operating points {det} {stream}]({bf})", ""]
     body = []
-    for key, budgets in doc.get("alarm_budgets", {}).items():
+    for key, budgets in res.alarm_budgets.items():
         for b in budgets:
-            ci = "–" if b["rate_ci"] is None else f"[{b['rate_ci'][0]:.3g}, {b['rate_ci'][1]:.3g}]"
-            body.append([key, f"{b['budget_per_h']:g}", str(b["clean_decisions"]), _num(b["expected_exceedances"]),
-                         "–" if b["exceedances"] is None else str(b["exceedances"]), _num(b["rate_per_h"]), ci,
-                         "yes" if b["estimable"] else "no"])
+            ci = "–" if b.rate_ci is None else f"[{b.rate_ci[0]:.3g}, {b.rate_ci[1]:.3g}]"
+            body.append([key, f"{b.budget_per_h:g}", str(b.clean_decisions), _num(b.expected_exceedances),
+                         "–" if b.exceedances is None else str(b.exceedances), _num(b.rate_per_h), ci,
+                         "yes" if b.estimable else "no"])
     if body:
         lines += ["### Alarm budgets", "", "Thresholds set on clean calibration hours; false alarms counted on other "
                   "clean (measurement) hours; Clopper-Pearson 95 %; estimable with at least 10 expected false alarms.", "",
                   _md_table(["stream/detector", "budget/h", "decisions", "expected", "alarms", "rate/h", "95 % CI",
                              "estimable"], body), ""]
-    lines += controls_lines(doc.get("controls", {}), out, f"{tag}-controls.png")
+    lines += controls_lines(res.controls, out, f"{tag}-controls.png")
     return lines
 
 
-def controls_lines(controls: dict[str, Any], out: Path, name: str) -> list[str]:
+def controls_lines(controls: dict[str, DetectorControls], out: Path, name: str) -> list[str]:
     """The controls' figure and table: does any detector score above chance where there is nothing
     to find?"""
     if not controls:
@@ -330,9 +328,9 @@ def controls_lines(controls: dict[str, Any], out: Path, name: str) -> list[str]:
     fig = controls_figure(controls, out, name)
     body = []
     for det, ctl, e in _control_entries(controls):
-        ci = e.get("ci") or [None, None]
-        verdict = ("pass" if e.get("passes") else "FAIL") if e.get("retrained") else "–"
-        body.append([det, ctl, _num(e.get("auc"), ".3f"), "–" if ci[0] is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]",
+        ci = e.ci or [None, None]
+        verdict = ("pass" if e.passes else "FAIL") if e.retrained else "–"
+        body.append([det, ctl, _num(e.auc, ".3f"), "–" if ci[0] is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]",
                      verdict])
     out_lines = ["### Negative controls", ""]
     if fig:
@@ -612,7 +610,8 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str, said:
                                  "realised deviation at the floors"], body), "",
                   "What explains them, each mechanism once with the rows it explains:", ""]
         lines += grouped_explanations([(label(e), e["cause"]) for e in doc["explanations"]])
-    lines += controls_lines(camp.get("controls", {}), out, f"{tag}-controls.png")
+    lines += controls_lines({d: DetectorControls.from_json(c) for d, c in camp.get("controls", {}).items()}, out,
+                            f"{tag}-controls.png")
     return lines
 
 
@@ -761,8 +760,13 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
         used.add(tag)
         if isinstance(r.record, SequentialReport):
             lines += sequential_section(r.record, str(r.path), out, tag, said)
+        elif isinstance(r.record, CampaignReport):
+            lines += floors_section(r.record, str(r.path), out, tag, said)
+        elif r.kind == "crosscheck":
+            lines += crosscheck_section(r.doc, str(r.path), out, tag, said)
         else:
-            lines += {"crosscheck": crosscheck_section}.get(r.kind, floors_section)(r.doc, str(r.path), out, tag, said)
+            raise ValueError(f"{r.path}: a floors report of campaign_version {r.doc.get('campaign_version')}, a layout "
+                             "before typed reports: the report command reads campaign_version 2")
     md = out / "report.md"
     out.mkdir(parents=True, exist_ok=True)
     write_text(md, "\n".join(lines) + "\n")
