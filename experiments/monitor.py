@@ -260,6 +260,30 @@ def alarm_joint(det: Detector, windows: WindowSet) -> str:
     return "-"
 
 
+@dataclass(frozen=True)
+class FileRestart:
+    """A followed log read again from its first row (truncated, rewritten in place, or replaced):
+    the rows read from the old file, why, and the bytes of an incomplete last line dropped."""
+
+    after_row: int
+    reason: str
+    dropped_partial_bytes: int
+
+
+@dataclass(frozen=True)
+class Restart(FileRestart):
+    """A ``FileRestart`` as the monitor saw it: also the windows scored before it and the rows of
+    an incomplete window it dropped (windows never mix two files)."""
+
+    after_window: int
+    dropped_rows: int
+
+    def to_json(self) -> dict[str, int | str]:
+        """The summary JSON's entry, in its key order."""
+        return {"after_row": self.after_row, "reason": self.reason, "dropped_partial_bytes": self.dropped_partial_bytes,
+                "after_window": self.after_window, "dropped_rows": self.dropped_rows}
+
+
 class LogTail:
     """Complete rows of a growing 252-column log, parsed and checked (SI units).
 
@@ -284,7 +308,7 @@ class LogTail:
         self.partial = b""
         self.last_time = -np.inf
         self.used = sorted({c for f in _FIELDS_NEEDED for c in FIELD_COLUMNS[f]} | {TIME_COLUMN})
-        self.restarts: list[dict[str, Any]] = []
+        self.restarts: list[FileRestart] = []
         self._fh: Any = None
         self._id: tuple[int, int] | None = None
         self._head = b""
@@ -309,7 +333,7 @@ class LogTail:
         return True
 
     def _restart(self, reason: str) -> None:
-        self.restarts.append({"after_row": self.rows, "reason": reason, "dropped_partial_bytes": len(self.partial)})
+        self.restarts.append(FileRestart(self.rows, reason, len(self.partial)))
         self.offset, self.rows, self.partial, self.last_time, self._head = 0, 0, b"", -np.inf, b""
 
     def _changed(self) -> str | None:
@@ -478,7 +502,7 @@ class MonitorResult:
     window_t: list[tuple[float, float]] = field(default_factory=list)
     thresholds: dict[str, float] = field(default_factory=dict)
     meanings: dict[str, str] = field(default_factory=dict)
-    restarts: list[dict[str, Any]] = field(default_factory=list)
+    restarts: list[Restart] = field(default_factory=list)
     runtime_check: dict[str, float] = field(default_factory=dict)
     read_s: float = 0.0
     ended: str = "end of log"
@@ -505,7 +529,7 @@ class MonitorResult:
             "detectors": {n: {"threshold": th, "score": self.meanings.get(n, ""), "runtime": self.runtimes.get(n)}
                           for n, th in self.thresholds.items()},
             "per_window": [w.to_json() for w in self.per_window()],
-            "restarts": self.restarts,
+            "restarts": [r.to_json() for r in self.restarts],
             "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
             "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
             "latency_max_ms": float(lat.max()) if len(lat) else None,
@@ -551,7 +575,7 @@ def too_short(path: str | Path, rows: int, rate_hz: float | None) -> str:
 def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, poll_s: float = 0.2,
             idle_timeout_s: float = 10.0, on_alarm: Callable[[Alarm], None] | None = None,
             sleep: Callable[[float], None] = time.sleep,
-            on_restart: Callable[[dict[str, Any]], None] | None = None) -> MonitorResult:
+            on_restart: Callable[[Restart], None] | None = None) -> MonitorResult:
     """Score every complete window of ``path`` (non-overlapping, ``WINDOW_ROWS`` rows).
 
     With ``follow`` the file is polled every ``poll_s`` s for new rows until it has not grown
@@ -579,7 +603,7 @@ def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, pol
             new = tail.poll()
             res.read_s += clock() - t0
             for r in tail.restarts[seen:]:
-                r = {**r, "after_window": res.windows, "dropped_rows": len(pending)}
+                r = Restart(r.after_row, r.reason, r.dropped_partial_bytes, res.windows, len(pending))
                 res.restarts.append(r)
                 pending, res.times = np.zeros((0, N_COLUMNS)), []
                 if on_restart is not None:

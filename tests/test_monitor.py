@@ -264,9 +264,9 @@ def test_follow_reads_a_log_truncated_rewritten_or_replaced_under_it_again(logs:
     res = _follow(live, dets, changes)
     assert len(res.restarts) == 1
     r = res.restarts[0]
-    assert r["after_window"] == 3 and r["dropped_rows"] == 40 and r["after_row"] == 3 * WINDOW_ROWS + 40
+    assert r.after_window == 3 and r.dropped_rows == 40 and r.after_row == 3 * WINDOW_ROWS + 40
     assert {"truncated": "truncated", "rewritten": "rewritten", "replaced": "replaced", "rotated": "replaced"}[how] \
-        in r["reason"]
+        in r.reason
     assert res.windows == 3 + _whole(repl)
     if how != "truncated":  # after the restart the windows are the new file's, scored from its first row
         offline = make_windows(logs["other_tel"], "x", stride=30)

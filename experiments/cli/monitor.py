@@ -151,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
     from experiments.monitor import (
         DEFAULT_DIR,
         Alarm,
+        Restart,
         load_detectors,
         monitor,
         score_meaning,
@@ -167,9 +168,9 @@ def run(args: argparse.Namespace) -> int:
     def show(alarm: Alarm) -> None:
         print(alarm.text(), flush=True)
 
-    def restarted(r: dict) -> None:
-        print(f"RESTART {args.log} {r['reason']}: read again from its first row (the old file reached row "
-              f"{r['after_row']}; {r['dropped_rows']} rows of an incomplete window dropped)", flush=True)
+    def restarted(r: Restart) -> None:
+        print(f"RESTART {args.log} {r.reason}: read again from its first row (the old file reached row "
+              f"{r.after_row}; {r.dropped_rows} rows of an incomplete window dropped)", flush=True)
 
     res = monitor(args.log, detectors, follow=args.follow, poll_s=args.poll, idle_timeout_s=args.idle_timeout,
                   on_alarm=show, on_restart=restarted)
