@@ -25,7 +25,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.records import CONTROLS, Bound, CampaignReport, ControlAUC, DetectorControls, Row
+from experiments.crosscheck.record import CrosscheckReport, CrosscheckRow, CurveView, Explanation, PaperTables, TableFloor
+from experiments.records import CONTROLS, Bound, CampaignReport, ControlAUC, DetectorControls, Floor, Row
 from experiments.reports import Report, load_report
 from experiments.sequential.record import SequentialReport
 from twin.atomic import write_text
@@ -49,14 +50,14 @@ def _num(x: float | None, fmt: str = ".3g") -> str:
     return "–" if x is None else format(x, fmt)
 
 
-def _cellv(c: dict[str, Any] | None, unit: str = "") -> str:
-    """A {value, bound, status} cell as text."""
-    if c is None or c.get("value") is None:
-        if c and c.get("bound") == ">":
+def _cellv(c: TableFloor | None, unit: str = "") -> str:
+    """A paper table's cell (value, bound, status) as text."""
+    if c is None or c.value is None:
+        if c is not None and c.bound == Bound.ABOVE:
             return "none on the grid"
-        return "–" if not c or not c.get("status") or c.get("status") == "ok" else str(c["status"])
-    mark = "" if c.get("bound") in (None, "=") else {"<=": "≤ ", ">": "> "}.get(c["bound"], c["bound"])
-    return f"{mark}{_num(c['value'])}{unit}"
+        return "–" if c is None or not c.status or c.status == "ok" else str(c.status)
+    mark = "" if c.bound in (None, Bound.EXACT) else {"<=": "≤ ", ">": "> "}.get(c.bound.value, c.bound.value)
+    return f"{mark}{_num(c.value)}{unit}"
 
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -72,7 +73,7 @@ def _sentence(text: str) -> str:
     return text[0].upper() + text[1:] + ("" if text.endswith((".", "?", "!")) else ".")
 
 
-def _counts(counts: dict[str, Any] | None) -> str:
+def _counts(counts: dict[str, int] | None) -> str:
     """A {name: count} mapping as prose ("24 train, 6 validation"); "not recorded" for none."""
     return ", ".join(f"{v} {k}" for k, v in counts.items()) if counts else "not recorded"
 
@@ -266,13 +267,6 @@ def _provenance_lines(title: str, src: str, command: str | None, source: str | N
             "steps/s measured in the same run.", ""]
 
 
-def _header(title: str, src: str, doc: dict[str, Any], facts: str) -> list[str]:
-    """``_provenance_lines`` of a report read as JSON."""
-    t = doc.get("timings", {})
-    return _provenance_lines(title, src, doc.get("command"), doc.get("source"), t.get("this_run_wall_s"),
-                             t.get("mj_step_per_s"), facts)
-
-
 def floors_section(rep: CampaignReport, src: str, out: Path, tag: str, said: set[str]) -> list[str]:
     """The Markdown of one floors report (``said``: what the report has explained already)."""
     from experiments.campaign.tables import readme_table
@@ -343,63 +337,65 @@ def controls_lines(controls: dict[str, DetectorControls], out: Path, name: str) 
 # ----------------------------------------------------------------------------- cross-check
 
 
-def crosscheck_figure(doc: dict[str, Any], det: str, stream: str, out: Path, name: str) -> str | None:
+def _sides(r: CrosscheckRow) -> tuple[tuple[str, CurveView, Floor], tuple[str, CurveView, Floor]]:
+    """(side, curve, floor) of a cross-check row's two constructions: analytic, then the twin's."""
+    return ("analytic", r.analytic_curve, r.analytic), ("twin", r.twin_curve, r.twin)
+
+
+def crosscheck_figure(rep: CrosscheckReport, det: str, stream: str, out: Path, name: str) -> str | None:
     """Analytic against propagated AUC curves per point x pattern for one detector."""
-    rows = [r for r in doc["rows"] if r["detector"] == det and r["stream"] == stream]
+    rows = [r for r in rep.results.rows if r.detector == det and r.stream == stream]
     if not rows:
         return None
-    points = [p for p in doc["points"] if any(r["point"] == p for r in rows)]
-    patterns = list(dict.fromkeys(r["pattern"] for r in rows))
+    points = [p for p in rep.results.points if any(r.point == p for r in rows)]
+    patterns = list(dict.fromkeys(r.pattern for r in rows))
     fig, axes = _grid(len(points), len(patterns))
-    level = doc.get("floor_level", 0.9)
-    low = _auc_low([_xy(r[side]["auc_curve"])[1] for r in rows for side in ("analytic", "twin")
-                    if r[side].get("status") == "ok" and r[side].get("auc_curve")])
+    level = rep.results.floor_level
+    low = _auc_low([_xy(c.auc_curve)[1] for r in rows for _, c, _ in _sides(r) if c.status == "ok" and c.auc_curve])
     for i, p in enumerate(points):
         for k, q in enumerate(patterns):
             ax = axes[i][k]
-            r = next((r for r in rows if (r["point"], r["pattern"]) == (p, q)), None)
+            r = next((r for r in rows if (r.point, r.pattern) == (p, q)), None)
             if r is None:
                 continue
-            for side, style, colour in (("analytic", "s--", "C1"), ("twin", "o-", "C0")):
-                c = r[side]
-                if c.get("status") == "ok" and c.get("auc_curve"):
-                    x, y = _xy(c["auc_curve"])
+            for (side, c, f), style, colour in zip(_sides(r), ("s--", "o-"), ("C1", "C0")):
+                if c.status == "ok" and c.auc_curve:
+                    x, y = _xy(c.auc_curve)
                     ax.plot(x, y, style, ms=3, lw=1.1, color=colour, label="analytic (paper's construction)"
                             if side == "analytic" else "twin, propagated")
-                    f = r[f"floor_{side}_deg"]
-                    if f and r[f"floor_{side}_bound"] == "=":
-                        ax.axvline(f, color=colour, ls=":", lw=0.9)
-            ratio = "" if r["ratio"] is None else f", ratio {r['ratio']:.3g}"
+                    if f.deg and f.bound == Bound.EXACT:
+                        ax.axvline(f.deg, color=colour, ls=":", lw=0.9)
+            ratio = "" if r.ratio is None else f", ratio {r.ratio:.3g}"
             _auc_axes(ax, level, f"{p} / {q}{ratio}", i == len(points) - 1, k == 0, stream, low)
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"Analytic against propagated: {det}, {stream} stream (dotted: floors)", fontsize=10)
     return _save(fig, out, name)
 
 
-def scatter_points(doc: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
+def scatter_points(rep: CrosscheckReport) -> dict[str, list[CrosscheckRow]]:
     """The cross-check rows the floors scatter draws, by kind: ``both`` (both floors on the grid),
     ``one_sided`` (one construction never reaches the floor: its value is the grid's top, a lower
     bound) and ``neither`` (not drawn)."""
-    def found(r: dict[str, Any], side: str) -> bool:
-        return bool(r[f"floor_{side}_deg"]) and r[f"floor_{side}_bound"] in ("=", "<=")
+    def found(f: Floor) -> bool:
+        return bool(f.deg) and f.bound in (Bound.EXACT, Bound.AT_MOST)
 
-    out: dict[str, list[dict[str, Any]]] = {"both": [], "one_sided": [], "neither": []}
-    for r in doc["rows"]:
-        n = found(r, "analytic") + found(r, "twin")
-        if n == 1 and not (r["floor_analytic_deg"] and r["floor_twin_deg"]):
+    out: dict[str, list[CrosscheckRow]] = {"both": [], "one_sided": [], "neither": []}
+    for r in rep.results.rows:
+        n = found(r.analytic) + found(r.twin)
+        if n == 1 and not (r.analytic.deg and r.twin.deg):
             n = 0  # the other side has no value at all: nothing to draw
         out[("neither", "one_sided", "both")[n]].append(r)
     return out
 
 
-def floors_scatter(doc: dict[str, Any], out: Path, name: str) -> str | None:
+def floors_scatter(rep: CrosscheckReport, out: Path, name: str) -> str | None:
     """Twin floor against analytic floor (deg of realised deviation, log-log), both constructions
     on the twin's test windows: filled markers the observation stream, hollow the command stream;
     a row where one side never reaches the floor drawn at the grid's top with an arrow (a lower
     bound)."""
     from detectors.names import PAPER_DETECTORS
 
-    kinds = scatter_points(doc)
+    kinds = scatter_points(rep)
     pts = kinds["both"] + kinds["one_sided"]
     if not pts:
         return None
@@ -407,15 +403,15 @@ def floors_scatter(doc: dict[str, Any], out: Path, name: str) -> str | None:
     fig, ax = plt.subplots(figsize=(4.6, 4.4))
     marks = {"A": "o", "B": "s", "C": "D"}
     colours = dict(zip(PAPER_DETECTORS, ("C0", "C1", "C2")))
-    lo = min(min(r["floor_analytic_deg"], r["floor_twin_deg"]) for r in pts) / 2
-    hi = max(max(r["floor_analytic_deg"], r["floor_twin_deg"]) for r in pts) * 2
+    lo = min(min(r.analytic.deg, r.twin.deg) for r in pts) / 2
+    hi = max(max(r.analytic.deg, r.twin.deg) for r in pts) * 2
     for r in pts:
-        x, y = r["floor_analytic_deg"], r["floor_twin_deg"]
-        c = colours.get(r["detector"], "C3")
-        ax.scatter(x, y, marker=marks.get(r["point"], "x"), s=24, edgecolors=c,
-                   facecolors=c if r["stream"] == "observation" else "none")
-        for side, dx, dy in (("analytic", 1.6, 1.0), ("twin", 1.0, 1.6)):
-            if r[f"floor_{side}_bound"] == ">":  # never reached: the true floor lies beyond the grid's top
+        x, y = r.analytic.deg, r.twin.deg
+        c = colours.get(r.detector, "C3")
+        ax.scatter(x, y, marker=marks.get(r.point, "x"), s=24, edgecolors=c,
+                   facecolors=c if r.stream == "observation" else "none")
+        for f, dx, dy in ((r.analytic, 1.6, 1.0), (r.twin, 1.0, 1.6)):
+            if f.bound == Bound.ABOVE:  # never reached: the true floor lies beyond the grid's top
                 ax.annotate("", xy=(x * dx, y * dy), xytext=(x, y), arrowprops={"arrowstyle": "->", "color": c, "lw": 0.8})
     ax.plot([lo, hi], [lo, hi], color="0.5", lw=0.8)
     ax.set_xscale("log")
@@ -435,20 +431,20 @@ def floors_scatter(doc: dict[str, Any], out: Path, name: str) -> str | None:
     return _save(fig, out, name)
 
 
-def examples_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
+def examples_figure(rep: CrosscheckReport, out: Path, name: str) -> str | None:
     """The twin's realised reported deviation against the analytic one over one example window
     for A and B."""
-    ex = doc.get("examples") or []
+    ex = rep.results.examples
     if not ex:
         return None
     plt = _plt()
     fig, axes = plt.subplots(1, len(ex), figsize=(4.0 * len(ex), 2.8), squeeze=False)
     for ax, e in zip(axes[0], ex):
-        ax.plot(e["t_from_onset_s"], e["twin_deg"], "o-", ms=3, label="twin, propagated")
-        ax.plot(e["t_from_onset_s"], e["analytic_deg"], "s--", ms=3, label="analytic (paper's construction)")
-        ax.axhline(e["nominal_deg"], color="0.5", lw=0.6)
+        ax.plot(e.t_from_onset_s, e.twin_deg, "o-", ms=3, label="twin, propagated")
+        ax.plot(e.t_from_onset_s, e.analytic_deg, "s--", ms=3, label="analytic (paper's construction)")
+        ax.axhline(e.nominal_deg, color="0.5", lw=0.6)
         ax.axvline(0.0, color="0.7", lw=0.6)
-        ax.set_title(f"{e['point']} step, J{e['joint'] + 1}, nominal {e['nominal_deg']:.3g} deg", fontsize=9)
+        ax.set_title(f"{e.point} step, J{e.joint + 1}, nominal {e.nominal_deg:.3g} deg", fontsize=9)
         ax.set_xlabel("time from onset, s", fontsize=8)
         ax.set_ylabel("reported deviation, deg (observation stream)", fontsize=7)
         ax.tick_params(labelsize=7)
@@ -456,13 +452,13 @@ def examples_figure(doc: dict[str, Any], out: Path, name: str) -> str | None:
     return _save(fig, out, name)
 
 
-def _ratio_text(r: dict[str, Any], key: str = "ratio") -> str:
+def _ratio_text(r: CrosscheckRow | Explanation, key: str = "ratio") -> str:
     from experiments.crosscheck import ratio_text
 
     return ratio_text(r, key, {"<=": "≤ ", ">=": "≥ "})
 
 
-def _floor_md(value: float | None, bound: str | None) -> str:
+def _floor_md(value: float | None, bound: Bound | None) -> str:
     from experiments.crosscheck import floor_text
 
     return floor_text(value, bound, {"<=": "≤ "})
@@ -508,45 +504,45 @@ def grouped_explanations(items: Sequence[tuple[str, str]]) -> list[str]:
     return lines
 
 
-def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str, said: set[str]) -> list[str]:
+def crosscheck_section(rep: CrosscheckReport, src: str, out: Path, tag: str, said: set[str]) -> list[str]:
     """The Markdown of one cross-check report (``said``: what the report has explained already)."""
     from detectors.names import PAPER_DETECTORS
 
-    camp = doc["campaign"]
-    keys = ", ".join(f"{k} `{v}`" for k, v in camp.get("keys", {}).items())
-    lines = _header("Cross-check", src, doc, f"campaign `{camp['config'].get('name')}` (stage keys {keys}), "
-                    f"{camp.get('row_rate_hz')} rows/s, sessions {_counts(camp.get('session_counts'))}")
-    lines += [_sentence(doc.get("notes", {}).get("same_data", "")), ""]
-    ident = doc.get("identification", {})
-    body = [[str(j["joint"]), str(j.get("status")), *(["–"] * 4 if not j.get("arx") else
-            [str(j["arx"]["delay"]), _num(j["arx"]["r2_position"], ".6f"), _num(j["arx"]["dc_gain"], ".4f"),
-             str(j["arx"]["rise90_frames"])]),
-             _num(doc["model"]["joints"].get(str(j["joint"]), {}).get("torque_gain_per_frame"))]
-            for j in ident.get("joints", [])]
+    res, meta = rep.results, rep.metadata
+    camp = res.campaign
+    keys = ", ".join(f"{k} `{v}`" for k, v in camp.keys.items())
+    lines = _provenance_lines("Cross-check", src, meta.command, res.source, meta.timings.this_run_wall_s,
+                              meta.timings.mj_step_per_s, f"campaign `{camp.config.get('name')}` (stage keys {keys}), "
+                              f"{camp.row_rate_hz} rows/s, sessions {_counts(camp.session_counts)}")
+    lines += [_sentence(res.notes.get("same_data", "")), ""]
+    ident = res.identification
+    body = [[str(j.joint), str(j.status), *(["–"] * 4 if j.arx is None else
+            [str(j.arx.delay), _num(j.arx.r2_position, ".6f"), _num(j.arx.dc_gain, ".4f"), str(j.arx.rise90_frames)]),
+             _num(m.torque_gain if (m := res.model.joints.get(j.joint - 1)) is not None else None)]
+            for j in ident.joints]
     lines += ["### The analytic model", "",
-              f"Identified on {ident.get('sessions')} clean training sessions ({ident.get('frames')} rows at "
-              f"{_num(ident.get('rate_hz'))} rows/s), the paper's orders (na 6, nb 4):", "",
+              f"Identified on {ident.sessions} clean training sessions ({ident.frames} rows at "
+              f"{_num(ident.rate_hz)} rows/s), the paper's orders (na 6, nb 4):", "",
               _md_table(["joint", "status", "ARX delay (rows)", "held-out R² (position)", "DC gain",
                          "rise to 90 % (rows)", "torque gain (rad or m / frame / Nm)"], body), ""]
     figs = [(det, stream, fig) for stream in ("observation", "command") for det in PAPER_DETECTORS
-            if (fig := crosscheck_figure(doc, det, stream, out, f"{tag}-xc-{stream}-{det}.png"))]
+            if (fig := crosscheck_figure(rep, det, stream, out, f"{tag}-xc-{stream}-{det}.png"))]
     if figs:
         lines += _caption("Does the paper's analytic construction give a detector the same AUC curve as the twin's "
                           "propagated attack?", "one figure per detector and stream, one panel per point and pattern; "
                           "dotted: each construction's floor")
         for det, stream, fig in figs:
             lines += [f"![analytic vs propagated {det} {stream}]({fig})", ""]
-    level = doc.get("floor_level", 0.9)
+    level = res.floor_level
     shown, left = [], []
-    for r in doc["rows"]:
-        cells = [_floor_md(r["floor_analytic_deg"], r["floor_analytic_bound"]),
-                 _floor_md(r["floor_twin_deg"], r["floor_twin_bound"]), _ratio_text(r),
-                 _floor_md(r.get("floor_analytic_nominal_deg"), r["floor_analytic_bound"]),
-                 _floor_md(r.get("floor_twin_nominal_deg"), r["floor_twin_bound"]), _ratio_text(r, "ratio_nominal")]
-        if r["floor_analytic_bound"] == ">" and r["floor_twin_bound"] == ">":
-            left.append(f"{r['stream']} {r['detector']} {r['point']} {r['pattern']}")
+    for r in res.rows:
+        a, w = r.analytic, r.twin
+        cells = [_floor_md(a.deg, a.bound), _floor_md(w.deg, w.bound), _ratio_text(r),
+                 _floor_md(a.nominal_deg, a.bound), _floor_md(w.nominal_deg, w.bound), _ratio_text(r, "ratio_nominal")]
+        if a.bound == Bound.ABOVE and w.bound == Bound.ABOVE:
+            left.append(f"{r.stream} {r.detector} {r.point} {r.pattern}")
         else:
-            shown.append([r["point"], r["pattern"], r["stream"], r["detector"], *cells])
+            shown.append([r.point, r.pattern, r.stream, r.detector, *cells])
     lines += ["### Floors, analytic against propagated", "",
               f"Sustained AUC {level:g} floors on the nominal grid, in deg of each construction's own realised reported "
               "deviation (twin: against the window's clean twin; analytic: the edit itself) and in deg injected (the "
@@ -556,9 +552,9 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str, said:
               _md_table(["point", "pattern", "stream", "detector", "analytic, realised", "twin, realised", "ratio",
                          "analytic, injected", "twin, injected", "ratio, injected"], shown), ""]
     lines += _missing_line("neither construction reaches the floor on the grid, so there is no floor and no ratio", left)
-    sc = floors_scatter(doc, out, f"{tag}-xc-floors.png")
+    sc = floors_scatter(rep, out, f"{tag}-xc-floors.png")
     if sc:
-        kinds = scatter_points(doc)
+        kinds = scatter_points(rep)
         lines += [f"![floors]({sc})", ""]
         lines += _caption("Where both constructions give a floor, does the twin's agree with the analytic one?",
                           f"the table's floors in deg realised, both constructions on the twin's test windows: "
@@ -566,75 +562,75 @@ def crosscheck_section(doc: dict[str, Any], src: str, out: Path, tag: str, said:
                           "reaches it (drawn at the grid's top with an arrow, a lower bound), the rows left out above "
                           "not drawn; filled markers the observation stream, hollow the command stream; grey the "
                           "diagonal")
-    lines += paper_table_lines(doc["tables"])
-    if doc.get("millimetres"):
-        mm = doc["millimetres"]
-        body = [[f["figure"], _num(f["paper_deg"]), _num(f["paper_mm"]), _num(f["twin_mm_median_pose"]),
-                 f"{_num(f['twin_mm_range'][0])}–{_num(f['twin_mm_range'][1])}"] for f in mm["figures"]]
+    lines += paper_table_lines(res.tables)
+    if res.millimetres is not None:
+        mm = res.millimetres
+        body = [[f.figure, _num(f.paper_deg), _num(f.paper_mm), _num(f.twin_mm_median_pose),
+                 f"{_num(f.twin_mm_range[0])}–{_num(f.twin_mm_range[1])}"] for f in mm.figures]
         lines += ["### The millimetre question", "",
-                  f"The paper converts degrees to millimetres with one factor, {mm['paper_mm_per_deg']} mm/deg. The twin's "
-                  f"Jacobian gives {mm['twin_mm_per_deg_home']:.3g} mm/deg of J1 at home and "
-                  f"{mm['twin_mm_per_deg_median']:.3g} mm/deg at the median test pose (5–95 %: "
-                  f"{mm['twin_mm_per_deg_p5_p95'][0]:.3g}–{mm['twin_mm_per_deg_p5_p95'][1]:.3g}, {mm['n_poses']} poses). "
+                  f"The paper converts degrees to millimetres with one factor, {mm.paper_mm_per_deg} mm/deg. The twin's "
+                  f"Jacobian gives {mm.twin_mm_per_deg_home:.3g} mm/deg of J1 at home and "
+                  f"{mm.twin_mm_per_deg_median:.3g} mm/deg at the median test pose (5–95 %: "
+                  f"{mm.twin_mm_per_deg_p5_p95[0]:.3g}–{mm.twin_mm_per_deg_p5_p95[1]:.3g}, {mm.n_poses} poses). "
                   "What each of the paper's millimetre figures becomes:", "",
                   _md_table(["figure", "paper deg", "paper mm", "twin mm (median pose)", "twin mm (5–95 %)"], body), ""]
-    ef = examples_figure(doc, out, f"{tag}-xc-examples.png")
+    ef = examples_figure(rep, out, f"{tag}-xc-examples.png")
     if ef:
         lines += ["### The servo's realised deviation against the analytic one", "", f"![examples]({ef})", ""]
         lines += _caption("Over one window, does the twin's servo realise the deviation the analytic model predicts "
                           "for the same injection?", "grey: the injected (nominal) magnitude; the onset at 0 s")
-        for e in doc["examples"]:
-            lines.append(f"- {e['point']} step on J{e['joint'] + 1} at nominal {e['nominal_deg']:.3g} deg "
-                         f"({e['magnitude_si']:.3g} {e['magnitude_unit']}), session {e['session']}: realised "
-                         f"{e['twin_deviation_deg']:.3g} deg in the twin, {e['analytic_deviation_deg']:.3g} deg analytic.")
+        for e in res.examples:
+            lines.append(f"- {e.point} step on J{e.joint + 1} at nominal {e.nominal_deg:.3g} deg "
+                         f"({e.magnitude_si:.3g} {e.magnitude_unit}), session {e.session}: realised "
+                         f"{e.twin_deviation_deg:.3g} deg in the twin, {e.analytic_deviation_deg:.3g} deg analytic.")
         lines.append("")
-    if doc.get("deviation_ratios"):
+    if res.deviation_ratios:
         body = []
-        for d in doc["deviation_ratios"]:
-            for lv in d["levels"][::2]:
-                body.append([d["point"], d["pattern"], _num(lv["nominal_deg"]), _num(lv["twin_deg_median"]),
-                             _num(lv["analytic_deg_median"]), _num(lv["ratio_median"])])
+        for d in res.deviation_ratios:
+            for lv in d.levels[::2]:
+                body.append([d.point, d.pattern, _num(lv.nominal_deg), _num(lv.twin_deg_median),
+                             _num(lv.analytic_deg_median), _num(lv.ratio_median)])
         lines += ["### Realised deviation of the same injections", "",
                   "Median over the windows of each level (every other level shown; all in the JSON):", "",
                   _md_table(["point", "pattern", "nominal deg", "twin deg", "analytic deg", "median ratio"], body), ""]
-    if doc.get("explanations"):
-        def label(e: dict[str, Any]) -> str:
-            return f"{e['point']} {e['pattern']} {e['detector']}"
+    if res.explanations:
+        def label(e: Explanation) -> str:
+            return f"{e.point} {e.pattern} {e.detector}"
 
-        body = [[e["point"], e["pattern"], e["detector"], _ratio_text(e), _ratio_text(e, "ratio_nominal"),
-                 "; ".join(dict.fromkeys(e["realised_deviation_at_floors"].split("; ")))] for e in doc["explanations"]]
+        body = [[e.point, e.pattern, e.detector, _ratio_text(e), _ratio_text(e, "ratio_nominal"),
+                 "; ".join(dict.fromkeys(e.realised_deviation_at_floors.split("; ")))] for e in res.explanations]
         lines += ["### Large ratios and what explains them", "",
                   "The observation stream's rows whose ratio lies far from 1 on either axis (twin / analytic), with the "
                   "median realised deviation both constructions give the same injections at the levels of the floors:",
                   "", _md_table(["point", "pattern", "detector", "ratio, realised", "ratio, injected",
                                  "realised deviation at the floors"], body), "",
                   "What explains them, each mechanism once with the rows it explains:", ""]
-        lines += grouped_explanations([(label(e), e["cause"]) for e in doc["explanations"]])
-    lines += controls_lines({d: DetectorControls.from_json(c) for d, c in camp.get("controls", {}).items()}, out,
+        lines += grouped_explanations([(label(e), e.cause) for e in res.explanations])
+    lines += controls_lines({d: DetectorControls.from_json(c) for d, c in camp.controls.items()}, out,
                             f"{tag}-controls.png")
     return lines
 
 
-def paper_table_lines(tables: dict[str, Any]) -> list[str]:
+def paper_table_lines(tables: PaperTables) -> list[str]:
     """The paper's coverage, command-stream and patterns tables beside both constructions."""
     def paper(v: Any) -> str:
         return "none" if v is None else str(v) if isinstance(v, str) else f"{v:.3g}"
 
-    cov = [[c["detector"], c["point"], paper(c["paper_mm"]), _cellv(c["analytic_mm"]), _cellv(c["twin_mm"]),
-            _cellv(c["twin_mm_physical"])] for c in tables["coverage"]]
-    cmd = [[c["pattern"], paper(c["paper_command_deg"]), _cellv(c["analytic_command_deg"]), _cellv(c["twin_command_deg"]),
-            paper(c["paper_observation_deg"]), _cellv(c["analytic_observation_deg"]), _cellv(c["twin_observation_deg"])]
-           for c in tables["cmdstream"]]
-    pat = [[c["pattern"], paper(c["paper_deg"]), _cellv(c["analytic_deg"]), _cellv(c["twin_deg"]), paper(c["paper_mm"]),
-            _cellv(c["analytic_mm"]), _cellv(c["twin_mm"]), paper(c["paper_budget_mm"]), _cellv(c["analytic_budget_mm"]),
-            _cellv(c["twin_budget_mm"])] for c in tables["patterns"]]
+    cov = [[c.detector, c.point, paper(c.paper_mm), _cellv(c.analytic_mm), _cellv(c.twin_mm), _cellv(c.twin_mm_physical)]
+           for c in tables.coverage]
+    cmd = [[c.pattern, paper(c.paper_command_deg), _cellv(c.analytic_command_deg), _cellv(c.twin_command_deg),
+            paper(c.paper_observation_deg), _cellv(c.analytic_observation_deg), _cellv(c.twin_observation_deg)]
+           for c in tables.cmdstream]
+    pat = [[c.pattern, paper(c.paper_deg), _cellv(c.analytic_deg), _cellv(c.twin_deg), paper(c.paper_mm),
+            _cellv(c.analytic_mm), _cellv(c.twin_mm), paper(c.paper_budget_mm), _cellv(c.analytic_budget_mm),
+            _cellv(c.twin_budget_mm)] for c in tables.patterns]
     return ["### The paper's tables beside the twin's", "",
-            f"**Coverage**: {_sentence(tables['coverage_note'])}", "",
+            f"**Coverage**: {_sentence(tables.coverage_note)}", "",
             _md_table(["feature", "point", "paper", "twin, analytic", "twin, propagated", "propagated, physical mm"], cov),
-            "", f"**Command against observation stream** (deg): {_sentence(tables['cmdstream_note'])}", "",
+            "", f"**Command against observation stream** (deg): {_sentence(tables.cmdstream_note)}", "",
             _md_table(["pattern", "command: paper", "command: analytic", "command: propagated", "observation: paper",
                        "observation: analytic", "observation: propagated"], cmd),
-            "", f"**Patterns**: {_sentence(tables['patterns_note'])}", "",
+            "", f"**Patterns**: {_sentence(tables.patterns_note)}", "",
             _md_table(["pattern", "paper deg", "analytic deg", "propagated deg", "paper mm", "analytic mm",
                        "propagated mm", "paper mm at budget", "analytic mm at budget", "propagated mm at budget"], pat), ""]
 
@@ -762,8 +758,8 @@ def write_report(paths: Sequence[str | Path], out: str | Path) -> Path:
             lines += sequential_section(r.record, str(r.path), out, tag, said)
         elif isinstance(r.record, CampaignReport):
             lines += floors_section(r.record, str(r.path), out, tag, said)
-        elif r.kind == "crosscheck":
-            lines += crosscheck_section(r.doc, str(r.path), out, tag, said)
+        elif isinstance(r.record, CrosscheckReport):
+            lines += crosscheck_section(r.record, str(r.path), out, tag, said)
         else:
             raise ValueError(f"{r.path}: a floors report of campaign_version {r.doc.get('campaign_version')}, a layout "
                              "before typed reports: the report command reads campaign_version 2")
