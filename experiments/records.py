@@ -44,7 +44,7 @@ SCHEMA_VERSION = 1
 KINDS: tuple[str, ...] = ("floors", "crosscheck", "sequential")
 #: Top-level keys of a report that describe the run, not its results (they differ between two runs
 #: of the same configuration).
-RUN_METADATA: tuple[str, ...] = ("timings", "resumed", "computed", "output", "git", "campaign_timings", "wall_s")
+RUN_METADATA: tuple[str, ...] = ("command", "timings", "resumed", "computed", "output", "git", "campaign_timings", "wall_s")
 
 
 class Bound(StrEnum):

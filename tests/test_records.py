@@ -33,6 +33,16 @@ def test_every_committed_json_is_strict_json():
         json.loads(path.read_text(), parse_constant=refuse)
 
 
+@pytest.mark.parametrize("path", REPORTS, ids=lambda p: p.name)
+def test_every_committed_report_reads_into_its_typed_record_and_writes_back_as_committed(path):
+    report = load_report(path)
+    if report.record is None:  # only the layout before typed reports
+        assert report.kind == "floors" and report.doc.get("campaign_version", 0) < 2, path
+        return
+    assert report.record.KIND == report.kind
+    assert json.dumps(report.record.to_json()) == json.dumps(report.doc)  # key for key, in order
+
+
 def test_the_committed_reports_are_found():
     assert {load_report(p).kind for p in REPORTS} == set(KINDS)
 
