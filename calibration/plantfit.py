@@ -210,6 +210,11 @@ class PlantProblem:
                 "persistence_r2": [r_squared(t[:, :, k].ravel(), self.held[:, :, k].ravel()) for k in range(3)]}
 
 
+def start_point(x0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Where the fit starts: ``x0`` clipped just inside the box bounds (log-space parameters)."""
+    return np.clip(x0, lo + 1e-9, hi - 1e-9)
+
+
 def fit_scipy(problem: PlantProblem, x0: np.ndarray | None = None, max_nfev: int = 60) -> tuple[np.ndarray, dict]:
     """least_squares (trf, box bounds in log space) with the batched Jacobian."""
     from scipy.optimize import least_squares
@@ -217,7 +222,7 @@ def fit_scipy(problem: PlantProblem, x0: np.ndarray | None = None, max_nfev: int
     x0 = problem.x0() if x0 is None else x0
     lo, hi = problem.bounds()
     start_evals, t0 = problem.evaluations, time.perf_counter()
-    sol = least_squares(problem.residual, np.clip(x0, lo + 1e-9, hi - 1e-9), jac=lambda x: problem.jacobian(x),
+    sol = least_squares(problem.residual, start_point(x0, lo, hi), jac=lambda x: problem.jacobian(x),
                         bounds=(lo, hi), method="trf", max_nfev=max_nfev, x_scale=1.0)
     info = {"cost": float(2 * sol.cost), "evaluations": problem.evaluations - start_evals,
             "wall_s": time.perf_counter() - t0, "status": int(sol.status), "message": str(sol.message),
@@ -374,7 +379,8 @@ def run_fit(rec: DacRecording, base: TwinParams | None = None, n_boot: int = 10,
     held_problem = PlantProblem(rec, base, fields, rows=(split, n), limits=limits, **kw)
     objective = problem if long_horizon_s is None else StackedProblem(
         problem, PlantProblem(rec, base, fields, horizon_s=long_horizon_s, limits=limits, **kw))
-    r0 = objective.residual(problem.x0())
+    lo, hi = objective.bounds()
+    r0 = objective.residual(start_point(problem.x0(), lo, hi))  # the cost where the fit starts (inside the bounds)
     x, info = fit_scipy(objective, problem.x0(), max_nfev=max_nfev)
     fitted = problem.params_for(x)
     nseg = len(problem.starts)

@@ -39,7 +39,7 @@ def test_every_committed_report_reads_into_its_typed_record_and_writes_back_as_c
     if report.record is None:  # only the layout before typed reports
         assert report.kind == "floors" and report.doc.get("campaign_version", 0) < 2, path
         return
-    assert report.record.KIND == report.kind
+    assert report.kind == report.record.KIND
     assert json.dumps(report.record.to_json()) == json.dumps(report.doc)  # key for key, in order
 
 
