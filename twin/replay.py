@@ -44,6 +44,7 @@ from twin.engine_servo import FILTER_STATE
 from twin.injection import Injection
 from twin.kinematics import gravity_torque
 from twin.model import Twin
+from twin.params import ServoGains
 from twin.rig import LEGACY, NO_CLIP, Rig, StateFilter, lowpass
 from twin.transmission import GEARBOX, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
 
@@ -257,20 +258,23 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
     return out
 
 
-def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
-    """(n, nu) controls for the in-engine servo and the plain motors; ``gravity``: the capstan
-    gravity feed-forward (n, 7) at the plan's set points (gravity_feedforwards)."""
-    g = twin.params.servo_gains
-    kp, kd = np.asarray(g.kp), np.asarray(g.kd)
+def _servo_controls(twin: Twin, plans: list[_Plan], gravity: np.ndarray, gains: ServoGains) -> np.ndarray:
+    """(m, n, nu) controls of m trials of n ticks for the in-engine servo and the plain motors;
+    ``gravity``: the capstan gravity feed-forward (m, n, 7) at the plans' set points
+    (gravity_feedforwards); ``gains``: the rig's servo gains (``TwinParams.servo_gains``). All
+    trials in one pass: elementwise arithmetic and one (n, 7) x (7, 7) product per trial (a
+    stacked matmul), so each trial's controls are the bits a call of its own would give."""
+    kp, kd = np.asarray(gains.kp), np.asarray(gains.kd)
     if np.any(kp <= 0):
         raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
-    mpos_d = joints_to_motors(plan.setpoint)
-    before = mpos_d[:1] if plan.previous is None else joints_to_motors(plan.previous[None])
-    mvel_d = np.diff(np.vstack([before, mpos_d]), axis=0) / TICK
-    dm = joints_to_motors(plan.loop_offset)
-    dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
-    feedforward = gravity + kd * g.velocity_feedforward * mvel_d
-    ctrl = np.zeros((len(plan.time), twin.model.nu))
+    mpos_d = joints_to_motors(np.stack([p.setpoint for p in plans]))
+    before = np.stack([mpos_d[i, :1] if p.previous is None else joints_to_motors(p.previous[None])
+                       for i, p in enumerate(plans)])
+    mvel_d = np.diff(np.concatenate([before, mpos_d], axis=1), axis=1) / TICK
+    dm = joints_to_motors(np.stack([p.loop_offset for p in plans]))
+    dm_vel = np.concatenate([np.zeros((len(plans), 1, 7)), np.diff(dm, axis=1) / TICK], axis=1)
+    feedforward = gravity + kd * gains.velocity_feedforward * mvel_d
+    ctrl = np.zeros((*mpos_d.shape[:2], twin.model.nu))
     pid = twin.servo_is_pid
     integral = twin.servo_integral  # callback servos with KI: their input is the set point (motor rad)
     # Affine servos take the feed-forward and the C-loop offset's derivative (-KD d(dm)/dt)
@@ -280,11 +284,12 @@ def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
     affine_ref = mpos_d - dm + (feedforward - kd * dm_vel) / kp
     # the quantised servos (twin.engine_servo) take the same law's precomputed part in capstan Nm
     servo = np.where(twin.servo_quantised, kp * affine_ref, affine_ref)
-    ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, np.where(integral, mpos_d - dm, servo))
-    ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
+    ctrl[:, :, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, np.where(integral, mpos_d - dm, servo))
+    torque = np.stack([p.torque for p in plans])
+    ctrl[:, :, twin.act_motor] = torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
     # the callback's integral servos take the rest of the law on a force-free input, inside the DAC
     for k in np.flatnonzero(integral):
-        ctrl[:, twin.act_extra[k]] = feedforward[:, k] - kd[k] * dm_vel[:, k]
+        ctrl[:, :, twin.act_extra[k]] = feedforward[:, :, k] - kd[k] * dm_vel[:, :, k]
     return ctrl
 
 
@@ -367,8 +372,9 @@ def run_batched(
     if rig.state_filter and start is not None:
         raise ValueError(f"run_batched: continued runs on the filtered rig {rig.name!r} are not supported (the tool "
                          f"motors' filter history is not in the physics state); run it in one call")
+    gains = twin.params.servo_gains
     gravity = gravity_feedforwards([p.setpoint for p in plans], rig=rig)
-    ctrls = np.stack([_servo_controls(twin, p, g) for p, g in zip(plans, gravity)])
+    ctrls = _servo_controls(twin, plans, np.stack(gravity), gains)
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
     twin.set_creep(np.zeros(7))  # the shared model at rest length (creep lives in the copies)
@@ -432,20 +438,16 @@ def run_batched(
                 mujoco.mj_fwdPosition(models[i], scratch)
                 creep[i] += twin.params.creep.elongation_rate(_tension(models[i], scratch, twin.tendon)) * (stop - first) * TICK
                 models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
-    runs = []
-    for i, p in enumerate(plans):
-        keep = slice(p.settle, None)
-        tau_w = f_servo[i] + f_motor[i]
-        tau_c = tau_w - p.torque  # the motor actuators carry B and the PID servos' feed-forward
-        mpos_sw, tau_law = _software_record(twin, rig, q[i, :, 7:], ctrls[i], tau_c, before0[i], integral0[i])
-        dac_cmd = software_dac(rig, tau_law)
-        runs.append(
-            RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[keep], tau_w[keep],
-                   np.round(tau_w[keep] / NM_PER_COUNT).astype(np.int64), creep[i].copy(), state0[i].copy(),
-                   tau_law[keep], dac_cmd[keep].astype(np.int64), mpos_sw[keep], rig.name, _first_estop(rig, p.time, tau_law),
-                   twin.params.sensor, n_all)
-        )
-    return runs
+    tau_w = f_servo + f_motor
+    tau_c = tau_w - np.stack([p.torque for p in plans])  # the motor actuators carry B and the PID servos' feed-forward
+    mpos_sw, tau_law = _software_record(twin, rig, gains, q[:, :, 7:], ctrls, tau_c, before0, integral0)
+    dac_cmd = software_dac(rig, tau_law).astype(np.int64)
+    keep = slice(plans[0].settle, None)  # equal lengths and one settle_s: one settle for all
+    dac = np.round(tau_w[:, keep] / NM_PER_COUNT).astype(np.int64)
+    return [RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[i, keep], tau_w[i, keep], dac[i],
+                   creep[i].copy(), state0[i].copy(), tau_law[i, keep], dac_cmd[i, keep], mpos_sw[i, keep], rig.name,
+                   _first_estop(rig, p.time, tau_law[i]), twin.params.sensor, n_all)
+            for i, p in enumerate(plans)]
 
 
 def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | None:
@@ -454,32 +456,33 @@ def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | Non
     return float(time[int(np.argmax(tripped))]) if tripped.any() else None
 
 
-def _software_record(twin: Twin, rig: Rig, q_rotor: np.ndarray, ctrl: np.ndarray, tau_ctrl: np.ndarray,
+def _software_record(twin: Twin, rig: Rig, gains: ServoGains, q_rotor: np.ndarray, ctrl: np.ndarray, tau_ctrl: np.ndarray,
                      before: np.ndarray, integral0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """What the software read and computed each tick of a batched run (n ticks incl. the settle):
-    the motor angle estimate (rad) and the float law (capstan Nm). The callback servos' law is
-    recomputed from the rotor angles with the callback's own arithmetic (bit for bit without the
-    filter; with it to the last bits, since the callback's filter history passes through an
-    activation); the other motors' is their
-    actuators' torque without the injection. ``before``: the encoder angle one tick before the
-    first (from the start state's velocity); ``integral0``: each integral at the start (motor rad s)."""
+    """What the software read and computed each tick of m batched trials (n ticks incl. the
+    settle): the motor angle estimate (rad) and the float law (capstan Nm), each (m, n, 7). The
+    callback servos' law is recomputed from the rotor angles with the callback's own arithmetic
+    (bit for bit without the filter; with it to the last bits, since the callback's filter history
+    passes through an activation); the other motors' is their actuators' torque without the
+    injection. ``before``: (m, 7) the encoder angle one tick before the first (from the start
+    state's velocity); ``integral0``: (m, 7) each integral at the start (motor rad s). All trials
+    in one pass of elementwise arithmetic (a cumulative sum along each trial's ticks): each
+    trial's record is the bits a pass of its own would give."""
     raw = quantise_motor(q_rotor)
-    mpos = lowpass(raw) if rig.state_filter else raw
+    mpos = np.stack([lowpass(r) for r in raw]) if rig.state_filter else raw
     tau_law = tau_ctrl.copy()
     quant = np.flatnonzero(twin.servo_quantised)
     if len(quant):
-        g = twin.params.servo_gains
-        kp, kd, ki = np.asarray(g.kp)[quant], np.asarray(g.kd)[quant], np.asarray(g.ki)[quant]
-        m = mpos[:, quant]
-        first = m[:1] if rig.state_filter else before[None, quant]
-        diff = np.diff(np.vstack([first, m]), axis=0)
-        u = ctrl[:, twin.act_servo[quant]]
+        kp, kd, ki = np.asarray(gains.kp)[quant], np.asarray(gains.kd)[quant], np.asarray(gains.ki)[quant]
+        m = mpos[:, :, quant]
+        first = m[:, :1] if rig.state_filter else before[:, None, quant]
+        diff = np.diff(np.concatenate([first, m], axis=1), axis=1)
+        u = ctrl[:, :, twin.act_servo[quant]]
         law = u - kp * m - kd * diff / TICK
         integ = twin.servo_integral[quant]
         if integ.any():
-            err = u[:, integ] - m[:, integ]
-            total = np.cumsum(np.vstack([integral0[quant][integ][None], err * TICK]), axis=0)[1:]
-            extra = ctrl[:, twin.act_extra[quant][integ]]  # feed-forward and C-loop's derivative term
-            law[:, integ] = kp[integ] * err - kd[integ] * diff[:, integ] / TICK + ki[integ] * total + extra
-        tau_law[:, quant] = law
+            err = u[:, :, integ] - m[:, :, integ]
+            total = np.cumsum(np.concatenate([integral0[:, quant][:, None, integ], err * TICK], axis=1), axis=1)[:, 1:]
+            extra = ctrl[:, :, twin.act_extra[quant][integ]]  # feed-forward and C-loop's derivative term
+            law[:, :, integ] = kp[integ] * err - kd[integ] * diff[:, :, integ] / TICK + ki[integ] * total + extra
+        tau_law[:, :, quant] = law
     return mpos, tau_law
