@@ -181,6 +181,21 @@ def reported_joints(twin: Twin, physics: np.ndarray, injection: Injection | None
     return np.array(out)
 
 
+def _reported_all(twin: Twin, physics: np.ndarray, trials: Sequence[tuple[Commands, Injection | None]],
+                  t: float) -> np.ndarray:
+    """``reported_joints`` of each trial's state (m, nstate) under its own injection, (m, 7):
+    the trials without one in one stacked pass (one (1, 7) x (7, 7) product each, the bits of a
+    call of their own), the others one call each."""
+    out = np.empty((len(trials), N_JOINTS))
+    plain = [i for i, (_, inj) in enumerate(trials) if inj is None]
+    if plain:
+        out[plain] = motors_to_joints(quantise_motor(physics[plain][:, None, 1 + twin.qpos_rotor]))[:, 0]
+    for i, (_, inj) in enumerate(trials):
+        if inj is not None:
+            out[i] = reported_joints(twin, physics[i:i + 1], inj, t)[0]
+    return out
+
+
 def _correction_step(q_rep: np.ndarray, target_tip: np.ndarray, period_s: float) -> np.ndarray:
     """Integral increment (n, 3) of J1-J3 for reported poses (n, 7) and target tips (n, 3) m."""
     err = target_tip - tip_position(q_rep)
@@ -289,12 +304,15 @@ def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection
     corr: list[list[np.ndarray]] = [[] for _ in range(m)]
     keep: dict[int, list[AutoState]] = {}
     engine = BatchedEngine(twin, m, threads)  # one call per period: its model copies and MjData are reused
+    # the target tips at every correction instant, in one kinematics call (row by row the same arithmetic)
+    instants = [a for a in bounds[:-1] if auto and (phase + a) % period == 0]
+    targets = dict(zip(instants, np.swapaxes(tip_position(paths[:, instants]), 0, 1))) if instants else {}
     for a, b in itertools.pairwise(bounds):
         if auto and physics is not None and (phase + a) % period == 0:
-            q_rep = np.stack([reported_joints(twin, physics[i:i + 1], inj, a * TICK)[0] for i, (_, inj) in enumerate(trials)])
+            q_rep = _reported_all(twin, physics, trials, a * TICK)
             q_rep[:, CORRECTED:] = paths[:, a, CORRECTED:]  # the tool joints at their set points (not its task)
             u_from = u_to
-            u_to = u_to + _correction_step(q_rep, tip_position(paths[:, a]), period_s)
+            u_to = u_to + _correction_step(q_rep, targets[a], period_s)
         local = (phase + np.arange(a, b)) % period
         frac = (local / period)[None, :, None]
         u = u_from[:, None, :] + (u_to - u_from)[:, None, :] * frac  # (m, b - a, 3)

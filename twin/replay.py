@@ -242,7 +242,19 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
     """``gravity_feedforward`` of several trials' set points, their knots' kinematics evaluated
     in one call: per row the same arithmetic, so each result equals its own call's, except that
     numpy's matrix products on a single row may differ in the last bit (1e-17 Nm) from the same
-    row among many (a one-tick trial's single knot). ``rig``: the build's gravity mode and constant."""
+    row among many (a one-tick trial's single knot). ``rig``: the build's gravity mode and constant.
+    Trials of equal length without jumps share their knots and are interpolated in one pass
+    (``_interp_knots``, np.interp's arithmetic)."""
+    lengths = {len(q) for q in setpoints}
+    if len(lengths) == 1 and len(setpoints) > 1:
+        n = lengths.pop()
+        stacked = np.stack(setpoints)
+        if n < 2 or not np.any(np.abs(np.diff(stacked, axis=1)) > JUMP):
+            k = np.unique(np.r_[np.arange(0, n, every), n - 1])
+            g = rig.gravity_to_capstan(gravity_torque(stacked[:, k].reshape(-1, stacked.shape[2]), g=rig.gravity_g))
+            g = g.reshape(len(setpoints), len(k), -1)
+            if np.all(np.isfinite(g)):
+                return list(_interp_knots(n, k, g))
     knots = []
     for jpos_d in setpoints:
         n = len(jpos_d)
@@ -256,6 +268,21 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
         ticks = np.arange(len(jpos_d))
         out.append(np.column_stack([np.interp(ticks, k, g[:, j]) for j in range(g.shape[1])]))
     return out
+
+
+def _interp_knots(n: int, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.interp`` of ticks 0..n-1 on integer ``knots`` (K,) (sorted, unique, the last n - 1)
+    for every column of ``values`` (..., K, c) at once, (..., n, c): the knot's value on a knot,
+    else slope (x - x_j) + y_j with slope (y_j+1 - y_j) / (x_j+1 - x_j), numpy's arithmetic for
+    finite values, so each column is the bits np.interp gives (tests/test_replay.py)."""
+    ticks = np.arange(n)
+    j = np.searchsorted(knots, ticks, side="right") - 1
+    nxt = np.minimum(j + 1, len(knots) - 1)
+    x = knots.astype(float)
+    y, y_next = values[..., j, :], values[..., nxt, :]
+    with np.errstate(invalid="ignore", divide="ignore"):  # on a knot (x_j+1 = x_j at the last) the knot's value is taken
+        between = (y_next - y) / (x[nxt] - x[j])[:, None] * (ticks - x[j])[:, None] + y
+    return np.where((x[j] == ticks)[:, None], y, between)
 
 
 def _servo_controls(twin: Twin, plans: list[_Plan], gravity: np.ndarray, gains: ServoGains) -> np.ndarray:
