@@ -31,6 +31,7 @@ import copy
 import dataclasses
 import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
@@ -285,21 +286,52 @@ def _interp_knots(n: int, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
     return np.where((x[j] == ticks)[:, None], y, between)
 
 
-def _servo_controls(twin: Twin, plans: list[_Plan], gravity: np.ndarray, gains: ServoGains) -> np.ndarray:
-    """(m, n, nu) controls of m trials of n ticks for the in-engine servo and the plain motors;
-    ``gravity``: the capstan gravity feed-forward (m, n, 7) at the plans' set points
+@dataclass(frozen=True)
+class _Stacked:
+    """The plans of m trials of n ticks stacked for ``_servo_controls`` (each (m, n, 7)), and
+    per trial the set point before the first tick of a continued run in motor rad ((1, 7), None
+    where the run starts from rest: its first set point is taken)."""
+
+    setpoint: np.ndarray
+    loop_offset: np.ndarray
+    torque: np.ndarray
+    before: list[np.ndarray | None]
+
+    @classmethod
+    def of(cls, plans: list[_Plan]) -> _Stacked:
+        before = [None if p.previous is None else joints_to_motors(p.previous[None]) for p in plans]
+        return cls(np.stack([p.setpoint for p in plans]), np.stack([p.loop_offset for p in plans]),
+                   np.stack([p.torque for p in plans]), before)
+
+
+def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: ServoGains, lo: int = 0,
+                    hi: int | None = None) -> np.ndarray:
+    """(m, hi - lo, nu) controls of ticks lo..hi-1 of m trials for the in-engine servo and the
+    plain motors; ``gravity``: the capstan gravity feed-forward (m, n, 7) at the plans' set points
     (gravity_feedforwards); ``gains``: the rig's servo gains (``TwinParams.servo_gains``). All
-    trials in one pass: elementwise arithmetic and one (n, 7) x (7, 7) product per trial (a
-    stacked matmul), so each trial's controls are the bits a call of its own would give."""
+    trials in one pass of elementwise arithmetic and one (k, 7) x (7, 7) product per trial (a
+    stacked matmul; from lo > 0 it includes the tick before, so k >= 2, where a row's product
+    does not depend on the rows beside it): each tick's controls are the bits a call of its own
+    over the whole run gives, and the engine computes the next chunk's while the physics runs."""
     kp, kd = np.asarray(gains.kp), np.asarray(gains.kd)
     if np.any(kp <= 0):
         raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
-    mpos_d = joints_to_motors(np.stack([p.setpoint for p in plans]))
-    before = np.stack([mpos_d[i, :1] if p.previous is None else joints_to_motors(p.previous[None])
-                       for i, p in enumerate(plans)])
-    mvel_d = np.diff(np.concatenate([before, mpos_d], axis=1), axis=1) / TICK
-    dm = joints_to_motors(np.stack([p.loop_offset for p in plans]))
-    dm_vel = np.concatenate([np.zeros((len(plans), 1, 7)), np.diff(dm, axis=1) / TICK], axis=1)
+    n = plans.setpoint.shape[1]
+    hi = n if hi is None else hi
+    if lo == 0:
+        mpos_d = joints_to_motors(plans.setpoint[:, :hi])
+        before = np.stack([mpos_d[i, :1] if b is None else b for i, b in enumerate(plans.before)])
+        mvel_d = np.diff(np.concatenate([before, mpos_d], axis=1), axis=1) / TICK
+        dm = joints_to_motors(plans.loop_offset[:, :hi])
+        dm_vel = np.concatenate([np.zeros((len(dm), 1, 7)), np.diff(dm, axis=1) / TICK], axis=1)
+    else:
+        mpos_d = joints_to_motors(plans.setpoint[:, lo - 1 : hi])
+        mvel_d = np.diff(mpos_d, axis=1) / TICK
+        mpos_d = mpos_d[:, 1:]
+        dm = joints_to_motors(plans.loop_offset[:, lo - 1 : hi])
+        dm_vel = np.diff(dm, axis=1) / TICK
+        dm = dm[:, 1:]
+    gravity = gravity[:, lo:hi]
     feedforward = gravity + kd * gains.velocity_feedforward * mvel_d
     ctrl = np.zeros((*mpos_d.shape[:2], twin.model.nu))
     pid = twin.servo_is_pid
@@ -312,8 +344,7 @@ def _servo_controls(twin: Twin, plans: list[_Plan], gravity: np.ndarray, gains: 
     # the quantised servos (twin.engine_servo) take the same law's precomputed part in capstan Nm
     servo = np.where(twin.servo_quantised, kp * affine_ref, affine_ref)
     ctrl[:, :, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, np.where(integral, mpos_d - dm, servo))
-    torque = np.stack([p.torque for p in plans])
-    ctrl[:, :, twin.act_motor] = torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
+    ctrl[:, :, twin.act_motor] = plans.torque[:, lo:hi] + np.where(pid, feedforward - kd * dm_vel, 0.0)
     # the callback's integral servos take the rest of the law on a force-free input, inside the DAC
     for k in np.flatnonzero(integral):
         ctrl[:, :, twin.act_extra[k]] = feedforward[:, :, k] - kd[k] * dm_vel[:, :, k]
@@ -354,6 +385,17 @@ class BatchedEngine:
         """Clear every MjData (a fresh call's starting point: no solver warm start carried)."""
         for d in (*self.datas, self.scratch):
             mujoco.mj_resetData(self.twin.model, d)
+
+
+_ROLLOUT_THREAD: ThreadPoolExecutor | None = None
+
+
+def _rollout_thread() -> ThreadPoolExecutor:
+    """The one thread run_batched hands its rollouts to while it prepares the next chunk."""
+    global _ROLLOUT_THREAD
+    if _ROLLOUT_THREAD is None:
+        _ROLLOUT_THREAD = ThreadPoolExecutor(max_workers=1, thread_name_prefix="raven-rollout")
+    return _ROLLOUT_THREAD
 
 
 def run_batched(
@@ -401,7 +443,7 @@ def run_batched(
                          f"motors' filter history is not in the physics state); run it in one call")
     gains = twin.params.servo_gains
     gravity = gravity_feedforwards([p.setpoint for p in plans], rig=rig)
-    ctrls = _servo_controls(twin, plans, np.stack(gravity), gains)
+    stacked, gravity = _Stacked.of(plans), np.stack(gravity)
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
     twin.set_creep(np.zeros(7))  # the shared model at rest length (creep lives in the copies)
@@ -439,11 +481,20 @@ def run_batched(
     q = np.empty((len(trials), n_all, 14))
     f_servo = np.empty((len(trials), n_all, 7))
     f_motor = np.empty((len(trials), n_all, 7))
+    # the controls chunk by chunk: the next chunk's computed while the rollout (which releases the
+    # GIL) runs this one on the rollout thread, so this Python overlaps the physics
+    ctrls = np.empty((len(trials), n_all, model.nu))
+    ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity, gains, 0, min(n_all, chunk))
     for first in range(0, n_all, chunk):
         stop = min(n_all, first + chunk)
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
         with engine_servo.installed() if quantised else contextlib.nullcontext():
-            state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
+            if stop < n_all:
+                job = _rollout_thread().submit(rollout.rollout, models, datas, state0, control, persistent_pool=True)
+                ctrls[:, stop : stop + chunk] = _servo_controls(twin, stacked, gravity, gains, stop, min(n_all, stop + chunk))
+                state, sens = job.result()
+            else:
+                state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
         q[:, first] = state0[:, qadr]
         q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
         f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
@@ -466,7 +517,7 @@ def run_batched(
                 creep[i] += twin.params.creep.elongation_rate(_tension(models[i], scratch, twin.tendon)) * (stop - first) * TICK
                 models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
     tau_w = f_servo + f_motor
-    tau_c = tau_w - np.stack([p.torque for p in plans])  # the motor actuators carry B and the PID servos' feed-forward
+    tau_c = tau_w - stacked.torque  # the motor actuators carry B and the PID servos' feed-forward
     mpos_sw, tau_law = _software_record(twin, rig, gains, q[:, :, 7:], ctrls, tau_c, before0, integral0)
     dac_cmd = software_dac(rig, tau_law).astype(np.int64)
     keep = slice(plans[0].settle, None)  # equal lengths and one settle_s: one settle for all
