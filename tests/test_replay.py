@@ -405,3 +405,39 @@ def test_quantised_servo_without_a_compiler_is_a_clear_error(tmp_path, monkeypat
     monkeypatch.setenv("CC", "/bin/false")
     with pytest.raises(engine_servo.ServoBuildError, match="compiling the quantised servo failed"):
         run_batched(Twin(servo_in_engine=True), [(hold(0.1), None)])
+
+
+def test_knot_interpolation_is_np_interp_bit_for_bit():
+    # the batched engine interpolates the gravity knots of all trials in one pass; each column
+    # must be the bits np.interp gives (results stay byte-identical to the per-column loop)
+    from twin.replay import _interp_knots
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 6, 50, 51, 1000, 1001):
+        jumps = np.sort(rng.choice(n - 1, size=min(3, n - 1), replace=False)) if n > 4 else np.array([], int)
+        knots = np.unique(np.r_[np.arange(0, n, 5), n - 1, jumps, jumps + 1])
+        values = rng.normal(size=(3, len(knots), 7)) * 10.0 ** rng.uniform(-4, 2, size=(3, 1, 7))
+        fast = _interp_knots(n, knots, values)
+        for t in range(3):
+            slow = np.column_stack([np.interp(np.arange(n), knots, values[t, :, j]) for j in range(7)])
+            assert fast[t].tobytes() == slow.tobytes(), n
+
+
+def test_servo_controls_chunk_by_chunk_are_the_whole_runs_bits():
+    # run_batched computes the next chunk's controls while the physics runs the present one
+    from twin.replay import _plan, _servo_controls, _Stacked, gravity_feedforwards
+
+    twin = Twin("500g", TwinParams.default(), servo_in_engine=True)
+    trials = [(teleop(1.2, seed=1), None), (sweep(1.2, seed=2), Injection("C-loop", "ramp", 0, DEG, 0.2, 0.8)),
+              (sweep(1.2, seed=3), Injection("A", "step", 1, DEG, 0.5))]
+    history = [None, np.full((2, 7), 0.3), None]
+    plans = [_plan(c, i, 0.5, 1, h) for (c, i), h in zip(trials, history)]
+    n = len(plans[0].time)
+    gains = twin.params.servo_gains
+    gravity = np.stack(gravity_feedforwards([p.setpoint for p in plans], rig=twin.params.rig_spec))
+    stacked = _Stacked.of(plans)
+    whole = _servo_controls(twin, stacked, gravity, gains)
+    for chunk in (1, 7, 500):
+        parts = np.concatenate([_servo_controls(twin, stacked, gravity, gains, lo, min(n, lo + chunk))
+                                for lo in range(0, n, chunk)], axis=1)
+        assert parts.tobytes() == whole.tobytes(), chunk

@@ -319,10 +319,11 @@ def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: Ser
     n = plans.setpoint.shape[1]
     hi = n if hi is None else hi
     if lo == 0:
-        mpos_d = joints_to_motors(plans.setpoint[:, :hi])
+        rows = max(hi, min(n, 2))  # a single-row product may differ in the last bit from the same row among others
+        mpos_d = joints_to_motors(plans.setpoint[:, :rows])[:, :hi]
         before = np.stack([mpos_d[i, :1] if b is None else b for i, b in enumerate(plans.before)])
         mvel_d = np.diff(np.concatenate([before, mpos_d], axis=1), axis=1) / TICK
-        dm = joints_to_motors(plans.loop_offset[:, :hi])
+        dm = joints_to_motors(plans.loop_offset[:, :rows])[:, :hi]
         dm_vel = np.concatenate([np.zeros((len(dm), 1, 7)), np.diff(dm, axis=1) / TICK], axis=1)
     else:
         mpos_d = joints_to_motors(plans.setpoint[:, lo - 1 : hi])
