@@ -244,18 +244,25 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
     in one call: per row the same arithmetic, so each result equals its own call's, except that
     numpy's matrix products on a single row may differ in the last bit (1e-17 Nm) from the same
     row among many (a one-tick trial's single knot). ``rig``: the build's gravity mode and constant.
-    Trials of equal length without jumps share their knots and are interpolated in one pass
-    (``_interp_knots``, np.interp's arithmetic)."""
+    Trials of equal length are interpolated in one pass (``_interp_knots``, np.interp's arithmetic)."""
     lengths = {len(q) for q in setpoints}
-    if len(lengths) == 1 and len(setpoints) > 1:
-        n = lengths.pop()
+    if len(lengths) == 1:
+        # trials of equal length as one run of m n ticks: knot i n + k is trial i's knot k (tick 0
+        # and n - 1 are knots of every trial, so no tick interpolates across two trials), the
+        # kinematics get the rows the per-trial concatenation gives, in its order
+        n, m = lengths.pop(), len(setpoints)
         stacked = np.stack(setpoints)
-        if n < 2 or not np.any(np.abs(np.diff(stacked, axis=1)) > JUMP):
-            k = np.unique(np.r_[np.arange(0, n, every), n - 1])
-            g = rig.gravity_to_capstan(gravity_torque(stacked[:, k].reshape(-1, stacked.shape[2]), g=rig.gravity_g))
-            g = g.reshape(len(setpoints), len(k), -1)
-            if np.all(np.isfinite(g)):
-                return list(_interp_knots(n, k, g))
+        mask = np.zeros((m, n), bool)
+        mask[:, ::every] = True
+        mask[:, n - 1] = True
+        if n > 1:
+            jump = np.any(np.abs(np.diff(stacked, axis=1)) > JUMP, axis=2)
+            mask[:, :-1] |= jump
+            mask[:, 1:] |= jump
+        knots = np.flatnonzero(mask)
+        g = rig.gravity_to_capstan(gravity_torque(stacked.reshape(m * n, -1)[knots], g=rig.gravity_g))
+        if np.all(np.isfinite(g)):
+            return list(_interp_knots(m * n, knots, g).reshape(m, n, -1))
     knots = []
     for jpos_d in setpoints:
         n = len(jpos_d)
