@@ -11,6 +11,13 @@ import numpy as np
 
 def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
     """Raw single-thread ``mj_step`` rate of the model (steps/s), stepped in C by rollout."""
+    return mj_step_rates(load, seconds)[0]
+
+
+def mj_step_rates(load: str = "500g", seconds: float = 20.0) -> tuple[float, float]:
+    """``mj_step_rate`` per wall second and per CPU second of this process, from the same
+    rollout (steps/s). On a machine shared with other work the CPU rate is the steadier one: a
+    run's CPU seconds against it say what this process spent, whatever the others took."""
     import mujoco
     from mujoco import rollout
 
@@ -23,9 +30,10 @@ def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
     control = np.zeros((1, nstep, twin.model.nu))
     data = [mujoco.MjData(twin.model)]
     rollout.rollout(twin.model, data, state0, control[:, :1000])  # warm-up
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     rollout.rollout(twin.model, data, state0, control)
-    return nstep / (time.perf_counter() - t)
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    return nstep / wall, nstep / cpu
 
 
 def cores_available() -> int:

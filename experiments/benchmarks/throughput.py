@@ -11,10 +11,11 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from twin.params import TwinParams
-from twin.throughput import mj_step_rate, stage_efficiency
+from twin.throughput import mj_step_rates, stage_efficiency
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -37,6 +38,13 @@ def cli_help_seconds(repeats: int = 5) -> dict:
     return out
 
 
+def _timed(run: Callable[[], object]) -> tuple[float, float]:
+    """Wall and CPU seconds (this process, all its threads) of ``run()``."""
+    t, c = time.perf_counter(), time.process_time()
+    run()
+    return time.perf_counter() - t, time.process_time() - c
+
+
 def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0,
               detector_latency: bool = True, rig: str | None = None) -> dict:
     """Measure the figures of the README's benchmark table (see ``add_parser``); with
@@ -55,19 +63,18 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     params = TwinParams.default()
     if rig is not None:
         params = dataclasses.replace(params, rig=rig)
-    step_rate = mj_step_rate(load)
+    step_rate, step_rate_cpu = mj_step_rates(load)
     trials = 4 * threads
     cmds = [sweep(seconds, seed=i) for i in range(trials)]
     twin = Twin(load, params, servo_in_engine=True)
     run_batched(twin, [(cmds[0], None)], threads=1)  # warm-up
-    t = time.perf_counter()
-    run_batched(twin, [(c, None) for c in cmds], threads=threads)
-    wall = time.perf_counter() - t
+    wall, cpu = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=threads))
     ticks = trials * (seconds + SETTLE_S) * 1000
+    # the same trials on one thread: what a thread costs, apart from how the threads scale
+    wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
     # autonomous mode: the same trials with the task controller continuing them once per period
-    t = time.perf_counter()
-    run_continued(twin, "autonomous", [(c, None) for c in cmds], params.log_rate_hz, threads=threads)
-    auto_wall = time.perf_counter() - t
+    auto_wall, auto_cpu = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds], params.log_rate_hz,
+                                                       threads=threads))
     ref_twin = Twin(load, params)
     py_cmd = sweep(python_seconds, seed=0)
     t = time.perf_counter()
@@ -92,7 +99,16 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "physics_limit_ticks_per_s": limit,
         "batched_vs_physics_limit": limit / batched,
         "efficiency": {"batched": stage_efficiency(int(ticks), wall, step_rate, threads, substeps),
-                       "autonomous": stage_efficiency(int(ticks), auto_wall, step_rate, threads, substeps)},
+                       "autonomous": stage_efficiency(int(ticks), auto_wall, step_rate, threads, substeps),
+                       "batched_1_thread": stage_efficiency(int(ticks), wall1, step_rate, 1, substeps)},
+        # per CPU second of this process (all its threads) against mj_step's own CPU rate: what the
+        # engines spend beyond the physics, whatever share of the cores other work left them
+        "mj_step_per_cpu_s": step_rate_cpu,
+        "cpu_s": {"batched": cpu, "batched_1_thread": cpu1, "autonomous": auto_cpu},
+        "cpu_efficiency": {"batched": ticks * substeps / (step_rate_cpu * cpu),
+                           "batched_1_thread": ticks * substeps / (step_rate_cpu * cpu1),
+                           "autonomous": ticks * substeps / (step_rate_cpu * auto_cpu)},
+        "autonomous_over_batched_cpu": auto_cpu / cpu,
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,
