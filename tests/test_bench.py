@@ -14,7 +14,7 @@ def test_benchmark_reports_every_engine_against_the_same_runs_physics_rate():
     assert fig["rig"] == "public-logs"  # the shipped parameter file's build
     # the CPU-time figures (steadier on a shared machine) of the same runs
     assert fig["mj_step_per_cpu_s"] > 0 and set(fig["cpu_s"]) == {"batched", "batched_1_thread", "autonomous"}
-    assert all(0 < e for e in fig["cpu_efficiency"].values())
+    assert all(e > 0 for e in fig["cpu_efficiency"].values())
     assert fig["autonomous_over_batched_cpu"] == fig["cpu_s"]["autonomous"] / fig["cpu_s"]["batched"]
     assert fig["efficiency"]["batched_1_thread"]["parallel"] == 1
 

@@ -48,7 +48,7 @@ import numpy as np
 from twin.commands import Commands
 from twin.control import TICK
 from twin.injection import Injection
-from twin.kinematics import LOWER, UPPER, tip_jacobian, tip_position
+from twin.kinematics import LOWER, UPPER, frames, point_jacobian, tip_position
 from twin.model import Twin
 from twin.replay import SETTLE_S, BatchedEngine, RawRun, run_batched
 from twin.telemetry import Telemetry
@@ -198,8 +198,9 @@ def _reported_all(twin: Twin, physics: np.ndarray, trials: Sequence[tuple[Comman
 
 def _correction_step(q_rep: np.ndarray, target_tip: np.ndarray, period_s: float) -> np.ndarray:
     """Integral increment (n, 3) of J1-J3 for reported poses (n, 7) and target tips (n, 3) m."""
-    err = target_tip - tip_position(q_rep)
-    jac = tip_jacobian(q_rep)[:, :, :CORRECTED]
+    f = frames(q_rep)  # once for the tip and its Jacobian (tip_position, tip_jacobian)
+    err = target_tip - f[..., 5, :3, 3]
+    jac = point_jacobian(q_rep, 6, np.zeros(3), f=f)[:, :, :CORRECTED]
     dq = np.linalg.solve(jac, err[:, :, None])[:, :, 0]
     return GAIN_PER_S * period_s * np.clip(dq, -ERROR_LIMIT, ERROR_LIMIT)
 
@@ -317,12 +318,12 @@ def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection
         frac = (local / period)[None, :, None]
         u = u_from[:, None, :] + (u_to - u_from)[:, None, :] * frac  # (m, b - a, 3)
         chunk = []
+        q_all = paths[:, a:b].copy()
+        if auto:
+            q_all[:, :, :CORRECTED] += u
+            q_all = np.clip(q_all, LOWER, UPPER)
         for i, (c, inj) in enumerate(trials):
-            q = c.jpos_d[a:b].copy()
-            if auto:
-                q[:, :CORRECTED] += u[i]
-                q = np.clip(q, LOWER, UPPER)
-            chunk.append((_chunk_commands(q, f"{c.source}[{a}:{b}]"), shifted(inj, a * TICK)))
+            chunk.append((_chunk_commands(q_all[i], f"{c.source}[{a}:{b}]"), shifted(inj, a * TICK)))
             corr[i].append(u[i] if auto else np.zeros((b - a, CORRECTED)))
         fresh = physics is None
         runs = run_batched(twin, chunk, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
