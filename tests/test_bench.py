@@ -20,5 +20,8 @@ def test_benchmark_reports_every_engine_against_the_same_runs_physics_rate():
 
 
 def test_benchmark_runs_the_rig_it_is_given():
-    fig = benchmark(seconds=0.1, threads=1, python_seconds=0.05, detector_latency=False, rig="legacy")
+    fig = benchmark(seconds=0.1, threads=1, python_seconds=0.05, detector_latency=False, rig="legacy", repeats=2)
     assert fig["rig"] == "legacy" and fig["batched_ticks_per_s"] > 0
+    # each round keeps its own rate and walls; the top-level figures are their medians
+    assert len(fig["rounds"]) == 2
+    assert fig["mj_step_per_s"] == sum(r["mj_step_per_s"] for r in fig["rounds"]) / 2

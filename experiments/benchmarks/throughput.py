@@ -46,12 +46,14 @@ def _timed(run: Callable[[], object]) -> tuple[float, float]:
 
 
 def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0,
-              detector_latency: bool = True, rig: str | None = None) -> dict:
+              detector_latency: bool = True, rig: str | None = None, repeats: int = 3) -> dict:
     """Measure the figures of the README's benchmark table (see ``add_parser``); with
     ``detector_latency`` also the fast path's single-thread batch-1 inference p50/p99 (ms),
     eager PyTorch beside the faster variants, measured in the same run; and the command line's
     start-up (``cli_help_seconds``). ``rig``: the software build the engines run (twin.rig; default:
-    the shipped parameter file's)."""
+    the shipped parameter file's). ``repeats``: rounds of (mj_step rate, batched on all threads and
+    on one, autonomous), each kept under ``rounds``; the top-level figures are their medians, and
+    ``pair_medians`` the medians of each round's own ratios (a shared machine's load drifts)."""
     import mujoco
 
     from twin.autonomous import run_continued
@@ -63,18 +65,35 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     params = TwinParams.default()
     if rig is not None:
         params = dataclasses.replace(params, rig=rig)
-    step_rate, step_rate_cpu = mj_step_rates(load)
     trials = 4 * threads
     cmds = [sweep(seconds, seed=i) for i in range(trials)]
     twin = Twin(load, params, servo_in_engine=True)
     run_batched(twin, [(cmds[0], None)], threads=1)  # warm-up
-    wall, cpu = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=threads))
     ticks = trials * (seconds + SETTLE_S) * 1000
-    # the same trials on one thread: what a thread costs, apart from how the threads scale
-    wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
-    # autonomous mode: the same trials with the task controller continuing them once per period
-    auto_wall, auto_cpu = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds], params.log_rate_hz,
-                                                       threads=threads))
+    rounds = []
+    for _ in range(repeats):
+        # each round: the raw rate, then the engines right after it (the pairs' ratios hold when
+        # the machine's speed drifts between rounds; the figures below are the rounds' medians)
+        rate, rate_cpu = mj_step_rates(load)
+        wall, cpu = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=threads))
+        # the same trials on one thread: what a thread costs, apart from how the threads scale
+        wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
+        # autonomous mode: the same trials with the task controller continuing them once per period
+        auto_wall, auto_cpu = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds],
+                                                           params.log_rate_hz, threads=threads))
+        rounds.append({"mj_step_per_s": rate, "mj_step_per_cpu_s": rate_cpu, "batched_wall_s": wall, "batched_cpu_s": cpu,
+                       "batched_1_thread_wall_s": wall1, "batched_1_thread_cpu_s": cpu1, "autonomous_wall_s": auto_wall,
+                       "autonomous_cpu_s": auto_cpu,
+                       "batched_efficiency": ticks * params.substeps / (rate * threads * wall),
+                       "batched_1_thread_efficiency": ticks * params.substeps / (rate * wall1),
+                       "batched_over_autonomous": auto_wall / wall})
+
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in rounds)
+
+    step_rate, step_rate_cpu = med("mj_step_per_s"), med("mj_step_per_cpu_s")
+    wall, wall1, auto_wall = med("batched_wall_s"), med("batched_1_thread_wall_s"), med("autonomous_wall_s")
+    cpu, cpu1, auto_cpu = med("batched_cpu_s"), med("batched_1_thread_cpu_s"), med("autonomous_cpu_s")
     ref_twin = Twin(load, params)
     py_cmd = sweep(python_seconds, seed=0)
     t = time.perf_counter()
@@ -109,6 +128,8 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
                            "batched_1_thread": ticks * substeps / (step_rate_cpu * cpu1),
                            "autonomous": ticks * substeps / (step_rate_cpu * auto_cpu)},
         "autonomous_over_batched_cpu": auto_cpu / cpu,
+        "rounds": rounds,
+        "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_1_thread_efficiency", "batched_over_autonomous")},
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,

@@ -26,6 +26,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=10.0, metavar="S",
                    help="simulated seconds per batched trial (default 10)")
     p.add_argument("--threads", type=int, default=None, help="threads for the batched engine (default: all cores)")
+    p.add_argument("--repeats", type=int, default=3, metavar="N",
+                   help="rounds of (mj_step rate, batched, autonomous), the figures their medians (default 3)")
     p.add_argument("--no-latency", action="store_true", help="skip the detector inference latency (default: measure it)")
     p.add_argument("--rig", choices=list(RIGS), default=None,
                    help="the RAVEN software build the engines run (twin.rig; default: the shipped parameter file's)")
@@ -42,9 +44,12 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seconds must be a positive number of seconds, got {args.seconds}")
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    if args.repeats < 1:
+        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
     if args.cli_only:
         ignored = [flag for flag, given in (("--load", args.load != "500g"), ("--seconds", args.seconds != 10.0),
                                             ("--threads", args.threads is not None), ("--no-latency", args.no_latency),
+                                            ("--repeats", args.repeats != 3),
                                             ("--rig", args.rig is not None))
                    if given]
         if ignored:
@@ -53,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         figures = {**cli_help_seconds(), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                    f"python {platform.python_version()}"}
     else:
-        figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency, rig=args.rig)
+        figures = benchmark(args.load, args.seconds, args.threads, detector_latency=not args.no_latency, rig=args.rig,
+                            repeats=args.repeats)
     print(json_text(figures), end="")
     if args.json is not None:
         write_json(args.json, figures)
