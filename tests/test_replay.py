@@ -425,7 +425,7 @@ def test_knot_interpolation_is_np_interp_bit_for_bit():
 
 def test_servo_controls_chunk_by_chunk_are_the_whole_runs_bits():
     # run_batched computes the next chunk's controls while the physics runs the present one
-    from twin.replay import _plan, _servo_controls, _Stacked, gravity_feedforwards
+    from twin.replay import _ChunkedGravity, _plan, _servo_controls, _Stacked, gravity_feedforwards
 
     twin = Twin("500g", TwinParams.default(), servo_in_engine=True)
     trials = [(teleop(1.2, seed=1), None), (sweep(1.2, seed=2), Injection("C-loop", "ramp", 0, DEG, 0.2, 0.8)),
@@ -438,6 +438,8 @@ def test_servo_controls_chunk_by_chunk_are_the_whole_runs_bits():
     stacked = _Stacked.of(plans)
     whole = _servo_controls(twin, stacked, gravity, gains)
     for chunk in (1, 7, 500):
-        parts = np.concatenate([_servo_controls(twin, stacked, gravity, gains, lo, min(n, lo + chunk))
-                                for lo in range(0, n, chunk)], axis=1)
+        # the gravity knots of the first chunk evaluated first, the others in a second call
+        chunked = _ChunkedGravity(stacked.setpoint, twin.params.rig_spec, min(n, chunk))
+        parts = np.concatenate([_servo_controls(twin, stacked, chunked.chunk(lo, min(n, lo + chunk)), gains, lo,
+                                                min(n, lo + chunk)) for lo in range(0, n, chunk)], axis=1)
         assert parts.tobytes() == whole.tobytes(), chunk

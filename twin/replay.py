@@ -280,10 +280,16 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
 
 def _interp_knots(n: int, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
     """``np.interp`` of ticks 0..n-1 on integer ``knots`` (K,) (sorted, unique, the last n - 1)
-    for every column of ``values`` (..., K, c) at once, (..., n, c): the knot's value on a knot,
-    else slope (x - x_j) + y_j with slope (y_j+1 - y_j) / (x_j+1 - x_j), numpy's arithmetic for
-    finite values, so each column is the bits np.interp gives (tests/test_replay.py)."""
-    ticks = np.arange(n)
+    for every column of ``values`` (..., K, c) at once, (..., n, c) (``_interp_at``)."""
+    return _interp_at(np.arange(n), knots, values)
+
+
+def _interp_at(ticks: np.ndarray, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.interp`` at integer ``ticks`` (t,) on integer ``knots`` (K,) (sorted, unique, the
+    last at or after the last tick) for every column of ``values`` (..., K, c) at once, (..., t, c):
+    the knot's value on a knot, else slope (x - x_j) + y_j with slope (y_j+1 - y_j) / (x_j+1 - x_j),
+    numpy's arithmetic for finite values, so each column is the bits np.interp gives
+    (tests/test_replay.py)."""
     j = np.searchsorted(knots, ticks, side="right") - 1
     nxt = np.minimum(j + 1, len(knots) - 1)
     x = knots.astype(float)
@@ -291,6 +297,59 @@ def _interp_knots(n: int, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):  # on a knot (x_j+1 = x_j at the last) the knot's value is taken
         between = (y_next - y) / (x[nxt] - x[j])[:, None] * (ticks - x[j])[:, None] + y
     return np.where((x[j] == ticks)[:, None], y, between)
+
+
+class _ChunkedGravity:
+    """``gravity_feedforwards`` of m trials of n ticks (set points (m, n, 7)) chunk by chunk:
+    the knots of the first chunk's ticks first, every other knot in one more kinematics call
+    (``rest``, which run_batched makes while the first chunk's physics runs), then any chunk's
+    ticks interpolated from them: the same knots, rows and arithmetic, so the same bits as the
+    whole run's feed-forward (a call of at least two rows, where a row's kinematics do not depend
+    on the rows beside it; tests/test_replay.py)."""
+
+    def __init__(self, setpoints: np.ndarray, rig: Rig, first_chunk: int, every: int = GRAVITY_EVERY) -> None:
+        m, n, _ = setpoints.shape
+        self.m, self.n, self.rig, self.setpoints, self.first_chunk = m, n, rig, setpoints, first_chunk
+        mask = np.zeros((m, n), bool)
+        mask[:, ::every] = True
+        mask[:, n - 1] = True
+        if n > 1:
+            jump = np.any(np.abs(np.diff(setpoints, axis=1)) > JUMP, axis=2)
+            mask[:, :-1] |= jump
+            mask[:, 1:] |= jump
+        self.knots = np.flatnonzero(mask)  # knot i n + k: trial i's knot k (the trials laid end to end)
+        self.values = np.zeros((len(self.knots), setpoints.shape[2]))
+        local = self.knots % n
+        # every knot up to one spacing past the first chunk's last tick holds that chunk's brackets
+        first = local <= min(n - 1, first_chunk - 1 + every)
+        if np.count_nonzero(~first) < 2:
+            first[:] = True
+        self._todo = [np.flatnonzero(first), np.flatnonzero(~first)]
+        self._evaluate(self._todo.pop(0))
+
+    def _evaluate(self, rows: np.ndarray) -> None:
+        if len(rows):
+            q = self.setpoints.reshape(self.m * self.n, -1)[self.knots[rows]]
+            self.values[rows] = self.rig.gravity_to_capstan(gravity_torque(q, g=self.rig.gravity_g))
+
+    def rest(self) -> None:
+        """Evaluate the knots after the first chunk's (once)."""
+        while self._todo:
+            self._evaluate(self._todo.pop(0))
+
+    def chunk(self, lo: int, hi: int) -> np.ndarray:
+        """Feed-forward (m, hi - lo, 7) of ticks lo..hi-1 of every trial."""
+        if lo > 0 or hi > self.first_chunk:
+            self.rest()
+        ticks = (np.arange(self.m)[:, None] * self.n + np.arange(lo, hi)[None]).ravel()
+        if np.all(np.isfinite(self.values)):
+            return _interp_at(ticks, self.knots, self.values).reshape(self.m, hi - lo, -1)
+        out = np.empty((self.m, hi - lo, self.values.shape[1]))  # np.interp's own handling of non-finite values
+        for i in range(self.m):
+            own = (self.knots >= i * self.n) & (self.knots < (i + 1) * self.n)
+            for c in range(self.values.shape[1]):
+                out[i, :, c] = np.interp(np.arange(lo, hi), self.knots[own] - i * self.n, self.values[own, c])
+        return out
 
 
 @dataclass(frozen=True)
@@ -314,12 +373,13 @@ class _Stacked:
 def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: ServoGains, lo: int = 0,
                     hi: int | None = None) -> np.ndarray:
     """(m, hi - lo, nu) controls of ticks lo..hi-1 of m trials for the in-engine servo and the
-    plain motors; ``gravity``: the capstan gravity feed-forward (m, n, 7) at the plans' set points
-    (gravity_feedforwards); ``gains``: the rig's servo gains (``TwinParams.servo_gains``). All
-    trials in one pass of elementwise arithmetic and one (k, 7) x (7, 7) product per trial (a
-    stacked matmul; from lo > 0 it includes the tick before, so k >= 2, where a row's product
-    does not depend on the rows beside it): each tick's controls are the bits a call of its own
-    over the whole run gives, and the engine computes the next chunk's while the physics runs."""
+    plain motors; ``gravity``: the capstan gravity feed-forward (m, hi - lo, 7) of those ticks at
+    the plans' set points (gravity_feedforwards, _ChunkedGravity); ``gains``: the rig's servo
+    gains (``TwinParams.servo_gains``). All trials in one pass of elementwise arithmetic and one
+    (k, 7) x (7, 7) product per trial (a stacked matmul; from lo > 0 it includes the tick before,
+    so k >= 2, where a row's product does not depend on the rows beside it): each tick's controls
+    are the bits a call of its own over the whole run gives, and the engine computes the next
+    chunk's while the physics runs."""
     kp, kd = np.asarray(gains.kp), np.asarray(gains.kd)
     if np.any(kp <= 0):
         raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
@@ -339,7 +399,6 @@ def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: Ser
         dm = joints_to_motors(plans.loop_offset[:, lo - 1 : hi])
         dm_vel = np.diff(dm, axis=1) / TICK
         dm = dm[:, 1:]
-    gravity = gravity[:, lo:hi]
     feedforward = gravity + kd * gains.velocity_feedforward * mvel_d
     ctrl = np.zeros((*mpos_d.shape[:2], twin.model.nu))
     pid = twin.servo_is_pid
@@ -450,8 +509,7 @@ def run_batched(
         raise ValueError(f"run_batched: continued runs on the filtered rig {rig.name!r} are not supported (the tool "
                          f"motors' filter history is not in the physics state); run it in one call")
     gains = twin.params.servo_gains
-    gravity = gravity_feedforwards([p.setpoint for p in plans], rig=rig)
-    stacked, gravity = _Stacked.of(plans), np.stack(gravity)
+    stacked = _Stacked.of(plans)
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
     twin.set_creep(np.zeros(7))  # the shared model at rest length (creep lives in the copies)
@@ -492,14 +550,16 @@ def run_batched(
     # the controls chunk by chunk: the next chunk's computed while the rollout (which releases the
     # GIL) runs this one on the rollout thread, so this Python overlaps the physics
     ctrls = np.empty((len(trials), n_all, model.nu))
-    ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity, gains, 0, min(n_all, chunk))
+    gravity = _ChunkedGravity(stacked.setpoint, rig, min(n_all, chunk))
+    ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity.chunk(0, min(n_all, chunk)), gains, 0, min(n_all, chunk))
     for first in range(0, n_all, chunk):
         stop = min(n_all, first + chunk)
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
         with engine_servo.installed() if quantised else contextlib.nullcontext():
             if stop < n_all:
                 job = _rollout_thread().submit(rollout.rollout, models, datas, state0, control, persistent_pool=True)
-                ctrls[:, stop : stop + chunk] = _servo_controls(twin, stacked, gravity, gains, stop, min(n_all, stop + chunk))
+                nxt = min(n_all, stop + chunk)
+                ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
                 state, sens = job.result()
             else:
                 state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
