@@ -47,6 +47,7 @@ from twin.kinematics import gravity_torque
 from twin.model import Twin
 from twin.params import ServoGains
 from twin.rig import LEGACY, NO_CLIP, Rig, StateFilter, lowpass
+from twin.throughput import cores_available
 from twin.transmission import GEARBOX, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
 
 SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
@@ -547,8 +548,11 @@ def run_batched(
     q = np.empty((len(trials), n_all, 14))
     f_servo = np.empty((len(trials), n_all, 7))
     f_motor = np.empty((len(trials), n_all, 7))
-    # the controls chunk by chunk: the next chunk's computed while the rollout (which releases the
-    # GIL) runs this one on the rollout thread, so this Python overlaps the physics
+    # the controls chunk by chunk: where the rollout's threads leave a core free, the next chunk's
+    # are computed while the rollout (which releases the GIL) runs this one on the rollout thread,
+    # so this Python overlaps the physics (with every core stepping, a third thread slowed the
+    # rollout by more than the Python it hid: measured, docs/benchmarks.md)
+    overlap = len(datas) < cores_available()
     ctrls = np.empty((len(trials), n_all, model.nu))
     gravity = _ChunkedGravity(stacked.setpoint, rig, min(n_all, chunk))
     ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity.chunk(0, min(n_all, chunk)), gains, 0, min(n_all, chunk))
@@ -556,13 +560,15 @@ def run_batched(
         stop = min(n_all, first + chunk)
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
         with engine_servo.installed() if quantised else contextlib.nullcontext():
-            if stop < n_all:
+            nxt = min(n_all, stop + chunk)
+            if overlap and stop < n_all:
                 job = _rollout_thread().submit(rollout.rollout, models, datas, state0, control, persistent_pool=True)
-                nxt = min(n_all, stop + chunk)
                 ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
                 state, sens = job.result()
             else:
                 state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
+                if stop < n_all:
+                    ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
         q[:, first] = state0[:, qadr]
         q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
         f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
