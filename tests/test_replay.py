@@ -443,3 +443,18 @@ def test_servo_controls_chunk_by_chunk_are_the_whole_runs_bits():
         parts = np.concatenate([_servo_controls(twin, stacked, chunked.chunk(lo, min(n, lo + chunk)), gains, lo,
                                                 min(n, lo + chunk)) for lo in range(0, n, chunk)], axis=1)
         assert parts.tobytes() == whole.tobytes(), chunk
+
+
+def _forked_run(seed: int) -> float:
+    twin = Twin("500g", TwinParams.default(), servo_in_engine=True)
+    return float(run_batched(twin, [(sweep(1.6, seed=seed), None)], threads=1)[0].q_link[-1, 0])
+
+
+def test_a_forked_worker_runs_the_batched_engine_after_its_parent_did():
+    # the engine hands multi-chunk rollouts to a rollout thread; a worker forked by the local
+    # executors inherits the parent's pool object without its thread and must not wait on it
+    import multiprocessing
+
+    parent = _forked_run(4)  # two chunks: the parent's rollout thread exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.apply_async(_forked_run, (4,)).get(timeout=120) == parent

@@ -455,15 +455,17 @@ class BatchedEngine:
             mujoco.mj_resetData(self.twin.model, d)
 
 
-_ROLLOUT_THREAD: ThreadPoolExecutor | None = None
+_ROLLOUT_THREAD: tuple[int, ThreadPoolExecutor] | None = None  # (the process that made it, the pool)
 
 
 def _rollout_thread() -> ThreadPoolExecutor:
-    """The one thread run_batched hands its rollouts to while it prepares the next chunk."""
+    """The one thread run_batched hands its rollouts to while it prepares the next chunk, made
+    once per process: a forked worker (the local executors) inherits the parent's pool object but
+    not its thread, so a pool from another process id is replaced instead of waited on forever."""
     global _ROLLOUT_THREAD
-    if _ROLLOUT_THREAD is None:
-        _ROLLOUT_THREAD = ThreadPoolExecutor(max_workers=1, thread_name_prefix="raven-rollout")
-    return _ROLLOUT_THREAD
+    if _ROLLOUT_THREAD is None or _ROLLOUT_THREAD[0] != os.getpid():
+        _ROLLOUT_THREAD = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="raven-rollout"))
+    return _ROLLOUT_THREAD[1]
 
 
 def run_batched(
