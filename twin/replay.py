@@ -31,6 +31,7 @@ import copy
 import dataclasses
 import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
@@ -44,7 +45,9 @@ from twin.engine_servo import FILTER_STATE
 from twin.injection import Injection
 from twin.kinematics import gravity_torque
 from twin.model import Twin
+from twin.params import ServoGains
 from twin.rig import LEGACY, NO_CLIP, Rig, StateFilter, lowpass
+from twin.throughput import cores_available
 from twin.transmission import GEARBOX, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
 
 SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
@@ -241,7 +244,26 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
     """``gravity_feedforward`` of several trials' set points, their knots' kinematics evaluated
     in one call: per row the same arithmetic, so each result equals its own call's, except that
     numpy's matrix products on a single row may differ in the last bit (1e-17 Nm) from the same
-    row among many (a one-tick trial's single knot). ``rig``: the build's gravity mode and constant."""
+    row among many (a one-tick trial's single knot). ``rig``: the build's gravity mode and constant.
+    Trials of equal length are interpolated in one pass (``_interp_knots``, np.interp's arithmetic)."""
+    lengths = {len(q) for q in setpoints}
+    if len(lengths) == 1:
+        # trials of equal length as one run of m n ticks: knot i n + k is trial i's knot k (tick 0
+        # and n - 1 are knots of every trial, so no tick interpolates across two trials), the
+        # kinematics get the rows the per-trial concatenation gives, in its order
+        n, m = lengths.pop(), len(setpoints)
+        stacked = np.stack(setpoints)
+        mask = np.zeros((m, n), bool)
+        mask[:, ::every] = True
+        mask[:, n - 1] = True
+        if n > 1:
+            jump = np.any(np.abs(np.diff(stacked, axis=1)) > JUMP, axis=2)
+            mask[:, :-1] |= jump
+            mask[:, 1:] |= jump
+        knots = np.flatnonzero(mask)
+        g = rig.gravity_to_capstan(gravity_torque(stacked.reshape(m * n, -1)[knots], g=rig.gravity_g))
+        if np.all(np.isfinite(g)):
+            return list(_interp_knots(m * n, knots, g).reshape(m, n, -1))
     knots = []
     for jpos_d in setpoints:
         n = len(jpos_d)
@@ -257,20 +279,129 @@ def gravity_feedforwards(setpoints: list[np.ndarray], every: int = GRAVITY_EVERY
     return out
 
 
-def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
-    """(n, nu) controls for the in-engine servo and the plain motors; ``gravity``: the capstan
-    gravity feed-forward (n, 7) at the plan's set points (gravity_feedforwards)."""
-    g = twin.params.servo_gains
-    kp, kd = np.asarray(g.kp), np.asarray(g.kd)
+def _interp_knots(n: int, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.interp`` of ticks 0..n-1 on integer ``knots`` (K,) (sorted, unique, the last n - 1)
+    for every column of ``values`` (..., K, c) at once, (..., n, c) (``_interp_at``)."""
+    return _interp_at(np.arange(n), knots, values)
+
+
+def _interp_at(ticks: np.ndarray, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.interp`` at integer ``ticks`` (t,) on integer ``knots`` (K,) (sorted, unique, the
+    last at or after the last tick) for every column of ``values`` (..., K, c) at once, (..., t, c):
+    the knot's value on a knot, else slope (x - x_j) + y_j with slope (y_j+1 - y_j) / (x_j+1 - x_j),
+    numpy's arithmetic for finite values, so each column is the bits np.interp gives
+    (tests/test_replay.py)."""
+    j = np.searchsorted(knots, ticks, side="right") - 1
+    nxt = np.minimum(j + 1, len(knots) - 1)
+    x = knots.astype(float)
+    y, y_next = values[..., j, :], values[..., nxt, :]
+    with np.errstate(invalid="ignore", divide="ignore"):  # on a knot (x_j+1 = x_j at the last) the knot's value is taken
+        between = (y_next - y) / (x[nxt] - x[j])[:, None] * (ticks - x[j])[:, None] + y
+    return np.where((x[j] == ticks)[:, None], y, between)
+
+
+class _ChunkedGravity:
+    """``gravity_feedforwards`` of m trials of n ticks (set points (m, n, 7)) chunk by chunk:
+    the knots of the first chunk's ticks first, every other knot in one more kinematics call
+    (``rest``, which run_batched makes while the first chunk's physics runs), then any chunk's
+    ticks interpolated from them: the same knots, rows and arithmetic, so the same bits as the
+    whole run's feed-forward (a call of at least two rows, where a row's kinematics do not depend
+    on the rows beside it; tests/test_replay.py)."""
+
+    def __init__(self, setpoints: np.ndarray, rig: Rig, first_chunk: int, every: int = GRAVITY_EVERY) -> None:
+        m, n, _ = setpoints.shape
+        self.m, self.n, self.rig, self.setpoints, self.first_chunk = m, n, rig, setpoints, first_chunk
+        mask = np.zeros((m, n), bool)
+        mask[:, ::every] = True
+        mask[:, n - 1] = True
+        if n > 1:
+            jump = np.any(np.abs(np.diff(setpoints, axis=1)) > JUMP, axis=2)
+            mask[:, :-1] |= jump
+            mask[:, 1:] |= jump
+        self.knots = np.flatnonzero(mask)  # knot i n + k: trial i's knot k (the trials laid end to end)
+        self.values = np.zeros((len(self.knots), setpoints.shape[2]))
+        local = self.knots % n
+        # every knot up to one spacing past the first chunk's last tick holds that chunk's brackets
+        first = local <= min(n - 1, first_chunk - 1 + every)
+        if np.count_nonzero(~first) < 2:
+            first[:] = True
+        self._todo = [np.flatnonzero(first), np.flatnonzero(~first)]
+        self._evaluate(self._todo.pop(0))
+
+    def _evaluate(self, rows: np.ndarray) -> None:
+        if len(rows):
+            q = self.setpoints.reshape(self.m * self.n, -1)[self.knots[rows]]
+            self.values[rows] = self.rig.gravity_to_capstan(gravity_torque(q, g=self.rig.gravity_g))
+
+    def rest(self) -> None:
+        """Evaluate the knots after the first chunk's (once)."""
+        while self._todo:
+            self._evaluate(self._todo.pop(0))
+
+    def chunk(self, lo: int, hi: int) -> np.ndarray:
+        """Feed-forward (m, hi - lo, 7) of ticks lo..hi-1 of every trial."""
+        if lo > 0 or hi > self.first_chunk:
+            self.rest()
+        ticks = (np.arange(self.m)[:, None] * self.n + np.arange(lo, hi)[None]).ravel()
+        if np.all(np.isfinite(self.values)):
+            return _interp_at(ticks, self.knots, self.values).reshape(self.m, hi - lo, -1)
+        out = np.empty((self.m, hi - lo, self.values.shape[1]))  # np.interp's own handling of non-finite values
+        for i in range(self.m):
+            own = (self.knots >= i * self.n) & (self.knots < (i + 1) * self.n)
+            for c in range(self.values.shape[1]):
+                out[i, :, c] = np.interp(np.arange(lo, hi), self.knots[own] - i * self.n, self.values[own, c])
+        return out
+
+
+@dataclass(frozen=True)
+class _Stacked:
+    """The plans of m trials of n ticks stacked for ``_servo_controls`` (each (m, n, 7)), and
+    per trial the set point before the first tick of a continued run in motor rad ((1, 7), None
+    where the run starts from rest: its first set point is taken)."""
+
+    setpoint: np.ndarray
+    loop_offset: np.ndarray
+    torque: np.ndarray
+    before: list[np.ndarray | None]
+
+    @classmethod
+    def of(cls, plans: list[_Plan]) -> _Stacked:
+        before = [None if p.previous is None else joints_to_motors(p.previous[None]) for p in plans]
+        return cls(np.stack([p.setpoint for p in plans]), np.stack([p.loop_offset for p in plans]),
+                   np.stack([p.torque for p in plans]), before)
+
+
+def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: ServoGains, lo: int = 0,
+                    hi: int | None = None) -> np.ndarray:
+    """(m, hi - lo, nu) controls of ticks lo..hi-1 of m trials for the in-engine servo and the
+    plain motors; ``gravity``: the capstan gravity feed-forward (m, hi - lo, 7) of those ticks at
+    the plans' set points (gravity_feedforwards, _ChunkedGravity); ``gains``: the rig's servo
+    gains (``TwinParams.servo_gains``). All trials in one pass of elementwise arithmetic and one
+    (k, 7) x (7, 7) product per trial (a stacked matmul; from lo > 0 it includes the tick before,
+    so k >= 2, where a row's product does not depend on the rows beside it): each tick's controls
+    are the bits a call of its own over the whole run gives, and the engine computes the next
+    chunk's while the physics runs."""
+    kp, kd = np.asarray(gains.kp), np.asarray(gains.kd)
     if np.any(kp <= 0):
         raise ValueError("the batched engine needs KP > 0 on every motor (the servo reference divides by it)")
-    mpos_d = joints_to_motors(plan.setpoint)
-    before = mpos_d[:1] if plan.previous is None else joints_to_motors(plan.previous[None])
-    mvel_d = np.diff(np.vstack([before, mpos_d]), axis=0) / TICK
-    dm = joints_to_motors(plan.loop_offset)
-    dm_vel = np.vstack([np.zeros((1, 7)), np.diff(dm, axis=0) / TICK])
-    feedforward = gravity + kd * g.velocity_feedforward * mvel_d
-    ctrl = np.zeros((len(plan.time), twin.model.nu))
+    n = plans.setpoint.shape[1]
+    hi = n if hi is None else hi
+    if lo == 0:
+        rows = max(hi, min(n, 2))  # a single-row product may differ in the last bit from the same row among others
+        mpos_d = joints_to_motors(plans.setpoint[:, :rows])[:, :hi]
+        before = np.stack([mpos_d[i, :1] if b is None else b for i, b in enumerate(plans.before)])
+        mvel_d = np.diff(np.concatenate([before, mpos_d], axis=1), axis=1) / TICK
+        dm = joints_to_motors(plans.loop_offset[:, :rows])[:, :hi]
+        dm_vel = np.concatenate([np.zeros((len(dm), 1, 7)), np.diff(dm, axis=1) / TICK], axis=1)
+    else:
+        mpos_d = joints_to_motors(plans.setpoint[:, lo - 1 : hi])
+        mvel_d = np.diff(mpos_d, axis=1) / TICK
+        mpos_d = mpos_d[:, 1:]
+        dm = joints_to_motors(plans.loop_offset[:, lo - 1 : hi])
+        dm_vel = np.diff(dm, axis=1) / TICK
+        dm = dm[:, 1:]
+    feedforward = gravity + kd * gains.velocity_feedforward * mvel_d
+    ctrl = np.zeros((*mpos_d.shape[:2], twin.model.nu))
     pid = twin.servo_is_pid
     integral = twin.servo_integral  # callback servos with KI: their input is the set point (motor rad)
     # Affine servos take the feed-forward and the C-loop offset's derivative (-KD d(dm)/dt)
@@ -280,11 +411,11 @@ def _servo_controls(twin: Twin, plan: _Plan, gravity: np.ndarray) -> np.ndarray:
     affine_ref = mpos_d - dm + (feedforward - kd * dm_vel) / kp
     # the quantised servos (twin.engine_servo) take the same law's precomputed part in capstan Nm
     servo = np.where(twin.servo_quantised, kp * affine_ref, affine_ref)
-    ctrl[:, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, np.where(integral, mpos_d - dm, servo))
-    ctrl[:, twin.act_motor] = plan.torque + np.where(pid, feedforward - kd * dm_vel, 0.0)
+    ctrl[:, :, twin.act_servo] = np.where(pid, (mpos_d - dm) / GEARBOX, np.where(integral, mpos_d - dm, servo))
+    ctrl[:, :, twin.act_motor] = plans.torque[:, lo:hi] + np.where(pid, feedforward - kd * dm_vel, 0.0)
     # the callback's integral servos take the rest of the law on a force-free input, inside the DAC
     for k in np.flatnonzero(integral):
-        ctrl[:, twin.act_extra[k]] = feedforward[:, k] - kd[k] * dm_vel[:, k]
+        ctrl[:, :, twin.act_extra[k]] = feedforward[:, :, k] - kd[k] * dm_vel[:, :, k]
     return ctrl
 
 
@@ -322,6 +453,19 @@ class BatchedEngine:
         """Clear every MjData (a fresh call's starting point: no solver warm start carried)."""
         for d in (*self.datas, self.scratch):
             mujoco.mj_resetData(self.twin.model, d)
+
+
+_ROLLOUT_THREAD: tuple[int, ThreadPoolExecutor] | None = None  # (the process that made it, the pool)
+
+
+def _rollout_thread() -> ThreadPoolExecutor:
+    """The one thread run_batched hands its rollouts to while it prepares the next chunk, made
+    once per process: a forked worker (the local executors) inherits the parent's pool object but
+    not its thread, so a pool from another process id is replaced instead of waited on forever."""
+    global _ROLLOUT_THREAD
+    if _ROLLOUT_THREAD is None or _ROLLOUT_THREAD[0] != os.getpid():
+        _ROLLOUT_THREAD = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="raven-rollout"))
+    return _ROLLOUT_THREAD[1]
 
 
 def run_batched(
@@ -367,8 +511,8 @@ def run_batched(
     if rig.state_filter and start is not None:
         raise ValueError(f"run_batched: continued runs on the filtered rig {rig.name!r} are not supported (the tool "
                          f"motors' filter history is not in the physics state); run it in one call")
-    gravity = gravity_feedforwards([p.setpoint for p in plans], rig=rig)
-    ctrls = np.stack([_servo_controls(twin, p, g) for p, g in zip(plans, gravity)])
+    gains = twin.params.servo_gains
+    stacked = _Stacked.of(plans)
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
     twin.set_creep(np.zeros(7))  # the shared model at rest length (creep lives in the copies)
@@ -406,11 +550,27 @@ def run_batched(
     q = np.empty((len(trials), n_all, 14))
     f_servo = np.empty((len(trials), n_all, 7))
     f_motor = np.empty((len(trials), n_all, 7))
+    # the controls chunk by chunk: where the rollout's threads leave a core free, the next chunk's
+    # are computed while the rollout (which releases the GIL) runs this one on the rollout thread,
+    # so this Python overlaps the physics (with every core stepping, a third thread slowed the
+    # rollout by more than the Python it hid: measured, docs/benchmarks.md)
+    overlap = len(datas) < cores_available()
+    ctrls = np.empty((len(trials), n_all, model.nu))
+    gravity = _ChunkedGravity(stacked.setpoint, rig, min(n_all, chunk))
+    ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity.chunk(0, min(n_all, chunk)), gains, 0, min(n_all, chunk))
     for first in range(0, n_all, chunk):
         stop = min(n_all, first + chunk)
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
         with engine_servo.installed() if quantised else contextlib.nullcontext():
-            state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
+            nxt = min(n_all, stop + chunk)
+            if overlap and stop < n_all:
+                job = _rollout_thread().submit(rollout.rollout, models, datas, state0, control, persistent_pool=True)
+                ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
+                state, sens = job.result()
+            else:
+                state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
+                if stop < n_all:
+                    ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
         q[:, first] = state0[:, qadr]
         q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
         f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
@@ -432,20 +592,16 @@ def run_batched(
                 mujoco.mj_fwdPosition(models[i], scratch)
                 creep[i] += twin.params.creep.elongation_rate(_tension(models[i], scratch, twin.tendon)) * (stop - first) * TICK
                 models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
-    runs = []
-    for i, p in enumerate(plans):
-        keep = slice(p.settle, None)
-        tau_w = f_servo[i] + f_motor[i]
-        tau_c = tau_w - p.torque  # the motor actuators carry B and the PID servos' feed-forward
-        mpos_sw, tau_law = _software_record(twin, rig, q[i, :, 7:], ctrls[i], tau_c, before0[i], integral0[i])
-        dac_cmd = software_dac(rig, tau_law)
-        runs.append(
-            RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[keep], tau_w[keep],
-                   np.round(tau_w[keep] / NM_PER_COUNT).astype(np.int64), creep[i].copy(), state0[i].copy(),
-                   tau_law[keep], dac_cmd[keep].astype(np.int64), mpos_sw[keep], rig.name, _first_estop(rig, p.time, tau_law),
-                   twin.params.sensor, n_all)
-        )
-    return runs
+    tau_w = f_servo + f_motor
+    tau_c = tau_w - stacked.torque  # the motor actuators carry B and the PID servos' feed-forward
+    mpos_sw, tau_law = _software_record(twin, rig, gains, q[:, :, 7:], ctrls, tau_c, before0, integral0)
+    dac_cmd = software_dac(rig, tau_law).astype(np.int64)
+    keep = slice(plans[0].settle, None)  # equal lengths and one settle_s: one settle for all
+    dac = np.round(tau_w[:, keep] / NM_PER_COUNT).astype(np.int64)
+    return [RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[i, keep], tau_w[i, keep], dac[i],
+                   creep[i].copy(), state0[i].copy(), tau_law[i, keep], dac_cmd[i, keep], mpos_sw[i, keep], rig.name,
+                   _first_estop(rig, p.time, tau_law[i]), twin.params.sensor, n_all)
+            for i, p in enumerate(plans)]
 
 
 def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | None:
@@ -454,32 +610,33 @@ def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | Non
     return float(time[int(np.argmax(tripped))]) if tripped.any() else None
 
 
-def _software_record(twin: Twin, rig: Rig, q_rotor: np.ndarray, ctrl: np.ndarray, tau_ctrl: np.ndarray,
+def _software_record(twin: Twin, rig: Rig, gains: ServoGains, q_rotor: np.ndarray, ctrl: np.ndarray, tau_ctrl: np.ndarray,
                      before: np.ndarray, integral0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """What the software read and computed each tick of a batched run (n ticks incl. the settle):
-    the motor angle estimate (rad) and the float law (capstan Nm). The callback servos' law is
-    recomputed from the rotor angles with the callback's own arithmetic (bit for bit without the
-    filter; with it to the last bits, since the callback's filter history passes through an
-    activation); the other motors' is their
-    actuators' torque without the injection. ``before``: the encoder angle one tick before the
-    first (from the start state's velocity); ``integral0``: each integral at the start (motor rad s)."""
+    """What the software read and computed each tick of m batched trials (n ticks incl. the
+    settle): the motor angle estimate (rad) and the float law (capstan Nm), each (m, n, 7). The
+    callback servos' law is recomputed from the rotor angles with the callback's own arithmetic
+    (bit for bit without the filter; with it to the last bits, since the callback's filter history
+    passes through an activation); the other motors' is their actuators' torque without the
+    injection. ``before``: (m, 7) the encoder angle one tick before the first (from the start
+    state's velocity); ``integral0``: (m, 7) each integral at the start (motor rad s). All trials
+    in one pass of elementwise arithmetic (a cumulative sum along each trial's ticks): each
+    trial's record is the bits a pass of its own would give."""
     raw = quantise_motor(q_rotor)
-    mpos = lowpass(raw) if rig.state_filter else raw
+    mpos = np.stack([lowpass(r) for r in raw]) if rig.state_filter else raw
     tau_law = tau_ctrl.copy()
     quant = np.flatnonzero(twin.servo_quantised)
     if len(quant):
-        g = twin.params.servo_gains
-        kp, kd, ki = np.asarray(g.kp)[quant], np.asarray(g.kd)[quant], np.asarray(g.ki)[quant]
-        m = mpos[:, quant]
-        first = m[:1] if rig.state_filter else before[None, quant]
-        diff = np.diff(np.vstack([first, m]), axis=0)
-        u = ctrl[:, twin.act_servo[quant]]
+        kp, kd, ki = np.asarray(gains.kp)[quant], np.asarray(gains.kd)[quant], np.asarray(gains.ki)[quant]
+        m = mpos[:, :, quant]
+        first = m[:, :1] if rig.state_filter else before[:, None, quant]
+        diff = np.diff(np.concatenate([first, m], axis=1), axis=1)
+        u = ctrl[:, :, twin.act_servo[quant]]
         law = u - kp * m - kd * diff / TICK
         integ = twin.servo_integral[quant]
         if integ.any():
-            err = u[:, integ] - m[:, integ]
-            total = np.cumsum(np.vstack([integral0[quant][integ][None], err * TICK]), axis=0)[1:]
-            extra = ctrl[:, twin.act_extra[quant][integ]]  # feed-forward and C-loop's derivative term
-            law[:, integ] = kp[integ] * err - kd[integ] * diff[:, integ] / TICK + ki[integ] * total + extra
-        tau_law[:, quant] = law
+            err = u[:, :, integ] - m[:, :, integ]
+            total = np.cumsum(np.concatenate([integral0[:, quant][:, None, integ], err * TICK], axis=1), axis=1)[:, 1:]
+            extra = ctrl[:, :, twin.act_extra[quant][integ]]  # feed-forward and C-loop's derivative term
+            law[:, :, integ] = kp[integ] * err - kd[integ] * diff[:, :, integ] / TICK + ki[integ] * total + extra
+        tau_law[:, :, quant] = law
     return mpos, tau_law

@@ -11,10 +11,11 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from twin.params import TwinParams
-from twin.throughput import mj_step_rate, stage_efficiency
+from twin.throughput import mj_step_rates, stage_efficiency
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -37,13 +38,22 @@ def cli_help_seconds(repeats: int = 5) -> dict:
     return out
 
 
+def _timed(run: Callable[[], object]) -> tuple[float, float]:
+    """Wall and CPU seconds (this process, all its threads) of ``run()``."""
+    t, c = time.perf_counter(), time.process_time()
+    run()
+    return time.perf_counter() - t, time.process_time() - c
+
+
 def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = None, python_seconds: float = 3.0,
-              detector_latency: bool = True, rig: str | None = None) -> dict:
+              detector_latency: bool = True, rig: str | None = None, repeats: int = 3) -> dict:
     """Measure the figures of the README's benchmark table (see ``add_parser``); with
     ``detector_latency`` also the fast path's single-thread batch-1 inference p50/p99 (ms),
     eager PyTorch beside the faster variants, measured in the same run; and the command line's
     start-up (``cli_help_seconds``). ``rig``: the software build the engines run (twin.rig; default:
-    the shipped parameter file's)."""
+    the shipped parameter file's). ``repeats``: rounds of (mj_step rate, batched on all threads and
+    on one, autonomous), each kept under ``rounds``; the top-level figures are their medians, and
+    ``pair_medians`` the medians of each round's own ratios (a shared machine's load drifts)."""
     import mujoco
 
     from twin.autonomous import run_continued
@@ -55,19 +65,35 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     params = TwinParams.default()
     if rig is not None:
         params = dataclasses.replace(params, rig=rig)
-    step_rate = mj_step_rate(load)
     trials = 4 * threads
     cmds = [sweep(seconds, seed=i) for i in range(trials)]
     twin = Twin(load, params, servo_in_engine=True)
     run_batched(twin, [(cmds[0], None)], threads=1)  # warm-up
-    t = time.perf_counter()
-    run_batched(twin, [(c, None) for c in cmds], threads=threads)
-    wall = time.perf_counter() - t
     ticks = trials * (seconds + SETTLE_S) * 1000
-    # autonomous mode: the same trials with the task controller continuing them once per period
-    t = time.perf_counter()
-    run_continued(twin, "autonomous", [(c, None) for c in cmds], params.log_rate_hz, threads=threads)
-    auto_wall = time.perf_counter() - t
+    rounds = []
+    for _ in range(repeats):
+        # each round: the raw rate, then the engines right after it (the pairs' ratios hold when
+        # the machine's speed drifts between rounds; the figures below are the rounds' medians)
+        rate, rate_cpu = mj_step_rates(load)
+        wall, cpu = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=threads))
+        # the same trials on one thread: what a thread costs, apart from how the threads scale
+        wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
+        # autonomous mode: the same trials with the task controller continuing them once per period
+        auto_wall, auto_cpu = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds],
+                                                           params.log_rate_hz, threads=threads))
+        rounds.append({"mj_step_per_s": rate, "mj_step_per_cpu_s": rate_cpu, "batched_wall_s": wall, "batched_cpu_s": cpu,
+                       "batched_1_thread_wall_s": wall1, "batched_1_thread_cpu_s": cpu1, "autonomous_wall_s": auto_wall,
+                       "autonomous_cpu_s": auto_cpu,
+                       "batched_efficiency": ticks * params.substeps / (rate * threads * wall),
+                       "batched_1_thread_efficiency": ticks * params.substeps / (rate * wall1),
+                       "batched_over_autonomous": auto_wall / wall})
+
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in rounds)
+
+    step_rate, step_rate_cpu = med("mj_step_per_s"), med("mj_step_per_cpu_s")
+    wall, wall1, auto_wall = med("batched_wall_s"), med("batched_1_thread_wall_s"), med("autonomous_wall_s")
+    cpu, cpu1, auto_cpu = med("batched_cpu_s"), med("batched_1_thread_cpu_s"), med("autonomous_cpu_s")
     ref_twin = Twin(load, params)
     py_cmd = sweep(python_seconds, seed=0)
     t = time.perf_counter()
@@ -92,7 +118,18 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "physics_limit_ticks_per_s": limit,
         "batched_vs_physics_limit": limit / batched,
         "efficiency": {"batched": stage_efficiency(int(ticks), wall, step_rate, threads, substeps),
-                       "autonomous": stage_efficiency(int(ticks), auto_wall, step_rate, threads, substeps)},
+                       "autonomous": stage_efficiency(int(ticks), auto_wall, step_rate, threads, substeps),
+                       "batched_1_thread": stage_efficiency(int(ticks), wall1, step_rate, 1, substeps)},
+        # per CPU second of this process (all its threads) against mj_step's own CPU rate: what the
+        # engines spend beyond the physics, whatever share of the cores other work left them
+        "mj_step_per_cpu_s": step_rate_cpu,
+        "cpu_s": {"batched": cpu, "batched_1_thread": cpu1, "autonomous": auto_cpu},
+        "cpu_efficiency": {"batched": ticks * substeps / (step_rate_cpu * cpu),
+                           "batched_1_thread": ticks * substeps / (step_rate_cpu * cpu1),
+                           "autonomous": ticks * substeps / (step_rate_cpu * auto_cpu)},
+        "autonomous_over_batched_cpu": auto_cpu / cpu,
+        "rounds": rounds,
+        "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_1_thread_efficiency", "batched_over_autonomous")},
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,
