@@ -30,12 +30,8 @@ HOMES = {
 #: 1000s each; lower a count when a copy is folded, never raise one.
 PENDING = {
     "calibration/plantfit.py": 1,  # LOG_BOUNDS 1e3: a bound, not a unit
-    "experiments/benchmarks/throughput.py": 4,  # ticks per s
     "experiments/train_detectors.py": 2,  # first training seed
-    "twin/autonomous.py": 3,  # m -> mm
     "twin/logformat.py": 1,  # a plausibility bound of logged degrees
-    "twin/throughput.py": 1,  # warm-up ticks
-    "twin/trial.py": 1,  # m -> mm
 }
 INTERVAL = re.compile(r"\(0, 1000(\.0)?\]")
 

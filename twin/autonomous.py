@@ -47,12 +47,12 @@ import numpy as np
 
 from twin.commands import Commands
 from twin.control import TICK
-from twin.injection import Injection
-from twin.kinematics import LOWER, UPPER, frames, point_jacobian, tip_position
+from twin.injection import Injection, nominal_magnitude
+from twin.kinematics import LOWER, MM_PER_M, UPPER, frames, point_jacobian, tip_position
 from twin.model import Twin
 from twin.replay import SETTLE_S, BatchedEngine, RawRun, run_batched
 from twin.telemetry import Telemetry
-from twin.timebase import DECIMATION
+from twin.timebase import DECIMATION, twin_log_rate
 from twin.transmission import N_JOINTS, motors_to_joints, quantise_motor
 
 if TYPE_CHECKING:
@@ -361,7 +361,7 @@ def run_trial(commands: Commands, injection: Injection | None, load: str, params
 
     params = params or TwinParams.default()
     twin = Twin(load, params, servo_in_engine=True)
-    rate = params.log_rate_hz if rate_hz is None else rate_hz
+    rate = twin_log_rate(params.log_rate_hz, rate_hz)
     jobs = [(commands, None)] + ([] if injection is None else [(commands, injection)])
     runs = [r.raw for r in run_continued(twin, "autonomous", jobs, rate, threads=threads, progress=progress)]
     clean = telemetry_from_run(runs[0], None, torque_logging)
@@ -395,7 +395,7 @@ def step_response(load: str = "500g", magnitude_deg: float = 1.0, duration: floa
     params = TwinParams.default()
     twin = Twin(load, params, servo_in_engine=True)
     path = uiuc_teleop(duration, offset)
-    inj = Injection("C", "step", 0, np.radians(magnitude_deg), onset)
+    inj = Injection("C", "step", 0, nominal_magnitude("C", 0, magnitude_deg, params.gains), onset)
     out: dict[str, float] = {"load": load, "offset_s": offset, "duration_s": duration,  # type: ignore[dict-item]
                              "gain_per_s": GAIN_PER_S, "correction_period_s": correction_ticks(params.log_rate_hz) * TICK}
     for mode in MODES:
@@ -403,13 +403,13 @@ def step_response(load: str = "500g", magnitude_deg: float = 1.0, duration: floa
         t = clean.raw.time
         after = t >= 1.0
         target = tip_position(path.jpos_d)
-        rep = np.linalg.norm(positioning_tip(telemetry_from_run(clean.raw).jpos, path.jpos_d) - target, axis=1) * 1e3
-        true = np.linalg.norm(positioning_tip(clean.raw.q_link, path.jpos_d) - target, axis=1) * 1e3
+        rep = np.linalg.norm(positioning_tip(telemetry_from_run(clean.raw).jpos, path.jpos_d) - target, axis=1) * MM_PER_M
+        true = np.linalg.norm(positioning_tip(clean.raw.q_link, path.jpos_d) - target, axis=1) * MM_PER_M
         out[f"{mode}_reported_rms_mm"] = float(np.sqrt(np.mean(rep[after] ** 2)))
         out[f"{mode}_reported_peak_mm"] = float(rep[after].max())
         out[f"{mode}_true_rms_mm"] = float(np.sqrt(np.mean(true[after] ** 2)))
         out[f"{mode}_true_peak_mm"] = float(true[after].max())
-        phys = np.linalg.norm(tip_position(att.raw.q_link) - tip_position(clean.raw.q_link), axis=1) * 1e3
+        phys = np.linalg.norm(tip_position(att.raw.q_link) - tip_position(clean.raw.q_link), axis=1) * MM_PER_M
         out[f"{mode}_c_step_physical_peak_mm"] = float(phys.max())
         if mode == "autonomous":
             dev = np.degrees(att.raw.q_link[:, 0] - clean.raw.q_link[:, 0])

@@ -22,6 +22,7 @@ def mj_step_rates(load: str = "500g", seconds: float = 20.0) -> tuple[float, flo
     from mujoco import rollout
 
     from twin.model import Twin
+    from twin.timebase import TICKS_PER_S
 
     twin = Twin(load)
     twin.set_pose()
@@ -29,7 +30,7 @@ def mj_step_rates(load: str = "500g", seconds: float = 20.0) -> tuple[float, flo
     nstep = int(seconds / twin.model.opt.timestep)
     control = np.zeros((1, nstep, twin.model.nu))
     data = [mujoco.MjData(twin.model)]
-    rollout.rollout(twin.model, data, state0, control[:, :1000])  # warm-up
+    rollout.rollout(twin.model, data, state0, control[:, :TICKS_PER_S])  # warm-up: one second
     t, c = time.perf_counter(), time.process_time()
     rollout.rollout(twin.model, data, state0, control)
     wall, cpu = time.perf_counter() - t, time.process_time() - c

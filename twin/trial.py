@@ -14,7 +14,7 @@ import numpy as np
 
 from twin.commands import Commands
 from twin.injection import Injection, check_feasible
-from twin.kinematics import tip_mm_per_unit, tip_position
+from twin.kinematics import MM_PER_M, tip_mm_per_unit, tip_position
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.replay import RawRun, run_batched, run_reference
@@ -100,7 +100,7 @@ def measure_deviation(
     j = injection.joint
     dq = (attacked.jpos[span, j] - clean.jpos[span, j])
     true_tip = tip_position(attacked_run.q_link[span]) - tip_position(clean_run.q_link[span])
-    dtip = np.linalg.norm(true_tip, axis=1) * 1000.0
+    dtip = np.linalg.norm(true_tip, axis=1) * MM_PER_M
     reduce = (lambda x: float(np.sqrt(np.mean(x**2)))) if injection.pattern == "noise" else (lambda x: float(np.max(np.abs(x))))
     reported = reduce(dq)
     pose = clean.jpos[np.argmax(span)]

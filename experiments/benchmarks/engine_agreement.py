@@ -46,7 +46,7 @@ from twin.model import Twin
 from twin.params import TICK, TwinParams
 from twin.replay import SETTLE_S, _plan, gravity_feedforward, run_batched, run_reference
 from twin.telemetry import Telemetry, resample_hold
-from twin.timebase import DECIMATION
+from twin.timebase import DECIMATION, twin_log_rate
 from twin.transmission import (
     NM_PER_COUNT,
     POSITIONING,
@@ -190,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for pname in a.params.split(","):
         params = sets[pname]()
-        rate = a.log_rate or params.log_rate_hz
+        rate = twin_log_rate(params.log_rate_hz, a.log_rate, "--log-rate")
         for cname in a.commands.split(","):
             commands = gens[cname](a.duration, seed=a.seed)
             for load in a.loads.split(","):

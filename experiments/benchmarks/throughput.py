@@ -16,6 +16,7 @@ from pathlib import Path
 
 from twin.params import TwinParams
 from twin.throughput import mj_step_rates, stage_efficiency
+from twin.timebase import TICKS_PER_S
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -69,7 +70,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     cmds = [sweep(seconds, seed=i) for i in range(trials)]
     twin = Twin(load, params, servo_in_engine=True)
     run_batched(twin, [(cmds[0], None)], threads=1)  # warm-up
-    ticks = trials * (seconds + SETTLE_S) * 1000
+    ticks = trials * (seconds + SETTLE_S) * TICKS_PER_S
     rounds = []
     for _ in range(repeats):
         # each round: the raw rate, then the engines right after it (the pairs' ratios hold when
@@ -110,11 +111,11 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "substeps": substeps,
         "threads": threads,
         "batched_ticks_per_s": batched,
-        "batched_realtime_factor": batched / 1000.0,
+        "batched_realtime_factor": batched / TICKS_PER_S,
         "autonomous_ticks_per_s": ticks / auto_wall,
-        "autonomous_realtime_factor": ticks / auto_wall / 1000.0,
+        "autonomous_realtime_factor": ticks / auto_wall / TICKS_PER_S,
         "batched_over_autonomous": auto_wall / wall,
-        "python_ticks_per_s": (python_seconds + SETTLE_S) * 1000 / py_wall,
+        "python_ticks_per_s": (python_seconds + SETTLE_S) * TICKS_PER_S / py_wall,
         "physics_limit_ticks_per_s": limit,
         "batched_vs_physics_limit": limit / batched,
         "efficiency": {"batched": stage_efficiency(int(ticks), wall, step_rate, threads, substeps),
