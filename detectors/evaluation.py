@@ -326,6 +326,16 @@ class AlarmBudget:
     estimable: bool
     reason: str
 
+    @property
+    def calibration_hours(self) -> float:
+        """Clean procedure hours the threshold was set on."""
+        return self.calibration_decisions / self.decisions_per_h
+
+    @property
+    def measurement_hours(self) -> float:
+        """Clean procedure hours the rate was measured on."""
+        return self.clean_decisions / self.decisions_per_h
+
 
 def alarm_budget(calibration_scores: np.ndarray, measurement_scores: np.ndarray, budget_per_hour: float,
                  row_rate_hz: float, min_expected: float = MIN_EXPECTED_EXCEEDANCES,

@@ -63,3 +63,12 @@ def table_main(argv: list[str] | None, usage: str, table: Callable[[Any], str]) 
         return 2
     print(table(json.loads(Path(args[0]).read_text())))
     return 0
+
+
+def read_json(path: str | Path) -> Any:
+    """The JSON document in ``path`` (ValueError naming the file when it cannot be read or parsed)."""
+    p = Path(path)
+    try:
+        return json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{p}: cannot read a JSON report ({exc})") from None

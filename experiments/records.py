@@ -235,11 +235,24 @@ BUDGET_KEYS: tuple[str, ...] = ("budget_per_h", "threshold", "fpr", "decisions_p
 _BUDGET_FIELDS = frozenset(f.name for f in fields(AlarmBudget))
 
 
-def budget_to_json(b: AlarmBudget) -> dict[str, Any]:
-    """One alarm budget as the campaign writes it (``BUDGET_KEYS`` order, ``rate_ci`` a list or null)."""
-    out = {k: getattr(b, k) for k in BUDGET_KEYS}
+#: An alarm budget's keys in its fields' order: the order of the sequential reports and of the
+#: shipped detectors' provenance.json (dataclasses.asdict's), kept so the committed files read back.
+BUDGET_FIELD_ORDER: tuple[str, ...] = tuple(f.name for f in fields(AlarmBudget))
+
+
+def budget_to_json(b: AlarmBudget, order: tuple[str, ...] = BUDGET_KEYS) -> dict[str, Any]:
+    """One alarm budget as JSON, keys in ``order`` (``BUDGET_KEYS``: the campaign's;
+    ``BUDGET_FIELD_ORDER``: the sequential reports' and provenance.json's), ``rate_ci`` a list or null."""
+    out = {k: getattr(b, k) for k in order}
     out["rate_ci"] = None if b.rate_ci is None else list(b.rate_ci)
     return out
+
+
+def plain_budget(b: AlarmBudget) -> AlarmBudget:
+    """``b`` with Python numbers where the computation left numpy ones (as its JSON reads back)."""
+    num = {n: (v.item() if hasattr(v, "item") else v) for n in BUDGET_FIELD_ORDER if not isinstance(v := getattr(b, n), tuple)}
+    num["rate_ci"] = None if b.rate_ci is None else (float(b.rate_ci[0]), float(b.rate_ci[1]))
+    return AlarmBudget(**num)
 
 
 def budget_from_json(d: dict[str, Any], where: str = "alarm budget") -> AlarmBudget:

@@ -9,12 +9,12 @@ records import the campaign's (records -> reports would be an import circle).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from experiments.crosscheck.record import CrosscheckReport
+from experiments.jsonio import read_json
 from experiments.records import RUN_METADATA, CampaignReport, Row, kind_of
 from experiments.sequential.record import SequentialReport
 
@@ -59,10 +59,7 @@ def load_report(path: str | Path) -> Report:
     """Read a floors, crosscheck or sequential JSON into its record (ValueError naming the file
     for anything else, and naming the field for a report whose fields are not its kind's)."""
     p = Path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{p}: cannot read a JSON report ({exc})") from None
+    doc = read_json(p)
     if not isinstance(doc, dict):
         raise ValueError(f"{p}: not a JSON report (a {type(doc).__name__}, expected an object)")
     kind = kind_of(doc, p)

@@ -54,6 +54,7 @@ from experiments.campaign.runner import campaign_stages, fit_stage, hour_budgets
 from experiments.campaign.sessions import twin_sessions
 from experiments.executor import LocalExecutor
 from experiments.monitor import DEFAULT_DIR, THRESHOLDS_FILE, save_thresholds
+from experiments.records import BUDGET_FIELD_ORDER, budget_to_json
 from experiments.stages import progress_bar
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 from twin.timebase import DECIMATION, WINDOW_FRAMES, decisions_per_hour, window_seconds
@@ -275,9 +276,9 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
 
 
 def _budget_json(b: AlarmBudget) -> dict[str, Any]:
-    """provenance.json's shape of an alarm budget (dataclasses.asdict's order and two notes; the campaign
-    writes the same fields in experiments.records.BUDGET_KEYS' order: the committed files keep each)."""
-    d = dataclasses.asdict(b)
+    """provenance.json's shape of an alarm budget: its fields' order (records.BUDGET_FIELD_ORDER, as the
+    sequential reports write it; the campaign's is BUDGET_KEYS': the committed files keep each) and two notes."""
+    d = budget_to_json(b, BUDGET_FIELD_ORDER)
     d["threshold_set_on"] = "calibration clean hours"
     d["rate_measured_on"] = "measurement clean hours (other lanes, other seeds)"
     return d

@@ -228,9 +228,9 @@ def test_threshold_spread_is_narrow_on_stationary_streams_and_flags_a_drifting_p
 def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
     from detectors.sequential import sequential_budget
     from experiments.campaign.hours import HoursManifest, Lane
+    from experiments.records import plain_budget
     from experiments.sequential.evaluate import _conditions, _rates_by_condition
     from experiments.sequential.inputs import lane_conditions
-    from experiments.sequential.record import SequentialBudget
 
     rng = np.random.default_rng(1)
     lanes = [Lane(0, "unloaded", "teleop", 1, 3000.0, ("calibration", "measurement")),
@@ -248,7 +248,7 @@ def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
     cal = [z[(session == ln.name) & (split == "calibration")] for ln in lanes]
     meas = [z[(session == ln.name) & (split == "measurement")] for ln in lanes]
     budget = sequential_budget(cal, meas, 20.0, 100.0)
-    budget = SequentialBudget.of(budget)
+    budget = plain_budget(budget)
     by = _rates_by_condition(_conditions(lane_conditions(manifest), session), session, t_start, split, z, [budget], 100.0)
     assert set(by) == {"teleop/unloaded", "sweep/unloaded"}
     hot, cold = by["teleop/unloaded"][0], by["sweep/unloaded"][0]

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
+from detectors.evaluation import AlarmBudget
 from experiments.jsonio import json_text
 from experiments.sequential.config import SequentialConfig
 from experiments.sequential.record import (
     AdaptiveRow,
     DetectorBudgets,
-    SequentialBudget,
     SequentialReport,
     TrialRow,
 )
@@ -43,7 +43,7 @@ def test_every_committed_sequential_report_round_trips(path):
     assert isinstance(r.config, SequentialConfig) and r.mode == doc["mode"]
     assert all(isinstance(x, TrialRow) for x in r.rows) and all(isinstance(x, AdaptiveRow) for x in r.adaptive)
     assert all(isinstance(b, DetectorBudgets) for b in r.sequential_budgets.values())
-    assert all(isinstance(x, SequentialBudget) for b in r.sequential_budgets.values() for x in b.budgets)
+    assert all(isinstance(x, AlarmBudget) for b in r.sequential_budgets.values() for x in b.budgets)
     assert len(r.rows) == len(doc["rows"]) and len(r.goal) == len(doc["goal"])
     b = next(iter(r.sequential_budgets.values())).budgets[-1]  # 1/h: every committed budget is estimable there
     assert b.estimable and b.calibration_hours == pytest.approx(r.clean_hours.hours["calibration"])
@@ -110,18 +110,3 @@ def test_config_keys_are_the_content_keys_of_the_same_document():
         SequentialConfig.from_dict({**cfg.to_dict(), "extra": 1})
 
 
-def test_the_records_are_a_leaf_the_one_report_reader_may_import():
-    """experiments.reports.load_report may read a sequential report into these records: the record
-    module reaches neither experiments.records nor the campaign's runner (no circle)."""
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from test_imports import GRAPH
-
-    seen, todo = set(), ["experiments.sequential.record"]
-    while todo:
-        m = todo.pop()
-        if m not in seen:
-            seen.add(m)
-            todo += sorted(GRAPH.get(m, ()))
-    assert "experiments.records" not in seen and "experiments.campaign.runner" not in seen, sorted(seen)

@@ -13,7 +13,6 @@ row code) are experiments.records.Row.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
 from enum import Enum
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 from detectors.evaluation import AlarmBudget
+from experiments.jsonio import read_json
 from experiments.records import Bound, Floor, RatioKind, Row
 from twin.analytic import AnalyticModel, JointModel
 
@@ -843,9 +843,4 @@ class CrosscheckReport:
     @classmethod
     def load(cls, path: str | Path) -> CrosscheckReport:
         """Read a cross-check JSON (ValueError naming the file and the field for anything else)."""
-        p = Path(path)
-        try:
-            doc = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{p}: cannot read a JSON report ({exc})") from None
-        return cls.from_json(doc, str(p))
+        return cls.from_json(read_json(path), str(path))

@@ -67,6 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from detectors.base import Detector
+from detectors.evaluation import AlarmBudget
 from detectors.registry import spec as detector_spec
 from detectors.sequential import (
     DRIFT,
@@ -84,6 +85,7 @@ from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_pa
 from experiments.campaign.sessions import SessionSpec, load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
 from experiments.jsonio import finite
+from experiments.records import plain_budget
 from experiments.sequential.config import SequentialConfig
 from experiments.sequential.inputs import CampaignInputs, HoursInputs, campaign_inputs, clean_hours_inputs
 from experiments.sequential.record import (
@@ -96,7 +98,6 @@ from experiments.sequential.record import (
     GitState,
     GoalRow,
     Quantiles,
-    SequentialBudget,
     SequentialMetadata,
     SequentialReport,
     SequentialResults,
@@ -149,7 +150,7 @@ def _conditions(condition: dict[str, str], session: np.ndarray) -> np.ndarray:
 
 
 def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np.ndarray, split: np.ndarray,
-                        z: np.ndarray, budgets: Sequence[SequentialBudget],
+                        z: np.ndarray, budgets: Sequence[AlarmBudget],
                         rate: float) -> dict[str, tuple[ConditionRate, ...]]:
     """Per lane condition (``conditions``: per decision, ``_conditions``) the measured false-alarm
     rate at each budget's threshold on that condition's measurement streams: a budget is an
@@ -194,7 +195,7 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
         z = np.concatenate(parts[n])
         cal = streams_of(session, t_start, split, z, "calibration", window_seconds(rate))
         meas = streams_of(session, t_start, split, z, "measurement", window_seconds(rate))
-        bs = tuple(SequentialBudget.of(sequential_budget(cal, meas, b, rate)) for b in budgets)
+        bs = tuple(plain_budget(sequential_budget(cal, meas, b, rate)) for b in budgets)
         spread = tuple(ThresholdSpread.from_json(finite(s), f"threshold_spread of {n}")
                        for s in threshold_spread(cal, meas, budgets, rate))
         res[n] = DetectorBudgets(bs, spread, _rates_by_condition(conditions, session, t_start, split, z, bs, rate),

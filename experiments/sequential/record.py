@@ -15,13 +15,14 @@ writes back without it.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
 from detectors.evaluation import AlarmBudget
+from experiments.jsonio import read_json
+from experiments.records import BUDGET_FIELD_ORDER, budget_from_json, budget_to_json
 from experiments.sequential.config import SequentialConfig
 
 #: Version of the sequential report's JSON layout.
@@ -69,51 +70,9 @@ def _flat(obj: object) -> dict[str, Any]:
 # ---------------------------------------------------------------------------- clean-hour budgets
 
 
-@dataclass(frozen=True)
-class SequentialBudget:
-    """The CUSUM's threshold at one alarm budget, set on clean calibration streams and measured on
-    clean measurement streams (detectors.sequential.sequential_budget; fields as
-    detectors.evaluation.AlarmBudget: ``fpr`` per decision, ``exceedances`` alarms among the
-    ``clean_decisions`` measurement decisions, ``rate_per_h`` with its Clopper-Pearson ``rate_ci``)."""
-
-    budget_per_h: float
-    fpr: float
-    decisions_per_h: float
-    calibration_decisions: int
-    clean_decisions: int
-    expected_exceedances: float
-    threshold: float | None
-    exceedances: int | None
-    rate_per_h: float | None
-    rate_ci: tuple[float, float] | None
-    estimable: bool
-    reason: str
-
-    @property
-    def calibration_hours(self) -> float:
-        """Clean procedure hours the threshold was set on."""
-        return self.calibration_decisions / self.decisions_per_h
-
-    @property
-    def measurement_hours(self) -> float:
-        """Clean procedure hours the rate was measured on."""
-        return self.clean_decisions / self.decisions_per_h
-
-    @classmethod
-    def of(cls, b: AlarmBudget) -> SequentialBudget:
-        """From a detectors.evaluation.AlarmBudget (numpy numbers as Python numbers)."""
-        v = {n: getattr(b, n) for n in _names(cls)}
-        num = {n: (x.item() if hasattr(x, "item") else x) for n, x in v.items()}
-        num["rate_ci"] = None if b.rate_ci is None else (float(b.rate_ci[0]), float(b.rate_ci[1]))
-        return cls(**num)
-
-    def to_json(self) -> dict[str, Any]:
-        return _flat(self)
-
-    @classmethod
-    def from_json(cls, d: object, where: str = "budget") -> SequentialBudget:
-        d = _keys(d, _names(cls), where)
-        return cls(**{**d, "rate_ci": _pair(d["rate_ci"])})
+def _budget(d: object, where: str) -> AlarmBudget:
+    """An alarm budget of a sequential report (its keys exactly an AlarmBudget's fields)."""
+    return budget_from_json(_keys(d, BUDGET_FIELD_ORDER, where), where)
 
 
 @dataclass(frozen=True)
@@ -181,14 +140,14 @@ class DetectorBudgets:
     """One detector's CUSUM budgets on the clean hours, their re-split spread, the rate per lane
     condition (``generator/load``), the stream counts and the mean clean z per split."""
 
-    budgets: tuple[SequentialBudget, ...]
+    budgets: tuple[AlarmBudget, ...]  #: their JSON in the fields' order (records.BUDGET_FIELD_ORDER)
     threshold_spread: tuple[ThresholdSpread, ...]
     rate_by_condition: dict[str, tuple[ConditionRate, ...]]
     calibration_streams: int
     measurement_streams: int
     clean_z_mean: SplitMean
 
-    def budget(self, budget_per_h: float) -> SequentialBudget:
+    def budget(self, budget_per_h: float) -> AlarmBudget:
         """The budget at ``budget_per_h`` (KeyError when there is none)."""
         for b in self.budgets:
             if b.budget_per_h == budget_per_h:
@@ -200,7 +159,7 @@ class DetectorBudgets:
         return [b.threshold for b in self.budgets]
 
     def to_json(self) -> dict[str, Any]:
-        return {"budgets": [b.to_json() for b in self.budgets],
+        return {"budgets": [budget_to_json(b, BUDGET_FIELD_ORDER) for b in self.budgets],
                 "threshold_spread": [s.to_json() for s in self.threshold_spread],
                 "rate_by_condition": {c: [r.to_json() for r in rs] for c, rs in self.rate_by_condition.items()},
                 "calibration_streams": self.calibration_streams, "measurement_streams": self.measurement_streams,
@@ -210,7 +169,7 @@ class DetectorBudgets:
     def from_json(cls, d: object, where: str = "sequential_budgets") -> DetectorBudgets:
         d = _keys(d, _names(cls), where)
         rbc = _keys(d["rate_by_condition"], list(d["rate_by_condition"]), f"{where}.rate_by_condition")
-        return cls(_list(d["budgets"], f"{where}.budgets", SequentialBudget.from_json),
+        return cls(_list(d["budgets"], f"{where}.budgets", _budget),
                    _list(d["threshold_spread"], f"{where}.threshold_spread", ThresholdSpread.from_json),
                    {c: _list(rs, f"{where}.rate_by_condition.{c}", ConditionRate.from_json) for c, rs in rbc.items()},
                    d["calibration_streams"], d["measurement_streams"],
@@ -608,9 +567,4 @@ class SequentialReport:
     @classmethod
     def load(cls, path: str | Path) -> SequentialReport:
         """Read a sequential report's JSON file (ValueError naming the file and the field)."""
-        p = Path(path)
-        try:
-            doc = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{p}: cannot read a JSON report ({exc})") from None
-        return cls.from_json(doc, str(p))
+        return cls.from_json(read_json(path), str(path))
