@@ -1,5 +1,7 @@
 """The benchmark command's figures on a small budget of the same code path."""
 
+import pytest
+
 from experiments.benchmarks.throughput import benchmark
 
 
@@ -17,6 +19,12 @@ def test_benchmark_reports_every_engine_against_the_same_runs_physics_rate():
     assert all(e > 0 for e in fig["cpu_efficiency"].values())
     assert fig["autonomous_over_batched_cpu"] == fig["cpu_s"]["autonomous"] / fig["cpu_s"]["batched"]
     assert fig["efficiency"]["batched_1_thread"]["parallel"] == 1
+    # the physics of the same number of threads stepped at once, and the engine against it
+    assert fig["mj_step_threads_per_s"] > 0
+    assert fig["threads_scaling"] == pytest.approx(fig["mj_step_threads_per_s"] / (fig["mj_step_per_s"] * fig["threads"]),
+                                                   rel=1e-12)
+    assert fig["batched_efficiency_vs_threads_rate"] == pytest.approx(
+        fig["batched_ticks_per_s"] * fig["substeps"] / fig["mj_step_threads_per_s"], rel=1e-12)
 
 
 def test_benchmark_runs_the_rig_it_is_given():

@@ -37,6 +37,30 @@ def mj_step_rates(load: str = "500g", seconds: float = 20.0) -> tuple[float, flo
     return nstep / wall, nstep / cpu
 
 
+def mj_step_rate_threads(load: str = "500g", seconds: float = 10.0, threads: int = 2) -> float:
+    """Raw ``mj_step`` rate of ``threads`` rollouts stepped at once (total steps/s over all of
+    them, one MjData and one thread each): what the physics alone reaches on that many threads of
+    this machine, which is less than ``threads x mj_step_rate`` where the cores share caches,
+    memory bandwidth or a turbo budget (the batched engine's own denominator, beside the nominal
+    one)."""
+    import mujoco
+    from mujoco import rollout
+
+    from twin.model import Twin
+    from twin.timebase import TICKS_PER_S
+
+    twin = Twin(load)
+    twin.set_pose()
+    state0 = np.repeat(twin.get_state()[None], threads, axis=0)
+    nstep = int(seconds / twin.model.opt.timestep)
+    control = np.zeros((threads, nstep, twin.model.nu))
+    data = [mujoco.MjData(twin.model) for _ in range(threads)]
+    rollout.rollout(twin.model, data, state0, control[:, :TICKS_PER_S])  # warm-up: one second
+    t = time.perf_counter()
+    rollout.rollout(twin.model, data, state0, control)
+    return threads * nstep / (time.perf_counter() - t)
+
+
 def cores_available() -> int:
     """CPUs this process may run on (its affinity where the platform tells it, else the count)."""
     import os

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from twin.params import TwinParams
-from twin.throughput import mj_step_rates, stage_efficiency
+from twin.throughput import mj_step_rate_threads, mj_step_rates, stage_efficiency
 from twin.timebase import TICKS_PER_S
 
 _REPO = Path(__file__).resolve().parents[2]
@@ -76,16 +76,19 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         # each round: the raw rate, then the engines right after it (the pairs' ratios hold when
         # the machine's speed drifts between rounds; the figures below are the rounds' medians)
         rate, rate_cpu = mj_step_rates(load)
+        rate_threads = mj_step_rate_threads(load, threads=threads)
         wall, cpu = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=threads))
         # the same trials on one thread: what a thread costs, apart from how the threads scale
         wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
         # autonomous mode: the same trials with the task controller continuing them once per period
         auto_wall, auto_cpu = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds],
                                                            params.log_rate_hz, threads=threads))
-        rounds.append({"mj_step_per_s": rate, "mj_step_per_cpu_s": rate_cpu, "batched_wall_s": wall, "batched_cpu_s": cpu,
+        rounds.append({"mj_step_per_s": rate, "mj_step_per_cpu_s": rate_cpu, "mj_step_threads_per_s": rate_threads,
+                       "batched_wall_s": wall, "batched_cpu_s": cpu,
                        "batched_1_thread_wall_s": wall1, "batched_1_thread_cpu_s": cpu1, "autonomous_wall_s": auto_wall,
                        "autonomous_cpu_s": auto_cpu,
                        "batched_efficiency": ticks * params.substeps / (rate * threads * wall),
+                       "batched_efficiency_vs_threads_rate": ticks * params.substeps / (rate_threads * wall),
                        "batched_1_thread_efficiency": ticks * params.substeps / (rate * wall1),
                        "batched_over_autonomous": auto_wall / wall})
 
@@ -93,6 +96,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         return statistics.median(r[key] for r in rounds)
 
     step_rate, step_rate_cpu = med("mj_step_per_s"), med("mj_step_per_cpu_s")
+    step_rate_threads = med("mj_step_threads_per_s")
     wall, wall1, auto_wall = med("batched_wall_s"), med("batched_1_thread_wall_s"), med("autonomous_wall_s")
     cpu, cpu1, auto_cpu = med("batched_cpu_s"), med("batched_1_thread_cpu_s"), med("autonomous_cpu_s")
     ref_twin = Twin(load, params)
@@ -117,6 +121,11 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "batched_over_autonomous": auto_wall / wall,
         "python_ticks_per_s": (python_seconds + SETTLE_S) * TICKS_PER_S / py_wall,
         "physics_limit_ticks_per_s": limit,
+        # the physics on ``threads`` threads at once, measured (twin.throughput.mj_step_rate_threads): the
+        # limit the cores reach together, and the batched engine against it
+        "mj_step_threads_per_s": step_rate_threads,
+        "threads_scaling": step_rate_threads / (step_rate * threads),
+        "batched_efficiency_vs_threads_rate": ticks * substeps / (step_rate_threads * wall),
         "batched_vs_physics_limit": limit / batched,
         "efficiency": {"batched": stage_efficiency(int(ticks), wall, step_rate, threads, substeps),
                        "autonomous": stage_efficiency(int(ticks), auto_wall, step_rate, threads, substeps),
@@ -130,7 +139,8 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
                            "autonomous": ticks * substeps / (step_rate_cpu * auto_cpu)},
         "autonomous_over_batched_cpu": auto_cpu / cpu,
         "rounds": rounds,
-        "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_1_thread_efficiency", "batched_over_autonomous")},
+        "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_efficiency_vs_threads_rate",
+                                             "batched_1_thread_efficiency", "batched_over_autonomous")},
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,
