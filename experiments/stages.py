@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from experiments.jsonio import json_text
+from experiments.jsonio import json_text, read_json
 from twin.atomic import write_text
 
 T = TypeVar("T")
@@ -45,12 +45,11 @@ def content_key(doc: Any) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def progress_bar(progress: bool, total: float, desc: str, unit: str, leave: bool = True) -> Any:
-    """A tqdm bar on stderr (disabled, a no-op, when ``progress`` is false)."""
+def progress_bar(progress: bool, total: float, desc: str, unit: str) -> Any:
+    """A tqdm bar on stderr, left on screen when done (disabled, a no-op, when ``progress`` is false)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, leave=leave,
-                smoothing=0.1)
+    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, leave=True, smoothing=0.1)
 
 
 @dataclass
@@ -83,13 +82,13 @@ class StageStore:
         return value
 
     def json_stage(self, name: str, path: Path, compute: Callable[[], Any]) -> Any:
-        """``stage`` for a JSON-able result, written with the strict writer (experiments.jsonio); the
-        value returned is the one read back from the file, so a computed and a resumed run agree."""
-        def load(p: Path) -> Any:
-            return json.loads(p.read_text())
+        """``stage`` for a JSON-able result, written with the strict writer (experiments.jsonio); a
+        computed value is returned as its strict text parses (what a resumed run reads), so a computed
+        and a resumed run agree, and the file is read once or not at all."""
+        def strict() -> Any:
+            return json.loads(json_text(compute()))
 
-        self.stage(name, path, compute, load, lambda p, v: write_text(p, json_text(v)))
-        return load(path)
+        return self.stage(name, path, strict, read_json, lambda p, v: write_text(p, json_text(v)))
 
     def provenance(self) -> dict[str, list[str]]:
         """What this run resumed and computed (run metadata, not results)."""

@@ -64,7 +64,7 @@ from experiments.campaign.sessions import (
     simulate_session,
     twin_sessions,
 )
-from experiments.jsonio import finite
+from experiments.jsonio import finite, read_json
 from experiments.records import (
     CampaignKeys,
     CampaignMetadata,
@@ -376,7 +376,7 @@ def hour_budgets(st: Stages, manifest: HoursManifest | None, stream: str, det: A
 
 
 def _load_result(path: Path) -> DetectorResult:
-    return DetectorResult.from_json(json.loads(path.read_text()), str(path))
+    return DetectorResult.from_json(read_json(path), str(path))
 
 
 def _save_result(path: Path, res: DetectorResult) -> None:
