@@ -52,7 +52,7 @@ SESSION_FIELDS: tuple[str, ...] = (
     "train_positives_per_window", "train_stride", "log_rate_hz", "torque_logging", "data_max_seconds", "seed",
 )
 HOURS_FIELDS: tuple[str, ...] = (
-    "mode", "loads", "generators", "scored_from_s", "log_rate_hz", "torque_logging", "seed", "calibration_hours",
+    "mode", "loads", "generators", "scored_from_s", "log_rate_hz", "seed", "calibration_hours",
     "measurement_hours", "clean_lanes", "clean_chunk_s", "clean_segment_s",
 )
 #: Sources whose text decides each stage's simulated data, and those that decide the evaluation.

@@ -53,6 +53,13 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
                    help="teleoperation (the commands drive the servo) or autonomous (they are the path of a "
                    "task-level controller that reads the reported pose, twin.autonomous; the noise pattern is "
                    "left out); default: the configuration's, teleoperation for the presets")
+    p.add_argument("--torque-logging", choices=("execution", "controller"), default=None,
+                   help="what the log's tau and dac_val hold under a torque injection (B): execution (the log carries "
+                   "the injection, the paper's assumption) or controller (the software's own law, as the RAVEN II source "
+                   "logs it: docs/detection.md); default: the configuration's, execution for the presets")
+    p.add_argument("--points", default=None, metavar="P,P",
+                   help="injection points to run, comma-separated (some of A, B, C, C-loop, C-consistent; default: the "
+                   "configuration's, all five for the presets); the LSTM is trained on these points' positives only")
     p.add_argument("--data", type=Path, default=None, metavar="DIR",
                    help="folder of real 252-column logs to use as the benign sessions (point C only, analytic "
                    "injection; default: twin sessions)")
@@ -118,11 +125,34 @@ def campaign_inputs(args: argparse.Namespace) -> tuple[Any, Any, bool]:
 
         patterns = tuple(q for q in cfg.patterns if args.mode != "autonomous" or q != "noise")
         cfg = dataclasses.replace(cfg, mode=args.mode, patterns=patterns, name=f"{cfg.name}-{args.mode}")
+    cfg = _overridden(cfg, getattr(args, "torque_logging", None), getattr(args, "points", None))
     if args.write_config is not None:
         cfg.dump(args.write_config)
     params = TwinParams.load(args.params) if args.params is not None else None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     return cfg, params, progress
+
+
+def _overridden(cfg: Any, torque_logging: str | None, points: str | None) -> Any:
+    """``cfg`` with ``--torque-logging`` and ``--points`` applied; each change is named in the
+    configuration's name (``full-controller-B``), so a report says which variant it is."""
+    import dataclasses
+
+    changes: dict[str, Any] = {}
+    suffix = []
+    if torque_logging is not None and torque_logging != cfg.torque_logging:
+        changes["torque_logging"] = torque_logging
+        suffix.append(torque_logging)
+    if points is not None:
+        chosen = tuple(q.strip() for q in points.split(",") if q.strip())
+        if not chosen:
+            raise ValueError(f"--points {points!r}: expected a comma-separated list such as B or A,B")
+        if chosen != cfg.points:
+            changes["points"] = chosen
+            suffix.append("-".join(chosen))
+    if not changes:
+        return cfg
+    return dataclasses.replace(cfg, **changes, name="-".join([cfg.name, *suffix]))
 
 
 def command_line(name: str) -> str:
