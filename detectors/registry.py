@@ -10,7 +10,12 @@ path) test hours of one session and are not run on window campaigns (``scale_not
 ``stops_early``: its ``fit`` takes validation windows and stops training on them.
 ``score_meaning`` / ``score_title``: what a window score is, with its unit, at length and as a plot
 title (experiments.monitor; empty where it depends on the fitted model, as the LSTM's output does).
-Options (a campaign's ``detector_options[name]``) are the keyword arguments of ``config_type``.
+Options (a campaign's ``detector_options[name]``) are the keyword arguments of ``config_type``;
+``fixed_options`` are set by the declaration and cannot be given.
+
+``baseline_of``: the detector is the trivial version of that one (the same statistic without the
+modelling step the other adds), run beside it so that a floor table shows what the modelling buys:
+``tracking_raw`` is the tracking error without lead alignment (lead 0 on every joint).
 """
 
 from __future__ import annotations
@@ -51,19 +56,23 @@ class DetectorSpec:
     scale_note: str = ""
     score_meaning: str = ""
     score_title: str = ""
+    fixed_options: dict[str, Any] = dataclasses.field(default_factory=dict)
+    baseline_of: str = ""
 
     def make(self, options: dict[str, Any] | None = None) -> Detector | SessionDetector:
         """An unfitted detector with ``options`` (keyword arguments of ``config_type``)."""
-        return self.cls(**(options or {}))
+        self.check_options(options or {})
+        return self.cls(**{**(options or {}), **self.fixed_options})
 
     def check_options(self, options: dict[str, Any]) -> None:
         """Raise ValueError naming the detector unless ``options`` build a valid configuration."""
-        known = {f.name for f in dataclasses.fields(self.config_type)}
+        known = {f.name for f in dataclasses.fields(self.config_type)} - set(self.fixed_options)
         unknown = sorted(set(options) - known)
         if unknown:
-            raise ValueError(f"detector {self.name!r}: unknown options {unknown}; expected some of {sorted(known)}")
+            fixed = f" ({', '.join(sorted(self.fixed_options))} fixed by its declaration)" if self.fixed_options else ""
+            raise ValueError(f"detector {self.name!r}: unknown options {unknown}; expected some of {sorted(known)}{fixed}")
         try:
-            self.config_type(**options)
+            self.config_type(**{**options, **self.fixed_options})
         except (TypeError, ValueError) as exc:
             raise ValueError(f"detector {self.name!r} options {options}: {exc}") from exc
 
@@ -101,6 +110,14 @@ REGISTRY: dict[str, DetectorSpec] = {
         stream_note="not applicable: on the command stream the tracking error would compare jpos_d with itself",
         score_meaning="servo tracking error: largest |lead-aligned residual| over frames and J1-J3, in clean-training SDs",
         score_title="servo tracking error, clean-training SDs",
+    ),
+    "tracking_raw": DetectorSpec(
+        "tracking_raw", Tracking, TrackingConfig, "clean", ("observation",), ".json",
+        stream_note="not applicable: on the command stream the tracking error would compare jpos_d with itself",
+        score_meaning="raw servo tracking error (no lead alignment): largest |jpos_d - jpos| over frames and J1-J3, "
+        "in clean-training SDs",
+        score_title="raw servo tracking error, clean-training SDs",
+        fixed_options={"max_lead": 0}, baseline_of="tracking",
     ),
     "consistency": DetectorSpec(
         "consistency", Consistency, ConsistencyConfig, "clean", ("observation",), ".json",

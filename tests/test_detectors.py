@@ -358,7 +358,7 @@ def test_lstm_stops_early_on_validation_and_keeps_the_best_epoch():
 def test_registry_declares_each_detector():
     from detectors.registry import REGISTRY, spec
 
-    assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "consistency", "predictive", "slow_path"}
+    assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "tracking_raw", "consistency", "predictive", "slow_path"}
     assert not spec("consistency").applies_to("command") and spec("predictive").fits_on == "clean"
     assert spec("lstm").fits_on == "labelled" and spec("lstm").stops_early
     assert spec("torque_motion").fits_on == "clean" and not spec("tracking").applies_to("command")
@@ -369,6 +369,22 @@ def test_registry_declares_each_detector():
         spec("tracking").check_options({"lead": 3})
     fitted = spec("tracking").fit({"max_lead": 3}, concat([train_windows(), lstm_train()]))
     assert isinstance(fitted, Tracking) and fitted.config.max_lead == 3
+
+
+def test_the_raw_tracking_baseline_is_tracking_without_lead_alignment():
+    from detectors.registry import spec
+
+    raw = spec("tracking_raw")
+    assert raw.baseline_of == "tracking" and not raw.applies_to("command")
+    with pytest.raises(ValueError, match="max_lead fixed by its declaration"):
+        raw.check_options({"max_lead": 3})
+    train = concat([train_windows(), lstm_train()])
+    base, aligned = raw.fit({}, train), spec("tracking").fit({"max_lead": 5}, train)
+    assert isinstance(base, Tracking) and base.config.max_lead == 0 and list(base.lead_) == [0, 0, 0]
+    # lead 0 is one of the leads the aligned detector tries: where it picks another, the scores differ
+    same = spec("tracking").fit({"max_lead": 0}, train)
+    np.testing.assert_array_equal(base.score(train), same.score(train))
+    assert list(aligned.lead_) == [0, 0, 0] or not np.array_equal(base.score(train), aligned.score(train))
 
 
 def test_lstm_configuration_is_validated():
