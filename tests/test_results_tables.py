@@ -4,6 +4,7 @@ tables (each printed by the command quoted beside it) and the committed reports'
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from pathlib import Path
@@ -13,10 +14,12 @@ import pytest
 from experiments.campaign.tables import readme_table
 from experiments.crosscheck import readme_table as crosscheck_table
 from experiments.reports import load_report
+from experiments.sim2real import table as sim2real_table
 
 ROOT = Path(__file__).resolve().parents[1]
 #: ``python -m MODULE results/X.json`` in a document -> the table function that command prints.
-TABLES = {"experiments.campaign": readme_table, "experiments.crosscheck": crosscheck_table}
+TABLES = {"experiments.campaign": readme_table, "experiments.crosscheck": crosscheck_table,
+          "experiments.sim2real": sim2real_table}
 DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 REPORTS = sorted((ROOT / "results").glob("*-report/report.md"))
 
@@ -39,7 +42,8 @@ def test_the_documents_quote_their_tables():
 
 @pytest.mark.parametrize(("doc", "module", "result"), QUOTED, ids=lambda x: str(x).rpartition("/")[2])
 def test_a_quoted_table_is_what_its_command_prints(doc, module, result):
-    table = TABLES[module](load_report(ROOT / result).doc)
+    doc_json = load_report(ROOT / result).doc if module != "experiments.sim2real" else json.loads((ROOT / result).read_text())
+    table = TABLES[module](doc_json)
     assert table in doc.read_text(), f"{doc.name}: the table of `python -m {module} {result}` differs from its JSON"
 
 
