@@ -444,13 +444,3 @@ def table(result: dict) -> str:
 
 
 
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m experiments.sim2real RESULT.json``: print the README's table from a sim2real result."""
-    from experiments.jsonio import table_main
-
-    return table_main(argv, "python -m experiments.sim2real RESULT.json", table)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,50 +1,55 @@
-"""Every result table regenerates from the committed JSON byte for byte: the README's and docs'
-tables (each printed by the command quoted beside it) and the committed reports' Markdown
-(``raven2-twin report``, its figures drawn but not written)."""
+"""Every generated result table regenerates from the committed JSON byte for byte: the README's and
+docs' blocks (experiments.doctables, each under the command that prints it) and the committed
+reports' Markdown (``raven2-twin report``, its figures drawn but not written)."""
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from pathlib import Path
 
 import pytest
 
-from experiments.campaign.tables import readme_table
-from experiments.crosscheck import readme_table as crosscheck_table
-from experiments.reports import load_report
-from experiments.sim2real import table as sim2real_table
+from experiments import doctables
+from experiments.doctables import TABLES, blocks, documents, refreshed, render
 
 ROOT = Path(__file__).resolve().parents[1]
-#: ``python -m MODULE results/X.json`` in a document -> the table function that command prints.
-TABLES = {"experiments.campaign": readme_table, "experiments.crosscheck": crosscheck_table,
-          "experiments.sim2real": sim2real_table}
-DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 REPORTS = sorted((ROOT / "results").glob("*-report/report.md"))
+BLOCKS = [b for doc in documents(ROOT) for b in blocks(doc)]
 
 
-def _quoted_tables() -> list[tuple[Path, str, str]]:
-    found = []
-    for doc in DOCUMENTS:
-        for module, result in re.findall(r"`python -m (experiments\.\w+) (results/[\w.-]+\.json)`", doc.read_text()):
-            if module in TABLES:
-                found.append((doc, module, result))
-    return found
+def test_every_table_kind_is_generated_somewhere():
+    assert {b.name for b in BLOCKS} == set(TABLES)
+    assert any(b.document.name == "README.md" for b in BLOCKS)
 
 
-QUOTED = _quoted_tables()
+@pytest.mark.parametrize("block", BLOCKS, ids=lambda b: f"{b.document.name}:{b.name}")
+def test_a_generated_table_is_what_its_command_prints(block):
+    text = block.document.read_text(encoding="utf-8")[block.start:block.end]
+    assert text == render(block.name, block.files, ROOT) + "\n", f"{block.document.name}: `{block.command}` prints another table"
 
 
-def test_the_documents_quote_their_tables():
-    assert {m for _, m, _ in QUOTED} == set(TABLES)
-
-
-@pytest.mark.parametrize(("doc", "module", "result"), QUOTED, ids=lambda x: str(x).rpartition("/")[2])
-def test_a_quoted_table_is_what_its_command_prints(doc, module, result):
-    doc_json = load_report(ROOT / result).doc if module != "experiments.sim2real" else json.loads((ROOT / result).read_text())
-    table = TABLES[module](doc_json)
-    assert table in doc.read_text(), f"{doc.name}: the table of `python -m {module} {result}` differs from its JSON"
+def test_a_stale_or_broken_block_is_found(tmp_path, monkeypatch):
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "motion_stats.json").symlink_to(ROOT / "results" / "motion_stats.json")
+    (tmp_path / "docs").mkdir()
+    good = render("motion", ["results/motion_stats.json"], ROOT)
+    doc = tmp_path / "docs" / "a.md"
+    head = "<!-- generated: python -m experiments.doctables motion results/motion_stats.json -->"
+    doc.write_text(f"x\n{head}\n{good.replace('0.493', '0.494')}\n<!-- /generated -->\ny\n")
+    assert refreshed(doc, tmp_path) != doc.read_text()
+    monkeypatch.setattr(doctables, "ROOT", tmp_path)
+    monkeypatch.setattr(doctables, "documents", lambda root=tmp_path: [doc])
+    assert doctables.main(["--check"]) == 1 and "0.494" in doc.read_text()
+    assert doctables.main(["--write"]) == 0 and doctables.main(["--check"]) == 0
+    assert doc.read_text() == f"x\n{head}\n{good}\n<!-- /generated -->\ny\n"
+    doc.write_text(f"{head}\n| a |\n")
+    with pytest.raises(ValueError, match=r"a\.md:1: generated block without its closing"):
+        blocks(doc)
+    with pytest.raises(ValueError, match="no such result file"):
+        render("motion", ["results/none.json"], tmp_path)
+    with pytest.raises(ValueError, match="unknown table 'nope'"):
+        render("nope", [], tmp_path)
 
 
 @pytest.mark.parametrize("md", REPORTS, ids=lambda p: p.parent.name)

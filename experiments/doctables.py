@@ -1,0 +1,184 @@
+"""The result tables of the README and docs/, generated from the committed JSON.
+
+A generated table sits between two HTML comments (invisible when the Markdown is rendered)::
+
+    <!-- generated: python -m experiments.doctables floors results/floors_full.json -->
+    | point | pattern | ... |
+    <!-- /generated -->
+
+The opening comment is the command that prints the block's text: ``TABLES[name]`` applied to the
+result files it names (paths relative to the repository root). ``python -m experiments.doctables
+--write`` rewrites every block of README.md and docs/*.md from its files; ``--check`` (the
+default) lists the stale ones and exits 1; ``NAME FILE...`` prints one table. tests/test_results_tables.py
+holds the committed text equal to what the command prints, so a rerun that moves a number moves
+its table or fails the tests.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from experiments.jsonio import read_json
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The documents whose generated blocks ``--write`` and ``--check`` cover.
+DOCUMENTS: tuple[str, ...] = ("README.md", "docs/*.md")
+
+_OPEN = re.compile(r"^<!-- generated: python -m experiments\.doctables (?P<args>[^>]*?) -->\n", re.M)
+_CLOSE = "<!-- /generated -->"
+
+
+def _floors(path: Path, stream: str = "observation") -> str:
+    from experiments.campaign.tables import readme_table
+    from experiments.reports import load_report
+
+    return readme_table(load_report(path).doc, stream)
+
+
+def _crosscheck(path: Path) -> str:
+    from experiments.crosscheck import readme_table
+    from experiments.reports import load_report
+
+    return readme_table(load_report(path).doc)
+
+
+def _sim2real(path: Path) -> str:
+    from experiments.sim2real import table
+
+    return "```\n" + table(read_json(path)) + "\n```"
+
+
+def _g(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def _motion_unit(statistic: str) -> str:
+    """A motion statistic's unit as a table column gives it (twin.commands.MOTION_UNITS, shortened)."""
+    from twin.commands import MOTION_UNITS
+
+    key = next(k for k in sorted(MOTION_UNITS, key=len, reverse=True) if statistic.startswith(k))
+    unit = MOTION_UNITS[key].split(" (")[0].replace("^2", "²").replace("^3", "³")
+    return {"1": "", "share of all velocity power": "share"}.get(unit, unit)
+
+
+def _motion(path: Path) -> str:
+    """docs/motion.md's comparison: the real run's fit and check halves against the generators."""
+    head = ["statistic", "unit", "real, fit half", "real, check half", "`teleop` (new)", "new / fit", "new / check",
+            "within ±25 % of check", "`teleop-fold` (old)"]
+    rows = [[r["statistic"], _motion_unit(r["statistic"]), _g(r["real_fit"]), _g(r["real_check"]),
+             _g(r["teleop"]), f"{r['ratio_fit']:.2f}", f"{r['ratio_check']:.2f}",
+             "yes" if r["within_25pct_of_check"] else "**no**", _g(r["teleop_fold"])]
+            for r in read_json(path)["table"]]
+    return markdown(head, rows)
+
+
+def markdown(header: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table: header, separator, rows (cells as given)."""
+    line = lambda cells: "| " + " | ".join(cells) + " |"  # noqa: E731
+    return "\n".join([line(header), "|" + "---|" * len(header), *(line(r) for r in rows)])
+
+
+#: name -> (the table's function of the result files, how many files it reads, what it is).
+TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
+    "floors": (_floors, 1, "a campaign's sustained floors, observation stream (experiments.campaign.tables.readme_table)"),
+    "crosscheck": (_crosscheck, 1, "the cross-check's twin-against-analytic table (experiments.crosscheck.readme_table)"),
+    "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
+    "motion": (_motion, 1, "the surgeon-motion statistics against the real run's halves (results/motion_stats.json)"),
+}
+
+
+@dataclass(frozen=True)
+class Block:
+    """One generated block of a document: its command's arguments, and where its text lies."""
+
+    document: Path
+    name: str
+    files: tuple[str, ...]
+    start: int  #: offset of the block's text (after the opening comment)
+    end: int  #: offset of the closing comment
+
+    @property
+    def command(self) -> str:
+        return " ".join(["python -m experiments.doctables", self.name, *self.files])
+
+
+def render(name: str, files: list[str] | tuple[str, ...], root: Path = ROOT) -> str:
+    """The text of table ``name`` from its result ``files`` (ValueError naming what is wrong)."""
+    if name not in TABLES:
+        raise ValueError(f"unknown table {name!r}: expected one of {', '.join(TABLES)}")
+    fn, n, _ = TABLES[name]
+    if len(files) != n:
+        raise ValueError(f"table {name!r} reads {n} result file(s), got {len(files)}: {' '.join(files) or 'none'}")
+    missing = [f for f in files if not (root / f).is_file()]
+    if missing:
+        raise ValueError(f"table {name!r}: no such result file {', '.join(missing)} (paths are relative to {root})")
+    return fn(*(root / f for f in files))
+
+
+def blocks(path: Path, text: str | None = None) -> list[Block]:
+    """The generated blocks of the document at ``path`` (ValueError naming the line of an unclosed one)."""
+    text = path.read_text(encoding="utf-8") if text is None else text
+    out = []
+    for m in _OPEN.finditer(text):
+        end = text.find(_CLOSE, m.end())
+        nxt = _OPEN.search(text, m.end())
+        if end < 0 or (nxt is not None and nxt.start() < end):
+            line = text.count("\n", 0, m.start()) + 1
+            raise ValueError(f"{path}:{line}: generated block without its closing {_CLOSE}")
+        args = m.group("args").split()
+        if not args:
+            raise ValueError(f"{path}:{text.count(chr(10), 0, m.start()) + 1}: generated block names no table")
+        out.append(Block(path, args[0], tuple(args[1:]), m.end(), end))
+    return out
+
+
+def refreshed(path: Path, root: Path = ROOT) -> str:
+    """The document at ``path`` with every generated block's text replaced by its command's output."""
+    text = path.read_text(encoding="utf-8")
+    parts, at = [], 0
+    for b in blocks(path, text):
+        parts += [text[at:b.start], render(b.name, b.files, root), "\n"]
+        at = b.end
+    return "".join(parts) + text[at:]
+
+
+def documents(root: Path = ROOT) -> list[Path]:
+    """README.md and docs/*.md under ``root``."""
+    return [p for pattern in DOCUMENTS for p in sorted(root.glob(pattern))]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m experiments.doctables [--check | --write] | NAME FILE...``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.doctables", description=__doc__.split("\n\n")[0],
+                                 epilog="tables: " + "; ".join(f"{k}: {v[2]}" for k, v in TABLES.items()))
+    ap.add_argument("--write", action="store_true", help="rewrite every generated block of README.md and docs/*.md")
+    ap.add_argument("--check", action="store_true", help="list stale blocks and exit 1 if any (the default)")
+    ap.add_argument("table", nargs="*", help="NAME FILE...: print one table")
+    args = ap.parse_args(argv)
+    try:
+        if args.table:
+            print(render(args.table[0], args.table[1:]))
+            return 0
+        stale: list[str] = []
+        for doc in documents():
+            new = refreshed(doc)
+            if new != doc.read_text(encoding="utf-8"):
+                stale.append(str(doc.relative_to(ROOT)))
+                if args.write:
+                    doc.write_text(new, encoding="utf-8")
+    except ValueError as exc:
+        print(f"doctables: {exc}", file=sys.stderr)
+        return 2
+    if stale:
+        print(("rewrote: " if args.write else "stale: ") + ", ".join(stale))
+    return 1 if stale and not args.write else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
