@@ -76,6 +76,37 @@ def _motion(path: Path) -> str:
     return markdown(head, rows)
 
 
+def _efficiency(path: Path) -> str:
+    """docs/benchmarks.md's stage table: each simulation stage's ticks, wall time and efficiency
+    against the raw ``mj_step`` rate measured in the same run (a campaign report's timings)."""
+    from experiments.reports import load_report
+    from twin.timebase import TICKS_PER_S
+
+    doc = load_report(path).doc
+    eff = doc["timings"]["efficiency"]
+    sessions = sum(doc["session_counts"].values())
+    lanes = doc["config"]["clean_lanes"]
+    names = {"sessions": f"sessions ({sessions})", "clean_hours": "clean hours ({h:.1f} h of ticks, " + f"{lanes} lanes)"}
+    rows = []
+    for stage, e in eff.items():
+        label = names.get(stage, stage).format(h=e["ticks"] / TICKS_PER_S / 3600)
+        rows.append([label, f"{e['ticks']:,}", f"{e['wall_s']:.1f}", f"{e['limit_s']:.1f}", f"{e['efficiency']:.2f}"])
+    parallel = {e["parallel"] for e in eff.values()}
+    cores = f"{parallel.pop()} cores" if len(parallel) == 1 else "its jobs' cores"
+    return markdown(["stage", "ticks", "wall s", f"physics limit s ({cores})", "efficiency"], rows)
+
+
+def _bench_io(path: Path) -> str:
+    """docs/benchmarks.md's log-reading table (``raven2-twin bench-io``)."""
+    r = read_json(path)["results"]
+    names = {"read_log": "`read_log` (validated, SI)", "read_log_cached_build": "`read_log_cached`, first read (builds the cache)",
+             "read_log_cached_hit": "`read_log_cached`, second read",
+             "pandas_read_csv_c": "`pandas.read_csv`, C engine (no validation, no conversion)",
+             "pandas_read_csv_pyarrow": "`pandas.read_csv`, pyarrow engine (no validation, no conversion)"}
+    return markdown(["reader", "s", "MB/s"], [[names.get(k, k), f"{v['seconds']:.2g}", f"{v['mb_per_s']:,.0f}"]
+                                             for k, v in r.items()])
+
+
 def markdown(header: list[str], rows: list[list[str]]) -> str:
     """A Markdown table: header, separator, rows (cells as given)."""
     line = lambda cells: "| " + " | ".join(cells) + " |"  # noqa: E731
@@ -87,6 +118,8 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "floors": (_floors, 1, "a campaign's sustained floors, observation stream (experiments.campaign.tables.readme_table)"),
     "crosscheck": (_crosscheck, 1, "the cross-check's twin-against-analytic table (experiments.crosscheck.readme_table)"),
     "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
+    "efficiency": (_efficiency, 1, "a campaign's simulation stages against the physics limit (its timings.efficiency)"),
+    "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
     "motion": (_motion, 1, "the surgeon-motion statistics against the real run's halves (results/motion_stats.json)"),
 }
 
