@@ -99,7 +99,8 @@ def _efficiency(path: Path) -> str:
 def _bench_io(path: Path) -> str:
     """docs/benchmarks.md's log-reading table (``raven2-twin bench-io``)."""
     r = read_json(path)["results"]
-    names = {"read_log": "`read_log` (validated, SI)", "read_log_cached_build": "`read_log_cached`, first read (builds the cache)",
+    names = {"read_log": "`read_log` (validated, SI)",
+             "read_log_cached_build": "`read_log_cached`, first read (builds the cache)",
              "read_log_cached_hit": "`read_log_cached`, second read",
              "pandas_read_csv_c": "`pandas.read_csv`, C engine (no validation, no conversion)",
              "pandas_read_csv_pyarrow": "`pandas.read_csv`, pyarrow engine (no validation, no conversion)"}
