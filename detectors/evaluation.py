@@ -45,7 +45,8 @@ FLOOR_LEVEL = 0.9
 FLOOR_KINDS: tuple[str, ...] = ("first", "sustained")
 #: Expected false alarms on the measurement split below which a budget is not estimable.
 MIN_EXPECTED_EXCEEDANCES = 10.0
-#: A retrained control passes when its AUC is within this of chance (0.5).
+#: The rule committed reports before issue 23 used: a retrained control passed when its AUC was
+#: within this of chance (0.5). Today's rule is ``control_verdict``'s (interval and attacked AUC).
 CONTROL_TOLERANCE = 0.05
 
 
@@ -474,40 +475,133 @@ class ControlData:
 
 #: The retrained controls and the rescored one.
 RETRAINED_CONTROLS: tuple[str, ...] = ("zero_magnitude", "shuffled_labels")
+#: Every control, in the order the campaign writes them (experiments.records.CONTROLS).
+ALL_CONTROLS: tuple[str, ...] = (*RETRAINED_CONTROLS, "restored_channel")
+#: A control's verdicts (``control_verdict``).
+VERDICTS: tuple[str, ...] = ("pass", "fail", "uninformative", "cannot fail")
+
+
+def equal_shares(labels: np.ndarray, sessions: np.ndarray) -> bool:
+    """Whether every session holds the same share of positives (to 1e-9): the layout in which a
+    within-session label shuffle has expected AUC exactly 0.5 for any scores, so cannot fail."""
+    labels, sessions = np.asarray(labels), np.asarray(sessions)
+    shares = [float(np.mean(labels[sessions == s] == 1)) for s in sorted(set(sessions.tolist()), key=str)]
+    return bool(shares) and max(shares) - min(shares) <= 1e-9
+
+
+def control_verdict(ci: Sequence[float | None] | None, attacked_auc: float | None,
+                    can_fail: bool = True) -> dict[str, Any]:
+    """A control's verdict from its bootstrap interval ``ci`` and the same cell's attacked AUC.
+
+    ``holds_chance``: the interval holds 0.5; ``attacked_outside``: the attacked AUC lies outside
+    the interval (the control could tell the attack from chance). Verdict: ``fail`` when the
+    interval excludes 0.5; ``pass`` when it holds 0.5 and the attacked AUC lies outside it;
+    ``uninformative`` when both lie inside (the control cannot separate the attack from nothing);
+    ``cannot fail`` when the layout fixes the control's AUC at 0.5 whatever the scores
+    (``can_fail`` false, e.g. a within-session shuffle with equal shares, ``equal_shares``).
+    Without an interval (None) every field is None.
+    """
+    if ci is None or ci[0] is None or ci[1] is None:
+        return {"holds_chance": None, "attacked_outside": None, "verdict": None}
+    lo, hi = float(ci[0]), float(ci[1])
+    holds = bool(lo <= 0.5 <= hi)
+    outside = None if attacked_auc is None else bool(not lo <= attacked_auc <= hi)
+    if not can_fail:
+        verdict = "cannot fail"
+    elif not holds:
+        verdict = "fail"
+    else:
+        verdict = "pass" if outside else "uninformative"
+    return {"holds_chance": holds, "attacked_outside": outside, "verdict": verdict}
 
 
 def _auc_entry(scores: np.ndarray, w: WindowSet, n_boot: int, seed: int, retrained: bool) -> dict[str, Any]:
     pos, neg = w.label == 1, w.label == 0
     a = auc(scores[pos], scores[neg])
     lo, hi = bootstrap_auc_ci(scores[pos], w.session[pos], scores[neg], w.session[neg], n_boot, seed)
-    entry: dict[str, Any] = {"auc": a, "ci": [lo, hi], "retrained": retrained, "n_pos": int(pos.sum()),
-                             "n_neg": int(neg.sum())}
-    if retrained:
-        entry["passes"] = bool(abs(a - 0.5) <= CONTROL_TOLERANCE)
-    return entry
+    return {"auc": a, "ci": [lo, hi], "retrained": retrained, "n_pos": int(pos.sum()), "n_neg": int(neg.sum())}
+
+
+def _judged(entry: dict[str, Any], attacked: dict[str, Any], can_fail: bool = True) -> dict[str, Any]:
+    """``entry`` with its verdict against ``attacked`` (``control_verdict``); ``passes``: verdict pass."""
+    v = control_verdict(entry["ci"], attacked["auc"], can_fail)
+    return {**entry, **v, "passes": None if v["verdict"] is None else v["verdict"] == "pass"}
+
+
+def cell_keys(w: WindowSet) -> list[str]:
+    """The cells (``point/pattern``) of ``w``'s positive windows, sorted."""
+    pos = w.label == 1
+    return sorted({f"{p}/{q}" for p, q in zip(w.point[pos].tolist(), w.pattern[pos].tolist())})
+
+
+def _in_cell(w: WindowSet, cell: str) -> np.ndarray:
+    """Rows of ``w`` in ``cell``: its negatives and the positives of that point and pattern."""
+    point, pattern = cell.split("/", 1)
+    return (w.label == 0) | ((w.label == 1) & (w.point == point) & (w.pattern == pattern))
 
 
 def retrained_controls(train_fresh: Callable[[WindowSet, WindowSet | None], Detector], fitted: Detector,
                        train: ControlData, validation: ControlData | None, test: ControlData, seed: int = 0,
-                       n_boot: int = 200) -> dict[str, dict[str, Any]]:
-    """The three negative controls of one detector, scored on the held-out ``test`` split.
+                       n_boot: int = 200) -> dict[str, Any]:
+    """The three negative controls of one detector, scored on the held-out ``test`` split, pooled
+    and per cell (point x pattern), each with its session-bootstrap interval beside the attacked AUC.
 
     ``zero_magnitude`` and ``shuffled_labels``: ``train_fresh(train_windows, validation_windows)``
     fits a new detector (same configuration and budget) on the control's view of ``train`` (a
     detector that stops early does so on the same view of ``validation``), scored on the
-    control's view of ``test``; each should give AUC 0.5 (``passes``: within
-    CONTROL_TOLERANCE). ``restored_channel``: the ``fitted`` detector scores the test's
+    control's view of ``test``. ``restored_channel``: the ``fitted`` detector scores the test's
     injected windows with the attacked joint's channels restored (retrained false; exact for
-    point C only). Each entry: ``auc``, session-bootstrap ``ci``,
-    ``retrained``, counts, and for retrained controls ``passes`` and ``fit_seconds``.
+    point C only). ``attacked``: the fitted detector on the test split as simulated.
+
+    Each control entry: ``auc``, session-bootstrap ``ci``, ``retrained``, counts, its verdict
+    against the attacked AUC of the same cell (``control_verdict``: ``holds_chance``,
+    ``attacked_outside``, ``verdict``; ``passes`` = verdict pass) and for retrained controls
+    ``fit_seconds``. The shuffled labels' verdict is ``cannot fail`` where every test session
+    holds the same share of positives (``equal_shares``). ``cells``: cell -> control (and
+    ``attacked``) -> entry, the cell's positives against all the test negatives; the shuffle
+    permutes the cell's labels within sessions.
     """
-    out: dict[str, dict[str, Any]] = {}
+    scored: dict[str, tuple[np.ndarray, WindowSet]] = {}
+    fit_seconds: dict[str, float] = {}
     for k, control in enumerate(RETRAINED_CONTROLS):
         t0 = time.perf_counter()
         det = train_fresh(train.windows(control, seed + k),
                           None if validation is None else validation.windows(control, seed + 100 + k))
         w = test.windows(control, seed + 200 + k)
-        out[control] = {**_auc_entry(det.score(w), w, n_boot, seed, True), "fit_seconds": time.perf_counter() - t0}
+        scored[control] = (det.score(w), w)
+        fit_seconds[control] = time.perf_counter() - t0
     w = concat([test.clean, restored_channel_set(test.injected_clean, test.injected)])
-    out["restored_channel"] = _auc_entry(fitted.score(w), w, n_boot, seed, False)
-    return out
+    scored["restored_channel"] = (fitted.score(w), w)
+    w = test.windows("attacked")
+    scored["attacked"] = (fitted.score(w), w)
+    # the shuffled view's labels are permuted; its cells are cut from the unshuffled labels
+    sh_scores, sh_w = scored["shuffled_labels"]
+    unshuffled = test.windows("attacked")
+
+    def entries(keep: Callable[[WindowSet], np.ndarray], salt: int) -> dict[str, dict[str, Any]]:
+        att_scores, att_w = scored["attacked"]
+        m = keep(att_w)
+        attacked = _auc_entry(att_scores[m], att_w.take(m), n_boot, seed + salt, False)
+        out: dict[str, dict[str, Any]] = {}
+        for control in ALL_CONTROLS:
+            if control == "shuffled_labels":
+                m = keep(unshuffled)
+                sub = unshuffled.take(m)
+                sub = replace(sub, label=shuffle_within_sessions(sub.label, sub.session, seed + 300 + salt))
+                sc = sh_scores[m]
+                can_fail = not equal_shares(sub.label, sub.session)
+            else:
+                sc, ww = scored[control]
+                m = keep(ww)
+                sub, sc, can_fail = ww.take(m), sc[m], True
+            out[control] = _judged(_auc_entry(sc, sub, n_boot, seed + salt, control in RETRAINED_CONTROLS), attacked,
+                                   can_fail)
+            if control in fit_seconds and salt == 0:
+                out[control]["fit_seconds"] = fit_seconds[control]
+        out["attacked"] = attacked
+        return out
+
+    pooled = entries(lambda w: np.ones(len(w), bool), 0)
+    del sh_w
+    cells = {cell: entries(lambda w, c=cell: _in_cell(w, c), 1 + i) for i, cell in enumerate(cell_keys(unshuffled))}
+    return {**pooled, "cells": cells}

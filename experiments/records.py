@@ -303,10 +303,12 @@ class HoursCount:
 
 @dataclass(frozen=True)
 class ControlAUC:
-    """One negative control's (or the attacked view's) pooled AUC with its session-bootstrap ``ci``
-    (None: not computed, the attacked view), whether the detector was retrained for it, the
-    window counts, ``passes`` (retrained controls: AUC within the tolerance of 0.5) and the
-    retraining's wall time (s, not compared)."""
+    """One negative control's (or the attacked view's) AUC with its session-bootstrap ``ci``
+    (None: not computed), whether the detector was retrained for it, the window counts, and its
+    verdict against the same cell's attacked AUC (detectors.evaluation.control_verdict:
+    ``holds_chance``, ``attacked_outside``, ``verdict``; ``passes`` = verdict pass). Reports
+    written before issue 23 carry no verdict; their ``passes`` (retrained controls only) is the old
+    rule, AUC within 0.05 of 0.5. ``fit_seconds``: the retraining's wall time (s, not compared)."""
 
     auc: float | None
     ci: list[float | None] | None
@@ -315,6 +317,9 @@ class ControlAUC:
     n_neg: int
     passes: bool | None = None
     fit_seconds: float | None = field(default=None, compare=False)
+    holds_chance: bool | None = None
+    attacked_outside: bool | None = None
+    verdict: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"auc": self.auc}
@@ -323,6 +328,9 @@ class ControlAUC:
         out.update(retrained=self.retrained, n_pos=self.n_pos, n_neg=self.n_neg)
         if self.passes is not None:
             out["passes"] = self.passes
+        for k in ("holds_chance", "attacked_outside", "verdict"):
+            if getattr(self, k) is not None:
+                out[k] = getattr(self, k)
         if self.fit_seconds is not None:
             out["fit_seconds"] = self.fit_seconds
         return out
@@ -330,7 +338,8 @@ class ControlAUC:
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> ControlAUC:
         return cls(d["auc"], None if "ci" not in d else list(d["ci"]), d["retrained"], d["n_pos"], d["n_neg"],
-                   d.get("passes"), d.get("fit_seconds"))
+                   d.get("passes"), d.get("fit_seconds"), d.get("holds_chance"), d.get("attacked_outside"),
+                   d.get("verdict"))
 
 
 #: A detector's negative controls, in the order the campaign writes them (detectors.evaluation.retrained_controls).
@@ -339,24 +348,31 @@ CONTROLS: tuple[str, ...] = ("zero_magnitude", "shuffled_labels", "restored_chan
 
 @dataclass(frozen=True)
 class DetectorControls:
-    """One detector's negative controls on the reported stream and its attacked AUC; ``seconds``
-    the controls' wall time (not compared)."""
+    """One detector's negative controls on the reported stream, pooled over every point and
+    pattern, and its attacked AUC; ``cells``: the same per cell (``point/pattern`` -> control or
+    ``attacked`` -> entry; None in reports written before issue 23); ``seconds`` the controls'
+    wall time (not compared)."""
 
     zero_magnitude: ControlAUC
     shuffled_labels: ControlAUC
     restored_channel: ControlAUC
     attacked: ControlAUC
     seconds: float | None = field(default=None, compare=False)
+    cells: dict[str, dict[str, ControlAUC]] | None = None
 
     def to_json(self) -> dict[str, Any]:
-        out = {k: getattr(self, k).to_json() for k in (*CONTROLS, "attacked")}
+        out: dict[str, Any] = {k: getattr(self, k).to_json() for k in (*CONTROLS, "attacked")}
+        if self.cells is not None:
+            out["cells"] = {c: {k: e.to_json() for k, e in v.items()} for c, v in self.cells.items()}
         if self.seconds is not None:
             out["seconds"] = self.seconds
         return out
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> DetectorControls:
-        return cls(*(ControlAUC.from_json(d[k]) for k in (*CONTROLS, "attacked")), seconds=d.get("seconds"))
+        cells = None if "cells" not in d else {c: {k: ControlAUC.from_json(e) for k, e in v.items()}
+                                               for c, v in d["cells"].items()}
+        return cls(*(ControlAUC.from_json(d[k]) for k in (*CONTROLS, "attacked")), seconds=d.get("seconds"), cells=cells)
 
 
 @dataclass(frozen=True)

@@ -327,6 +327,18 @@ def controls_lines(controls: dict[str, DetectorControls], out: Path, name: str) 
         body.append([det, ctl, _num(e.auc, ".3f"), "–" if ci[0] is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]",
                      verdict])
     out_lines = ["### Negative controls", ""]
+    if any(c.cells is not None for c in controls.values()):
+        from experiments.campaign.tables import CELL_HEADER, CONTROL_HEADER, control_rows
+
+        pooled, cells = control_rows(controls)
+        if fig:
+            out_lines += [f"![controls]({fig})", ""]
+            out_lines += _caption("Does any detector tell classes apart where there is nothing to find?",
+                                  "each control's AUC and its 95 % session-bootstrap interval, pooled over every "
+                                  "point and pattern; a control passes when its interval holds 0.5 and the attacked "
+                                  "AUC lies outside it (docs/controls.md)")
+        return out_lines + [_md_table(CONTROL_HEADER, pooled), "", "Per cell (AUC [95 % CI] verdict):", "",
+                            _md_table(CELL_HEADER, cells), ""]
     if fig:
         out_lines += [f"![controls]({fig})", ""]
         out_lines += _caption("Does any detector tell classes apart where there is nothing to find?",

@@ -22,8 +22,10 @@ from detectors.evaluation import (
     bootstrap_floor_ci,
     clean_threshold,
     clopper_pearson,
+    control_verdict,
     decisions_per_hour,
     detection_rates,
+    equal_shares,
     floor,
     grid_floor,
     labelled_auc,
@@ -403,7 +405,8 @@ def control_split(sessions: range, shortcut: bool, seed: int, per: int = 80) -> 
         label1 = np.ones(n_pos, int)
         clean.append(window_set(x[n_pos:], ses[n_pos:], t[n_pos:]))
         twin.append(window_set(x[:n_pos], ses[:n_pos], t[:n_pos]))
-        inj.append(window_set(xa, ses[:n_pos], t[:n_pos], label=label1, joint=np.zeros(n_pos, int), point=np.full(n_pos, "C")))
+        inj.append(window_set(xa, ses[:n_pos], t[:n_pos], label=label1, joint=np.zeros(n_pos, int), point=np.full(n_pos, "C"),
+                              pattern=np.full(n_pos, "step")))
     return ControlData(concat(clean), concat(inj), concat(twin))
 
 
@@ -419,20 +422,41 @@ def run_controls(shortcut: bool) -> dict:
 
 def test_retrained_controls_pass_on_a_clean_design():
     c = run_controls(shortcut=False)
-    for name in ("zero_magnitude", "shuffled_labels"):
-        assert c[name]["retrained"] and c[name]["passes"], (name, c[name]["auc"])
-        assert abs(c[name]["auc"] - 0.5) <= 0.05 and c[name]["ci"][0] < c[name]["auc"] < c[name]["ci"][1]
+    # every session holds 25 % positives: the within-session shuffle is fixed at chance and says so
+    assert c["shuffled_labels"]["retrained"] and c["shuffled_labels"]["verdict"] == "cannot fail"
+    assert c["shuffled_labels"]["passes"] is False
+    z = c["zero_magnitude"]
+    assert z["retrained"] and z["holds_chance"] and z["ci"][0] < z["auc"] < z["ci"][1]
+    # the attacked AUC lies outside the zero-magnitude interval: the control passes, pooled and per cell
+    assert c["attacked"]["auc"] > 0.9 and z["attacked_outside"] and z["verdict"] == "pass" and z["passes"]
+    assert set(c["cells"]) == {"C/step"} and c["cells"]["C/step"]["zero_magnitude"]["verdict"] == "pass"
     assert not c["restored_channel"]["retrained"]
-    assert abs(c["restored_channel"]["auc"] - 0.5) <= 0.05  # the step is all on the restored channel
+    assert c["restored_channel"]["verdict"] == "pass"  # the step is all on the restored channel
 
 
 def test_retrained_controls_catch_a_planted_shortcut():
     c = run_controls(shortcut=True)
     # retrained on data without the attack, the detector still separates the labels through the
-    # session offset: both retrained controls fail, as they must
+    # session offset: both retrained controls fail, as they must (shares differ: the shuffle can fail)
     for name in ("zero_magnitude", "shuffled_labels"):
-        assert not c[name]["passes"] and c[name]["auc"] > 0.6, (name, c[name]["auc"])
+        assert c[name]["verdict"] == "fail" and not c[name]["holds_chance"] and c[name]["auc"] > 0.6, (name, c[name])
     # the old, unretrained shuffled-labels control (fixed scores, labels permuted) cannot see it
     w = control_split(range(100, 124), True, 2).windows("attacked")
     fitted = MeanLogistic().fit(control_split(range(0, 24), True, 1).windows("attacked"))
     assert abs(shuffled_labels_auc(fitted.score(w), w.label, seed=0) - 0.5) < 0.05
+
+
+def test_control_verdict_reads_the_interval_and_the_attacked_auc():
+    assert control_verdict([0.40, 0.60], 0.95)["verdict"] == "pass"
+    assert control_verdict([0.40, 0.60], 0.55) == {"holds_chance": True, "attacked_outside": False,
+                                                   "verdict": "uninformative"}
+    assert control_verdict([0.514, 0.582], 0.548)["verdict"] == "fail"  # excludes 0.5, though within 0.05 of it
+    assert control_verdict([0.45, 0.55], 0.536)["verdict"] == "uninformative"  # an attacked AUC near chance
+    assert control_verdict([0.48, 0.52], 0.9, can_fail=False)["verdict"] == "cannot fail"
+    assert control_verdict([None, None], 0.9)["verdict"] is None
+
+
+def test_equal_shares():
+    sessions = np.repeat(np.arange(3), 10)
+    assert equal_shares(np.tile(np.r_[np.ones(3), np.zeros(7)], 3), sessions)
+    assert not equal_shares(np.r_[np.ones(3), np.zeros(7), np.ones(5), np.zeros(5), np.ones(3), np.zeros(7)], sessions)

@@ -66,6 +66,7 @@ from experiments.campaign.sessions import (
 )
 from experiments.jsonio import finite, read_json
 from experiments.records import (
+    CONTROLS,
     CampaignKeys,
     CampaignMetadata,
     CampaignReport,
@@ -474,9 +475,9 @@ def evaluate_detector(cfg: CampaignConfig, st: Stages, stream: str, name: str, s
             def fresh(tr: WindowSet, va: WindowSet | None) -> Any:
                 return _fit_with_bar(cfg, name, tr, va, f"control fit {stream}/{name}", progress)
             got = retrained_controls(fresh, det, ctrain, cval, ctest, seed=cfg.seed, n_boot=cfg.n_boot)
-            attacked = ControlAUC(attacked_auc, None, False, int(np.sum(test.level >= 0)), len(test.clean))
-            controls = DetectorControls(_control(got["zero_magnitude"]), _control(got["shuffled_labels"]),
-                                        _control(got["restored_channel"]), attacked, time.perf_counter() - t2)
+            cells = {c: {k: _control(e) for k, e in v.items()} for c, v in got["cells"].items()}
+            controls = DetectorControls(*(_control(got[k]) for k in (*CONTROLS, "attacked")),
+                                        seconds=time.perf_counter() - t2, cells=cells)
     curve = (learning_curve(cfg, name, val_w, test, fit_on, progress)
              if sp.fits_on == "labelled" and stream == REPORTED_STREAM else [])
     diag = None
@@ -533,12 +534,16 @@ def _comparison(rows: list[Row], points: Sequence[str], patterns: Sequence[str])
                       "floors compared on the nominal grid (sustained crossing of AUC 0.9, observation stream)")
 
 
-CONTROLS_NOTE = ("per detector on the observation stream: zero_magnitude and shuffled_labels (within sessions) "
-                 "retrain the detector from scratch with the same options and budget and score the held-out "
-                 "test sessions' control view (passes: AUC within 0.05 of 0.5); restored_channel rescores the "
-                 "fitted detector with the attacked joint's position channels restored from clean twins that "
-                 "are not among the negatives (exact for C only: for A, B and C-loop the torques keep the "
-                 "attack); attacked: the fitted detector's pooled AUC")
+CONTROLS_NOTE = ("per detector on the observation stream, pooled and per cell (point/pattern), each with its "
+                 "session-bootstrap 95 % interval: zero_magnitude and shuffled_labels (within sessions) retrain the "
+                 "detector from scratch with the same options and budget and score the held-out test sessions' "
+                 "control view; restored_channel rescores the fitted detector with the attacked joint's position "
+                 "channels restored from clean twins that are not among the negatives (exact for C only: for A, B "
+                 "and C-loop the torques keep the attack); attacked: the fitted detector on the test split as "
+                 "simulated. Verdict (detectors.evaluation.control_verdict): pass when the control's interval holds "
+                 "0.5 and the cell's attacked AUC lies outside it, fail when the interval excludes 0.5, "
+                 "uninformative when both lie inside, cannot fail for the within-session shuffle where every "
+                 "test session holds the same share of positives (docs/controls.md)")
 TIMINGS_NOTE = "stage times are as recorded when each stage was computed (a resumed stage keeps its original time)"
 
 

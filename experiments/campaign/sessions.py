@@ -4,8 +4,14 @@ Sessions (a command generator, a load and a seed each) are split BY SESSION into
 validation and test. A session's scored windows are its non-overlapping windows (stride 30
 frames) from ``scored_from_s``.
 
-Test sessions: the even-numbered scored windows are the negatives; the odd-numbered ones host
-the injections, so no injected window's clean twin is among the negatives. The hosts are cut
+Test sessions: every other scored window is a negative and the windows between them host the
+injections, so no injected window's clean twin is among the negatives. Which of the two is which
+alternates between a generator x load condition's successive sessions (``flipped``; real logs:
+with the session's index), so each position in a session (the first window after the start from
+rest, the last before the commands end) is a negative in about half of each condition's sessions
+and a host in the others: with the roles fixed, every test session put its negatives at the same
+times, and the zero-magnitude control read that position effect as a tilt (docs/controls.md).
+Every test session keeps floor(n / 2) of its n scored windows as negatives. The hosts are cut
 into ``positives_per_session`` contiguous blocks and every (point, pattern, magnitude) gets one
 host drawn at random from each block, its onset drawn from the window's middle third
 (detectors.windows.draw_onset) and a ramp ending at the window's last frame. Training and
@@ -194,13 +200,25 @@ def _injection(cfg: CampaignConfig, point: str, pattern: str, deg: float, start:
                      end=end, seed=int(rng.integers(2**31 - 1)))
 
 
-def split_windows(split: str, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(negative starts, host starts) of a session's scored windows: for test the even and odd
-    ones (an injected window's clean twin is never a negative); otherwise every scored window
-    hosts injections (its clean windows are taken every ``train_stride`` frames)."""
+def split_windows(split: str, starts: np.ndarray, flip: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(negative starts, host starts) of a session's scored windows: for test every other window
+    (the even-numbered ones the negatives, or with ``flip`` the odd-numbered ones; at most half the
+    windows, so that sessions of equal length hold equal shares; an injected window's clean twin is
+    never a negative); otherwise every scored window hosts injections (its clean windows are taken
+    every ``train_stride`` frames)."""
     if split == "test":
-        return starts[0::2], starts[1::2]
+        first = int(flip)
+        # every session keeps floor(n / 2) negatives, so each holds the same share of positives
+        return starts[first::2][: len(starts) // 2], starts[1 - first::2]
     return starts, starts
+
+
+def flipped(cfg: CampaignConfig, spec: SessionSpec) -> bool:
+    """Whether a twin test session's negatives are its odd-numbered scored windows: sessions cycle
+    through the generator x load conditions (``twin_sessions``), and each condition's successive
+    sessions alternate, so a position in the session is a negative in about half of each
+    condition's sessions (exactly half with an even number of them)."""
+    return (spec.index // (len(cfg.generators) * len(cfg.loads))) % 2 == 1
 
 
 def train_clean_starts(starts: np.ndarray, n_frames: int, stride: int) -> np.ndarray:
@@ -319,10 +337,12 @@ def plan_session(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams) -> 
     commands = session_commands(spec.generator, cfg.duration_s, spec.seed)
     n_frames = int(math.floor((commands.n - 1) / TICKS_PER_S * rate)) // DECIMATION + 1
     starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
-    negatives, hosts = split_windows(spec.split, starts)
+    negatives, hosts = split_windows(spec.split, starts, flipped(cfg, spec))
     piece_ticks = _tick_of_row(WINDOW_SPAN_ROWS - 1, rate) + 2 + tick_count(PIECE_MARGIN_S)
     first_tick = {int(s): max(0, _tick_of_row(DECIMATION * int(s), rate) - 1) for s in hosts.tolist()}
-    hosts = np.array([s for s in hosts.tolist() if first_tick[s] + piece_ticks <= commands.n], np.int64)
+    # a piece starts from the clean run's state at a cut, so a host needs a cut after tick 0
+    hosts = np.array([s for s in hosts.tolist() if first_tick[s] > 0 and first_tick[s] + piece_ticks <= commands.n],
+                     np.int64)
     plan = plan_injections(cfg, spec.split, hosts, rng, params.gains, cfg.points, rate)
     return SessionPlan(commands, rate, n_frames, starts, negatives, hosts, first_tick, piece_ticks, plan)
 
@@ -498,7 +518,7 @@ def data_session(cfg: CampaignConfig, spec: SessionSpec, points: Sequence[str] =
         n_frames = len(tel.time[::k])
         t0 = float(tel.time[0])
         starts = scored_starts(n_frames, int(math.ceil(cfg.scored_from_s * frame_rate(rate) - 1e-9)))
-        negatives, hosts = split_windows(spec.split, starts)
+        negatives, hosts = split_windows(spec.split, starts, spec.index % 2 == 1)
         clean_starts = negatives if spec.split == "test" else train_clean_starts(starts, n_frames, cfg.train_stride)
         cleans.append(windows_both(tel, spec.name, clean_starts))
         empty = empty or windows_both(tel, spec.name, np.zeros(0, np.int64))

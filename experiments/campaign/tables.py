@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from detectors.evaluation import FLOOR_LEVEL
-from experiments.records import CONTROLS, Bound, CampaignReport, Floor, Row
+from experiments.records import CONTROLS, Bound, CampaignReport, ControlAUC, DetectorControls, Floor, Row
 
 #: A floor's bound as the README's Markdown marks it.
 _HTML_MARK = {Bound.EXACT: "", Bound.ABOVE: "&gt; ", Bound.AT_MOST: "&le; "}
@@ -101,17 +101,23 @@ def format_table(report: CampaignReport | dict[str, Any]) -> str:
                           "Clopper-Pearson 95 %)",
                           ["stream/detector", "budget/h", "threshold", "decisions", "expected", "alarms", "rate/h",
                            "95 % CI", "estimable"], budget_rows))
-    ctl = []
-    for det, c in res.controls.items():
-        for name in CONTROLS:
-            e = getattr(c, name)
-            ci = "-" if e.ci is None or e.ci[0] is None else f"[{e.ci[0]:.3f}, {e.ci[1]:.3f}]"
-            verdict = ("pass" if e.passes else "FAIL") if e.retrained else "-"
-            ctl.append([det, name, f"{e.auc:.3f}", ci, "yes" if e.retrained else "no", verdict])
-        ctl.append([det, "attacked", f"{c.attacked.auc:.3f}", "-", "no", "-"])
-    if ctl:
-        out.append(_table("Negative controls (observation stream, every point and pattern pooled)",
-                          ["detector", "control", "AUC", "95 % CI", "retrained", "within 0.05 of 0.5"], ctl))
+    if any(c.cells is not None for c in res.controls.values()):
+        pooled, cells = control_rows(res.controls)
+        out.append(_table("Negative controls, pooled (observation stream; verdict: the control's 95 % interval holds "
+                          "0.5 and the attacked AUC lies outside it)", CONTROL_HEADER, pooled))
+        out.append(_table("Negative controls per cell (AUC [95 % CI] verdict)", CELL_HEADER, cells))
+    else:
+        ctl = []
+        for det, c in res.controls.items():
+            for name in CONTROLS:
+                e = getattr(c, name)
+                ci = "-" if e.ci is None or e.ci[0] is None else f"[{e.ci[0]:.3f}, {e.ci[1]:.3f}]"
+                verdict = ("pass" if e.passes else "FAIL") if e.retrained else "-"
+                ctl.append([det, name, f"{e.auc:.3f}", ci, "yes" if e.retrained else "no", verdict])
+            ctl.append([det, "attacked", f"{c.attacked.auc:.3f}", "-", "no", "-"])
+        if ctl:
+            out.append(_table("Negative controls (observation stream, every point and pattern pooled)",
+                              ["detector", "control", "AUC", "95 % CI", "retrained", "within 0.05 of 0.5"], ctl))
     t, meta = rep.metadata.timings, rep.metadata
     out.append(f"Data generation {t.data_generation_s:.1f} s; this run {t.this_run_wall_s:.1f} s wall; "
                f"{len(meta.resumed)} stage(s) resumed from {meta.output}")
@@ -148,3 +154,34 @@ def main(argv: list[str] | None = None) -> int:
     from experiments.jsonio import table_main
 
     return table_main(argv, "python -m experiments.campaign REPORT.json", readme_table)
+
+
+#: Columns of the pooled controls table (``control_rows``).
+CONTROL_HEADER = ["detector", "control", "AUC", "95 % CI", "retrained", "attacked AUC [95 % CI]", "verdict"]
+#: Columns of the per-cell controls table (``control_rows``).
+CELL_HEADER = ["detector", "cell", "attacked", *CONTROLS]
+
+
+def _ci_text(e: ControlAUC) -> str:
+    return "-" if e.ci is None or e.ci[0] is None or e.ci[1] is None else f"[{e.ci[0]:.3f}, {e.ci[1]:.3f}]"
+
+
+def _entry_text(e: ControlAUC, verdict: bool = True) -> str:
+    """``0.441 [0.287, 0.637] pass``: a control's AUC, interval and (``verdict``) verdict."""
+    auc = "?" if e.auc is None else f"{e.auc:.3f}"
+    return f"{auc} {_ci_text(e)}" + (f" {e.verdict}" if verdict and e.verdict else "")
+
+
+def control_rows(controls: dict[str, DetectorControls]) -> tuple[list[list[str]], list[list[str]]]:
+    """The controls of a report written with verdicts (issue 23) as table rows: pooled
+    (CONTROL_HEADER) and per cell (CELL_HEADER); the terminal and Markdown reports share them."""
+    pooled, cells = [], []
+    for det, c in controls.items():
+        for name in CONTROLS:
+            e = getattr(c, name)
+            pooled.append([det, name, "?" if e.auc is None else f"{e.auc:.3f}", _ci_text(e),
+                           "yes" if e.retrained else "no", _entry_text(c.attacked), e.verdict or "-"])
+        for cell, got in (c.cells or {}).items():
+            cells.append([det, cell, _entry_text(got["attacked"], False),
+                          *(_entry_text(got[n]) if n in got else "-" for n in CONTROLS)])
+    return pooled, cells
