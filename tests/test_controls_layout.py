@@ -157,11 +157,12 @@ def layout_runs(tmp_path_factory) -> dict[str, dict]:
     with pytest.MonkeyPatch.context() as mp:  # only the pieces go through _rows_of
         mp.setattr(sessions_mod, "_rows_of", _noisy_position_rows(sessions_mod._rows_of))
         out["planted"] = run_campaign(LAYOUT, root / "planted").results.controls
+    out["roots"] = {"clean": root / "clean", "planted": root / "planted"}
     return out
 
 
 def test_campaign_layout_has_equal_shares_and_the_shuffle_says_it_cannot_fail(layout_runs):
-    for run in layout_runs.values():
+    for run in (layout_runs["clean"], layout_runs["planted"]):
         for c in run.values():
             assert c.shuffled_labels.verdict == "cannot fail" and c.cells is not None
             assert set(c.cells) == {"A/step", "C/step"}
@@ -185,3 +186,44 @@ def test_planted_piece_artefact_fails_the_zero_magnitude_control_and_the_clean_d
     a_clean = layout_runs["clean"]["consistency"].cells["A/step"]["attacked"].auc
     a_planted = layout_runs["planted"]["consistency"].cells["A/step"]["attacked"].auc
     assert a_clean < 0.6 and a_planted > 0.95, (a_clean, a_planted)
+
+
+def test_pieces_clean_twins_are_the_sessions_own_windows_bit_for_bit(monkeypatch):
+    """The zero-magnitude positives (each host's clean piece, a separately simulated continuation)
+    equal the session's own clean run at the same windows in every channel: no piece artefact, so
+    the zero-magnitude control compares windows that differ only in their position."""
+    from detectors.windows import make_windows
+    from twin.params import TwinParams
+
+    logs = []
+    original = sessions_mod.resample_hold
+
+    def capture(tel, rate, origin=0.0):
+        out = original(tel, rate, origin=origin)
+        logs.append(out)
+        return out
+
+    monkeypatch.setattr(sessions_mod, "resample_hold", capture)
+    spec = next(s for s in twin_sessions(LAYOUT) if s.split == "test" and s.index == 1)
+    sd = sessions_mod.simulate_session(LAYOUT, spec, TwinParams.default(), threads=1)
+    starts = np.array([p.start for p in sessions_mod.plan_session(LAYOUT, spec, TwinParams.default()).plan])
+    own = make_windows(logs[0], spec.name, starts=starts)  # the first log resampled is the clean session's
+    assert len(own) == len(sd.injected_clean) > 0
+    np.testing.assert_array_equal(sd.injected_clean.x, own.x)
+    np.testing.assert_array_equal(sd.injected_clean.aux, own.aux)
+
+
+def test_control_positions_reads_the_stage_store_and_sees_the_planted_pieces(layout_runs):
+    from experiments.control_positions import control_positions
+
+    got = {}
+    for kind, root in layout_runs["roots"].items():
+        report = next(root.glob("eval-*/report.json"))
+        got[kind] = control_positions(report, root, n_boot=50)["detectors"]
+    for kind in got:
+        n_neg = layout_runs[kind]["consistency"].zero_magnitude.n_neg
+        assert got[kind]["consistency"]["hosts_vs_negatives"]["n_neg"] == n_neg
+    # the clean pieces are the sessions' own windows: the host windows sit near chance; the planted
+    # pieces carry their noise into every host window, which the consistency check sees
+    assert abs(got["clean"]["consistency"]["hosts_vs_negatives"]["auc"] - 0.5) < 0.15
+    assert got["planted"]["consistency"]["hosts_vs_negatives"]["auc"] > 0.95
