@@ -232,14 +232,19 @@ def _control_entries(controls: dict[str, DetectorControls]) -> list[tuple[str, s
 
 
 def controls_figure(controls: dict[str, DetectorControls], out: Path, name: str) -> str | None:
-    """The retrained negative controls' AUC with their intervals, against the 0.5 +- 0.05 band."""
+    """The negative controls' AUC with their intervals: against 0.5 (reports with verdicts) or the 0.5 +- 0.05 band
+    (reports written before issue 23)."""
     items = [(f"{det}: {ctl.replace('_', ' ')}", e.auc, e.ci or [None, None], e.retrained)
              for det, ctl, e in _control_entries(controls) if e.auc is not None]
     if not items:
         return None
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.0, 1.0 + 0.22 * len(items)))  # one row per control: labels never overlap
-    ax.axvspan(0.45, 0.55, color="0.9")
+    judged = any(c.cells is not None for c in controls.values())  # issue 23's rule: intervals, not a band
+    if judged:
+        ax.axvline(0.5, color="0.6", ls=":")
+    else:
+        ax.axvspan(0.45, 0.55, color="0.9")
     for i, (_label, auc, ci, retrained) in enumerate(items):
         color = "C0" if retrained else "C3"
         if ci[0] is not None:  # a percentile bootstrap interval need not contain its point estimate: drawn as it is
@@ -252,7 +257,9 @@ def controls_figure(controls: dict[str, DetectorControls], out: Path, name: str)
     lo = min([0.3, *(v for _, auc, ci, _ in items for v in (auc, ci[0]) if v is not None)])
     ax.set_xlim(lo - 0.02, 1.02)
     ax.tick_params(axis="x", labelsize=7)
-    ax.set_title("Circles: retrained, must lie in the grey band; squares: not retrained", fontsize=8)
+    ax.set_title("Circles: retrained; squares: not retrained; a control's interval must hold 0.5 (dotted) and "
+                 "not its detector's attacked AUC" if judged else
+                 "Circles: retrained, must lie in the grey band; squares: not retrained", fontsize=8)
     return _save(fig, out, name)
 
 

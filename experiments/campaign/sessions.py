@@ -6,12 +6,13 @@ frames) from ``scored_from_s``.
 
 Test sessions: every other scored window is a negative and the windows between them host the
 injections, so no injected window's clean twin is among the negatives. Which of the two is which
-alternates between a generator x load condition's successive sessions (``flipped``; real logs:
-with the session's index), so each position in a session (the first window after the start from
-rest, the last before the commands end) is a negative in about half of each condition's sessions
-and a host in the others: with the roles fixed, every test session put its negatives at the same
-times, and the zero-magnitude control read that position effect as a tilt (docs/controls.md).
-Every test session keeps floor(n / 2) of its n scored windows as negatives. The hosts are cut
+alternates between a generator x load condition's successive sessions, the other way round on
+every other load (``flipped``; real logs: with the session's index), so each position in a
+session (the first window after the start from rest, the last before the commands end) is a
+negative in about half of each condition's and each generator's sessions and a host in the
+others: with the roles fixed, every test session put its negatives at the same times, and the
+zero-magnitude control read that position effect as a tilt (docs/controls.md). Every test
+session keeps floor(n / 2) of its n scored windows as negatives. The hosts are cut
 into ``positives_per_session`` contiguous blocks and every (point, pattern, magnitude) gets one
 host drawn at random from each block, its onset drawn from the window's middle third
 (detectors.windows.draw_onset) and a ramp ending at the window's last frame. Training and
@@ -214,11 +215,15 @@ def split_windows(split: str, starts: np.ndarray, flip: bool = False) -> tuple[n
 
 
 def flipped(cfg: CampaignConfig, spec: SessionSpec) -> bool:
-    """Whether a twin test session's negatives are its odd-numbered scored windows: sessions cycle
-    through the generator x load conditions (``twin_sessions``), and each condition's successive
-    sessions alternate, so a position in the session is a negative in about half of each
-    condition's sessions (exactly half with an even number of them)."""
-    return (spec.index // (len(cfg.generators) * len(cfg.loads))) % 2 == 1
+    """Whether a twin test session's negatives are its odd-numbered scored windows. Sessions cycle
+    through the generator x load conditions (``twin_sessions``); the roles alternate between a
+    condition's successive sessions and start the other way round on every other load, so a
+    position in the session (the first window, where the motion starts from rest) is a negative in
+    about half of each condition's sessions and in half of each generator's (the quick and full
+    presets' 12 test sessions: 2 of 3 or 1 of 3 per condition, 3 of 6 per generator, 6 of 12)."""
+    n_gen = len(cfg.generators)
+    repeat, load = spec.index // (n_gen * len(cfg.loads)), (spec.index // n_gen) % len(cfg.loads)
+    return (repeat + load) % 2 == 1
 
 
 def train_clean_starts(starts: np.ndarray, n_frames: int, stride: int) -> np.ndarray:
