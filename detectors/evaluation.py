@@ -12,6 +12,11 @@ Definitions (DESIGN.md):
   grid's last magnitude (``>``); ``Floor`` carries which.
 - ``on_realised``: a magnitude on the nominal grid expressed on another axis measured per grid
   level (the realised deviation), at the same fractional grid position.
+- Jump: neighbouring grid levels whose realised deviations differ by more than ``JUMP_RATIO``
+  (3x; e.g. the servo's runaway once a torque injection passes the DAC soft clip). A floor whose
+  crossing lies inside a jump is a bracket (bound ``in jump``: the two levels, ``in_jump``), and
+  an interval end inside one widens to the gap's edge (``on_realised_end``): interpolating the
+  realised axis across the gap would state a number the grid did not measure (docs/floors.md).
 - Alarm budget: a budget (alarms per procedure hour) divided by the decisions per hour of the
   log's row rate (twin.timebase.decisions_per_hour) is the per-decision false-positive rate. The
   threshold comes from one clean split (calibration), the false-alarm rate is measured on another
@@ -109,19 +114,26 @@ def floor(magnitudes: Sequence[float], values: Sequence[float], level: float = F
 
 
 #: How a floor relates to its value: a crossing inside the grid, at or below its first
-#: magnitude, or above its last (never reached there).
-BOUNDS: tuple[str, ...] = ("=", "<=", ">")
+#: magnitude, above its last (never reached there), or inside a jump of the realised deviation
+#: between two neighbouring levels (a bracket: ``in_jump``).
+BOUNDS: tuple[str, ...] = ("=", "<=", ">", "in jump")
+#: Neighbouring grid levels whose realised deviations differ by more than this factor are a jump:
+#: a floor whose crossing lies between them is a bracket, not an interpolation (``in_jump``).
+JUMP_RATIO = 3.0
 
 
 @dataclass(frozen=True)
 class Floor:
     """A floor on the nominal grid: ``value`` (magnitude units) and ``bound``: ``=`` a crossing
     inside the grid, ``<=`` at or below the grid's first magnitude (the value is that magnitude),
-    ``>`` above the grid's last magnitude (the value is that magnitude; the level is not held)."""
+    ``>`` above the grid's last magnitude (the value is that magnitude; the level is not held),
+    ``in jump`` between two neighbouring levels whose realised deviations jump (``in_jump``): the
+    floor lies in (``value``, ``upper``], the two levels."""
 
     value: float
     bound: str
     kind: str
+    upper: float | None = None
 
 
 def grid_floor(magnitudes: Sequence[float], values: Sequence[float], level: float = FLOOR_LEVEL,
@@ -134,6 +146,61 @@ def grid_floor(magnitudes: Sequence[float], values: Sequence[float], level: floa
     if f == float(m[0]):
         return Floor(f, "<=", kind)
     return Floor(f, "=", kind)
+
+
+def jumps(realised: Sequence[float], ratio: float = JUMP_RATIO) -> list[int]:
+    """Indices ``i`` where the realised deviation per grid level jumps from level ``i - 1`` to
+    level ``i`` by more than ``ratio`` either way (a level at or below zero beside a positive one
+    is a jump; two at or below zero are not)."""
+    r = np.asarray(realised, float)
+    if r.ndim != 1 or not np.isfinite(r).all():
+        raise ValueError(f"jumps: realised must be a finite 1-D array, got shape {r.shape}")
+    if not ratio > 1:
+        raise ValueError(f"jumps: ratio must exceed 1, got {ratio}")
+    out = []
+    for i in range(1, len(r)):
+        a, b = abs(float(r[i - 1])), abs(float(r[i]))
+        lo, hi = min(a, b), max(a, b)
+        if hi > 0 and (lo <= 0 or hi / lo > ratio):
+            out.append(i)
+    return out
+
+
+def in_jump(f: Floor, magnitudes: Sequence[float], realised: Sequence[float], ratio: float = JUMP_RATIO) -> Floor:
+    """``f`` as a bracket (bound ``in jump``, value the lower level, ``upper`` the upper one) when
+    it is a crossing (``=``) strictly between two grid levels whose realised deviations (one per
+    level, e.g. the medians in deg) jump by more than ``ratio`` (``jumps``): there the
+    log-linear interpolation of the realised axis says nothing about where in the gap the floor
+    lies. Any other floor is returned unchanged."""
+    m = _check_grid(np.asarray(magnitudes))
+    r = np.asarray(realised, float)
+    if r.shape != m.shape:
+        raise ValueError(f"in_jump: need one realised value per grid level, got {r.shape} for {m.shape}")
+    if f.bound != "=":
+        return f
+    i = int(np.searchsorted(m, f.value, side="left"))
+    if i == 0 or i >= len(m) or math.isclose(f.value, float(m[i]), rel_tol=1e-12):
+        return f
+    if not jumps(r[i - 1:i + 1], ratio):
+        return f
+    return replace(f, value=float(m[i - 1]), bound="in jump", upper=float(m[i]))
+
+
+def on_realised_end(nominal: float | None, grid: Sequence[float], realised: Sequence[float], side: str,
+                    ratio: float = JUMP_RATIO) -> float | None:
+    """An interval end (``side`` ``lo`` or ``hi``) on the nominal grid expressed on the realised
+    axis: ``on_realised``, except inside a jump (``jumps``), where the end widens to the realised
+    value of the gap's lower level (``lo``) or upper level (``hi``) instead of interpolating."""
+    if side not in ("lo", "hi"):
+        raise ValueError(f"on_realised_end: side {side!r}, expected 'lo' or 'hi'")
+    if nominal is None:
+        return None
+    g = _check_grid(np.asarray(grid))
+    r = np.asarray(realised, float)
+    i = int(np.searchsorted(g, nominal, side="left"))
+    if 0 < i < len(g) and not math.isclose(nominal, float(g[i]), rel_tol=1e-12) and jumps(r[i - 1:i + 1], ratio):
+        return float(r[i - 1] if side == "lo" else r[i])
+    return on_realised(nominal, g, r)
 
 
 def on_realised(nominal: float | None, grid: Sequence[float], realised: Sequence[float]) -> float | None:

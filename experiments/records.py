@@ -56,6 +56,9 @@ class Bound(StrEnum):
     AT_MOST = "<="
     #: above the grid's last magnitude (the value is that magnitude; the level is not held)
     ABOVE = ">"
+    #: between two neighbouring levels whose realised deviations jump by more than 3x
+    #: (detectors.evaluation.in_jump): a bracket, the value the lower level, ``Floor.upper_*`` the upper
+    IN_JUMP = "in jump"
 
 
 class RatioKind(StrEnum):
@@ -63,6 +66,9 @@ class RatioKind(StrEnum):
 
     #: both floors found: the ratio is a number
     EXACT = "="
+    #: a floor in a jump on either side (Bound.IN_JUMP), the other found or in a jump too: the
+    #: ratio is a bracket (``ratio`` its lower end, ``ratio_upper`` its upper end)
+    BRACKET = "bracket"
     #: the twin's floor is at or below the grid's first magnitude: the ratio is an upper bound
     AT_MOST = "<="
     #: the analytic floor is at or below the grid's first magnitude: the ratio is a lower bound
@@ -86,38 +92,61 @@ def _bound(text: str | None) -> Bound | None:
 FLOOR_AXES: tuple[str, ...] = ("deg", "mm", "mm_physical")
 
 
+#: The upper end of a bracket (Bound.IN_JUMP) on the nominal grid and every axis, as ``Floor`` fields.
+UPPER_FIELDS: tuple[str, ...] = ("upper_nominal_deg", *(f"upper_{a}" for a in FLOOR_AXES))
+
+
 @dataclass(frozen=True)
 class Floor:
     """A floor on every axis: the nominal grid (deg) with its ``bound``, the realised reported
     deviation (deg), the tip through the Jacobian (mm) and the physical tip motion (mm); all None
-    when there is no floor to state (a row not evaluated, a budget not estimable)."""
+    when there is no floor to state (a row not evaluated, a budget not estimable). A bracket
+    (``Bound.IN_JUMP``) holds its lower level in those fields and its upper level in ``upper_*``
+    (the floor lies above the lower and at or below the upper); None for any other bound."""
 
     bound: Bound | None = None
     nominal_deg: float | None = None
     deg: float | None = None
     mm: float | None = None
     mm_physical: float | None = None
+    upper_nominal_deg: float | None = None
+    upper_deg: float | None = None
+    upper_mm: float | None = None
+    upper_mm_physical: float | None = None
 
     @property
     def found(self) -> bool:
         """Whether the floor was evaluated (it has a bound)."""
         return self.bound is not None
 
+    @property
+    def bracket(self) -> bool:
+        """Whether the floor is a bracket across a jump (``Bound.IN_JUMP``)."""
+        return self.bound is Bound.IN_JUMP
+
+    def upper(self, axis: str) -> float | None:
+        """The bracket's upper end on ``axis`` (``nominal_deg`` or one of FLOOR_AXES); for a floor
+        that is not a bracket, its value on that axis."""
+        return getattr(self, f"upper_{axis}") if self.bracket else getattr(self, axis)
+
     def to_json(self, prefix: str, order: str = "evaluated") -> dict[str, Any]:
         """The ``prefix_*`` keys of a row: ``evaluated`` order (bound, nominal, axes) as an
         evaluated row writes them, ``placeholder`` order (axes, nominal, bound) as a row or budget
-        written before evaluation has them."""
+        written before evaluation has them; a bracket's ``prefix_upper_*`` keys follow (written
+        only when set, so files from before the brackets read and re-write unchanged)."""
         axes = {f"{prefix}_{a}": getattr(self, a) for a in FLOOR_AXES}
         head = {f"{prefix}_bound": None if self.bound is None else self.bound.value, f"{prefix}_nominal_deg": self.nominal_deg}
+        upper = {f"{prefix}_{k}": getattr(self, k) for k in UPPER_FIELDS}
+        upper = upper if any(v is not None for v in upper.values()) else {}
         if order == "evaluated":
-            return {**head, **axes}
-        return {**axes, f"{prefix}_nominal_deg": self.nominal_deg, f"{prefix}_bound": head[f"{prefix}_bound"]}
+            return {**head, **axes, **upper}
+        return {**axes, f"{prefix}_nominal_deg": self.nominal_deg, f"{prefix}_bound": head[f"{prefix}_bound"], **upper}
 
     @classmethod
     def from_json(cls, d: dict[str, Any], prefix: str) -> Floor:
         """The floor under ``prefix`` in a row or operating point (missing axes read as None)."""
         return cls(_bound(d.get(f"{prefix}_bound")), d.get(f"{prefix}_nominal_deg"),
-                   *(d.get(f"{prefix}_{a}") for a in FLOOR_AXES))
+                   *(d.get(f"{prefix}_{a}") for a in FLOOR_AXES), *(d.get(f"{prefix}_{k}") for k in UPPER_FIELDS))
 
 
 #: Keys of an operating point before its floor, in the order the campaign writes them.

@@ -9,7 +9,10 @@ are found on the nominal grid, which fixes their fractional position between two
 and expressed on each realised axis at that position (detectors.evaluation.on_realised): the
 reported floor is the sustained crossing (the AUC never falls back under 0.9 above it), the
 first crossing is reported beside it, and a floor at a grid edge is a bound (``<=`` the first
-level, ``>`` the last). The bootstrap interval resamples test sessions (needs MIN_CI_SESSIONS).
+level, ``>`` the last). A crossing between two levels whose realised deviation (deg) jumps by
+more than 3x is a bracket (``in jump``: both levels on every axis; detectors.evaluation.in_jump).
+The bootstrap interval resamples test sessions (needs MIN_CI_SESSIONS); an end inside a jump
+widens to the gap's edge (detectors.evaluation.on_realised_end).
 Per alarm budget (thresholds set on clean calibration hours, false alarms measured on clean
 measurement hours): the detection probability per level (injected windows above the threshold)
 and the floor at that budget (90 % detected), when the budget is estimable.
@@ -28,7 +31,9 @@ from detectors.evaluation import (
     bootstrap_floor_ci,
     detection_rates,
     grid_floor,
+    in_jump,
     on_realised,
+    on_realised_end,
 )
 from detectors.evaluation import Floor as GridFloor
 from detectors.windows import WindowSet, concat
@@ -70,9 +75,15 @@ def empty_row(point: str, pattern: str, joint: int, stream: str, detector: str, 
                floor_first=Floor(), ci_deg=[None, None], ci_none_fraction=None, ci_sessions=0, operating_points=[])
 
 
-def _floor(f: GridFloor, grid: np.ndarray, axes: dict[str, np.ndarray]) -> Floor:
-    """A nominal-grid floor (detectors.evaluation.grid_floor) on every axis."""
-    return Floor(Bound(f.bound), f.value, *(on_realised(f.value, grid, axes[a]) for a in FLOOR_AXES))
+def row_floor(f: GridFloor, grid: np.ndarray, axes: dict[str, np.ndarray]) -> Floor:
+    """A nominal-grid floor (detectors.evaluation.grid_floor) on every axis; a crossing inside a
+    jump of the realised deviation (deg axis; detectors.evaluation.in_jump) as a bracket, both
+    grid levels on every axis."""
+    f = in_jump(f, grid, axes["deg"])
+    lower = [on_realised(f.value, grid, axes[a]) for a in FLOOR_AXES]
+    if f.upper is None:
+        return Floor(Bound(f.bound), f.value, *lower)
+    return Floor(Bound(f.bound), f.value, *lower, f.upper, *(on_realised(f.upper, grid, axes[a]) for a in FLOOR_AXES))
 
 
 def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, detector: str, test: SplitSet,
@@ -101,14 +112,14 @@ def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, det
     if n_sessions >= MIN_CI_SESSIONS:
         ci = bootstrap_floor_ci(grid, p_scores, [pos.session[ix] for ix in by_level], neg_scores, neg.session,
                                 n_boot=cfg.n_boot, seed=cfg.seed, kind="sustained")
-        ci_deg = [on_realised(ci.lo, grid, axes["deg"]), on_realised(ci.hi, grid, axes["deg"])]
+        ci_deg = [on_realised_end(ci.lo, grid, axes["deg"], "lo"), on_realised_end(ci.hi, grid, axes["deg"], "hi")]
         none_fraction = ci.none_fraction
     ops = []
     for b in budgets:
         rates, f = None, Floor()
         if b.estimable and b.threshold is not None:
             rates = detection_rates(b.threshold, p_scores)
-            f = _floor(grid_floor(grid, rates, FLOOR_LEVEL, "sustained"), grid, axes)
+            f = row_floor(grid_floor(grid, rates, FLOOR_LEVEL, "sustained"), grid, axes)
         ops.append(OperatingPoint(
             b.budget_per_h, b.threshold, b.clean_decisions, b.calibration_decisions, b.exceedances, b.expected_exceedances,
             b.rate_per_h, None if b.rate_ci is None else list(b.rate_ci), b.estimable, b.reason,
@@ -117,5 +128,5 @@ def evaluate_row(cfg: CampaignConfig, point: str, pattern: str, stream: str, det
                auc_curve=[[float(d), float(a)] for d, a in zip(axes["deg"], aucs)],
                realised_deg_median=axes["deg"].tolist(), realised_mm_median=axes["mm"].tolist(),
                physical_mm_median=axes["mm_physical"].tolist(), n_pos=[len(ix) for ix in by_level], n_neg=len(neg),
-               floor=_floor(sustained, grid, axes), floor_first=_floor(first, grid, axes), ci_deg=ci_deg,
+               floor=row_floor(sustained, grid, axes), floor_first=row_floor(first, grid, axes), ci_deg=ci_deg,
                ci_none_fraction=none_fraction, ci_sessions=n_sessions, operating_points=ops)

@@ -21,12 +21,29 @@ def as_report(report: CampaignReport | dict[str, Any]) -> CampaignReport:
     return report if isinstance(report, CampaignReport) else CampaignReport.from_json(report)
 
 
-def floor_text(f: Floor) -> str:
-    """A floor as text: ``0.012° / 0.018 mm / 0.019 mm phys``, bounds as ``<= x`` or ``> x``."""
+def bracket_text(f: Floor, axis: str) -> str:
+    """A bracket's two ends on ``axis`` (``nominal_deg`` or one of experiments.records.FLOOR_AXES):
+    ``[0.811, 53.9]``."""
+    return f"[{_num(getattr(f, axis))}, {_num(f.upper(axis))}]"
+
+
+def value_text(f: Floor, axis: str = "deg") -> str:
+    """A floor's value on ``axis`` with its bound's mark (``<= x``, ``> x``), a bracket as
+    ``[lo, hi]``; ``none`` without a bound."""
     if f.bound is None:
         return "none"
+    if f.bracket:
+        return bracket_text(f, axis)
     mark = "" if f.bound is Bound.EXACT else f"{f.bound.value} "
-    return f"{mark}{_num(f.deg)}° / {mark}{_num(f.mm)} mm / {mark}{_num(f.mm_physical)} mm phys"
+    return f"{mark}{_num(getattr(f, axis))}"
+
+
+def floor_text(f: Floor) -> str:
+    """A floor as text: ``0.012° / 0.018 mm / 0.019 mm phys``, bounds as ``<= x`` or ``> x``, a
+    bracket across a jump as ``[0.811, 53.9]°`` on each axis."""
+    if f.bound is None:
+        return "none"
+    return f"{value_text(f, 'deg')}° / {value_text(f, 'mm')} mm / {value_text(f, 'mm_physical')} mm phys"
 
 
 def cell(row: Row | None) -> str:
@@ -38,8 +55,11 @@ def cell(row: Row | None) -> str:
     text = floor_text(row.floor)
     first = row.floor_first
     if first.nominal_deg != row.floor.nominal_deg:
-        mark = "" if first.bound is Bound.EXACT else ("None" if first.bound is None else first.bound.value)
-        text += f" (first {mark}{_num(first.deg)}°)"
+        if first.bracket:
+            text += f" (first {bracket_text(first, 'deg')}°)"
+        else:
+            mark = "" if first.bound is Bound.EXACT else ("None" if first.bound is None else first.bound.value)
+            text += f" (first {mark}{_num(first.deg)}°)"
     return text
 
 
@@ -51,6 +71,8 @@ def op_cell(row: Row | None) -> str:
     for op in row.operating_points:
         if not op.estimable:
             v = "n/e"
+        elif op.floor.bracket:
+            v = f"{bracket_text(op.floor, 'deg')}°"
         else:
             mark = "" if op.floor.bound is Bound.EXACT else ("None" if op.floor.bound is None else op.floor.bound.value)
             v = f"{mark}{_num(op.floor.deg)}°"
@@ -85,7 +107,8 @@ def format_table(report: CampaignReport | dict[str, Any]) -> str:
                 ops.append([point, pattern, *(op_cell(_row(rows, stream, d, point, pattern)) for d in dets
                                               if d != "slow_path")])
         out.append(_table(f"Detection floors, {stream} stream (sustained AUC >= {FLOOR_LEVEL:g}; realised reported "
-                          "deviation / tip mm / physical tip mm; <= and > mark the grid's edges)",
+                          "deviation / tip mm / physical tip mm; <= and > mark the grid's edges, [lo, hi] a bracket "
+                          "across a jump of the realised deviation, docs/floors.md)",
                           ["point", "pattern", *dets], body))
         out.append(_table(f"Floors at alarm budgets, {stream} stream (alarms/h: floor; n/e = not estimable)",
                           ["point", "pattern", *[d for d in dets if d != "slow_path"]], ops))
@@ -138,7 +161,10 @@ def readme_table(report: CampaignReport | dict[str, Any], stream: str = "observa
                     cells.append("-" if r is None else r.status)
                     continue
                 f = r.floor
-                cells.append(f"{_HTML_MARK[f.bound]}{_num(f.deg)} / {_num(f.mm)} / {_num(f.mm_physical)}")
+                if f.bracket:
+                    cells.append(" / ".join(bracket_text(f, a) for a in ("deg", "mm", "mm_physical")))
+                else:
+                    cells.append(f"{_HTML_MARK[f.bound]}{_num(f.deg)} / {_num(f.mm)} / {_num(f.mm_physical)}")
             lines.append(f"| {point} | {pattern} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
