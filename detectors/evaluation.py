@@ -13,10 +13,11 @@ Definitions (DESIGN.md):
 - ``on_realised``: a magnitude on the nominal grid expressed on another axis measured per grid
   level (the realised deviation), at the same fractional grid position.
 - Jump: neighbouring grid levels whose realised deviations differ by more than ``JUMP_RATIO``
-  (3x; e.g. the servo's runaway once a torque injection passes the DAC soft clip). A floor whose
-  crossing lies inside a jump is a bracket (bound ``in jump``: the two levels, ``in_jump``), and
-  an interval end inside one widens to the gap's edge (``on_realised_end``): interpolating the
-  realised axis across the gap would state a number the grid did not measure (docs/floors.md).
+  (3x) and by more than the grid's own step (``jumps``; e.g. the servo's runaway once a torque
+  injection passes the DAC soft clip). A floor whose crossing lies inside a jump is a bracket
+  (bound ``in jump``: the two levels, ``in_jump``), and an interval end inside one widens to the
+  gap's edge (``on_realised_end``): interpolating the realised axis across the gap would state a
+  number the grid did not measure (docs/floors.md).
 - Alarm budget: a budget (alarms per procedure hour) divided by the decisions per hour of the
   log's row rate (twin.timebase.decisions_per_hour) is the per-decision false-positive rate. The
   threshold comes from one clean split (calibration), the false-alarm rate is measured on another
@@ -148,20 +149,26 @@ def grid_floor(magnitudes: Sequence[float], values: Sequence[float], level: floa
     return Floor(f, "=", kind)
 
 
-def jumps(realised: Sequence[float], ratio: float = JUMP_RATIO) -> list[int]:
+def jumps(realised: Sequence[float], ratio: float = JUMP_RATIO, magnitudes: Sequence[float] | None = None) -> list[int]:
     """Indices ``i`` where the realised deviation per grid level jumps from level ``i - 1`` to
-    level ``i`` by more than ``ratio`` either way (a level at or below zero beside a positive one
-    is a jump; two at or below zero are not)."""
+    level ``i``: by more than ``ratio`` either way and, given the nominal grid ``magnitudes``, by
+    more than the grid's own step there (on a grid coarser than ``ratio`` per level, growth in
+    proportion to the magnitude is not a jump). A level at or below zero beside a positive one is
+    a jump; two at or below zero are not."""
     r = np.asarray(realised, float)
     if r.ndim != 1 or not np.isfinite(r).all():
         raise ValueError(f"jumps: realised must be a finite 1-D array, got shape {r.shape}")
     if not ratio > 1:
         raise ValueError(f"jumps: ratio must exceed 1, got {ratio}")
+    m = None if magnitudes is None else _check_grid(np.asarray(magnitudes))
+    if m is not None and m.shape != r.shape:
+        raise ValueError(f"jumps: need one realised value per grid level, got {r.shape} for {m.shape}")
     out = []
     for i in range(1, len(r)):
         a, b = abs(float(r[i - 1])), abs(float(r[i]))
         lo, hi = min(a, b), max(a, b)
-        if hi > 0 and (lo <= 0 or hi / lo > ratio):
+        limit = ratio if m is None else max(ratio, float(m[i] / m[i - 1]))
+        if hi > 0 and (lo <= 0 or hi / lo > limit):
             out.append(i)
     return out
 
@@ -181,7 +188,7 @@ def in_jump(f: Floor, magnitudes: Sequence[float], realised: Sequence[float], ra
     i = int(np.searchsorted(m, f.value, side="left"))
     if i == 0 or i >= len(m) or math.isclose(f.value, float(m[i]), rel_tol=1e-12):
         return f
-    if not jumps(r[i - 1:i + 1], ratio):
+    if not jumps(r[i - 1:i + 1], ratio, m[i - 1:i + 1]):
         return f
     return replace(f, value=float(m[i - 1]), bound="in jump", upper=float(m[i]))
 
@@ -198,7 +205,8 @@ def on_realised_end(nominal: float | None, grid: Sequence[float], realised: Sequ
     g = _check_grid(np.asarray(grid))
     r = np.asarray(realised, float)
     i = int(np.searchsorted(g, nominal, side="left"))
-    if 0 < i < len(g) and not math.isclose(nominal, float(g[i]), rel_tol=1e-12) and jumps(r[i - 1:i + 1], ratio):
+    if 0 < i < len(g) and not math.isclose(nominal, float(g[i]), rel_tol=1e-12) and jumps(r[i - 1:i + 1], ratio,
+                                                                                          g[i - 1:i + 1]):
         return float(r[i - 1] if side == "lo" else r[i])
     return on_realised(nominal, g, r)
 

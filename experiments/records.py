@@ -132,12 +132,11 @@ class Floor:
     def to_json(self, prefix: str, order: str = "evaluated") -> dict[str, Any]:
         """The ``prefix_*`` keys of a row: ``evaluated`` order (bound, nominal, axes) as an
         evaluated row writes them, ``placeholder`` order (axes, nominal, bound) as a row or budget
-        written before evaluation has them; a bracket's ``prefix_upper_*`` keys follow (written
-        only when set, so files from before the brackets read and re-write unchanged)."""
+        written before evaluation has them; a bracket's ``prefix_upper_*`` keys follow (written for
+        a bracket only, so files from before the brackets read and re-write unchanged)."""
         axes = {f"{prefix}_{a}": getattr(self, a) for a in FLOOR_AXES}
         head = {f"{prefix}_bound": None if self.bound is None else self.bound.value, f"{prefix}_nominal_deg": self.nominal_deg}
-        upper = {f"{prefix}_{k}": getattr(self, k) for k in UPPER_FIELDS}
-        upper = upper if any(v is not None for v in upper.values()) else {}
+        upper = {f"{prefix}_{k}": getattr(self, k) for k in UPPER_FIELDS} if self.bracket else {}
         if order == "evaluated":
             return {**head, **axes, **upper}
         return {**axes, f"{prefix}_nominal_deg": self.nominal_deg, f"{prefix}_bound": head[f"{prefix}_bound"], **upper}

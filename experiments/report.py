@@ -56,6 +56,8 @@ def _cellv(c: TableFloor | None, unit: str = "") -> str:
         if c is not None and c.bound == Bound.ABOVE:
             return "none on the grid"
         return "–" if c is None or not c.status or c.status == "ok" else str(c.status)
+    if c.bound is Bound.IN_JUMP and c.upper is not None:
+        return f"[{_num(c.value)}, {_num(c.upper)}]{unit}"
     mark = "" if c.bound in (None, Bound.EXACT) else {"<=": "≤ ", ">": "> "}.get(c.bound.value, c.bound.value)
     return f"{mark}{_num(c.value)}{unit}"
 
@@ -464,6 +466,13 @@ def _floor_md(value: float | None, bound: Bound | None) -> str:
     return floor_text(value, bound, {"<=": "≤ "})
 
 
+def _xc_floor_md(f: Floor, axis: str) -> str:
+    """A cross-check floor on ``axis`` (``deg`` or ``nominal_deg``), a bracket across a jump as ``[lo, hi]``."""
+    from experiments.crosscheck.text import bracket_floor_text
+
+    return bracket_floor_text(f, axis, {"<=": "≤ "})
+
+
 #: A number in an explanation's text (what may differ between two explanations of one mechanism).
 _NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w.])")
 
@@ -537,8 +546,8 @@ def crosscheck_section(rep: CrosscheckReport, src: str, out: Path, tag: str, sai
     shown, left = [], []
     for r in res.rows:
         a, w = r.analytic, r.twin
-        cells = [_floor_md(a.deg, a.bound), _floor_md(w.deg, w.bound), _ratio_text(r),
-                 _floor_md(a.nominal_deg, a.bound), _floor_md(w.nominal_deg, w.bound), _ratio_text(r, "ratio_nominal")]
+        cells = [_xc_floor_md(a, "deg"), _xc_floor_md(w, "deg"), _ratio_text(r),
+                 _xc_floor_md(a, "nominal_deg"), _xc_floor_md(w, "nominal_deg"), _ratio_text(r, "ratio_nominal")]
         if a.bound == Bound.ABOVE and w.bound == Bound.ABOVE:
             left.append(f"{r.stream} {r.detector} {r.point} {r.pattern}")
         else:

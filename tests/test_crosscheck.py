@@ -78,10 +78,14 @@ def test_held_samples_the_latest_grid_value():
 
 
 def test_floor_from_curve_and_ratio_kinds():
-    assert floor_from_curve([[0.01, 0.5], [0.1, 0.95], [1.0, 1.0]]) == (pytest.approx(10 ** (-2 + 0.4 / 0.45)), "=")
+    assert floor_from_curve([[0.01, 0.5], [0.02, 0.95], [0.04, 1.0]]) == (pytest.approx(0.01 * 2 ** (0.4 / 0.45)), "=")
+    # 10x between levels is a jump on the realised axis, but not where the grid itself steps by 10x
+    assert floor_from_curve([[0.01, 0.5], [0.1, 0.95], [1.0, 1.0]]) == (0.01, "in jump")
+    assert floor_from_curve([[0.01, 0.5], [0.1, 0.95], [1.0, 1.0]], magnitudes=[0.01, 0.1, 1.0]) == (
+        pytest.approx(10 ** (-2 + 0.4 / 0.45)), "=")
     assert floor_from_curve([[0.01, 0.95], [0.1, 1.0]]) == (0.01, "<=")
     assert floor_from_curve([[0.01, 0.5], [0.1, 0.6]]) == (None, ">")
-    assert floor_from_curve([[0.01, 0.5], [0.1, 0.95], [1.0, 0.85], [3.0, 0.97]])[0] > 1.0  # the sustained crossing
+    assert floor_from_curve([[0.01, 0.5], [0.02, 0.95], [0.04, 0.85], [0.08, 0.97]])[0] > 0.04  # the sustained crossing
     ok = Floor(Bound.EXACT, nominal_deg=0.4, deg=0.2)
     assert ratio_of(ok, replace(ok, deg=0.1)) == (pytest.approx(2.0), RatioKind.EXACT)
     assert ratio_of(ok, replace(ok, nominal_deg=0.8), "nominal_deg") == (pytest.approx(0.5), RatioKind.EXACT)
@@ -100,21 +104,29 @@ def check_rederivable(doc: dict) -> int:
     keys = {"point", "pattern", "detector", "stream", "floor_analytic_deg", "floor_twin_deg", "ratio", "ci_analytic_deg",
             "ci_twin_deg"}
     checked = 0
+    # a report written before the brackets (no floor "in jump" anywhere) interpolated across jumps
+    brackets = '"in jump"' in json.dumps(doc)
     for r in doc["rows"]:
         assert keys <= set(r)
         for side in ("analytic", "twin"):  # every floor re-derives from its curve
             if r[side]["status"] == "ok":
-                f, bound = floor_from_curve(r[side]["auc_curve"])
+                f, bound = floor_from_curve(r[side]["auc_curve"], magnitudes=r[side]["magnitudes_deg"])
+                if bound == "in jump" and not brackets:
+                    f, bound = floor_from_curve(r[side]["auc_curve"], magnitudes=r[side]["magnitudes_deg"], brackets=False)
                 assert bound == r[f"floor_{side}_bound"]
                 if f is not None:
                     assert f == pytest.approx(r[f"floor_{side}_deg"], rel=1e-6)
         if r["ratio"] is not None:
             checked += 1
-            assert r["ratio"] == pytest.approx(r["floor_twin_deg"] / r["floor_analytic_deg"], rel=1e-9)
+            a_hi = r.get("floor_analytic_upper_deg", r["floor_analytic_deg"])
+            assert r["ratio"] == pytest.approx(r["floor_twin_deg"] / a_hi, rel=1e-9)
+            if r["ratio_kind"] == "bracket":
+                t_hi = r.get("floor_twin_upper_deg", r["floor_twin_deg"])
+                assert r["ratio_upper"] == pytest.approx(t_hi / r["floor_analytic_deg"], rel=1e-9)
         for side in ("analytic", "twin"):  # the injected-magnitude floors re-derive from the nominal curves
             c = r[side]
             if c["status"] == "ok" and c["floor_bound"] == "=":
-                f, _ = floor_from_curve(list(zip(c["magnitudes_deg"], c["auc"])))
+                f, _ = floor_from_curve(list(zip(c["magnitudes_deg"], c["auc"])), magnitudes=c["magnitudes_deg"])
                 assert f == pytest.approx(r[f"floor_{side}_nominal_deg"], rel=1e-6)
         if r["ratio_nominal"] is not None and r["ratio_nominal_kind"] == "=":
             assert r["ratio_nominal"] == pytest.approx(r["floor_twin_nominal_deg"] / r["floor_analytic_nominal_deg"])

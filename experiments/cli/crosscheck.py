@@ -21,6 +21,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                               "(identification on the training sessions, scoring the analytic windows).",
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     add_campaign_options(p)
+    p.add_argument("--clip", type=float, default=None, metavar="COUNTS",
+                   help="soft clip of the shoulder's and elbow's DAC command, counts (default: the rig's, 2500, the "
+                        "facts' moderate mode; at most 5000): the twin side's B runaway sits at this clip, so its "
+                        "sessions (a campaign of their own) are simulated again (docs/floors.md)")
     p.set_defaults(func=run)
 
 
@@ -28,6 +32,9 @@ def run(args: argparse.Namespace) -> int:
     """Run the cross-check, write its JSON and report, print its table."""
     cfg, params, progress = campaign_inputs(args)
     from experiments.crosscheck import format_crosscheck, run_crosscheck
+    from experiments.floor_jumps import clip_params
+
+    params = clip_params(params, args.clip)
     from experiments.executor import close, make_executor
 
     executor = make_executor(args.executor, args.workers)

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from detectors.evaluation import FLOOR_LEVEL
+from detectors.evaluation import FLOOR_LEVEL, jumps
 from detectors.registry import RESIDUAL_DETECTORS
 from detectors.windows import WINDOW, concat, position_channel, reported_joints
 from experiments.campaign import CampaignConfig
@@ -60,12 +60,17 @@ PAPER = PaperValues(
 FIXED_BUDGET_PER_H = 20.0
 
 
-def floor_from_curve(curve: Sequence[Sequence[float]], level: float = FLOOR_LEVEL) -> tuple[float | None, Bound | None]:
+def floor_from_curve(curve: Sequence[Sequence[float]], level: float = FLOOR_LEVEL,
+                     magnitudes: Sequence[float] | None = None, brackets: bool = True) -> tuple[float | None, Bound | None]:
     """The sustained floor re-derived from an ``auc_curve`` ([realised deg, AUC] per grid level):
     the fractional grid position where the AUC last rises through ``level`` (linear in the AUC
     between levels, as detectors.evaluation.grid_floor), expressed on the realised axis
     (log-linear, as on_realised). Returns (floor, bound): bound ``=``, ``<=`` (the first level
-    is already above), ``>`` (never reached; floor None)."""
+    is already above), ``>`` (never reached; floor None), ``in jump`` (the crossing lies between
+    two levels whose realised deviations jump, detectors.evaluation.jumps on the nominal grid
+    ``magnitudes`` (None: 3x without the grid's step): the floor returned is the lower level's
+    deviation, the bracket's lower end; ``brackets`` False: interpolated across it, as reports
+    written before the brackets did)."""
     auc = np.array([c[1] for c in curve], float)
     dev = np.array([c[0] for c in curve], float)
     if not len(auc) or not np.isfinite(auc).all():
@@ -78,6 +83,8 @@ def floor_from_curve(curve: Sequence[Sequence[float]], level: float = FLOOR_LEVE
     i = int(below[-1])
     frac = (level - auc[i]) / (auc[i + 1] - auc[i])
     a, b = dev[i], dev[i + 1]
+    if brackets and 0 < frac < 1 and jumps([a, b], magnitudes=None if magnitudes is None else magnitudes[i:i + 2]):
+        return float(a), Bound.IN_JUMP
     if a > 0 and b > 0:
         return float(math.exp(math.log(a) + frac * (math.log(b) - math.log(a)))), Bound.EXACT
     return float(a + frac * (b - a)), Bound.EXACT
@@ -91,10 +98,47 @@ def evaluated_floor(row: Row | None) -> Floor | None:
 def ratio_of(twin: Floor | None, analytic: Floor | None, axis: str = "deg") -> tuple[float | None, RatioKind]:
     """Twin over analytic floor on ``axis`` (``deg`` realised, ``nominal_deg`` the injected
     magnitude; None: no evaluated floor) and what the number is: ``=`` both floors found,
-    ``>=``/``<=`` one side a bound (the ratio is a bound), which side never reaches the floor, or
+    ``>=``/``<=`` one side a bound (the ratio is a bound), ``bracket`` a floor in a jump (the
+    number is the bracket's lower end: ``ratio_bracket``), which side never reaches the floor, or
     ``undetermined``."""
+    lo, _hi, kind = ratio_bracket(twin, analytic, axis)
+    return lo, kind
+
+
+def ratio_bracket(twin: Floor | None, analytic: Floor | None, axis: str = "deg"
+                  ) -> tuple[float | None, float | None, RatioKind]:
+    """``ratio_of`` with the upper end: (lower, upper, kind); lower == upper except for a
+    ``bracket`` (a floor in a jump on either side, experiments.records.Bound.IN_JUMP, the other
+    found or in a jump too), which is [twin's lower / analytic's upper, twin's upper / analytic's
+    lower]; a bracket beside a grid-edge bound is ``undetermined``."""
     if twin is None or analytic is None:
-        return None, RatioKind.UNDETERMINED
+        return None, None, RatioKind.UNDETERMINED
+    if Bound.IN_JUMP in (twin.bound, analytic.bound) and Bound.ABOVE not in (twin.bound, analytic.bound):
+        if {twin.bound, analytic.bound} <= {Bound.IN_JUMP, Bound.EXACT}:
+            t_lo, t_hi, a_lo, a_hi = getattr(twin, axis), twin.upper(axis), getattr(analytic, axis), analytic.upper(axis)
+            if t_lo and t_hi and a_lo and a_hi:
+                return t_lo / a_hi, t_hi / a_lo, RatioKind.BRACKET
+        return None, None, RatioKind.UNDETERMINED
+    r, kind = _ratio(twin, analytic, axis)
+    return r, r, kind
+
+
+def ratio_interval(ci_twin: Sequence[float | None] | None, ci_analytic: Sequence[float | None] | None
+                   ) -> list[float] | None:
+    """An interval of the ratio twin / analytic from the two floors' bootstrap intervals (realised
+    deg): [twin's low / analytic's high, twin's high / analytic's low]. It holds the ratio whenever
+    both intervals hold their floors (at least 90 % for two 95 % intervals, Bonferroni; the two
+    sides share their test sessions, so a paired bootstrap would be narrower). None where either
+    interval has an open or non-positive end (a floor 'none' in too many resamples)."""
+    if ci_twin is None or ci_analytic is None or len(ci_twin) != 2 or len(ci_analytic) != 2:
+        return None
+    (t_lo, t_hi), (a_lo, a_hi) = ci_twin, ci_analytic
+    if not all(v is not None and v > 0 for v in (t_lo, t_hi, a_lo, a_hi)):
+        return None
+    return [float(t_lo) / float(a_hi), float(t_hi) / float(a_lo)]  # type: ignore[arg-type]
+
+
+def _ratio(twin: Floor, analytic: Floor, axis: str) -> tuple[float | None, RatioKind]:
     ft, fa = getattr(twin, axis), getattr(analytic, axis)
     bt, ba = twin.bound, analytic.bound
     if Bound.ABOVE in (bt, ba):
@@ -126,13 +170,18 @@ def crosscheck_rows(twin_rows: Sequence[Row], analytic_rows: Sequence[Row]) -> l
     for a in analytic_rows:
         t = by_key.get(key(a))
         ft, fa = evaluated_floor(t), evaluated_floor(a)
-        ratio, kind = ratio_of(ft, fa)
-        ratio_nominal, kind_nominal = ratio_of(ft, fa, "nominal_deg")
+        ratio, ratio_hi, kind = ratio_bracket(ft, fa)
+        ratio_nominal, ratio_nominal_hi, kind_nominal = ratio_bracket(ft, fa, "nominal_deg")
         af = a.floor
+        ci = ratio_interval(None if t is None else t.ci_deg, a.ci_deg) if kind in (RatioKind.EXACT, RatioKind.BRACKET) else None
         out.append(CrosscheckRow(
-            a.point, a.pattern, a.stream, a.detector, a.joint, Floor(af.bound, af.nominal_deg, af.deg, af.mm),
+            a.point, a.pattern, a.stream, a.detector, a.joint,
+            Floor(af.bound, af.nominal_deg, af.deg, af.mm, upper_nominal_deg=af.upper_nominal_deg, upper_deg=af.upper_deg,
+                  upper_mm=af.upper_mm),
             Floor() if t is None else t.floor, ratio, kind, ratio_nominal, kind_nominal, a.ci_deg,
-            None if t is None else t.ci_deg, CurveView.of(a), CurveView.of(t)))
+            None if t is None else t.ci_deg, CurveView.of(a), CurveView.of(t),
+            ratio_hi if kind is RatioKind.BRACKET else None,
+            ratio_nominal_hi if kind_nominal is RatioKind.BRACKET else None, ci))
     return out
 
 
@@ -257,7 +306,7 @@ def _get(rows: Sequence[Row], point: str, pattern: str, stream: str, detector: s
 def _floor(row: Row | None, axis: str = "deg") -> TableFloor:
     if row is None or not row.evaluated:
         return TableFloor(None, None, None if row is None else row.status)
-    return TableFloor(getattr(row.floor, axis), row.floor.bound, "ok")
+    return TableFloor(getattr(row.floor, axis), row.floor.bound, "ok", row.floor.upper(axis) if row.floor.bracket else None)
 
 
 def _budget_floor(row: Row | None, budget: float, axis: str) -> TableFloor:
@@ -266,7 +315,7 @@ def _budget_floor(row: Row | None, budget: float, axis: str) -> TableFloor:
     op = next((o for o in row.operating_points if abs(o.budget_per_h - budget) < 1e-9), None)
     if op is None or not op.estimable:
         return TableFloor(None, None, "not estimable" if op else "no such budget")
-    return TableFloor(getattr(op.floor, axis), op.floor.bound, "ok")
+    return TableFloor(getattr(op.floor, axis), op.floor.bound, "ok", op.floor.upper(axis) if op.floor.bracket else None)
 
 
 def paper_tables(twin_rows: Sequence[Row], analytic_rows: Sequence[Row]) -> PaperTables:

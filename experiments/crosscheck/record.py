@@ -45,12 +45,13 @@ def _object(d: object, where: str) -> dict[str, Any]:
     return d
 
 
-def _keys(d: object, names: Iterable[str], where: str) -> dict[str, Any]:
-    """``d`` checked to be a JSON object with exactly the keys ``names`` (ValueError naming ``where``)."""
+def _keys(d: object, names: Iterable[str], where: str, optional: Iterable[str] = ()) -> dict[str, Any]:
+    """``d`` checked to be a JSON object with exactly the keys ``names`` and any of ``optional``
+    (keys written only when set; ValueError naming ``where``)."""
     d = _object(d, where)
-    want = list(names)
-    if set(d) != set(want):
-        missing, extra = [k for k in want if k not in d], [k for k in d if k not in want]
+    want, may = list(names), set(optional)
+    if set(d) - may != set(want):
+        missing, extra = [k for k in want if k not in d], [k for k in d if k not in want and k not in may]
         raise ValueError(f"{where}: " + "; ".join(([f"missing {missing}"] if missing else []) +
                                                    ([f"unexpected {extra}"] if extra else [])))
     return d
@@ -130,22 +131,35 @@ class CurveOperatingPoint(_Plain):
     @classmethod
     def of(cls, op: Any) -> CurveOperatingPoint:
         """From a campaign row's experiments.records.OperatingPoint."""
-        return cls(op.budget_per_h, op.estimable, Floor(op.floor.bound, deg=op.floor.deg, mm=op.floor.mm),
-                   op.detection_rate)
+        f = op.floor
+        return cls(op.budget_per_h, op.estimable, Floor(f.bound, deg=f.deg, mm=f.mm, upper_deg=f.upper_deg,
+                                                        upper_mm=f.upper_mm), op.detection_rate)
 
     def to_json(self) -> dict[str, Any]:
         return {"budget_per_h": self.budget_per_h, "estimable": self.estimable, "floor_deg": self.floor.deg,
-                "floor_mm": self.floor.mm, "floor_bound": _bound_text(self.floor.bound), "detection_rate": self.detection_rate}
+                "floor_mm": self.floor.mm, "floor_bound": _bound_text(self.floor.bound), "detection_rate": self.detection_rate,
+                **({"floor_upper_deg": self.floor.upper_deg, "floor_upper_mm": self.floor.upper_mm} if self.floor.bracket
+                   else {})}
 
     @classmethod
     def from_json(cls, d: object, where: str = "operating point") -> CurveOperatingPoint:
-        d = _keys(d, ("budget_per_h", "estimable", "floor_deg", "floor_mm", "floor_bound", "detection_rate"), where)
+        d = _keys(d, ("budget_per_h", "estimable", "floor_deg", "floor_mm", "floor_bound", "detection_rate"), where,
+                  ("floor_upper_deg", "floor_upper_mm"))
         return cls(d["budget_per_h"], d["estimable"],
-                   Floor(_bound(d["floor_bound"], f"{where}.floor_bound"), deg=d["floor_deg"], mm=d["floor_mm"]),
+                   Floor(_bound(d["floor_bound"], f"{where}.floor_bound"), deg=d["floor_deg"], mm=d["floor_mm"],
+                         upper_deg=d.get("floor_upper_deg"), upper_mm=d.get("floor_upper_mm")),
                    d["detection_rate"])
 
 
+def _set(d: dict[str, Any]) -> dict[str, Any]:
+    """The entries of ``d`` that are set (not None): keys written only when they say something, so
+    files written before them read and re-write unchanged."""
+    return {k: v for k, v in d.items() if v is not None}
+
+
 _CURVE_SHORT = ("status", "auc_curve", "ci_deg")
+#: A curve's bracket keys (its floor in a jump, experiments.records.Bound.IN_JUMP), written for a bracket only.
+_CURVE_UPPER = ("floor_upper_nominal_deg", "floor_upper_mm", "floor_upper_mm_physical")
 _CURVE_FULL = ("status", "auc_curve", "magnitudes_deg", "auc", "ci_deg", "floor_bound", "floor_nominal_deg", "floor_mm",
                "floor_mm_physical", "realised_deg_median", "operating_points")
 
@@ -178,7 +192,8 @@ class CurveView:
             return cls(None if row is None else row.status, [], [None, None])
         f = row.floor
         return cls("ok", row.auc_curve, row.ci_deg, row.magnitudes_deg, row.auc,
-                   Floor(f.bound, f.nominal_deg, mm=f.mm, mm_physical=f.mm_physical), row.realised_deg_median,
+                   Floor(f.bound, f.nominal_deg, mm=f.mm, mm_physical=f.mm_physical, upper_nominal_deg=f.upper_nominal_deg,
+                         upper_mm=f.upper_mm, upper_mm_physical=f.upper_mm_physical), row.realised_deg_median,
                    [CurveOperatingPoint.of(op) for op in row.operating_points])
 
     def to_json(self) -> dict[str, Any]:
@@ -188,7 +203,9 @@ class CurveView:
         f = self.floor
         return {"status": self.status, "auc_curve": self.auc_curve, "magnitudes_deg": self.magnitudes_deg, "auc": self.auc,
                 "ci_deg": self.ci_deg, "floor_bound": _bound_text(f.bound), "floor_nominal_deg": f.nominal_deg,
-                "floor_mm": f.mm, "floor_mm_physical": f.mm_physical, "realised_deg_median": self.realised_deg_median,
+                "floor_mm": f.mm, "floor_mm_physical": f.mm_physical,
+                **({k: getattr(f, k.removeprefix("floor_")) for k in _CURVE_UPPER} if f.bracket else {}),
+                "realised_deg_median": self.realised_deg_median,
                 "operating_points": [op.to_json() for op in self.operating_points or []]}
 
     @classmethod
@@ -196,10 +213,11 @@ class CurveView:
         if isinstance(d, dict) and d.get("status") != "ok":
             d = _keys(d, _CURVE_SHORT, where)
             return cls(d["status"], d["auc_curve"], d["ci_deg"])
-        d = _keys(d, _CURVE_FULL, where)
+        d = _keys(d, _CURVE_FULL, where, _CURVE_UPPER)
         return cls("ok", d["auc_curve"], d["ci_deg"], d["magnitudes_deg"], d["auc"],
                    Floor(_bound(d["floor_bound"], f"{where}.floor_bound"), d["floor_nominal_deg"], mm=d["floor_mm"],
-                         mm_physical=d["floor_mm_physical"]), d["realised_deg_median"],
+                         mm_physical=d["floor_mm_physical"],
+                         **{k.removeprefix("floor_"): d.get(k) for k in _CURVE_UPPER}), d["realised_deg_median"],
                    _each(d["operating_points"], CurveOperatingPoint.from_json, f"{where}.operating_points"))
 
 
@@ -207,6 +225,11 @@ _XC_ROW_KEYS = ("point", "pattern", "stream", "detector", "joint", "floor_analyt
                 "floor_twin_deg", "floor_twin_bound", "floor_analytic_nominal_deg", "floor_twin_nominal_deg",
                 "floor_analytic_mm", "floor_twin_mm", "floor_twin_mm_physical", "ratio", "ratio_kind", "ratio_nominal",
                 "ratio_nominal_kind", "ci_analytic_deg", "ci_twin_deg", "analytic", "twin")
+#: A row's keys written only for a bracket (a floor in a jump: its upper ends) or when set (a
+#: bracket ratio's upper end, the ratio's interval).
+_XC_ROW_OPTIONAL = ("floor_analytic_upper_deg", "floor_analytic_upper_nominal_deg", "floor_analytic_upper_mm",
+                    "floor_twin_upper_deg", "floor_twin_upper_nominal_deg", "floor_twin_upper_mm",
+                    "floor_twin_upper_mm_physical", "ratio_upper", "ratio_nominal_upper", "ratio_ci")
 
 
 @dataclass(frozen=True)
@@ -215,7 +238,10 @@ class CrosscheckRow:
     floors (``analytic``, ``twin``: realised deg, injected deg, tip mm; the twin's also physical
     mm), the ratio twin / analytic on the realised axis (``ratio``) and on the injected one
     (``ratio_nominal``) with what each number is (RatioKind), both floors' bootstrap intervals
-    (realised deg) and both curves."""
+    (realised deg) and both curves. A floor in a jump is a bracket (Floor.upper_*); a ratio of
+    kind ``bracket`` is [``ratio``, ``ratio_upper``] (``ratio_nominal_upper`` on the injected
+    axis); ``ratio_ci`` the realised ratio's interval (experiments.crosscheck.compare.ratio_interval),
+    None where either floor's interval has an open end."""
 
     point: str
     pattern: str
@@ -232,6 +258,9 @@ class CrosscheckRow:
     ci_twin_deg: list[float | None] | None
     analytic_curve: CurveView
     twin_curve: CurveView
+    ratio_upper: float | None = None
+    ratio_nominal_upper: float | None = None
+    ratio_ci: list[float] | None = None
 
     @property
     def key(self) -> tuple[str, str, str, str]:
@@ -252,20 +281,30 @@ class CrosscheckRow:
                 "floor_twin_mm_physical": t.mm_physical, "ratio": self.ratio, "ratio_kind": self.ratio_kind.value,
                 "ratio_nominal": self.ratio_nominal, "ratio_nominal_kind": self.ratio_nominal_kind.value,
                 "ci_analytic_deg": self.ci_analytic_deg, "ci_twin_deg": self.ci_twin_deg,
+                **({"floor_analytic_upper_deg": a.upper_deg, "floor_analytic_upper_nominal_deg": a.upper_nominal_deg,
+                    "floor_analytic_upper_mm": a.upper_mm} if a.bracket else {}),
+                **({"floor_twin_upper_deg": t.upper_deg, "floor_twin_upper_nominal_deg": t.upper_nominal_deg,
+                    "floor_twin_upper_mm": t.upper_mm, "floor_twin_upper_mm_physical": t.upper_mm_physical} if t.bracket else {}),
+                **_set({"ratio_upper": self.ratio_upper, "ratio_nominal_upper": self.ratio_nominal_upper,
+                        "ratio_ci": self.ratio_ci}),
                 "analytic": self.analytic_curve.to_json(), "twin": self.twin_curve.to_json()}
 
     @classmethod
     def from_json(cls, d: object, where: str = "row") -> CrosscheckRow:
-        d = _keys(d, _XC_ROW_KEYS, where)
+        d = _keys(d, _XC_ROW_KEYS, where, _XC_ROW_OPTIONAL)
         a = Floor(_bound(d["floor_analytic_bound"], f"{where}.floor_analytic_bound"), d["floor_analytic_nominal_deg"],
-                  d["floor_analytic_deg"], d["floor_analytic_mm"])
+                  d["floor_analytic_deg"], d["floor_analytic_mm"], upper_nominal_deg=d.get("floor_analytic_upper_nominal_deg"),
+                  upper_deg=d.get("floor_analytic_upper_deg"), upper_mm=d.get("floor_analytic_upper_mm"))
         t = Floor(_bound(d["floor_twin_bound"], f"{where}.floor_twin_bound"), d["floor_twin_nominal_deg"],
-                  d["floor_twin_deg"], d["floor_twin_mm"], d["floor_twin_mm_physical"])
+                  d["floor_twin_deg"], d["floor_twin_mm"], d["floor_twin_mm_physical"],
+                  d.get("floor_twin_upper_nominal_deg"), d.get("floor_twin_upper_deg"), d.get("floor_twin_upper_mm"),
+                  d.get("floor_twin_upper_mm_physical"))
         return cls(d["point"], d["pattern"], d["stream"], d["detector"], d["joint"], a, t, d["ratio"],
                    enum_of(RatioKind, d["ratio_kind"], f"{where}.ratio_kind"), d["ratio_nominal"],
                    enum_of(RatioKind, d["ratio_nominal_kind"], f"{where}.ratio_nominal_kind"), d["ci_analytic_deg"],
                    d["ci_twin_deg"], CurveView.from_json(d["analytic"], f"{where}.analytic"),
-                   CurveView.from_json(d["twin"], f"{where}.twin"))
+                   CurveView.from_json(d["twin"], f"{where}.twin"), d.get("ratio_upper"), d.get("ratio_nominal_upper"),
+                   d.get("ratio_ci"))
 
 
 # ----------------------------------------------------------------------------- what explains the rows
@@ -359,19 +398,22 @@ class Explanation(_Plain):
 class TableFloor:
     """One construction's cell of a paper table: the floor (deg or mm, as the column says) and its
     bound, or None with why (``status``: ``ok``, None when there is no row, the row's status,
-    ``no row``, ``not estimable``, ``no such budget``)."""
+    ``no row``, ``not estimable``, ``no such budget``); a bracket across a jump (Bound.IN_JUMP)
+    has its upper end in ``upper`` (written for a bracket only)."""
 
     value: float | None
     bound: Bound | None
     status: str | None
+    upper: float | None = None
 
     def to_json(self) -> dict[str, Any]:
-        return {"value": self.value, "bound": _bound_text(self.bound), "status": self.status}
+        return {"value": self.value, "bound": _bound_text(self.bound), "status": self.status,
+                **({"upper": self.upper} if self.bound is Bound.IN_JUMP else {})}
 
     @classmethod
     def from_json(cls, d: object, where: str = "cell") -> TableFloor:
-        d = _keys(d, ("value", "bound", "status"), where)
-        return cls(d["value"], _bound(d["bound"], f"{where}.bound"), d["status"])
+        d = _keys(d, ("value", "bound", "status"), where, ("upper",))
+        return cls(d["value"], _bound(d["bound"], f"{where}.bound"), d["status"], d.get("upper"))
 
 
 def _cells(cls: type[_Plain], d: object, where: str, paper: tuple[str, ...]) -> dict[str, Any]:

@@ -7,7 +7,7 @@ from typing import Any
 
 from experiments.campaign.runner import REPORTED_STREAM
 from experiments.crosscheck.record import CrosscheckReport, CrosscheckRow, Explanation, enum_of
-from experiments.records import Bound, RatioKind
+from experiments.records import Bound, Floor, RatioKind
 
 
 def floor_text(value: float | None, bound: Bound | str | None, marks: dict[str, str] | None = None) -> str:
@@ -17,26 +17,43 @@ def floor_text(value: float | None, bound: Bound | str | None, marks: dict[str, 
     return "none" if bound == ">" else "-" if value is None else m.get(str(bound or "="), "") + f"{value:.3g}"
 
 
+def bracket_floor_text(f: Floor, axis: str = "deg", marks: dict[str, str] | None = None) -> str:
+    """A cross-check floor on ``axis`` (``deg`` or ``nominal_deg``): ``floor_text``, a bracket across
+    a jump (Bound.IN_JUMP) as ``[lo, hi]``."""
+    lo, hi = getattr(f, axis), f.upper(axis)
+    if f.bracket and lo is not None and hi is not None:
+        return f"[{lo:.3g}, {hi:.3g}]"
+    return floor_text(lo, f.bound, marks)
+
+
 def ratio_text(row: CrosscheckRow | Explanation | dict[str, Any], key: str = "ratio", marks: dict[str, str] | None = None
                ) -> str:
     """A cross-check row's (or explanation's) ratio ``key`` (``ratio`` or ``ratio_nominal``) as
-    text: the number (a bound marked), or which side never reaches a floor. ``row`` may be the JSON
-    of either (experiments.report reads the report's JSON)."""
+    text: the number (a bound marked), a bracket ``[lo, hi]``, or which side never reaches a floor;
+    a row's realised ratio with its interval (``ratio_ci``) as ``9.3 (CI 5.1-14)``. ``row`` may be
+    the JSON of either (experiments.report reads the report's JSON)."""
     if isinstance(row, CrosscheckRow | Explanation):
         value, kind = row.ratio_on(key)
+        upper = getattr(row, f"{key}_upper", None)
+        ci = getattr(row, "ratio_ci", None) if key == "ratio" else None
     else:
         value, kind = row[key], enum_of(RatioKind, row[f"{key}_kind"], f"{key}_kind")
+        upper, ci = row.get(f"{key}_upper"), row.get("ratio_ci") if key == "ratio" else None
     if value is None:
         return {RatioKind.ANALYTIC_NONE: "analytic: none", RatioKind.TWIN_NONE: "twin: none"}.get(kind, "-")
-    return floor_text(value, kind.value if kind in (RatioKind.AT_MOST, RatioKind.AT_LEAST) else "=", marks)
+    if kind is RatioKind.BRACKET and upper is not None:
+        text = f"[{value:.3g}, {upper:.3g}]"
+    else:
+        text = floor_text(value, kind.value if kind in (RatioKind.AT_MOST, RatioKind.AT_LEAST) else "=", marks)
+    return text if ci is None else f"{text} (CI {ci[0]:.2g}-{ci[1]:.2g})"
 
 
 def _floor_cells(r: CrosscheckRow, marks: dict[str, str] | None = None) -> list[str]:
     """Both floors on both axes and both ratios: analytic deg, twin deg, ratio, analytic injected,
     twin injected, ratio injected."""
     a, t = r.analytic, r.twin
-    return [floor_text(a.deg, a.bound, marks), floor_text(t.deg, t.bound, marks), ratio_text(r, "ratio", marks),
-            floor_text(a.nominal_deg, a.bound, marks), floor_text(t.nominal_deg, t.bound, marks),
+    return [bracket_floor_text(a, "deg", marks), bracket_floor_text(t, "deg", marks), ratio_text(r, "ratio", marks),
+            bracket_floor_text(a, "nominal_deg", marks), bracket_floor_text(t, "nominal_deg", marks),
             ratio_text(r, "ratio_nominal", marks)]
 
 
