@@ -307,6 +307,75 @@ def bootstrap_floor_ci(
     )
 
 
+@dataclass(frozen=True)
+class RatioCI:
+    """A bootstrap interval of a ratio of two floors on their realised axes; None: the end lies
+    among resamples where either floor is none."""
+
+    lo: float | None
+    hi: float | None
+    n_boot: int
+    none_fraction: float  #: share of resamples where either floor is none
+
+
+def _realised_ends(nominal: float, grid: np.ndarray, realised: np.ndarray) -> tuple[float, float]:
+    """A nominal floor on the realised axis as (low, high): one value, or a jump's two edges."""
+    return on_realised_end(nominal, grid, realised, "lo") or 0.0, on_realised_end(nominal, grid, realised, "hi") or 0.0
+
+
+def bootstrap_ratio_ci(
+    magnitudes: Sequence[float],
+    num: tuple[Sequence[np.ndarray], Sequence[np.ndarray], Sequence[float]],
+    den: tuple[Sequence[np.ndarray], Sequence[np.ndarray], Sequence[float]],
+    neg_scores: tuple[np.ndarray, np.ndarray],
+    neg_sessions: np.ndarray,
+    n_boot: int = 200,
+    seed: int = 0,
+    confidence: float = 0.95,
+    level: float = FLOOR_LEVEL,
+    kind: str = "sustained",
+) -> RatioCI:
+    """Percentile interval of floor(num) / floor(den) on their realised axes, the two floors
+    resampled TOGETHER: each resample draws sessions with replacement (as ``bootstrap_floor_ci``)
+    and takes the same draw for both constructions, which share their sessions (a cross-check
+    scores both on the same test sessions). ``num`` and ``den``: (positive scores per magnitude,
+    their sessions per magnitude, realised value per magnitude, fixed); ``neg_scores``: the clean
+    scores under each construction's detector (num's, den's), on windows of ``neg_sessions``.
+    A floor inside a jump of its realised axis counts as its bracket: the interval's low end is
+    taken over num's low edge / den's high edge, its high end over the reverse (``on_realised_end``)."""
+    if n_boot < 1 or not 0 < confidence < 1:
+        raise ValueError(f"bootstrap_ratio_ci: need n_boot >= 1 and 0 < confidence < 1, got {n_boot}, {confidence}")
+    m = _check_grid(np.asarray(magnitudes))
+    sides = []
+    for name, (ps, ss, real) in (("num", num), ("den", den)):
+        if len(ps) != len(m) or len(ss) != len(m) or len(real) != len(m):
+            raise ValueError(f"bootstrap_ratio_ci: {name} needs scores, sessions and a realised value per magnitude")
+        sides.append(([np.asarray(p, float) for p in ps], [np.asarray(x) for x in ss], np.asarray(real, float)))
+    nsess = np.asarray(neg_sessions)
+    negs = [np.asarray(n, float) for n in neg_scores]
+    units = sorted(set(nsess.tolist()).union(*[set(x.tolist()) for _, ss, _ in sides for x in ss]), key=str)
+    rng = np.random.default_rng(seed)
+    low, high = np.full(n_boot, np.inf), np.full(n_boot, np.inf)
+    for b in range(n_boot):
+        drawn = rng.integers(len(units), size=len(units))
+        counts: dict[object, int] = {}
+        for k in drawn.tolist():
+            counts[units[k]] = counts.get(units[k], 0) + 1
+        ends = []
+        for (ps, ss, real), neg in zip(sides, negs):
+            n_b = _resample(neg, nsess, counts)
+            p_b = [_resample(p, x, counts) for p, x in zip(ps, ss)]
+            f = None if len(n_b) == 0 or any(len(p) == 0 for p in p_b) else floor(m, auc_curve(p_b, n_b), level, kind)
+            ends.append(None if f is None else _realised_ends(f, m, real))
+        if ends[0] is None or ends[1] is None or min(ends[1]) <= 0:
+            continue
+        low[b], high[b] = ends[0][0] / ends[1][1], ends[0][1] / ends[1][0]
+    alpha = (1 - confidence) / 2
+    lo = float(np.quantile(low, alpha, method="inverted_cdf"))
+    hi = float(np.quantile(high, 1 - alpha, method="inverted_cdf"))
+    return RatioCI(None if np.isinf(lo) else lo, None if np.isinf(hi) else hi, n_boot, float(np.isinf(low).mean()))
+
+
 def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, row_rate_hz: float) -> np.ndarray:
     """Indices of a greedy set of non-overlapping windows per session (each starts at least one
     window of a log at ``row_rate_hz`` after the previous kept one, less half a frame), so the kept

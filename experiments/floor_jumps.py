@@ -4,7 +4,9 @@
 ``brackets``: a committed floors report's rows re-read with the jump rule: each row's floor from
 its own curve (nominal grid, AUC, realised medians) through the campaign's row code
 (experiments.campaign.rows.row_floor, detectors.evaluation.in_jump), so the floors the current
-code writes from those curves, beside the floor the file states. Nothing is simulated.
+code writes from those curves, beside the floor the file states. ``crosscheck``: the same for a
+committed cross-check's two sides, with the ratios as brackets and the realised ratio's interval.
+Nothing is simulated.
 
 ``scan``: the twin's own trial path (twin.trial.run_trials, the batched engine, the shipped
 parameters) at nominal B magnitudes between two grid levels, bisected (geometric midpoints) in the
@@ -29,15 +31,17 @@ import itertools
 import json
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from detectors.evaluation import FLOOR_LEVEL, grid_floor, jumps
+from detectors.evaluation import FLOOR_LEVEL, grid_floor, in_jump, jumps, on_realised
 from experiments.campaign.rows import row_floor
 from experiments.campaign.sessions import session_commands
-from experiments.records import CampaignReport, Floor
+from experiments.crosscheck.record import CrosscheckReport
+from experiments.records import Bound, CampaignReport, Floor
 from twin.injection import Injection, nominal_magnitude, servo_joint_stiffness
 from twin.params import TwinParams
 from twin.rig import Rig
@@ -115,6 +119,72 @@ def brackets_text(report: CampaignReport) -> str:
             f"{b.stated_deg:.3g}"
         lines.append(f"| {b.point} | {b.pattern} | {b.stream} | {b.detector} | {stated} | [{f.deg:.3g}, {f.upper_deg:.3g}] "
                      f"| [{f.nominal_deg:.3g}, {f.upper_nominal_deg:.3g}] | [{f.mm:.3g}, {f.upper_mm:.3g}] |")
+    return "\n".join(lines)
+
+
+def curve_floor(grid: Sequence[float], auc: Sequence[float], realised: Sequence[float]) -> Floor:
+    """The sustained floor of one curve on the nominal grid and the realised axis (deg), a
+    bracket inside a jump (the row code's rule, on the two axes a cross-check row keeps)."""
+    g = np.asarray(grid, float)
+    r = np.asarray(realised, float)
+    f = in_jump(grid_floor(g, auc, FLOOR_LEVEL, "sustained"), g, r)
+    upper = {} if f.upper is None else {"upper_nominal_deg": f.upper, "upper_deg": on_realised(f.upper, g, r)}
+    return Floor(Bound(f.bound), f.value, on_realised(f.value, g, r), **upper)
+
+
+def crosscheck_brackets(report: CrosscheckReport, stream: str = "observation") -> list[dict[str, Any]]:
+    """Every row of a committed cross-check (``stream``) whose floors the jump rule makes a
+    bracket, or that has a ratio: both floors re-derived from their curves (``curve_floor``), the
+    ratio on both axes as a bracket where one is (experiments.crosscheck.compare.ratio_bracket),
+    the ratio stated in the file, and the realised ratio's interval from the file's two floor
+    intervals (experiments.crosscheck.compare.ratio_interval; those intervals were converted to
+    the realised axis by interpolation, across a jump too, in files from before the brackets)."""
+    from experiments.crosscheck.compare import ratio_bracket, ratio_interval
+
+    out = []
+    for r in report.rows:
+        if r.stream != stream or not (r.analytic_curve.evaluated and r.twin_curve.evaluated):
+            continue
+        sides = {}
+        for name, c in (("analytic", r.analytic_curve), ("twin", r.twin_curve)):
+            sides[name] = curve_floor(c.magnitudes_deg or [], c.auc or [], c.realised_deg_median or [])
+        lo, hi, kind = ratio_bracket(sides["twin"], sides["analytic"])
+        lo_n, hi_n, kind_n = ratio_bracket(sides["twin"], sides["analytic"], "nominal_deg")
+        if lo is None and lo_n is None:
+            continue
+        out.append({"point": r.point, "pattern": r.pattern, "detector": r.detector, "analytic": sides["analytic"],
+                    "twin": sides["twin"], "ratio": [lo, hi], "ratio_kind": kind.value, "ratio_nominal": [lo_n, hi_n],
+                    "ratio_nominal_kind": kind_n.value, "stated_ratio": r.ratio, "stated_ratio_nominal": r.ratio_nominal,
+                    "ratio_ci": ratio_interval(r.ci_twin_deg, r.ci_analytic_deg)})
+    return out
+
+
+def crosscheck_text(report: CrosscheckReport) -> str:
+    """``crosscheck_brackets`` as Markdown (docs/floors.md quotes it)."""
+    def floor(f: Floor, axis: str) -> str:
+        if f.bound is Bound.ABOVE:
+            return "none"
+        v = getattr(f, axis)
+        return f"[{v:.3g}, {f.upper(axis):.3g}]" if f.bracket else ("&le; " if f.bound is Bound.AT_MOST else "") + f"{v:.3g}"
+
+    def ratio(pair: list[float | None], kind: str) -> str:
+        lo, hi = pair
+        if lo is None:
+            return "-"
+        return f"[{lo:.3g}, {hi:.3g}]" if kind == "bracket" else ("" if kind == "=" else f"{kind} ") + f"{lo:.3g}"
+
+    def num(x: float | None) -> str:
+        return "-" if x is None else f"{x:.3g}"
+
+    lines = ["| point | pattern | detector | analytic, realised deg | twin, realised deg | ratio (stated) | ratio's interval "
+             "| analytic, injected deg | twin, injected deg | ratio injected (stated) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for x in crosscheck_brackets(report):
+        ci = "-" if x["ratio_ci"] is None else f"{x['ratio_ci'][0]:.2g}-{x['ratio_ci'][1]:.2g}"
+        lines.append(f"| {x['point']} | {x['pattern']} | {x['detector']} | {floor(x['analytic'], 'deg')} | "
+                     f"{floor(x['twin'], 'deg')} | {ratio(x['ratio'], x['ratio_kind'])} ({num(x['stated_ratio'])}) | {ci} | "
+                     f"{floor(x['analytic'], 'nominal_deg')} | {floor(x['twin'], 'nominal_deg')} | "
+                     f"{ratio(x['ratio_nominal'], x['ratio_nominal_kind'])} ({num(x['stated_ratio_nominal'])}) |")
     return "\n".join(lines)
 
 
@@ -248,6 +318,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("brackets", help="a floors report's jumps and the floors they make brackets (Markdown)")
     b.add_argument("report")
+    x = sub.add_parser("crosscheck", help="a cross-check report's floors and ratios re-read with the jump rule (Markdown)")
+    x.add_argument("report")
     s = sub.add_parser("scan", help="bisect a jump of B's realised deviation through the twin")
     s.add_argument("lo_deg", type=float)
     s.add_argument("hi_deg", type=float)
@@ -264,6 +336,9 @@ def main(argv: list[str] | None = None) -> int:
         if not isinstance(rep.record, CampaignReport):
             raise SystemExit(f"{args.report}: not a floors report of the typed layout")
         print(brackets_text(rep.record))
+        return 0
+    if args.cmd == "crosscheck":
+        print(crosscheck_text(CrosscheckReport.load(args.report)))
         return 0
     out = scan(args.lo_deg, args.hi_deg, args.pattern, args.clip, args.max_levels, threads=args.threads)
     out = {"command": " ".join(["python -m experiments.floor_jumps", *sys.argv[1:]] if argv is None else
@@ -284,5 +359,5 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-__all__ = ["ClipParams", "RowBracket", "ScanLevel", "brackets", "brackets_text", "clip_deg", "clip_params", "main", "scan",
-           "scan_level"]
+__all__ = ["ClipParams", "RowBracket", "ScanLevel", "brackets", "brackets_text", "clip_deg", "clip_params",
+           "crosscheck_brackets", "crosscheck_text", "curve_floor", "main", "scan", "scan_level"]

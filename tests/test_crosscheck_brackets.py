@@ -81,3 +81,30 @@ def test_a_table_cell_keeps_its_upper_end_only_when_set():
     cell = TableFloor(0.811, Bound.IN_JUMP, "ok", 53.9)
     assert TableFloor.from_json(cell.to_json()) == cell
 
+
+
+def test_the_paired_ratio_interval_of_c_is_one(tmp_path, monkeypatch):
+    """C is the same edit on both sides: resampled together, a resample's ratio is 1 (the two
+    floors' own intervals divided crosswise say 0.27-3.7 on the committed full run)."""
+    import sys
+
+    import experiments.crosscheck.compare as compare
+    from experiments.crosscheck import run_crosscheck
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_crosscheck import TINY
+
+    monkeypatch.setattr(compare, "MIN_CI_SESSIONS", 1)  # the tiny campaign has fewer test sessions than a CI needs
+    rep = run_crosscheck(replace(TINY, n_boot=50), tmp_path)
+    c_rows = [r for r in rep.rows if r.point == "C" and r.ratio_kind is RatioKind.EXACT]
+    # exactly 1 where no resample's floor falls into a jump (the tiny grid steps 10x, so some do:
+    # there a resample's ratio is a bracket of the jump's two levels, and the interval widens)
+    assert any(r.ratio_ci == [pytest.approx(1.0), pytest.approx(1.0)] for r in c_rows)
+    assert all(r.ratio_ci[0] <= 1 + 1e-9 and (r.ratio_ci[1] is None or r.ratio_ci[1] >= 1 - 1e-9) for r in c_rows)
+    others = [r for r in rep.rows if r.point != "C" and r.ratio_kind in (RatioKind.EXACT, RatioKind.BRACKET)]
+    assert others and all(r.ratio_ci is not None for r in others)
+    for r in others:  # the interval holds the ratio, or overlaps the bracket
+        lo, hi = r.ratio_ci
+        if None not in (lo, hi):
+            assert lo <= (r.ratio_upper or r.ratio) and r.ratio <= hi
+    assert CrosscheckRow.from_json(others[0].to_json()) == others[0]

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from detectors.evaluation import grid_floor, in_jump, jumps, on_realised, on_realised_end
+from detectors.evaluation import auc_curve, bootstrap_ratio_ci, floor, grid_floor, in_jump, jumps, on_realised, on_realised_end
 from experiments.campaign.rows import row_floor
 from experiments.campaign.tables import cell, floor_text, op_cell
 from experiments.records import Bound, Floor, OperatingPoint, Row
@@ -108,3 +108,40 @@ def test_tables_print_a_bracket_as_its_two_ends():
     assert cell(_row(f, first=earlier)).endswith(f"(first {earlier.deg:.3g}°)")
     assert cell(_row(earlier, first=f)).endswith("(first [0.81, 53.9]°)")
     assert op_cell(_row(f, op_floor=f)) == "20:[0.81, 53.9]°"
+
+
+def _sides(gain_num: float, gain_den: float, n_sessions: int = 12, per: int = 20, seed: int = 0):
+    """Scores per magnitude for two constructions on the same sessions: injected ~ N(gain * m, 1)
+    plus a session offset shared by both (what a paired bootstrap keeps), clean the same windows."""
+    rng = np.random.default_rng(seed)
+    mags = np.geomspace(0.05, 1.6, 6)
+    offset = rng.normal(0, 0.5, n_sessions)
+    sess = np.repeat(np.arange(n_sessions), per)
+    neg = rng.normal(0, 1, len(sess)) + offset[sess]
+    noise = [rng.normal(0, 1, len(sess)) for _ in mags]
+    num = ([gain_num * m + z + offset[sess] for m, z in zip(mags, noise)], [sess] * len(mags), list(mags))
+    den = ([gain_den * m + z + offset[sess] for m, z in zip(mags, noise)], [sess] * len(mags), list(mags))
+    return mags, num, den, neg, sess
+
+
+def test_a_paired_ratio_interval_is_exactly_one_for_the_same_construction():
+    mags, num, den, neg, sess = _sides(4.0, 4.0)
+    ci = bootstrap_ratio_ci(mags, num, den, (neg, neg), sess, n_boot=100)
+    assert (ci.lo, ci.hi) == (pytest.approx(1.0), pytest.approx(1.0)) and ci.none_fraction == 0.0
+
+
+def test_a_paired_ratio_interval_holds_the_ratio_of_the_two_floors():
+    mags, num, den, neg, sess = _sides(4.0, 8.0)  # num needs twice the magnitude
+    ci = bootstrap_ratio_ci(mags, num, den, (neg, neg), sess, n_boot=200)
+    point = floor(mags, auc_curve(num[0], neg), kind="sustained") / floor(mags, auc_curve(den[0], neg), kind="sustained")
+    assert ci.lo < point < ci.hi and ci.lo > 1.3 and ci.hi < 3.0
+
+
+def test_a_paired_ratio_interval_widens_to_a_jumps_edges():
+    mags, num, den, neg, sess = _sides(4.0, 8.0)
+    realised = np.array(num[2]) * np.where(np.arange(len(mags)) >= 4, 50.0, 1.0)  # a runaway above the 4th level
+    jumped = bootstrap_ratio_ci(mags, (num[0], num[1], list(realised)), den, (neg, neg), sess, n_boot=200)
+    smooth = bootstrap_ratio_ci(mags, num, den, (neg, neg), sess, n_boot=200)
+    assert jumped.lo <= smooth.lo and jumped.hi > 10 * smooth.hi
+    with pytest.raises(ValueError, match="num needs"):
+        bootstrap_ratio_ci(mags, (num[0][:3], num[1], num[2]), den, (neg, neg), sess)

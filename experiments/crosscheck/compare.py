@@ -9,11 +9,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from detectors.evaluation import FLOOR_LEVEL, jumps
+from detectors.evaluation import FLOOR_LEVEL, bootstrap_ratio_ci, jumps
 from detectors.registry import RESIDUAL_DETECTORS
 from detectors.windows import WINDOW, concat, position_channel, reported_joints
 from experiments.campaign import CampaignConfig
-from experiments.campaign.runner import REPORTED_STREAM
+from experiments.campaign.config import MIN_CI_SESSIONS
+from experiments.campaign.runner import REPORTED_STREAM, SplitSet
 from experiments.campaign.sessions import SessionData, SessionSpec
 from experiments.crosscheck.record import (
     CommandStreamCell,
@@ -159,9 +160,37 @@ def _ratio(twin: Floor, analytic: Floor, axis: str) -> tuple[float | None, Ratio
     return r, RatioKind.UNDETERMINED
 
 
-def crosscheck_rows(twin_rows: Sequence[Row], analytic_rows: Sequence[Row]) -> list[CrosscheckRow]:
+def paired_ratio_ci(cfg: CampaignConfig, point: str, pattern: str, twin: SplitSet, twin_pos: np.ndarray, analytic: SplitSet,
+                    analytic_pos: np.ndarray, neg: np.ndarray) -> list[float | None] | None:
+    """The bootstrap interval of one row's realised ratio twin / analytic, both floors resampled
+    with the same session draws (detectors.evaluation.bootstrap_ratio_ci; the campaign's
+    ``n_boot`` and ``seed``, the sustained floor): the windows of (``point``, ``pattern``) per
+    grid level on each side (as experiments.campaign.rows.evaluate_row selects them), their
+    realised medians (deg, fixed), the campaign's negatives (``neg``: their scores, the same under
+    both constructions). None when a level has no windows or fewer than MIN_CI_SESSIONS sessions."""
+    grid = cfg.magnitudes_deg
+    sides = []
+    for s, pos_scores in ((twin, twin_pos), (analytic, analytic_pos)):
+        sel = (s.injected.point == point) & (s.injected.pattern == pattern) & (s.level >= 0)
+        by_level = [np.flatnonzero(sel & (s.level == i)) for i in range(len(grid))]
+        if any(len(ix) == 0 for ix in by_level):
+            return None
+        sides.append(([pos_scores[ix] for ix in by_level], [s.injected.session[ix] for ix in by_level],
+                      [float(np.median(s.injected.deviation_deg[ix])) for ix in by_level]))
+    sessions = set(analytic.clean.session.tolist()) | {x for ss in sides[0][1] for x in ss.tolist()}
+    if len(sessions) < MIN_CI_SESSIONS:
+        return None
+    ci = bootstrap_ratio_ci(grid, sides[0], sides[1], (neg, neg), analytic.clean.session, n_boot=cfg.n_boot,
+                            seed=cfg.seed)
+    return [ci.lo, ci.hi]
+
+
+def crosscheck_rows(twin_rows: Sequence[Row], analytic_rows: Sequence[Row],
+                    ratio_cis: dict[tuple[str, str, str, str], list[float | None]] | None = None) -> list[CrosscheckRow]:
     """One row per (point, pattern, stream, detector) of the analytic construction: both floors,
-    the ratios, both CIs and curves."""
+    the ratios (a bracket where a floor lies in a jump), both CIs and curves, and the realised
+    ratio's paired bootstrap interval from ``ratio_cis`` (``paired_ratio_ci`` by key) where the
+    ratio is a number or a bracket."""
     def key(r: Row) -> tuple[str, str, str, str]:
         return r.point, r.pattern, r.stream, r.detector
 
@@ -173,7 +202,7 @@ def crosscheck_rows(twin_rows: Sequence[Row], analytic_rows: Sequence[Row]) -> l
         ratio, ratio_hi, kind = ratio_bracket(ft, fa)
         ratio_nominal, ratio_nominal_hi, kind_nominal = ratio_bracket(ft, fa, "nominal_deg")
         af = a.floor
-        ci = ratio_interval(None if t is None else t.ci_deg, a.ci_deg) if kind in (RatioKind.EXACT, RatioKind.BRACKET) else None
+        ci = (ratio_cis or {}).get(key(a)) if kind in (RatioKind.EXACT, RatioKind.BRACKET) else None
         out.append(CrosscheckRow(
             a.point, a.pattern, a.stream, a.detector, a.joint,
             Floor(af.bound, af.nominal_deg, af.deg, af.mm, upper_nominal_deg=af.upper_nominal_deg, upper_deg=af.upper_deg,

@@ -240,8 +240,10 @@ class CrosscheckRow:
     (``ratio_nominal``) with what each number is (RatioKind), both floors' bootstrap intervals
     (realised deg) and both curves. A floor in a jump is a bracket (Floor.upper_*); a ratio of
     kind ``bracket`` is [``ratio``, ``ratio_upper``] (``ratio_nominal_upper`` on the injected
-    axis); ``ratio_ci`` the realised ratio's interval (experiments.crosscheck.compare.ratio_interval),
-    None where either floor's interval has an open end."""
+    axis); ``ratio_ci`` the realised ratio's paired bootstrap interval (both floors resampled with
+    the same session draws, experiments.crosscheck.compare.paired_ratio_ci; an end None where it
+    lies among resamples in which either floor is none), None where the ratio is neither a number
+    nor a bracket or the report predates it."""
 
     point: str
     pattern: str
@@ -260,7 +262,7 @@ class CrosscheckRow:
     twin_curve: CurveView
     ratio_upper: float | None = None
     ratio_nominal_upper: float | None = None
-    ratio_ci: list[float] | None = None
+    ratio_ci: list[float | None] | None = None
 
     @property
     def key(self) -> tuple[str, str, str, str]:

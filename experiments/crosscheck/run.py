@@ -29,6 +29,7 @@ from experiments.crosscheck.compare import (
     example_trials,
     explain,
     millimetres,
+    paired_ratio_ci,
     paper_tables,
 )
 from experiments.crosscheck.construction import data_analytic_session, identify_model, training_logs, twin_analytic_session
@@ -87,17 +88,29 @@ def model_stage(store: StageStore, cfg: CampaignConfig, camp: CampaignSide, spec
 
 
 def _analytic_rows(cfg: CampaignConfig, camp: CampaignSide, stream: str, name: str, test: SplitSet,
-                   points: list[str]) -> list[Row]:
+                   points: list[str], twin_test: SplitSet | None = None) -> tuple[list[Row], dict[tuple[str, str, str, str],
+                                                                                        list[float | None]]]:
     """The analytic windows' rows of one (stream, detector), scored by the campaign's fitted
-    detector against the campaign's negatives and budgets (``test``: the campaign's split_sets)."""
+    detector against the campaign's negatives and budgets (``test``: the campaign's split_sets),
+    and, given the twin's test windows (``twin_test``), each row's paired bootstrap interval of
+    the realised ratio twin / analytic (experiments.crosscheck.compare.paired_ratio_ci) by key."""
     sp = detector_spec(name)
     path = camp.stages.model(stream, name)
     if not sp.applies_to(stream) or not path.is_file():
-        return []
+        return [], {}
     det = sp.load(path)
     neg, pos = det.score(test.clean), det.score(test.injected)
     budgets = camp.budgets(stream, name)
-    return [evaluate_row(cfg, p, q, stream, name, test, neg, pos, budgets) for p in points for q in cfg.patterns]
+    rows = [evaluate_row(cfg, p, q, stream, name, test, neg, pos, budgets) for p in points for q in cfg.patterns]
+    cis: dict[tuple[str, str, str, str], list[float | None]] = {}
+    if twin_test is not None:
+        twin_pos = det.score(twin_test.injected)
+        for p in points:
+            for q in cfg.patterns:
+                ci = paired_ratio_ci(cfg, p, q, twin_test, twin_pos, test, pos, neg)
+                if ci is not None:
+                    cis[(p, q, stream, name)] = ci
+    return rows, cis
 
 
 def _twin_side(sd: SessionData) -> SessionData:
@@ -144,16 +157,20 @@ def run_crosscheck(cfg: CampaignConfig, out: str | Path, data: str | Path | None
     t0 = time.perf_counter()
     points = [p for p in ANALYTIC_POINTS if data is not None or p in cfg.points]
     analytic_rows: list[Row] = []
+    ratio_cis: dict[tuple[str, str, str, str], list[float | None]] = {}
     for stream in cfg.streams:
         test = split_sets(list(zip(tests, analytic_sd)), "test", stream)
         if test is None:
             raise ValueError(f"campaign {cfg.name}: no test sessions to cross-check")
+        twin_test = split_sets(list(zip(tests, twin_sd)), "test", stream) if data is None else None
         for name in (d for d in cfg.detectors if d in PAPER_DETECTORS):
-            analytic_rows += _analytic_rows(cfg, camp, stream, name, test, points)
+            rows_, cis = _analytic_rows(cfg, camp, stream, name, test, points, twin_test)
+            analytic_rows += rows_
+            ratio_cis.update(cis)
             say(f"analytic rows {stream}/{name}")
     t_eval = time.perf_counter() - t0
     twin_rows = [r for r in camp.rows if r.point in points and r.detector in PAPER_DETECTORS] if data is None else []
-    rows = crosscheck_rows(twin_rows, analytic_rows)
+    rows = crosscheck_rows(twin_rows, analytic_rows, ratio_cis)
     if data is not None:
         rows = [replace(r, ratio_kind=RatioKind.NO_TWIN) for r in rows]
     ratios = deviation_ratios(twin_sd, analytic_sd, cfg.magnitudes_deg, points, cfg.patterns) if data is None else []

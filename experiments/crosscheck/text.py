@@ -45,7 +45,10 @@ def ratio_text(row: CrosscheckRow | Explanation | dict[str, Any], key: str = "ra
         text = f"[{value:.3g}, {upper:.3g}]"
     else:
         text = floor_text(value, kind.value if kind in (RatioKind.AT_MOST, RatioKind.AT_LEAST) else "=", marks)
-    return text if ci is None else f"{text} (CI {ci[0]:.2g}-{ci[1]:.2g})"
+    if ci is None:
+        return text
+    lo, hi = ("none" if v is None else f"{v:.2g}" for v in ci)
+    return f"{text} (CI {lo}-{hi})"
 
 
 def _floor_cells(r: CrosscheckRow, marks: dict[str, str] | None = None) -> list[str]:
