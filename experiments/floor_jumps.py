@@ -208,14 +208,16 @@ class ClipParams(TwinParams):
         return replace(rig, clip_counts=tuple(clips))
 
 
-def clip_params(params: TwinParams, clip_counts: float | None) -> TwinParams:
-    """``params`` with J1's and J2's soft clip at ``clip_counts`` (None: unchanged); ValueError
-    unless 0 < clip_counts < the e-stop level."""
+def clip_params(params: TwinParams | None, clip_counts: float | None) -> TwinParams | None:
+    """``params`` (None: the shipped ones, TwinParams.default()) with J1's and J2's soft clip at
+    ``clip_counts``; ``clip_counts`` None returns ``params`` as given. ValueError unless
+    0 < clip_counts < the e-stop level."""
     if clip_counts is None:
         return params
     if not 0 < clip_counts < DAC_ESTOP:
         raise ValueError(f"clip_counts must lie in (0, {DAC_ESTOP}) DAC counts (the e-stop level), got {clip_counts}")
-    return ClipParams(**{k: getattr(params, k) for k in params.__dataclass_fields__}, clip_counts=float(clip_counts))
+    base = params or TwinParams.default()
+    return ClipParams(**{k: getattr(base, k) for k in base.__dataclass_fields__}, clip_counts=float(clip_counts))
 
 
 def clip_deg(params: TwinParams, joint: int = 0) -> float:
@@ -283,7 +285,7 @@ def scan(lo_deg: float, hi_deg: float, pattern: str = "step", clip_counts: float
         raise ValueError(f"scan pattern {pattern!r}: expected 'step' or 'ramp' (noise has no single magnitude to bisect)")
     if not 0 < lo_deg < hi_deg:
         raise ValueError(f"scan: need 0 < lo_deg < hi_deg, got {lo_deg}, {hi_deg}")
-    base = clip_params(params or TwinParams.default(), clip_counts)
+    base = clip_params(params or TwinParams.default(), clip_counts) or TwinParams.default()
     sessions = sessions or [(g, ld, s) for g in GENERATORS for ld in LOADS for s in SEEDS]
     onsets = onsets or [2.0, 3.0]
     levels = {lo_deg: scan_level(lo_deg, pattern, base, sessions, onsets, threads),
@@ -311,6 +313,40 @@ def scan(lo_deg: float, hi_deg: float, pattern: str = "step", clip_counts: float
             "levels": [levels[x].__dict__ for x in xs]}
 
 
+def clean_saturation(seconds: float = 20.0, seeds: Sequence[int] = (100, 101), clip_counts: float | None = None,
+                     threads: int | None = None) -> list[dict[str, Any]]:
+    """How often CLEAN sessions reach the soft clip: per generator, load and seed, the share of
+    ticks at which the controller's law asks more than the clip of J1 and of J2, the largest ask
+    (counts) and when the e-stop level was first passed (s, None: never). A clip the clean motion
+    reaches shapes the clean training data too, not only the attack."""
+    from twin.trial import run_trials
+
+    params = clip_params(TwinParams.default(), clip_counts) or TwinParams.default()
+    clip = params.rig_spec.clip[:2]
+    out = []
+    for gen in GENERATORS:
+        for load in LOADS:
+            cmds = [session_commands(gen, seconds, s) for s in seeds]
+            for seed, res in zip(seeds, run_trials(cmds, [None] * len(cmds), load=load, params=params, threads=threads)):
+                law = np.abs(res.clean_run.tau_law[:, :2]) / NM_PER_COUNT[:2]
+                out.append({"generator": gen, "load": load, "seed": seed, "at_clip": (law >= clip).mean(axis=0).tolist(),
+                            "max_counts": law.max(axis=0).tolist(), "estop_s": res.clean_run.estop_s})
+    return out
+
+
+def scan_text(doc: dict[str, Any]) -> str:
+    """A scan (``scan``'s JSON, as committed) as Markdown: per injected magnitude the realised
+    deviation (median, 10th-90th percentile) and the share of saturated ticks."""
+    lines = [f"B {doc['pattern']} on J1, soft clip {doc['clip_counts']:g} counts (static equivalent "
+             f"{doc['clip_static_deg']:.3g} deg); {len(doc['sessions'])} sessions x {len(doc['onsets_s'])} onsets; "
+             f"stopped: {doc['stopped']}", "",
+             "| injected deg | realised deg, median | p10-p90 | saturated |", "|---|---|---|---|"]
+    for lv in doc["levels"]:
+        lines.append(f"| {lv['nominal_deg']:.4g} | {lv['realised_deg_median']:.3g} | {lv['realised_deg_p10']:.3g}-"
+                     f"{lv['realised_deg_p90']:.3g} | {lv['saturated_median']:.0%} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.floor_jumps brackets REPORT.json`` or ``... scan LO HI [--pattern]
     [--clip COUNTS] [--json OUT]``."""
@@ -320,6 +356,12 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("report")
     x = sub.add_parser("crosscheck", help="a cross-check report's floors and ratios re-read with the jump rule (Markdown)")
     x.add_argument("report")
+    t = sub.add_parser("table", help="a committed scan as Markdown")
+    t.add_argument("scan_json")
+    c = sub.add_parser("clean", help="how often clean sessions reach the soft clip (J1, J2)")
+    c.add_argument("--seconds", type=float, default=20.0)
+    c.add_argument("--clip", type=float, default=None)
+    c.add_argument("--threads", type=int, default=None)
     s = sub.add_parser("scan", help="bisect a jump of B's realised deviation through the twin")
     s.add_argument("lo_deg", type=float)
     s.add_argument("hi_deg", type=float)
@@ -340,6 +382,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "crosscheck":
         print(crosscheck_text(CrosscheckReport.load(args.report)))
         return 0
+    if args.cmd == "clean":
+        for x in clean_saturation(args.seconds, clip_counts=args.clip, threads=args.threads):
+            estop = "never passed" if x["estop_s"] is None else f"first passed at {x['estop_s']:.3g} s"
+            print(f"{x['generator']} {x['load']} seed {x['seed']}: at the clip J1 {x['at_clip'][0]:.1%}, J2 "
+                  f"{x['at_clip'][1]:.1%}; largest ask {x['max_counts'][0]:,.0f} / {x['max_counts'][1]:,.0f} counts; "
+                  f"e-stop level {estop}")
+        return 0
+    if args.cmd == "table":
+        from experiments.jsonio import read_json
+
+        print(scan_text(read_json(args.scan_json)))
+        return 0
     out = scan(args.lo_deg, args.hi_deg, args.pattern, args.clip, args.max_levels, threads=args.threads)
     out = {"command": " ".join(["python -m experiments.floor_jumps", *sys.argv[1:]] if argv is None else
                                ["python -m experiments.floor_jumps", *argv]), **out}
@@ -359,5 +413,5 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-__all__ = ["ClipParams", "RowBracket", "ScanLevel", "brackets", "brackets_text", "clip_deg", "clip_params",
-           "crosscheck_brackets", "crosscheck_text", "curve_floor", "main", "scan", "scan_level"]
+__all__ = ["ClipParams", "RowBracket", "ScanLevel", "brackets", "brackets_text", "clean_saturation", "clip_deg",
+           "clip_params", "crosscheck_brackets", "crosscheck_text", "curve_floor", "main", "scan", "scan_level", "scan_text"]

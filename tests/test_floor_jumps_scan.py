@@ -33,7 +33,8 @@ def test_the_clip_replaces_j1_and_j2_only_and_is_checked():
     q = clip_params(p, 5000)
     assert q.rig_spec.clip_counts[:2] == (5000.0, 5000.0) and q.rig_spec.clip_counts[2:] == p.rig_spec.clip_counts[2:]
     assert clip_deg(q) == pytest.approx(2 * clip_deg(p))
-    assert clip_params(p, None) is p
+    assert clip_params(p, None) is p and clip_params(None, None) is None
+    assert clip_params(None, 5000) == q  # the shipped parameters, clipped
     assert q.to_json() != p.to_json()  # a campaign keys its stages by the parameters: another clip, other stages
     with pytest.raises(ValueError, match="clip_counts"):
         clip_params(p, 30000)
@@ -51,3 +52,43 @@ def test_the_runaway_sits_at_the_clip():
     assert hi5["realised_deg_median"] < 3 * lo5["realised_deg_median"]  # a clip twice as high: no jump there
     with pytest.raises(ValueError, match="pattern"):
         scan(0.7, 1.45, "noise")
+
+
+def test_docs_floors_quotes_what_its_commands_print():
+    """Every table in docs/floors.md is the output of the command quoted beside it, from the
+    committed JSON (a scan's own numbers are not rerun here: the scans take minutes)."""
+    from experiments.crosscheck.record import CrosscheckReport
+    from experiments.floor_jumps import crosscheck_text, scan_text
+    from experiments.jsonio import read_json
+
+    text = (RESULTS.parent / "docs" / "floors.md").read_text()
+    assert brackets_text(load_report(RESULTS / "floors_full.json").record) in text
+    assert crosscheck_text(CrosscheckReport.load(RESULTS / "crosscheck_full.json")) in text
+    scans = sorted(RESULTS.glob("floor_jumps_*.json"))
+    assert len(scans) == 4
+    for path in scans:
+        assert f"`python -m experiments.floor_jumps table results/{path.name}`" in text
+        assert scan_text(read_json(path)) in text
+
+
+def test_a_committed_scan_level_regenerates():
+    """The first level of the committed B step scan at 2,500 counts, simulated again, is the file's."""
+    from experiments.floor_jumps import scan_level
+    from experiments.jsonio import read_json
+
+    doc = read_json(RESULTS / "floor_jumps_step_clip2500.json")
+    first = doc["levels"][0]
+    sessions = [tuple(s) for s in doc["sessions"]]
+    again = scan_level(first["nominal_deg"], "step", TwinParams.default(), sessions, doc["onsets_s"], threads=2)
+    assert again.__dict__ == pytest.approx(first)
+
+
+def test_clean_saturation_counts_the_ticks_at_the_clip():
+    from experiments.floor_jumps import clean_saturation
+
+    low = clean_saturation(seconds=2.0, seeds=(101,))
+    high = clean_saturation(seconds=2.0, seeds=(101,), clip_counts=5000)
+    assert [(x["generator"], x["load"]) for x in low] == [(g, ld) for g in ("teleop", "sweep") for ld in ("unloaded", "500g")]
+    for a, b in zip(low, high):
+        assert all(0 <= s <= 1 for s in a["at_clip"]) and all(sb <= sa for sa, sb in zip(a["at_clip"], b["at_clip"]))
+        assert a["max_counts"][1] >= 0
