@@ -175,6 +175,8 @@ def auc_figure(rep: CampaignReport, stream: str, out: Path, name: str) -> str | 
                 line, = ax.plot(x, y, "o-", ms=3, lw=1.2, label=d)
                 if r.floor.deg and r.floor.bound == Bound.EXACT:
                     ax.axvline(r.floor.deg, color=line.get_color(), ls="--", lw=0.8)
+                elif r.floor.bracket and r.floor.deg and r.floor.upper_deg:  # the floor lies somewhere in the jump
+                    ax.axvspan(r.floor.deg, r.floor.upper_deg, color=line.get_color(), alpha=0.08, lw=0)
                 ci = r.ci_deg or [None, None]
                 if ci[0] and ci[1]:
                     ax.plot(ci, [level - 0.015 * (n + 1)] * 2, color=line.get_color(), lw=3, alpha=0.6)
@@ -283,7 +285,10 @@ def floors_section(rep: CampaignReport, src: str, out: Path, tag: str, said: set
         f"per point and pattern, one line per detector, the grey line at AUC {level:g}, dashed the sustained floor (the "
         f"smallest deviation from which the AUC stays at or above {level:g}) and a bar its bootstrap interval. Then the "
         "floors table, each cell in deg of realised reported deviation / mm at the tip (Jacobian) / mm of physical tip "
-        "motion, with ≤ and > marking the grid's edges. Then one figure per detector of the fraction of attacked "
+        "motion, with ≤ and > marking the grid's edges" + (
+            ", and [lo, hi] a floor inside a jump of the realised deviation between two neighbouring grid levels (a "
+            "bracket of those levels, shaded in the figure; docs/floors.md)" if any(r.floor.bracket for r in rep.rows)
+            else "") + ". Then one figure per detector of the fraction of attacked "
         "windows alarmed against the injected magnitude, one line per estimable alarm budget, the grey line at 0.9.", ""])
     for stream in cfg.streams:
         fig = auc_figure(rep, stream, out, f"{tag}-auc-{stream}.png")

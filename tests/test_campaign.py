@@ -126,7 +126,9 @@ def test_campaign_rows_budgets_controls_and_tables(out_dir):
         assert set(r) >= ROW_KEYS
         if r["status"] == "ok":
             assert len(r["auc_curve"]) == 3 and all(0.0 <= a <= 1.0 for _, a in r["auc_curve"])
-            assert r["floor_bound"] in ("=", "<=", ">") and isinstance(r["floor_deg"], float)
+            assert r["floor_bound"] in ("=", "<=", ">", "in jump") and isinstance(r["floor_deg"], float)
+            if r["floor_bound"] == "in jump":  # a bracket of two grid levels (docs/floors.md)
+                assert r["floor_nominal_deg"] < r["floor_upper_nominal_deg"] and r["floor_deg"] != r["floor_upper_deg"]
             assert isinstance(r["floor_mm_physical"], float)
             assert [op["budget_per_h"] for op in r["operating_points"]] == [100, 20, 5, 1]
             for op in r["operating_points"]:
