@@ -108,3 +108,7 @@ def test_the_paired_ratio_interval_of_c_is_one(tmp_path, monkeypatch):
         if None not in (lo, hi):
             assert lo <= (r.ratio_upper or r.ratio) and r.ratio <= hi
     assert CrosscheckRow.from_json(others[0].to_json()) == others[0]
+
+
+def test_an_explanation_of_a_bracket_says_it_is_one():
+    assert ratio_text({"ratio": 0.36, "ratio_kind": "bracket"}) == "bracket from 0.36"

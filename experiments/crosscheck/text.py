@@ -41,8 +41,8 @@ def ratio_text(row: CrosscheckRow | Explanation | dict[str, Any], key: str = "ra
         upper, ci = row.get(f"{key}_upper"), row.get("ratio_ci") if key == "ratio" else None
     if value is None:
         return {RatioKind.ANALYTIC_NONE: "analytic: none", RatioKind.TWIN_NONE: "twin: none"}.get(kind, "-")
-    if kind is RatioKind.BRACKET and upper is not None:
-        text = f"[{value:.3g}, {upper:.3g}]"
+    if kind is RatioKind.BRACKET:  # an explanation keeps the lower end only
+        text = f"[{value:.3g}, {upper:.3g}]" if upper is not None else f"bracket from {value:.3g}"
     else:
         text = floor_text(value, kind.value if kind in (RatioKind.AT_MOST, RatioKind.AT_LEAST) else "=", marks)
     if ci is None:
