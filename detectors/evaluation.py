@@ -12,6 +12,12 @@ Definitions (DESIGN.md):
   grid's last magnitude (``>``); ``Floor`` carries which.
 - ``on_realised``: a magnitude on the nominal grid expressed on another axis measured per grid
   level (the realised deviation), at the same fractional grid position.
+- Jump: neighbouring grid levels whose realised deviations differ by more than ``JUMP_RATIO``
+  (3x) and by more than the grid's own step (``jumps``; e.g. the servo's runaway once a torque
+  injection passes the DAC soft clip). A floor whose crossing lies inside a jump is a bracket
+  (bound ``in jump``: the two levels, ``in_jump``), and an interval end inside one widens to the
+  gap's edge (``on_realised_end``): interpolating the realised axis across the gap would state a
+  number the grid did not measure (docs/floors.md).
 - Alarm budget: a budget (alarms per procedure hour) divided by the decisions per hour of the
   log's row rate (twin.timebase.decisions_per_hour) is the per-decision false-positive rate. The
   threshold comes from one clean split (calibration), the false-alarm rate is measured on another
@@ -110,19 +116,26 @@ def floor(magnitudes: Sequence[float], values: Sequence[float], level: float = F
 
 
 #: How a floor relates to its value: a crossing inside the grid, at or below its first
-#: magnitude, or above its last (never reached there).
-BOUNDS: tuple[str, ...] = ("=", "<=", ">")
+#: magnitude, above its last (never reached there), or inside a jump of the realised deviation
+#: between two neighbouring levels (a bracket: ``in_jump``).
+BOUNDS: tuple[str, ...] = ("=", "<=", ">", "in jump")
+#: Neighbouring grid levels whose realised deviations differ by more than this factor are a jump:
+#: a floor whose crossing lies between them is a bracket, not an interpolation (``in_jump``).
+JUMP_RATIO = 3.0
 
 
 @dataclass(frozen=True)
 class Floor:
     """A floor on the nominal grid: ``value`` (magnitude units) and ``bound``: ``=`` a crossing
     inside the grid, ``<=`` at or below the grid's first magnitude (the value is that magnitude),
-    ``>`` above the grid's last magnitude (the value is that magnitude; the level is not held)."""
+    ``>`` above the grid's last magnitude (the value is that magnitude; the level is not held),
+    ``in jump`` between two neighbouring levels whose realised deviations jump (``in_jump``): the
+    floor lies in (``value``, ``upper``], the two levels."""
 
     value: float
     bound: str
     kind: str
+    upper: float | None = None
 
 
 def grid_floor(magnitudes: Sequence[float], values: Sequence[float], level: float = FLOOR_LEVEL,
@@ -135,6 +148,68 @@ def grid_floor(magnitudes: Sequence[float], values: Sequence[float], level: floa
     if f == float(m[0]):
         return Floor(f, "<=", kind)
     return Floor(f, "=", kind)
+
+
+def jumps(realised: Sequence[float], ratio: float = JUMP_RATIO, magnitudes: Sequence[float] | None = None) -> list[int]:
+    """Indices ``i`` where the realised deviation per grid level jumps from level ``i - 1`` to
+    level ``i``: by more than ``ratio`` either way and, given the nominal grid ``magnitudes``, by
+    more than the grid's own step there (on a grid coarser than ``ratio`` per level, growth in
+    proportion to the magnitude is not a jump). A level at or below zero beside a positive one is
+    a jump; two at or below zero are not."""
+    r = np.asarray(realised, float)
+    if r.ndim != 1 or not np.isfinite(r).all():
+        raise ValueError(f"jumps: realised must be a finite 1-D array, got shape {r.shape}")
+    if not ratio > 1:
+        raise ValueError(f"jumps: ratio must exceed 1, got {ratio}")
+    m = None if magnitudes is None else _check_grid(np.asarray(magnitudes))
+    if m is not None and m.shape != r.shape:
+        raise ValueError(f"jumps: need one realised value per grid level, got {r.shape} for {m.shape}")
+    out = []
+    for i in range(1, len(r)):
+        a, b = abs(float(r[i - 1])), abs(float(r[i]))
+        lo, hi = min(a, b), max(a, b)
+        limit = ratio if m is None else max(ratio, float(m[i] / m[i - 1]))
+        if hi > 0 and (lo <= 0 or hi / lo > limit):
+            out.append(i)
+    return out
+
+
+def in_jump(f: Floor, magnitudes: Sequence[float], realised: Sequence[float], ratio: float = JUMP_RATIO) -> Floor:
+    """``f`` as a bracket (bound ``in jump``, value the lower level, ``upper`` the upper one) when
+    it is a crossing (``=``) strictly between two grid levels whose realised deviations (one per
+    level, e.g. the medians in deg) jump by more than ``ratio`` (``jumps``): there the
+    log-linear interpolation of the realised axis says nothing about where in the gap the floor
+    lies. Any other floor is returned unchanged."""
+    m = _check_grid(np.asarray(magnitudes))
+    r = np.asarray(realised, float)
+    if r.shape != m.shape:
+        raise ValueError(f"in_jump: need one realised value per grid level, got {r.shape} for {m.shape}")
+    if f.bound != "=":
+        return f
+    i = int(np.searchsorted(m, f.value, side="left"))
+    if i == 0 or i >= len(m) or math.isclose(f.value, float(m[i]), rel_tol=1e-12):
+        return f
+    if not jumps(r[i - 1:i + 1], ratio, m[i - 1:i + 1]):
+        return f
+    return replace(f, value=float(m[i - 1]), bound="in jump", upper=float(m[i]))
+
+
+def on_realised_end(nominal: float | None, grid: Sequence[float], realised: Sequence[float], side: str,
+                    ratio: float = JUMP_RATIO) -> float | None:
+    """An interval end (``side`` ``lo`` or ``hi``) on the nominal grid expressed on the realised
+    axis: ``on_realised``, except inside a jump (``jumps``), where the end widens to the realised
+    value of the gap's lower level (``lo``) or upper level (``hi``) instead of interpolating."""
+    if side not in ("lo", "hi"):
+        raise ValueError(f"on_realised_end: side {side!r}, expected 'lo' or 'hi'")
+    if nominal is None:
+        return None
+    g = _check_grid(np.asarray(grid))
+    r = np.asarray(realised, float)
+    i = int(np.searchsorted(g, nominal, side="left"))
+    if 0 < i < len(g) and not math.isclose(nominal, float(g[i]), rel_tol=1e-12) and jumps(r[i - 1:i + 1], ratio,
+                                                                                          g[i - 1:i + 1]):
+        return float(r[i - 1] if side == "lo" else r[i])
+    return on_realised(nominal, g, r)
 
 
 def on_realised(nominal: float | None, grid: Sequence[float], realised: Sequence[float]) -> float | None:
@@ -231,6 +306,75 @@ def bootstrap_floor_ci(
         n_boot=n_boot,
         none_fraction=float(np.isinf(floors).mean()),
     )
+
+
+@dataclass(frozen=True)
+class RatioCI:
+    """A bootstrap interval of a ratio of two floors on their realised axes; None: the end lies
+    among resamples where either floor is none."""
+
+    lo: float | None
+    hi: float | None
+    n_boot: int
+    none_fraction: float  #: share of resamples where either floor is none
+
+
+def _realised_ends(nominal: float, grid: np.ndarray, realised: np.ndarray) -> tuple[float, float]:
+    """A nominal floor on the realised axis as (low, high): one value, or a jump's two edges."""
+    return on_realised_end(nominal, grid, realised, "lo") or 0.0, on_realised_end(nominal, grid, realised, "hi") or 0.0
+
+
+def bootstrap_ratio_ci(
+    magnitudes: Sequence[float],
+    num: tuple[Sequence[np.ndarray], Sequence[np.ndarray], Sequence[float]],
+    den: tuple[Sequence[np.ndarray], Sequence[np.ndarray], Sequence[float]],
+    neg_scores: tuple[np.ndarray, np.ndarray],
+    neg_sessions: np.ndarray,
+    n_boot: int = 200,
+    seed: int = 0,
+    confidence: float = 0.95,
+    level: float = FLOOR_LEVEL,
+    kind: str = "sustained",
+) -> RatioCI:
+    """Percentile interval of floor(num) / floor(den) on their realised axes, the two floors
+    resampled TOGETHER: each resample draws sessions with replacement (as ``bootstrap_floor_ci``)
+    and takes the same draw for both constructions, which share their sessions (a cross-check
+    scores both on the same test sessions). ``num`` and ``den``: (positive scores per magnitude,
+    their sessions per magnitude, realised value per magnitude, fixed); ``neg_scores``: the clean
+    scores under each construction's detector (num's, den's), on windows of ``neg_sessions``.
+    A floor inside a jump of its realised axis counts as its bracket: the interval's low end is
+    taken over num's low edge / den's high edge, its high end over the reverse (``on_realised_end``)."""
+    if n_boot < 1 or not 0 < confidence < 1:
+        raise ValueError(f"bootstrap_ratio_ci: need n_boot >= 1 and 0 < confidence < 1, got {n_boot}, {confidence}")
+    m = _check_grid(np.asarray(magnitudes))
+    sides = []
+    for name, (ps, ss, real) in (("num", num), ("den", den)):
+        if len(ps) != len(m) or len(ss) != len(m) or len(real) != len(m):
+            raise ValueError(f"bootstrap_ratio_ci: {name} needs scores, sessions and a realised value per magnitude")
+        sides.append(([np.asarray(p, float) for p in ps], [np.asarray(x) for x in ss], np.asarray(real, float)))
+    nsess = np.asarray(neg_sessions)
+    negs = [np.asarray(n, float) for n in neg_scores]
+    units = sorted(set(nsess.tolist()).union(*[set(x.tolist()) for _, ss, _ in sides for x in ss]), key=str)
+    rng = np.random.default_rng(seed)
+    low, high = np.full(n_boot, np.inf), np.full(n_boot, np.inf)
+    for b in range(n_boot):
+        drawn = rng.integers(len(units), size=len(units))
+        counts: dict[object, int] = {}
+        for k in drawn.tolist():
+            counts[units[k]] = counts.get(units[k], 0) + 1
+        ends = []
+        for (ps, ss, real), neg in zip(sides, negs):
+            n_b = _resample(neg, nsess, counts)
+            p_b = [_resample(p, x, counts) for p, x in zip(ps, ss)]
+            f = None if len(n_b) == 0 or any(len(p) == 0 for p in p_b) else floor(m, auc_curve(p_b, n_b), level, kind)
+            ends.append(None if f is None else _realised_ends(f, m, real))
+        if ends[0] is None or ends[1] is None or min(ends[1]) <= 0:
+            continue
+        low[b], high[b] = ends[0][0] / ends[1][1], ends[0][1] / ends[1][0]
+    alpha = (1 - confidence) / 2
+    lo = float(np.quantile(low, alpha, method="inverted_cdf"))
+    hi = float(np.quantile(high, 1 - alpha, method="inverted_cdf"))
+    return RatioCI(None if np.isinf(lo) else lo, None if np.isinf(hi) else hi, n_boot, float(np.isinf(low).mean()))
 
 
 def thin_non_overlapping(session: np.ndarray, t_start: np.ndarray, row_rate_hz: float) -> np.ndarray:

@@ -56,6 +56,8 @@ def _cellv(c: TableFloor | None, unit: str = "") -> str:
         if c is not None and c.bound == Bound.ABOVE:
             return "none on the grid"
         return "–" if c is None or not c.status or c.status == "ok" else str(c.status)
+    if c.bound is Bound.IN_JUMP and c.upper is not None:
+        return f"[{_num(c.value)}, {_num(c.upper)}]{unit}"
     mark = "" if c.bound in (None, Bound.EXACT) else {"<=": "≤ ", ">": "> "}.get(c.bound.value, c.bound.value)
     return f"{mark}{_num(c.value)}{unit}"
 
@@ -173,6 +175,8 @@ def auc_figure(rep: CampaignReport, stream: str, out: Path, name: str) -> str | 
                 line, = ax.plot(x, y, "o-", ms=3, lw=1.2, label=d)
                 if r.floor.deg and r.floor.bound == Bound.EXACT:
                     ax.axvline(r.floor.deg, color=line.get_color(), ls="--", lw=0.8)
+                elif r.floor.bracket and r.floor.deg and r.floor.upper_deg:  # the floor lies somewhere in the jump
+                    ax.axvspan(r.floor.deg, r.floor.upper_deg, color=line.get_color(), alpha=0.08, lw=0)
                 ci = r.ci_deg or [None, None]
                 if ci[0] and ci[1]:
                     ax.plot(ci, [level - 0.015 * (n + 1)] * 2, color=line.get_color(), lw=3, alpha=0.6)
@@ -288,7 +292,10 @@ def floors_section(rep: CampaignReport, src: str, out: Path, tag: str, said: set
         f"per point and pattern, one line per detector, the grey line at AUC {level:g}, dashed the sustained floor (the "
         f"smallest deviation from which the AUC stays at or above {level:g}) and a bar its bootstrap interval. Then the "
         "floors table, each cell in deg of realised reported deviation / mm at the tip (Jacobian) / mm of physical tip "
-        "motion, with ≤ and > marking the grid's edges. Then one figure per detector of the fraction of attacked "
+        "motion, with ≤ and > marking the grid's edges" + (
+            ", and [lo, hi] a floor inside a jump of the realised deviation between two neighbouring grid levels (a "
+            "bracket of those levels, shaded in the figure; docs/floors.md)" if any(r.floor.bracket for r in rep.rows)
+            else "") + ". Then one figure per detector of the fraction of attacked "
         "windows alarmed against the injected magnitude, one line per estimable alarm budget, the grey line at 0.9.", ""])
     for stream in cfg.streams:
         fig = auc_figure(rep, stream, out, f"{tag}-auc-{stream}.png")
@@ -483,6 +490,13 @@ def _floor_md(value: float | None, bound: Bound | None) -> str:
     return floor_text(value, bound, {"<=": "≤ "})
 
 
+def _xc_floor_md(f: Floor, axis: str) -> str:
+    """A cross-check floor on ``axis`` (``deg`` or ``nominal_deg``), a bracket across a jump as ``[lo, hi]``."""
+    from experiments.crosscheck.text import bracket_floor_text
+
+    return bracket_floor_text(f, axis, {"<=": "≤ "})
+
+
 #: A number in an explanation's text (what may differ between two explanations of one mechanism).
 _NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w.])")
 
@@ -556,8 +570,8 @@ def crosscheck_section(rep: CrosscheckReport, src: str, out: Path, tag: str, sai
     shown, left = [], []
     for r in res.rows:
         a, w = r.analytic, r.twin
-        cells = [_floor_md(a.deg, a.bound), _floor_md(w.deg, w.bound), _ratio_text(r),
-                 _floor_md(a.nominal_deg, a.bound), _floor_md(w.nominal_deg, w.bound), _ratio_text(r, "ratio_nominal")]
+        cells = [_xc_floor_md(a, "deg"), _xc_floor_md(w, "deg"), _ratio_text(r),
+                 _xc_floor_md(a, "nominal_deg"), _xc_floor_md(w, "nominal_deg"), _ratio_text(r, "ratio_nominal")]
         if a.bound == Bound.ABOVE and w.bound == Bound.ABOVE:
             left.append(f"{r.stream} {r.detector} {r.point} {r.pattern}")
         else:
