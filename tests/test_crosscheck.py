@@ -130,8 +130,11 @@ def check_rederivable(doc: dict) -> int:
                 assert f == pytest.approx(r[f"floor_{side}_nominal_deg"], rel=1e-6)
         if r["ratio_nominal"] is not None and r["ratio_nominal_kind"] == "=":
             assert r["ratio_nominal"] == pytest.approx(r["floor_twin_nominal_deg"] / r["floor_analytic_nominal_deg"])
-        if r["point"] == "C" and r["ratio"] is not None:
-            assert r["ratio"] == pytest.approx(1.0, abs=1e-6)  # the same edit on both sides
+        if r["point"] == "C" and r["ratio"] is not None:  # the same edit on both sides
+            if r["ratio_kind"] == "bracket":  # both floors in the same jump: the bracket holds 1
+                assert r["ratio"] <= 1.0 <= r["ratio_upper"]
+            else:
+                assert r["ratio"] == pytest.approx(1.0, abs=1e-6), r
     return checked
 
 
