@@ -39,6 +39,18 @@ def _floors(path: Path, stream: str = "observation") -> str:
     return readme_table(load_report(path).doc, stream)
 
 
+def _controls(path: Path) -> str:
+    """A campaign's negative controls, pooled over its cells, each with its verdict (the report's
+    per-cell table is in its Markdown report)."""
+    from experiments.campaign.tables import CONTROL_HEADER, control_rows
+    from experiments.reports import load_report
+
+    pooled, _ = control_rows(load_report(path).campaign.results.controls)
+    if not pooled:
+        raise ValueError(f"{path}: its controls have no verdicts (written before issue 23); rerun the campaign")
+    return markdown(list(CONTROL_HEADER), pooled)
+
+
 def _crosscheck(path: Path) -> str:
     from experiments.crosscheck import readme_table
     from experiments.reports import load_report
@@ -117,6 +129,7 @@ def markdown(header: list[str], rows: list[list[str]]) -> str:
 #: name -> (the table's function of the result files, how many files it reads, what it is).
 TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "floors": (_floors, 1, "a campaign's sustained floors, observation stream (experiments.campaign.tables.readme_table)"),
+    "controls": (_controls, 1, "a campaign's negative controls pooled, with interval and verdict (experiments.campaign.tables)"),
     "crosscheck": (_crosscheck, 1, "the cross-check's twin-against-analytic table (experiments.crosscheck.readme_table)"),
     "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
     "efficiency": (_efficiency, 1, "a campaign's simulation stages against the physics limit (its timings.efficiency)"),
