@@ -15,8 +15,12 @@ Definitions (DESIGN.md):
 - Alarm budget: a budget (alarms per procedure hour) divided by the decisions per hour of the
   log's row rate (twin.timebase.decisions_per_hour) is the per-decision false-positive rate. The
   threshold comes from one clean split (calibration), the false-alarm rate is measured on another
-  (measurement) with a Clopper-Pearson interval; a budget is estimable when the measurement split
-  expects at least ``MIN_EXPECTED_EXCEEDANCES`` false alarms at it.
+  (measurement) with a Clopper-Pearson interval (conditional on the threshold, decisions taken as
+  independent) and, given each decision's cluster, a cluster-bootstrap interval
+  (``cluster_rate_ci``: clusters resampled on both sides, the threshold re-set on every resampled
+  calibration side); a budget is estimable when BOTH splits expect at least
+  ``MIN_EXPECTED_EXCEEDANCES`` exceedances at it (the calibration side's sets how well the threshold
+  is placed, the measurement side's how well its rate is measured).
 - Negative controls: zero magnitude and shuffled labels retrain the detector from scratch on
   control training data (``retrained_controls``); restored channel rescores the fitted one.
 """
@@ -43,8 +47,10 @@ BUDGETS_PER_HOUR: tuple[float, ...] = (100.0, 20.0, 5.0, 1.0)
 FLOOR_LEVEL = 0.9
 #: Floor definitions: the first crossing of the level, or the sustained one (never falls back).
 FLOOR_KINDS: tuple[str, ...] = ("first", "sustained")
-#: Expected false alarms on the measurement split below which a budget is not estimable.
+#: Expected exceedances on either clean split (calibration, measurement) below which a budget is not estimable.
 MIN_EXPECTED_EXCEEDANCES = 10.0
+#: Resamples of the cluster bootstrap of a measured false-alarm rate (``cluster_rate_ci``).
+CLUSTER_BOOT = 1000
 #: A retrained control passes when its AUC is within this of chance (0.5).
 CONTROL_TOLERANCE = 0.05
 
@@ -309,8 +315,13 @@ class AlarmBudget:
     ``fpr`` = budget / ``decisions_per_h``; ``threshold``: alarm when score > threshold (None if
     the calibration split holds fewer than 1 / fpr decisions); ``exceedances`` of the
     ``clean_decisions`` measurement decisions, ``rate_per_h`` (alarms per procedure hour) and its
-    Clopper-Pearson ``rate_ci``; ``estimable`` when a threshold exists and the measurement split
-    expects at least ``min_expected`` false alarms at the budget (``expected_exceedances``).
+    Clopper-Pearson ``rate_ci`` (given the threshold, decisions independent); ``estimable`` when a
+    threshold exists and both splits expect at least ``min_expected`` exceedances at the budget
+    (``expected_exceedances``: the measurement split's; ``calibration_expected``: the calibration
+    split's). ``cluster_ci``: the rate's cluster-bootstrap interval (alarms per hour;
+    ``cluster_rate_ci``) over ``clusters`` (calibration, measurement) clusters of kind
+    ``cluster_unit``, from ``cluster_boot`` resamples; None where no clusters were given or no
+    threshold exists (and in reports written before it existed: the key stays missing).
     """
 
     budget_per_h: float
@@ -325,6 +336,10 @@ class AlarmBudget:
     rate_ci: tuple[float, float] | None
     estimable: bool
     reason: str
+    cluster_ci: tuple[float, float] | None = None
+    cluster_unit: str | None = None
+    clusters: tuple[int, int] | None = None
+    cluster_boot: int | None = None
 
     @property
     def calibration_hours(self) -> float:
@@ -336,23 +351,132 @@ class AlarmBudget:
         """Clean procedure hours the rate was measured on."""
         return self.clean_decisions / self.decisions_per_h
 
+    @property
+    def calibration_expected(self) -> float:
+        """Exceedances the calibration split expects at the budget (fpr x its decisions)."""
+        return self.fpr * self.calibration_decisions
+
+
+@dataclass(frozen=True)
+class Clusters:
+    """Which cluster (and stratum) each clean decision of one split belongs to, for the cluster
+    bootstrap (``cluster_rate_ci``): ``cluster`` labels the unit resampled (for the campaign's clean
+    hours a lane's command segment), ``stratum`` the group it is resampled within (its lane's
+    generator/load, so every resample keeps the split's mix of procedures; None: one stratum);
+    ``unit`` says in words what a cluster is."""
+
+    cluster: np.ndarray
+    stratum: np.ndarray | None = None
+    unit: str = "cluster"
+
+    def __post_init__(self) -> None:
+        if self.stratum is not None and len(self.stratum) != len(self.cluster):
+            raise ValueError(f"Clusters: stratum has {len(self.stratum)} labels, cluster {len(self.cluster)}")
+
+    def count(self) -> int:
+        """Distinct clusters (a cluster label counted once per stratum it appears in)."""
+        st = [0] * len(self.cluster) if self.stratum is None else np.asarray(self.stratum).tolist()
+        return len(set(zip(st, np.asarray(self.cluster).tolist())))
+
+    def take(self, keep: np.ndarray) -> Clusters:
+        """The labels of the decisions ``keep`` selects (a mask or indices)."""
+        return Clusters(np.asarray(self.cluster)[keep], None if self.stratum is None else np.asarray(self.stratum)[keep],
+                        self.unit)
+
+
+def _cluster_index(c: Clusters, n: int, side: str) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(cluster index of every decision, the cluster indices of each stratum)."""
+    cl = np.asarray(c.cluster)
+    if len(cl) != n:
+        raise ValueError(f"cluster_rate_ci: {side} has {n} scores but {len(cl)} cluster labels")
+    st = np.zeros(n, np.int64) if c.stratum is None else np.asarray(c.stratum)
+    pairs = np.array([f"{s}\x00{k}" for s, k in zip(st.tolist(), cl.tolist())], dtype=object)
+    keys, index = np.unique(pairs, return_inverse=True)
+    strata = np.array([k.split("\x00", 1)[0] for k in keys.tolist()], dtype=object)
+    groups = [np.flatnonzero(strata == s) for s in sorted(set(strata.tolist()))]
+    return index.astype(np.int64), groups
+
+
+def _draw(groups: list[np.ndarray], n_clusters: int, rng: np.random.Generator) -> np.ndarray:
+    """How often each cluster is drawn in one resample: within each stratum, as many draws with
+    replacement as it has clusters."""
+    counts = np.zeros(n_clusters, np.int64)
+    for g in groups:
+        np.add.at(counts, g[rng.integers(len(g), size=len(g))], 1)
+    return counts
+
+
+def cluster_rate_ci(calibration_scores: np.ndarray, calibration_clusters: Clusters, measurement_scores: np.ndarray,
+                    measurement_clusters: Clusters, budget_per_hour: float, row_rate_hz: float,
+                    n_boot: int = CLUSTER_BOOT, seed: int = 0, confidence: float = 0.95) -> tuple[float, float] | None:
+    """Percentile interval (alarms per procedure hour) of the false-alarm rate a threshold set at
+    ``budget_per_hour`` gives, resampling clusters on BOTH sides: each resample draws, within each
+    stratum, as many clusters with replacement as the stratum has, on the calibration and on the
+    measurement side independently; re-sets the threshold on the resampled calibration decisions
+    (``clean_threshold``, so the threshold's own estimation is in the interval) and measures the rate
+    on the resampled measurement decisions. Decisions correlated within a cluster (a lane's offset,
+    a procedure's segment) widen it where Clopper-Pearson, conditional on one threshold and counting
+    decisions as independent, cannot. Resamples whose calibration side cannot place the threshold
+    are skipped; None when more than (1 - confidence) / 2 of them are (or n_boot < 1)."""
+    if budget_per_hour <= 0 or not 0 < confidence < 1:
+        raise ValueError(f"cluster_rate_ci: need budget_per_hour > 0 and 0 < confidence < 1, got {budget_per_hour}, "
+                         f"{confidence}")
+    cal = np.asarray(calibration_scores, float).ravel()
+    meas = np.asarray(measurement_scores, float).ravel()
+    if not len(cal) or not len(meas) or n_boot < 1:
+        return None
+    dph = decisions_per_hour(row_rate_hz)
+    fpr = budget_per_hour / dph
+    c_ix, c_groups = _cluster_index(calibration_clusters, len(cal), "calibration")
+    m_ix, m_groups = _cluster_index(measurement_clusters, len(meas), "measurement")
+    c_order = np.argsort(cal, kind="stable")[::-1]  # descending: the threshold is the (k+1)-th largest
+    c_sorted, c_cl = cal[c_order], c_ix[c_order]
+    m_order = np.argsort(meas, kind="stable")[::-1]
+    m_sorted, m_cl = meas[m_order], m_ix[m_order]
+    n_c, n_m = int(c_ix.max()) + 1, int(m_ix.max()) + 1
+    rng = np.random.default_rng(seed)
+    rates = []
+    skipped = 0
+    for _ in range(n_boot):
+        wc = _draw(c_groups, n_c, rng)[c_cl]
+        wm = _draw(m_groups, n_m, rng)[m_cl]
+        k = math.floor(fpr * wc.sum() + 1e-9)
+        if k < 1 or wm.sum() == 0:
+            skipped += 1
+            continue
+        thr = c_sorted[int(np.searchsorted(np.cumsum(wc), k + 1))]  # as clean_threshold on the repeated decisions
+        above = int(np.searchsorted(-m_sorted, -thr, side="left"))  # measurement decisions > thr (descending order)
+        rates.append(float(wm[:above].sum()) / float(wm.sum()) * dph)
+    if skipped > (1 - confidence) / 2 * n_boot:
+        return None
+    alpha = (1 - confidence) / 2
+    lo, hi = np.quantile(np.array(rates), [alpha, 1 - alpha])
+    return float(lo), float(hi)
+
 
 def alarm_budget(calibration_scores: np.ndarray, measurement_scores: np.ndarray, budget_per_hour: float,
                  row_rate_hz: float, min_expected: float = MIN_EXPECTED_EXCEEDANCES,
-                 confidence: float = 0.95) -> AlarmBudget:
+                 confidence: float = 0.95, calibration_clusters: Clusters | None = None,
+                 measurement_clusters: Clusters | None = None, n_boot: int = CLUSTER_BOOT,
+                 seed: int = 0) -> AlarmBudget:
     """Threshold at ``budget_per_hour`` from the calibration decisions (``clean_threshold``) and
-    the false-alarm rate it gives on the measurement decisions. Both score arrays must be
-    separate decisions (non-overlapping windows of clean logs at ``row_rate_hz`` rows/s)."""
+    the false-alarm rate it gives on the measurement decisions, with its Clopper-Pearson interval
+    and, when both sides' ``Clusters`` are given, its cluster-bootstrap interval
+    (``cluster_rate_ci``, ``n_boot`` resamples from ``seed``). Both score arrays must be separate
+    decisions (non-overlapping windows of clean logs at ``row_rate_hz`` rows/s). Estimable when both
+    splits expect at least ``min_expected`` exceedances at the budget."""
     if budget_per_hour <= 0:
         raise ValueError(f"alarm budget must be > 0 alarms per hour, got {budget_per_hour}")
     cal = np.asarray(calibration_scores, float).ravel()
     meas = np.asarray(measurement_scores, float).ravel()
     if not (np.isfinite(cal).all() and np.isfinite(meas).all()):
         raise ValueError("alarm_budget: clean scores must be finite")
+    if (calibration_clusters is None) != (measurement_clusters is None):
+        raise ValueError("alarm_budget: give the clusters of both splits or of neither")
     dph = decisions_per_hour(row_rate_hz)
     fpr = budget_per_hour / dph
     expected = fpr * len(meas)
-    thr = exc = rate = ci = None
+    thr = exc = rate = ci = cci = None
     if fpr >= 1:
         reason = f"budget {budget_per_hour:g}/h allows an alarm on every decision"
     elif math.floor(fpr * len(cal) + 1e-9) < 1:
@@ -364,13 +488,23 @@ def alarm_budget(calibration_scores: np.ndarray, measurement_scores: np.ndarray,
             exc = int(np.sum(meas > thr))
             lo, hi = clopper_pearson(exc, len(meas), confidence)
             rate, ci = exc / len(meas) * dph, (lo * dph, hi * dph)
-        if expected + 1e-9 < min_expected:
+            if calibration_clusters is not None and measurement_clusters is not None:
+                cci = cluster_rate_ci(cal, calibration_clusters, meas, measurement_clusters, budget_per_hour,
+                                      row_rate_hz, n_boot, seed, confidence)
+        if fpr * len(cal) + 1e-9 < min_expected:
+            reason = (f"not estimable: {len(cal)} clean calibration decisions expect {fpr * len(cal):.3g} exceedances at "
+                      f"{budget_per_hour:g}/h, {min_expected:g} needed ({math.ceil(min_expected / fpr - 1e-9)} decisions)")
+        elif expected + 1e-9 < min_expected:
             reason = (f"not estimable: {len(meas)} clean measurement decisions expect {expected:.3g} false alarms at "
                       f"{budget_per_hour:g}/h, {min_expected:g} needed ({math.ceil(min_expected / fpr - 1e-9)} decisions)")
         else:
             reason = "estimable"
+    if cci is None or calibration_clusters is None or measurement_clusters is None:
+        return AlarmBudget(float(budget_per_hour), fpr, dph, len(cal), len(meas), expected, thr, exc, rate, ci,
+                           reason == "estimable", reason)
     return AlarmBudget(float(budget_per_hour), fpr, dph, len(cal), len(meas), expected, thr, exc, rate, ci,
-                       reason == "estimable", reason)
+                       reason == "estimable", reason, cci, calibration_clusters.unit,
+                       (calibration_clusters.count(), measurement_clusters.count()), n_boot)
 
 
 def detection_rates(threshold: float, attacked_scores_by_magnitude: Sequence[np.ndarray]) -> np.ndarray:

@@ -231,8 +231,12 @@ TYPED_VERSION = 2
 #: An alarm budget's keys in the order the campaign writes them.
 BUDGET_KEYS: tuple[str, ...] = ("budget_per_h", "threshold", "fpr", "decisions_per_h", "calibration_decisions",
                                 "clean_decisions", "expected_exceedances", "exceedances", "rate_per_h", "rate_ci",
-                                "estimable", "reason")
+                                "estimable", "reason", "cluster_ci", "cluster_unit", "clusters", "cluster_boot")
+#: Keys of an alarm budget that reports written before them lack: read as None, written only when set
+#: (so an old report re-writes byte for byte and a budget without a cluster interval has none).
+BUDGET_OPTIONAL: frozenset[str] = frozenset({"cluster_ci", "cluster_unit", "clusters", "cluster_boot"})
 _BUDGET_FIELDS = frozenset(f.name for f in fields(AlarmBudget))
+_BUDGET_PAIRS = ("rate_ci", "cluster_ci", "clusters")  #: tuple-valued fields (JSON lists)
 
 
 #: An alarm budget's keys in its fields' order: the order of the sequential reports and of the
@@ -242,26 +246,35 @@ BUDGET_FIELD_ORDER: tuple[str, ...] = tuple(f.name for f in fields(AlarmBudget))
 
 def budget_to_json(b: AlarmBudget, order: tuple[str, ...] = BUDGET_KEYS) -> dict[str, Any]:
     """One alarm budget as JSON, keys in ``order`` (``BUDGET_KEYS``: the campaign's;
-    ``BUDGET_FIELD_ORDER``: the sequential reports' and provenance.json's), ``rate_ci`` a list or null."""
-    out = {k: getattr(b, k) for k in order}
-    out["rate_ci"] = None if b.rate_ci is None else list(b.rate_ci)
+    ``BUDGET_FIELD_ORDER``: the sequential reports' and provenance.json's), tuples as lists or null;
+    the ``BUDGET_OPTIONAL`` keys only when set."""
+    out: dict[str, Any] = {}
+    for k in order:
+        v = getattr(b, k)
+        if v is None and k in BUDGET_OPTIONAL:
+            continue
+        out[k] = list(v) if k in _BUDGET_PAIRS and v is not None else v
     return out
 
 
 def plain_budget(b: AlarmBudget) -> AlarmBudget:
     """``b`` with Python numbers where the computation left numpy ones (as its JSON reads back)."""
     num = {n: (v.item() if hasattr(v, "item") else v) for n in BUDGET_FIELD_ORDER if not isinstance(v := getattr(b, n), tuple)}
-    num["rate_ci"] = None if b.rate_ci is None else (float(b.rate_ci[0]), float(b.rate_ci[1]))
+    for n in _BUDGET_PAIRS:
+        v = getattr(b, n)
+        num[n] = None if v is None else tuple(x.item() if hasattr(x, "item") else x for x in v)
     return AlarmBudget(**num)
 
 
 def budget_from_json(d: dict[str, Any], where: str = "alarm budget") -> AlarmBudget:
-    """An alarm budget from its JSON (the campaign's or provenance.json's; notes beside it ignored)."""
-    missing = sorted(_BUDGET_FIELDS - set(d))
+    """An alarm budget from its JSON (the campaign's or provenance.json's; notes beside it ignored;
+    a missing ``BUDGET_OPTIONAL`` key reads as None)."""
+    missing = sorted(_BUDGET_FIELDS - BUDGET_OPTIONAL - set(d))
     if missing:
         raise ValueError(f"{where}: missing {missing}")
-    kw = {k: d[k] for k in _BUDGET_FIELDS}
-    kw["rate_ci"] = None if d["rate_ci"] is None else tuple(d["rate_ci"])
+    kw = {k: d.get(k) for k in _BUDGET_FIELDS}
+    for k in _BUDGET_PAIRS:
+        kw[k] = None if kw[k] is None else tuple(kw[k])
     return AlarmBudget(**kw)
 
 

@@ -239,10 +239,10 @@ def test_clopper_pearson_matches_scipy_and_covers_the_edges():
 def test_alarm_budget_sets_on_calibration_and_measures_on_other_decisions():
     rng = np.random.default_rng(3)
     dph = decisions_per_hour(RATE)
-    cal, meas = rng.normal(0, 1, int(5 * dph)), rng.normal(0, 1, int(10.5 * dph))  # 5 h and 10.5 h of decisions
+    cal, meas = rng.normal(0, 1, int(10.5 * dph)), rng.normal(0, 1, int(10.5 * dph))  # 10.5 h of decisions each
     for budget in BUDGETS_PER_HOUR:
         b = alarm_budget(cal, meas, budget, RATE)
-        assert b.estimable and b.expected_exceedances >= 10 and b.clean_decisions == len(meas)
+        assert b.estimable and b.expected_exceedances >= 10 and b.calibration_expected >= 10 and b.clean_decisions == len(meas)
         assert b.threshold == clean_threshold(cal, budget / dph)
         assert b.exceedances == int(np.sum(meas > b.threshold))
         lo, hi = b.rate_ci
@@ -263,7 +263,7 @@ def test_alarm_budget_is_not_estimable_without_enough_clean_hours():
     rng = np.random.default_rng(4)
     dph = decisions_per_hour(RATE)
     cal, meas = rng.normal(0, 1, int(2 * dph)), rng.normal(0, 1, int(9.5 * dph))
-    b = alarm_budget(cal, meas, 1.0, RATE)  # 9.5 expected false alarms < 10
+    b = alarm_budget(cal, meas, 1.0, RATE)  # 2 expected calibration exceedances and 9.5 expected false alarms: both < 10
     assert not b.estimable and b.threshold is not None and "not estimable" in b.reason
     assert alarm_budget(cal, meas, 5.0, RATE).estimable
     few = alarm_budget(cal[:100], meas, 1.0, RATE)  # no threshold at 1/h from 100 decisions

@@ -12,7 +12,7 @@ from tiny import TINY
 
 from detectors.evaluation import AlarmBudget
 from experiments.campaign.hours import HoursManifest, HoursTiming, LoadTiming, hour_lanes, load_manifest, load_timing
-from experiments.records import BUDGET_KEYS, budget_from_json, budget_to_json
+from experiments.records import BUDGET_KEYS, BUDGET_OPTIONAL, budget_from_json, budget_to_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +56,9 @@ def test_an_alarm_budget_reads_from_the_campaign_and_from_provenance():
     raw = floors["alarm_budgets"]["observation/lstm"][0]
     b = budget_from_json(raw)
     assert isinstance(b, AlarmBudget) and json.dumps(budget_to_json(b)) == json.dumps(raw)
-    assert tuple(raw) == BUDGET_KEYS
+    assert tuple(raw) == tuple(k for k in BUDGET_KEYS if k in raw)  # the campaign's order
+    assert set(BUDGET_KEYS) - set(raw) <= BUDGET_OPTIONAL  # written before the cluster interval: its keys stay missing
+    assert b.cluster_ci is None and b.clusters is None
     shipped = json.loads((ROOT / "models" / "detectors" / "provenance.json").read_text())["thresholds"]["lstm"]
     s = budget_from_json(shipped)
     assert s.threshold == shipped["threshold"] and s.rate_ci == tuple(shipped["rate_ci"]) and s.estimable

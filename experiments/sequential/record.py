@@ -22,7 +22,7 @@ from typing import Any, TypeVar
 
 from detectors.evaluation import AlarmBudget
 from experiments.jsonio import read_json
-from experiments.records import BUDGET_FIELD_ORDER, budget_from_json, budget_to_json
+from experiments.records import BUDGET_FIELD_ORDER, BUDGET_OPTIONAL, budget_from_json, budget_to_json
 from experiments.sequential.config import SequentialConfig
 
 #: Version of the sequential report's JSON layout.
@@ -71,8 +71,9 @@ def _flat(obj: object) -> dict[str, Any]:
 
 
 def _budget(d: object, where: str) -> AlarmBudget:
-    """An alarm budget of a sequential report (its keys exactly an AlarmBudget's fields)."""
-    return budget_from_json(_keys(d, BUDGET_FIELD_ORDER, where), where)
+    """An alarm budget of a sequential report (its keys an AlarmBudget's fields, the optional ones perhaps not)."""
+    return budget_from_json(_keys(d, [k for k in BUDGET_FIELD_ORDER if k not in BUDGET_OPTIONAL], where,
+                                  sorted(BUDGET_OPTIONAL)), where)
 
 
 @dataclass(frozen=True)
