@@ -397,9 +397,9 @@ def _cluster_index(c: Clusters, n: int, side: str) -> tuple[np.ndarray, list[np.
     return index.astype(np.int64), groups
 
 
-def _draw(groups: list[np.ndarray], n_clusters: int, rng: np.random.Generator) -> np.ndarray:
-    """How often each cluster is drawn in one resample: within each stratum, as many draws with
-    replacement as it has clusters."""
+def draw_clusters(groups: list[np.ndarray], n_clusters: int, rng: np.random.Generator) -> np.ndarray:
+    """How often each of ``n_clusters`` clusters is drawn in one resample: within each stratum
+    (``groups``: the cluster indices of each), as many draws with replacement as it has clusters."""
     counts = np.zeros(n_clusters, np.int64)
     for g in groups:
         np.add.at(counts, g[rng.integers(len(g), size=len(g))], 1)
@@ -438,8 +438,8 @@ def cluster_rate_ci(calibration_scores: np.ndarray, calibration_clusters: Cluste
     rates = []
     skipped = 0
     for _ in range(n_boot):
-        wc = _draw(c_groups, n_c, rng)[c_cl]
-        wm = _draw(m_groups, n_m, rng)[m_cl]
+        wc = draw_clusters(c_groups, n_c, rng)[c_cl]
+        wm = draw_clusters(m_groups, n_m, rng)[m_cl]
         k = math.floor(fpr * wc.sum() + 1e-9)
         if k < 1 or wm.sum() == 0:
             skipped += 1

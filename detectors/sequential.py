@@ -24,9 +24,17 @@ lasted long enough.
 - **Thresholds** (``sequential_budget``): h per alarm budget is the smallest h at which the
   CUSUM, run over the clean CALIBRATION streams (resets after alarms), raises at most
   budget x calibration hours alarms; the false-alarm rate it gives is measured on the clean
-  MEASUREMENT streams, with a Clopper-Pearson interval over their decisions, and is estimable
-  only where the measurement hours expect at least ``MIN_EXPECTED_EXCEEDANCES`` alarms at the
-  budget (detectors.evaluation: the same rule as the window budgets).
+  MEASUREMENT streams (other lanes, other seeds), with a Clopper-Pearson interval over their
+  decisions and, given each stream's stratum, a cluster-bootstrap interval that resamples whole
+  streams and re-sets h on every resample (``cluster_rate_ci_streams``). It is estimable only
+  where both splits expect at least ``MIN_EXPECTED_EXCEEDANCES`` alarms at the budget
+  (detectors.evaluation: the same rule as the window budgets).
+- **Streams** (``stream_parts``): the clean hours' decisions of one lane in time order. Without
+  ``stream_s`` a stream restarts at every command segment (600 s in teleoperation, 150 s
+  autonomous), so its thresholds hold for monitoring that restarts as often; with ``stream_s``
+  (the sequential preset's 3,600 s lanes) one stream is an hour of a lane, the CUSUM carried over
+  the segment boundaries' few unscored windows, so the thresholds hold for an hour of continuous
+  monitoring.
 - **How far a threshold carries** (``threshold_spread``): a threshold at 1/h set on five
   calibration hours rests on five alarms. Pooling both splits' streams and re-drawing the
   calibration hours at random (whole streams, the same number of hours) shows the spread of the
@@ -41,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES, AlarmBudget, clopper_pearson
+from detectors.evaluation import CLUSTER_BOOT, MIN_EXPECTED_EXCEEDANCES, AlarmBudget, clopper_pearson, draw_clusters
 from twin.timebase import decisions_per_hour
 
 #: CUSUM reference value k, in standard units of z (the shift it is tuned to detect is 2k).
@@ -169,19 +177,26 @@ def measured_rate(streams: Sequence[np.ndarray], threshold: float, row_rate_hz: 
 
 def sequential_budget(calibration: Sequence[np.ndarray], measurement: Sequence[np.ndarray], budget_per_hour: float,
                       row_rate_hz: float, drift: float = DRIFT, min_expected: float = MIN_EXPECTED_EXCEEDANCES,
-                      confidence: float = 0.95) -> AlarmBudget:
+                      confidence: float = 0.95, calibration_strata: Sequence[object] | None = None,
+                      measurement_strata: Sequence[object] | None = None, n_boot: int = CLUSTER_BOOT,
+                      seed: int = 0, unit: str = "stream") -> AlarmBudget:
     """The CUSUM threshold at ``budget_per_hour`` alarms per procedure hour, set on the clean
     calibration streams and measured on the clean measurement streams (standardised scores, one
     per non-overlapping window of a log at ``row_rate_hz``). ``exceedances`` are alarms;
-    ``fpr`` is the budget per decision."""
+    ``fpr`` is the budget per decision. Estimable when both splits expect at least
+    ``min_expected`` alarms at the budget. With each stream's stratum given on both sides
+    (``calibration_strata``, ``measurement_strata``: e.g. its lane's generator/load), the rate's
+    cluster-bootstrap interval resampling streams (``cluster_rate_ci_streams``)."""
     if budget_per_hour <= 0:
         raise ValueError(f"alarm budget must be > 0 alarms per hour, got {budget_per_hour}")
+    if (calibration_strata is None) != (measurement_strata is None):
+        raise ValueError("sequential_budget: give the strata of both splits' streams or of neither")
     dph = decisions_per_hour(row_rate_hz)
     n_cal, n_meas = _decisions(calibration), _decisions(measurement)
     fpr = budget_per_hour / dph
     allowed = math.floor(budget_per_hour * n_cal / dph + 1e-9)
     expected = budget_per_hour * n_meas / dph
-    thr = exc = rate = ci = None
+    thr = exc = rate = ci = cci = None
     if allowed < 1:
         reason = (f"not estimable: {n_cal / dph:.3g} clean calibration hours allow no alarm at {budget_per_hour:g}/h "
                   f"({dph / budget_per_hour:.0f} decisions needed)")
@@ -189,33 +204,106 @@ def sequential_budget(calibration: Sequence[np.ndarray], measurement: Sequence[n
         thr = calibrate_threshold(calibration, allowed, drift)
         if n_meas:
             exc, rate, ci = measured_rate(measurement, thr, row_rate_hz, drift, confidence)
-        if expected + 1e-9 < min_expected:
+            if calibration_strata is not None and measurement_strata is not None:
+                cci = cluster_rate_ci_streams(calibration, measurement, budget_per_hour, row_rate_hz, calibration_strata,
+                                              measurement_strata, n_boot, seed, confidence, drift)
+        if budget_per_hour * n_cal / dph + 1e-9 < min_expected:
+            reason = (f"not estimable: {n_cal / dph:.3g} clean calibration hours expect {budget_per_hour * n_cal / dph:.3g} "
+                      f"alarms at {budget_per_hour:g}/h, {min_expected:g} needed ({min_expected / budget_per_hour:.3g} hours)")
+        elif expected + 1e-9 < min_expected:
             reason = (f"not estimable: {n_meas / dph:.3g} clean measurement hours expect {expected:.3g} false alarms "
                       f"at {budget_per_hour:g}/h, {min_expected:g} needed ({min_expected / budget_per_hour:.3g} hours)")
         else:
             reason = "estimable"
+    if cci is None:
+        return AlarmBudget(float(budget_per_hour), fpr, dph, n_cal, n_meas, expected, thr, exc, rate, ci,
+                           reason == "estimable", reason)
     return AlarmBudget(float(budget_per_hour), fpr, dph, n_cal, n_meas, expected, thr, exc, rate, ci,
-                       reason == "estimable", reason)
+                       reason == "estimable", reason, cci, unit, (len(calibration), len(measurement)), n_boot)
 
 
-def streams_of(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, values: np.ndarray, want: str,
-               window_s: float) -> list[np.ndarray]:
-    """Cut clean-hour decisions into streams: per session (lane) in time order, a new stream
-    wherever the split changes or consecutive windows are more than one window apart (a segment
-    boundary, whose crossing windows are not scored); only the streams of split ``want``."""
+def cluster_rate_ci_streams(calibration: Sequence[np.ndarray], measurement: Sequence[np.ndarray], budget_per_hour: float,
+                            row_rate_hz: float, calibration_strata: Sequence[object], measurement_strata: Sequence[object],
+                            n_boot: int = CLUSTER_BOOT, seed: int = 0, confidence: float = 0.95,
+                            drift: float = DRIFT) -> tuple[float, float] | None:
+    """The CUSUM's counterpart of detectors.evaluation.cluster_rate_ci: a percentile interval
+    (alarms per hour) of the measured false-alarm rate, resampling whole STREAMS within their
+    strata on both sides, the threshold re-set on every resampled calibration side (the smallest h
+    on a log grid of ``SPREAD_GRID`` values, adjacent 2-3 % apart, with at most budget x hours
+    alarms, as ``threshold_spread``) and the rate measured on the resampled measurement streams.
+    Resamples that allow no alarm are skipped; None when more than (1 - confidence) / 2 are."""
+    cal = [np.asarray(z, float) for z in calibration]
+    meas = [np.asarray(z, float) for z in measurement]
+    if len(calibration_strata) != len(cal) or len(measurement_strata) != len(meas):
+        raise ValueError(f"cluster_rate_ci_streams: {len(cal)} + {len(meas)} streams but {len(calibration_strata)} + "
+                         f"{len(measurement_strata)} strata")
+    if not cal or not meas or n_boot < 1:
+        return None
+    top = max(float(cusum(z, None, drift)[0].max(initial=0.0)) for z in (*cal, *meas))
+    grid = np.geomspace(0.05, max(top, 0.05) * 1.01 + 1e-9, SPREAD_GRID)
+    c_counts = np.stack([alarm_counts(z, grid, drift) for z in cal]).astype(float)  # (streams, grid)
+    m_counts = np.stack([alarm_counts(z, grid, drift) for z in meas]).astype(float)
+    c_len = np.array([len(z) for z in cal], float)
+    m_len = np.array([len(z) for z in meas], float)
+    dph = decisions_per_hour(row_rate_hz)
+
+    def groups(strata: Sequence[object]) -> list[np.ndarray]:
+        lab = np.array([str(x) for x in strata], dtype=object)
+        return [np.flatnonzero(lab == g) for g in sorted(set(lab.tolist()))]
+
+    gc, gm = groups(calibration_strata), groups(measurement_strata)
+    rng = np.random.default_rng(seed)
+    rates, skipped = [], 0
+    for _ in range(n_boot):
+        wc, wm = draw_clusters(gc, len(cal), rng).astype(float), draw_clusters(gm, len(meas), rng).astype(float)
+        allowed = math.floor(budget_per_hour * (wc @ c_len) / dph + 1e-9)
+        if allowed < 1:
+            skipped += 1
+            continue
+        j = int(np.flatnonzero(wc @ c_counts <= allowed)[0])  # the grid's top has no alarm
+        rates.append(float((wm @ m_counts[:, j]) / ((wm @ m_len) / dph)))
+    if skipped > (1 - confidence) / 2 * n_boot:
+        return None
+    alpha = (1 - confidence) / 2
+    lo, hi = np.quantile(np.array(rates), [alpha, 1 - alpha])
+    return float(lo), float(hi)
+
+
+def stream_parts(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, want: str, window_s: float,
+                 stream_s: float | None = None) -> list[tuple[object, np.ndarray]]:
+    """The streams of split ``want`` among clean-hour decisions, as (lane, indices of its decisions
+    in time order). ``stream_s`` None: a new stream wherever the split changes or consecutive
+    windows are more than one window apart (a command segment's boundary, whose crossing windows
+    are not scored). ``stream_s`` set: a stream is ``stream_s`` of a lane's time (lane time
+    [k stream_s, (k + 1) stream_s)), continuing across the segment boundaries' unscored windows as a
+    monitor watching the procedure would (a new stream also where the split changes)."""
     session, t_start, split = np.asarray(session), np.asarray(t_start, float), np.asarray(split)
-    values = np.asarray(values, float)
+    if stream_s is not None and not stream_s > 0:
+        raise ValueError(f"stream_parts: stream_s must be None or > 0 s, got {stream_s}")
     out = []
     for s in sorted(set(session.tolist()), key=str):
         ix = np.flatnonzero(session == s)
         ix = ix[np.argsort(t_start[ix], kind="stable")]
-        gap = np.diff(t_start[ix]) > 1.5 * window_s
+        t = t_start[ix]
+        if stream_s is None:
+            cut = np.diff(t) > 1.5 * window_s
+        else:
+            k = np.floor(t / stream_s + 1e-9)
+            cut = k[1:] != k[:-1]
         change = split[ix][1:] != split[ix][:-1]
-        cuts = np.flatnonzero(gap | change) + 1
+        cuts = np.flatnonzero(cut | change) + 1
         for part in np.split(ix, cuts):
             if len(part) and split[part[0]] == want:
-                out.append(values[part])
+                out.append((s, part))
     return out
+
+
+def streams_of(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, values: np.ndarray, want: str,
+               window_s: float, stream_s: float | None = None) -> list[np.ndarray]:
+    """Cut clean-hour decisions into streams (``stream_parts``): the ``values`` of each stream of
+    split ``want``."""
+    values = np.asarray(values, float)
+    return [values[part] for _, part in stream_parts(session, t_start, split, want, window_s, stream_s)]
 
 
 def alarm_counts(z: np.ndarray, thresholds: np.ndarray, drift: float = DRIFT) -> np.ndarray:

@@ -13,13 +13,14 @@ What it does, in order (each stage is the campaign's own, experiments.campaign.r
    windows (predictive with early stopping on the validation sessions' clean windows), the LSTM on clean and
    injected training windows with early stopping on the validation sessions
    (detectors.registry: each detector's own ``fit``).
-3. **Thresholds.** Two clean-hours splits of long clean sessions (experiments.campaign.hours):
-   the threshold at the alarm budget (alarms per procedure hour; a per-decision false-positive
-   rate of budget / decisions_per_hour(rate), twin.timebase) is set on the ``calibration`` hours
-   and the realised false-alarm rate measured on the ``measurement`` hours
+3. **Thresholds.** Two clean-hours splits of long clean sessions (experiments.campaign.hours),
+   on different lanes with different seeds: the threshold at the alarm budget (alarms per
+   procedure hour; a per-decision false-positive rate of budget / decisions_per_hour(rate),
+   twin.timebase) is set on the ``calibration`` lanes and the realised false-alarm rate measured
+   on the ``measurement`` lanes, with its Clopper-Pearson and cluster-bootstrap intervals
    (detectors.evaluation.alarm_budget). Each split is sized so that it expects at least
-   detectors.evaluation.MIN_EXPECTED_EXCEEDANCES false alarms at the budget: budget x hours
-   exceedances, so hours = margin x 10 / budget.
+   detectors.evaluation.MIN_EXPECTED_EXCEEDANCES exceedances at the budget (the rule holds on
+   both sides): budget x hours exceedances, so hours = margin x 10 / budget.
 4. **Files.** Each detector's own ``save`` (``lstm.pt``, ``torque_motion.json``,
    ``tracking.json``, ``consistency.json``, ``predictive.pt``), ``thresholds.json`` in experiments.monitor's format, and
    ``provenance.json`` (command, git commit, twin parameter hash, seeds, time base, budgets set
@@ -226,10 +227,7 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
         budgets = {name: hour_budgets(st, manifest, STREAM, det, (cfg.budget_per_hour,), rate)[0]
                    for name, det in fitted.items()}
     wall["thresholds_s"] = time.perf_counter() - t0
-    bad = {n: b.reason for n, b in budgets.items() if b.threshold is None or not b.estimable}
-    bad.update({n: f"{b.calibration_decisions} clean calibration decisions expect {b.fpr * b.calibration_decisions:.3g} "
-                   f"exceedances, {MIN_EXPECTED_EXCEEDANCES:g} needed" for n, b in budgets.items()
-                if n not in bad and b.fpr * b.calibration_decisions + 1e-9 < MIN_EXPECTED_EXCEEDANCES})
+    bad = {n: b.reason for n, b in budgets.items() if b.threshold is None or not b.estimable}  # both splits: >= 10
     if bad:
         raise ValueError(f"alarm budget {cfg.budget_per_hour:g}/h: " + "; ".join(f"{n}: {r}" for n, r in bad.items()))
 
@@ -254,7 +252,8 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
         "campaign_config": camp.to_dict(),
         "seeds": {"seed": cfg.seed, "train_sessions": list(camp.train_seeds),
                   "validation_sessions": list(camp.validation_seeds),
-                  "clean_hour_lanes": [ln.seed for ln in lanes]},
+                  "clean_hour_lanes": {split: [ln.seed for ln in lanes if ln.split == split]
+                                       for split in ("calibration", "measurement")}},
         "sessions": {split: [s.name for s, _ in sessions if s.split == split] for split in ("train", "validation")},
         "windows": {"train_clean": len(train.clean), "train_injected": len(train.injected),
                     "validation_clean": len(val.clean), "validation_injected": len(val.injected)},
@@ -279,8 +278,8 @@ def _budget_json(b: AlarmBudget) -> dict[str, Any]:
     """provenance.json's shape of an alarm budget: its fields' order (records.BUDGET_FIELD_ORDER, as the
     sequential reports write it; the campaign's is BUDGET_KEYS': the committed files keep each) and two notes."""
     d = budget_to_json(b, BUDGET_FIELD_ORDER)
-    d["threshold_set_on"] = "calibration clean hours"
-    d["rate_measured_on"] = "measurement clean hours (other lanes, other seeds)"
+    d["threshold_set_on"] = "calibration clean hours (the calibration lanes: seeds.clean_hour_lanes.calibration)"
+    d["rate_measured_on"] = "measurement clean hours (other lanes, other seeds: seeds.clean_hour_lanes.measurement)"
     return d
 
 

@@ -108,3 +108,41 @@ def test_a_budget_needs_ten_expected_exceedances_on_the_calibration_side_too():
     assert b.calibration_expected == pytest.approx(5.0)
     assert alarm_budget(cal, meas, 5.0, RATE).estimable  # 25 and 52.5 expected
     assert alarm_budget(rng.normal(0, 1, int(10.5 * dph)), meas, 1.0, RATE).estimable
+
+
+def test_hour_long_streams_carry_the_cusum_over_segment_boundaries():
+    from detectors.sequential import stream_parts, streams_of
+
+    # one lane, 1.5 s windows, a segment boundary (a missing window) at 6 s, an hour boundary at 9 s
+    t = np.array([0.0, 1.5, 3.0, 4.5, 7.5, 9.0, 10.5])
+    session, split, v = np.array(["a"] * 7), np.array(["calibration"] * 7), np.arange(7.0)
+    per_segment = streams_of(session, t, split, v, "calibration", 1.5)
+    assert [x.tolist() for x in per_segment] == [[0, 1, 2, 3], [4, 5, 6]]  # restarts at the gap
+    hourly = stream_parts(session, t, split, "calibration", 1.5, stream_s=9.0)
+    assert [(lane, ix.tolist()) for lane, ix in hourly] == [("a", [0, 1, 2, 3, 4]), ("a", [5, 6])]
+    with pytest.raises(ValueError, match="stream_s"):
+        stream_parts(session, t, split, "calibration", 1.5, stream_s=0.0)
+
+
+def test_the_cusum_budget_has_a_stream_bootstrap_and_the_calibration_rule():
+    from detectors.sequential import sequential_budget
+
+    dph = decisions_per_hour(RATE)
+
+    def streams(rng: np.random.Generator, n: int, offset_sd: float) -> list[np.ndarray]:
+        return [rng.standard_normal(int(dph)) + rng.normal(0, offset_sd) for _ in range(n)]
+
+    widths = {}
+    for sd in (0.0, 0.3):
+        rng = np.random.default_rng(5)
+        cal, meas = streams(rng, 12, sd), streams(rng, 12, sd)
+        strata = ["teleop/unloaded", "sweep/unloaded"] * 6
+        b = sequential_budget(cal, meas, 20.0, RATE, calibration_strata=strata, measurement_strata=strata,
+                              n_boot=200, unit="stream")
+        assert b.estimable and b.clusters == (12, 12) and b.cluster_unit == "stream" and b.cluster_boot == 200
+        assert b.cluster_ci[0] <= b.rate_per_h <= b.cluster_ci[1]
+        widths[sd] = b.cluster_ci[1] - b.cluster_ci[0]
+    assert widths[0.3] > 1.5 * widths[0.0]  # stream offsets widen it
+    rng = np.random.default_rng(6)
+    five = sequential_budget(streams(rng, 5, 0.0), streams(rng, 12, 0.0), 1.0, RATE)  # 5 h: 5 alarms allowed
+    assert five.threshold is not None and not five.estimable and "calibration hours expect 5" in five.reason

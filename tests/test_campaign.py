@@ -195,27 +195,43 @@ def test_clean_hours_are_consecutive_decisions_of_every_lane(out_dir):
     assert manifest.to_json() == json.loads((root / "manifest.json").read_text())
     assert manifest.lanes == hour_lanes(TINY)
     lanes = hour_lanes(TINY)
-    assert len(lanes) == 2 and all(ln.segment_splits == ("measurement", "calibration", "measurement") for ln in lanes)
+    # 30 s calibration and 60 s measurement in 15 s lanes: 2 + 4 lanes, each lane in one split
+    assert [ln.split for ln in lanes] == ["calibration"] * 2 + ["measurement"] * 4
+    assert len({ln.seed for ln in lanes}) == len(lanes) and all(ln.seconds == TINY.clean_segment_s for ln in lanes)
     win = window_seconds(660.0)
     per_segment = int((TINY.clean_segment_s - TINY.scored_from_s) // win)  # a segment's first 0.5 s is not scored
     for split, segments in (("calibration", 2), ("measurement", 4)):
         assert abs(manifest.decisions[split] - segments * per_segment) <= segments
+    splits_of: dict[str, set[str]] = {}
+    for name in manifest.files:
+        z = np.load(root / name)
+        for s, sp in zip(z["session"].tolist(), z["split"].tolist()):
+            splits_of.setdefault(s, set()).add(sp)
+    assert splits_of == {ln.name: {ln.split} for ln in lanes}  # no lane holds decisions of both splits
     z = np.load(root / manifest.files[0])
-    first = (z["session"] == z["session"][0]) & (z["t_start"] < TINY.clean_segment_s)
+    first = z["session"] == z["session"][0]
     t = z["t_start"][first]
     assert np.allclose(np.diff(t), win, atol=1.5e-3) and t[0] >= TINY.scored_from_s
-    assert set(z["split"][first]) == {"measurement"}  # the lane's first segment
 
 
-def test_segment_splits_spread_calibration_through_the_lane():
-    from experiments.campaign.hours import segment_splits
+def test_calibration_and_measurement_lanes_are_disjoint_and_hold_the_same_mix():
+    from experiments.campaign.hours import lane_plan
 
-    s = segment_splits(4, 8)
-    assert s.count("calibration") == 4 and [i for i, x in enumerate(s) if x == "calibration"] == [1, 4, 7, 10]
-    assert segment_splits(0, 3) == ("measurement",) * 3
-    full = hour_lanes(CampaignConfig.full())
-    hours = {k: sum(ln.segment_splits.count(k) for ln in full) * 600 / 3600 for k in ("calibration", "measurement")}
-    assert hours["measurement"] >= 10.5 and hours["calibration"] >= 5.0
+    for cfg in (CampaignConfig.full(), CampaignConfig.quick(), CampaignConfig.sequential("autonomous")):
+        lanes = hour_lanes(cfg)
+        _, counts = lane_plan(cfg)
+        assert len({ln.seconds for ln in lanes}) == 1 and len({ln.seed for ln in lanes}) == len(lanes)
+        mix = {s: sorted(ln.condition for ln in lanes if ln.split == s) for s in ("calibration", "measurement")}
+        n = len(cfg.loads) * len(cfg.generators)
+        for s, conds in mix.items():
+            assert len(conds) == counts[s] and counts[s] % n == 0
+            assert all(conds.count(c) == counts[s] // n for c in set(conds))  # every condition in equal shares
+            assert counts[s] * lanes[0].seconds / 3600 >= cfg.hours_of(s)
+    full = lane_plan(CampaignConfig.full())
+    assert full == (8, {"calibration": 8, "measurement": 8})  # 80 min lanes, 10.67 h per split
+    assert lane_plan(CampaignConfig.sequential())[0] * 600 == 3600  # an hour-long continuous stream per lane
+    with pytest.raises(ValueError, match="clean_stream_s"):
+        CampaignConfig(clean_stream_s=900.0)
 
 
 def test_rerun_resumes_and_gives_identical_numbers(out_dir):

@@ -19,16 +19,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _manifest() -> HoursManifest:
     return HoursManifest(["unloaded-00000.npz"], {"calibration": 3, "measurement": 5}, 660.0, 15840.0,
-                         {"calibration": 3 / 15840.0, "measurement": 5 / 15840.0}, hour_lanes(TINY))
+                         {"calibration": 3 / 15840.0, "measurement": 5 / 15840.0}, hour_lanes(TINY), TINY.clean_segment_s,
+                         None)
 
 
 def test_the_manifest_is_written_and_read_as_the_same_json(tmp_path):
     m = _manifest()
     doc = m.to_json()
-    assert list(doc) == ["files", "decisions", "row_rate_hz", "decisions_per_hour", "hours", "lanes"]
+    assert list(doc) == ["files", "decisions", "row_rate_hz", "decisions_per_hour", "hours", "lanes", "segment_s",
+                         "stream_s"]
     assert doc["lanes"][0] == {"index": 0, "load": TINY.loads[0], "generator": m.lanes[0].generator,
-                               "seed": m.lanes[0].seed, "seconds": m.lanes[0].seconds,
-                               "segment_splits": list(m.lanes[0].segment_splits)}
+                               "seed": m.lanes[0].seed, "seconds": m.lanes[0].seconds, "split": "calibration"}
     (tmp_path / "manifest.json").write_text(json.dumps(doc, indent=1) + "\n")
     assert load_manifest(tmp_path) == m and load_manifest(tmp_path / "missing") is None
     assert load_manifest(tmp_path).lanes[0].name == m.lanes[0].name

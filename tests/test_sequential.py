@@ -95,7 +95,7 @@ TINY_CAMPAIGN = {
     **tiny_fields("log_rate_hz", "train_seeds", "validation_seeds"), "test_seeds": [4], **tiny_fields("duration_s"),
     "loads": ["500g"], "generators": ["teleop"], "points": ["A", "C"], "n_magnitudes": 2, "magnitude_min_deg": 0.3,
     "calibration_hours": 40 / 3600, "measurement_hours": 40 / 3600, "clean_lanes": 1, "clean_chunk_s": 20.0,
-    "clean_segment_s": 40.0, "detector_options": {},
+    "clean_segment_s": 40.0, "clean_stream_s": 40.0, "detector_options": {},
 }
 
 
@@ -233,20 +233,20 @@ def test_rates_by_condition_split_the_measured_rate_by_procedure_type():
     from experiments.sequential.inputs import lane_conditions
 
     rng = np.random.default_rng(1)
-    lanes = [Lane(0, "unloaded", "teleop", 1, 3000.0, ("calibration", "measurement")),
-             Lane(1, "unloaded", "sweep", 2, 3000.0, ("calibration", "measurement"))]
-    manifest = HoursManifest(files=[], decisions={}, row_rate_hz=100.0, decisions_per_hour=2400.0, hours={}, lanes=lanes)
-    n = 1000  # windows per split and lane (1.5 s each at 100 rows/s)
+    lanes = [Lane(i, "unloaded", gen, i + 1, 1500.0, name)
+             for i, (name, gen) in enumerate([(n, g) for n in ("calibration", "measurement") for g in ("teleop", "sweep")])]
+    manifest = HoursManifest(files=[], decisions={}, row_rate_hz=100.0, decisions_per_hour=2400.0, hours={}, lanes=lanes,
+                             segment_s=1500.0, stream_s=None)
+    n = 1000  # windows per lane (1.5 s each at 100 rows/s)
     session, t_start, split, z = [], [], [], []
-    for ln, shift in zip(lanes, (0.6, -0.6)):  # the teleop lane runs hotter than the sweep lane
-        for k, name in enumerate(("calibration", "measurement")):
-            session += [ln.name] * n
-            t_start += list(1500.0 * k + 1.5 * np.arange(n))
-            split += [name] * n
-            z += list(rng.normal(shift, 1.0, n))
+    for ln in lanes:  # the teleop lanes run hotter than the sweep lanes
+        session += [ln.name] * n
+        t_start += list(1.5 * np.arange(n))
+        split += [ln.split] * n
+        z += list(rng.normal(0.6 if ln.generator == "teleop" else -0.6, 1.0, n))
     session, t_start, split, z = map(np.array, (session, t_start, split, z))
-    cal = [z[(session == ln.name) & (split == "calibration")] for ln in lanes]
-    meas = [z[(session == ln.name) & (split == "measurement")] for ln in lanes]
+    cal = [z[session == ln.name] for ln in lanes if ln.split == "calibration"]
+    meas = [z[session == ln.name] for ln in lanes if ln.split == "measurement"]
     budget = sequential_budget(cal, meas, 20.0, 100.0)
     budget = plain_budget(budget)
     by = _rates_by_condition(_conditions(lane_conditions(manifest), session), session, t_start, split, z, [budget], 100.0)

@@ -53,7 +53,7 @@ SESSION_FIELDS: tuple[str, ...] = (
 )
 HOURS_FIELDS: tuple[str, ...] = (
     "mode", "loads", "generators", "scored_from_s", "log_rate_hz", "torque_logging", "seed", "calibration_hours",
-    "measurement_hours", "clean_lanes", "clean_chunk_s", "clean_segment_s",
+    "measurement_hours", "clean_lanes", "clean_chunk_s", "clean_segment_s", "clean_stream_s",
 )
 #: Sources whose text decides each stage's simulated data, and those that decide the evaluation.
 DATA_CODE: dict[str, tuple[str, ...]] = {
@@ -77,9 +77,10 @@ class CampaignConfig:
     (degrees of joint deviation). ``joints`` maps each pattern to the 0-based rotary joint it
     targets (the paper: J1 for all three). ``detector_options``: per detector, the keyword
     arguments of its configuration (detectors.registry). Clean hours: at least
-    ``calibration_hours`` and ``measurement_hours`` of clean procedure telemetry, in
-    ``clean_lanes`` long sessions of equal length (cycling loads and generators), commands
-    generated in ``clean_segment_s`` pieces, each piece in one split, simulated in
+    ``calibration_hours`` and ``measurement_hours`` of clean procedure telemetry on different long
+    sessions of equal length (the calibration split in ``clean_lanes`` of them, or each
+    ``clean_stream_s`` long when that is set: a sequential detector's continuous stream), cycling
+    loads and generators, commands generated in ``clean_segment_s`` pieces, simulated in
     ``clean_chunk_s`` chunks (h, s; experiments/campaign/hours.py).
     """
 
@@ -117,11 +118,15 @@ class CampaignConfig:
     torque_logging: str = "execution"
     data_max_seconds: float | None = None  #: --data: at most this much of each log (s); None: all
     seed: int = 0
-    calibration_hours: float = 5.0
+    calibration_hours: float = 10.5
     measurement_hours: float = 10.5
     clean_lanes: int = 8
     clean_chunk_s: float = 60.0
     clean_segment_s: float = 600.0
+    #: a clean lane's length when set (s, whole segments): the continuous stream a sequential
+    #: detector is thresholded and measured on (experiments.sequential); None: lanes sized by
+    #: ``clean_lanes``
+    clean_stream_s: float | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -184,6 +189,11 @@ class CampaignConfig:
             raise ValueError("CampaignConfig: need calibration_hours, measurement_hours >= 0 and clean_lanes >= 1")
         if not (0 < self.clean_chunk_s <= self.clean_segment_s) or self.scored_from_s >= self.clean_segment_s:
             raise ValueError("CampaignConfig: need 0 < clean_chunk_s <= clean_segment_s and scored_from_s < clean_segment_s")
+        if self.clean_stream_s is not None and not (
+                self.clean_stream_s >= self.clean_segment_s
+                and abs(self.clean_stream_s / self.clean_segment_s - round(self.clean_stream_s / self.clean_segment_s)) < 1e-9):
+            raise ValueError(f"CampaignConfig.clean_stream_s: expected None or a whole number of clean_segment_s "
+                             f"({self.clean_segment_s} s), got {self.clean_stream_s}")
         ratio = self.clean_segment_s / self.clean_chunk_s
         chunk_ticks = self.clean_chunk_s * TICKS_PER_S
         if abs(ratio - round(ratio)) > 1e-9 or abs(chunk_ticks - round(chunk_ticks)) > 1e-6:
@@ -264,8 +274,9 @@ class CampaignConfig:
     def quick(cls) -> CampaignConfig:
         """A few minutes on 2 cores: 12 train, 2 validation and 12 test sessions of 10 s across
         teleop/sweep and unloaded/500 g, 8 magnitudes 0.003..1 deg, 2 injected windows per test
-        session and configuration, 100 bootstrap resamples, 0.5 + 1 clean hours (100/h and 20/h
-        estimable, 5/h and 1/h reported as not estimable)."""
+        session and configuration, 100 bootstrap resamples, 0.5 + 1 clean hours asked for, on
+        4 + 8 lanes of 10 min (0.67 + 1.33 h: 100/h and 20/h estimable, 5/h and 1/h reported as
+        not estimable)."""
         return cls(
             name="quick",
             train_seeds=tuple(range(11, 23)),
@@ -290,7 +301,8 @@ class CampaignConfig:
         """The default campaign: 42 sessions of 60 s (24 train, 6 validation, 12 test), every
         point and pattern, 12 magnitudes 0.001..3 deg, 10 injected windows per test session and
         configuration, 2 per training window (clean training windows every 10 frames), 500
-        bootstrap resamples, 5 + 10.5 clean hours (every budget estimable)."""
+        bootstrap resamples, 10.5 + 10.5 clean hours on different lanes (8 + 8 lanes of 80 min:
+        every budget estimable, at 1/h both splits expecting 10 exceedances or more)."""
         return cls()
 
     @classmethod
@@ -298,15 +310,17 @@ class CampaignConfig:
         """The sessions and clean hours the sequential evaluation (experiments.sequential) trains
         and thresholds on: the full preset's 42 sessions, step and ramp only (autonomous mode has
         no noise), 4 magnitudes and 1 injected window per test session and configuration (the
-        window floors are a by-product here), no learning curve. Clean hours in both modes: 5 for
-        calibration + 10.5 for measurement (at 1/h, 10.5 expected false alarms: every budget
-        estimable). Autonomous mode runs them in 16 lanes of 150 s segments: its controller
-        continues each run once per correction period, and the more lanes share a call, the
-        less of the run is per-call overhead."""
+        window floors are a by-product here), no learning curve. Clean hours in both modes: lanes of
+        one hour each (``clean_stream_s``: the CUSUM runs over an hour without a restart), 10.5 h
+        asked for per split, so 12 lanes each (a whole cycle of the 4 conditions; at 1/h both
+        splits expect 10 alarms or more: every budget estimable). Autonomous mode cuts them in
+        150 s segments and 75 s chunks: its controller continues each run once per correction
+        period."""
         base = cls(name=f"sequential-{mode}", mode=mode, patterns=("step", "ramp"), n_magnitudes=4,
-                   magnitude_min_deg=0.01, positives_per_session=1, n_boot=100, learning_curve=())
+                   magnitude_min_deg=0.01, positives_per_session=1, n_boot=100, learning_curve=(),
+                   calibration_hours=10.5, measurement_hours=10.5, clean_stream_s=3600.0)
         if mode == "autonomous":
-            return dataclasses.replace(base, clean_lanes=16, clean_segment_s=150.0, clean_chunk_s=75.0)
+            return dataclasses.replace(base, clean_segment_s=150.0, clean_chunk_s=75.0)
         return base
 
     @classmethod

@@ -1,22 +1,28 @@
 """Clean procedure hours: the decisions on which alarm budgets are set and measured.
 
 The two clean-hours splits (``calibration``: thresholds; ``measurement``: false-alarm rates)
-hold at least ``cfg.hours_of(split)`` hours of clean twin telemetry each, in ``clean_lanes``
-long sessions ("lanes") of equal length, lane i on load ``loads[i % len]`` with generator
-``generators[(i // len(loads)) % len]``, its own seeds. A lane's commands are generated
-``clean_segment_s`` at a time, each segment starting at the last one's final pose (its first
+hold at least ``cfg.hours_of(split)`` hours of clean twin telemetry each, on DIFFERENT long
+sessions ("lanes"), each lane its own seed: a threshold is measured on procedures it was not set
+on. Every lane has the same length (``lane_plan``: a whole number of ``clean_segment_s`` command
+segments; ``clean_stream_s`` long when that is set, else the calibration hours over
+``clean_lanes``), so both splits cover the same spread of time since a lane's start; each split
+has as many lanes as its hours need, rounded up to a whole cycle of the conditions, and its lane
+j runs load ``loads[j % len]`` with generator ``generators[(j // len(loads)) % len]``, so both
+splits hold the same mix of procedures. A lane's commands are generated ``clean_segment_s`` at a
+time, each segment from its own seed starting at the last one's final pose (its first
 ``scored_from_s`` and any window crossing a segment boundary are not scored, as at the start of
-a session); each segment belongs to one split, the calibration segments spread evenly through
-every lane (``segment_splits``), so both splits see the same loads, generators and time since
-the lane's start. Lanes are simulated ``clean_chunk_s`` at a
-time through the batched engine, every lane of one load in the same call, each chunk continued
-from the previous chunk's physics state, cable creep and desired-pose history. Each chunk is
-resampled to the log rate and cut into consecutive non-overlapping windows (30 frames, every
-5th row), each a separate decision; windows are written per (load, chunk) as float32 NPZ files
-(observation and command streams) and read back one file at a time for scoring, so memory
-stays bounded by a chunk. In autonomous mode (``cfg.mode``) the lanes' commands are the
-task-level controller's path (twin.autonomous), its state carried from chunk to chunk with the
-physics.
+a session). Lanes are simulated ``clean_chunk_s`` at a time through the batched engine, every lane
+of one load in the same call, each chunk continued from the previous chunk's physics state, cable
+creep and desired-pose history. Each chunk is resampled to the log rate and cut into consecutive
+non-overlapping windows (30 frames, every 5th row), each a separate decision; windows are written
+per (load, chunk) as float32 NPZ files (observation and command streams) and read back one file at
+a time for scoring, so memory stays bounded by a chunk. In autonomous mode (``cfg.mode``) the
+lanes' commands are the task-level controller's path (twin.autonomous), its state carried from
+chunk to chunk with the physics.
+
+Clusters (``hour_clusters``): a decision's cluster for the alarm budgets' cluster bootstrap
+(detectors.evaluation.cluster_rate_ci) is its lane's command segment (one generated procedure
+piece, its own seed), resampled within its lane's condition (generator/load).
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
@@ -31,7 +38,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mujoco import rollout
 
+from detectors.evaluation import Clusters
 from detectors.windows import WINDOW, WindowSet, window_set
 from experiments.campaign.config import HOUR_SPLITS, CampaignConfig
 from experiments.campaign.sessions import session_commands, twin_rate, windows_both
@@ -48,42 +57,51 @@ from twin.timebase import TICKS_PER_S, WINDOW_ROWS, decisions_per_hour, window_s
 from twin.timebase import ticks as tick_count
 from twin.trial import telemetry_from_run
 
+# A process forked after a batched run (twin.replay: mujoco.rollout's persistent thread pool, made
+# when a call holds more than one trial) inherits the pool's object without its threads and aborts
+# (thread::join) the first time it resizes it, or hangs: the pool is closed before every fork, in
+# the parent, where its threads exist (the next batched call makes a new one).
+os.register_at_fork(before=rollout.shutdown_persistent_pool)
+
 MANIFEST = "manifest.json"
 TIMING = "timing.json"  #: run metadata of the stage, apart from its results (manifest and chunks)
 
 
 @dataclass(frozen=True)
 class Lane:
-    """One long clean session; its command segments alternate between the two splits
-    (``segment_splits[k]``: the split of segment k)."""
+    """One long clean session, all of it in one split (calibration or measurement)."""
 
     index: int
     load: str
     generator: str
     seed: int
     seconds: float
-    segment_splits: tuple[str, ...]
+    split: str
 
     @property
     def name(self) -> str:
         return f"lane{self.index}-{self.generator}-{self.load}"
 
+    @property
+    def condition(self) -> str:
+        """``generator/load``: the procedure type the lane runs."""
+        return f"{self.generator}/{self.load}"
+
     def to_json(self) -> dict[str, Any]:
-        """The manifest's JSON of this lane (dataclasses.asdict, the splits a list)."""
-        d = dataclasses.asdict(self)
-        d["segment_splits"] = list(self.segment_splits)
-        return d
+        """The manifest's JSON of this lane (dataclasses.asdict)."""
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Lane:
         """Inverse of ``to_json``."""
-        return cls(d["index"], d["load"], d["generator"], d["seed"], d["seconds"], tuple(d["segment_splits"]))
+        return cls(d["index"], d["load"], d["generator"], d["seed"], d["seconds"], d["split"])
 
 
 @dataclass(frozen=True)
 class HoursManifest:
     """A finished clean-hours folder's contents: its chunk files in scoring order, the decisions
-    per split, the row rate (rows/s), decisions per hour, the hours per split and the lanes."""
+    per split, the row rate (rows/s), decisions per hour, the hours per split, the lanes, the
+    command segment's length (s) and the continuous stream's (s; None: a segment)."""
 
     files: list[str]
     decisions: dict[str, int]
@@ -91,21 +109,28 @@ class HoursManifest:
     decisions_per_hour: float
     hours: dict[str, float]
     lanes: list[Lane]
+    segment_s: float
+    stream_s: float | None
 
     def to_json(self) -> dict[str, Any]:
         """``manifest.json`` as written (key for key)."""
         return {"files": list(self.files), "decisions": dict(self.decisions), "row_rate_hz": self.row_rate_hz,
                 "decisions_per_hour": self.decisions_per_hour, "hours": dict(self.hours),
-                "lanes": [ln.to_json() for ln in self.lanes]}
+                "lanes": [ln.to_json() for ln in self.lanes], "segment_s": self.segment_s, "stream_s": self.stream_s}
 
     @classmethod
     def from_json(cls, d: dict[str, Any], where: str = MANIFEST) -> HoursManifest:
         """Inverse of ``to_json`` (ValueError naming ``where`` and the field for a malformed one)."""
         try:
             return cls(list(d["files"]), dict(d["decisions"]), float(d["row_rate_hz"]), float(d["decisions_per_hour"]),
-                       dict(d["hours"]), [Lane.from_json(ln) for ln in d["lanes"]])
+                       dict(d["hours"]), [Lane.from_json(ln) for ln in d["lanes"]], float(d["segment_s"]),
+                       None if d["stream_s"] is None else float(d["stream_s"]))
         except KeyError as exc:
             raise ValueError(f"{where}: no field {exc}") from None
+
+    def conditions(self) -> dict[str, str]:
+        """Lane name -> its condition (``generator/load``)."""
+        return {ln.name: ln.condition for ln in self.lanes}
 
     def count(self) -> HoursCount:
         """The decisions and hours a report states (experiments.records.HoursCount)."""
@@ -150,28 +175,36 @@ class HoursTiming:
         return self.ticks - sum(t.ticks for ld, t in self.loads.items() if ld in self.resumed_loads)
 
 
-def segment_splits(n_calibration: int, n_measurement: int) -> tuple[str, ...]:
-    """Which split each of a lane's ``n_calibration + n_measurement`` segments belongs to: the
-    calibration segments spread evenly through the lane, so both splits cover the same spread
-    of time since the lane's start (a detector whose clean scores drift over a long procedure
-    is thresholded on the same mix of early and late windows it is measured on)."""
-    n = n_calibration + n_measurement
-    cal = {int((j + 0.5) * n / n_calibration) for j in range(n_calibration)} if n_calibration else set()
-    return tuple(HOUR_SPLITS[0] if k in cal else HOUR_SPLITS[1] for k in range(n))
+def lane_plan(cfg: CampaignConfig) -> tuple[int, dict[str, int]]:
+    """(command segments per lane, lanes per split) of the clean hours. A lane is
+    ``clean_stream_s`` long when that is set, else long enough for the calibration hours (the
+    measurement hours when there are none) in ``clean_lanes`` lanes; each split has as many lanes
+    as its hours need, rounded up to a multiple of the conditions cycled (loads x generators; at
+    most ``clean_lanes``), so each split holds every condition in equal shares when
+    ``clean_lanes`` is a multiple of them."""
+    seg = cfg.clean_segment_s
+    hours = {s: cfg.hours_of(s) for s in HOUR_SPLITS}
+    if cfg.clean_stream_s is not None:
+        per_lane = int(round(cfg.clean_stream_s / seg))
+    else:
+        base = hours[HOUR_SPLITS[0]] or hours[HOUR_SPLITS[1]]
+        per_lane = max(1, math.ceil(base * 3600.0 / cfg.clean_lanes / seg - 1e-9))
+    cycle = max(1, min(cfg.clean_lanes, len(cfg.loads) * len(cfg.generators)))
+    lanes = {s: cycle * math.ceil(math.ceil(h * 3600.0 / (per_lane * seg) - 1e-9) / cycle) for s, h in hours.items()}
+    return per_lane, lanes
 
 
 def hour_lanes(cfg: CampaignConfig) -> list[Lane]:
-    """The clean-hours lanes: ``clean_lanes`` sessions of equal length, each holding at least its
-    share of both splits' hours in whole command segments."""
-    per_lane = {s: math.ceil(cfg.hours_of(s) * 3600.0 / cfg.clean_lanes / cfg.clean_segment_s - 1e-9) for s in HOUR_SPLITS}
-    if sum(per_lane.values()) == 0:
-        return []
-    splits = segment_splits(per_lane[HOUR_SPLITS[0]], per_lane[HOUR_SPLITS[1]])
+    """The clean-hours lanes (``lane_plan``): first the calibration split's, then the measurement
+    split's, each split cycling the conditions from its first lane, every lane its own seed."""
+    per_lane, counts = lane_plan(cfg)
     out = []
-    for i in range(cfg.clean_lanes):
-        load = cfg.loads[i % len(cfg.loads)]
-        gen = "hold" if LOADS[load][1] else cfg.generators[(i // len(cfg.loads)) % len(cfg.generators)]
-        out.append(Lane(i, load, gen, 1_000_003 + 7919 * i + cfg.seed, len(splits) * cfg.clean_segment_s, splits))
+    for split in HOUR_SPLITS:
+        for j in range(counts[split]):
+            i = len(out)
+            load = cfg.loads[j % len(cfg.loads)]
+            gen = "hold" if LOADS[load][1] else cfg.generators[(j // len(cfg.loads)) % len(cfg.generators)]
+            out.append(Lane(i, load, gen, 1_000_003 + 7919 * i + cfg.seed, per_lane * cfg.clean_segment_s, split))
     return out
 
 
@@ -290,8 +323,7 @@ def simulate_load(cfg: CampaignConfig, params: TwinParams, load: str, threads: i
             ls.buffer_row0 += n_win * rows_per_window
             obs, cmd = windows_both(cut, ls.lane.name, np.arange(n_win, dtype=np.int64) * WINDOW)
             keep = _scored(obs.t_start, cfg, rate)
-            seg_of = np.floor(obs.t_start / cfg.clean_segment_s + 1e-9).astype(np.int64)
-            split = np.array(ls.lane.segment_splits, dtype=object)[np.minimum(seg_of, len(ls.lane.segment_splits) - 1)]
+            split = np.full(len(obs), ls.lane.split, dtype=object)
             obs_parts.append((split[keep], obs.take(keep), cmd[keep]))
             for name in HOUR_SPLITS:
                 out.decisions[name] += int(np.sum(split[keep] == name))
@@ -369,7 +401,8 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
         executor.run(simulate_load, [(cfg, params, load, threads) for load in todo], on_done=landed)
     counts = {s: sum(done[ld].decisions[s] for ld in loads) for s in HOUR_SPLITS}
     manifest = HoursManifest([f for ld in loads for f in done[ld].files], counts, rate, decisions_per_hour(rate),
-                             {s: counts[s] / decisions_per_hour(rate) for s in HOUR_SPLITS}, lanes)
+                             {s: counts[s] / decisions_per_hour(rate) for s in HOUR_SPLITS}, lanes, cfg.clean_segment_s,
+                             cfg.clean_stream_s)
     timing = HoursTiming(time.perf_counter() - t0, sum(done[ld].ticks for ld in loads),
                          {ld: LoadTiming(done[ld].ticks, done[ld].seconds) for ld in loads},
                          [ld for ld in loads if ld not in todo])
@@ -416,14 +449,50 @@ def iter_hours(root: Path, manifest: HoursManifest, stream: str) -> Iterator[tup
             yield z["split"], window_set(x, z["session"], z["t_start"], aux=z["aux"])
 
 
-def score_hours(root: Path, manifest: HoursManifest, stream: str, score: Callable[[WindowSet], np.ndarray],
-                progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
-    """Scores of every clean-hour decision per split, streamed chunk by chunk."""
+#: What a clean-hours cluster is (detectors.evaluation.AlarmBudget.cluster_unit).
+CLUSTER_UNIT = "command segment within generator/load"
+
+
+def hour_clusters(manifest: HoursManifest, session: np.ndarray, t_start: np.ndarray) -> Clusters:
+    """The cluster of each clean-hour decision (its lane and command segment) and its stratum (the
+    lane's condition, generator/load), from the decisions' lane names and start stamps (s)."""
+    cond = manifest.conditions()
+    names = np.asarray(session).tolist()
+    unknown = sorted(set(names) - set(cond))
+    if unknown:
+        raise ValueError(f"hour_clusters: decisions of lanes {unknown[:3]} the manifest does not list")
+    seg = np.floor(np.asarray(t_start, float) / manifest.segment_s + 1e-9).astype(np.int64)
+    return Clusters(np.array([f"{n}#{k}" for n, k in zip(names, seg.tolist())], dtype=object),
+                    np.array([cond[n] for n in names], dtype=object), CLUSTER_UNIT)
+
+
+def score_hours_clustered(root: Path, manifest: HoursManifest, stream: str, score: Callable[[WindowSet], np.ndarray],
+                          progress: Callable[[int], None] | None = None
+                          ) -> tuple[dict[str, np.ndarray], dict[str, Clusters]]:
+    """Scores of every clean-hour decision per split and their clusters (``hour_clusters``),
+    streamed chunk by chunk."""
     out: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}
+    sess: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}
+    t0: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}
     for split, w in iter_hours(root, manifest, stream):
         s = score(w)
         for name in HOUR_SPLITS:
-            out[name].append(s[split == name])
+            m = split == name
+            out[name].append(s[m])
+            sess[name].append(np.asarray(w.session)[m])
+            t0[name].append(np.asarray(w.t_start, float)[m])
         if progress is not None:
             progress(1)
-    return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}
+
+    def cat(v: list[np.ndarray], dtype: Any) -> np.ndarray:
+        return np.concatenate(v) if v else np.zeros(0, dtype)
+
+    scores = {k: cat(v, float) for k, v in out.items()}
+    clusters = {k: hour_clusters(manifest, cat(sess[k], object), cat(t0[k], float)) for k in HOUR_SPLITS}
+    return scores, clusters
+
+
+def score_hours(root: Path, manifest: HoursManifest, stream: str, score: Callable[[WindowSet], np.ndarray],
+                progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+    """Scores of every clean-hour decision per split, streamed chunk by chunk."""
+    return score_hours_clustered(root, manifest, stream, score, progress)[0]

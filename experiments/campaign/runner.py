@@ -52,7 +52,14 @@ from experiments.campaign.config import (
     evaluation_key,
     stage_key,
 )
-from experiments.campaign.hours import HoursManifest, hour_lanes, load_manifest, load_timing, score_hours, simulate_hours
+from experiments.campaign.hours import (
+    HoursManifest,
+    hour_lanes,
+    load_manifest,
+    load_timing,
+    score_hours_clustered,
+    simulate_hours,
+)
 from experiments.campaign.rows import SplitSet, empty_row, evaluate_row, split_sets
 from experiments.campaign.sessions import (
     SessionData,
@@ -363,16 +370,45 @@ def hour_budgets(st: Stages, manifest: HoursManifest | None, stream: str, det: A
                  rate: float, progress: bool = False, desc: str = "clean hours") -> list[AlarmBudget]:
     """The thresholds stage of one fitted detector: its scores on every clean-hour decision
     (streamed chunk by chunk), the threshold at each budget (alarms per procedure hour) set on the
-    calibration hours and the false alarms measured on the measurement hours, at ``rate`` rows/s
-    (detectors.evaluation.alarm_budget; without clean hours no budget is estimable)."""
+    calibration hours and the false alarms measured on the measurement hours (other lanes), at
+    ``rate`` rows/s, with Clopper-Pearson and cluster-bootstrap intervals (clusters: the lanes'
+    command segments within their generator/load; detectors.evaluation.alarm_budget; without
+    clean hours no budget is estimable)."""
     hour_scores = {s: np.zeros(0) for s in HOUR_SPLITS}
+    clusters = None
     if manifest is not None and st.hours_root is not None:
         if abs(manifest.row_rate_hz - rate) > 1e-6 * rate:
             raise ValueError(f"clean hours at {manifest.row_rate_hz} rows/s, test sessions at {rate} rows/s")
         bar = progress_bar(progress, len(manifest.files), desc, "chunk")
-        hour_scores = score_hours(st.hours_root, manifest, stream, det.score, progress=bar.update)
+        hour_scores, clusters = score_hours_clustered(st.hours_root, manifest, stream, det.score, progress=bar.update)
         bar.close()
-    return [alarm_budget(hour_scores["calibration"], hour_scores["measurement"], b, rate) for b in budgets_per_hour]
+    return [alarm_budget(hour_scores["calibration"], hour_scores["measurement"], b, rate,
+                         calibration_clusters=None if clusters is None else clusters["calibration"],
+                         measurement_clusters=None if clusters is None else clusters["measurement"])
+            for b in budgets_per_hour]
+
+
+def condition_budgets(hours_root: Path | None, manifest: HoursManifest | None, stream: str, det: Any,
+                      budgets_per_hour: Sequence[float], rate: float) -> dict[str, list[AlarmBudget]]:
+    """Per-condition alarm budgets (the option beside ``hour_budgets``): per lane condition
+    (generator/load), the threshold at each budget set on that condition's own calibration lanes
+    and the rate measured on its own measurement lanes, with both intervals (clusters: the
+    condition's command segments). A pooled budget is an average over the clean hours' mix of
+    procedures; these are what a monitor that knows the procedure type would be set to. {} without
+    clean hours (``hours_root``: the clean-hours folder)."""
+    if manifest is None or hours_root is None:
+        return {}
+    if abs(manifest.row_rate_hz - rate) > 1e-6 * rate:
+        raise ValueError(f"clean hours at {manifest.row_rate_hz} rows/s, test sessions at {rate} rows/s")
+    scores, clusters = score_hours_clustered(hours_root, manifest, stream, det.score)
+    out: dict[str, list[AlarmBudget]] = {}
+    for cond in sorted({ln.condition for ln in manifest.lanes}):
+        m = {s: np.asarray(clusters[s].stratum) == cond for s in HOUR_SPLITS}
+        cal, meas = (scores[s][m[s]] for s in HOUR_SPLITS)
+        cc, mc = (clusters[s].take(m[s]) for s in HOUR_SPLITS)
+        out[cond] = [alarm_budget(cal, meas, b, rate, calibration_clusters=cc, measurement_clusters=mc)
+                     for b in budgets_per_hour]
+    return out
 
 
 def _load_result(path: Path) -> DetectorResult:

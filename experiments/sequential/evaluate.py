@@ -8,9 +8,12 @@ Stages (each resumable from its files under ``out``):
    fitted on, the validation sessions whose clean windows fix each detector's standardiser
    (held out from the fit), and the clean procedure hours (calibration, measurement).
 2. **Budgets**: each detector scores every clean-hour window; the calibration and measurement
-   windows are cut into streams (per lane, time order, one segment each) and the CUSUM's
-   threshold is set per budget on the calibration streams and measured on the measurement
-   streams (detectors.sequential.sequential_budget: Clopper-Pearson, >= 10 expected alarms).
+   windows are cut into streams (per lane, time order: an hour of a lane each with the preset's
+   ``clean_stream_s``, else one command segment each; detectors.sequential.stream_parts) and the
+   CUSUM's threshold is set per budget on the calibration streams and measured on the
+   measurement streams, other lanes with other seeds (detectors.sequential.sequential_budget:
+   Clopper-Pearson and a cluster bootstrap resampling streams within their generator/load, >= 10
+   expected alarms on both splits).
    ``threshold_spread`` beside each detector's budgets: the measured rate's 5/50/95 % points over
    200 random re-splits of the pooled clean streams into calibration and measurement hours of
    the same sizes (detectors.sequential.threshold_spread): how much of a budget's measured rate
@@ -76,6 +79,7 @@ from detectors.sequential import (
     measured_rate,
     sequential_budget,
     sequential_name,
+    stream_parts,
     streams_of,
     threshold_spread,
 )
@@ -120,6 +124,9 @@ from twin.timebase import TICKS_PER_S, decisions_per_hour, frame_rate, window_se
 
 __all__ = ["SequentialConfig", "run_sequential"]
 
+#: What a cluster of the CUSUM budgets' bootstrap is (AlarmBudget.cluster_unit).
+STREAM_UNIT = "clean stream within generator/load"
+
 
 # ------------------------------------------------------------------------------------- stages
 
@@ -151,7 +158,7 @@ def _conditions(condition: dict[str, str], session: np.ndarray) -> np.ndarray:
 
 def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np.ndarray, split: np.ndarray,
                         z: np.ndarray, budgets: Sequence[AlarmBudget],
-                        rate: float) -> dict[str, tuple[ConditionRate, ...]]:
+                        rate: float, stream_s: float | None = None) -> dict[str, tuple[ConditionRate, ...]]:
     """Per lane condition (``conditions``: per decision, ``_conditions``) the measured false-alarm
     rate at each budget's threshold on that condition's measurement streams: a budget is an
     average over the clean hours' mix of procedures, and the rate one procedure type sees can
@@ -159,7 +166,7 @@ def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np
     out: dict[str, tuple[ConditionRate, ...]] = {}
     for c in sorted(set(conditions.tolist())):
         m = conditions == c
-        meas = streams_of(session[m], t_start[m], split[m], z[m], "measurement", window_seconds(rate))
+        meas = streams_of(session[m], t_start[m], split[m], z[m], "measurement", window_seconds(rate), stream_s)
         if not meas:
             continue
         hours = sum(len(x) for x in meas) / decisions_per_hour(rate)
@@ -193,12 +200,16 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
     res: dict[str, DetectorBudgets] = {}
     for n in dets:
         z = np.concatenate(parts[n])
-        cal = streams_of(session, t_start, split, z, "calibration", window_seconds(rate))
-        meas = streams_of(session, t_start, split, z, "measurement", window_seconds(rate))
-        bs = tuple(plain_budget(sequential_budget(cal, meas, b, rate)) for b in budgets)
+        cal_parts = stream_parts(session, t_start, split, "calibration", window_seconds(rate), hours.stream_s)
+        meas_parts = stream_parts(session, t_start, split, "measurement", window_seconds(rate), hours.stream_s)
+        cal, meas = [z[ix] for _, ix in cal_parts], [z[ix] for _, ix in meas_parts]
+        strata = ([hours.conditions[str(ln)] for ln, _ in cal_parts], [hours.conditions[str(ln)] for ln, _ in meas_parts])
+        bs = tuple(plain_budget(sequential_budget(cal, meas, b, rate, calibration_strata=strata[0],
+                                                  measurement_strata=strata[1], unit=STREAM_UNIT)) for b in budgets)
         spread = tuple(ThresholdSpread.from_json(finite(s), f"threshold_spread of {n}")
                        for s in threshold_spread(cal, meas, budgets, rate))
-        res[n] = DetectorBudgets(bs, spread, _rates_by_condition(conditions, session, t_start, split, z, bs, rate),
+        res[n] = DetectorBudgets(bs, spread, _rates_by_condition(conditions, session, t_start, split, z, bs, rate,
+                                                                 hours.stream_s),
                                  len(cal), len(meas),
                                  SplitMean(float(np.mean(np.concatenate(cal))) if cal else None,
                                            float(np.mean(np.concatenate(meas))) if meas else None))

@@ -63,6 +63,11 @@ class HoursInputs:
     conditions: dict[str, str]  #: lane name -> its condition, ``generator/load``
     manifest: HoursManifest  #: the manifest (handed back to experiments.campaign.hours.iter_hours)
 
+    @property
+    def stream_s(self) -> float | None:
+        """A continuous stream's length (s; the campaign's ``clean_stream_s``), None: a command segment."""
+        return self.manifest.stream_s
+
     def chunks(self, stream: str) -> Iterator[tuple[np.ndarray, WindowSet]]:
         """(split per window, windows of ``stream``), one chunk file at a time."""
         return iter_hours(self.root, self.manifest, stream)
@@ -70,7 +75,7 @@ class HoursInputs:
 
 def lane_conditions(manifest: HoursManifest) -> dict[str, str]:
     """Lane name -> ``generator/load`` of the lanes of a clean-hours manifest."""
-    return {ln.name: f"{ln.generator}/{ln.load}" for ln in manifest.lanes}
+    return manifest.conditions()
 
 
 def clean_hours_inputs(root: Path) -> HoursInputs:
