@@ -104,7 +104,9 @@ def condition_report(cfg: CampaignConfig, out: str | Path, generators: tuple[str
         raise FileNotFoundError(f"{st.hours_root}: the clean hours are not complete")
     rate = manifest.row_rate_hz
     per: dict[str, dict[str, list[AlarmBudget]]] = {}
-    for key in report.alarm_budgets:
+    for key, pooled in report.results.alarm_budgets.items():
+        if not pooled:  # a detector the campaign gives no window budget (not fitted on this stream, or not a window one)
+            continue
         stream, name = key.split("/", 1)
         path = st.model(stream, name)
         if not path.is_file():
@@ -120,7 +122,8 @@ def condition_report(cfg: CampaignConfig, out: str | Path, generators: tuple[str
         first = next(iter(per[cond].values()))[0]
         conds.append(ConditionBudgets(cond, lanes, {"calibration": first.calibration_decisions,
                                                     "measurement": first.clean_decisions}, per[cond]))
-    doc = ConditionReport(command, cfg.name, keys.to_json(), rate, tuple(cfg.budgets_per_hour), dict(report.alarm_budgets),
+    doc = ConditionReport(command, cfg.name, keys.to_json(), rate, tuple(cfg.budgets_per_hour),
+                          {k: v for k, v in report.results.alarm_budgets.items() if v},
                           tuple(conds)).to_json()
     return ConditionReport.from_json(finite(doc))  # as its JSON reads back
 

@@ -57,9 +57,12 @@ def test_an_alarm_budget_reads_from_the_campaign_and_from_provenance():
     raw = floors["alarm_budgets"]["observation/lstm"][0]
     b = budget_from_json(raw)
     assert isinstance(b, AlarmBudget) and json.dumps(budget_to_json(b)) == json.dumps(raw)
-    assert tuple(raw) == tuple(k for k in BUDGET_KEYS if k in raw)  # the campaign's order
-    assert set(BUDGET_KEYS) - set(raw) <= BUDGET_OPTIONAL  # written before the cluster interval: its keys stay missing
-    assert b.cluster_ci is None and b.clusters is None
+    assert tuple(raw) == BUDGET_KEYS  # the campaign's order, with the cluster interval
+    assert b.cluster_ci is not None and b.clusters is not None and b.cluster_boot is not None
+    old = json.loads((ROOT / "results" / "floors_full.json").read_text())["alarm_budgets"]["observation/lstm"][0]
+    assert set(BUDGET_KEYS) - set(old) == BUDGET_OPTIONAL  # written before the cluster interval: its keys stay missing
+    ob = budget_from_json(old)
+    assert ob.cluster_ci is None and ob.clusters is None and json.dumps(budget_to_json(ob)) == json.dumps(old)
     shipped = json.loads((ROOT / "models" / "detectors" / "provenance.json").read_text())["thresholds"]["lstm"]
     s = budget_from_json(shipped)
     assert s.threshold == shipped["threshold"] and s.rate_ci == tuple(shipped["rate_ci"]) and s.estimable
