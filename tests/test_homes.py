@@ -25,6 +25,7 @@ HOMES = {
     ("twin/kinematics.py", "MM_PER_M"): "m -> mm",
     ("twin/session.py", "SEEDS_PER_SESSION"): "generator seeds per session seed (not a rate)",
     ("calibration/identify.py", "MIN_FRAMES"): "fewest rows identify accepts (not a rate)",
+    ("detectors/evaluation.py", "CLUSTER_BOOT"): "cluster-bootstrap resamples of an alarm rate (not a rate)",
 }
 #: Files not yet folded (owned elsewhere while this was written), with at most this many literal
 #: 1000s each; lower a count when a copy is folded, never raise one.
