@@ -58,6 +58,10 @@ def test_thresholds_set_on_calibration_measured_on_measurement(trained: Path) ->
         # the realised rate is the measurement split's exceedances per decision, per hour
         assert b["rate_per_h"] == pytest.approx(b["exceedances"] / b["clean_decisions"] * tb["decisions_per_hour"])
         assert b["rate_ci"][0] <= b["rate_per_h"] <= b["rate_ci"][1]
+        assert b["cluster_ci"][0] <= b["rate_per_h"] <= b["cluster_ci"][1] and b["cluster_boot"] > 0
+        assert "other lanes" in b["rate_measured_on"]
+    lanes = prov["seeds"]["clean_hour_lanes"]  # what "other lanes, other seeds" says: disjoint seeds
+    assert lanes["calibration"] and lanes["measurement"] and not set(lanes["calibration"]) & set(lanes["measurement"])
     assert prov["clean_hours"]["decisions"]["calibration"] == prov["thresholds"]["lstm"]["calibration_decisions"]
     assert prov["clean_hours"]["decisions"]["measurement"] == prov["thresholds"]["lstm"]["clean_decisions"]
 
