@@ -24,10 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from detectors.evaluation import AlarmBudget
 from detectors.registry import spec as detector_spec
 from experiments.campaign.config import HOUR_SPLITS, CampaignConfig
-from experiments.campaign.hours import load_manifest
+from experiments.campaign.hours import load_manifest, score_hours_clustered
 from experiments.campaign.runner import Stages, condition_budgets, run_campaign
 from experiments.jsonio import finite
 from experiments.records import budget_from_json, budget_to_json
@@ -37,23 +39,27 @@ KIND = "alarm_conditions"
 
 @dataclass(frozen=True)
 class ConditionBudgets:
-    """One condition's (``generator/load``) lanes and decisions per split and its budgets per
-    ``stream/detector``."""
+    """One condition's (``generator/load``) lanes and decisions per split, its budgets per
+    ``stream/detector`` and, beside them, the rate (alarms per hour) the POOLED threshold at each
+    budget gives on this condition's measurement lanes (None where the pooled budget has none)."""
 
     condition: str
     lanes: dict[str, int]
     decisions: dict[str, int]
     budgets: dict[str, list[AlarmBudget]]
+    pooled_rate_per_h: dict[str, list[float | None]]
 
     def to_json(self) -> dict[str, Any]:
         return {"condition": self.condition, "lanes": dict(self.lanes), "decisions": dict(self.decisions),
-                "budgets": {k: [budget_to_json(b) for b in v] for k, v in self.budgets.items()}}
+                "budgets": {k: [budget_to_json(b) for b in v] for k, v in self.budgets.items()},
+                "pooled_rate_per_h": {k: list(v) for k, v in self.pooled_rate_per_h.items()}}
 
     @classmethod
     def from_json(cls, d: dict[str, Any], where: str = "condition") -> ConditionBudgets:
         try:
             return cls(d["condition"], dict(d["lanes"]), dict(d["decisions"]),
-                       {k: [budget_from_json(b, f"{where}.budgets.{k}") for b in v] for k, v in d["budgets"].items()})
+                       {k: [budget_from_json(b, f"{where}.budgets.{k}") for b in v] for k, v in d["budgets"].items()},
+                       {k: list(v) for k, v in d["pooled_rate_per_h"].items()})
         except KeyError as exc:
             raise ValueError(f"{where}: no field {exc}") from None
 
@@ -104,6 +110,7 @@ def condition_report(cfg: CampaignConfig, out: str | Path, generators: tuple[str
         raise FileNotFoundError(f"{st.hours_root}: the clean hours are not complete")
     rate = manifest.row_rate_hz
     per: dict[str, dict[str, list[AlarmBudget]]] = {}
+    pooled_rates: dict[str, dict[str, list[float | None]]] = {}
     for key, pooled in report.results.alarm_budgets.items():
         if not pooled:  # a detector the campaign gives no window budget (not fitted on this stream, or not a window one)
             continue
@@ -114,6 +121,13 @@ def condition_report(cfg: CampaignConfig, out: str | Path, generators: tuple[str
         det = detector_spec(name).load(path)
         for cond, bs in condition_budgets(st.hours_root, manifest, stream, det, cfg.budgets_per_hour, rate).items():
             per.setdefault(cond, {})[key] = bs
+        scores, clusters = score_hours_clustered(st.hours_root, manifest, stream, det.score)
+        meas, strata = scores[HOUR_SPLITS[1]], np.asarray(clusters[HOUR_SPLITS[1]].stratum)
+        for cond in per:
+            m = meas[strata == cond]
+            pooled_rates.setdefault(cond, {})[key] = [
+                None if b.threshold is None or not len(m) else float(np.sum(m > b.threshold)) / len(m) * b.decisions_per_h
+                for b in pooled]
     conds = []
     for cond in sorted(per):
         if generators is not None and cond.split("/", 1)[0] not in generators:
@@ -121,7 +135,8 @@ def condition_report(cfg: CampaignConfig, out: str | Path, generators: tuple[str
         lanes = {s: sum(1 for ln in manifest.lanes if ln.condition == cond and ln.split == s) for s in HOUR_SPLITS}
         first = next(iter(per[cond].values()))[0]
         conds.append(ConditionBudgets(cond, lanes, {"calibration": first.calibration_decisions,
-                                                    "measurement": first.clean_decisions}, per[cond]))
+                                                    "measurement": first.clean_decisions}, per[cond],
+                                      pooled_rates[cond]))
     doc = ConditionReport(command, cfg.name, keys.to_json(), rate, tuple(cfg.budgets_per_hour),
                           {k: v for k, v in report.results.alarm_budgets.items() if v},
                           tuple(conds)).to_json()
@@ -145,8 +160,10 @@ def main(argv: list[str] | None = None) -> int:
             for b in bs:
                 cl = "-" if b.cluster_ci is None else f"{b.cluster_ci[0]:.3g}-{b.cluster_ci[1]:.3g}"
                 rate = "-" if b.rate_per_h is None else f"{b.rate_per_h:.3g}"
+                pr = c.pooled_rate_per_h[key][bs.index(b)]
                 print(f"{c.condition:18s} {key:26s} {b.budget_per_h:6g}/h rate {rate:>6s} cluster {cl:>12s} "
-                      f"{'estimable' if b.estimable else 'not estimable'}")
+                      f"{'estimable' if b.estimable else 'not estimable':13s} pooled threshold here: "
+                      f"{'-' if pr is None else f'{pr:.3g}'}/h")
     if args.json:
         from experiments.jsonio import write_json
 
