@@ -663,19 +663,18 @@ def model_from_json(d: object, where: str = "model") -> AnalyticModel:
 # ----------------------------------------------------------------------------- the campaign's part
 
 
-_BUDGET_KEYS = ("budget_per_h", "threshold", "fpr", "decisions_per_h", "calibration_decisions", "clean_decisions",
-                "expected_exceedances", "exceedances", "rate_per_h", "rate_ci", "estimable", "reason")
-
-
 def budget_to_json(b: AlarmBudget) -> dict[str, Any]:
-    """A detectors.evaluation.AlarmBudget as the campaign's report writes it, key for key."""
-    return {k: (None if b.rate_ci is None else list(b.rate_ci)) if k == "rate_ci" else getattr(b, k) for k in _BUDGET_KEYS}
+    """A detectors.evaluation.AlarmBudget as the campaign's report writes it, key for key (experiments.records')."""
+    from experiments.records import budget_to_json as campaign_budget_json
+
+    return campaign_budget_json(b)
 
 
 def budget_from_json(d: object, where: str = "alarm budget") -> AlarmBudget:
-    """Inverse of ``budget_to_json``."""
-    d = _keys(d, _BUDGET_KEYS, where)
-    return AlarmBudget(**{**d, "rate_ci": None if d["rate_ci"] is None else tuple(d["rate_ci"])})
+    """Inverse of ``budget_to_json`` (experiments.records'; the cluster interval's keys optional)."""
+    from experiments.records import budget_from_json as campaign_budget
+
+    return campaign_budget(_object(d, where), where)
 
 
 @dataclass(frozen=True)
