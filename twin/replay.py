@@ -50,6 +50,12 @@ from twin.rig import LEGACY, NO_CLIP, Rig, StateFilter, lowpass
 from twin.throughput import cores_available
 from twin.transmission import GEARBOX, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
 
+# A process forked after a batched run (mujoco.rollout's persistent thread pool, made
+# when a call holds more than one trial) inherits the pool's object without its threads and aborts
+# (thread::join) the first time it resizes it, or hangs: the pool is closed before every fork, in
+# the parent, where its threads exist (the next batched call makes a new one).
+os.register_at_fork(before=rollout.shutdown_persistent_pool)
+
 SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
 BATCH_CHUNK_S = 10.0  #: s of rollout per call when creep is off (bounds memory)
 

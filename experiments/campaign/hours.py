@@ -30,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
@@ -38,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mujoco import rollout
 
 from detectors.evaluation import Clusters
 from detectors.windows import WINDOW, WindowSet, window_set
@@ -56,12 +54,6 @@ from twin.telemetry import Telemetry
 from twin.timebase import TICKS_PER_S, WINDOW_ROWS, decisions_per_hour, window_seconds
 from twin.timebase import ticks as tick_count
 from twin.trial import telemetry_from_run
-
-# A process forked after a batched run (twin.replay: mujoco.rollout's persistent thread pool, made
-# when a call holds more than one trial) inherits the pool's object without its threads and aborts
-# (thread::join) the first time it resizes it, or hangs: the pool is closed before every fork, in
-# the parent, where its threads exist (the next batched call makes a new one).
-os.register_at_fork(before=rollout.shutdown_persistent_pool)
 
 MANIFEST = "manifest.json"
 TIMING = "timing.json"  #: run metadata of the stage, apart from its results (manifest and chunks)
