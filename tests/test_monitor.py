@@ -147,13 +147,13 @@ def test_a_cell_that_is_not_a_number_is_named(logs: dict, tmp_path) -> None:
 # ------------------------------------------------------------------ issue 25 item 3: a monitor that shows its scores
 
 
-def test_the_shipped_folder_holds_every_registered_window_detector() -> None:
+def test_the_shipped_folder_holds_every_registered_window_detector_but_the_baselines() -> None:
     from detectors.registry import REGISTRY
     from experiments.monitor import DEFAULT_DIR, score_meaning
     from experiments.train_detectors import SHIPPED
 
-    window = {name for name, sp in REGISTRY.items() if sp.scale == "window"}
-    assert set(SHIPPED) == window
+    window = {name for name, sp in REGISTRY.items() if sp.scale == "window" and not sp.baseline_of}
+    assert set(SHIPPED) == window  # a trivial baseline (tracking_raw) is a campaign's comparison, not shipped
     dets, trained_by = load_detectors(DEFAULT_DIR, runtime="eager")
     assert {d.kind for d in dets} == window and "consistency" in window
     assert "train-detectors" in trained_by
