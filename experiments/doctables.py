@@ -51,6 +51,16 @@ def _controls(path: Path) -> str:
     return markdown(list(CONTROL_HEADER), pooled)
 
 
+def _budgets(path: Path, stream: str = "observation") -> str:
+    """A campaign's alarm budgets on one stream: thresholds, measured rates and both intervals."""
+    from experiments.campaign.tables import budget_rows
+    from experiments.reports import load_report
+
+    budgets = load_report(path).campaign.results.alarm_budgets
+    header, rows = budget_rows({k: v for k, v in budgets.items() if k.startswith(stream + "/")})
+    return markdown(header, rows)
+
+
 def _crosscheck(path: Path) -> str:
     from experiments.crosscheck import readme_table
     from experiments.reports import load_report
@@ -130,6 +140,7 @@ def markdown(header: list[str], rows: list[list[str]]) -> str:
 TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "floors": (_floors, 1, "a campaign's sustained floors, observation stream (experiments.campaign.tables.readme_table)"),
     "controls": (_controls, 1, "a campaign's negative controls pooled, with interval and verdict (experiments.campaign.tables)"),
+    "budgets": (_budgets, 1, "a campaign's alarm budgets on the observation stream, Clopper-Pearson and cluster intervals"),
     "crosscheck": (_crosscheck, 1, "the cross-check's twin-against-analytic table (experiments.crosscheck.readme_table)"),
     "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
     "efficiency": (_efficiency, 1, "a campaign's simulation stages against the physics limit (its timings.efficiency)"),

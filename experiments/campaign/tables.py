@@ -112,18 +112,10 @@ def format_table(report: CampaignReport | dict[str, Any]) -> str:
                           ["point", "pattern", *dets], body))
         out.append(_table(f"Floors at alarm budgets, {stream} stream (alarms/h: floor; n/e = not estimable)",
                           ["point", "pattern", *[d for d in dets if d != "slow_path"]], ops))
-    budget_rows = []
-    for key, budgets in res.alarm_budgets.items():
-        for b in budgets:
-            ci = "-" if b.rate_ci is None else f"[{b.rate_ci[0]:.3g}, {b.rate_ci[1]:.3g}]"
-            budget_rows.append([key, f"{b.budget_per_h:g}", _num(b.threshold), str(b.clean_decisions),
-                                f"{b.expected_exceedances:.3g}", "-" if b.exceedances is None else str(b.exceedances),
-                                _num(b.rate_per_h), ci, "yes" if b.estimable else "no"])
-    if budget_rows:
+    header, rows_b = budget_rows(res.alarm_budgets)
+    if rows_b:
         out.append(_table("Alarm budgets (threshold on calibration hours; false alarms measured on measurement hours; "
-                          "Clopper-Pearson 95 %)",
-                          ["stream/detector", "budget/h", "threshold", "decisions", "expected", "alarms", "rate/h",
-                           "95 % CI", "estimable"], budget_rows))
+                          "Clopper-Pearson 95 %, and the cluster bootstrap's where the report has it)", header, rows_b))
     if any(c.cells is not None for c in res.controls.values()):
         pooled, cells = control_rows(res.controls)
         out.append(_table("Negative controls, pooled (observation stream; verdict: the control's 95 % interval holds "
@@ -197,6 +189,24 @@ def _entry_text(e: ControlAUC, verdict: bool = True) -> str:
     """``0.441 [0.287, 0.637] pass``: a control's AUC, interval and (``verdict``) verdict."""
     auc = "?" if e.auc is None else f"{e.auc:.3f}"
     return f"{auc} {_ci_text(e)}" + (f" {e.verdict}" if verdict and e.verdict else "")
+
+
+def budget_rows(alarm_budgets: dict[str, list[Any]]) -> tuple[list[str], list[list[str]]]:
+    """The alarm budgets as table rows (header, rows): threshold, decisions on both sides, expected
+    and measured false alarms, the rate with its Clopper-Pearson interval and, when any budget has
+    one (reports since issue 23), its cluster-bootstrap interval."""
+    clustered = any(b.cluster_ci is not None for bs in alarm_budgets.values() for b in bs)
+    header = ["stream/detector", "budget/h", "threshold", "calibration decisions", "decisions", "expected", "alarms",
+              "rate/h", "95 % CI", *(["cluster 95 % CI"] if clustered else []), "estimable"]
+    rows = []
+    for key, budgets in alarm_budgets.items():
+        for b in budgets:
+            ci = "-" if b.rate_ci is None else f"[{b.rate_ci[0]:.3g}, {b.rate_ci[1]:.3g}]"
+            cl = "-" if b.cluster_ci is None else f"[{b.cluster_ci[0]:.3g}, {b.cluster_ci[1]:.3g}]"
+            rows.append([key, f"{b.budget_per_h:g}", _num(b.threshold), str(b.calibration_decisions), str(b.clean_decisions),
+                         f"{b.expected_exceedances:.3g}", "-" if b.exceedances is None else str(b.exceedances),
+                         _num(b.rate_per_h), ci, *([cl] if clustered else []), "yes" if b.estimable else "no"])
+    return header, rows
 
 
 def control_rows(controls: dict[str, DetectorControls]) -> tuple[list[list[str]], list[list[str]]]:
