@@ -64,7 +64,7 @@ def test_the_clean_hours_are_one_stage_for_both_modes_and_the_sessions_are_not()
 def test_floors_options_pick_the_mode_and_the_points():
     cfg = CampaignConfig.full()
     out = _overridden(cfg, "controller", "B")
-    assert (out.torque_logging, out.points, out.name) == ("controller", ("B",), "full-controller-B")
+    assert (out.torque_logging, out.points, out.name) == ("controller", ("B",), "full")  # shares the preset's stages
     assert _overridden(cfg, None, None) is cfg and _overridden(cfg, "execution", None) is cfg
     with pytest.raises(ValueError, match="points"):
         _overridden(cfg, None, "B,Z")

@@ -134,25 +134,22 @@ def campaign_inputs(args: argparse.Namespace) -> tuple[Any, Any, bool]:
 
 
 def _overridden(cfg: Any, torque_logging: str | None, points: str | None) -> Any:
-    """``cfg`` with ``--torque-logging`` and ``--points`` applied; each change is named in the
-    configuration's name (``full-controller-B``), so a report says which variant it is."""
+    """``cfg`` with ``--torque-logging`` and ``--points`` applied. The configuration keeps its name:
+    the stage folders are named by it and their content keys, so a variant shares the preset's clean
+    hours (their key reads neither field) instead of simulating them again; the report says which
+    variant it is by its configuration's fields and its command."""
     import dataclasses
 
     changes: dict[str, Any] = {}
-    suffix = []
     if torque_logging is not None and torque_logging != cfg.torque_logging:
         changes["torque_logging"] = torque_logging
-        suffix.append(torque_logging)
     if points is not None:
         chosen = tuple(q.strip() for q in points.split(",") if q.strip())
         if not chosen:
             raise ValueError(f"--points {points!r}: expected a comma-separated list such as B or A,B")
         if chosen != cfg.points:
             changes["points"] = chosen
-            suffix.append("-".join(chosen))
-    if not changes:
-        return cfg
-    return dataclasses.replace(cfg, **changes, name="-".join([cfg.name, *suffix]))
+    return dataclasses.replace(cfg, **changes) if changes else cfg
 
 
 def command_line(name: str) -> str:
