@@ -21,6 +21,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from experiments.jsonio import read_json
 
@@ -107,8 +108,8 @@ def _efficiency(path: Path) -> str:
     doc = load_report(path).doc
     eff = doc["timings"]["efficiency"]
     sessions = sum(doc["session_counts"].values())
-    lanes = doc["config"]["clean_lanes"]
-    names = {"sessions": f"sessions ({sessions})", "clean_hours": "clean hours ({h:.1f} h of ticks, " + f"{lanes} lanes)"}
+    lanes = _lanes(doc)
+    names = {"sessions": f"sessions ({sessions})", "clean_hours": "clean hours ({h:.1f} h of ticks" + f"{lanes})"}
     rows = []
     for stage, e in eff.items():
         label = names.get(stage, stage).format(h=e["ticks"] / TICKS_PER_S / 3600)
@@ -116,6 +117,16 @@ def _efficiency(path: Path) -> str:
     parallel = {e["parallel"] for e in eff.values()}
     cores = f"{parallel.pop()} cores" if len(parallel) == 1 else "its jobs' cores"
     return markdown(["stage", "ticks", "wall s", f"physics limit s ({cores})", "efficiency"], rows)
+
+
+def _lanes(doc: dict[str, Any]) -> str:
+    """', N + M lanes' (calibration + measurement) of a report's clean hours, as today's lane_plan
+    lays them out (reports since the splits' lanes were disjoint, issue 23)."""
+    from experiments.campaign import CampaignConfig
+    from experiments.campaign.hours import lane_plan
+
+    _, per_split = lane_plan(CampaignConfig.from_dict(doc["config"]))
+    return ", " + " + ".join(str(n) for n in per_split.values()) + " lanes"
 
 
 def _bench_io(path: Path) -> str:
