@@ -141,6 +141,14 @@ def _bench_io(path: Path) -> str:
                                              for k, v in r.items()])
 
 
+def _jump_brackets(path: Path) -> str:
+    """docs/floors.md: a floors report's jumps of the realised deviation and the floors inside them."""
+    from experiments.floor_jumps import brackets_text
+    from experiments.reports import load_report
+
+    return brackets_text(load_report(path).record)
+
+
 def markdown(header: list[str], rows: list[list[str]]) -> str:
     """A Markdown table: header, separator, rows (cells as given)."""
     line = lambda cells: "| " + " | ".join(cells) + " |"  # noqa: E731
@@ -156,6 +164,7 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
     "efficiency": (_efficiency, 1, "a campaign's simulation stages against the physics limit (its timings.efficiency)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
+    "jump-brackets": (_jump_brackets, 1, "a floors report's jumps and bracketed floors (experiments.floor_jumps)"),
     "motion": (_motion, 1, "the surgeon-motion statistics against the real run's halves (results/motion_stats.json)"),
 }
 

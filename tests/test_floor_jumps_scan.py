@@ -17,7 +17,7 @@ TINY = {"sessions": [("sweep", "unloaded", 300)], "onsets": [2.0]}
 
 
 def test_the_committed_b_floors_are_brackets_of_the_jump():
-    rep = load_report(RESULTS / "floors_full.json").record
+    rep = load_report(RESULTS / "floors_full_pre23.json").record  # the full campaign before the rule
     found, rows = brackets(rep)
     b_step = next(j for j in found if (j["point"], j["pattern"]) == ("B", "step"))
     assert [g["realised_deg"] for g in b_step["jumps"]] == [[pytest.approx(0.811, abs=1e-3), pytest.approx(53.9, abs=0.1)]]
@@ -62,8 +62,8 @@ def test_docs_floors_quotes_what_its_commands_print():
     from experiments.jsonio import read_json
 
     text = (RESULTS.parent / "docs" / "floors.md").read_text()
-    assert brackets_text(load_report(RESULTS / "floors_full.json").record) in text
-    assert crosscheck_text(CrosscheckReport.load(RESULTS / "crosscheck_full.json")) in text
+    assert brackets_text(load_report(RESULTS / "floors_full_pre23.json").record) in text
+    assert crosscheck_text(CrosscheckReport.load(RESULTS / "crosscheck_full_pre23.json")) in text
     scans = sorted(RESULTS.glob("floor_jumps_*.json"))
     assert len(scans) == 4
     for path in scans:
