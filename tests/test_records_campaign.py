@@ -59,7 +59,7 @@ def test_an_alarm_budget_reads_from_the_campaign_and_from_provenance():
     assert isinstance(b, AlarmBudget) and json.dumps(budget_to_json(b)) == json.dumps(raw)
     assert tuple(raw) == BUDGET_KEYS  # the campaign's order, with the cluster interval
     assert b.cluster_ci is not None and b.clusters is not None and b.cluster_boot is not None
-    old = json.loads((ROOT / "results" / "floors_full.json").read_text())["alarm_budgets"]["observation/lstm"][0]
+    old = json.loads((ROOT / "results" / "floors_full_pre23.json").read_text())["alarm_budgets"]["observation/lstm"][0]
     assert set(BUDGET_KEYS) - set(old) == BUDGET_OPTIONAL  # written before the cluster interval: its keys stay missing
     ob = budget_from_json(old)
     assert ob.cluster_ci is None and ob.clusters is None and json.dumps(budget_to_json(ob)) == json.dumps(old)
