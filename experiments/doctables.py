@@ -141,6 +141,26 @@ def _bench_io(path: Path) -> str:
                                              for k, v in r.items()])
 
 
+def _sequential(path: Path) -> str:
+    """docs/sequential.md: a sequential report's CUSUM budgets per window detector, with both
+    intervals and the spread over random re-splits of its clean streams."""
+    doc = read_json(path)
+    rows = []
+    for name, entry in doc["sequential_budgets"].items():
+        spread = {x["budget_per_h"]: x["rate_per_h"] for x in entry.get("threshold_spread", [])}
+        for b in entry["budgets"]:
+            ci = "-" if b.get("rate_ci") is None else f"[{b['rate_ci'][0]:.3g}, {b['rate_ci'][1]:.3g}]"
+            cl = "-" if b.get("cluster_ci") is None else f"[{b['cluster_ci'][0]:.3g}, {b['cluster_ci'][1]:.3g}]"
+            q = spread.get(b["budget_per_h"])
+            sp = "-" if q is None else f"{q['q50']:.3g} [{q['q05']:.3g}, {q['q95']:.3g}]"
+            rate = "?" if b.get("rate_per_h") is None else f"{b['rate_per_h']:.3g}"
+            rows.append([name.removeprefix("sequential_cusum[").removesuffix("]"), f"{b['budget_per_h']:g}",
+                         str(b["calibration_decisions"]), str(b["clean_decisions"]), rate, ci, cl, sp,
+                         "yes" if b["estimable"] else "no"])
+    return markdown(["detector", "budget/h", "calibration decisions", "measurement decisions", "rate/h", "95 % CI",
+                     "cluster 95 % CI", "re-splits: median [5 %, 95 %]", "estimable"], rows)
+
+
 def _jump_brackets(path: Path) -> str:
     """docs/floors.md: a floors report's jumps of the realised deviation and the floors inside them."""
     from experiments.floor_jumps import brackets_text
@@ -164,6 +184,7 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
     "efficiency": (_efficiency, 1, "a campaign's simulation stages against the physics limit (its timings.efficiency)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
+    "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
     "jump-brackets": (_jump_brackets, 1, "a floors report's jumps and bracketed floors (experiments.floor_jumps)"),
     "motion": (_motion, 1, "the surgeon-motion statistics against the real run's halves (results/motion_stats.json)"),
 }
