@@ -1,7 +1,7 @@
 """``raven2-twin train-detectors``: train the shipped window detectors and set their thresholds.
 
-Trains every window detector of the registry (torque_motion, tracking, the consistency check, predictive and the
-LSTM) on benign twin sessions (the LSTM also on injected
+Trains every shipped window detector of the registry (all but the trivial baselines: torque_motion,
+tracking, the consistency check, predictive and the LSTM) on benign twin sessions (the LSTM also on injected
 windows, as the campaign trains it) at the twin's parameters and row rate, sets each detector's
 alarm threshold on clean calibration hours at the alarm budget and measures the realised
 false-alarm rate on other clean hours, and writes the detectors, thresholds.json (the format
