@@ -201,6 +201,7 @@ def test_crosscheck_on_logs_laid_out_like_the_deposit(tmp_path):
 
 
 def test_crosscheck_and_report_commands(out_dir, tmp_path, capsys):
+    first = crosscheck(str(out_dir))  # the module's run, whichever test (or worker) made it: the command resumes it
     cfg_path = TINY.dump(tmp_path / "tiny.json")
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers()
@@ -213,7 +214,7 @@ def test_crosscheck_and_report_commands(out_dir, tmp_path, capsys):
     assert doc["timings"]["mj_step_per_s"] > 1000
     report = CrosscheckReport.load(tmp_path / "xc.json")
     assert report.to_json() == doc
-    assert report.results == crosscheck(str(out_dir)).results  # resumed: the same results
+    assert report.results == first.results  # resumed: the same results
     assert report.metadata.resumed == ["analytic model"] and report.metadata.computed == []
     md = (tmp_path / "xc-report" / "report.md").read_text()
     assert "The paper's tables beside the twin's" in md and "millimetre" in md

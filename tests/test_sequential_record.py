@@ -14,6 +14,7 @@ from detectors.evaluation import AlarmBudget
 from experiments.jsonio import json_text
 from experiments.sequential.config import SequentialConfig
 from experiments.sequential.record import (
+    SCHEMA_VERSION,
     AdaptiveRow,
     DetectorBudgets,
     SequentialReport,
@@ -37,7 +38,8 @@ def test_every_committed_sequential_report_round_trips(path):
     assert back == doc
     assert json.dumps(back) == json.dumps(doc)  # key order and int / float kept
     assert json_text(back) == text  # the strict writer gives the committed file byte for byte
-    assert report.schema_version is None  # written before the layout had a version
+    # written before the layout had a version, or since (the rerun of issue 23 writes the schema's)
+    assert report.schema_version in (None, SCHEMA_VERSION)
     # typed through and through
     r = report.results
     assert isinstance(r.config, SequentialConfig) and r.mode == doc["mode"]
