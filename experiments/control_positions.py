@@ -10,10 +10,20 @@ indication only):
 - the median score of the clean windows at each window start (s), negatives and hosts apart;
 - the AUC of the distinct host windows against the negatives with its session-bootstrap interval;
 - the same AUC with the roles of every odd-indexed test session exchanged (its hosts read as
-  negatives and its negatives as hosts): if the tilt follows the roles, it is a position effect.
+  negatives and its negatives as hosts): if the tilt follows the roles, it is a position effect;
+- the mean within-session AUC of hosts against negatives beside its null: the same windows'
+  scores with the roles drawn at random within each session (the same counts), ``n_perm`` times,
+  and the share of draws at or above the observed mean. A tilt that random roles reach often is
+  the luck of which windows host, not an artefact of the pieces or of the alternating layout.
 
-``python -m experiments.control_positions FLOORS.json --out STAGE_ROOT [--json OUT.json]``
-(STAGE_ROOT: the ``--out`` folder of the run that wrote FLOORS.json).
+With ``--uninterrupted NAME`` (twin sessions in teleoperation only) it also simulates every test
+session again as one uninterrupted run (``run_batched`` from the start, no cuts at the hosts) and
+gives detector NAME's within-session AUC of the host positions against the negative positions in
+that run beside the stored, cut-continued one: a tilt that stays without the cuts does not come
+from them.
+
+``python -m experiments.control_positions FLOORS.json --out STAGE_ROOT [--json OUT.json]
+[--uninterrupted NAME]`` (STAGE_ROOT: the ``--out`` folder of the run that wrote FLOORS.json).
 """
 
 from __future__ import annotations
@@ -34,6 +44,7 @@ from experiments.campaign.sessions import SessionData, load_session
 from experiments.jsonio import finite
 from experiments.records import CampaignReport
 from experiments.reports import load_report
+from twin.params import TwinParams
 
 
 def _distinct_hosts(sd: SessionData) -> Any:
@@ -41,7 +52,29 @@ def _distinct_hosts(sd: SessionData) -> Any:
     return sd.injected_clean.take(np.sort(first))
 
 
-def positions(sessions: Sequence[SessionData], score: Any, n_boot: int = 200, seed: int = 0) -> dict[str, Any]:
+def role_null(pos: Sequence[np.ndarray], neg: Sequence[np.ndarray], n_perm: int = 2000,
+              seed: int = 0) -> dict[str, Any]:
+    """Mean over sessions of the within-session AUC of ``pos`` against ``neg`` (one score array each
+    per session) and its null under roles drawn at random within each session (module docstring)."""
+    if len(pos) != len(neg) or not len(pos):
+        raise ValueError(f"role_null: {len(pos)} host and {len(neg)} negative score arrays, expected one each per session")
+    observed = float(np.mean([auc(p, n) for p, n in zip(pos, neg)]))
+    rng = np.random.default_rng(seed)
+    pooled = [(np.concatenate([p, n]), len(p)) for p, n in zip(pos, neg)]
+    null = np.empty(n_perm)
+    for k in range(n_perm):
+        v = []
+        for s, n_pos in pooled:
+            order = rng.permutation(len(s))
+            v.append(auc(s[order[:n_pos]], s[order[n_pos:]]))
+        null[k] = np.mean(v)
+    return {"mean_within_session_auc": observed, "null_mean": float(null.mean()), "null_sd": float(null.std()),
+            "p_at_or_above": float((null >= observed).mean()), "p_at_or_below": float((null <= observed).mean()),
+            "n_perm": n_perm, "per_session": [float(auc(p, n)) for p, n in zip(pos, neg)]}
+
+
+def positions(sessions: Sequence[SessionData], score: Any, n_boot: int = 200, seed: int = 0,
+              n_perm: int = 2000) -> dict[str, Any]:
     """One detector's ``score`` on the test sessions' negatives and distinct host windows (module docstring)."""
     neg = [(i, sd.clean) for i, sd in enumerate(sessions)]
     pos = [(i, _distinct_hosts(sd)) for i, sd in enumerate(sessions)]
@@ -67,10 +100,12 @@ def positions(sessions: Sequence[SessionData], score: Any, n_boot: int = 200, se
                 "n_pos": len(pa), "n_neg": len(na)}
 
     return {"median_score_negatives": by_start(neg, ns), "median_score_hosts": by_start(pos, ps),
-            "hosts_vs_negatives": pooled(False), "odd_sessions_exchanged": pooled(True)}
+            "hosts_vs_negatives": pooled(False), "odd_sessions_exchanged": pooled(True),
+            "random_roles": role_null(ps, ns, n_perm, seed)}
 
 
-def control_positions(report_path: str | Path, out: str | Path, n_boot: int = 200) -> dict[str, Any]:
+def control_positions(report_path: str | Path, out: str | Path, n_boot: int = 200,
+                      n_perm: int = 2000) -> dict[str, Any]:
     """``positions`` of every detector with controls in a floors report, read from its stage store."""
     rep = load_report(report_path).record
     if not isinstance(rep, CampaignReport):
@@ -86,8 +121,45 @@ def control_positions(report_path: str | Path, out: str | Path, n_boot: int = 20
         if not path.exists():
             raise FileNotFoundError(f"{path}: the fitted {name} model is not in the stage store")
         det = detector_spec(name).load(path)
-        got["detectors"][name] = positions(sessions, det.score, n_boot, rep.config.seed)
+        got["detectors"][name] = positions(sessions, det.score, n_boot, rep.config.seed, n_perm)
     return got
+
+
+def uninterrupted(report_path: str | Path, out: str | Path, name: str, params: TwinParams | None = None,
+                  threads: int | None = None) -> dict[str, Any]:
+    """Detector ``name``'s within-session AUC, hosts against negatives, per test session: stored
+    (cut-continued) and re-simulated with ``params`` (default TwinParams.default(); they must be the
+    run's own, which the stage store keys but does not hold) as one uninterrupted run (module docstring)."""
+    from detectors.windows import make_windows
+    from experiments.campaign.sessions import plan_session, resample_hold, twin_sessions
+    from twin.model import Twin
+    from twin.replay import SETTLE_S, run_batched
+    from twin.trial import telemetry_from_run
+
+    rep = load_report(report_path).record
+    if not isinstance(rep, CampaignReport):
+        raise ValueError(f"{report_path}: expected a floors report (campaign_version >= 2)")
+    cfg = rep.config
+    if cfg.mode != "teleoperation":
+        raise ValueError(f"{report_path}: --uninterrupted needs twin sessions in teleoperation (mode {cfg.mode!r})")
+    st = Stages.of(out, rep.keys)
+    det = detector_spec(name).load(st.model(REPORTED_STREAM, name))
+    params = params or TwinParams.default()
+    rows: list[dict[str, Any]] = []
+    for spec in (s for s in twin_sessions(cfg) if s.split == "test"):
+        sp = plan_session(cfg, spec, params)
+        run = run_batched(Twin(spec.load, params, servo_in_engine=True), [(sp.commands, None)], threads=threads,
+                          settle_s=SETTLE_S)[0]
+        log = resample_hold(telemetry_from_run(run, None, cfg.torque_logging), sp.rate, origin=0.0)
+        sd = load_session(st.sessions_root / "test" / f"{spec.name}.npz")
+        hosts = np.unique(np.asarray(sp.hosts))
+        one = auc(det.score(make_windows(log, spec.name, starts=hosts)),
+                  det.score(make_windows(log, spec.name, starts=np.asarray(sp.negatives))))
+        rows.append({"session": spec.name, "cut_continued": auc(det.score(_distinct_hosts(sd)), det.score(sd.clean)),
+                     "uninterrupted": one})
+    return {"detector": name, "sessions": rows,
+            "mean_cut_continued": float(np.mean([r["cut_continued"] for r in rows])),
+            "mean_uninterrupted": float(np.mean([r["uninterrupted"] for r in rows]))}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -95,9 +167,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("report", help="a floors JSON")
     ap.add_argument("--out", required=True, help="the stage folder (--out) of the run that wrote it")
     ap.add_argument("--n-boot", type=int, default=200)
+    ap.add_argument("--n-perm", type=int, default=2000, help="random role draws of the null (default 2000)")
     ap.add_argument("--json", help="also write the result here")
+    ap.add_argument("--uninterrupted", metavar="NAME", help="also re-simulate the test sessions without cuts and "
+                    "give detector NAME's host/negative AUC in them (module docstring)")
+    ap.add_argument("--clip", type=float, metavar="COUNTS", help="with --uninterrupted: the run's soft clip, as "
+                    "crosscheck --clip (default: the shipped parameters)")
     a = ap.parse_args(argv)
-    got = finite(control_positions(a.report, a.out, a.n_boot))
+    got = control_positions(a.report, a.out, a.n_boot, a.n_perm)
+    if a.uninterrupted:
+        from experiments.floor_jumps import clip_params
+
+        got["uninterrupted"] = uninterrupted(a.report, a.out, a.uninterrupted, clip_params(None, a.clip))
+    got = finite(got)
     text = json.dumps(got, indent=1)
     if a.json:
         Path(a.json).write_text(text + "\n")
@@ -105,8 +187,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         h, x = d["hosts_vs_negatives"], d["odd_sessions_exchanged"]
         print(f"{name}: hosts vs negatives {h['auc']:.3f} [{h['ci'][0]:.3f}, {h['ci'][1]:.3f}]; odd sessions' roles "
               f"exchanged {x['auc']:.3f} [{x['ci'][0]:.3f}, {x['ci'][1]:.3f}]")
+        r = d["random_roles"]
+        print(f"   mean within-session AUC {r['mean_within_session_auc']:.3f}; random roles {r['null_mean']:.3f} +- "
+              f"{r['null_sd']:.3f}, P(>= observed) {r['p_at_or_above']:.4f}, P(<= observed) {r['p_at_or_below']:.4f}")
         print(f"   median score by start (s), negatives {d['median_score_negatives']}")
         print(f"   hosts {d['median_score_hosts']}")
+    if "uninterrupted" in got:
+        u = got["uninterrupted"]
+        print(f"{u['detector']}: within-session AUC, mean over test sessions: cut-continued "
+              f"{u['mean_cut_continued']:.3f}, uninterrupted {u['mean_uninterrupted']:.3f}")
     return 0
 
 

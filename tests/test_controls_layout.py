@@ -225,7 +225,7 @@ def test_control_positions_reads_the_stage_store_and_sees_the_planted_pieces(lay
     got = {}
     for kind, root in layout_runs["roots"].items():
         report = next(root.glob("eval-*/report.json"))
-        got[kind] = control_positions(report, root, n_boot=50)["detectors"]
+        got[kind] = control_positions(report, root, n_boot=50, n_perm=200)["detectors"]
     for kind in got:
         n_neg = layout_runs[kind]["consistency"].zero_magnitude.n_neg
         assert got[kind]["consistency"]["hosts_vs_negatives"]["n_neg"] == n_neg
@@ -233,3 +233,26 @@ def test_control_positions_reads_the_stage_store_and_sees_the_planted_pieces(lay
     # pieces carry their noise into every host window, which the consistency check sees
     assert abs(got["clean"]["consistency"]["hosts_vs_negatives"]["auc"] - 0.5) < 0.15
     assert got["planted"]["consistency"]["hosts_vs_negatives"]["auc"] > 0.95
+    # random roles within each session reach the clean tilt but never the planted one
+    assert got["planted"]["consistency"]["random_roles"]["p_at_or_above"] == 0.0
+    assert got["clean"]["consistency"]["random_roles"]["p_at_or_above"] > 0.005
+    clean = got["clean"]["consistency"]["random_roles"]
+    assert abs(clean["null_mean"] - 0.5) < 0.03 and len(clean["per_session"]) == 12
+    # the same sessions re-simulated without cuts: the stored side is the one random_roles read
+    from experiments.control_positions import uninterrupted
+
+    root = layout_runs["roots"]["clean"]
+    u = uninterrupted(next(root.glob("eval-*/report.json")), root, "consistency", threads=1)
+    assert [r["cut_continued"] for r in u["sessions"]] == clean["per_session"]
+    assert abs(u["mean_uninterrupted"] - 0.5) < 0.15
+
+
+def test_role_null_reads_a_real_tilt_and_not_noise():
+    from experiments.control_positions import role_null
+
+    rng = np.random.default_rng(3)
+    noise = role_null([rng.normal(size=20) for _ in range(12)], [rng.normal(size=20) for _ in range(12)], 500)
+    shifted = role_null([rng.normal(1.0, 1, 20) for _ in range(12)], [rng.normal(size=20) for _ in range(12)], 500)
+    assert 0.01 < noise["p_at_or_above"] < 0.99 and shifted["p_at_or_above"] == 0.0
+    with pytest.raises(ValueError, match="one each per session"):
+        role_null([np.zeros(3)], [], 10)
