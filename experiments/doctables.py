@@ -169,6 +169,151 @@ def _jump_brackets(path: Path) -> str:
     return brackets_text(load_report(path).record)
 
 
+#: The published signatures' row labels in the docs' signature tables (calibration.targets names).
+_SIGNATURE_LABELS = {"lead_frames": "lead (frames)", "lead_residual_reduction": "lead-alignment SD reduction",
+                     "rise90_frames": "ARX rise to 90 % (frames)", "dc_gain": "ARX DC gain",
+                     "torque_motion_r2": "torque-to-motion R^2", "displacement_sd": "per-frame displacement SD (deg)",
+                     "torque_motion_residual_sd": "torque-to-motion residual SD (deg)"}
+
+
+def _signature_value(signature: str, value: float, mean: bool = False) -> str:
+    """One signature value in its table unit: frames as counted (a mean to 0.1 frame), the two
+    absolute SDs from rad to deg, the rest dimensionless to 3 decimals."""
+    import math
+
+    if signature.endswith("_frames"):
+        return f"{value:.1f}" if mean else f"{value:g}"
+    return f"{math.degrees(value) if signature.endswith('_sd') else value:.3f}"
+
+
+def _signature_table(rows: list[dict[str, Any]], cell: Callable[[dict[str, Any]], str]) -> str:
+    """A signature table: one row per published signature, J1-J3 columns of ``cell(row)`` (bold where
+    the row's ``within`` is false), then the tolerance in the signature's table unit."""
+    by_name: dict[str, dict[int, dict[str, Any]]] = {}
+    for r in rows:
+        by_name.setdefault(r["signature"], {})[r["joint"]] = r
+    body = []
+    for name, joints in by_name.items():
+        cells = ["" if j not in joints else (cell(joints[j]) if joints[j]["within"] else f"**{cell(joints[j])}**")
+                 for j in (1, 2, 3)]
+        tol = next(iter(joints.values()))["tolerance"]
+        body.append([_SIGNATURE_LABELS.get(name, name), *cells,
+                     f"{tol:g}" if name.endswith("_frames") else _signature_value(name, tol)])
+    return markdown(["signature", "J1", "J2", "J3", "tolerance"], body)
+
+
+def _defaults(path: Path) -> str:
+    """experiments.defaults_check: target / mean of the seeds per signature (frames, deg or
+    dimensionless), bold where the mean is outside tolerance."""
+    def cell(r: dict[str, Any]) -> str:
+        mean = "-" if r["mean"] is None else _signature_value(r["signature"], r["mean"], mean=True)
+        return f"{_signature_value(r['signature'], r['target'])} / {mean}"
+
+    return _signature_table(read_json(path)["table"], cell)
+
+
+def _signatures_held_out(path: Path) -> str:
+    """A calibration's signatures (``raven2-twin calibrate``'s JSON): target / fit set / held-out
+    mean +- SD (frames, deg or dimensionless), bold where the held-out mean is outside tolerance."""
+    doc = read_json(path)
+    held = {(r["signature"], r["joint"]): r for r in doc["held_out_table"]}
+
+    def cell(r: dict[str, Any]) -> str:
+        h, name = held[r["signature"], r["joint"]], r["signature"]
+        sd = lambda v: f"{v:.2f}" if name.endswith("_frames") else _signature_value(name, v)  # noqa: E731
+        twin = "-" if r["twin"] is None else _signature_value(name, r["twin"])
+        return f"{_signature_value(name, r['target'])} / {twin} / {sd(h['mean'])} +- {sd(h['sd'])}"
+
+    rows = [{**r, "within": held[r["signature"], r["joint"]]["within"]} for r in doc["table"]]
+    return _signature_table(rows, cell)
+
+
+def _rate_profile(path: Path) -> str:
+    """``calibrate --profile-rate``: the misfit (cost, dimensionless) and the signatures within
+    tolerance at every row rate of the profile (rows/s), the marked rates named."""
+    doc = read_json(path)
+    marks = {v: k for k, v in doc.get("marks", {}).items()}
+    n = doc["profile"][0]["of"]
+    rows = [[f"{p['rate_hz']:g}" + (f" (the {marks[p['rate_hz']]})" if p["rate_hz"] in marks else ""),
+             f"{p['cost']:,.1f}", str(p["within"])] for p in doc["profile"]]
+    return markdown(["rows/s", "cost (sum of squared misses in tolerances)", f"signatures within tolerance (of {n})"],
+                    rows)
+
+
+def _sessions(path: Path) -> str:
+    """``raven2-twin session --load all``: each load's e1 drift (deg) from the first hour's mean to
+    the last's, scaled to the whole session, against the published 500 g drift and load ratio."""
+    from calibration.creep import PUBLISHED_DRIFT_DEG_PER_S, PUBLISHED_LOAD_RATIO
+
+    runs = {r["config"]["load"]: r for r in read_json(path)}
+    order = [k for k in ("500g", "unloaded", "idle") if k in runs] + [k for k in runs if k not in ("500g", "unloaded", "idle")]
+    hours = {k: r["config"]["hours"] for k, r in runs.items()}
+    per = {k: r["e1_drift_deg"] * hours[k] / (hours[k] - 1) for k, r in runs.items()}
+    h = hours[order[0]]
+    rows = []
+    for k in order:
+        published = ""
+        if k == "500g":
+            published = f"{PUBLISHED_DRIFT_DEG_PER_S * h * 3600:.3f} deg"
+        elif k == "idle" and "500g" in per:
+            lo, hi = PUBLISHED_LOAD_RATIO
+            published = f"500 g is {lo:g}-{hi:g}x idle; the twin: {per['500g'] / per['idle']:.1f}x"
+        rows.append([k.replace("g", " g") if k.endswith("0g") else k, f"{runs[k]['e1_drift_deg']:.3f} deg",
+                     f"{per[k]:.3f} deg", published])
+    return markdown(["load", f"e1 (encoder - reported J1) drift, hour 0 to hour {h - 1} means",
+                     f"per {_words(h)} hours (x {h}/{h - 1})", "published"], rows)
+
+
+def _words(n: int) -> str:
+    """A small count as the docs write it (one to twelve in words)."""
+    names = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve")
+    return names[n] if 0 <= n < len(names) else str(n)
+
+
+def _sensor_check(path: Path) -> str:
+    """calibration.sensorfit: the check rows' statistics per motor, robot / exact sensor / fitted
+    sensor (counts, deg/s or 0-1, as each statistic's label says)."""
+    doc = read_json(path)
+    labels = {"coupling_sd": "jpos - twin coupling of mpos, SD after the median (counts)",
+              "coupling_maxdev": "the same, largest deviation (counts)",
+              "coupling_sd_linear": "the same after a linear fit on mpos (counts)",
+              "step_frac_mean": "1 ms mpos steps: mean distance from whole counts",
+              "step_min": "smallest non-zero 1 ms step (counts)",
+              "comb_r": "coherence of the filter's 500 Hz comb (0-1)",
+              "mvel_vs_diff_sd": "mvel - 1 ms difference of logged mpos, SD (deg/s)",
+              "jvel_vs_coupled_sd": "jvel - twin coupling of mvel, SD (deg/s)"}
+    stats = doc["statistics"]["check"]
+    fitted = next(k for k in stats if k not in ("real", "exact"))
+    rows = [[labels.get(name, name), *(" / ".join(f"{stats[s][name][m]:.3g}" for s in ("real", "exact", fitted))
+                                       for m in range(3))]
+            for name in stats["real"]]
+    return markdown(["statistic", "shoulder real / exact / fitted", "elbow", "insertion"], rows)
+
+
+def _sensor_consistency(path: Path) -> str:
+    """experiments.sensor_consistency: the consistency detector's clean scores (normalised, 1 = its
+    clean scale) for each pair of sensors it was trained and scored on."""
+    doc = read_json(path)
+    name = lambda s: "fitted" if s == doc["rig"] else s  # noqa: E731
+    rows = []
+    for key, q in doc["scores"].items():
+        trained, scored = key.removeprefix("trained_").split("_scored_")
+        cells = [f"{q[k]:.1f}" if q[k] >= 10 else f"{q[k]:.2f}" for k in ("p50", "p99", "max")]
+        rows.append([name(trained), name(scored), *cells])
+    return markdown(["trained on", "scored on", "p50", "p99", "max"], rows)
+
+
+def _motion_halves(path: Path) -> str:
+    """docs/motion.md's table 2: the real run's statistics on its contiguous halves (units as in
+    table 1, twin.commands.MOTION_UNITS)."""
+    doc = read_json(path)["real_contiguous"]
+    ends = [s for half in doc.values() for s in half["spans_s"]]
+    half_s = (max(e for _, e in ends) - min(b for b, _ in ends)) / 2
+    stats = [k for k in doc["fit"] if k not in ("seconds", "spans_s")]
+    return markdown(["statistic", f"real, first {half_s:.3g} s", f"real, second {half_s:.3g} s"],
+                    [[k, _g(doc["fit"][k]), _g(doc["check"][k])] for k in stats])
+
+
 def markdown(header: list[str], rows: list[list[str]]) -> str:
     """A Markdown table: header, separator, rows (cells as given)."""
     line = lambda cells: "| " + " | ".join(cells) + " |"  # noqa: E731
@@ -187,6 +332,13 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
     "jump-brackets": (_jump_brackets, 1, "a floors report's jumps and bracketed floors (experiments.floor_jumps)"),
     "motion": (_motion, 1, "the surgeon-motion statistics against the real run's halves (results/motion_stats.json)"),
+    "motion-halves": (_motion_halves, 1, "the real run's motion statistics on its contiguous halves (results/motion_stats.json)"),
+    "defaults": (_defaults, 1, "simulate + identify on fresh seeds against the published signatures (defaults_check)"),
+    "signatures": (_signatures_held_out, 1, "a calibration's signatures: target / fit set / held-out mean +- SD (calibrate)"),
+    "rate-profile": (_rate_profile, 1, "the signatures' misfit at every log row rate (raven2-twin calibrate --profile-rate)"),
+    "sessions": (_sessions, 1, "six-hour sessions' e1 drift per load against the published drift (raven2-twin session)"),
+    "sensor-check": (_sensor_check, 1, "the sensor's held-out statistics, robot / exact / fitted (calibration.sensorfit)"),
+    "sensor-consistency": (_sensor_consistency, 1, "the consistency check's clean scores across sensors (sensor_consistency)"),
 }
 
 
