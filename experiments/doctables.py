@@ -314,6 +314,105 @@ def _motion_halves(path: Path) -> str:
                     [[k, _g(doc["fit"][k]), _g(doc["check"][k])] for k in stats])
 
 
+_MOTORS = ("0 shoulder", "1 elbow", "2 insertion")
+
+
+def _plant_name(doc: dict[str, Any]) -> str:
+    """A realcheck's plant as the docs name it: 'facts', or the version in its params file's name."""
+    m = re.search(r"_(v\d+)_", doc["params"])
+    return m.group(1) if m else doc["params"]
+
+
+def _parts(fmt: Callable[[float], str], part: dict[str, Any], key: str) -> str:
+    """'fit / held-out' of one key of a realcheck's per-part results."""
+    return " / ".join(fmt(part[p][key]) for p in ("fit", "held_out"))
+
+
+def _r2(x: float) -> str:
+    return f"{x:.3f}" if abs(x) < 10 else f"{x:.1f}"
+
+
+def _skill(x: float) -> str:
+    return f"{x:.3f}" if abs(x) < 10 else f"{x:.0f}"
+
+
+def _range(lo_hi: list[float]) -> str:
+    lo, hi = lo_hi
+    return f"{_skill(lo)} to {_skill(hi)}" if lo < 0 or hi < 0 else f"{_skill(lo)}-{_skill(hi)}"
+
+
+def _gravity(path: Path) -> str:
+    """realcheck's servo.gravity_in_tracking_error: the tracking error's fit on G / KP per part
+    (coefficient dimensionless, lag s, R^2, SD in motor deg)."""
+    g = read_json(path)["servo"]["gravity_in_tracking_error"]
+    rows = [[name, f"{g[p]['gravity_coefficient']:.2f}", f"{g[p]['lag_s']:.3f}",
+             f"{g[p]['r2_without_gravity']:.3f} -> {g[p]['r2_with_gravity']:.3f}",
+             f"{g[p]['gravity_over_kp_sd_motor_deg']:.1f}"] for p, name in (("fit", "fit"), ("held_out", "later"))]
+    return markdown(["part", "coefficient of G / KP (1: uncompensated, 0: compensated)", "lag term, s",
+                     "R^2 without -> with the gravity term", "SD of G / KP, motor deg"], rows)
+
+
+def _realcheck_skill(before: Path, after: Path) -> str:
+    """Two realchecks' 100 ms velocity prediction per motor, fit / held-out part: R^2 and skill over
+    persistence (dimensionless) of each plant, the second's leave-one-segment-out range, persistence's
+    R^2 and the second's skill with the tool motors unpowered."""
+    a, b = read_json(before), read_json(after)
+    na, nb = _plant_name(a), _plant_name(b)
+    rows = []
+    for k, motor in enumerate(_MOTORS):
+        ma, mb = a["dac"]["motors"][str(k)], b["dac"]["motors"][str(k)]
+        rows.append([motor, _parts(_r2, ma, "velocity_r2_h100"), _parts(_skill, ma, "skill_h100"),
+                     _parts(_r2, mb, "velocity_r2_h100"), f"**{_parts(_skill, mb, 'skill_h100')}**",
+                     " / ".join(_range(mb[p]["skill_h100_leave_one_segment_out"]) for p in ("fit", "held_out")),
+                     _parts(_r2, mb, "persistence_r2_h100"), _parts(_skill, mb, "skill_h100_without_tool_pd")])
+    return markdown(["motor", f"{na} plant: R^2", f"{na}: skill", f"**{nb} plant: R^2**", f"**{nb}: skill**",
+                     f"{nb} skill, any one segment left out", "persistence R^2", f"{nb} skill, tool motors unpowered"],
+                    rows)
+
+
+def _realcheck_servo(before: Path, after: Path) -> str:
+    """Two realchecks' servo on motor 0 per part: leads (ms), tracking SDs (motor deg), R^2 of the
+    tracking error and of the best pure delay, and the skill over that delay (bold: the second plant)."""
+    rows = []
+    for path, bold in ((before, False), (after, True)):
+        doc = read_json(path)
+        for p, name in (("fit", "fit"), ("held_out", "later")):
+            s = doc["servo"][p]
+            skill = f"{s['skill_over_pure_delay']:.3f}"
+            rows.append([_plant_name(doc), name, f"{s['robot']['lead_ms']:.0f} / {s['twin']['lead_ms']:.0f}",
+                         f"{s['robot']['tracking_sd_motor_deg']:.1f} / {s['twin']['tracking_sd_motor_deg']:.1f}",
+                         f"{s['tracking_error_r2']:.3f}", f"{s['pure_delay_r2']:.4f}", f"**{skill}**" if bold else skill])
+    return markdown(["plant", "part", "lead ms robot / twin", "tracking SD deg robot / twin", "tracking-error R^2",
+                     "pure-delay R^2", "skill over pure delay"], rows)
+
+
+def _realcheck_servo_v5(facts: Path, shipped: Path) -> str:
+    """docs/calibration.md's servo table: motor 0's lead (ms), alignment SD reduction, tracking SD
+    (motor deg) robot / twin and tracking-error R^2, for the facts' plant and the shipped one."""
+    rows = []
+    for path, name in ((facts, "facts"), (shipped, "shipped")):
+        doc = read_json(path)
+        for p, part in (("fit", "fit part"), ("held_out", "later part")):
+            s = doc["servo"][p]
+            pair = lambda key, fmt, s=s: f"{format(s['robot'][key], fmt)} / {format(s['twin'][key], fmt)}"  # noqa: E731
+            rows.append([f"{name}, {part}", pair("lead_ms", ".0f"), pair("alignment_sd_reduction", ".3f"),
+                         pair("tracking_sd_motor_deg", ".1f"), f"{s['tracking_error_r2']:.3f}"])
+    return markdown(["servo, motor 0", "lead ms, robot / twin", "SD reduction, robot / twin",
+                     "tracking SD (motor deg), robot / twin", "tracking-error R^2"], rows)
+
+
+def _realcheck_dac_v5(facts: Path, shipped: Path) -> str:
+    """docs/calibration.md's DAC table: per motor, fit / held-out part, the 100 ms velocity R^2 and
+    the open-loop velocity correlation (dimensionless) of the facts' plant and the shipped one, and
+    the Li model's correlation."""
+    f, s = read_json(facts)["dac"]["motors"], read_json(shipped)["dac"]["motors"]
+    rows = [[motor, _parts(_r2, f[str(k)], "velocity_r2_h100"), _parts(_r2, s[str(k)], "velocity_r2_h100"),
+             _parts(_r2, f[str(k)], "velocity_corr_open"), _parts(_r2, s[str(k)], "velocity_corr_open"),
+             _parts(_r2, s[str(k)], "li_velocity_corr")] for k, motor in enumerate(_MOTORS)]
+    return markdown(["motor", "100 ms R^2, facts", "100 ms R^2, shipped", "open-loop corr, facts",
+                     "open-loop corr, shipped", "Li model's corr"], rows)
+
+
 def markdown(header: list[str], rows: list[list[str]]) -> str:
     """A Markdown table: header, separator, rows (cells as given)."""
     line = lambda cells: "| " + " | ".join(cells) + " |"  # noqa: E731
@@ -337,6 +436,11 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "signatures": (_signatures_held_out, 1, "a calibration's signatures: target / fit set / held-out mean +- SD (calibrate)"),
     "rate-profile": (_rate_profile, 1, "the signatures' misfit at every log row rate (raven2-twin calibrate --profile-rate)"),
     "sessions": (_sessions, 1, "six-hour sessions' e1 drift per load against the published drift (raven2-twin session)"),
+    "gravity": (_gravity, 1, "the servo's tracking error against gravity / KP (realcheck servo.gravity_in_tracking_error)"),
+    "realcheck-skill": (_realcheck_skill, 2, "two plants' 100 ms velocity R^2 and skill over persistence (realcheck)"),
+    "realcheck-servo": (_realcheck_servo, 2, "two plants' servo: leads, tracking SD, skill over a pure delay (realcheck)"),
+    "realcheck-dac-v5": (_realcheck_dac_v5, 2, "facts' and shipped plant's 100 ms R^2 and open-loop corr (realcheck)"),
+    "realcheck-servo-v5": (_realcheck_servo_v5, 2, "facts' and shipped plant's servo on motor 0 (realcheck)"),
     "sensor-check": (_sensor_check, 1, "the sensor's held-out statistics, robot / exact / fitted (calibration.sensorfit)"),
     "sensor-consistency": (_sensor_consistency, 1, "the consistency check's clean scores across sensors (sensor_consistency)"),
 }
