@@ -413,6 +413,41 @@ def _realcheck_dac_v5(facts: Path, shipped: Path) -> str:
                      "open-loop corr, shipped", "Li model's corr"], rows)
 
 
+def _bench(path: Path) -> str:
+    """docs/benchmarks.md's throughput table (``raven2-twin bench``): rates in steps or ticks per s,
+    efficiencies and ratios dimensionless, the rounds' ranges beside their medians, start-up in s."""
+    d = read_json(path)
+    rounds = d.get("rounds", [])
+
+    def spread(key: str, fmt: str, unit: str = "", *more: str) -> str:
+        vals = [r[key] for r in rounds if r.get(key) is not None]
+        notes = ([f"rounds {min(vals):{fmt}}-{max(vals):{fmt}}{unit}"] if len(vals) > 1 else []) + list(more)
+        return f" ({'; '.join(notes)})" if notes else ""
+
+    cpu = [f"CPU {d['autonomous_over_batched_cpu']:.2f}x"] if "autonomous_over_batched_cpu" in d else []
+    ratio = f"{d['batched_over_autonomous']:.2f}x" + spread("batched_over_autonomous", ".2f", "x", *cpu)
+    eff = d["efficiency"]
+    rows = [
+        ["`mj_step_per_s` (raw single-thread `mj_step` of the model, stepped in C, same run)", f"{d['mj_step_per_s']:,.0f}"],
+        ["`mj_step_per_cpu_s` (the same, per CPU second of the process)", f"{d['mj_step_per_cpu_s']:,.0f}"],
+        ["`substeps` (physics steps per 1 kHz tick)", str(d["substeps"])],
+        ["`threads`", str(d["threads"])],
+        ["`batched_ticks_per_s` (all threads)", f"{d['batched_ticks_per_s']:,.0f}"],
+        ["`efficiency.batched.efficiency` (batched over `mj_step_per_s * threads / substeps`)",
+         f"{eff['batched']['efficiency']:.2f}" + spread("batched_efficiency", ".2f")],
+        ["`efficiency.batched_1_thread.efficiency` (the same trials on one thread, over `mj_step_per_s`)",
+         f"{eff['batched_1_thread']['efficiency']:.2f}" + spread("batched_1_thread_efficiency", ".2f")],
+        ["`cpu_efficiency.batched` (CPU seconds against `mj_step_per_cpu_s`)", f"{d['cpu_efficiency']['batched']:.2f}"],
+        ["`autonomous_ticks_per_s` (the same trials in autonomous mode: the controller continues them every 50 ms)",
+         f"{d['autonomous_ticks_per_s']:,.0f}"],
+        ["`batched_over_autonomous` (the controller's cost, as a ratio)", ratio],
+        ["`python_ticks_per_s` (reference loop, one thread)", f"{d['python_ticks_per_s']:,.0f}"],
+        [f"`cli_help_s` / `cli_simulate_help_s` (median of {d['cli_repeats']} fresh processes)",
+         f"{d['cli_help_s']:.3f} / {d['cli_simulate_help_s']:.3f} s"],
+    ]
+    return markdown(["key", "value"], rows)
+
+
 def markdown(header: list[str], rows: list[list[str]]) -> str:
     """A Markdown table: header, separator, rows (cells as given)."""
     line = lambda cells: "| " + " | ".join(cells) + " |"  # noqa: E731
@@ -427,6 +462,7 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "crosscheck": (_crosscheck, 1, "the cross-check's twin-against-analytic table (experiments.crosscheck.readme_table)"),
     "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
     "efficiency": (_efficiency, 1, "a campaign's simulation stages against the physics limit (its timings.efficiency)"),
+    "bench": (_bench, 1, "the twin's throughput against raw mj_step, medians of the rounds (raven2-twin bench)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
     "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
     "jump-brackets": (_jump_brackets, 1, "a floors report's jumps and bracketed floors (experiments.floor_jumps)"),
