@@ -448,6 +448,45 @@ def _bench(path: Path) -> str:
     return markdown(["key", "value"], rows)
 
 
+def _e(x: float) -> str:
+    """``x`` to 3 significant figures, an exponent without its padding zero (1.83e-7)."""
+    return re.sub(r"e([+-])0*(\d)", lambda m: "e" + m.group(1).replace("+", "") + m.group(2), f"{x:.3g}")
+
+
+def _plantfit(path: Path) -> str:
+    """``calibration.plantfit``'s fitted plant per positioning motor: each free field's scale of the
+    model's value (dimensionless; the rotor inertia also in kg m^2 on the shaft) with its bootstrap
+    5-95 % range, the DAC offset in Nm; '(held)' where the fit's limits pin the field, '(the bound)'
+    where it ended on one."""
+    doc = read_json(path)
+    names = {"rotor_inertia_scale": "rotor inertia on the shaft, kg m^2 (x model) [5-95 %]",
+             "motor_friction_scale": "motor Coulomb (x model)", "motor_viscous_scale": "motor viscous (x model)",
+             "dac_offset_nm": "DAC offset, Nm", "cable_stiffness_scales": "cable stiffness (x model)"}
+    fields = [f for f in doc["fields"] if f in doc["values"]]
+    rows = []
+    for k, motor in enumerate(("shoulder", "elbow", "insertion")):
+        cells = [motor]
+        for f in fields:
+            v = doc["values"][f]
+            lo_hi = doc.get("limits", {}).get(f, {}).get(str(k))
+            held = lo_hi is not None and lo_hi[1] - lo_hi[0] <= 1e-5 * max(1.0, abs(lo_hi[1]))
+            x = v["value"][k]
+            if f == "dac_offset_nm":
+                cell = "0 (held)" if held else f"{x:+.2g}"
+            elif held:
+                cell = f"{x:.3g} (held)"
+            elif v["at_bound"][k]:
+                cell = f"{x:.3g} (the bound)"
+            else:
+                cell = f"{x:.3g} [{v['bootstrap_p5'][k]:.3g}-{v['bootstrap_p95'][k]:.3g}]"
+            if f == "rotor_inertia_scale":
+                inertia = _e(doc["absolute"]["rotor_inertia_kg_m2_shaft"][k])
+                cell = f"{inertia} ({cell.replace(' (held)', ', held')})"
+            cells.append(cell)
+        rows.append(cells)
+    return markdown(["motor", *(names.get(f, f) for f in fields)], rows)
+
+
 def markdown(header: list[str], rows: list[list[str]]) -> str:
     """A Markdown table: header, separator, rows (cells as given)."""
     line = lambda cells: "| " + " | ".join(cells) + " |"  # noqa: E731
@@ -463,6 +502,7 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "sim2real": (_sim2real, 1, "sim2real's clean-score quantiles, real against twin (experiments.sim2real.table)"),
     "efficiency": (_efficiency, 1, "a campaign's simulation stages against the physics limit (its timings.efficiency)"),
     "bench": (_bench, 1, "the twin's throughput against raw mj_step, medians of the rounds (raven2-twin bench)"),
+    "plantfit": (_plantfit, 1, "a plant fit's scales per motor with bootstrap ranges (calibration.plantfit)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
     "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
     "jump-brackets": (_jump_brackets, 1, "a floors report's jumps and bracketed floors (experiments.floor_jumps)"),
