@@ -29,7 +29,6 @@ from them.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -41,10 +40,26 @@ from detectors.evaluation import auc, bootstrap_auc_ci
 from detectors.registry import spec as detector_spec
 from experiments.campaign.runner import REPORTED_STREAM, Stages
 from experiments.campaign.sessions import SessionData, load_session
-from experiments.jsonio import finite
+from experiments.jsonio import finite, write_json
 from experiments.records import CampaignReport
 from experiments.reports import load_report
 from twin.params import TwinParams
+
+
+def _campaign(report_path: str | Path, out: str | Path) -> tuple[CampaignReport, Stages]:
+    """The floors report at ``report_path`` and its stage store under ``out``."""
+    rep = load_report(report_path).record
+    if not isinstance(rep, CampaignReport):
+        raise ValueError(f"{report_path}: expected a floors report (campaign_version >= 2)")
+    return rep, Stages.of(out, rep.keys)
+
+
+def _fitted(st: Stages, name: str) -> Any:
+    """Detector ``name`` as the run fitted it on the observation stream, from its stage store."""
+    path = st.model(REPORTED_STREAM, name)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: the fitted {name} model is not in the stage store")
+    return detector_spec(name).load(path)
 
 
 def _distinct_hosts(sd: SessionData) -> Any:
@@ -58,7 +73,8 @@ def role_null(pos: Sequence[np.ndarray], neg: Sequence[np.ndarray], n_perm: int 
     per session) and its null under roles drawn at random within each session (module docstring)."""
     if len(pos) != len(neg) or not len(pos):
         raise ValueError(f"role_null: {len(pos)} host and {len(neg)} negative score arrays, expected one each per session")
-    observed = float(np.mean([auc(p, n) for p, n in zip(pos, neg)]))
+    per_session = [float(auc(p, n)) for p, n in zip(pos, neg)]
+    observed = float(np.mean(per_session))
     rng = np.random.default_rng(seed)
     pooled = [(np.concatenate([p, n]), len(p)) for p, n in zip(pos, neg)]
     null = np.empty(n_perm)
@@ -70,7 +86,7 @@ def role_null(pos: Sequence[np.ndarray], neg: Sequence[np.ndarray], n_perm: int 
         null[k] = np.mean(v)
     return {"mean_within_session_auc": observed, "null_mean": float(null.mean()), "null_sd": float(null.std()),
             "p_at_or_above": float((null >= observed).mean()), "p_at_or_below": float((null <= observed).mean()),
-            "n_perm": n_perm, "per_session": [float(auc(p, n)) for p, n in zip(pos, neg)]}
+            "n_perm": n_perm, "per_session": per_session}
 
 
 def positions(sessions: Sequence[SessionData], score: Any, n_boot: int = 200, seed: int = 0,
@@ -107,21 +123,14 @@ def positions(sessions: Sequence[SessionData], score: Any, n_boot: int = 200, se
 def control_positions(report_path: str | Path, out: str | Path, n_boot: int = 200,
                       n_perm: int = 2000) -> dict[str, Any]:
     """``positions`` of every detector with controls in a floors report, read from its stage store."""
-    rep = load_report(report_path).record
-    if not isinstance(rep, CampaignReport):
-        raise ValueError(f"{report_path}: expected a floors report (campaign_version >= 2)")
-    st = Stages.of(out, rep.keys)
+    rep, st = _campaign(report_path, out)
     files = sorted((st.sessions_root / "test").glob("*.npz"))
     if not files:
         raise FileNotFoundError(f"{st.sessions_root / 'test'}: no test sessions (is --out the run's stage folder?)")
     sessions = [load_session(f) for f in files]
     got: dict[str, Any] = {"report": str(report_path), "sessions": [f.stem for f in files], "detectors": {}}
     for name in rep.results.controls:
-        path = st.model(REPORTED_STREAM, name)
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: the fitted {name} model is not in the stage store")
-        det = detector_spec(name).load(path)
-        got["detectors"][name] = positions(sessions, det.score, n_boot, rep.config.seed, n_perm)
+        got["detectors"][name] = positions(sessions, _fitted(st, name).score, n_boot, rep.config.seed, n_perm)
     return got
 
 
@@ -136,14 +145,11 @@ def uninterrupted(report_path: str | Path, out: str | Path, name: str, params: T
     from twin.replay import SETTLE_S, run_batched
     from twin.trial import telemetry_from_run
 
-    rep = load_report(report_path).record
-    if not isinstance(rep, CampaignReport):
-        raise ValueError(f"{report_path}: expected a floors report (campaign_version >= 2)")
+    rep, st = _campaign(report_path, out)
     cfg = rep.config
     if cfg.mode != "teleoperation":
         raise ValueError(f"{report_path}: --uninterrupted needs twin sessions in teleoperation (mode {cfg.mode!r})")
-    st = Stages.of(out, rep.keys)
-    det = detector_spec(name).load(st.model(REPORTED_STREAM, name))
+    det = _fitted(st, name)
     params = params or TwinParams.default()
     rows: list[dict[str, Any]] = []
     for spec in (s for s in twin_sessions(cfg) if s.split == "test"):
@@ -180,9 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         got["uninterrupted"] = uninterrupted(a.report, a.out, a.uninterrupted, clip_params(None, a.clip))
     got = finite(got)
-    text = json.dumps(got, indent=1)
     if a.json:
-        Path(a.json).write_text(text + "\n")
+        write_json(a.json, got, indent=1)
     for name, d in got["detectors"].items():
         h, x = d["hosts_vs_negatives"], d["odd_sessions_exchanged"]
         print(f"{name}: hosts vs negatives {h['auc']:.3f} [{h['ci'][0]:.3f}, {h['ci'][1]:.3f}]; odd sessions' roles "
