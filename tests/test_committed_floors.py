@@ -14,7 +14,8 @@ import pytest
 
 from experiments.crosscheck.record import CrosscheckReport
 from experiments.floor_jumps import brackets, crosscheck_brackets
-from experiments.records import CampaignReport
+from experiments.jsonio import read_json
+from experiments.records import CampaignReport, kind_of
 from experiments.reports import load_report
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,13 +26,16 @@ BEFORE_THE_RULE = {"results/floors_full_pre23.json", "results/crosscheck_full_pr
 
 
 def _reports() -> list[Path]:
+    """The campaign and cross-check reports under results/, picked by their kind alone (building
+    each record is the test's work, once, not the collection's)."""
     out = []
     for p in sorted((ROOT / "results").glob("*.json")):
+        doc = read_json(p)
         try:
-            rec = load_report(p).record
+            kind = kind_of(doc, p) if isinstance(doc, dict) else None
         except ValueError:
             continue  # not a floors, cross-check or sequential report
-        if isinstance(rec, (CampaignReport, CrosscheckReport)):
+        if kind == "crosscheck" or (kind == "floors" and doc.get("campaign_version", 0) >= 2):
             out.append(p)
     return out
 
@@ -40,15 +44,16 @@ def _reports() -> list[Path]:
 def test_no_committed_floor_interpolates_across_a_jump(path):
     rel = path.relative_to(ROOT).as_posix()
     rec = load_report(path).record
+    assert isinstance(rec, (CampaignReport, CrosscheckReport)), f"{rel}: read as {type(rec).__name__}"
     if isinstance(rec, CampaignReport):
         unlabelled = [f"{b.point}/{b.pattern}/{b.stream}/{b.detector}: stated {b.stated_bound} {b.stated_deg}"
                       for b in brackets(rec)[1] if b.stated_bound != "in jump"]
     else:
+        rows = {x.key: x for x in rec.rows}
         unlabelled = []
         for r in crosscheck_brackets(rec):
+            row = rows[r["point"], r["pattern"], "observation", r["detector"]]
             for side in ("analytic", "twin"):
-                row = next(x for x in rec.rows if (x.point, x.pattern, x.detector, x.stream) ==
-                           (r["point"], r["pattern"], r["detector"], "observation"))
                 stated = getattr(row, side)
                 if r[side].bracket and (stated.bound is None or stated.bound.value != "in jump"):
                     unlabelled.append(f"{r['point']}/{r['pattern']}/{r['detector']} {side}")
