@@ -551,6 +551,17 @@ def draw_clusters(groups: list[np.ndarray], n_clusters: int, rng: np.random.Gene
     return counts
 
 
+def resample_interval(rates: Sequence[float], skipped: int, n_boot: int,
+                      confidence: float = 0.95) -> tuple[float, float] | None:
+    """The percentile interval (in the rates' unit) of ``rates``, the kept ones of ``n_boot``
+    resamples; None when more than (1 - confidence) / 2 of the resamples were ``skipped``."""
+    if skipped > (1 - confidence) / 2 * n_boot:
+        return None
+    alpha = (1 - confidence) / 2
+    lo, hi = np.quantile(np.array(rates), [alpha, 1 - alpha])
+    return float(lo), float(hi)
+
+
 def cluster_rate_ci(calibration_scores: np.ndarray, calibration_clusters: Clusters, measurement_scores: np.ndarray,
                     measurement_clusters: Clusters, budget_per_hour: float, row_rate_hz: float,
                     n_boot: int = CLUSTER_BOOT, seed: int = 0, confidence: float = 0.95) -> tuple[float, float] | None:
@@ -592,11 +603,7 @@ def cluster_rate_ci(calibration_scores: np.ndarray, calibration_clusters: Cluste
         thr = c_sorted[int(np.searchsorted(np.cumsum(wc), k + 1))]  # as clean_threshold on the repeated decisions
         above = int(np.searchsorted(-m_sorted, -thr, side="left"))  # measurement decisions > thr (descending order)
         rates.append(float(wm[:above].sum()) / float(wm.sum()) * dph)
-    if skipped > (1 - confidence) / 2 * n_boot:
-        return None
-    alpha = (1 - confidence) / 2
-    lo, hi = np.quantile(np.array(rates), [alpha, 1 - alpha])
-    return float(lo), float(hi)
+    return resample_interval(rates, skipped, n_boot, confidence)
 
 
 def alarm_budget(calibration_scores: np.ndarray, measurement_scores: np.ndarray, budget_per_hour: float,

@@ -49,7 +49,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from detectors.evaluation import CLUSTER_BOOT, MIN_EXPECTED_EXCEEDANCES, AlarmBudget, clopper_pearson, draw_clusters
+from detectors.evaluation import (
+    CLUSTER_BOOT,
+    MIN_EXPECTED_EXCEEDANCES,
+    AlarmBudget,
+    clopper_pearson,
+    draw_clusters,
+    resample_interval,
+)
 from twin.timebase import decisions_per_hour
 
 #: CUSUM reference value k, in standard units of z (the shift it is tuned to detect is 2k).
@@ -262,11 +269,7 @@ def cluster_rate_ci_streams(calibration: Sequence[np.ndarray], measurement: Sequ
             continue
         j = int(np.flatnonzero(wc @ c_counts <= allowed)[0])  # the grid's top has no alarm
         rates.append(float((wm @ m_counts[:, j]) / ((wm @ m_len) / dph)))
-    if skipped > (1 - confidence) / 2 * n_boot:
-        return None
-    alpha = (1 - confidence) / 2
-    lo, hi = np.quantile(np.array(rates), [alpha, 1 - alpha])
-    return float(lo), float(hi)
+    return resample_interval(rates, skipped, n_boot, confidence)
 
 
 def stream_parts(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, want: str, window_s: float,
