@@ -337,6 +337,6 @@ def test_clean_hour_rows_are_the_resampled_telemetry():
     full = telemetry_from_run(run)
     want = resample_hold(replace(full, time=full.time + tick0 / 1000.0), 176.5, origin=0.0)
     got = logged_rows(run, tick0, 176.5, "execution")
-    for name in ("time", "jpos", "jpos_d", "mpos", "mpos_d", "tau", "dac", "enc", "tip"):
+    for name in ("time", "jpos", "jpos_d", "mpos", "mpos_d", "mvel", "jvel", "tau", "dac", "enc", "tip"):
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
-    assert np.isnan(got.mvel).all() and np.isnan(got.jvel).all()
+    assert np.abs(got.mvel).max() > 0  # the arm moves: the velocities are the controller's, not zero

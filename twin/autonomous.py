@@ -124,7 +124,8 @@ def concat_runs(runs: Sequence[RawRun], offsets_ticks: Sequence[int]) -> RawRun:
     t = np.concatenate([r.time + o * TICK for r, o in zip(runs, offsets_ticks)])
     estops = [r.estop_s + o * TICK for r, o in zip(runs, offsets_ticks) if r.estop_s is not None]
     return RawRun(time=t, **cat, creep=runs[-1].creep, final_state=runs[-1].final_state, rig=runs[0].rig,
-                  estop_s=estops[0] if estops else None, sensor=runs[0].sensor, ticks=sum(r.ticks for r in runs))
+                  estop_s=estops[0] if estops else None, sensor=runs[0].sensor, ticks=sum(r.ticks for r in runs),
+                  q_rotor_before=runs[0].q_rotor_before)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ from twin import engine_servo
 from twin.commands import Commands
 from twin.control import TICK, Controller, dac_write, estop_tripped, software_dac
 from twin.engine_servo import FILTER_STATE
-from twin.injection import Injection
+from twin.injection import TORQUE_POINTS, Injection
 from twin.kinematics import gravity_torque
 from twin.model import Twin
 from twin.params import ServoGains
@@ -102,11 +102,20 @@ class RawRun:
     #: ticks the engine stepped to make this run (its settle hold included): the run's physics
     #: cost, which a stage's efficiency divides by the raw mj_step rate (twin.throughput)
     ticks: int = 0
+    #: the true rotor angles (7,) at the tick before the first (the settle's last tick, or a continued
+    #: run's start state stepped back one tick by its velocity: the angle whose encoder reading the
+    #: software differenced for its first velocity); None for a run whose first tick has no
+    #: predecessor (its velocity is zero there, as after Controller.reset)
+    q_rotor_before: np.ndarray | None = None
 
     def take(self, index: np.ndarray | slice) -> RawRun:
-        """The ticks at ``index`` (creep and final state kept)."""
+        """The ticks at ``index`` (creep and final state kept; ``q_rotor_before`` the tick before the first taken)."""
         per_tick = ("time", "q_link", "q_rotor", "jpos_d", "tau_ctrl", "tau_written", "dac", "tau_law", "dac_cmd", "mpos_sw")
-        return dataclasses.replace(self, **{f: None if getattr(self, f) is None else getattr(self, f)[index] for f in per_tick})
+        ticks = np.arange(len(self.time))[index]
+        first = int(ticks[0]) if ticks.size else 0
+        before = self.q_rotor_before if first == 0 else self.q_rotor[first - 1].copy()
+        return dataclasses.replace(self, q_rotor_before=before,
+                                   **{f: None if getattr(self, f) is None else getattr(self, f)[index] for f in per_tick})
 
 
 @dataclass(frozen=True)
@@ -135,7 +144,7 @@ def _plan(commands: Commands, injection: Injection | None, settle_s: float, dela
         offsets = injection.joint_offsets(np.where(time >= 0, time, -1.0))
         if injection.point == "A":
             a = offsets
-        elif injection.point == "B":
+        elif injection.point in TORQUE_POINTS:
             b = offsets
         elif injection.point == "C-loop":
             c = offsets
@@ -193,7 +202,7 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     mpos_sw = np.empty((n_all, 7))
     dac = np.empty((n_all, 7), np.int64)
     dac_cmd = np.empty((n_all, 7), np.int64)
-    inject_b = injection is not None and injection.point == "B"
+    inject_b = injection is not None and injection.point in TORQUE_POINTS
     applied = np.zeros(7)  # counts the DAC holds before the first tick's command arrives (latency)
     t0 = data.time
     for k in range(n_all):
@@ -227,10 +236,11 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
             creep += twin.params.creep.elongation_rate(_tension(model, data, twin.tendon)) * span
             twin.set_creep(creep)
     keep = slice(plan.settle, None)
+    before = q_rotor[plan.settle - 1].copy() if plan.settle else None
     return RawRun(
         plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep,
         twin.get_state(), tau_law[keep], dac_cmd[keep], mpos_sw[keep], rig.name, _first_estop(rig, plan.time, tau_law),
-        twin.params.sensor, n_all,
+        twin.params.sensor, n_all, before,
     )
 
 
@@ -539,7 +549,8 @@ def run_batched(
             first = quantise_motor(state0[:, 1 + twin.qpos_rotor[k]])
             state0[:, act0 + twin.filter_act[k] : act0 + twin.filter_act[k] + FILTER_STATE] = first[:, None]
     integral0 = np.where(twin.integral_act >= 0, state0[:, act0 + np.maximum(twin.integral_act, 0)], 0.0)
-    before0 = quantise_motor(state0[:, 1 + twin.qpos_rotor] - TICK * state0[:, 1 + model.nq + twin.dof_rotor])
+    rotor0, rotor_vel0 = state0[:, 1 + twin.qpos_rotor], state0[:, 1 + model.nq + twin.dof_rotor]
+    before0 = quantise_motor(rotor0 - TICK * rotor_vel0)
     creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
     creep_rate = np.asarray(twin.params.creep.rate)
     creeping = bool(creep_rate.any()) or bool(creep.any())
@@ -604,9 +615,14 @@ def run_batched(
     dac_cmd = software_dac(rig, tau_law).astype(np.int64)
     keep = slice(plans[0].settle, None)  # equal lengths and one settle_s: one settle for all
     dac = np.round(tau_w[:, keep] / NM_PER_COUNT).astype(np.int64)
+    settle = plans[0].settle
+    # the tick before the first kept one: the settle's last, or the start state stepped back one
+    # tick by its velocity (what before0 quantises; a run from rest without a settle has none)
+    before = q[:, settle - 1, 7:] if settle else (None if start is None else rotor0 - TICK * rotor_vel0)
     return [RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[i, keep], tau_w[i, keep], dac[i],
                    creep[i].copy(), state0[i].copy(), tau_law[i, keep], dac_cmd[i, keep], mpos_sw[i, keep], rig.name,
-                   _first_estop(rig, p.time, tau_law[i]), twin.params.sensor, n_all)
+                   _first_estop(rig, p.time, tau_law[i]), twin.params.sensor, n_all,
+                   None if before is None else before[i].copy())
             for i, p in enumerate(plans)]
 
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from twin.rig import LPF_A, LPF_B, Rig
 from twin.timebase import TICK
-from twin.transmission import MOTOR_ENCODER_CPR, TRANSMISSION, motors_to_joints
+from twin.transmission import MOTOR_ENCODER_CPR, TRANSMISSION, motors_to_joints, quantise_motor
 
 #: rad per encoder count (float64, the twin's)
 STEP = 2 * np.pi / MOTOR_ENCODER_CPR
@@ -177,9 +177,16 @@ def log_coupling(mpos: np.ndarray, jpos: np.ndarray) -> tuple[float, ...] | None
     return None if np.array_equal(jpos, motors_to_joints(mpos)) else UIUC_2015_SENSOR.coupling
 
 
-def read(sensor: Sensor, rig: Rig, q_rotor: np.ndarray, mpos_sw: np.ndarray) -> Reading:
+def read(sensor: Sensor, rig: Rig, q_rotor: np.ndarray, mpos_sw: np.ndarray, q_before: np.ndarray | None = None) -> Reading:
     """The sensed columns of a run: ``q_rotor`` the true rotor angles (n, 7) rad, ``mpos_sw`` the
-    angle the twin's software computed (float64, the rig's filter applied)."""
+    angle the twin's software computed (float64, the rig's filter applied). ``q_before`` (7,): the
+    rotor angles at the tick before the first (twin.replay.RawRun.q_rotor_before), whose encoder
+    reading the first velocity differences, as the controller's did; None, or a filtered rig (its
+    velocity starts from the filter's rest): the first velocity is zero."""
+    if q_before is not None and not rig.state_filter:
+        q0 = np.asarray(q_before, float)[None]
+        r = read(sensor, rig, np.vstack([q0, q_rotor]), np.vstack([quantise_motor(q0), mpos_sw]))
+        return Reading(*(a[1:] for a in (r.mpos, r.jpos, r.mvel, r.jvel)))
     mpos_sw = np.asarray(mpos_sw, float)
     if sensor.exact:
         mvel = np.vstack([np.zeros((1, 7)), np.diff(mpos_sw, axis=0) / TICK])

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.commands import Commands
-from twin.injection import Injection, check_feasible
+from twin.injection import CONTROLLER_LOGGED_POINTS, Injection, check_feasible
 from twin.kinematics import MM_PER_M, tip_mm_per_unit, tip_position
 from twin.model import Twin
 from twin.params import TwinParams
@@ -26,27 +26,37 @@ from twin.transmission import NM_PER_COUNT, joints_to_motors, quantise_external,
 ENGINES = ("reference", "batched")
 
 
+def logged_torque(injection: Injection | None, torque_logging: str) -> str:
+    """The torque logging a run's log carries under ``injection``: ``torque_logging``, except
+    ``controller`` under a point that writes the controller's own torque and DAC to the log
+    (twin.injection.CONTROLLER_LOGGED_POINTS: B-consistent)."""
+    return "controller" if injection is not None and injection.point in CONTROLLER_LOGGED_POINTS else torque_logging
+
+
 def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_logging: str = "execution") -> Telemetry:
     """1 kHz telemetry of a run as the RAVEN software would publish it.
 
     Reported joints come from the software's motor angles (4000-cpr encoders, low-passed on a
     filtered rig) through the rigid coupling (cable stretch is invisible in them); mvel is their
-    1 ms difference. The run's sensor (twin.sensor: ``exact``, or the UIUC build's fitted float32
+    1 ms difference, the first against the tick before the run (``RawRun.q_rotor_before``), as the
+    controller differenced it. The run's sensor (twin.sensor: ``exact``, or the UIUC build's fitted float32
     sensor; the rig's default unless the parameters name one) computes these columns. An
     observation-path injection (C, C-loop, C-consistent) is written by ``Injection.edit_log``.
     On the source's builds (twin.rig) tau is the float law before truncation and clip and
     dac_val the commanded counts in the software's sign (``twin.rig.DAC_SIGN``);
     ``torque_logging`` ``execution`` adds a torque injection to both (the log carries it),
-    ``controller`` logs the software's own values. On the legacy rig (and runs made before the
+    ``controller`` logs the software's own values, as a ``B-consistent`` injection
+    (twin.injection.CONTROLLER_LOGGED_POINTS) always does. On the legacy rig (and runs made before the
     rigs) tau is the torque as written (``execution``) or the controller's written torque
     (``controller``), dac the written counts in the twin's sign.
     """
     if torque_logging not in ("execution", "controller"):
         raise ValueError(f"torque_logging {torque_logging!r}: expected 'execution' or 'controller'")
+    torque_logging = logged_torque(injection, torque_logging)
     rig = get_rig(raw.rig or LEGACY.name)
     legacy = rig.log_tau == "written" or raw.tau_law is None
     software = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw
-    sensed = read(sensor_for(rig.name, raw.sensor), rig, raw.q_rotor, software)
+    sensed = read(sensor_for(rig.name, raw.sensor), rig, raw.q_rotor, software, None if legacy else raw.q_rotor_before)
     jpos = sensed.jpos
     tip = tip_position(jpos)  # the software's pos field, computed before a C injection edits jpos
     if legacy:
@@ -72,6 +82,30 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
         tip=tip,
     )
     return tel if injection is None else injection.edit_log(tel)
+
+
+def sampled_velocities(raw: RawRun, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """mvel and jvel (k, 7) of ``telemetry_from_run(raw)`` at the run's ``ticks`` (k,) alone, bit for
+    bit: each from the reading of its tick and of the tick before (``RawRun.q_rotor_before`` before
+    the first), so a log of a few rows per second need not read every tick. NaN on a filtered rig,
+    whose velocity needs every tick's filter state."""
+    ticks = np.asarray(ticks, np.int64)
+    rig = get_rig(raw.rig or LEGACY.name)
+    if rig.state_filter:
+        nan = np.full((len(ticks), 7), np.nan)
+        return nan, nan.copy()
+    legacy = rig.log_tau == "written" or raw.tau_law is None
+    software = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw
+    prev = np.maximum(ticks - 1, 0)
+    q_prev, m_prev = raw.q_rotor[prev].copy(), software[prev].copy()
+    first = ticks == 0  # no tick before in the run: the one before it, or the tick itself (zero velocity)
+    before = None if legacy else raw.q_rotor_before
+    q_prev[first] = raw.q_rotor[0] if before is None else before
+    m_prev[first] = software[0] if before is None else quantise_motor(before)
+    q, m = np.empty((2 * len(ticks), 7)), np.empty((2 * len(ticks), 7))
+    q[0::2], q[1::2], m[0::2], m[1::2] = q_prev, raw.q_rotor[ticks], m_prev, software[ticks]
+    r = read(sensor_for(rig.name, raw.sensor), rig, q, m)
+    return r.mvel[1::2], r.jvel[1::2]
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ from twin.session import SEEDS_PER_SESSION
 from twin.telemetry import Telemetry
 from twin.timebase import TICKS_PER_S, WINDOW_ROWS, decisions_per_hour, window_seconds
 from twin.timebase import ticks as tick_count
-from twin.trial import telemetry_from_run
+from twin.trial import sampled_velocities, telemetry_from_run
 
 MANIFEST = "manifest.json"
 TIMING = "timing.json"  #: run metadata of the stage, apart from its results (manifest and chunks)
@@ -223,16 +223,16 @@ def logged_rows(run: RawRun, tick0: int, rate: float, torque_logging: str) -> Te
     """The clean log rows (origin 0, ``rate`` rows/s) of a run that starts ``tick0`` ticks into
     its lane: the run's ticks the rows hold (resample_hold's rule) are picked first and only they
     go through twin.trial.telemetry_from_run, so the tip's kinematics runs on the rows, not on every
-    tick. Every per-sample field equals resample_hold(telemetry_from_run(run)); mvel and jvel (a
-    first difference over 1 kHz ticks, which windows do not read) are NaN."""
+    tick. Every per-sample field equals resample_hold(telemetry_from_run(run)), mvel and jvel (a
+    first difference over 1 kHz ticks) through twin.trial.sampled_velocities."""
     t = run.time + tick0 / TICKS_PER_S
     k0 = int(np.ceil(t[0] * rate - 1e-6))
     k1 = int(np.ceil((t[-1] + 1e-3) * rate - 1e-6)) - 1
     idx = np.clip(np.searchsorted(t, np.arange(k0, k1 + 1) / rate + 1e-9, side="right") - 1, 0, len(t) - 1)
     rows = dataclasses.replace(run.take(idx), time=t[idx], final_state=None)
     tel = telemetry_from_run(rows, None, torque_logging)
-    nan = np.full_like(tel.mvel, np.nan)
-    return dataclasses.replace(tel, mvel=nan, jvel=nan.copy())
+    mvel, jvel = sampled_velocities(run, idx)
+    return dataclasses.replace(tel, mvel=mvel, jvel=jvel)
 
 
 def _scored(t_start: np.ndarray, cfg: CampaignConfig, rate: float) -> np.ndarray:
