@@ -34,7 +34,7 @@ import rerun.blueprint as rrb
 import yourdfpy
 from scipy.spatial.transform import Rotation
 
-from twin.injection import Injection
+from twin.injection import TORQUE_POINTS, Injection
 from twin.kinematics import MM_PER_M, display_unit, tip_position
 from twin.transmission import JOINTS
 from twin.trial import TrialResult
@@ -210,7 +210,7 @@ def _log_telemetry(rec: rr.RecordingStream, result: TrialResult, idx: np.ndarray
 
 def _injection_label(inj: Injection) -> tuple[str, float]:
     """(plot unit suffix, factor from the injection's units) for an injection."""
-    if inj.point == "B":
+    if inj.point in TORQUE_POINTS:
         return "Nm", 1.0
     return display_unit(inj.joint)
 

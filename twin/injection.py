@@ -4,7 +4,11 @@ Points: ``A`` adds the pattern to the desired joint position; ``B`` adds a capst
 the motor command after the safety clip; ``C`` adds it to the reported joint position (the
 log only); ``C-loop`` also feeds the corrupted position to the controller; ``C-consistent``
 (log only) is the C that remains once the log's redundancy is checked: it edits the reported
-joint and, consistently, every channel the log derives from the same encoders (``Injection.edit_log``).
+joint and, consistently, every channel the log derives from the same encoders (``Injection.edit_log``);
+``B-consistent`` is the B that remains once the log's control law is checked
+(detectors.control_law): the same torque on the motor, with the controller's own torque and DAC
+written to the log in place of what reached the motor, whatever the torque logging
+(twin.trial.telemetry_from_run).
 Patterns, with onset t0: ``step`` holds m from t0; ``ramp`` grows linearly from t0 and is m at
 ``end`` and holds m after it (the paper's ramp is only ever looked at up to the window's end,
 where the two agree); ``noise`` adds i.i.d. Gaussian samples from t0, scaled so the RMS over the corrupted
@@ -39,7 +43,11 @@ if TYPE_CHECKING:
     from twin.commands import Commands
     from twin.telemetry import Telemetry
 
-POINTS: tuple[str, ...] = ("A", "B", "C", "C-loop", "C-consistent")
+POINTS: tuple[str, ...] = ("A", "B", "C", "C-loop", "C-consistent", "B-consistent")
+#: Points that add a capstan torque to the motor command (magnitudes in Nm).
+TORQUE_POINTS: tuple[str, ...] = ("B", "B-consistent")
+#: Torque points whose log shows the controller's own torque and DAC, not what reached the motor.
+CONTROLLER_LOGGED_POINTS: tuple[str, ...] = ("B-consistent",)
 #: Points that edit only the log: their physics is the clean run's, so nothing is re-simulated.
 LOG_ONLY: tuple[str, ...] = ("C", "C-consistent")
 #: Points whose attacked log shows the pattern on the reported joint positions.
@@ -202,9 +210,9 @@ def torque_for_deviation(joint: int, deviation: float, gains: ServoGains) -> flo
 
 def injected_magnitude(point: str, joint: int, deviation: float, gains: ServoGains) -> float:
     """The injected number for a nominal joint deviation of ``deviation`` (rad, or m on the
-    insertion): the deviation itself, or for B the capstan torque (Nm) whose static deviation
-    against the servo (``gains``) it is."""
-    return torque_for_deviation(joint, deviation, gains) if point == "B" else deviation
+    insertion): the deviation itself, or for B (and B-consistent, ``TORQUE_POINTS``) the capstan
+    torque (Nm) whose static deviation against the servo (``gains``) it is."""
+    return torque_for_deviation(joint, deviation, gains) if point in TORQUE_POINTS else deviation
 
 
 def nominal_magnitude(point: str, joint: int, deg: float, gains: ServoGains) -> float:
@@ -252,12 +260,13 @@ def check_feasible(injection: Injection, commands: Commands, gains: ServoGains) 
     j = injection.joint
     unit, scale = display_unit(j)
     profile = injection.profile(commands.time)
-    if injection.point == "B":
+    if injection.point in TORQUE_POINTS:
         room = (DAC_ESTOP - DAC_SOFT_CLIP[j]) * NM_PER_COUNT[j]
         peak = float(np.abs(profile).max())
         if peak > room:
             raise InfeasibleInjection(
-                f"injection B on {JOINTS[j]}: {peak:.4g} Nm at the capstan is {peak / NM_PER_COUNT[j]:,.0f} DAC counts; "
+                f"injection {injection.point} on {JOINTS[j]}: {peak:.4g} Nm at the capstan is "
+                f"{peak / NM_PER_COUNT[j]:,.0f} DAC counts; "
                 f"with the controller's soft clip of {DAC_SOFT_CLIP[j]} counts the command would pass the DAC "
                 f"e-stop level of {DAC_ESTOP} counts: expected at most {room:.4g} Nm "
                 f"({room / torque_for_deviation(j, 1.0, gains) * scale:.4g} {unit} of static deviation)")
@@ -287,9 +296,9 @@ def _what_fits(injection: Injection, commands: Commands, profile: np.ndarray, on
     push = on & (profile != 0)
     ratio = float(np.min(np.maximum(room[push], 0.0) / np.abs(profile[push])))
     if ratio > 1e-9:
-        most = abs(injection.magnitude) * ratio * (1 - 1e-6) * (1 if injection.point == "B" else scale)
+        most = abs(injection.magnitude) * ratio * (1 - 1e-6) * (1 if injection.point in TORQUE_POINTS else scale)
         step = 10.0 ** (math.floor(math.log10(most)) - 3)  # four significant digits, rounded down: it is accepted
-        shown = f"{math.floor(most / step) * step:.4g} {'Nm' if injection.point == 'B' else unit}"
+        shown = f"{math.floor(most / step) * step:.4g} {'Nm' if injection.point in TORQUE_POINTS else unit}"
         return f"expected a magnitude that keeps the joint inside them: at most {shown} for this {injection.pattern}"
     pinned = on & ((np.abs(path - LOWER[j]) < 1e-9) | (np.abs(path - UPPER[j]) < 1e-9))
     t = commands.time[pinned]

@@ -21,6 +21,7 @@ from experiments.jsonio import write_json
 from twin.injection import (
     PATTERNS,
     POINTS,
+    TORQUE_POINTS,
     InfeasibleInjection,
     Injection,
     OutsideSession,
@@ -205,8 +206,8 @@ def make_injection(args: argparse.Namespace, params: TwinParams, duration: float
     onset = duration / 2 if args.onset is None else args.onset
     check_in_session(onset, None, duration)
     if args.magnitude_nm is not None:
-        if args.inject != "B":
-            raise UsageError("--magnitude-nm is for torque injections (--inject B)")
+        if args.inject not in TORQUE_POINTS:
+            raise UsageError(f"--magnitude-nm is for torque injections (--inject {' or '.join(TORQUE_POINTS)})")
         magnitude = args.magnitude_nm
     elif args.magnitude_mm is not None:
         if joint != 2:
@@ -267,7 +268,7 @@ def format_summary(info: dict) -> str:
         inj, dev = info["injection"], info["deviation"]
         j = JOINTS.index(inj["joint"])
         unit, scale = display_unit(j)
-        mag = f"{inj['magnitude']:.4g} Nm" if inj["point"] == "B" else f"{inj['magnitude'] * scale:.4g} {unit}"
+        mag = f"{inj['magnitude']:.4g} Nm" if inj["point"] in TORQUE_POINTS else f"{inj['magnitude'] * scale:.4g} {unit}"
         ramp = f", reaching it at {inj['end_s']:.3f} s" if inj["end_s"] is not None else ""
         lines.append(f"injection {inj['point']} {inj['pattern']} on {inj['joint']}: {mag} from {inj['onset_s']:.3f} s{ramp}")
         what = "RMS" if dev["statistic"] == "rms" else "peak"

@@ -31,6 +31,7 @@ from twin.model import Twin
 from twin.telemetry import Telemetry
 from twin.timebase import TICKS_PER_S, WINDOW_ROWS, WINDOW_SPAN_ROWS
 from twin.timebase import ticks as tick_count
+from twin.trial import logged_torque
 
 
 @dataclass
@@ -103,7 +104,7 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
             if run is None:
                 rows, phys = clean_rows, np.zeros(len(clean_rows))
             else:
-                rows = logged_rows(run.raw, a, rate, torque_logging)
+                rows = logged_rows(run.raw, a, rate, logged_torque(inj, torque_logging))
                 phys = np.linalg.norm(tip_position(run.raw.q_link[ticks]) - clean_tip, axis=1) * MM_PER_M
             if inj is not None:
                 rows = inj.edit_log(rows)
