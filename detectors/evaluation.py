@@ -43,7 +43,16 @@ import numpy as np
 from scipy.stats import beta, rankdata
 
 from detectors.base import Detector
-from detectors.windows import AUX_MPOS, AUX_TIP, WindowSet, concat, desired_channel, difference_channel, position_channel
+from detectors.windows import (
+    AUX_MPOS,
+    AUX_MPOS_D,
+    AUX_MVEL,
+    WindowSet,
+    concat,
+    desired_channel,
+    difference_channel,
+    position_channel,
+)
 from twin.timebase import decisions_per_hour, frame_rate, window_seconds
 from twin.transmission import POSITIONING
 
@@ -705,9 +714,10 @@ def restored_channel_set(clean: WindowSet, attacked: WindowSet) -> WindowSet:
     """Negative control 2: each injected window with its attacked joint's columns restored.
 
     For a window injected on joint j, the position channel, the first-difference channel (J1-J3),
-    the desired-position aux channel (J1-J3) and the log's other readings of the same encoders
-    (the aux mpos and ``pos`` channels, detectors.windows.AUX_MPOS / AUX_TIP) are replaced by the
-    clean twin's; the other channels (torques, for A and B) keep the attack. Exact for C and
+    the desired-position aux channel (J1-J3) with the motor set points it moves (AUX_MPOS_D) and
+    the log's other readings of the same encoders (the aux mpos, ``pos`` and motor velocity
+    channels, detectors.windows.AUX_MPOS / AUX_TIP / AUX_MVEL) are replaced by the clean twin's;
+    the other channels (torques, for A and B) keep the attack. Exact for C and
     C-consistent, which write only those readings.
     """
     _check_paired(clean, attacked)
@@ -719,7 +729,8 @@ def restored_channel_set(clean: WindowSet, attacked: WindowSet) -> WindowSet:
         d = desired_channel(j)
         if d is not None:
             aux[rows, :, d] = clean.aux[rows, :, d]
-        aux[rows, :, AUX_MPOS.start:AUX_TIP.stop] = clean.aux[rows, :, AUX_MPOS.start:AUX_TIP.stop]
+            aux[rows, :, AUX_MPOS_D] = clean.aux[rows, :, AUX_MPOS_D]  # the set points move with the desired joint
+        aux[rows, :, AUX_MPOS.start:AUX_MVEL.stop] = clean.aux[rows, :, AUX_MPOS.start:AUX_MVEL.stop]
     return replace(attacked, x=x, aux=aux)
 
 

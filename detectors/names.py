@@ -8,6 +8,6 @@ PAPER_DETECTORS: tuple[str, ...] = ("lstm", "torque_motion", "tracking")
 #: The paper's model-based residuals, the detectors its learned one is compared against.
 RESIDUAL_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking")
 #: The window detectors shipped in models/detectors (raven2-twin train-detectors), in the demo table's order.
-SHIPPED_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking", "consistency", "predictive", "lstm")
+SHIPPED_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking", "consistency", "control_law", "predictive", "lstm")
 #: The window detectors that train no network (the sequential study's default).
-UNLEARNED_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking", "consistency")
+UNLEARNED_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking", "consistency", "control_law")

@@ -28,6 +28,7 @@ from typing import Any
 
 from detectors.base import Detector, SessionDetector
 from detectors.consistency import Consistency, ConsistencyConfig
+from detectors.control_law import ControlLaw, ControlLawConfig
 from detectors.lstm import LSTMConfig, LSTMDetector
 from detectors.names import PAPER_DETECTORS, RESIDUAL_DETECTORS, SHIPPED_DETECTORS, UNLEARNED_DETECTORS
 from detectors.predictive import Predictive, PredictiveConfig
@@ -126,6 +127,15 @@ REGISTRY: dict[str, DetectorSpec] = {
         score_meaning="log identity violation (jpos vs motor encoders vs pos): largest |residual| in units of the "
         "largest clean-training residual (1 = the largest clean one)",
         score_title="log identity violation, x the largest clean residual",
+    ),
+    "control_law": DetectorSpec(
+        "control_law", ControlLaw, ControlLawConfig, "clean", ("observation",), ".json",
+        stream_note="not run: the law reads the log's own encoder, velocity and set-point columns, which the command "
+        "stream does not replace, so it would repeat the observation stream's rows",
+        score_meaning="control-law violation: largest |logged torque - the law of the logged set point, encoders and "
+        "velocity| over frames and the J1-J3 motors, in units of the largest clean-training violation (DAC counts; "
+        "1 = the largest clean one)",
+        score_title="control-law violation, x the largest clean residual",
     ),
     "predictive": DetectorSpec(
         "predictive", Predictive, PredictiveConfig, "clean", STREAMS, ".pt", stops_early=True,

@@ -22,6 +22,11 @@ exactly the paper's (``AUX_CHANNELS``):
 - 10..12 the log's tip position (``pos``, Telemetry.tip: FK of the encoder-derived joints) x, y, z
          in frame 0, m. With 3..9 these are the log's redundant copies of the reported joints, which
          the consistency detector (detectors.consistency) checks jpos against.
+- 13..15 the logged motor velocities (mvel) of the positioning motors (shoulder, elbow, insertion),
+         motor rad/s: the software's 1 ms difference of its angle estimate;
+- 16..18 the logged motor set points (mpos_d) of the same motors, motor rad. With 3..5, 13..15 and
+         the torques these are every input of the positioning joints' control law, which the
+         control-law detector (detectors.control_law) recomputes.
 """
 
 from __future__ import annotations
@@ -54,11 +59,18 @@ CHANNELS: tuple[str, ...] = (
 #: (rad, m), motor angles (motor rad), the logged tip position (m).
 AUX_CHANNELS: tuple[str, ...] = (
     tuple(f"jpos_d_{JOINTS[j]}" for j in POSITIONING) + tuple(f"mpos_{m}" for m in MOTORS) + ("tip_x", "tip_y", "tip_z")
+    + tuple(f"mvel_{MOTORS[j]}" for j in POSITIONING) + tuple(f"mpos_d_{MOTORS[j]}" for j in POSITIONING)
 )
-#: Where the motor angles (7, twin order) and the logged tip (3) lie in ``WindowSet.aux``.
+#: Where the motor angles (7, twin order), the logged tip (3), the positioning motors' logged
+#: velocities (3) and set points (3) lie in ``WindowSet.aux``.
 AUX_MPOS = slice(len(POSITIONING), len(POSITIONING) + len(MOTORS))
 AUX_TIP = slice(AUX_MPOS.stop, AUX_MPOS.stop + 3)
+AUX_MVEL = slice(AUX_TIP.stop, AUX_TIP.stop + len(POSITIONING))
+AUX_MPOS_D = slice(AUX_MVEL.stop, AUX_MVEL.stop + len(POSITIONING))
 N_CHANNELS = len(CHANNELS)
+#: The Telemetry fields windows are cut from (``x`` and ``aux``): what a reader of a real log must
+#: read for the window detectors (experiments.monitor, the campaign's real-log sessions).
+WINDOW_FIELDS: tuple[str, ...] = ("jpos", "jpos_d", "tau", "tip", "mpos", "mvel", "mpos_d")
 
 
 def position_channel(joint: int) -> int:
@@ -114,8 +126,9 @@ def to_frames(tel: Telemetry) -> Telemetry:
 class WindowSet:
     """Windows and what is known about them; every array's first dimension is the window count n.
 
-    x (n, 30, 19) float32: the paper's channels (module docstring); aux (n, 30, 13) float32: desired
-    J1-J3 positions (rad, m), motor angles (rad), logged tip (m) (``AUX_CHANNELS``); session (n,)
+    x (n, 30, 19) float32: the paper's channels (module docstring); aux (n, 30, 19) float32: desired
+    J1-J3 positions (rad, m), motor angles (rad), logged tip (m), positioning motors' velocities
+    (rad/s) and set points (rad) (``AUX_CHANNELS``); session (n,)
     int or str ids; t_start (n,) s: time of the first frame; label (n,) int: 0 clean, 1 injected
     (the window holds a corrupted frame).
     Metadata (clean windows: 0, "" or -1): joint (n,) int the injected twin joint; magnitude
@@ -213,13 +226,14 @@ def _starts(n_frames: int, stride: int, starts: np.ndarray | None) -> np.ndarray
 
 
 def _channels(f: Telemetry) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame paper channels (without differences) and aux channels: (n, 16), (n, 13)."""
+    """Per-frame paper channels (without differences) and aux channels: (n, 16), (n, 19)."""
     n = len(f)
     gold = np.zeros((n, 2 * len(_GOLD)))
     slots = np.asarray(LOG_SLOT)
     gold[:, slots] = f.jpos
     gold[:, len(_GOLD) + slots] = f.tau
-    return gold, np.hstack([f.jpos_d[:, list(POSITIONING)], f.mpos, f.tip])
+    pos = list(POSITIONING)
+    return gold, np.hstack([f.jpos_d[:, pos], f.mpos, f.tip, f.mvel[:, pos], f.mpos_d[:, pos]])
 
 
 def _gather(a: np.ndarray, starts: np.ndarray) -> np.ndarray:

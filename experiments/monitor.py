@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from detectors.base import Detector
-from detectors.windows import WINDOW, WindowSet, make_windows
+from detectors.windows import WINDOW, WINDOW_FIELDS, WindowSet, make_windows
 from twin.logformat import FIELD_COLUMNS, N_COLUMNS, TIME_COLUMN, UM_PER_M, LogFormatError, column_label, log_to_si
 from twin.logformat import _check_units as check_units  # inspect's units check, the same message
 from twin.resources import shipped_detectors_dir
@@ -55,7 +55,7 @@ THRESHOLDS_FORMAT = 1
 RUNTIMES = ("onnxruntime", "torchscript", "eager")
 #: Largest |fast runtime score - detector score| accepted on the check window.
 RUNTIME_ATOL = 1e-4
-_FIELDS_NEEDED = ("jpos", "jpos_d", "tau", "tip", "mpos")
+_FIELDS_NEEDED = WINDOW_FIELDS
 #: Bytes at the start of a followed log compared on every poll: a file rewritten in place shows there.
 HEAD_BYTES = 4096
 
@@ -429,8 +429,8 @@ _ALL_COLUMNS = {c: c for c in range(N_COLUMNS)}
 
 
 def rows_to_telemetry(x: np.ndarray) -> Telemetry:
-    """Telemetry (SI) of 252-column rows, with the fields the window detectors read (time, jpos,
-    jpos_d, mpos, tau, tip); the others are zero."""
+    """Telemetry (SI) of 252-column rows, with the fields the window detectors read (time and
+    detectors.windows.WINDOW_FIELDS); the others are zero."""
     n = len(x)
     zeros = np.zeros((n, N_JOINTS))
 
@@ -438,7 +438,8 @@ def rows_to_telemetry(x: np.ndarray) -> Telemetry:
         return x[:, list(FIELD_COLUMNS[name])]
 
     return Telemetry(time=x[:, TIME_COLUMN].copy(), jpos=log_to_si(cols("jpos")), jpos_d=log_to_si(cols("jpos_d")),
-                     mpos=log_to_si(cols("mpos")), mpos_d=zeros, mvel=zeros, jvel=zeros, tau=cols("tau").copy(), dac=zeros,
+                     mpos=log_to_si(cols("mpos")), mpos_d=log_to_si(cols("mpos_d")), mvel=log_to_si(cols("mvel")),
+                     jvel=zeros, tau=cols("tau").copy(), dac=zeros,
                      enc=np.zeros((n, 3)), tip=cols("tip") / UM_PER_M)
 
 

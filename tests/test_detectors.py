@@ -358,8 +358,10 @@ def test_lstm_stops_early_on_validation_and_keeps_the_best_epoch():
 def test_registry_declares_each_detector():
     from detectors.registry import REGISTRY, spec
 
-    assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "tracking_raw", "consistency", "predictive", "slow_path"}
+    assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "tracking_raw", "consistency", "control_law", "predictive",
+                             "slow_path"}
     assert not spec("consistency").applies_to("command") and spec("predictive").fits_on == "clean"
+    assert not spec("control_law").applies_to("command") and spec("control_law").fits_on == "clean"
     assert spec("lstm").fits_on == "labelled" and spec("lstm").stops_early
     assert spec("torque_motion").fits_on == "clean" and not spec("tracking").applies_to("command")
     assert spec("slow_path").scale == "session"

@@ -60,7 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from detectors.windows import WINDOW, WindowSet, concat, draw_onset, make_windows, window_end_time
+from detectors.windows import WINDOW, WINDOW_FIELDS, WindowSet, concat, draw_onset, make_windows, window_end_time
 from experiments.campaign.config import SPLITS, CampaignConfig
 from twin.atomic import atomic_path
 from twin.autonomous import AutoState, concat_runs, run_continued
@@ -456,8 +456,8 @@ def _rows_of(tel: Telemetry, first_row: int, n_rows: int, rate: float) -> Teleme
 
 # ----------------------------------------------------------------------------------- real logs
 
-#: Telemetry fields a real log is read for: the windows' channels (x and aux: mpos and tip for detectors.consistency).
-DATA_COLUMNS = ("jpos", "jpos_d", "tau", "tip", "mpos")
+#: Telemetry fields a real log is read for: the windows' channels (detectors.windows.WINDOW_FIELDS).
+DATA_COLUMNS = WINDOW_FIELDS
 
 
 def data_sessions(path: str | Path, cfg: CampaignConfig) -> list[SessionSpec]:
