@@ -7,9 +7,9 @@ What it does, in order (each stage is the campaign's own, experiments.campaign.r
    (unloaded, 500 g) at the twin's parameters and row rate (``TwinParams.log_rate_hz``), split BY
    SESSION into train and validation (experiments.campaign.sessions.twin_sessions and
    simulate_session): clean windows every 5 frames, and on every scored window injected
-   windows of random point (A, B, C, C-loop), pattern (step, ramp, noise) and log-uniform
+   windows of random point (the campaign's points), pattern (step, ramp, noise) and log-uniform
    magnitude, as the campaign trains.
-2. **Fit.** torque_motion, tracking, the consistency check and the predictive detector on the clean training
+2. **Fit.** torque_motion, tracking, the consistency and control-law checks and the predictive detector on the clean training
    windows (predictive with early stopping on the validation sessions' clean windows), the LSTM on clean and
    injected training windows with early stopping on the validation sessions
    (detectors.registry: each detector's own ``fit``).
@@ -22,7 +22,8 @@ What it does, in order (each stage is the campaign's own, experiments.campaign.r
    detectors.evaluation.MIN_EXPECTED_EXCEEDANCES exceedances at the budget (the rule holds on
    both sides): budget x hours exceedances, so hours = margin x 10 / budget.
 4. **Files.** Each detector's own ``save`` (``lstm.pt``, ``torque_motion.json``,
-   ``tracking.json``, ``consistency.json``, ``predictive.pt``), ``thresholds.json`` in experiments.monitor's format, and
+   ``tracking.json``, ``consistency.json``, ``control_law.json``, ``predictive.pt``), ``thresholds.json`` in
+   experiments.monitor's format, and
    ``provenance.json`` (command, git commit, twin parameter hash, seeds, time base, budgets set
    and measured, wall time).
 

@@ -1,8 +1,8 @@
 """``raven2-twin train-detectors``: train the shipped window detectors and set their thresholds.
 
 Trains every shipped window detector of the registry (all but the trivial baselines: torque_motion,
-tracking, the consistency check, predictive and the LSTM) on benign twin sessions (the LSTM also on injected
-windows, as the campaign trains it) at the twin's parameters and row rate, sets each detector's
+tracking, the consistency check, the control-law check, predictive and the LSTM) on benign twin sessions
+(the LSTM also on injected windows, as the campaign trains it) at the twin's parameters and row rate, sets each detector's
 alarm threshold on clean calibration hours at the alarm budget and measures the realised
 false-alarm rate on other clean hours, and writes the detectors, thresholds.json (the format
 raven2-twin monitor and raven2-twin demo read) and provenance.json. Deterministic for a seed.
