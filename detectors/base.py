@@ -17,7 +17,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 
 from detectors.chunks import ChunkPoints
-from detectors.windows import WindowSet
+from detectors.windows import Normalizer, WindowSet
 from twin.atomic import write_text
 
 #: Version of the JSON model files written by ``Detector.save``.
@@ -97,6 +97,31 @@ class Detector(_Configured, ABC):
     def _read(path: Path) -> dict[str, Any]:
         """Inverse of ``_write``."""
         return json.loads(path.read_text())
+
+
+class ResidualCheck(Detector):
+    """A window detector whose score is its largest normalised residual: max over frames and
+    channels of |residual - centre| / scale, ``norm_`` (a Normalizer: each channel's clean median
+    and largest clean deviation, ``freeze``) frozen on clean training windows. Subclasses give
+    ``residuals`` (n, frames, channels) in their own units."""
+
+    @abstractmethod
+    def residuals(self, windows: WindowSet) -> np.ndarray:
+        """Per-frame residuals (n, 30, channels) of a fitted check, before centring."""
+
+    def score(self, windows: WindowSet) -> np.ndarray:
+        """Max over frames and channels of |residual - centre| / scale, per window."""
+        self._check_fitted()
+        if len(windows) == 0:
+            return np.zeros(0)
+        return np.abs(self.norm_.apply(self.residuals(windows))).max(axis=(1, 2))
+
+    @staticmethod
+    def freeze(r: np.ndarray, floor: np.ndarray | float) -> Normalizer:
+        """Each channel's median of clean residuals ``r`` (m, channels) and its largest deviation
+        from it, at least ``floor`` (per channel or one value)."""
+        centre = np.median(r, axis=0)
+        return Normalizer(centre, np.maximum(np.abs(r - centre).max(axis=0), floor))
 
 
 def check_header(doc: dict[str, Any], cls: type, path: str | Path) -> None:

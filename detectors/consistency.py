@@ -35,7 +35,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from detectors.base import Detector
+from detectors.base import ResidualCheck
 from detectors.windows import AUX_MPOS, AUX_TIP, Normalizer, WindowSet, reported_joints
 from twin.kinematics import tip_position
 from twin.transmission import JOINT_PER_COUNT, JOINTS, MOTOR_ENCODER_CPR, motors_to_joints
@@ -126,7 +126,7 @@ class ConsistencyConfig:
             raise ValueError(f"ConsistencyConfig: floors must be > 0, got {self.floor_counts} counts, {self.floor_um} um")
 
 
-class Consistency(Detector):
+class Consistency(ResidualCheck):
     """Largest violation of the log's jpos / mpos / pos / encoder-grid identities, in clean-training units.
 
     Fitted: ``centre_`` and ``scale_`` (17,) per residual channel (``RESIDUALS``; counts or um) as a
@@ -144,19 +144,11 @@ class Consistency(Detector):
         mpos = clean.aux[:, :, AUX_MPOS].astype(float)
         self.coupling_ = fit_coupling(raw, mpos)
         r = corrected(raw, mpos, self.coupling_).reshape(-1, len(RESIDUALS))
-        centre = np.median(r, axis=0)
         floor = np.full(len(RESIDUALS), self.config.floor_um)
         floor[_COUNT_CHANNELS] = self.config.floor_counts
-        self.norm_ = Normalizer(centre, np.maximum(np.abs(r - centre).max(axis=0), floor))
+        self.norm_ = self.freeze(r, floor)
         self.fitted_ = True
         return self
-
-    def score(self, windows: WindowSet) -> np.ndarray:
-        """Max over frames and channels of |residual - centre| / scale, per window."""
-        self._check_fitted()
-        if len(windows) == 0:
-            return np.zeros(0)
-        return np.abs(self.norm_.apply(residuals(windows, self.coupling_))).max(axis=(1, 2))
 
     def residuals(self, windows: WindowSet) -> np.ndarray:
         """The residuals (n, 30, 17) with the fitted coupling correction, before centring (units of ``residuals``)."""

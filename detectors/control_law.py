@@ -56,7 +56,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from detectors.base import Detector
+from detectors.base import ResidualCheck
 from detectors.windows import (
     AUX_MPOS,
     AUX_MPOS_D,
@@ -136,7 +136,7 @@ class ControlLawConfig:
             raise ValueError(f"ControlLawConfig: floor_counts must be > 0, got {self.floor_counts}")
 
 
-class ControlLaw(Detector):
+class ControlLaw(ResidualCheck):
     """Largest violation of the logged control law, in units of the largest clean-training violation.
 
     Fitted: ``coef_`` (3, 9) the law identified per positioning motor (``TERMS``), ``norm_`` each
@@ -153,8 +153,7 @@ class ControlLaw(Detector):
         x, tau = design(clean)
         self.coef_ = fit_law(x, tau)
         r = ((tau - np.einsum("nfmk,mk->nfm", x, self.coef_)) / NM_PER_COUNT[_POS]).reshape(-1, len(_POS))
-        centre = np.median(r, axis=0)
-        self.norm_ = Normalizer(centre, np.maximum(np.abs(r - centre).max(axis=0), self.config.floor_counts))
+        self.norm_ = self.freeze(r, self.config.floor_counts)
         self.fitted_ = True
         return self
 
@@ -163,13 +162,6 @@ class ControlLaw(Detector):
         """The identified KP (Nm per motor rad) and KD (Nm s per motor rad) per positioning motor."""
         self._check_fitted()
         return {"kp": self.coef_[:, 0].tolist(), "kd": self.coef_[:, 1].tolist()}
-
-    def score(self, windows: WindowSet) -> np.ndarray:
-        """Max over frames and motors of |residual - centre| / scale, per window."""
-        self._check_fitted()
-        if len(windows) == 0:
-            return np.zeros(0)
-        return np.abs(self.norm_.apply(residuals(windows, self.coef_))).max(axis=(1, 2))
 
     def residuals(self, windows: WindowSet) -> np.ndarray:
         """The residuals (n, 30, 3), DAC counts, before centring."""
