@@ -114,8 +114,14 @@ class Standardiser:
 
 def cusum(z: np.ndarray, threshold: float | None = None, drift: float = DRIFT) -> tuple[np.ndarray, np.ndarray]:
     """The CUSUM path S (n,) over one stream of standardised scores and the indices of its alarms
-    (S > ``threshold``; S restarts at 0 after each). ``threshold`` None: no alarms, no resets."""
+    (S > ``threshold``; S restarts at 0 after each). ``threshold`` None: no alarms, no resets.
+
+    ``z`` (k, n): the any-alarm monitor over k detectors' scores of the same n decisions (``union``):
+    one CUSUM per detector, the path their largest, an alarm when any passes the one shared
+    threshold, and every CUSUM restarts after it (the monitor restarts). k = 1 is the plain CUSUM."""
     z = np.asarray(z, float)
+    if z.ndim == 2:
+        return _cusum_any(z, threshold, drift)
     path = np.empty(len(z))
     alarms = []
     s = 0.0
@@ -127,6 +133,39 @@ def cusum(z: np.ndarray, threshold: float | None = None, drift: float = DRIFT) -
             alarms.append(i)
             s = 0.0
     return path, np.array(alarms, np.int64)
+
+
+def _cusum_any(z: np.ndarray, threshold: float | None, drift: float) -> tuple[np.ndarray, np.ndarray]:
+    """``cusum`` of a (k, n) stream: the largest of k CUSUMs, which restart together."""
+    k, n = z.shape
+    if k == 1:
+        return cusum(z[0], threshold, drift)
+    path = np.empty(n)
+    alarms = []
+    s = np.zeros(k)
+    h = math.inf if threshold is None else float(threshold)
+    for i in range(n):
+        s = np.maximum(0.0, s + (z[:, i] - drift))
+        top = float(s.max())
+        path[i] = top
+        if top > h:
+            alarms.append(i)
+            s[:] = 0.0
+    return path, np.array(alarms, np.int64)
+
+
+def union(zs: Sequence[np.ndarray]) -> np.ndarray:
+    """The any-alarm monitor's stream (k, n) of k detectors' standardised scores (n,) of the same
+    decisions (``cusum`` of it: an alarm when any detector's CUSUM passes the shared threshold)."""
+    lengths = {len(np.asarray(z)) for z in zs}
+    if not zs or len(lengths) != 1:
+        raise ValueError(f"union: need one or more score streams of equal length, got lengths {sorted(lengths)}")
+    return np.stack([np.asarray(z, float) for z in zs])
+
+
+def decisions(z: np.ndarray) -> int:
+    """The decisions a stream holds: its length, or its last axis for an any-alarm stream (k, n)."""
+    return int(np.shape(z)[-1])
 
 
 def first_crossings(path: np.ndarray, thresholds: Sequence[float | None]) -> list[int | None]:
@@ -166,7 +205,7 @@ def calibrate_threshold(streams: Sequence[np.ndarray], allowed: int, drift: floa
 
 
 def _decisions(streams: Sequence[np.ndarray]) -> int:
-    return int(sum(len(z) for z in streams))
+    return int(sum(decisions(z) for z in streams))
 
 
 def measured_rate(streams: Sequence[np.ndarray], threshold: float, row_rate_hz: float, drift: float = DRIFT,
@@ -250,8 +289,8 @@ def cluster_rate_ci_streams(calibration: Sequence[np.ndarray], measurement: Sequ
     grid = np.geomspace(0.05, max(top, 0.05) * 1.01 + 1e-9, SPREAD_GRID)
     c_counts = np.stack([alarm_counts(z, grid, drift) for z in cal]).astype(float)  # (streams, grid)
     m_counts = np.stack([alarm_counts(z, grid, drift) for z in meas]).astype(float)
-    c_len = np.array([len(z) for z in cal], float)
-    m_len = np.array([len(z) for z in meas], float)
+    c_len = np.array([decisions(z) for z in cal], float)
+    m_len = np.array([decisions(z) for z in meas], float)
     dph = decisions_per_hour(row_rate_hz)
 
     def groups(strata: Sequence[object]) -> list[np.ndarray]:
@@ -304,18 +343,29 @@ def stream_parts(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, wa
 def streams_of(session: np.ndarray, t_start: np.ndarray, split: np.ndarray, values: np.ndarray, want: str,
                window_s: float, stream_s: float | None = None) -> list[np.ndarray]:
     """Cut clean-hour decisions into streams (``stream_parts``): the ``values`` of each stream of
-    split ``want``."""
+    split ``want`` (along the last axis: (k, n) values of an any-alarm monitor give (k, m) streams)."""
     values = np.asarray(values, float)
-    return [values[part] for _, part in stream_parts(session, t_start, split, want, window_s, stream_s)]
+    return [values[..., part] for _, part in stream_parts(session, t_start, split, want, window_s, stream_s)]
 
 
 def alarm_counts(z: np.ndarray, thresholds: np.ndarray, drift: float = DRIFT) -> np.ndarray:
     """Alarms of the CUSUM with resets over one stream at each of ``thresholds`` (the same as
-    ``count_alarms([z], h)`` per h, all thresholds in one pass)."""
+    ``count_alarms([z], h)`` per h, all thresholds in one pass; ``z`` (k, n): the any-alarm monitor)."""
     h = np.asarray(thresholds, float)
-    s = np.zeros(len(h))
+    z = np.asarray(z, float)
+    if z.ndim == 2 and len(z) == 1:
+        z = z[0]
     n = np.zeros(len(h), np.int64)
-    for v in np.asarray(z, float).tolist():
+    if z.ndim == 2:
+        s2 = np.zeros((len(z), len(h)))
+        for i in range(z.shape[1]):
+            s2 = np.maximum(0.0, s2 + (z[:, i] - drift)[:, None])
+            hit = s2.max(axis=0) > h
+            n += hit
+            s2[:, hit] = 0.0
+        return n
+    s = np.zeros(len(h))
+    for v in z.tolist():
         s = np.maximum(0.0, s + (v - drift))
         hit = s > h
         n += hit
@@ -336,7 +386,7 @@ def threshold_spread(calibration: Sequence[np.ndarray], measurement: Sequence[np
     streams = [np.asarray(z, float) for z in (*calibration, *measurement)]
     if not calibration or not measurement:
         raise ValueError("threshold_spread: need calibration and measurement streams")
-    lengths = np.array([len(z) for z in streams])
+    lengths = np.array([decisions(z) for z in streams])
     n_cal = _decisions(calibration)
     top = max(float(cusum(z, None, drift)[0].max(initial=0.0)) for z in streams)
     grid = np.geomspace(0.05, max(top, 0.05) * 1.01 + 1e-9, SPREAD_GRID)

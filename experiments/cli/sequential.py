@@ -40,6 +40,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="length of the adaptive attacker's ramps, s (up to 3600, one procedure hour; 0: skip; default 600)")
     p.add_argument("--adaptive-final-deg", default=None, metavar="LIST",
                    help="the adaptive ramps' final magnitudes, deg (rates = these / --adaptive-seconds; default 0.3,1,3)")
+    p.add_argument("--reevaluate", type=Path, default=None, metavar="REPORT.json",
+                   help="evaluate a finished run's report again from the stage files its run left in --out, nothing "
+                   "simulated (budgets, rows and the any-alarm monitor recomputed by this code; its configuration is "
+                   "the report's, so no option that sets one may be given)")
     p.add_argument("--json", type=Path, required=True, metavar="FILE.json", help="write the report here (required)")
     p.add_argument("--out", type=Path, default=Path("sequential-out"), metavar="DIR",
                    help="folder for stage files; a rerun resumes (default sequential-out)")
@@ -75,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
     from experiments.sequential import SequentialConfig, run_sequential
     from experiments.sequential.evaluate import with_command
 
+    if args.reevaluate is not None:
+        return _reevaluate(args)
+
     kw: dict = {"mode": args.mode}
     if args.detectors is not None:
         kw["detectors"] = tuple(x.strip() for x in args.detectors.split(",") if x.strip())
@@ -93,6 +100,36 @@ def run(args: argparse.Namespace) -> int:
     from experiments.cli.floors import command_line
 
     rep = with_command(rep, command_line("sequential"))
+    write_json(args.json, rep.to_json())
+    print(format_goal(rep))
+    return 0
+
+
+def _reevaluate(args: argparse.Namespace) -> int:
+    """``--reevaluate``: the report's run evaluated again from its stage files in ``--out``."""
+    from experiments.cli.floors import command_line
+    from experiments.jsonio import read_json
+    from experiments.sequential.evaluate import reevaluate, with_command
+    from experiments.sequential.record import SequentialReport
+
+    given = [flag for flag, v in (("--detectors", args.detectors), ("--sessions", args.sessions), ("--horizon", args.horizon),
+                                  ("--magnitudes-deg", args.magnitudes_deg), ("--adaptive-seconds", args.adaptive_seconds),
+                                  ("--adaptive-final-deg", args.adaptive_final_deg)) if v is not None]
+    if given:
+        raise UsageError(f"--reevaluate takes the report's configuration: drop {', '.join(given)}")
+    if not args.reevaluate.is_file():
+        raise UsageError(f"--reevaluate {args.reevaluate}: no such report")
+    try:
+        source = SequentialReport.from_json(read_json(args.reevaluate))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UsageError(f"--reevaluate {args.reevaluate}: not a sequential report ({exc})") from None
+    if source.mode != args.mode:
+        raise UsageError(f"--reevaluate {args.reevaluate} is a {source.mode} report: give --mode {source.mode}")
+    try:
+        rep = reevaluate(source, args.out, log=lambda m: print(m, file=sys.stderr))
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+    rep = with_command(rep, f"{command_line('sequential')} (stages by: {source.metadata.command})")
     write_json(args.json, rep.to_json())
     print(format_goal(rep))
     return 0

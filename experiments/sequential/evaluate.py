@@ -82,6 +82,7 @@ from detectors.sequential import (
     stream_parts,
     streams_of,
     threshold_spread,
+    union,
 )
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
@@ -126,6 +127,25 @@ __all__ = ["SequentialConfig", "run_sequential"]
 
 #: What a cluster of the CUSUM budgets' bootstrap is (AlarmBudget.cluster_unit).
 STREAM_UNIT = "clean stream within generator/load"
+#: The any-alarm monitor's name among the detectors' (issue 24 item 4): the CUSUMs of every
+#: detector of the evaluation over the same decisions, one shared threshold per budget, an alarm
+#: when any passes it (detectors.sequential.union), its false-alarm rate set and measured on the
+#: clean hours like every single detector's.
+UNION = "any"
+
+
+def monitors(detectors: Sequence[str]) -> tuple[str, ...]:
+    """The monitors an evaluation of ``detectors`` reports: each detector's CUSUM, and with two or
+    more the any-alarm monitor over all of them (``UNION``)."""
+    return (*detectors, UNION) if len(detectors) > 1 else tuple(detectors)
+
+
+def monitor_z(name: str, scores: dict[str, np.ndarray], std: dict[str, Standardiser]) -> np.ndarray:
+    """Monitor ``name``'s standardised stream of one stream's raw ``scores`` per detector: the
+    detector's (n,), or for ``UNION`` every standardised detector's, stacked (k, n)."""
+    if name == UNION:
+        return union([std[d].z(scores[d]) for d in std])
+    return std[name].z(scores[name])
 
 
 # ------------------------------------------------------------------------------------- stages
@@ -166,10 +186,10 @@ def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np
     out: dict[str, tuple[ConditionRate, ...]] = {}
     for c in sorted(set(conditions.tolist())):
         m = conditions == c
-        meas = streams_of(session[m], t_start[m], split[m], z[m], "measurement", window_seconds(rate), stream_s)
+        meas = streams_of(session[m], t_start[m], split[m], z[..., m], "measurement", window_seconds(rate), stream_s)
         if not meas:
             continue
-        hours = sum(len(x) for x in meas) / decisions_per_hour(rate)
+        hours = sum(x.shape[-1] for x in meas) / decisions_per_hour(rate)
         rows = []
         for b in budgets:
             if b.threshold is None:
@@ -198,11 +218,12 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
     split = np.concatenate([m[2] for m in meta])
     conditions = _conditions(hours.conditions, session)
     res: dict[str, DetectorBudgets] = {}
-    for n in dets:
-        z = np.concatenate(parts[n])
+    zs = {n: np.concatenate(parts[n]) for n in dets}
+    for n in monitors(tuple(dets)):
+        z = union([zs[d] for d in dets]) if n == UNION else zs[n]
         cal_parts = stream_parts(session, t_start, split, "calibration", window_seconds(rate), hours.stream_s)
         meas_parts = stream_parts(session, t_start, split, "measurement", window_seconds(rate), hours.stream_s)
-        cal, meas = [z[ix] for _, ix in cal_parts], [z[ix] for _, ix in meas_parts]
+        cal, meas = [z[..., ix] for _, ix in cal_parts], [z[..., ix] for _, ix in meas_parts]
         strata = ([hours.conditions[str(ln)] for ln, _ in cal_parts], [hours.conditions[str(ln)] for ln, _ in meas_parts])
         bs = tuple(plain_budget(sequential_budget(cal, meas, b, rate, calibration_strata=strata[0],
                                                   measurement_strata=strata[1], unit=STREAM_UNIT)) for b in budgets)
@@ -211,8 +232,8 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
         res[n] = DetectorBudgets(bs, spread, _rates_by_condition(conditions, session, t_start, split, z, bs, rate,
                                                                  hours.stream_s),
                                  len(cal), len(meas),
-                                 SplitMean(float(np.mean(np.concatenate(cal))) if cal else None,
-                                           float(np.mean(np.concatenate(meas))) if meas else None))
+                                 SplitMean(float(np.mean(np.concatenate(cal, axis=-1))) if cal else None,
+                                           float(np.mean(np.concatenate(meas, axis=-1))) if meas else None))
     return CleanHourBudgets(rate, hours.clean_hours, res)
 
 
@@ -367,8 +388,8 @@ def trial_rows(cfg: SequentialConfig, sessions: Sequence[SessionTrials], budgets
     for m in sessions:
         for (name, inj), st in zip(m.trials, m.streams):
             end, t_row, phys = st.end, st.t_row, st.phys
-            for det in cfg.detectors:
-                path = cusum(std[det].z(st.scores[det]))[0]
+            for det in monitors(cfg.detectors):
+                path = cusum(monitor_z(det, st.scores, std))[0]
                 bs = budgets[det].budgets
                 firsts = first_crossings(path, budgets[det].thresholds())
                 if inj is None:
@@ -445,7 +466,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     t0 = tick0 / TICKS_PER_S
     onset = t0 + 0.5 * window_seconds(rate)
     joint = ccfg.joint_of("ramp")
-    top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None) for d in cfg.detectors}
+    top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None) for d in monitors(cfg.detectors)}
     twin = Twin(s.load, params, servo_in_engine=True)
     cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
     states: list[AutoState] = []  # the clean session's state at tick0, simulated once for every point that needs it
@@ -463,7 +484,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
             scored: dict[tuple[str, str], tuple[int, list[np.ndarray]]] = {}
 
             def stop(streams: list[Stream]) -> bool:
-                """Whether every ramp has crossed every detector's highest threshold (the windows
+                """Whether every ramp has crossed every monitor's highest threshold (the windows
                 are scored once each, as they arrive: a window's score does not depend on others)."""
                 done = True
                 for st in streams:
@@ -479,6 +500,10 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                             continue
                         if not parts or not (cusum(std[d].z(np.concatenate(parts)))[0] > top[d]).any():
                             done = False
+                    got = [scored.get((st.name, d), (0, []))[1] for d in cfg.detectors]
+                    if done and top.get(UNION) is not None and all(got):
+                        z = monitor_z(UNION, {d: np.concatenate(p) for d, p in zip(cfg.detectors, got)}, std)
+                        done = bool((cusum(z)[0] > top[UNION]).any())
                 return done
 
             streams = run_streams(twin, cfg.mode, cmds, states[0], tick0, [None, *injs],
@@ -492,15 +517,15 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
         if resumed:
             bar.update((len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds)
         clean = streams[0]
-        for det in cfg.detectors:
+        for det in monitors(cfg.detectors):
             for b in budgets[det].budgets:
                 best: AdaptiveRate | None = None
                 per_rate = []
-                fc = first_crossings(cusum(std[det].z(clean.scores[det]))[0], [b.threshold])[0]
+                fc = first_crossings(cusum(monitor_z(det, clean.scores, std))[0], [b.threshold])[0]
                 t_clean = None if fc is None else float(clean.end[fc]) - onset  # the clean stream's own alarm
                 for deg, inj, st in zip(cfg.adaptive_final_deg, injs, streams[1:]):
                     end, t_row, phys = st.end, st.t_row, st.phys
-                    f = first_crossings(cusum(std[det].z(st.scores[det]))[0], [b.threshold])[0]
+                    f = first_crossings(cusum(monitor_z(det, st.scores, std))[0], [b.threshold])[0]
                     t_alarm = None if f is None else float(end[f])
                     upto = (t_row >= inj.onset) & (t_row < (np.inf if t_alarm is None else t_alarm))
                     reached = float(phys[upto].max(initial=0.0))
@@ -557,12 +582,38 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
 
         step_rate = mj_step_rate("500g", step_rate_seconds)
     ccfg = cfg.campaign_config()
-    wall: dict[str, float] = {}
     t = time.perf_counter()
     say(f"campaign {ccfg.name}: sessions, clean hours, fitted detectors")
     camp = campaign_inputs(run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say,
                                         step_rate=step_rate))
-    wall["campaign_s"] = time.perf_counter() - t
+    campaign_s = time.perf_counter() - t
+    keys = StageKeys(cfg.key("trials"), cfg.key("adaptive"))
+    results, wall, efficiency = _evaluate(cfg, ccfg, params, camp, store, keys, threads, progress, say, step_rate)
+    wall = {"campaign_s": campaign_s, **wall, "this_run_wall_s": time.perf_counter() - t_run}
+    timings = SequentialTimings(**wall, mj_step_per_s=step_rate, efficiency=efficiency, efficiency_note=EFFICIENCY_NOTE,
+                                note="this run's stages; a resumed stage takes only the time to load it")
+    prov = store.provenance()
+    metadata = SequentialMetadata(command=None, git=_git_state(), timings=timings, campaign_timings=camp.timings,
+                                  output=str(out), resumed=tuple(prov["resumed"]), computed=tuple(prov["computed"]))
+    return _written(store, keys, results, metadata)
+
+
+def _written(store: StageStore, keys: StageKeys, results: SequentialResults, metadata: SequentialMetadata) -> SequentialReport:
+    """The report as its JSON reads back (numpy numbers as Python's, no NaN: experiments.jsonio.finite),
+    also written to ``out/sequential-KEY/report-KEY.json``."""
+    report = SequentialReport.from_json(finite(SequentialReport(results, metadata).to_json()))
+    root = store.folder("sequential", keys.trials)
+    root.mkdir(parents=True, exist_ok=True)
+    write_text(root / f"report-{keys.adaptive}.json", json.dumps(report.to_json(), indent=1) + "\n")
+    return report
+
+
+def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, camp: CampaignInputs, store: StageStore,
+              keys: StageKeys, threads: int | None, progress: bool, say: Callable[[str], None],
+              step_rate: float | None) -> tuple[SequentialResults, dict[str, float], dict[str, StageEfficiency]]:
+    """Every stage after the campaign's, on its stage files under ``keys`` (simulated where a file
+    is missing): the results, each stage's wall seconds and the simulated stages' efficiency."""
+    out = store.out
     _, parallel = job_parallelism(LocalExecutor(1), threads)
     stepped = {"persistent_trials": 0, "adaptive": 0}  # ticks the engine stepped, per stage
 
@@ -571,9 +622,9 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
             stepped[stage] += ticks
         return add
     efficiency: dict[str, StageEfficiency] = dict(camp.efficiency)
-    keys = StageKeys(cfg.key("trials"), cfg.key("adaptive"))
     root = store.folder("sequential", keys.trials)
     root.mkdir(parents=True, exist_ok=True)
+    wall: dict[str, float] = {}
     t = time.perf_counter()
     dets = _detectors(camp, cfg.detectors)
     std = _standardisers(out, camp, dets)
@@ -595,21 +646,58 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
             efficiency[stage] = StageEfficiency(**stage_efficiency(n, wall[f"{stage}_s"], step_rate, parallel,
                                                                    params.substeps))
             say(efficiency_line(stage.replace("_", " "), efficiency[stage].to_json()))
-    wall["this_run_wall_s"] = time.perf_counter() - t_run
     results = SequentialResults(
         config=cfg, campaign_config=ccfg.to_dict(), campaign_keys=camp.keys, keys=keys, drift=DRIFT,
         row_rate_hz=budgets.row_rate_hz, clean_hours=budgets.clean_hours,
         sequential_budgets={sequential_name(d): v for d, v in budgets.detectors.items()}, rows=tuple(rows),
         goal=tuple(goal(cfg, rows)), clean_trial_alarms=tuple(clean_alarms), adaptive=tuple(adapt), definitions=__doc__)
-    timings = SequentialTimings(**wall, mj_step_per_s=step_rate, efficiency=efficiency, efficiency_note=EFFICIENCY_NOTE,
-                                note="this run's stages; a resumed stage takes only the time to load it")
+    return results, wall, efficiency
+
+
+def stored_stage_files(source: SequentialReport, out: Path) -> list[Path]:
+    """The files under ``out`` that ``source``'s stages left and a re-evaluation reads: its
+    campaign's fitted models, validation sessions and clean hours, every test session's persistent
+    trials and every adaptive point's runs."""
+    res = source.results
+    camp, cfg = res.campaign_keys, res.config
+    tests = [s for s in twin_sessions(CampaignConfig.from_dict(res.campaign_config)) if s.split == "test"][: cfg.sessions]
+    files = [out / f"eval-{camp['evaluation']}" / "models" / f"observation-{d}{detector_spec(d).suffix}" for d in cfg.detectors]
+    files += [out / f"hours-{camp['hours']}" / "manifest.json", out / f"sessions-{camp['sessions']}" / "validation"]
+    files += [out / f"sequential-{res.keys.trials}" / f"trials-{s.name}.npz" for s in tests]
+    if cfg.adaptive_seconds > 0:
+        files += [out / f"sequential-adaptive-{res.keys.adaptive}" / f"adaptive-{p}.npz" for p in cfg.adaptive_points]
+    return files
+
+
+def reevaluate(source: SequentialReport, out: str | Path, params: TwinParams | None = None,
+               log: Callable[[str], None] | None = None) -> SequentialReport:
+    """``source`` (a finished evaluation's report) evaluated again by this code from the stage
+    files its run left under ``out``, nothing simulated: the budgets, rows, goal and adaptive rows
+    recomputed (with the monitors this code reports: the any-alarm monitor included) on the same
+    clean hours, trials and adaptive runs. Its keys, campaign timings and stage wall times are the
+    source run's (the stages' cost); the note says it was re-evaluated. FileNotFoundError naming
+    a stage file the source's run did not leave."""
+    say = log or (lambda _m: None)
+    t_run = time.perf_counter()
+    params = params or TwinParams.default()
+    out = Path(out)
+    missing = [str(f) for f in stored_stage_files(source, out) if not f.exists()]
+    if missing:
+        raise FileNotFoundError(f"{out}: the stages of the report's run are not all there, missing {missing}")
+    res, meta = source.results, source.metadata
+    ccfg = CampaignConfig.from_dict(res.campaign_config)
+    camp = CampaignInputs(dict(res.campaign_keys), out / f"eval-{res.campaign_keys['evaluation']}", meta.campaign_timings, {})
+    store = StageStore(out)
+    results, wall, _ = _evaluate(res.config, ccfg, params, camp, store, res.keys, None, False, say, None)
     prov = store.provenance()
-    metadata = SequentialMetadata(command=None, git=_git_state(), timings=timings, campaign_timings=camp.timings,
-                                  output=str(out), resumed=tuple(prov["resumed"]), computed=tuple(prov["computed"]))
-    # as the JSON reads back: numpy numbers as Python's, no NaN (experiments.jsonio.finite)
-    report = SequentialReport.from_json(finite(SequentialReport(results, metadata).to_json()))
-    write_text(root / f"report-{keys.adaptive}.json", json.dumps(report.to_json(), indent=1) + "\n")
-    return report
+    if prov["computed"]:
+        raise AssertionError(f"re-evaluation simulated stages {prov['computed']}: their files were expected")
+    took = time.perf_counter() - t_run
+    timings = replace(meta.timings, note=f"{meta.timings.note}; these are the source run's stages, re-evaluated from its "
+                                         f"stage files in {took:.0f} s (budgets {wall['budgets_s']:.0f} s) by "
+                                         "experiments.sequential.evaluate.reevaluate")
+    metadata = replace(meta, timings=timings, output=str(out))
+    return _written(store, res.keys, results, metadata)
 
 
 def with_command(report: SequentialReport, command: str) -> SequentialReport:
