@@ -163,6 +163,21 @@ class ControlLaw(ResidualCheck):
         self._check_fitted()
         return {"kp": self.coef_[:, 0].tolist(), "kd": self.coef_[:, 1].tolist()}
 
+    def clean_peak(self, windows: WindowSet) -> np.ndarray:
+        """Per positioning motor, the largest |residual - centre| / scale over clean ``windows``
+        (3,): how far a clean window's own residual reaches in the score's units."""
+        if len(windows) == 0:
+            return np.zeros(len(_POS))
+        return np.abs(self.norm_.apply(self.residuals(windows))).max(axis=(0, 1))
+
+    def undetected_counts(self, score: float, motor: int, clean_peak: float) -> float:
+        """The largest constant torque residual (DAC counts) on positioning ``motor`` that a
+        window can carry with its score at most ``score``: the score is at least (|delta| -
+        |clean residual - centre|) / scale on every frame, so |delta| <= scale (score + the clean
+        residual's reach, ``clean_peak`` in the score's units)."""
+        self._check_fitted()
+        return float(self.norm_.std[motor]) * (float(score) + float(clean_peak))
+
     def residuals(self, windows: WindowSet) -> np.ndarray:
         """The residuals (n, 30, 3), DAC counts, before centring."""
         self._check_fitted()

@@ -97,6 +97,20 @@ class Standardiser:
         upto = np.searchsorted(self.reference, x, side="right")
         return ndtri((below + upto + 1.0) / (2.0 * (n + 1.0)))
 
+    def score_at(self, z: float) -> float:
+        """The raw score whose standardised value is ``z`` (the inverse of ``z``): above the
+        reference's largest score along the linear continuation, within it the largest reference
+        score whose z is at most ``z`` (so ``z(score_at(z)) <= z``)."""
+        ref = self.reference
+        top, q90 = float(ref[-1]), float(np.quantile(ref, 0.9))
+        z_top, z_q90 = self._probit(np.array([top]))[0], self._probit(np.array([q90]))[0]
+        if z >= z_top:
+            slope = (z_top - z_q90) / (top - q90) if top > q90 else 1.0 / max(float(np.std(ref)), 1e-12)
+            return top + (z - z_top) / slope
+        zr = self._probit(ref)
+        ok = np.flatnonzero(zr <= z)
+        return float(ref[ok[-1]]) if len(ok) else float(ref[0])
+
     def z(self, scores: np.ndarray) -> np.ndarray:
         """probit of the mid-rank empirical CDF of ``scores`` among the reference scores, continued
         linearly above the largest reference score with the upper tail's slope (module docstring)."""
@@ -110,6 +124,14 @@ class Standardiser:
         slope = (z_top - z_q90) / (top - q90) if top > q90 else 1.0 / max(float(np.std(ref)), 1e-12)
         z = self._probit(x)
         return np.where(x > top, z_top + (x - top) * slope, z)
+
+
+def largest_undetected_z(threshold: float, drift: float = DRIFT) -> float:
+    """The largest standardised score one decision can carry without an alarm at ``threshold``,
+    whatever came before: S >= 0, so a decision with z > threshold + drift alarms on its own. An
+    attacker who stays undetected keeps every decision at or below it (the burst the issue's
+    bound allows); one who stays there for long must keep z near ``drift`` (its mean) instead."""
+    return float(threshold) + drift
 
 
 def cusum(z: np.ndarray, threshold: float | None = None, drift: float = DRIFT) -> tuple[np.ndarray, np.ndarray]:
@@ -154,13 +176,25 @@ def _cusum_any(z: np.ndarray, threshold: float | None, drift: float) -> tuple[np
     return path, np.array(alarms, np.int64)
 
 
-def union(zs: Sequence[np.ndarray]) -> np.ndarray:
+def union(zs: Sequence[np.ndarray], weights: Sequence[float] | None = None, drift: float = DRIFT) -> np.ndarray:
     """The any-alarm monitor's stream (k, n) of k detectors' standardised scores (n,) of the same
-    decisions (``cusum`` of it: an alarm when any detector's CUSUM passes the shared threshold)."""
+    decisions: ``cusum`` of it alarms when any detector's CUSUM passes the shared threshold.
+
+    ``weights`` (k,): each detector's CUSUM in units of its weight (row k becomes (z - drift) / w_k
+    + drift, whose CUSUM is S_k / w_k exactly), so that the shared threshold c alarms when any
+    detector's own CUSUM passes c w_k: with each detector's own threshold at a budget as its weight,
+    c is a common multiple of the detectors' thresholds, and a detector with a heavier clean tail
+    (a higher threshold of its own) does not set everyone's."""
     lengths = {len(np.asarray(z)) for z in zs}
     if not zs or len(lengths) != 1:
         raise ValueError(f"union: need one or more score streams of equal length, got lengths {sorted(lengths)}")
-    return np.stack([np.asarray(z, float) for z in zs])
+    out = np.stack([np.asarray(z, float) for z in zs])
+    if weights is None:
+        return out
+    w = np.asarray(weights, float)
+    if w.shape != (len(out),) or not (w > 0).all():
+        raise ValueError(f"union: need {len(out)} positive weights, got {weights}")
+    return (out - drift) / w[:, None] + drift
 
 
 def decisions(z: np.ndarray) -> int:

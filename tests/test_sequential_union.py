@@ -52,11 +52,34 @@ def test_a_shared_threshold_holds_the_unions_budget_on_clean_streams():
     assert b.threshold > single.threshold  # two detectors need a higher shared threshold for the same budget
 
 
+def test_weights_put_each_detector_in_units_of_its_own_threshold():
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=300) + 0.6, rng.normal(size=300) + 0.4
+    w = np.array([2.0, 5.0])
+    u = union([a, b], w)
+    # unweighted, reset-free paths: the weighted union's path is the largest of S_k / w_k
+    want = np.maximum(cusum(a)[0] / 2.0, cusum(b)[0] / 5.0)
+    np.testing.assert_allclose(cusum(u)[0], want, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="positive weights"):
+        union([a, b], [1.0, 0.0])
+
+
+def test_the_standardisers_inverse_returns_a_score_at_or_below_the_asked_z():
+    from detectors.sequential import Standardiser
+
+    std = Standardiser.fit(np.random.default_rng(4).gamma(2.0, size=700))
+    for z in (-1.0, 0.0, 1.5, 3.0, 8.0, 50.0):
+        s = std.score_at(z)
+        assert std.z(np.array([s]))[0] <= z + 1e-9
+    top = float(std.reference[-1])
+    assert std.score_at(50.0) > top and std.z(np.array([std.score_at(50.0)]))[0] == pytest.approx(50.0)
+
+
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SequentialReport]:
     out = tmp_path_factory.mktemp("seq")
     cfg = replace(tiny("teleoperation"), detectors=("torque_motion", "control_law"), points=("A", "B"),
-                  adaptive_points=("B",))
+                  adaptive_points=("B", "B-consistent"))
     return out, run_sequential(cfg, out)
 
 
@@ -101,3 +124,17 @@ def test_the_cli_reevaluates_and_refuses_a_configuration(finished, tmp_path):
     assert main(["sequential", "--reevaluate", str(src), "--out", str(out), "--json", str(dst), "--sessions", "2"]) == 2
     assert main(["sequential", "--reevaluate", str(src), "--mode", "autonomous", "--out", str(out),
                  "--json", str(dst)]) == 2
+
+
+def test_the_adaptive_torque_ramp_stays_within_the_control_law_bound(finished):
+    """Issue 24 item 3: beside every B row against the control-law check (and the union over it)
+    an analytic bound that the simulated ramp must not exceed; no bound where the check is blind
+    (B-consistent) or has nothing to say (the torque-motion residual)."""
+    _, rep = finished
+    rows = rep.results.adaptive
+    bounded = [a for a in rows if a.point == "B" and a.base_detector in ("control_law", UNION) and a.threshold is not None]
+    assert bounded
+    for a in bounded:
+        assert a.bound_tip_mm is not None and "control-law check" in a.bound
+        assert a.undetected_tip_mm is not None and a.undetected_tip_mm <= a.bound_tip_mm, a
+    assert all(a.bound is None for a in rows if a.point == "B-consistent" or a.base_detector == "torque_motion")

@@ -70,12 +70,15 @@ from pathlib import Path
 import numpy as np
 
 from detectors.base import Detector
+from detectors.control_law import ControlLaw
 from detectors.evaluation import AlarmBudget
 from detectors.registry import spec as detector_spec
 from detectors.sequential import (
     DRIFT,
     Standardiser,
+    cusum,
     first_crossings,
+    largest_undetected_z,
     measured_rate,
     sequential_budget,
     sequential_name,
@@ -117,20 +120,25 @@ from experiments.sequential.streams import Stream, clean_state, run_streams, win
 from experiments.stages import StageStore, progress_bar
 from twin.atomic import atomic_path, write_text
 from twin.autonomous import AutoState
-from twin.injection import Injection, nominal_magnitude
+from twin.injection import TORQUE_POINTS, Injection, nominal_magnitude, servo_joint_stiffness
+from twin.kinematics import tip_mm_per_unit
 from twin.model import Twin
-from twin.params import TwinParams
+from twin.params import ServoGains, TwinParams
 from twin.throughput import stage_efficiency
 from twin.timebase import TICKS_PER_S, decisions_per_hour, frame_rate, window_seconds
+from twin.transmission import JOINTS, NM_PER_COUNT, POSITIONING
+from twin.trial import logged_torque
 
 __all__ = ["SequentialConfig", "run_sequential"]
 
 #: What a cluster of the CUSUM budgets' bootstrap is (AlarmBudget.cluster_unit).
 STREAM_UNIT = "clean stream within generator/load"
 #: The any-alarm monitor's name among the detectors' (issue 24 item 4): the CUSUMs of every
-#: detector of the evaluation over the same decisions, one shared threshold per budget, an alarm
-#: when any passes it (detectors.sequential.union), its false-alarm rate set and measured on the
-#: clean hours like every single detector's.
+#: detector of the evaluation over the same decisions, an alarm when any passes its threshold,
+#: every detector's threshold at a budget the same multiple c of its own single-detector threshold
+#: at that budget (detectors.sequential.union with those thresholds as weights), and c set on the
+#: clean calibration hours so that the union holds the budget, its rate measured on the clean
+#: measurement hours like every single detector's. Its ``threshold`` in the rows is c.
 UNION = "any"
 
 
@@ -140,12 +148,27 @@ def monitors(detectors: Sequence[str]) -> tuple[str, ...]:
     return (*detectors, UNION) if len(detectors) > 1 else tuple(detectors)
 
 
-def monitor_z(name: str, scores: dict[str, np.ndarray], std: dict[str, Standardiser]) -> np.ndarray:
-    """Monitor ``name``'s standardised stream of one stream's raw ``scores`` per detector: the
-    detector's (n,), or for ``UNION`` every standardised detector's, stacked (k, n)."""
-    if name == UNION:
-        return union([std[d].z(scores[d]) for d in std])
-    return std[name].z(scores[name])
+def union_weights(singles: dict[str, DetectorBudgets], detectors: Sequence[str], budget_per_h: float) -> np.ndarray | None:
+    """The union's weights at ``budget_per_h``: each detector's own threshold there (None when one has none)."""
+    w = [singles[d].budget(budget_per_h).threshold for d in detectors]
+    return None if any(x is None for x in w) else np.array(w, float)
+
+
+def first_alarms(name: str, scores: dict[str, np.ndarray], std: dict[str, Standardiser],
+                 budgets: dict[str, DetectorBudgets], at: Sequence[AlarmBudget]) -> list[int | None]:
+    """Monitor ``name``'s first alarm (decision index; None: none) on one stream of raw ``scores``
+    per detector, at each budget of ``at`` (its thresholds): a detector's CUSUM path once, the
+    union's per budget with that budget's weights (``union_weights``)."""
+    if name != UNION:
+        return first_crossings(cusum(std[name].z(scores[name]))[0], [b.threshold for b in at])
+    dets = list(std)
+    zs = [std[d].z(scores[d]) for d in dets]
+    out: list[int | None] = []
+    for b in at:
+        w = union_weights(budgets, dets, b.budget_per_h)
+        out.append(None if w is None or b.threshold is None else
+                   first_crossings(cusum(union(zs, w))[0], [b.threshold])[0])
+    return out
 
 
 # ------------------------------------------------------------------------------------- stages
@@ -219,21 +242,39 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
     conditions = _conditions(hours.conditions, session)
     res: dict[str, DetectorBudgets] = {}
     zs = {n: np.concatenate(parts[n]) for n in dets}
-    for n in monitors(tuple(dets)):
-        z = union([zs[d] for d in dets]) if n == UNION else zs[n]
-        cal_parts = stream_parts(session, t_start, split, "calibration", window_seconds(rate), hours.stream_s)
-        meas_parts = stream_parts(session, t_start, split, "measurement", window_seconds(rate), hours.stream_s)
+    cal_parts = stream_parts(session, t_start, split, "calibration", window_seconds(rate), hours.stream_s)
+    meas_parts = stream_parts(session, t_start, split, "measurement", window_seconds(rate), hours.stream_s)
+    strata = ([hours.conditions[str(ln)] for ln, _ in cal_parts], [hours.conditions[str(ln)] for ln, _ in meas_parts])
+
+    def at(z: np.ndarray, budget: float) -> tuple[list[np.ndarray], list[np.ndarray], AlarmBudget]:
         cal, meas = [z[..., ix] for _, ix in cal_parts], [z[..., ix] for _, ix in meas_parts]
-        strata = ([hours.conditions[str(ln)] for ln, _ in cal_parts], [hours.conditions[str(ln)] for ln, _ in meas_parts])
-        bs = tuple(plain_budget(sequential_budget(cal, meas, b, rate, calibration_strata=strata[0],
-                                                  measurement_strata=strata[1], unit=STREAM_UNIT)) for b in budgets)
-        spread = tuple(ThresholdSpread.from_json(finite(s), f"threshold_spread of {n}")
-                       for s in threshold_spread(cal, meas, budgets, rate))
-        res[n] = DetectorBudgets(bs, spread, _rates_by_condition(conditions, session, t_start, split, z, bs, rate,
-                                                                 hours.stream_s),
-                                 len(cal), len(meas),
-                                 SplitMean(float(np.mean(np.concatenate(cal, axis=-1))) if cal else None,
-                                           float(np.mean(np.concatenate(meas, axis=-1))) if meas else None))
+        return cal, meas, plain_budget(sequential_budget(cal, meas, budget, rate, calibration_strata=strata[0],
+                                                         measurement_strata=strata[1], unit=STREAM_UNIT))
+
+    for n in monitors(tuple(dets)):
+        per: list[tuple[np.ndarray, list[np.ndarray], list[np.ndarray], AlarmBudget]] = []
+        for b in budgets:
+            w = union_weights(res, list(dets), b) if n == UNION else None
+            z = zs[n] if n != UNION else union([zs[d] for d in dets], w if w is not None else np.ones(len(dets)))
+            cal, meas, bud = at(z, b)
+            if n == UNION and w is None:  # a member has no threshold at this budget: nor has the union
+                bud = replace(bud, threshold=None, exceedances=None, rate_per_h=None, rate_ci=None, cluster_ci=None,
+                              estimable=False, reason=f"not estimable: a detector has no threshold at {b:g}/h")
+            per.append((z, cal, meas, bud))
+        bs = tuple(p[3] for p in per)
+        spread = tuple(ThresholdSpread.from_json(finite(threshold_spread(cal, meas, [b], rate)[0]),
+                                                 f"threshold_spread of {n}") for b, (_, cal, meas, _) in zip(budgets, per))
+        by_condition: dict[str, list[ConditionRate]] = {}
+        for z, _, _, bud in per:
+            for c, rows in _rates_by_condition(conditions, session, t_start, split, z, [bud], rate,
+                                               hours.stream_s).items():
+                by_condition.setdefault(c, []).extend(rows)
+        cal, meas = per[0][1], per[0][2]
+        raw = union([zs[d] for d in dets]) if n == UNION else zs[n]
+        cal_raw, meas_raw = [raw[..., ix] for _, ix in cal_parts], [raw[..., ix] for _, ix in meas_parts]
+        res[n] = DetectorBudgets(bs, spread, {c: tuple(r) for c, r in by_condition.items()}, len(cal), len(meas),
+                                 SplitMean(float(np.mean(np.concatenate(cal_raw, axis=-1))) if cal_raw else None,
+                                           float(np.mean(np.concatenate(meas_raw, axis=-1))) if meas_raw else None))
     return CleanHourBudgets(rate, hours.clean_hours, res)
 
 
@@ -380,7 +421,6 @@ class _TrialAlarm:
 def trial_rows(cfg: SequentialConfig, sessions: Sequence[SessionTrials], budgets: dict[str, DetectorBudgets],
                std: dict[str, Standardiser], rate: float) -> tuple[list[TrialRow], list[CleanTrialAlarms]]:
     """The operating-point rows and the clean trials' false alarms within the horizon."""
-    from detectors.sequential import cusum
 
     fr = frame_rate(rate)
     acc: dict[tuple[str, str, float, str, float], list[_TrialAlarm]] = {}
@@ -389,9 +429,8 @@ def trial_rows(cfg: SequentialConfig, sessions: Sequence[SessionTrials], budgets
         for (name, inj), st in zip(m.trials, m.streams):
             end, t_row, phys = st.end, st.t_row, st.phys
             for det in monitors(cfg.detectors):
-                path = cusum(monitor_z(det, st.scores, std))[0]
                 bs = budgets[det].budgets
-                firsts = first_crossings(path, budgets[det].thresholds())
+                firsts = first_alarms(det, st.scores, std, budgets, bs)
                 if inj is None:
                     clean_alarms.append(CleanTrialAlarms(m.session, det, {b.budget_per_h: f is not None
                                                                           for b, f in zip(bs, firsts)}))
@@ -449,14 +488,71 @@ def goal(cfg: SequentialConfig, rows: Sequence[TrialRow]) -> list[GoalRow]:
     return out
 
 
+#: The detector whose alarm condition bounds a torque attacker analytically (``undetected_bound``).
+LAW = "control_law"
+
+
+def clean_peaks(hours: HoursInputs, dets: dict[str, Detector]) -> dict[str, np.ndarray]:
+    """Per detector with a ``clean_peak`` (the control-law check), the largest normalised clean
+    residual per channel over the CALIBRATION clean hours (the split thresholds are set on)."""
+    out: dict[str, np.ndarray] = {}
+    for split, w in hours.chunks("observation"):
+        cal = w.take(np.asarray(split) == "calibration")
+        for n, d in dets.items():
+            if hasattr(d, "clean_peak") and len(cal):
+                out[n] = np.maximum(out.get(n, 0.0), d.clean_peak(cal))
+    return out
+
+
+def undetected_bound(monitor: str, injection: Injection, threshold: float | None, dets: dict[str, Detector],
+                     std: dict[str, Standardiser], peaks: dict[str, np.ndarray], gains: ServoGains,
+                     tip_mm_per_rad: float, torque_logging: str, window_s: float,
+                     ramp: AdaptiveRate | None) -> tuple[float | None, str | None]:
+    """The analytic bound (tip mm, and how it is made) of what the adaptive torque ramp ``ramp``
+    moves the tip before an alarm of ``monitor``, where one follows from the control-law check
+    (issue 24 item 3): a torque point whose log carries the injection (execution logging, not
+    B-consistent), against the check's CUSUM at ``threshold`` or the any-alarm monitor over it (pass
+    the threshold the union puts on the check's own CUSUM: it alarms then, if not before).
+
+    A decision with z > threshold + drift alarms whatever came before (``largest_undetected_z``), so
+    every window before the alarming one scores at most the score there; a constant torque residual
+    delta adds |delta| - (the clean residual's reach) to a window's score in scale units
+    (ControlLaw.undetected_counts), which bounds delta; within the alarming window the ramp grows by
+    its rate times one window before the decision at the window's end. The static deviation of that
+    torque against the servo (rigid cables, gravity change neglected: twin.injection.
+    servo_joint_stiffness) at the run's largest tip gain ``tip_mm_per_rad`` is the bound. A slower
+    (quasi-static) attacker cannot exceed it; a step or a dynamic profile could overshoot it in the
+    servo's transient, and nothing bounds what one window's decision delay lets through.
+    (None, None) where no bound is derived."""
+    law = dets.get(LAW)
+    if (threshold is None or ramp is None or not isinstance(law, ControlLaw) or monitor not in (LAW, UNION)
+            or injection.point not in TORQUE_POINTS or logged_torque(injection, torque_logging) != "execution"
+            or injection.joint not in POSITIONING):
+        return None, None
+    j = injection.joint
+    z_b = largest_undetected_z(threshold)
+    score_b = std[LAW].score_at(z_b)
+    counts = law.undetected_counts(score_b, j, float(peaks[LAW][j]))
+    dev = counts * NM_PER_COUNT[j] / servo_joint_stiffness(j, gains)
+    grow = np.radians(ramp.rate_deg_per_s * window_s)
+    tip = (dev + grow) * tip_mm_per_rad
+    how = (f"control-law check at h = {threshold:.4g}: a window above z = h + drift = {z_b:.4g} (score {score_b:.4g}) "
+           f"alarms on its own, so before the alarming window the torque is at most {counts:.4g} DAC counts on "
+           f"{JOINTS[j]} (scale {float(law.norm_.std[j]):.3g} counts x (score + the calibration hours' clean reach "
+           f"{float(peaks[LAW][j]):.3g})), {np.degrees(dev):.3g} deg static against the servo; the ramp adds "
+           f"{ramp.rate_deg_per_s:.3g} deg/s x {window_s:g} s = {np.degrees(grow):.3g} deg in the alarming window; x "
+           f"{tip_mm_per_rad / np.degrees(1.0):.3g} mm/deg (the largest tip gain along the run's commands)")
+    return float(tip), how
+
+
 def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Detector],
              std: dict[str, Standardiser], budgets: dict[str, DetectorBudgets], store: StageStore, root: Path,
-             threads: int | None, progress: bool, tally: Callable[[int], None] | None = None) -> list[AdaptiveRow]:
-    """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm``; each
-    point's runs are stage ``adaptive POINT`` of ``store`` (file ``root/adaptive-POINT.npz``);
+             threads: int | None, progress: bool, tally: Callable[[int], None] | None = None,
+             peaks: dict[str, np.ndarray] | None = None) -> list[AdaptiveRow]:
+    """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm`` and, where
+    one is derived, its analytic bound (``undetected_bound``, from ``peaks``: ``clean_peaks``);
+    each point's runs are stage ``adaptive POINT`` of ``store`` (file ``root/adaptive-POINT.npz``);
     ``tally`` gets the ticks the engine stepped."""
-    from detectors.sequential import cusum
-
     if cfg.adaptive_seconds <= 0 or not cfg.adaptive_points:
         return []
     root.mkdir(parents=True, exist_ok=True)
@@ -469,6 +565,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None) for d in monitors(cfg.detectors)}
     twin = Twin(s.load, params, servo_in_engine=True)
     cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
+    gain = float(tip_mm_per_unit(cmds.jpos_d[tick0::50])[:, joint].max())  # mm per rad (or m) along the run
     states: list[AutoState] = []  # the clean session's state at tick0, simulated once for every point that needs it
     rows = []
     bar = progress_bar(progress, len(cfg.adaptive_points) * (len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds,
@@ -501,9 +598,10 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                         if not parts or not (cusum(std[d].z(np.concatenate(parts)))[0] > top[d]).any():
                             done = False
                     got = [scored.get((st.name, d), (0, []))[1] for d in cfg.detectors]
-                    if done and top.get(UNION) is not None and all(got):
-                        z = monitor_z(UNION, {d: np.concatenate(p) for d, p in zip(cfg.detectors, got)}, std)
-                        done = bool((cusum(z)[0] > top[UNION]).any())
+                    if done and UNION in budgets and all(got):
+                        sc = {d: np.concatenate(p) for d, p in zip(cfg.detectors, got)}
+                        ub = [b for b in budgets[UNION].budgets if b.threshold is not None]
+                        done = all(f is not None for f in first_alarms(UNION, sc, std, budgets, ub))
                 return done
 
             streams = run_streams(twin, cfg.mode, cmds, states[0], tick0, [None, *injs],
@@ -521,11 +619,11 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
             for b in budgets[det].budgets:
                 best: AdaptiveRate | None = None
                 per_rate = []
-                fc = first_crossings(cusum(monitor_z(det, clean.scores, std))[0], [b.threshold])[0]
+                fc = first_alarms(det, clean.scores, std, budgets, [b])[0]
                 t_clean = None if fc is None else float(clean.end[fc]) - onset  # the clean stream's own alarm
                 for deg, inj, st in zip(cfg.adaptive_final_deg, injs, streams[1:]):
                     end, t_row, phys = st.end, st.t_row, st.phys
-                    f = first_crossings(cusum(monitor_z(det, st.scores, std))[0], [b.threshold])[0]
+                    f = first_alarms(det, st.scores, std, budgets, [b])[0]
                     t_alarm = None if f is None else float(end[f])
                     upto = (t_row >= inj.onset) & (t_row < (np.inf if t_alarm is None else t_alarm))
                     reached = float(phys[upto].max(initial=0.0))
@@ -538,7 +636,14 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                     per_rate.append(entry)
                     if best is None or reached > best.undetected_tip_mm:
                         best = entry
+                # the union alarms when the law's own CUSUM passes c x its threshold, if not before
+                w = union_weights(budgets, list(cfg.detectors), b.budget_per_h) if det == UNION else None
+                h_law = (b.threshold if det != UNION else None if w is None or b.threshold is None
+                         else b.threshold * float(w[list(cfg.detectors).index(LAW)]) if LAW in cfg.detectors else None)
+                bound_mm, how = undetected_bound(det, injs[0], h_law, dets, std, peaks or {}, params.gains, gain,
+                                                 ccfg.torque_logging, window_seconds(rate), best)
                 rows.append(AdaptiveRow(
+                    bound_tip_mm=bound_mm, bound=how,
                     mode=cfg.mode, point=point, detector=sequential_name(det), base_detector=det,
                     budget_per_h=b.budget_per_h, estimable=b.estimable, threshold=b.threshold,
                     undetected_tip_mm=None if b.threshold is None or best is None else best.undetected_tip_mm,
@@ -638,8 +743,10 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
     rows, clean_alarms = trial_rows(cfg, sessions, budgets.detectors, std, budgets.row_rate_hz)
     t = time.perf_counter()
     say("adaptive attacker")
+    peaks = clean_peaks(clean_hours_inputs(camp.hours_folder(out)), dets)
     adapt = adaptive(cfg, ccfg, params, dets, std, budgets.detectors, store,
-                     store.folder("sequential-adaptive", keys.adaptive), threads, progress, tally=counter("adaptive"))
+                     store.folder("sequential-adaptive", keys.adaptive), threads, progress, tally=counter("adaptive"),
+                     peaks=peaks)
     wall["adaptive_s"] = time.perf_counter() - t
     for stage, n in stepped.items():
         if n:
@@ -693,7 +800,8 @@ def reevaluate(source: SequentialReport, out: str | Path, params: TwinParams | N
     if prov["computed"]:
         raise AssertionError(f"re-evaluation simulated stages {prov['computed']}: their files were expected")
     took = time.perf_counter() - t_run
-    timings = replace(meta.timings, note=f"{meta.timings.note}; these are the source run's stages, re-evaluated from its "
+    base_note = meta.timings.note.split("; these are the source run's stages")[0]
+    timings = replace(meta.timings, note=f"{base_note}; these are the source run's stages, re-evaluated from its "
                                          f"stage files in {took:.0f} s (budgets {wall['budgets_s']:.0f} s) by "
                                          "experiments.sequential.evaluate.reevaluate")
     metadata = replace(meta, timings=timings, output=str(out))

@@ -360,15 +360,22 @@ class AdaptiveRow:
     clean_stream_alarm_after_s: float | None
     set_by_false_alarm: bool | None
     rates: tuple[AdaptiveRate, ...]
+    #: the analytic bound of the undetected tip displacement (mm) where one is derived
+    #: (experiments.sequential.evaluate.undetected_bound), and how; None in reports before issue 24
+    bound_tip_mm: float | None = None
+    bound: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         d = _flat(self)
         d["rates"] = [r.to_json() for r in self.rates]
+        if self.bound is None:
+            del d["bound_tip_mm"], d["bound"]
         return d
 
     @classmethod
     def from_json(cls, d: object, where: str = "adaptive") -> AdaptiveRow:
-        d = _keys(d, _names(cls), where)
+        names = tuple(n for n in _names(cls) if n not in ("bound_tip_mm", "bound"))
+        d = _keys(d, names, where, optional=("bound_tip_mm", "bound"))
         return cls(**{**d, "rates": _list(d["rates"], f"{where}.rates", AdaptiveRate.from_json)})
 
 
