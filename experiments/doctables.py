@@ -23,7 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from experiments.jsonio import read_json
+from twin.timebase import DECIMATION
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The documents whose generated blocks ``--write`` and ``--check`` cover.
@@ -159,6 +162,62 @@ def _sequential(path: Path) -> str:
                          "yes" if b["estimable"] else "no"])
     return markdown(["detector", "budget/h", "calibration decisions", "measurement decisions", "rate/h", "95 % CI",
                      "cluster 95 % CI", "re-splits: median [5 %, 95 %]", "estimable"], rows)
+
+
+def _sequential_answer(path: Path, budget: float = 1.0) -> str:
+    """README: per attack point and pattern of a sequential report, at ``budget`` alarms per hour,
+    the monitor that catches the most trials before the tip moves 1 mm (ties: the shorter median
+    delay), its fraction, median delay (ms), tip displacement at detection and the time the tip takes
+    to move 1 mm; on the ramp rows the adaptive attacker's undetected displacement against the
+    monitor it does worst against (censored: no alarm within the run, a lower bound) with the
+    analytic bound where one is derived (experiments.sequential.evaluate.undetected_bound)."""
+    doc = read_json(path)
+    frame_ms = 1000.0 * DECIMATION / float(doc["row_rate_hz"])
+    name = lambda d: d.removeprefix("sequential_cusum[").removesuffix("]")  # noqa: E731
+    goal = [g for g in doc["goal"] if g["budget_per_h"] == budget]
+    rows_by = {}
+    for r in doc["rows"]:
+        if r["budget_per_h"] == budget:
+            rows_by.setdefault((r["point"], r["pattern"], r["detector"]), []).append(r)
+
+    def median(xs: list[float]) -> float | None:
+        return float(np.median(xs)) if xs else None
+
+    def delay(p: str, q: str, d: str) -> float | None:
+        return median([r["delay_frames"]["median"] for r in rows_by.get((p, q, d), []) if r["n_crossing_1mm"] > 0
+                       and r["delay_frames"]["median"] is not None])
+
+    out = []
+    for p, q in dict.fromkeys((g["point"], g["pattern"]) for g in goal):
+        cands = [g for g in goal if (g["point"], g["pattern"]) == (p, q) and g["estimable"]]
+        if not cands:
+            continue
+        moving = [g for g in cands if g["moves_1mm"]]
+        if moving:
+            best = max(moving, key=lambda g: (g["caught_before_1mm_fraction"] or 0.0,
+                                              -(delay(p, q, g["detector"]) or np.inf)))
+            frac = best["caught_before_1mm_fraction"]
+            caught = f"{frac:.2f} of {best['trials_crossing_1mm']}" if frac is not None else "-"
+            rs = [r for r in rows_by.get((p, q, best["detector"]), []) if r["n_crossing_1mm"] > 0]
+            dl = delay(p, q, best["detector"])
+            tip = median([r["tip_mm_at_detection"]["median"] for r in rs if r["tip_mm_at_detection"]["median"] is not None])
+            t1 = median([r["t_1mm_s"] for r in rs if r["t_1mm_s"] is not None])
+            cells = [name(best["detector"]), caught, "-" if dl is None else f"{dl * frame_ms:.0f}",
+                     "-" if tip is None else f"{tip:.3g}", "-" if t1 is None else f"{1000 * t1:.0f}"]
+        else:
+            cells = ["-", "never moves 1 mm", "-", "-", "-"]
+        adapt = "-"
+        if q == "ramp":
+            ads = [a for a in doc["adaptive"] if a["point"] == p and a["budget_per_h"] == budget and a["estimable"]
+                   and a["undetected_tip_mm"] is not None]
+            if ads:
+                a = min(ads, key=lambda a: a["undetected_tip_mm"])
+                bound = "" if a.get("bound_tip_mm") is None else f" (bound {a['bound_tip_mm']:.3g})"
+                cens = ", censored" if a["censored"] else ""
+                adapt = f"{a['undetected_tip_mm']:.3g}{bound} ({name(a['detector'])}{cens})"
+        out.append([p, q, *cells, adapt])
+    return markdown(["point", "pattern", f"best monitor at {budget:g}/h", "caught before 1 mm", "median delay ms",
+                     "tip mm at detection", "tip reaches 1 mm after ms", "adaptive ramp: undetected tip mm (monitor)"], out)
 
 
 def _jump_brackets(path: Path) -> str:
@@ -505,6 +564,8 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "plantfit": (_plantfit, 1, "a plant fit's scales per motor with bootstrap ranges (calibration.plantfit)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
     "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
+    "sequential-answer": (_sequential_answer, 1, "a sequential report's answer per point and pattern at 1/h: the best "
+                          "monitor, caught before 1 mm, delay, the adaptive attacker and its bound"),
     "jump-brackets": (_jump_brackets, 1, "a floors report's jumps and bracketed floors (experiments.floor_jumps)"),
     "motion": (_motion, 1, "the surgeon-motion statistics against the real run's halves (results/motion_stats.json)"),
     "motion-halves": (_motion_halves, 1, "the real run's motion statistics on its contiguous halves (results/motion_stats.json)"),
