@@ -148,7 +148,7 @@ def readme_table(report: CampaignReport | dict[str, Any], stream: str = "observa
         rows.setdefault((r.stream, r.detector, r.point, r.pattern), r)  # the first, as _row finds it
     dets = [d for d in cfg.detectors if d != "slow_path"]
     names = {"lstm": "LSTM fast path", "torque_motion": "torque-to-motion", "tracking": "tracking error",
-             "tracking_raw": "raw tracking error (trivial)"}
+             "tracking_raw": "raw tracking error (trivial)", "control_law": "control law"}
     lines = ["| point | pattern | " + " | ".join(names.get(d, d) for d in dets) + " |",
              "|---|---|" + "---|" * len(dets)]
     for point in rep.results.points_evaluated:
