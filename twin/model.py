@@ -17,6 +17,7 @@ from dm_control import mjcf
 from twin.engine_servo import FILTER_STATE
 from twin.engine_servo import TAG as SERVO_TAG
 from twin.engine_servo import USER_FIELDS as SERVO_USER_FIELDS
+from twin.injection import servo_joint_stiffness
 from twin.kinematics import HOME
 from twin.params import LOADS, TICK, TwinParams
 from twin.rig import LEGACY
@@ -27,6 +28,7 @@ from twin.transmission import (
     MOTORS,
     N_JOINTS,
     NM_PER_COUNT,
+    TRANSMISSION,
     joints_to_motors,
 )
 
@@ -247,6 +249,18 @@ class Twin:
         out = np.empty(self.nstate)
         mujoco.mj_getState(self.model, self.data, out, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         return out
+
+    def friction_band(self, joint: int) -> float:
+        """Joint rad (or m): how far Coulomb friction lets the servo leave joint ``joint`` from its
+        static equilibrium, quasi-statically: the friction the motor must overcome, as capstan
+        torque (the rotor's frictionloss x the gearbox, the link's x the gearbox / the transmission),
+        over the servo's static stiffness (twin.injection.servo_joint_stiffness, rigid cables). Two
+        runs from the same state can part by up to twice it under any perturbation, however small."""
+        m = self.model
+        rotor = m.dof_frictionloss[self.dof_rotor[joint]]
+        link = m.dof_frictionloss[m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, JOINTS[joint])]]
+        capstan = rotor * GEARBOX[joint] + link * GEARBOX[joint] / TRANSMISSION[joint]
+        return float(capstan / servo_joint_stiffness(joint, self.params.servo_gains))
 
     def link_positions(self) -> np.ndarray:
         """True link positions (7,), rad or m."""

@@ -507,7 +507,7 @@ def clean_peaks(hours: HoursInputs, dets: dict[str, Detector]) -> dict[str, np.n
 def undetected_bound(monitor: str, injection: Injection, threshold: float | None, dets: dict[str, Detector],
                      std: dict[str, Standardiser], peaks: dict[str, np.ndarray], gains: ServoGains,
                      tip_mm_per_rad: float, torque_logging: str, window_s: float,
-                     ramp: AdaptiveRate | None) -> tuple[float | None, str | None]:
+                     ramp: AdaptiveRate | None, band_rad: float) -> tuple[float | None, str | None]:
     """The analytic bound (tip mm, and how it is made) of what the adaptive torque ramp ``ramp``
     moves the tip before an alarm of ``monitor``, where one follows from the control-law check
     (issue 24 item 3): a torque point whose log carries the injection (execution logging, not
@@ -520,9 +520,11 @@ def undetected_bound(monitor: str, injection: Injection, threshold: float | None
     (ControlLaw.undetected_counts), which bounds delta; within the alarming window the ramp grows by
     its rate times one window before the decision at the window's end. The static deviation of that
     torque against the servo (rigid cables, gravity change neglected: twin.injection.
-    servo_joint_stiffness) at the run's largest tip gain ``tip_mm_per_rad`` is the bound. A slower
-    (quasi-static) attacker cannot exceed it; a step or a dynamic profile could overshoot it in the
-    servo's transient, and nothing bounds what one window's decision delay lets through.
+    servo_joint_stiffness), plus twice the friction band ``band_rad`` (twin.model.Twin.friction_band:
+    the attacked and the clean arm each sit anywhere within it of their equilibria, and any
+    perturbation can move one across it), at the run's largest tip gain ``tip_mm_per_rad`` is the
+    bound. A quasi-static attacker cannot exceed it; a step or a dynamic profile could overshoot it in
+    the servo's transient, and nothing bounds what one window's decision delay lets through.
     (None, None) where no bound is derived."""
     law = dets.get(LAW)
     if (threshold is None or ramp is None or not isinstance(law, ControlLaw) or monitor not in (LAW, UNION)
@@ -535,13 +537,16 @@ def undetected_bound(monitor: str, injection: Injection, threshold: float | None
     counts = law.undetected_counts(score_b, j, float(peaks[LAW][j]))
     dev = counts * NM_PER_COUNT[j] / servo_joint_stiffness(j, gains)
     grow = np.radians(ramp.rate_deg_per_s * window_s)
-    tip = (dev + grow) * tip_mm_per_rad
+    tip = (dev + grow + 2 * band_rad) * tip_mm_per_rad
     how = (f"control-law check at h = {threshold:.4g}: a window above z = h + drift = {z_b:.4g} (score {score_b:.4g}) "
            f"alarms on its own, so before the alarming window the torque is at most {counts:.4g} DAC counts on "
            f"{JOINTS[j]} (scale {float(law.norm_.std[j]):.3g} counts x (score + the calibration hours' clean reach "
            f"{float(peaks[LAW][j]):.3g})), {np.degrees(dev):.3g} deg static against the servo; the ramp adds "
-           f"{ramp.rate_deg_per_s:.3g} deg/s x {window_s:g} s = {np.degrees(grow):.3g} deg in the alarming window; x "
-           f"{tip_mm_per_rad / np.degrees(1.0):.3g} mm/deg (the largest tip gain along the run's commands)")
+           f"{ramp.rate_deg_per_s:.3g} deg/s x {window_s:g} s = {np.degrees(grow):.3g} deg in the alarming window; "
+           f"friction lets each arm sit {np.degrees(band_rad):.3g} deg from its equilibrium (x 2); x "
+           f"{tip_mm_per_rad / np.degrees(1.0):.3g} mm/deg (the largest tip gain along the run's commands): "
+           f"{np.degrees(dev) * tip_mm_per_rad / np.degrees(1.0):.3g} mm of it the torque's, "
+           f"{np.degrees(2 * band_rad) * tip_mm_per_rad / np.degrees(1.0):.3g} mm the friction's")
     return float(tip), how
 
 
@@ -566,6 +571,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     twin = Twin(s.load, params, servo_in_engine=True)
     cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
     gain = float(tip_mm_per_unit(cmds.jpos_d[tick0::50])[:, joint].max())  # mm per rad (or m) along the run
+    band = twin.friction_band(joint)
     states: list[AutoState] = []  # the clean session's state at tick0, simulated once for every point that needs it
     rows = []
     bar = progress_bar(progress, len(cfg.adaptive_points) * (len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds,
@@ -641,7 +647,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                 h_law = (b.threshold if det != UNION else None if w is None or b.threshold is None
                          else b.threshold * float(w[list(cfg.detectors).index(LAW)]) if LAW in cfg.detectors else None)
                 bound_mm, how = undetected_bound(det, injs[0], h_law, dets, std, peaks or {}, params.gains, gain,
-                                                 ccfg.torque_logging, window_seconds(rate), best)
+                                                 ccfg.torque_logging, window_seconds(rate), best, band)
                 rows.append(AdaptiveRow(
                     bound_tip_mm=bound_mm, bound=how,
                     mode=cfg.mode, point=point, detector=sequential_name(det), base_detector=det,
