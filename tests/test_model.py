@@ -125,3 +125,16 @@ def test_halving_the_timestep_changes_reported_telemetry_by_under_a_tenth_of_the
     track = rms(tel[1e-3].jpos_d - tel[1e-3].jpos)[:3]
     change = rms(tel[5e-4].jpos - tel[1e-3].jpos)[:3]
     assert np.all(change < 0.1 * track), (change, track)
+
+
+def test_the_friction_band_is_coulomb_friction_over_the_servos_stiffness():
+    """twin.model.Twin.friction_band: twice the gains, half the band; the model's own friction."""
+    from dataclasses import replace
+
+    base = TwinParams.default()
+    stiff = replace(base, gains=replace(base.gains, kp=tuple(2 * k for k in base.gains.kp)))
+    a, b = Twin("unloaded", base, servo_in_engine=True), Twin("unloaded", stiff, servo_in_engine=True)
+    for j in range(3):
+        assert a.friction_band(j) > 0
+        assert b.friction_band(j) == pytest.approx(a.friction_band(j) / 2, rel=1e-12)
+    assert np.degrees(a.friction_band(0)) == pytest.approx(0.111, abs=0.002)  # the shoulder's, shipped parameters
