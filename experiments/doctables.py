@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from experiments.jsonio import read_json
-from twin.timebase import DECIMATION
+from twin.timebase import MS_PER_S, frame_rate
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The documents whose generated blocks ``--write`` and ``--check`` cover.
@@ -172,7 +172,7 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
     monitor it does worst against (censored: no alarm within the run, a lower bound) with the
     analytic bound where one is derived (experiments.sequential.evaluate.undetected_bound)."""
     doc = read_json(path)
-    frame_ms = 1000.0 * DECIMATION / float(doc["row_rate_hz"])
+    frame_ms = MS_PER_S / frame_rate(float(doc["row_rate_hz"]))
     name = lambda d: d.removeprefix("sequential_cusum[").removesuffix("]")  # noqa: E731
     goal = [g for g in doc["goal"] if g["budget_per_h"] == budget]
     rows_by = {}
@@ -203,7 +203,7 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
             tip = median([r["tip_mm_at_detection"]["median"] for r in rs if r["tip_mm_at_detection"]["median"] is not None])
             t1 = median([r["t_1mm_s"] for r in rs if r["t_1mm_s"] is not None])
             cells = [name(best["detector"]), caught, "-" if dl is None else f"{dl * frame_ms:.0f}",
-                     "-" if tip is None else f"{tip:.3g}", "-" if t1 is None else f"{1000 * t1:.0f}"]
+                     "-" if tip is None else f"{tip:.3g}", "-" if t1 is None else f"{MS_PER_S * t1:.0f}"]
         else:
             cells = ["-", "never moves 1 mm", "-", "-", "-"]
         adapt = "-"
