@@ -202,8 +202,12 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
             dl = delay(p, q, best["detector"])
             tip = median([r["tip_mm_at_detection"]["median"] for r in rs if r["tip_mm_at_detection"]["median"] is not None])
             t1 = median([r["t_1mm_s"] for r in rs if r["t_1mm_s"] is not None])
-            cells = [name(best["detector"]), caught, "-" if dl is None else f"{dl * frame_ms:.0f}",
-                     "-" if tip is None else f"{tip:.3g}", "-" if t1 is None else f"{MS_PER_S * t1:.0f}"]
+            t1_text = "-" if t1 is None else f"{MS_PER_S * t1:.0f}"
+            if not frac:  # no monitor catches any trial before 1 mm: no best one to name
+                cells = ["none", caught, "-", "-", t1_text]
+            else:
+                cells = [name(best["detector"]), caught, "-" if dl is None else f"{dl * frame_ms:.0f}",
+                         "-" if tip is None else f"{tip:.3g}", t1_text]
         else:
             cells = ["-", "never moves 1 mm", "-", "-", "-"]
         adapt = "-"
