@@ -166,11 +166,13 @@ def _sequential(path: Path) -> str:
 
 def _sequential_answer(path: Path, budget: float = 1.0) -> str:
     """README: per attack point and pattern of a sequential report, at ``budget`` alarms per hour,
-    the monitor that catches the most trials before the tip moves 1 mm (ties: the shorter median
-    delay), its fraction, median delay (ms), tip displacement at detection and the time the tip takes
-    to move 1 mm; on the ramp rows the adaptive attacker's undetected displacement against the
-    monitor it does worst against (censored: no alarm within the run, a lower bound) with the
-    analytic bound where one is derived (experiments.sequential.evaluate.undetected_bound)."""
+    among the monitors whose measured rate holds it (``holds``), the one that catches the most
+    trials before the tip moves 1 mm (ties: the shorter median
+    delay) with its measured false-alarm rate and cluster interval there, its fraction, median
+    delay (ms), tip displacement at detection and the time the tip takes to move 1 mm; on the
+    ramp rows the adaptive attacker's undetected displacement against the monitor it does worst
+    against (censored: no alarm within the run, a lower bound) with the analytic bound where one
+    is derived (experiments.sequential.evaluate.undetected_bound)."""
     doc = read_json(path)
     frame_ms = MS_PER_S / frame_rate(float(doc["row_rate_hz"]))
     name = lambda d: d.removeprefix("sequential_cusum[").removesuffix("]")  # noqa: E731
@@ -183,13 +185,26 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
     def median(xs: list[float]) -> float | None:
         return float(np.median(xs)) if xs else None
 
+    def holds(detector: str) -> bool:
+        """Whether the monitor's measured rate is compatible with the budget: the lower end of its
+        cluster interval (Clopper-Pearson where it has none) at or below the budget."""
+        b = next(x for x in doc["sequential_budgets"][detector]["budgets"] if x["budget_per_h"] == budget)
+        ci = b.get("cluster_ci") or b.get("rate_ci")
+        return ci is not None and ci[0] <= budget
+
+    def rate_text(detector: str) -> str:
+        """The monitor's measured false-alarm rate at the budget and its cluster interval."""
+        b = next(x for x in doc["sequential_budgets"][detector]["budgets"] if x["budget_per_h"] == budget)
+        ci = b.get("cluster_ci")
+        return f"{b['rate_per_h']:.2g}/h" + ("" if ci is None else f" [{ci[0]:.2g}, {ci[1]:.2g}]")
+
     def delay(p: str, q: str, d: str) -> float | None:
         return median([r["delay_frames"]["median"] for r in rows_by.get((p, q, d), []) if r["n_crossing_1mm"] > 0
                        and r["delay_frames"]["median"] is not None])
 
     out = []
     for p, q in dict.fromkeys((g["point"], g["pattern"]) for g in goal):
-        cands = [g for g in goal if (g["point"], g["pattern"]) == (p, q) and g["estimable"]]
+        cands = [g for g in goal if (g["point"], g["pattern"]) == (p, q) and g["estimable"] and holds(g["detector"])]
         if not cands:
             continue
         moving = [g for g in cands if g["moves_1mm"]]
@@ -206,14 +221,14 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
             if not frac:  # no monitor catches any trial before 1 mm: no best one to name
                 cells = ["none", caught, "-", "-", t1_text]
             else:
-                cells = [name(best["detector"]), caught, "-" if dl is None else f"{dl * frame_ms:.0f}",
-                         "-" if tip is None else f"{tip:.3g}", t1_text]
+                cells = [f"{name(best['detector'])} ({rate_text(best['detector'])})", caught,
+                         "-" if dl is None else f"{dl * frame_ms:.0f}", "-" if tip is None else f"{tip:.3g}", t1_text]
         else:
             cells = ["-", "never moves 1 mm", "-", "-", "-"]
         adapt = "-"
         if q == "ramp":
             ads = [a for a in doc["adaptive"] if a["point"] == p and a["budget_per_h"] == budget and a["estimable"]
-                   and a["undetected_tip_mm"] is not None]
+                   and a["undetected_tip_mm"] is not None and holds(a["detector"])]
             if ads:
                 a = min(ads, key=lambda a: a["undetected_tip_mm"])
                 bound = "" if a.get("bound_tip_mm") is None else f" (bound {a['bound_tip_mm']:.3g})"
