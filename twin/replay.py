@@ -549,8 +549,9 @@ def run_batched(
             first = quantise_motor(state0[:, 1 + twin.qpos_rotor[k]])
             state0[:, act0 + twin.filter_act[k] : act0 + twin.filter_act[k] + FILTER_STATE] = first[:, None]
     integral0 = np.where(twin.integral_act >= 0, state0[:, act0 + np.maximum(twin.integral_act, 0)], 0.0)
-    rotor0, rotor_vel0 = state0[:, 1 + twin.qpos_rotor], state0[:, 1 + model.nq + twin.dof_rotor]
-    before0 = quantise_motor(rotor0 - TICK * rotor_vel0)
+    # the rotor angles one tick before the start state, stepped back by its velocity
+    stepped_back = state0[:, 1 + twin.qpos_rotor] - TICK * state0[:, 1 + model.nq + twin.dof_rotor]
+    before0 = quantise_motor(stepped_back)
     creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
     creep_rate = np.asarray(twin.params.creep.rate)
     creeping = bool(creep_rate.any()) or bool(creep.any())
@@ -618,7 +619,7 @@ def run_batched(
     settle = plans[0].settle
     # the tick before the first kept one: the settle's last, or the start state stepped back one
     # tick by its velocity (what before0 quantises; a run from rest without a settle has none)
-    before = q[:, settle - 1, 7:] if settle else (None if start is None else rotor0 - TICK * rotor_vel0)
+    before = q[:, settle - 1, 7:] if settle else (None if start is None else stepped_back)
     return [RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[i, keep], tau_w[i, keep], dac[i],
                    creep[i].copy(), state0[i].copy(), tau_law[i, keep], dac_cmd[i, keep], mpos_sw[i, keep], rig.name,
                    _first_estop(rig, p.time, tau_law[i]), twin.params.sensor, n_all,

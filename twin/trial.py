@@ -18,7 +18,7 @@ from twin.kinematics import MM_PER_M, tip_mm_per_unit, tip_position
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.replay import RawRun, run_batched, run_reference
-from twin.rig import DAC_SIGN, LEGACY, get_rig
+from twin.rig import DAC_SIGN, LEGACY, Rig, get_rig
 from twin.sensor import read, sensor_for
 from twin.telemetry import Telemetry
 from twin.transmission import NM_PER_COUNT, joints_to_motors, quantise_external, quantise_motor
@@ -31,6 +31,25 @@ def logged_torque(injection: Injection | None, torque_logging: str) -> str:
     ``controller`` under a point that writes the controller's own torque and DAC to the log
     (twin.injection.CONTROLLER_LOGGED_POINTS: B-consistent)."""
     return "controller" if injection is not None and injection.point in CONTROLLER_LOGGED_POINTS else torque_logging
+
+
+@dataclass(frozen=True)
+class _SoftwareAngles:
+    """What the sensor reads a run through: its rig, whether the run logs as the legacy rig (or
+    was made before the rigs), the software's motor angles per tick (rad) and the rotor angles at
+    the tick before the first (None where the first velocity is zero: legacy, or no predecessor)."""
+
+    rig: Rig
+    legacy: bool
+    software: np.ndarray
+    before: np.ndarray | None
+
+    @classmethod
+    def of(cls, raw: RawRun) -> _SoftwareAngles:
+        rig = get_rig(raw.rig or LEGACY.name)
+        legacy = rig.log_tau == "written" or raw.tau_law is None
+        software = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw
+        return cls(rig, legacy, software, None if legacy else raw.q_rotor_before)
 
 
 def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_logging: str = "execution") -> Telemetry:
@@ -53,10 +72,9 @@ def telemetry_from_run(raw: RawRun, injection: Injection | None = None, torque_l
     if torque_logging not in ("execution", "controller"):
         raise ValueError(f"torque_logging {torque_logging!r}: expected 'execution' or 'controller'")
     torque_logging = logged_torque(injection, torque_logging)
-    rig = get_rig(raw.rig or LEGACY.name)
-    legacy = rig.log_tau == "written" or raw.tau_law is None
-    software = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw
-    sensed = read(sensor_for(rig.name, raw.sensor), rig, raw.q_rotor, software, None if legacy else raw.q_rotor_before)
+    sw = _SoftwareAngles.of(raw)
+    rig, legacy = sw.rig, sw.legacy
+    sensed = read(sensor_for(rig.name, raw.sensor), rig, raw.q_rotor, sw.software, sw.before)
     jpos = sensed.jpos
     tip = tip_position(jpos)  # the software's pos field, computed before a C injection edits jpos
     if legacy:
@@ -90,16 +108,14 @@ def sampled_velocities(raw: RawRun, ticks: np.ndarray) -> tuple[np.ndarray, np.n
     the first), so a log of a few rows per second need not read every tick. NaN on a filtered rig,
     whose velocity needs every tick's filter state."""
     ticks = np.asarray(ticks, np.int64)
-    rig = get_rig(raw.rig or LEGACY.name)
+    sw = _SoftwareAngles.of(raw)
+    rig, software, before = sw.rig, sw.software, sw.before
     if rig.state_filter:
         nan = np.full((len(ticks), 7), np.nan)
         return nan, nan.copy()
-    legacy = rig.log_tau == "written" or raw.tau_law is None
-    software = quantise_motor(raw.q_rotor) if legacy or raw.mpos_sw is None else raw.mpos_sw
     prev = np.maximum(ticks - 1, 0)
     q_prev, m_prev = raw.q_rotor[prev].copy(), software[prev].copy()
     first = ticks == 0  # no tick before in the run: the one before it, or the tick itself (zero velocity)
-    before = None if legacy else raw.q_rotor_before
     q_prev[first] = raw.q_rotor[0] if before is None else before
     m_prev[first] = software[0] if before is None else quantise_motor(before)
     q, m = np.empty((2 * len(ticks), 7)), np.empty((2 * len(ticks), 7))
