@@ -109,12 +109,16 @@ class ResidualCheck(Detector):
     def residuals(self, windows: WindowSet) -> np.ndarray:
         """Per-frame residuals (n, 30, channels) of a fitted check, before centring."""
 
+    def normalised(self, windows: WindowSet) -> np.ndarray:
+        """|residual - centre| / scale per frame and channel (n, 30, channels)."""
+        return np.abs(self.norm_.apply(self.residuals(windows)))
+
     def score(self, windows: WindowSet) -> np.ndarray:
         """Max over frames and channels of |residual - centre| / scale, per window."""
         self._check_fitted()
         if len(windows) == 0:
             return np.zeros(0)
-        return np.abs(self.norm_.apply(self.residuals(windows))).max(axis=(1, 2))
+        return self.normalised(windows).max(axis=(1, 2))
 
     @staticmethod
     def freeze(r: np.ndarray, floor: np.ndarray | float) -> Normalizer:

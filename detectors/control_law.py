@@ -118,11 +118,16 @@ def fit_law(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     return np.stack([np.linalg.lstsq(x[:, m], tau[:, m], rcond=None)[0] for m in range(len(_POS))])
 
 
+def law_residuals(x: np.ndarray, tau: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    """The residuals (..., 3) of ``design``'s regressors ``x`` and torques ``tau`` against the law
+    with coefficients ``coef`` (3, 9), DAC counts of each positioning motor."""
+    return (tau - np.einsum("...mk,mk->...m", x, coef)) / NM_PER_COUNT[_POS]
+
+
 def residuals(windows: WindowSet, coef: np.ndarray) -> np.ndarray:
     """Per-frame law residuals (n, 30, 3), DAC counts of each positioning motor: logged torque minus
     the law with coefficients ``coef`` (3, 9)."""
-    x, tau = design(windows)
-    return (tau - np.einsum("nfmk,mk->nfm", x, coef)) / NM_PER_COUNT[_POS]
+    return law_residuals(*design(windows), coef)
 
 
 @dataclass(frozen=True)
@@ -152,7 +157,7 @@ class ControlLaw(ResidualCheck):
             raise ValueError("ControlLaw.fit: no clean training windows")
         x, tau = design(clean)
         self.coef_ = fit_law(x, tau)
-        r = ((tau - np.einsum("nfmk,mk->nfm", x, self.coef_)) / NM_PER_COUNT[_POS]).reshape(-1, len(_POS))
+        r = law_residuals(x, tau, self.coef_).reshape(-1, len(_POS))
         self.norm_ = self.freeze(r, self.config.floor_counts)
         self.fitted_ = True
         return self
@@ -168,7 +173,7 @@ class ControlLaw(ResidualCheck):
         (3,): how far a clean window's own residual reaches in the score's units."""
         if len(windows) == 0:
             return np.zeros(len(_POS))
-        return np.abs(self.norm_.apply(self.residuals(windows))).max(axis=(0, 1))
+        return self.normalised(windows).max(axis=(0, 1))
 
     def undetected_counts(self, score: float, motor: int, clean_peak: float) -> float:
         """The largest constant torque residual (DAC counts) on positioning ``motor`` that a

@@ -73,6 +73,11 @@ def sequential_name(base: str) -> str:
     return f"sequential_cusum[{base}]"
 
 
+def base_name(name: str) -> str:
+    """The window detector (or monitor) a ``sequential_name`` is over; other names as they are."""
+    return name.removeprefix("sequential_cusum[").removesuffix("]")
+
+
 @dataclass(frozen=True)
 class Standardiser:
     """Frozen map of a base detector's scores to standard-normal units (module docstring)."""

@@ -147,6 +147,8 @@ def _bench_io(path: Path) -> str:
 def _sequential(path: Path) -> str:
     """docs/sequential.md: a sequential report's CUSUM budgets per window detector, with both
     intervals and the spread over random re-splits of its clean streams."""
+    from detectors.sequential import base_name  # here: it imports scipy.stats, which no other table needs
+
     doc = read_json(path)
     rows = []
     for name, entry in doc["sequential_budgets"].items():
@@ -157,7 +159,7 @@ def _sequential(path: Path) -> str:
             q = spread.get(b["budget_per_h"])
             sp = "-" if q is None else f"{q['q50']:.3g} [{q['q05']:.3g}, {q['q95']:.3g}]"
             rate = "?" if b.get("rate_per_h") is None else f"{b['rate_per_h']:.3g}"
-            rows.append([name.removeprefix("sequential_cusum[").removesuffix("]"), f"{b['budget_per_h']:g}",
+            rows.append([base_name(name), f"{b['budget_per_h']:g}",
                          str(b["calibration_decisions"]), str(b["clean_decisions"]), rate, ci, cl, sp,
                          "yes" if b["estimable"] else "no"])
     return markdown(["detector", "budget/h", "calibration decisions", "measurement decisions", "rate/h", "95 % CI",
@@ -173,9 +175,10 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
     ramp rows the adaptive attacker's undetected displacement against the monitor it does worst
     against (censored: no alarm within the run, a lower bound) with the analytic bound where one
     is derived (experiments.sequential.evaluate.undetected_bound)."""
+    from detectors.sequential import base_name  # here: it imports scipy.stats, which no other table needs
+
     doc = read_json(path)
     frame_ms = MS_PER_S / frame_rate(float(doc["row_rate_hz"]))
-    name = lambda d: d.removeprefix("sequential_cusum[").removesuffix("]")  # noqa: E731
     goal = [g for g in doc["goal"] if g["budget_per_h"] == budget]
     rows_by = {}
     for r in doc["rows"]:
@@ -221,7 +224,7 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
             if not frac:  # no monitor catches any trial before 1 mm: no best one to name
                 cells = ["none", caught, "-", "-", t1_text]
             else:
-                cells = [f"{name(best['detector'])} ({rate_text(best['detector'])})", caught,
+                cells = [f"{base_name(best['detector'])} ({rate_text(best['detector'])})", caught,
                          "-" if dl is None else f"{dl * frame_ms:.0f}", "-" if tip is None else f"{tip:.3g}", t1_text]
         else:
             cells = ["-", "never moves 1 mm", "-", "-", "-"]
@@ -233,7 +236,7 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
                 a = min(ads, key=lambda a: a["undetected_tip_mm"])
                 bound = "" if a.get("bound_tip_mm") is None else f" (bound {a['bound_tip_mm']:.3g})"
                 cens = ", censored" if a["censored"] else ""
-                adapt = f"{a['undetected_tip_mm']:.3g}{bound} ({name(a['detector'])}{cens})"
+                adapt = f"{a['undetected_tip_mm']:.3g}{bound} ({base_name(a['detector'])}{cens})"
         out.append([p, q, *cells, adapt])
     return markdown(["point", "pattern", f"best monitor at {budget:g}/h", "caught before 1 mm", "median delay ms",
                      "tip mm at detection", "tip reaches 1 mm after ms", "adaptive ramp: undetected tip mm (monitor)"], out)

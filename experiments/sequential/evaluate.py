@@ -89,6 +89,7 @@ from detectors.sequential import (
 )
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
+from experiments.campaign.hours import MANIFEST
 from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism
 from experiments.campaign.sessions import SessionSpec, load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
@@ -225,15 +226,22 @@ def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np
 
 def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[str, Standardiser],
                        budgets: tuple[float, ...], progress: bool = False) -> CleanHourBudgets:
-    """Per detector: the CUSUM budgets (thresholds, measured rates) and the stream counts."""
+    """Per detector: the CUSUM budgets (thresholds, measured rates) and the stream counts; per
+    detector with a ``clean_peak`` (the control-law check), the largest normalised clean residual
+    per channel over the CALIBRATION hours (the split thresholds are set on), which the adaptive
+    attacker's bound reads (``undetected_bound``), from the same pass over the clean hours."""
     rate = hours.row_rate_hz
     parts: dict[str, list[np.ndarray]] = {n: [] for n in dets}
+    peaks: dict[str, np.ndarray] = {}
     meta: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     bar = progress_bar(progress, hours.files, "score clean hours", "chunk")
     for split, w in hours.chunks("observation"):
         meta.append((np.asarray(w.session), np.asarray(w.t_start), np.asarray(split)))
+        cal = w.take(np.asarray(split) == "calibration")
         for n, d in dets.items():
             parts[n].append(std[n].z(d.score(w)))
+            if isinstance(d, ControlLaw) and len(cal):
+                peaks[n] = np.maximum(peaks.get(n, 0.0), d.clean_peak(cal))
         bar.update(1)
     bar.close()
     session = np.concatenate([m[0] for m in meta])
@@ -275,7 +283,7 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
         res[n] = DetectorBudgets(bs, spread, {c: tuple(r) for c, r in by_condition.items()}, len(cal), len(meas),
                                  SplitMean(float(np.mean(np.concatenate(cal_raw, axis=-1))) if cal_raw else None,
                                            float(np.mean(np.concatenate(meas_raw, axis=-1))) if meas_raw else None))
-    return CleanHourBudgets(rate, hours.clean_hours, res)
+    return CleanHourBudgets(rate, hours.clean_hours, res, peaks)
 
 
 @dataclass(frozen=True)
@@ -362,13 +370,28 @@ class SessionTrials:
     streams: tuple[ScoredStream, ...]
 
 
+def trial_sessions(cfg: SequentialConfig, ccfg: CampaignConfig) -> list[SessionSpec]:
+    """The campaign's test sessions that host persistent trials (the first ``cfg.sessions``)."""
+    return [s for s in twin_sessions(ccfg) if s.split == "test"][: cfg.sessions]
+
+
+def trials_file(root: Path, session: str) -> Path:
+    """The persistent trials' stage file of test session ``session`` in the trials folder ``root``."""
+    return root / f"trials-{session}.npz"
+
+
+def adaptive_file(root: Path, point: str) -> Path:
+    """The adaptive runs' stage file of attack point ``point`` in the adaptive folder ``root``."""
+    return root / f"adaptive-{point}.npz"
+
+
 def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Detector],
                       store: StageStore, root: Path, threads: int | None, progress: bool,
                       tally: Callable[[int], None] | None = None) -> list[SessionTrials]:
     """Simulate (or load) every test session's trials (stage ``trials SESSION`` of ``store``,
     file ``root/trials-SESSION.npz``); ``tally`` gets the ticks the engine stepped."""
     rate = twin_rate(ccfg, params)
-    tests = [s for s in twin_sessions(ccfg) if s.split == "test"][: cfg.sessions]
+    tests = trial_sessions(cfg, ccfg)
     if len(tests) < cfg.sessions:
         raise ValueError(f"the campaign has {len(tests)} test sessions, {cfg.sessions} asked for")
     row_ticks = TICKS_PER_S / rate
@@ -391,7 +414,7 @@ def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinP
                                   cfg.segment_s, threads, progress=bar.update, tally=tally)
             return _scored(streams, dets, rate)
 
-        path = root / f"trials-{s.name}.npz"
+        path = trials_file(root, s.name)
         resumed = path.is_file()
         streams = _stream_stage(store, f"trials {s.name}", path, simulate)
         if resumed:
@@ -492,18 +515,6 @@ def goal(cfg: SequentialConfig, rows: Sequence[TrialRow]) -> list[GoalRow]:
 LAW = "control_law"
 
 
-def clean_peaks(hours: HoursInputs, dets: dict[str, Detector]) -> dict[str, np.ndarray]:
-    """Per detector with a ``clean_peak`` (the control-law check), the largest normalised clean
-    residual per channel over the CALIBRATION clean hours (the split thresholds are set on)."""
-    out: dict[str, np.ndarray] = {}
-    for split, w in hours.chunks("observation"):
-        cal = w.take(np.asarray(split) == "calibration")
-        for n, d in dets.items():
-            if hasattr(d, "clean_peak") and len(cal):
-                out[n] = np.maximum(out.get(n, 0.0), d.clean_peak(cal))
-    return out
-
-
 def undetected_bound(monitor: str, injection: Injection, threshold: float | None, dets: dict[str, Detector],
                      std: dict[str, Standardiser], peaks: dict[str, np.ndarray], gains: ServoGains,
                      tip_mm_per_rad: float, torque_logging: str, window_s: float,
@@ -555,7 +566,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
              threads: int | None, progress: bool, tally: Callable[[int], None] | None = None,
              peaks: dict[str, np.ndarray] | None = None) -> list[AdaptiveRow]:
     """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm`` and, where
-    one is derived, its analytic bound (``undetected_bound``, from ``peaks``: ``clean_peaks``);
+    one is derived, its analytic bound (``undetected_bound``, from ``peaks``: CleanHourBudgets.clean_peaks);
     each point's runs are stage ``adaptive POINT`` of ``store`` (file ``root/adaptive-POINT.npz``);
     ``tally`` gets the ticks the engine stepped."""
     if cfg.adaptive_seconds <= 0 or not cfg.adaptive_points:
@@ -567,7 +578,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     t0 = tick0 / TICKS_PER_S
     onset = t0 + 0.5 * window_seconds(rate)
     joint = ccfg.joint_of("ramp")
-    top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None) for d in monitors(cfg.detectors)}
+    top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None) for d in cfg.detectors}
     twin = Twin(s.load, params, servo_in_engine=True)
     cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
     gain = float(tip_mm_per_unit(cmds.jpos_d[tick0::50])[:, joint].max())  # mm per rad (or m) along the run
@@ -577,7 +588,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     bar = progress_bar(progress, len(cfg.adaptive_points) * (len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds,
                        f"adaptive attacker ({cfg.mode})", "trial-s")
     for point in cfg.adaptive_points:
-        path = root / f"adaptive-{point}.npz"
+        path = adaptive_file(root, point)
         injs = [Injection(point, "ramp", joint, nominal_magnitude(point, joint, deg, params.gains), onset,
                           onset + cfg.adaptive_seconds) for deg in cfg.adaptive_final_deg]
 
@@ -642,10 +653,11 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                     per_rate.append(entry)
                     if best is None or reached > best.undetected_tip_mm:
                         best = entry
-                # the union alarms when the law's own CUSUM passes c x its threshold, if not before
-                w = union_weights(budgets, list(cfg.detectors), b.budget_per_h) if det == UNION else None
-                h_law = (b.threshold if det != UNION else None if w is None or b.threshold is None
-                         else b.threshold * float(w[list(cfg.detectors).index(LAW)]) if LAW in cfg.detectors else None)
+                h_law = b.threshold
+                if det == UNION:  # it alarms when the law's own CUSUM passes c x its threshold, if not before
+                    w = union_weights(budgets, cfg.detectors, b.budget_per_h)
+                    h_law = (None if w is None or h_law is None or LAW not in cfg.detectors
+                             else h_law * float(w[cfg.detectors.index(LAW)]))
                 bound_mm, how = undetected_bound(det, injs[0], h_law, dets, std, peaks or {}, params.gains, gain,
                                                  ccfg.torque_logging, window_seconds(rate), best, band)
                 rows.append(AdaptiveRow(
@@ -749,10 +761,9 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
     rows, clean_alarms = trial_rows(cfg, sessions, budgets.detectors, std, budgets.row_rate_hz)
     t = time.perf_counter()
     say("adaptive attacker")
-    peaks = clean_peaks(clean_hours_inputs(camp.hours_folder(out)), dets)
     adapt = adaptive(cfg, ccfg, params, dets, std, budgets.detectors, store,
                      store.folder("sequential-adaptive", keys.adaptive), threads, progress, tally=counter("adaptive"),
-                     peaks=peaks)
+                     peaks=budgets.clean_peaks)
     wall["adaptive_s"] = time.perf_counter() - t
     for stage, n in stepped.items():
         if n:
@@ -767,18 +778,19 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
     return results, wall, efficiency
 
 
-def stored_stage_files(source: SequentialReport, out: Path) -> list[Path]:
-    """The files under ``out`` that ``source``'s stages left and a re-evaluation reads: its
-    campaign's fitted models, validation sessions and clean hours, every test session's persistent
-    trials and every adaptive point's runs."""
-    res = source.results
-    camp, cfg = res.campaign_keys, res.config
-    tests = [s for s in twin_sessions(CampaignConfig.from_dict(res.campaign_config)) if s.split == "test"][: cfg.sessions]
-    files = [out / f"eval-{camp['evaluation']}" / "models" / f"observation-{d}{detector_spec(d).suffix}" for d in cfg.detectors]
-    files += [out / f"hours-{camp['hours']}" / "manifest.json", out / f"sessions-{camp['sessions']}" / "validation"]
-    files += [out / f"sequential-{res.keys.trials}" / f"trials-{s.name}.npz" for s in tests]
+def stored_stage_files(source: SequentialReport, camp: CampaignInputs, store: StageStore) -> list[Path]:
+    """The files in ``store`` that ``source``'s stages left and a re-evaluation reads (``camp``: its
+    campaign's records there): the fitted models, validation sessions and clean hours, every test
+    session's persistent trials and every adaptive point's runs."""
+    res, out = source.results, store.out
+    cfg = res.config
+    files = [camp.model_path(d, detector_spec(d).suffix) for d in cfg.detectors]
+    files += [camp.hours_folder(out) / MANIFEST, camp.validation_folder(out)]
+    trials = store.folder("sequential", res.keys.trials)
+    files += [trials_file(trials, s.name) for s in trial_sessions(cfg, CampaignConfig.from_dict(res.campaign_config))]
     if cfg.adaptive_seconds > 0:
-        files += [out / f"sequential-adaptive-{res.keys.adaptive}" / f"adaptive-{p}.npz" for p in cfg.adaptive_points]
+        runs = store.folder("sequential-adaptive", res.keys.adaptive)
+        files += [adaptive_file(runs, p) for p in cfg.adaptive_points]
     return files
 
 
@@ -794,13 +806,14 @@ def reevaluate(source: SequentialReport, out: str | Path, params: TwinParams | N
     t_run = time.perf_counter()
     params = params or TwinParams.default()
     out = Path(out)
-    missing = [str(f) for f in stored_stage_files(source, out) if not f.exists()]
-    if missing:
-        raise FileNotFoundError(f"{out}: the stages of the report's run are not all there, missing {missing}")
     res, meta = source.results, source.metadata
     ccfg = CampaignConfig.from_dict(res.campaign_config)
-    camp = CampaignInputs(dict(res.campaign_keys), out / f"eval-{res.campaign_keys['evaluation']}", meta.campaign_timings, {})
     store = StageStore(out)
+    camp = CampaignInputs(dict(res.campaign_keys), store.folder("eval", res.campaign_keys["evaluation"]),
+                          meta.campaign_timings, {})
+    missing = [str(f) for f in stored_stage_files(source, camp, store) if not f.exists()]
+    if missing:
+        raise FileNotFoundError(f"{out}: the stages of the report's run are not all there, missing {missing}")
     results, wall, _ = _evaluate(res.config, ccfg, params, camp, store, res.keys, None, False, say, None)
     prov = store.provenance()
     if prov["computed"]:

@@ -16,9 +16,11 @@ writes back without it.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
+
+import numpy as np
 
 from detectors.evaluation import AlarmBudget
 from experiments.jsonio import read_json
@@ -195,12 +197,14 @@ class CleanHours:
 
 @dataclass(frozen=True)
 class CleanHourBudgets:
-    """The budgets stage's output: the clean hours' row rate (rows/s) and size, and each base
-    detector's budgets (keyed by the base detector's name)."""
+    """The budgets stage's output: the clean hours' row rate (rows/s) and size, each base
+    detector's budgets (keyed by the base detector's name) and, per detector that has one, its
+    largest normalised clean residual per channel on the calibration hours (``clean_peaks``)."""
 
     row_rate_hz: float
     clean_hours: CleanHours
     detectors: dict[str, DetectorBudgets]
+    clean_peaks: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------ trials and goal
