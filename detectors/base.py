@@ -1,4 +1,5 @@
-"""The detector interfaces: window-scale ``Detector`` and session-scale ``SessionDetector``.
+"""The detector interfaces: window-scale ``Detector``, row-scale ``RowDetector`` (full rate) and
+session-scale ``SessionDetector``.
 
 Style: the constructor takes configuration only (keyword arguments, kept as a frozen
 ``config`` dataclass that nothing mutates); ``fit`` learns and stores fitted state in
@@ -47,16 +48,8 @@ class _Configured:
             raise NotFittedError(f"{type(self).__name__} is not fitted: call fit() or load() first")
 
 
-class Detector(_Configured, ABC):
-    """A window-scale detector: fit on clean (or labelled) training windows, score windows."""
-
-    @abstractmethod
-    def fit(self, train: WindowSet) -> Self:
-        """Learn from training windows (training sessions only) and return self."""
-
-    @abstractmethod
-    def score(self, windows: WindowSet) -> np.ndarray:
-        """One score per window (n,), higher = more likely attacked."""
+class _Saved(_Configured, ABC):
+    """Saving and loading a fitted detector as one JSON document (configuration and state)."""
 
     @abstractmethod
     def _state(self) -> dict[str, Any]:
@@ -97,6 +90,43 @@ class Detector(_Configured, ABC):
     def _read(path: Path) -> dict[str, Any]:
         """Inverse of ``_write``."""
         return json.loads(path.read_text())
+
+
+class Detector(_Saved):
+    """A window-scale detector: fit on clean (or labelled) training windows, score windows."""
+
+    @abstractmethod
+    def fit(self, train: WindowSet) -> Self:
+        """Learn from training windows (training sessions only) and return self."""
+
+    @abstractmethod
+    def score(self, windows: WindowSet) -> np.ndarray:
+        """One score per window (n,), higher = more likely attacked."""
+
+
+class RowDetector(_Saved):
+    """A full-rate detector (detectors.full_rate): one score per log row, from the row and the
+    ``LEAD`` rows before it (``ROW_CHANNELS`` of detectors.full_rate). Its fit depends on the
+    detector (the real recordings, or a fitted window detector); ``rate_hz_`` is the row rate its
+    fitted state holds for (rows/s; None: any)."""
+
+    rate_hz_: float | None = None
+
+    @abstractmethod
+    def score_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Scores (..., L - LEAD) of the rows ``rows`` (..., L, channels) after their first ``LEAD``
+        (the lead-in the history needs), higher = more likely attacked."""
+
+    def block_scores(self, blocks: np.ndarray) -> np.ndarray:
+        """One score per decision (k,) of ``blocks`` (k, LEAD + rows, channels; detectors.rows.row_blocks):
+        its rows' largest, since the decision alarms when any of its rows does."""
+        return self.score_rows(blocks).max(axis=-1)
+
+    def check_rate(self, rate_hz: float, where: str = "log") -> None:
+        """Raise ValueError naming ``where`` unless its row rate is the fitted one (1 %)."""
+        if self.rate_hz_ is not None and abs(rate_hz / self.rate_hz_ - 1.0) > 0.01:
+            raise ValueError(f"{where}: {rate_hz:.6g} rows/s, but {type(self).__name__} was fitted at "
+                             f"{self.rate_hz_:.6g} rows/s (its scale is per row): refit it at the log's rate")
 
 
 class ResidualCheck(Detector):

@@ -95,19 +95,27 @@ def design(windows: WindowSet) -> tuple[np.ndarray, np.ndarray]:
     at the desired joints Nm or N, 1) and the logged torques (n, 30, 3), capstan Nm."""
     _check(windows)
     aux = windows.aux.astype(float)
-    err = aux[:, :, AUX_MPOS_D] - aux[:, :, AUX_MPOS][:, :, _POS]
-    mvel = aux[:, :, AUX_MVEL]
-    reported = reported_joints(windows.x)
-    desired = reported.copy()
-    desired[..., _POS] = aux[:, :, [desired_channel(j) for j in _POS]]
-    grav = [gravity_torque(q, g=SOFTWARE_G)[..., _POS] for q in (reported, desired)]
-    n, f = err.shape[:2]
-    x = np.empty((n, f, len(_POS), len(TERMS)))
-    x[..., 0], x[..., 1] = err, -mvel
-    x[..., 2:5] = grav[0][:, :, None, :]
-    x[..., 5:8] = grav[1][:, :, None, :]
+    return law_design(aux[:, :, AUX_MPOS][:, :, _POS], aux[:, :, AUX_MVEL], aux[:, :, AUX_MPOS_D],
+                      reported_joints(windows.x), aux[:, :, [desired_channel(j) for j in _POS]],
+                      windows.x[:, :, [torque_channel(m) for m in _POS]].astype(float))
+
+
+def law_design(mpos: np.ndarray, mvel: np.ndarray, mpos_d: np.ndarray, jpos: np.ndarray, jpos_d: np.ndarray,
+               tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``design`` from arrays of any leading shape: the positioning motors' angles, velocities and
+    set points (..., 3; motor rad, rad/s), the reported joints (..., 7) and the desired J1-J3
+    (..., 3), rad and m, and the positioning motors' logged torques (..., 3), capstan Nm. Returns
+    the regressors (..., 3, 9) and the torques (..., 3) as floats: the one home of the law's terms,
+    for windows' frames and for every log row (detectors.full_rate)."""
+    mpos, mvel, mpos_d, jpos, jpos_d, tau = (np.asarray(a, float) for a in (mpos, mvel, mpos_d, jpos, jpos_d, tau))
+    desired = jpos.copy()
+    desired[..., _POS] = jpos_d
+    grav = [gravity_torque(q, g=SOFTWARE_G)[..., _POS] for q in (jpos, desired)]
+    x = np.empty((*mpos.shape, len(TERMS)))
+    x[..., 0], x[..., 1] = mpos_d - mpos, -mvel
+    x[..., 2:5] = grav[0][..., None, :]
+    x[..., 5:8] = grav[1][..., None, :]
     x[..., 8] = 1.0
-    tau = windows.x[:, :, [torque_channel(m) for m in _POS]].astype(float)
     return x, tau
 
 

@@ -11,3 +11,6 @@ RESIDUAL_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking")
 SHIPPED_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking", "consistency", "control_law", "predictive", "lstm")
 #: The window detectors that train no network (the sequential study's default).
 UNLEARNED_DETECTORS: tuple[str, ...] = ("torque_motion", "tracking", "consistency", "control_law")
+#: The full-rate detectors (detectors.full_rate: a score per log row; the sequential study's
+#: row-rate monitors): the command stream's jerk, the response's jerk, the control law per row.
+FULL_RATE_DETECTORS: tuple[str, ...] = ("command_jerk", "response_jerk", "control_law_rows")

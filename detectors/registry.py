@@ -7,6 +7,9 @@ how its fitted model is stored: the one place that maps a detector's name to its
 ``command``: jpos replaced by jpos_d); on another stream its rows are "not applicable" with
 ``stream_note``. ``scale`` ``window`` detectors score windows; ``session`` detectors (the slow
 path) test hours of one session and are not run on window campaigns (``scale_note``).
+``scale`` ``row`` detectors (detectors.full_rate) score every log row; the campaign's windows
+hold every 5th row, so window campaigns do not run them (``scale_note``); ``fit_rows`` fits one.
+``fits_on`` ``real`` (a row detector): fitted on the vendored real recordings at the log's rate.
 ``stops_early``: its ``fit`` takes validation windows and stops training on them.
 ``score_meaning`` / ``score_title``: what a window score is, with its unit, at length and as a plot
 title (experiments.monitor; empty where it depends on the fitted model, as the LSTM's output does).
@@ -26,11 +29,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from detectors.base import Detector, SessionDetector
+from detectors.base import Detector, RowDetector, SessionDetector
 from detectors.consistency import Consistency, ConsistencyConfig
 from detectors.control_law import ControlLaw, ControlLawConfig
+from detectors.full_rate import Jerk, JerkConfig, RowLaw, RowLawConfig
 from detectors.lstm import LSTMConfig, LSTMDetector
-from detectors.names import PAPER_DETECTORS, RESIDUAL_DETECTORS, SHIPPED_DETECTORS, UNLEARNED_DETECTORS
+from detectors.names import FULL_RATE_DETECTORS, PAPER_DETECTORS, RESIDUAL_DETECTORS, SHIPPED_DETECTORS, UNLEARNED_DETECTORS
 from detectors.predictive import Predictive, PredictiveConfig
 from detectors.slow_path import SlowPath, SlowPathConfig
 from detectors.torque_motion import TorqueMotion, TorqueMotionConfig
@@ -90,6 +94,18 @@ class DetectorSpec:
             train = train.take(train.label == 0)
         return det.fit(train, validation) if self.stops_early else det.fit(train)  # type: ignore[call-arg]
 
+    def fit_rows(self, options: dict[str, Any] | None, rate_hz: float, law: ControlLaw | None = None) -> RowDetector:
+        """A full-rate detector with ``options`` fitted for logs at ``rate_hz`` rows/s: the jerk
+        statistics on the real run, the row control-law check from the fitted window check ``law``."""
+        if self.scale != "row":
+            raise ValueError(f"detector {self.name!r} is {self.scale}-scale, not a full-rate detector")
+        det = self.make(options)
+        if isinstance(det, RowLaw):
+            if law is None:
+                raise ValueError(f"detector {self.name!r} checks a fitted control_law model per row: give one")
+            return RowLaw.of(law, det)
+        return det.fit(rate_hz)  # type: ignore[union-attr]
+
     def load(self, path: str | Path) -> Detector:
         """A fitted detector saved by ``save`` at ``path``."""
         return self.cls.load(path)
@@ -98,6 +114,9 @@ class DetectorSpec:
         """Whether this detector's rows on ``stream`` are evaluated."""
         return stream in self.streams
 
+
+_ROW_NOTE = ("not run: a full-rate detector scores every log row and the campaign's windows hold every 5th row; "
+             "it runs in `sequential` and `monitor`")
 
 REGISTRY: dict[str, DetectorSpec] = {
     "lstm": DetectorSpec("lstm", LSTMDetector, LSTMConfig, "labelled", STREAMS, ".pt", stops_early=True),
@@ -142,6 +161,26 @@ REGISTRY: dict[str, DetectorSpec] = {
         score_meaning="tip forecast error: distance between forecast and realised tip displacement, mm",
         score_title="tip forecast error, mm",
     ),
+    "command_jerk": DetectorSpec(
+        "command_jerk", Jerk, JerkConfig, "real", ("command",), ".json", scale="row",
+        fixed_options={"channel": "command"}, scale_note=_ROW_NOTE,
+        score_meaning="set-point jerk: largest |third difference of jpos_d| row to row over J1-J3, in units of the "
+        "real teleoperated run's largest at the log's rate (1 = the real surgeon's jerkiest row)",
+        score_title="set-point jerk, x the real run's largest",
+    ),
+    "response_jerk": DetectorSpec(
+        "response_jerk", Jerk, JerkConfig, "real", ("observation",), ".json", scale="row",
+        fixed_options={"channel": "response"}, scale_note=_ROW_NOTE,
+        score_meaning="response jerk: largest |third difference of the reported jpos| row to row over J1-J3, in units "
+        "of the real teleoperated run's largest at the log's rate",
+        score_title="response jerk, x the real run's largest",
+    ),
+    "control_law_rows": DetectorSpec(
+        "control_law_rows", RowLaw, RowLawConfig, "clean", ("observation",), ".json", scale="row", scale_note=_ROW_NOTE,
+        score_meaning="control-law violation per row: |logged torque - the law| over the J1-J3 motors, in units of the "
+        "largest clean-training frame's (the control_law check on every row)",
+        score_title="control-law violation per row, x the largest clean residual",
+    ),
     "slow_path": DetectorSpec(
         "slow_path", SlowPath, SlowPathConfig, "clean", ("observation",), ".json", scale="session",
         scale_note="not run: the slow path is session-scale (chunk means over hours of one session); the campaign's "
@@ -153,8 +192,8 @@ DETECTORS: tuple[str, ...] = tuple(REGISTRY)
 
 
 #: Groups of names (detectors.names, light to import), re-exported beside the registry.
-__all__ = ["DETECTORS", "PAPER_DETECTORS", "REGISTRY", "RESIDUAL_DETECTORS", "SHIPPED_DETECTORS", "STREAMS",
-           "UNLEARNED_DETECTORS", "DetectorSpec", "spec"]
+__all__ = ["DETECTORS", "FULL_RATE_DETECTORS", "PAPER_DETECTORS", "REGISTRY", "RESIDUAL_DETECTORS", "SHIPPED_DETECTORS",
+           "STREAMS", "UNLEARNED_DETECTORS", "DetectorSpec", "spec"]
 
 
 def spec(name: str) -> DetectorSpec:

@@ -73,9 +73,18 @@ def sequential_name(base: str) -> str:
     return f"sequential_cusum[{base}]"
 
 
+def full_rate_name(base: str) -> str:
+    """The row-rate monitor's name over full-rate detector ``base``: an alarm at the first row whose
+    score passes the threshold (experiments.sequential.evaluate.row_budgets)."""
+    return f"full_rate[{base}]"
+
+
 def base_name(name: str) -> str:
-    """The window detector (or monitor) a ``sequential_name`` is over; other names as they are."""
-    return name.removeprefix("sequential_cusum[").removesuffix("]")
+    """The detector (or monitor) a ``sequential_name`` or ``full_rate_name`` is over; other names as they are."""
+    for prefix in ("sequential_cusum[", "full_rate["):
+        if name.startswith(prefix) and name.endswith("]"):
+            return name[len(prefix):-1]
+    return name
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from tiny import TINY
 
-from detectors.registry import DETECTORS
+from detectors.registry import DETECTORS, REGISTRY
 from experiments.benchmarks.latency import NumpyLSTM, lstm_latency
 from experiments.campaign import (
     CAMPAIGN_VERSION,
@@ -154,7 +154,7 @@ def test_campaign_rows_budgets_controls_and_tables(out_dir):
         assert not b["estimable"]
     # the controls: per detector on the observation stream, retrained where they say so
     c = report["controls"]
-    assert set(c) == set(DETECTORS) - {"slow_path"}
+    assert set(c) == {n for n in DETECTORS if REGISTRY[n].scale == "window"}
     for cd in c.values():
         for k, retrained in (("zero_magnitude", True), ("shuffled_labels", True), ("restored_channel", False)):
             assert cd[k]["retrained"] is retrained and 0.0 <= cd[k]["auc"] <= 1.0 and len(cd[k]["ci"]) == 2

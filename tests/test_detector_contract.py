@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from tiny import TINY
 
-from detectors.base import Detector, NotFittedError, SessionDetector
+from detectors.base import Detector, NotFittedError, RowDetector, SessionDetector
 from detectors.chunks import ChunkPoints
 from detectors.registry import DETECTORS, REGISTRY
 from detectors.windows import WindowSet, concat, make_windows
@@ -29,6 +29,7 @@ DURATION_S = TINY.duration_s
 OPTIONS = {**TINY.detector_options, "predictive": TINY.detector_options["lstm"]}
 WINDOW_DETECTORS = [n for n in DETECTORS if REGISTRY[n].scale == "window"]
 SESSION_DETECTORS = [n for n in DETECTORS if REGISTRY[n].scale == "session"]
+ROW_DETECTORS = [n for n in DETECTORS if REGISTRY[n].scale == "row"]  #: their contract: tests/test_full_rate.py
 
 
 @functools.cache
@@ -49,7 +50,8 @@ def fitted(name: str) -> Detector:
 
 
 def test_every_registered_detector_is_under_contract():
-    assert set(WINDOW_DETECTORS) | set(SESSION_DETECTORS) == set(REGISTRY)
+    assert set(WINDOW_DETECTORS) | set(SESSION_DETECTORS) | set(ROW_DETECTORS) == set(REGISTRY)
+    assert all(issubclass(REGISTRY[n].cls, RowDetector) for n in ROW_DETECTORS)
     assert all(issubclass(REGISTRY[n].cls, Detector) for n in WINDOW_DETECTORS)
     assert all(issubclass(REGISTRY[n].cls, SessionDetector) for n in SESSION_DETECTORS)
 
@@ -118,4 +120,5 @@ def test_every_named_group_is_of_registered_window_detectors():
     groups = {k: v for k, v in vars(names).items() if k.endswith("_DETECTORS")}
     assert groups
     for name, group in groups.items():
-        assert set(group) <= set(WINDOW_DETECTORS) and len(set(group)) == len(group), name
+        kind = ROW_DETECTORS if name == "FULL_RATE_DETECTORS" else WINDOW_DETECTORS
+        assert set(group) <= set(kind) and len(set(group)) == len(group), name

@@ -359,7 +359,7 @@ def test_registry_declares_each_detector():
     from detectors.registry import REGISTRY, spec
 
     assert set(REGISTRY) == {"lstm", "torque_motion", "tracking", "tracking_raw", "consistency", "control_law", "predictive",
-                             "slow_path"}
+                             "slow_path", "command_jerk", "response_jerk", "control_law_rows"}
     assert not spec("consistency").applies_to("command") and spec("predictive").fits_on == "clean"
     assert not spec("control_law").applies_to("command") and spec("control_law").fits_on == "clean"
     assert spec("lstm").fits_on == "labelled" and spec("lstm").stops_early

@@ -100,7 +100,7 @@ TINY_CAMPAIGN = {
 
 
 def tiny(mode: str) -> SequentialConfig:
-    return SequentialConfig(mode=mode, detectors=("torque_motion",), points=("A", "C"), patterns=("step",),
+    return SequentialConfig(mode=mode, detectors=("control_law",), points=("A", "C"), patterns=("step",),
                             magnitudes_deg=(2.0,), sessions=1, start_s=1.5, horizon_s=2.0, ramp_s=1.0,
                             adaptive_points=("C",), adaptive_final_deg=(2.0,), adaptive_seconds=2.0, segment_s=1.0,
                             campaign=TINY_CAMPAIGN)
@@ -114,10 +114,19 @@ def test_sequential_evaluation_end_to_end(tmp_path, mode):
     eff = rep.metadata.timings.efficiency  # every simulated stage against the mj_step rate of this run
     assert eff is not None and {"sessions", "clean_hours", "persistent_trials", "adaptive"} <= set(eff)
     assert all(e.ticks > 0 and e.efficiency is not None and 0.0 < e.efficiency < 1.5 for e in eff.values())
-    budgets = rep.results.sequential_budgets["sequential_cusum[torque_motion]"].budgets
+    budgets = rep.results.sequential_budgets["sequential_cusum[control_law]"].budgets
     assert budgets[0].budget_per_h == 100.0 and budgets[0].threshold is not None
     assert all(not b.estimable for b in budgets)  # a minute of clean hours estimates nothing
-    rows = {(r.point, r.budget_per_h): r for r in rep.results.rows}
+    # every full-rate detector has its row threshold on the clean hours' rows; the A step (a 2 deg
+    # jump of the set point) is caught by the set-point jerk within a few rows of its onset
+    for name in ("command_jerk", "response_jerk", "control_law_rows"):
+        rb = rep.results.sequential_budgets[f"full_rate[{name}]"].budgets
+        assert rb[0].threshold is not None and rb[0].decisions_per_h == budgets[0].decisions_per_h
+    jerk = next(r for r in rep.results.rows if r.detector == "full_rate[command_jerk]" and r.point == "A"
+                and r.budget_per_h == 100.0)
+    assert jerk.detection_probability == 1.0 and jerk.delay_frames.max is not None
+    assert jerk.delay_frames.max * 5 / rep.results.row_rate_hz < 0.05  # within 50 ms of the onset
+    rows = {(r.point, r.budget_per_h): r for r in rep.results.rows if "sequential" in r.detector}
     c = rows[("C", 100.0)]
     assert c.mode == mode and "sequential" in c.detector and c.n_trials == 1
     if mode == "teleoperation":
@@ -128,7 +137,7 @@ def test_sequential_evaluation_end_to_end(tmp_path, mode):
     a_max = rows[("A", 100.0)].peak_physical_mm.max
     assert a_max is not None and a_max > 1.0
     assert {g.point for g in rep.results.goal} == {"A", "C"}
-    adapt = [a for a in rep.results.adaptive if a.budget_per_h == 100.0]
+    adapt = [a for a in rep.results.adaptive if a.budget_per_h == 100.0 and "sequential" in a.detector]
     assert len(adapt) == 1 and adapt[0].point == "C"
     assert (adapt[0].undetected_tip_mm == 0.0) == (mode == "teleoperation")
     # the stages this run computed, through the stage store; the report reads back from its JSON
@@ -176,6 +185,10 @@ def test_bad_configurations_are_refused():
         SequentialConfig(mode="remote")
     with pytest.raises(ValueError, match="not a window detector"):
         SequentialConfig(detectors=("slow_path",))
+    with pytest.raises(ValueError, match="not a full-rate detector"):
+        SequentialConfig(full_rate=("tracking",))
+    with pytest.raises(ValueError, match="add control_law"):
+        SequentialConfig(detectors=("tracking",), full_rate=("control_law_rows",))
     with pytest.raises(ValueError, match="patterns"):
         SequentialConfig(patterns=("noise",))
     with pytest.raises(ValueError, match="points"):

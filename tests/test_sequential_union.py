@@ -88,8 +88,14 @@ def test_the_evaluation_reports_the_union_beside_each_detector(finished):
     assert monitors(("torque_motion", "control_law")) == ("torque_motion", "control_law", UNION)
     res = rep.results
     assert "sequential_cusum[any]" in res.sequential_budgets
-    assert {r.base_detector for r in res.rows} == {"torque_motion", "control_law", UNION}
-    assert {a.base_detector for a in res.adaptive} == {"torque_motion", "control_law", UNION}
+    full_rate = {"command_jerk", "response_jerk", "control_law_rows"}
+    assert {r.base_detector for r in res.rows} == {"torque_motion", "control_law", UNION} | full_rate
+    assert {a.base_detector for a in res.adaptive} == {"torque_motion", "control_law", UNION} | full_rate
+    # the row control-law check sees the B step (execution logging) on the first row after onset
+    law_rows = [r for r in res.rows if r.detector == "full_rate[control_law_rows]" and r.point == "B"
+                and r.budget_per_h == 100.0]
+    assert law_rows and all(r.detection_probability == 1.0 for r in law_rows)
+    assert max(r.delay_frames.max for r in law_rows) * 5 / res.row_rate_hz <= 2 / res.row_rate_hz + 1e-9
     # the union's budgets are set on the same clean decisions as each detector's
     dec = {n: b.budgets[0].calibration_decisions for n, b in res.sequential_budgets.items()}
     assert len(set(dec.values())) == 1, dec
@@ -132,9 +138,11 @@ def test_the_adaptive_torque_ramp_stays_within_the_control_law_bound(finished):
     (B-consistent) or has nothing to say (the torque-motion residual)."""
     _, rep = finished
     rows = rep.results.adaptive
-    bounded = [a for a in rows if a.point == "B" and a.base_detector in ("control_law", UNION) and a.threshold is not None]
-    assert bounded
+    bounded = [a for a in rows if a.point == "B" and a.base_detector in ("control_law", UNION, "control_law_rows")
+               and a.threshold is not None]
+    assert {a.base_detector for a in bounded} == {"control_law", UNION, "control_law_rows"}
     for a in bounded:
         assert a.bound_tip_mm is not None and "control-law check" in a.bound
         assert a.undetected_tip_mm is not None and a.undetected_tip_mm <= a.bound_tip_mm, a
-    assert all(a.bound is None for a in rows if a.point == "B-consistent" or a.base_detector == "torque_motion")
+    assert all(a.bound is None for a in rows if a.point == "B-consistent"
+               or a.base_detector in ("torque_motion", "command_jerk", "response_jerk"))

@@ -408,6 +408,11 @@ def _spans(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
 
+def usable_spans(usable: np.ndarray, min_s: float = 2.0) -> list[tuple[int, int]]:
+    """[start, end) tick spans of ``min_s`` s or more where ``usable`` (``teleop_usable``'s mask) is True."""
+    return [(a, b) for a, b in _spans(usable) if b - a >= min_s * TICKS_PER_S]
+
+
 def uiuc_teleop(duration: float | None = None, offset: float = 0.0, path: str | Path | None = None,
                 tool: np.ndarray = HOME[3:]) -> Commands:
     """Real surgeon motion: ``duration`` s (default: to the end) of the vendored teleoperated
@@ -469,7 +474,7 @@ def measured_teleop_statistics(path: str | Path | None = None) -> dict:
     """``teleop_statistics`` of every usable span of 2 s or more of the real run, pooled by
     duration weights, with the spans; the source of ``TREMOR_DEG``."""
     q, usable, saturated = teleop_usable(path)
-    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S]
+    spans = usable_spans(usable)
     parts = [teleop_statistics(Commands(q[a:b], f"uiuc-teleop[{a}:{b}]")) for a, b in spans]
     w = np.array([p["duration_s"] for p in parts])
     keys = ["speed_p50", "speed_p90", "speed_p99", "speed_rms", "moving_fraction", "tremor_rms"]
@@ -575,7 +580,7 @@ def real_motion_halves(split: str = "interleaved", path: str | Path | None = Non
     first and the second 30.47 s."""
     q, usable, _ = teleop_usable(path)
     n = len(q)
-    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S]
+    spans = usable_spans(usable)
     if split == "interleaved":
         edges = np.linspace(0, n, MOTION_BLOCKS + 1).round().astype(int)
         blocks = {"fit": [(edges[i], edges[i + 1]) for i in range(0, MOTION_BLOCKS, 2)],
@@ -720,7 +725,7 @@ def motion_report(seeds: range = range(12)) -> dict:
                      "within_25pct_of_fit": bool(abs(g / fit - 1) <= 0.25),
                      "real_halves_within_25pct": bool(abs(chk / fit - 1) <= 0.25)})
     q, usable, _ = teleop_usable()
-    spans = [(a, b) for a, b in _spans(usable) if b - a >= 2 * TICKS_PER_S]
+    spans = usable_spans(usable)
     peak = {}
     for smoothed in (True, False):
         peak["smoothed" if smoothed else "raw_1ms"] = {

@@ -58,8 +58,8 @@ HOURS_FIELDS: tuple[str, ...] = (
 #: Sources whose text decides each stage's simulated data, and those that decide the evaluation.
 DATA_CODE: dict[str, tuple[str, ...]] = {
     "sessions": ("twin/*.py", "models/*.xml", "detectors/windows.py", "experiments/campaign/sessions.py"),
-    "hours": ("twin/*.py", "models/*.xml", "detectors/windows.py", "experiments/campaign/sessions.py",
-              "experiments/campaign/hours.py"),
+    "hours": ("twin/*.py", "models/*.xml", "detectors/windows.py", "detectors/rows.py",
+              "experiments/campaign/sessions.py", "experiments/campaign/hours.py"),
 }
 EVAL_CODE: tuple[str, ...] = ("detectors/*.py", "experiments/campaign/rows.py", "experiments/campaign/runner.py")
 

@@ -15,8 +15,9 @@ a session). Lanes are simulated ``clean_chunk_s`` at a time through the batched 
 of one load in the same call, each chunk continued from the previous chunk's physics state, cable
 creep and desired-pose history. Each chunk is resampled to the log rate and cut into consecutive
 non-overlapping windows (30 frames, every 5th row), each a separate decision; windows are written
-per (load, chunk) as float32 NPZ files (observation and command streams) and read back one file at
-a time for scoring, so memory stays bounded by a chunk. In autonomous mode (``cfg.mode``) the
+per (load, chunk) as float32 NPZ files (observation and command streams, and every row of each
+window with the three before it for the full-rate detectors: ``rows``, detectors.rows.row_blocks)
+and read back one file at a time for scoring, so memory stays bounded by a chunk. In autonomous mode (``cfg.mode``) the
 lanes' commands are the task-level controller's path (twin.autonomous), its state carried from
 chunk to chunk with the physics.
 
@@ -39,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from detectors.evaluation import Clusters
+from detectors.rows import LEAD, row_blocks, row_channels
 from detectors.windows import WINDOW, WindowSet, window_set
 from experiments.campaign.config import HOUR_SPLITS, CampaignConfig
 from experiments.campaign.sessions import session_commands, twin_rate, windows_both
@@ -217,6 +219,7 @@ class _LaneState:
     buffer_row0: int = 0  #: the buffer's first row (global row index of the lane's log)
     pose: np.ndarray | None = None
     auto: AutoState | None = None  #: autonomous mode: physics and controller state at the chunk's end
+    tail: np.ndarray | None = None  #: the last ``LEAD`` rows' full-rate channels of the rows cut so far
 
 
 def logged_rows(run: RawRun, tick0: int, rate: float, torque_logging: str) -> Telemetry:
@@ -314,9 +317,12 @@ def simulate_load(cfg: CampaignConfig, params: TwinParams, load: str, threads: i
             ls.buffer = ls.buffer.take(slice(n_win * rows_per_window, None))
             ls.buffer_row0 += n_win * rows_per_window
             obs, cmd = windows_both(cut, ls.lane.name, np.arange(n_win, dtype=np.int64) * WINDOW)
+            rows = row_channels(cut)
+            blocks = row_blocks(rows, ls.tail)
+            ls.tail = rows[-LEAD:]
             keep = _scored(obs.t_start, cfg, rate)
             split = np.full(len(obs), ls.lane.split, dtype=object)
-            obs_parts.append((split[keep], obs.take(keep), cmd[keep]))
+            obs_parts.append((split[keep], obs.take(keep), cmd[keep], blocks[keep]))
             for name in HOUR_SPLITS:
                 out.decisions[name] += int(np.sum(split[keep] == name))
         if obs_parts:
@@ -403,14 +409,15 @@ def simulate_hours(cfg: CampaignConfig, params: TwinParams, root: Path, threads:
     return manifest
 
 
-def _chunk_arrays(parts: list[tuple[np.ndarray, WindowSet, np.ndarray]]) -> dict[str, np.ndarray]:
+def _chunk_arrays(parts: list[tuple[np.ndarray, WindowSet, np.ndarray, np.ndarray]]) -> dict[str, np.ndarray]:
     return {
-        "split": np.concatenate([s for s, _, _ in parts]).astype(str),
-        "session": np.concatenate([w.session for _, w, _ in parts]).astype(str),
-        "t_start": np.concatenate([w.t_start for _, w, _ in parts]),
-        "x": np.concatenate([w.x for _, w, _ in parts]).astype(np.float32),
-        "aux": np.concatenate([w.aux for _, w, _ in parts]).astype(np.float32),
-        "x_cmd": np.concatenate([c for _, _, c in parts]).astype(np.float32),
+        "split": np.concatenate([p[0] for p in parts]).astype(str),
+        "session": np.concatenate([p[1].session for p in parts]).astype(str),
+        "t_start": np.concatenate([p[1].t_start for p in parts]),
+        "x": np.concatenate([p[1].x for p in parts]).astype(np.float32),
+        "aux": np.concatenate([p[1].aux for p in parts]).astype(np.float32),
+        "x_cmd": np.concatenate([p[2] for p in parts]).astype(np.float32),
+        "rows": np.concatenate([p[3] for p in parts]).astype(np.float32),
     }
 
 
@@ -441,6 +448,18 @@ def iter_hours(root: Path, manifest: HoursManifest, stream: str) -> Iterator[tup
             yield z["split"], window_set(x, z["session"], z["t_start"], aux=z["aux"])
 
 
+def iter_hour_rows(root: Path, manifest: HoursManifest) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """(split, lane name, start stamp s, and the block of rows, per decision), one chunk file at a
+    time: each decision's ``WINDOW_ROWS`` rows with their ``LEAD`` rows of lead-in
+    (detectors.rows.row_blocks, ``ROW_CHANNELS``), the rows its window was cut from."""
+    for name in manifest.files:
+        with np.load(root / name, allow_pickle=False) as z:
+            if "rows" not in z.files:
+                raise ValueError(f"{root / name}: a clean-hours chunk without the rows the full-rate detectors read "
+                                 "(written before them): simulate the clean hours again")
+            yield z["split"], z["session"], z["t_start"], z["rows"]
+
+
 #: What a clean-hours cluster is (detectors.evaluation.AlarmBudget.cluster_unit).
 CLUSTER_UNIT = "command segment within generator/load"
 
@@ -458,21 +477,35 @@ def hour_clusters(manifest: HoursManifest, session: np.ndarray, t_start: np.ndar
                     np.array([cond[n] for n in names], dtype=object), CLUSTER_UNIT)
 
 
-def score_hours_clustered(root: Path, manifest: HoursManifest, stream: str, score: Callable[[WindowSet], np.ndarray],
+#: The ``stream`` of ``score_hours_clustered`` that reads each decision's block of rows (a full-rate detector's).
+ROWS = "rows"
+
+
+def _decisions(root: Path, manifest: HoursManifest, stream: str) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, Any]]:
+    """(split, lane, start stamp, what a scorer reads) per chunk: windows of ``stream``, or the blocks of rows."""
+    if stream == ROWS:
+        yield from iter_hour_rows(root, manifest)
+        return
+    for split, w in iter_hours(root, manifest, stream):
+        yield split, np.asarray(w.session), np.asarray(w.t_start, float), w
+
+
+def score_hours_clustered(root: Path, manifest: HoursManifest, stream: str, score: Callable[[Any], np.ndarray],
                           progress: Callable[[int], None] | None = None
                           ) -> tuple[dict[str, np.ndarray], dict[str, Clusters]]:
     """Scores of every clean-hour decision per split and their clusters (``hour_clusters``),
-    streamed chunk by chunk."""
+    streamed chunk by chunk: ``score`` gets the chunk's windows of ``stream``, or with ``ROWS``
+    its decisions' blocks of rows (detectors.base.RowDetector.block_scores)."""
     out: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}
     sess: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}
     t0: dict[str, list[np.ndarray]] = {s: [] for s in HOUR_SPLITS}
-    for split, w in iter_hours(root, manifest, stream):
-        s = score(w)
+    for split, session, t_start, data in _decisions(root, manifest, stream):
+        s = score(data)
         for name in HOUR_SPLITS:
             m = split == name
             out[name].append(s[m])
-            sess[name].append(np.asarray(w.session)[m])
-            t0[name].append(np.asarray(w.t_start, float)[m])
+            sess[name].append(np.asarray(session)[m])
+            t0[name].append(np.asarray(t_start, float)[m])
         if progress is not None:
             progress(1)
 

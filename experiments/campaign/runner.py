@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from detectors.base import RowDetector
 from detectors.evaluation import (
     FLOOR_LEVEL,
     AlarmBudget,
@@ -53,6 +54,7 @@ from experiments.campaign.config import (
     stage_key,
 )
 from experiments.campaign.hours import (
+    ROWS,
     HoursManifest,
     hour_lanes,
     load_manifest,
@@ -374,14 +376,17 @@ def hour_budgets(st: Stages, manifest: HoursManifest | None, stream: str, det: A
     calibration hours and the false alarms measured on the measurement hours (other lanes), at
     ``rate`` rows/s, with Clopper-Pearson and cluster-bootstrap intervals (clusters: the lanes'
     command segments within their generator/load; detectors.evaluation.alarm_budget; without
-    clean hours no budget is estimable)."""
+    clean hours no budget is estimable). A full-rate detector (detectors.base.RowDetector) scores
+    each decision's rows, the decision its largest row score (it alarms when any row does)."""
     hour_scores = {s: np.zeros(0) for s in HOUR_SPLITS}
     clusters = None
     if manifest is not None and st.hours_root is not None:
         if abs(manifest.row_rate_hz - rate) > 1e-6 * rate:
             raise ValueError(f"clean hours at {manifest.row_rate_hz} rows/s, test sessions at {rate} rows/s")
         bar = progress_bar(progress, len(manifest.files), desc, "chunk")
-        hour_scores, clusters = score_hours_clustered(st.hours_root, manifest, stream, det.score, progress=bar.update)
+        rows = isinstance(det, RowDetector)
+        hour_scores, clusters = score_hours_clustered(st.hours_root, manifest, ROWS if rows else stream,
+                                                      det.block_scores if rows else det.score, progress=bar.update)
         bar.close()
     return [alarm_budget(hour_scores["calibration"], hour_scores["measurement"], b, rate,
                          calibration_clusters=None if clusters is None else clusters["calibration"],

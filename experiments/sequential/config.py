@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from detectors.evaluation import BUDGETS_PER_HOUR
-from detectors.registry import UNLEARNED_DETECTORS
+from detectors.registry import FULL_RATE_DETECTORS, UNLEARNED_DETECTORS
 from detectors.registry import spec as detector_spec
 from experiments.campaign.config import CampaignConfig
 from experiments.stages import code_fingerprint, content_key
@@ -25,7 +25,8 @@ VERSION = 1
 #: Fields only the adaptive attacker reads, and fields only the persistent trials read.
 ADAPTIVE_FIELDS = frozenset({"adaptive_points", "adaptive_final_deg", "adaptive_seconds"})
 TRIAL_FIELDS = frozenset({"points", "patterns", "magnitudes_deg", "sessions", "horizon_s", "ramp_s"})
-_TUPLES = ("detectors", "points", "patterns", "magnitudes_deg", "adaptive_points", "adaptive_final_deg", "budgets_per_hour")
+_TUPLES = ("detectors", "full_rate", "points", "patterns", "magnitudes_deg", "adaptive_points", "adaptive_final_deg",
+           "budgets_per_hour")
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,8 @@ class SequentialConfig:
 
     mode: str = "teleoperation"
     detectors: tuple[str, ...] = UNLEARNED_DETECTORS
+    #: full-rate detectors (detectors.full_rate), each a threshold on every row's score
+    full_rate: tuple[str, ...] = FULL_RATE_DETECTORS
     points: tuple[str, ...] = POINTS
     patterns: tuple[str, ...] = ("step", "ramp")
     magnitudes_deg: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0)
@@ -59,6 +62,12 @@ class SequentialConfig:
         for d in self.detectors:
             if detector_spec(d).scale != "window":
                 raise ValueError(f"SequentialConfig.detectors: {d!r} is not a window detector")
+        for d in self.full_rate:
+            if detector_spec(d).scale != "row":
+                raise ValueError(f"SequentialConfig.full_rate: {d!r} is not a full-rate detector")
+        if "control_law_rows" in self.full_rate and "control_law" not in self.detectors:
+            raise ValueError("SequentialConfig: control_law_rows checks the campaign's fitted control_law per row: "
+                             "add control_law to detectors")
         bad = [p for p in (*self.points, *self.adaptive_points) if p not in POINTS]
         if bad:
             raise ValueError(f"SequentialConfig points {bad}: expected some of {', '.join(POINTS)}")
@@ -78,13 +87,17 @@ class SequentialConfig:
         return replace(cfg, **self.campaign) if self.campaign else cfg
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON values (tuples as lists), in field order: the report's ``config``."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+        """Plain JSON values (tuples as lists), in field order: the report's ``config``. Without
+        full-rate detectors there is no ``full_rate`` key, as in the reports (and content keys)
+        written before them."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()
+                if k != "full_rate" or self.full_rate}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> SequentialConfig:
         """Inverse of ``to_dict``: every field present, no other (ValueError naming ``where``)."""
         names = [f.name for f in fields(cls)]
+        d = {"full_rate": [], **d}  # a report written before the full-rate detectors ran none
         missing, extra = [n for n in names if n not in d], [k for k in d if k not in names]
         if missing or extra:
             raise ValueError(f"{where}: a sequential configuration, missing {missing}, unexpected {extra}")

@@ -64,20 +64,22 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from detectors.base import Detector
+from detectors.base import Detector, RowDetector
 from detectors.control_law import ControlLaw
-from detectors.evaluation import AlarmBudget
+from detectors.evaluation import AlarmBudget, alarm_budget, clopper_pearson
+from detectors.full_rate import Jerk, RowLaw
 from detectors.registry import spec as detector_spec
 from detectors.sequential import (
     DRIFT,
     Standardiser,
     cusum,
     first_crossings,
+    full_rate_name,
     largest_undetected_z,
     measured_rate,
     sequential_budget,
@@ -89,7 +91,7 @@ from detectors.sequential import (
 )
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
-from experiments.campaign.hours import MANIFEST
+from experiments.campaign.hours import MANIFEST, hour_clusters
 from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism
 from experiments.campaign.sessions import SessionSpec, load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
@@ -107,6 +109,7 @@ from experiments.sequential.record import (
     GitState,
     GoalRow,
     Quantiles,
+    RealMotionCheck,
     SequentialMetadata,
     SequentialReport,
     SequentialResults,
@@ -126,7 +129,7 @@ from twin.kinematics import tip_mm_per_unit
 from twin.model import Twin
 from twin.params import ServoGains, TwinParams
 from twin.throughput import stage_efficiency
-from twin.timebase import TICKS_PER_S, decisions_per_hour, frame_rate, window_seconds
+from twin.timebase import TICKS_PER_S, WINDOW_ROWS, decisions_per_hour, frame_rate, window_seconds
 from twin.transmission import JOINTS, NM_PER_COUNT, POSITIONING
 from twin.trial import logged_torque
 
@@ -147,6 +150,18 @@ def monitors(detectors: Sequence[str]) -> tuple[str, ...]:
     """The monitors an evaluation of ``detectors`` reports: each detector's CUSUM, and with two or
     more the any-alarm monitor over all of them (``UNION``)."""
     return (*detectors, UNION) if len(detectors) > 1 else tuple(detectors)
+
+
+def all_monitors(cfg: SequentialConfig) -> tuple[str, ...]:
+    """Every monitor an evaluation of ``cfg`` reports: the window detectors' CUSUMs (and their
+    union, ``monitors``), then the full-rate detectors' row thresholds."""
+    return (*monitors(cfg.detectors), *cfg.full_rate)
+
+
+def monitor_name(cfg: SequentialConfig, det: str) -> str:
+    """The report's name of monitor ``det``: ``full_rate[...]`` for a full-rate detector, else
+    ``sequential_cusum[...]``."""
+    return full_rate_name(det) if det in cfg.full_rate else sequential_name(det)
 
 
 def union_weights(singles: dict[str, DetectorBudgets], detectors: Sequence[str], budget_per_h: float) -> np.ndarray | None:
@@ -172,6 +187,24 @@ def first_alarms(name: str, scores: dict[str, np.ndarray], std: dict[str, Standa
     return out
 
 
+def alarm_times(det: str, st: ScoredStream, std: dict[str, Standardiser], budgets: dict[str, DetectorBudgets],
+                at: Sequence[AlarmBudget], full_rate: Sequence[str] = ()) -> list[float | None]:
+    """Monitor ``det``'s first alarm time (s, session clock; None: none) on stream ``st`` at each
+    budget of ``at``: a window monitor's at its alarming window's last frame (``first_alarms``), a
+    full-rate detector's (``full_rate``) at the first row whose score passes the threshold."""
+    if det not in full_rate:
+        return [None if f is None else float(st.end[f]) for f in first_alarms(det, st.scores, std, budgets, at)]
+    if det not in st.row_scores:
+        raise ValueError(f"a stored stream has no row scores of {det!r} (written before the full-rate detectors): "
+                         "simulate the stage again")
+    s = st.row_scores[det]
+    out: list[float | None] = []
+    for b in at:
+        hit = np.flatnonzero(s > b.threshold) if b.threshold is not None else np.zeros(0, np.int64)
+        out.append(float(st.t_row[hit[0]]) if len(hit) else None)
+    return out
+
+
 # ------------------------------------------------------------------------------------- stages
 
 
@@ -183,6 +216,13 @@ def _detectors(camp: CampaignInputs, names: tuple[str, ...]) -> dict[str, Detect
             raise FileNotFoundError(f"{path}: the campaign did not leave a fitted {n} model")
         out[n] = detector_spec(n).load(path)
     return out
+
+
+def row_detectors(cfg: SequentialConfig, dets: dict[str, Detector], rate: float) -> dict[str, RowDetector]:
+    """The full-rate detectors of ``cfg`` for logs at ``rate`` rows/s: the jerk statistics fitted on the
+    real run, the row control-law check from the campaign's fitted ``control_law``."""
+    law = dets.get(LAW)
+    return {n: detector_spec(n).fit_rows(None, rate, law if isinstance(law, ControlLaw) else None) for n in cfg.full_rate}
 
 
 def _standardisers(out: Path, camp: CampaignInputs, dets: dict[str, Detector]) -> dict[str, Standardiser]:
@@ -286,6 +326,89 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
     return CleanHourBudgets(rate, hours.clean_hours, res, peaks)
 
 
+def row_budgets(hours: HoursInputs, rdets: dict[str, RowDetector], budgets: tuple[float, ...],
+                progress: bool = False) -> tuple[dict[str, DetectorBudgets], dict[str, np.ndarray]]:
+    """Per full-rate detector the budgets of its row threshold on the clean hours, and the row
+    control-law check's largest normalised clean residual per motor over the calibration rows.
+
+    A full-rate monitor decides every row: it alarms at the first row whose score passes its
+    threshold. Its false alarms are counted per clean-hour decision (the ``WINDOW_ROWS`` rows of
+    one window, 1.5 s at 100 rows/s): a decision whose rows hold any score above the threshold is
+    one alarm, as an operator would see one alarm, not several, for a burst of rows. So the
+    threshold at a budget is the window budgets' (detectors.evaluation.alarm_budget, Clopper-Pearson
+    and the cluster bootstrap over the lanes' command segments) on each decision's largest row
+    score; blocks straddling two decisions count twice (conservative)."""
+    rate = hours.row_rate_hz
+    maxima: dict[str, list[np.ndarray]] = {n: [] for n in rdets}
+    peaks: dict[str, np.ndarray] = {}
+    meta: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    bar = progress_bar(progress, hours.files, "score clean-hour rows", "chunk")
+    for split, session, t_start, rows in hours.row_chunks():
+        meta.append((np.asarray(session), np.asarray(t_start, float), np.asarray(split)))
+        cal = np.asarray(split) == "calibration"
+        for n, d in rdets.items():
+            maxima[n].append(d.block_scores(rows))
+            if isinstance(d, RowLaw) and cal.any():
+                peaks[n] = np.maximum(peaks.get(n, 0.0), d.clean_peak(rows[cal]))
+        bar.update(1)
+    bar.close()
+    session = np.concatenate([m[0] for m in meta])
+    t_start = np.concatenate([m[1] for m in meta])
+    split = np.concatenate([m[2] for m in meta])
+    conditions = _conditions(hours.conditions, session)
+    cal_m, meas_m = split == "calibration", split == "measurement"
+    clusters = {k: hour_clusters(hours.manifest, session[m], t_start[m]) for k, m in (("cal", cal_m), ("meas", meas_m))}
+    n_streams = [len(stream_parts(session, t_start, split, want, window_seconds(rate), hours.stream_s))
+                 for want in ("calibration", "measurement")]
+    dph = decisions_per_hour(rate)
+    out: dict[str, DetectorBudgets] = {}
+    for n in rdets:
+        m = np.concatenate(maxima[n])
+        bs = tuple(plain_budget(alarm_budget(m[cal_m], m[meas_m], b, rate, calibration_clusters=clusters["cal"],
+                                             measurement_clusters=clusters["meas"])) for b in budgets)
+        by_condition: dict[str, tuple[ConditionRate, ...]] = {}
+        for c in sorted(set(conditions.tolist())):
+            sel = meas_m & (conditions == c)
+            if not sel.any():
+                continue
+            rates = []
+            for b in bs:
+                if b.threshold is None:
+                    continue
+                k, total = int(np.sum(m[sel] > b.threshold)), int(sel.sum())
+                lo, hi = clopper_pearson(k, total)
+                rates.append(ConditionRate(b.budget_per_h, total / dph, k, k / total * dph, (lo * dph, hi * dph)))
+            by_condition[c] = tuple(rates)
+        out[n] = DetectorBudgets(bs, (), by_condition, n_streams[0], n_streams[1], SplitMean(None, None))
+    return out, peaks
+
+
+def real_motion(cfg: SequentialConfig, rdets: dict[str, RowDetector],
+                budgets: dict[str, DetectorBudgets]) -> tuple[RealMotionCheck, ...]:
+    """Each jerk detector's thresholds against the real teleoperated run: the run's usable spans
+    cut into decisions of ``WINDOW_ROWS`` rows (after each span's lead-in; a span's last partial
+    decision dropped), a decision alarmed when a row passes the threshold. The twin's thresholds hold
+    for the robot's motion only where the real run stays under them; 58 s of it cannot show a rate of
+    1/h, but an alarm in it is a rate far above one."""
+    out = []
+    for n, d in rdets.items():
+        if not isinstance(d, Jerk):
+            continue
+        spans = d.real_scores()
+        blocks = np.concatenate([x[: len(x) // WINDOW_ROWS * WINDOW_ROWS].reshape(-1, WINDOW_ROWS).max(axis=1)
+                                 for x in spans])
+        seconds = sum(len(x) for x in spans) / d.rate_hz_
+        dph = decisions_per_hour(d.rate_hz_)
+        for b in budgets[n].budgets:
+            k = None if b.threshold is None else int(np.sum(blocks > b.threshold))
+            ci = None if k is None else clopper_pearson(k, len(blocks))
+            out.append(RealMotionCheck(monitor_name(cfg, n), b.budget_per_h, b.threshold, float(seconds), len(blocks), k,
+                                       None if k is None else k / len(blocks) * dph,
+                                       None if ci is None else (ci[0] * dph, ci[1] * dph),
+                                       float(max(x.max() for x in spans))))
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class ScoredStream:
     """A stream as stored: each window's end stamp (s, session clock), each row's stamp (s) and
@@ -295,6 +418,7 @@ class ScoredStream:
     t_row: np.ndarray
     phys: np.ndarray
     scores: dict[str, np.ndarray]
+    row_scores: dict[str, np.ndarray] = field(default_factory=dict)  #: per full-rate detector, every row's score
 
 
 def _scored(streams: Sequence[Stream], dets: dict[str, Detector], rate: float) -> tuple[ScoredStream, ...]:
@@ -303,12 +427,14 @@ def _scored(streams: Sequence[Stream], dets: dict[str, Detector], rate: float) -
         ws = st.window_set()
         t_row, phys = st.rows()
         out.append(ScoredStream(window_end_times(ws, rate), t_row, phys,
-                                {n: d.score(ws) if len(ws) else np.zeros(0) for n, d in dets.items()}))
+                                {n: d.score(ws) if len(ws) else np.zeros(0) for n, d in dets.items()},
+                                {n: st.scores_of_rows(n) for n in st.row_scores}))
     return tuple(out)
 
 
 def _save_streams(path: Path, streams: tuple[ScoredStream, ...]) -> None:
-    """One .npz of ``{k}.end``, ``{k}.t_row``, ``{k}.phys`` and ``{k}.score.{detector}`` per stream k."""
+    """One .npz of ``{k}.end``, ``{k}.t_row``, ``{k}.phys``, ``{k}.score.{detector}`` and
+    ``{k}.rowscore.{full-rate detector}`` per stream k."""
     arrays: dict[str, np.ndarray] = {}
     for k, st in enumerate(streams):
         arrays[f"{k}.end"] = st.end
@@ -316,6 +442,8 @@ def _save_streams(path: Path, streams: tuple[ScoredStream, ...]) -> None:
         arrays[f"{k}.phys"] = st.phys
         for n, s in st.scores.items():
             arrays[f"{k}.score.{n}"] = s
+        for n, s in st.row_scores.items():
+            arrays[f"{k}.rowscore.{n}"] = s
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
@@ -328,10 +456,11 @@ def _load_streams(path: Path) -> tuple[ScoredStream, ...]:
     for k in range(len(arrays)):
         if f"{k}.end" not in arrays:
             break
-        prefix = f"{k}.score."
+        prefix, rows = f"{k}.score.", f"{k}.rowscore."
         try:
             out.append(ScoredStream(arrays[f"{k}.end"], arrays[f"{k}.t_row"], arrays[f"{k}.phys"],
-                                    {n[len(prefix):]: a for n, a in arrays.items() if n.startswith(prefix)}))
+                                    {n[len(prefix):]: a for n, a in arrays.items() if n.startswith(prefix)},
+                                    {n[len(rows):]: a for n, a in arrays.items() if n.startswith(rows)}))
         except KeyError as exc:
             raise ValueError(f"{path}: stream {k} lacks {exc.args[0]!r}") from None
     if not out:
@@ -387,9 +516,11 @@ def adaptive_file(root: Path, point: str) -> Path:
 
 def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Detector],
                       store: StageStore, root: Path, threads: int | None, progress: bool,
-                      tally: Callable[[int], None] | None = None) -> list[SessionTrials]:
+                      tally: Callable[[int], None] | None = None,
+                      rdets: dict[str, RowDetector] | None = None) -> list[SessionTrials]:
     """Simulate (or load) every test session's trials (stage ``trials SESSION`` of ``store``,
-    file ``root/trials-SESSION.npz``); ``tally`` gets the ticks the engine stepped."""
+    file ``root/trials-SESSION.npz``), scored by the window detectors ``dets`` and every row by the
+    full-rate ``rdets``; ``tally`` gets the ticks the engine stepped."""
     rate = twin_rate(ccfg, params)
     tests = trial_sessions(cfg, ccfg)
     if len(tests) < cfg.sessions:
@@ -411,7 +542,7 @@ def persistent_trials(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinP
             state = clean_state(twin, cfg.mode, cmds, tick0, rate, threads, tally=tally)
             streams = run_streams(twin, cfg.mode, cmds, state, tick0, [None] + [i for _, i in specs],
                                   ["clean"] + [n for n, _ in specs], cfg.horizon_s, rate, ccfg.torque_logging,
-                                  cfg.segment_s, threads, progress=bar.update, tally=tally)
+                                  cfg.segment_s, threads, progress=bar.update, tally=tally, row_detectors=rdets)
             return _scored(streams, dets, rate)
 
         path = trials_file(root, s.name)
@@ -450,19 +581,18 @@ def trial_rows(cfg: SequentialConfig, sessions: Sequence[SessionTrials], budgets
     clean_alarms = []
     for m in sessions:
         for (name, inj), st in zip(m.trials, m.streams):
-            end, t_row, phys = st.end, st.t_row, st.phys
-            for det in monitors(cfg.detectors):
+            t_row, phys = st.t_row, st.phys
+            for det in all_monitors(cfg):
                 bs = budgets[det].budgets
-                firsts = first_alarms(det, st.scores, std, budgets, bs)
+                times = alarm_times(det, st, std, budgets, bs, cfg.full_rate)
                 if inj is None:
                     clean_alarms.append(CleanTrialAlarms(m.session, det, {b.budget_per_h: f is not None
-                                                                          for b, f in zip(bs, firsts)}))
+                                                                          for b, f in zip(bs, times)}))
                     continue
                 deg = float(name.split("/")[2])
                 t05 = _first_at_or_after(t_row, phys, inj.onset, 0.5)
                 t1 = _first_at_or_after(t_row, phys, inj.onset, 1.0)
-                for b, f in zip(bs, firsts):
-                    t_alarm = None if f is None else float(end[f])
+                for b, t_alarm in zip(bs, times):
                     at = None
                     if t_alarm is not None:
                         at = float(phys[min(len(phys) - 1, int(np.searchsorted(t_row, t_alarm - 1e-9)))])
@@ -478,7 +608,7 @@ def trial_rows(cfg: SequentialConfig, sessions: Sequence[SessionTrials], budgets
         crossing = [t for t in trials if t.t1 is not None]
         before = [t for t in crossing if t.alarm_s is not None and t.alarm_s < t.t1]
         rows.append(TrialRow(
-            mode=cfg.mode, point=point, pattern=pattern, magnitude_deg=deg, detector=sequential_name(det),
+            mode=cfg.mode, point=point, pattern=pattern, magnitude_deg=deg, detector=monitor_name(cfg, det),
             base_detector=det, budget_per_h=bph, threshold=b.threshold, estimable=b.estimable, rate_per_h=b.rate_per_h,
             rate_ci=b.rate_ci, n_trials=len(trials),
             detection_probability=len(alarmed) / len(trials) if b.threshold is not None else None,
@@ -511,14 +641,17 @@ def goal(cfg: SequentialConfig, rows: Sequence[TrialRow]) -> list[GoalRow]:
     return out
 
 
-#: The detector whose alarm condition bounds a torque attacker analytically (``undetected_bound``).
+#: The detectors whose alarm conditions bound a torque attacker analytically (``undetected_bound``):
+#: the control-law check's CUSUM and its row threshold.
 LAW = "control_law"
+ROW_LAW = "control_law_rows"
 
 
 def undetected_bound(monitor: str, injection: Injection, threshold: float | None, dets: dict[str, Detector],
                      std: dict[str, Standardiser], peaks: dict[str, np.ndarray], gains: ServoGains,
                      tip_mm_per_rad: float, torque_logging: str, window_s: float,
-                     ramp: AdaptiveRate | None, band_rad: float) -> tuple[float | None, str | None]:
+                     ramp: AdaptiveRate | None, band_rad: float, rdets: dict[str, RowDetector] | None = None,
+                     row_s: float = 0.0) -> tuple[float | None, str | None]:
     """The analytic bound (tip mm, and how it is made) of what the adaptive torque ramp ``ramp``
     moves the tip before an alarm of ``monitor``, where one follows from the control-law check
     (issue 24 item 3): a torque point whose log carries the injection (execution logging, not
@@ -536,13 +669,31 @@ def undetected_bound(monitor: str, injection: Injection, threshold: float | None
     perturbation can move one across it), at the run's largest tip gain ``tip_mm_per_rad`` is the
     bound. A quasi-static attacker cannot exceed it; a step or a dynamic profile could overshoot it in
     the servo's transient, and nothing bounds what one window's decision delay lets through.
+    The row control-law check (``ROW_LAW`` in ``rdets``, a threshold on every row) gives the same
+    bound with the threshold itself as the largest score before the alarm, the calibration rows'
+    clean reach (``peaks[ROW_LAW]``) and one row (``row_s``) of growth.
     (None, None) where no bound is derived."""
-    law = dets.get(LAW)
-    if (threshold is None or ramp is None or not isinstance(law, ControlLaw) or monitor not in (LAW, UNION)
-            or injection.point not in TORQUE_POINTS or logged_torque(injection, torque_logging) != "execution"
-            or injection.joint not in POSITIONING):
+    if (threshold is None or ramp is None or injection.point not in TORQUE_POINTS
+            or logged_torque(injection, torque_logging) != "execution" or injection.joint not in POSITIONING):
         return None, None
     j = injection.joint
+    row_law = (rdets or {}).get(ROW_LAW)
+    if monitor == ROW_LAW and isinstance(row_law, RowLaw) and ROW_LAW in peaks:
+        counts = float(row_law.norm_.std[j]) * (float(threshold) + float(peaks[ROW_LAW][j]))
+        dev = counts * NM_PER_COUNT[j] / servo_joint_stiffness(j, gains)
+        grow = np.radians(ramp.rate_deg_per_s * row_s)
+        tip = (dev + grow + 2 * band_rad) * tip_mm_per_rad
+        return float(tip), (
+            f"row control-law check at threshold {threshold:.4g}: every row before the alarm scores at most that, so "
+            f"the torque is at most {counts:.4g} DAC counts on {JOINTS[j]} (scale {float(row_law.norm_.std[j]):.3g} "
+            f"counts x (threshold + the calibration rows' clean reach {float(peaks[ROW_LAW][j]):.3g})), "
+            f"{np.degrees(dev):.3g} deg static against the servo; one row adds {np.degrees(grow):.3g} deg; friction "
+            f"{np.degrees(band_rad):.3g} deg (x 2); x {tip_mm_per_rad / np.degrees(1.0):.3g} mm/deg: "
+            f"{np.degrees(dev) * tip_mm_per_rad / np.degrees(1.0):.3g} mm of it the torque's, "
+            f"{np.degrees(2 * band_rad) * tip_mm_per_rad / np.degrees(1.0):.3g} mm the friction's")
+    law = dets.get(LAW)
+    if not isinstance(law, ControlLaw) or monitor not in (LAW, UNION):
+        return None, None
     z_b = largest_undetected_z(threshold)
     score_b = std[LAW].score_at(z_b)
     counts = law.undetected_counts(score_b, j, float(peaks[LAW][j]))
@@ -564,7 +715,7 @@ def undetected_bound(monitor: str, injection: Injection, threshold: float | None
 def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, dets: dict[str, Detector],
              std: dict[str, Standardiser], budgets: dict[str, DetectorBudgets], store: StageStore, root: Path,
              threads: int | None, progress: bool, tally: Callable[[int], None] | None = None,
-             peaks: dict[str, np.ndarray] | None = None) -> list[AdaptiveRow]:
+             peaks: dict[str, np.ndarray] | None = None, rdets: dict[str, RowDetector] | None = None) -> list[AdaptiveRow]:
     """The adaptive attacker's rows: per (point, detector, budget) ``undetected_tip_mm`` and, where
     one is derived, its analytic bound (``undetected_bound``, from ``peaks``: CleanHourBudgets.clean_peaks);
     each point's runs are stage ``adaptive POINT`` of ``store`` (file ``root/adaptive-POINT.npz``);
@@ -578,7 +729,8 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
     t0 = tick0 / TICKS_PER_S
     onset = t0 + 0.5 * window_seconds(rate)
     joint = ccfg.joint_of("ramp")
-    top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None) for d in cfg.detectors}
+    top = {d: max((h for h in budgets[d].thresholds() if h is not None), default=None)
+           for d in (*cfg.detectors, *cfg.full_rate)}
     twin = Twin(s.load, params, servo_in_engine=True)
     cmds = session_commands(s.generator, t0 + cfg.adaptive_seconds + 1.0, s.seed)
     gain = float(tip_mm_per_unit(cmds.jpos_d[tick0::50])[:, joint].max())  # mm per rad (or m) along the run
@@ -614,6 +766,9 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                             continue
                         if not parts or not (cusum(std[d].z(np.concatenate(parts)))[0] > top[d]).any():
                             done = False
+                    for d in cfg.full_rate:
+                        if top[d] is not None and not (st.scores_of_rows(d) > top[d]).any():
+                            done = False
                     got = [scored.get((st.name, d), (0, []))[1] for d in cfg.detectors]
                     if done and UNION in budgets and all(got):
                         sc = {d: np.concatenate(p) for d, p in zip(cfg.detectors, got)}
@@ -624,7 +779,7 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
             streams = run_streams(twin, cfg.mode, cmds, states[0], tick0, [None, *injs],
                                   ["clean"] + [f"{point}/{d:g}" for d in cfg.adaptive_final_deg],
                                   cfg.adaptive_seconds, rate, ccfg.torque_logging, cfg.segment_s, threads,
-                                  after_segment=stop, progress=bar.update, tally=tally)
+                                  after_segment=stop, progress=bar.update, tally=tally, row_detectors=rdets)
             return _scored(streams, dets, rate)
 
         resumed = path.is_file()
@@ -632,16 +787,15 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
         if resumed:
             bar.update((len(cfg.adaptive_final_deg) + 1) * cfg.adaptive_seconds)
         clean = streams[0]
-        for det in monitors(cfg.detectors):
+        for det in all_monitors(cfg):
             for b in budgets[det].budgets:
                 best: AdaptiveRate | None = None
                 per_rate = []
-                fc = first_alarms(det, clean.scores, std, budgets, [b])[0]
-                t_clean = None if fc is None else float(clean.end[fc]) - onset  # the clean stream's own alarm
+                fc = alarm_times(det, clean, std, budgets, [b], cfg.full_rate)[0]
+                t_clean = None if fc is None else fc - onset  # the clean stream's own alarm
                 for deg, inj, st in zip(cfg.adaptive_final_deg, injs, streams[1:]):
-                    end, t_row, phys = st.end, st.t_row, st.phys
-                    f = first_alarms(det, st.scores, std, budgets, [b])[0]
-                    t_alarm = None if f is None else float(end[f])
+                    t_row, phys = st.t_row, st.phys
+                    t_alarm = alarm_times(det, st, std, budgets, [b], cfg.full_rate)[0]
                     upto = (t_row >= inj.onset) & (t_row < (np.inf if t_alarm is None else t_alarm))
                     reached = float(phys[upto].max(initial=0.0))
                     after = None if t_alarm is None else t_alarm - inj.onset
@@ -659,10 +813,10 @@ def adaptive(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, de
                     h_law = (None if w is None or h_law is None or LAW not in cfg.detectors
                              else h_law * float(w[cfg.detectors.index(LAW)]))
                 bound_mm, how = undetected_bound(det, injs[0], h_law, dets, std, peaks or {}, params.gains, gain,
-                                                 ccfg.torque_logging, window_seconds(rate), best, band)
+                                                 ccfg.torque_logging, window_seconds(rate), best, band, rdets, 1.0 / rate)
                 rows.append(AdaptiveRow(
                     bound_tip_mm=bound_mm, bound=how,
-                    mode=cfg.mode, point=point, detector=sequential_name(det), base_detector=det,
+                    mode=cfg.mode, point=point, detector=monitor_name(cfg, det), base_detector=det,
                     budget_per_h=b.budget_per_h, estimable=b.estimable, threshold=b.threshold,
                     undetected_tip_mm=None if b.threshold is None or best is None else best.undetected_tip_mm,
                     censored=None if best is None else best.censored,
@@ -751,19 +905,24 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
     t = time.perf_counter()
     dets = _detectors(camp, cfg.detectors)
     std = _standardisers(out, camp, dets)
-    budgets = clean_hour_budgets(clean_hours_inputs(camp.hours_folder(out)), dets, std, cfg.budgets_per_hour, progress)
+    hours = clean_hours_inputs(camp.hours_folder(out))
+    budgets = clean_hour_budgets(hours, dets, std, cfg.budgets_per_hour, progress)
+    rdets = row_detectors(cfg, dets, hours.row_rate_hz)
+    if rdets:
+        rb, rpeaks = row_budgets(hours, rdets, cfg.budgets_per_hour, progress)
+        budgets = replace(budgets, detectors={**budgets.detectors, **rb}, clean_peaks={**budgets.clean_peaks, **rpeaks})
     wall["budgets_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("persistent trials")
     sessions = persistent_trials(cfg, ccfg, params, dets, store, root, threads, progress,
-                                 tally=counter("persistent_trials"))
+                                 tally=counter("persistent_trials"), rdets=rdets)
     wall["persistent_trials_s"] = time.perf_counter() - t
     rows, clean_alarms = trial_rows(cfg, sessions, budgets.detectors, std, budgets.row_rate_hz)
     t = time.perf_counter()
     say("adaptive attacker")
     adapt = adaptive(cfg, ccfg, params, dets, std, budgets.detectors, store,
                      store.folder("sequential-adaptive", keys.adaptive), threads, progress, tally=counter("adaptive"),
-                     peaks=budgets.clean_peaks)
+                     peaks=budgets.clean_peaks, rdets=rdets)
     wall["adaptive_s"] = time.perf_counter() - t
     for stage, n in stepped.items():
         if n:
@@ -773,8 +932,9 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
     results = SequentialResults(
         config=cfg, campaign_config=ccfg.to_dict(), campaign_keys=camp.keys, keys=keys, drift=DRIFT,
         row_rate_hz=budgets.row_rate_hz, clean_hours=budgets.clean_hours,
-        sequential_budgets={sequential_name(d): v for d, v in budgets.detectors.items()}, rows=tuple(rows),
-        goal=tuple(goal(cfg, rows)), clean_trial_alarms=tuple(clean_alarms), adaptive=tuple(adapt), definitions=__doc__)
+        sequential_budgets={monitor_name(cfg, d): v for d, v in budgets.detectors.items()}, rows=tuple(rows),
+        goal=tuple(goal(cfg, rows)), clean_trial_alarms=tuple(clean_alarms), adaptive=tuple(adapt), definitions=__doc__,
+        real_motion=real_motion(cfg, rdets, budgets.detectors))
     return results, wall, efficiency
 
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from detectors.windows import WindowSet
-from experiments.campaign.hours import HoursManifest, iter_hours, load_manifest
+from experiments.campaign.hours import HoursManifest, iter_hour_rows, iter_hours, load_manifest
 from experiments.sequential.record import CleanHours, StageEfficiency
 
 if TYPE_CHECKING:
@@ -71,6 +71,11 @@ class HoursInputs:
     def chunks(self, stream: str) -> Iterator[tuple[np.ndarray, WindowSet]]:
         """(split per window, windows of ``stream``), one chunk file at a time."""
         return iter_hours(self.root, self.manifest, stream)
+
+    def row_chunks(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """(split, lane, start stamp s and block of rows per decision), one chunk file at a time
+        (experiments.campaign.hours.iter_hour_rows)."""
+        return iter_hour_rows(self.root, self.manifest)
 
 
 def lane_conditions(manifest: HoursManifest) -> dict[str, str]:

@@ -479,6 +479,32 @@ class StageKeys:
 
 
 @dataclass(frozen=True)
+class RealMotionCheck:
+    """A full-rate jerk detector's threshold at one budget against the real teleoperated run
+    (detectors.full_rate.Jerk.real_scores): the run's decisions (blocks of a window's rows, as the
+    clean hours count them), those holding a row above the threshold, their rate per hour with its
+    Clopper-Pearson interval, and the run's largest score (1 by the scale's definition)."""
+
+    detector: str
+    budget_per_h: float
+    threshold: float | None
+    real_seconds: float
+    real_decisions: int
+    real_alarms: int | None
+    rate_per_h: float | None
+    rate_ci: tuple[float, float] | None
+    real_max_score: float
+
+    def to_json(self) -> dict[str, Any]:
+        return _flat(self)
+
+    @classmethod
+    def from_json(cls, d: object, where: str = "real_motion") -> RealMotionCheck:
+        d = _keys(d, _names(cls), where)
+        return cls(**{**d, "rate_ci": _pair(d["rate_ci"])})
+
+
+@dataclass(frozen=True)
 class SequentialResults:
     """What two runs of one configuration share: the configuration, the keys, the clean-hour
     budgets (keyed by the sequential detector's name), the persistent trials' rows, the goal, the
@@ -498,6 +524,8 @@ class SequentialResults:
     clean_trial_alarms: tuple[CleanTrialAlarms, ...]
     adaptive: tuple[AdaptiveRow, ...]
     definitions: str
+    #: the full-rate jerk thresholds against the real run (empty: no full-rate detector, or a report before them)
+    real_motion: tuple[RealMotionCheck, ...] = ()
 
     @property
     def mode(self) -> str:
@@ -511,10 +539,10 @@ _LAYOUT: tuple[tuple[str, str], ...] = (
     ("config", "results"), ("campaign_config", "results"), ("campaign_keys", "results"), ("keys", "results"),
     ("drift", "results"), ("row_rate_hz", "results"), ("clean_hours", "results"), ("sequential_budgets", "results"),
     ("rows", "results"), ("goal", "results"), ("clean_trial_alarms", "results"), ("adaptive", "results"),
-    ("timings", "metadata"), ("campaign_timings", "metadata"), ("output", "metadata"), ("resumed", "metadata"),
-    ("computed", "metadata"), ("definitions", "results"))
+    ("real_motion", "results"), ("timings", "metadata"), ("campaign_timings", "metadata"), ("output", "metadata"),
+    ("resumed", "metadata"), ("computed", "metadata"), ("definitions", "results"))
 #: Top-level keys a report may lack (older reports; a report run from Python has no command line).
-_OPTIONAL = ("schema_version", "command", "output", "resumed", "computed")
+_OPTIONAL = ("schema_version", "command", "output", "resumed", "computed", "real_motion")
 
 
 @dataclass(frozen=True)
@@ -544,6 +572,7 @@ class SequentialReport:
             "sequential_budgets": {d: b.to_json() for d, b in r.sequential_budgets.items()},
             "rows": [x.to_json() for x in r.rows], "goal": [x.to_json() for x in r.goal],
             "clean_trial_alarms": [x.to_json() for x in r.clean_trial_alarms], "adaptive": [x.to_json() for x in r.adaptive],
+            "real_motion": [x.to_json() for x in r.real_motion] if r.real_motion else None,
             "timings": m.timings.to_json(), "campaign_timings": m.campaign_timings, "output": m.output,
             "resumed": None if m.resumed is None else list(m.resumed),
             "computed": None if m.computed is None else list(m.computed), "definitions": r.definitions}
@@ -569,7 +598,8 @@ class SequentialReport:
             {n: DetectorBudgets.from_json(b, f"{where}.sequential_budgets.{n}") for n, b in budgets.items()},
             _list(d["rows"], f"{where}.rows", TrialRow.from_json), _list(d["goal"], f"{where}.goal", GoalRow.from_json),
             _list(d["clean_trial_alarms"], f"{where}.clean_trial_alarms", CleanTrialAlarms.from_json),
-            _list(d["adaptive"], f"{where}.adaptive", AdaptiveRow.from_json), d["definitions"])
+            _list(d["adaptive"], f"{where}.adaptive", AdaptiveRow.from_json), d["definitions"],
+            _list(d.get("real_motion", []), f"{where}.real_motion", RealMotionCheck.from_json))
         metadata = SequentialMetadata(
             d.get("command"), GitState(**_keys(d["git"], _names(GitState), f"{where}.git")),
             SequentialTimings.from_json(d["timings"], f"{where}.timings"), dict(d["campaign_timings"]), d.get("output"),

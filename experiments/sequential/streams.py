@@ -21,6 +21,9 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from detectors.base import RowDetector
+from detectors.full_rate import stream_scores
+from detectors.rows import LEAD, row_channels
 from detectors.windows import WINDOW, WindowSet, concat, make_windows
 from experiments.campaign.hours import logged_rows
 from twin.autonomous import AutoState, run_continued, shifted
@@ -37,7 +40,8 @@ from twin.trial import logged_torque
 @dataclass
 class Stream:
     """One trial's stream so far: its windows (in order), the stamps (s, session clock) and the
-    physical tip displacement (mm) of every log row from the stream's start."""
+    physical tip displacement (mm) of every log row from the stream's start, and each full-rate
+    detector's score of every row (the stream's first ``LEAD`` rows 0: no history, no decision)."""
 
     name: str
     injection: Injection | None
@@ -45,6 +49,23 @@ class Stream:
     row_time: list[np.ndarray] = field(default_factory=list)
     physical_mm: list[np.ndarray] = field(default_factory=list)
     buffer: Telemetry | None = None
+    row_scores: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    row_tail: np.ndarray | None = None  #: the last ``LEAD`` rows' full-rate channels (the next segment's lead-in)
+
+    def scores_of_rows(self, name: str) -> np.ndarray:
+        """Full-rate detector ``name``'s score of every row so far."""
+        parts = self.row_scores.get(name, [])
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def score_rows(self, rows: Telemetry, detectors: dict[str, RowDetector]) -> None:
+        """Score a segment's ``rows`` (the stream's next) by every full-rate detector, the rows
+        before them as lead-in."""
+        ch = row_channels(rows)
+        full = ch if self.row_tail is None else np.concatenate([self.row_tail, ch])
+        for n, d in detectors.items():
+            s = stream_scores(d, full)
+            self.row_scores.setdefault(n, []).append(s if self.row_tail is None else s[LEAD:])
+        self.row_tail = full[-LEAD:]
 
     def window_set(self) -> WindowSet:
         return concat(self.windows)
@@ -67,12 +88,14 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
                 torque_logging: str = "execution", segment_s: float = 30.0, threads: int | None = None,
                 after_segment: Callable[[list[Stream]], bool] | None = None,
                 progress: Callable[[float], None] | None = None,
-                tally: Callable[[int], None] | None = None) -> list[Stream]:
+                tally: Callable[[int], None] | None = None,
+                row_detectors: dict[str, RowDetector] | None = None) -> list[Stream]:
     """Streams of ``seconds`` from session tick ``tick0`` (state ``start``) along the session's
     path ``path`` (its commands from tick 0), one per injection (session clock; None: a clean
     stream), plus the clean trial they are measured against (always simulated, not returned
     unless one of ``injections`` is None). ``after_segment`` may stop the run early (return
-    True); ``progress`` gets simulated trial-seconds; ``tally`` the ticks the engine stepped."""
+    True); ``progress`` gets simulated trial-seconds; ``tally`` the ticks the engine stepped;
+    ``row_detectors`` (full-rate) score every row as it arrives (``Stream.row_scores``)."""
     n_total = tick_count(seconds)
     if tick0 + n_total > path.n:
         raise ValueError(f"run_streams: {seconds} s from tick {tick0} runs past the path's {path.n} ticks")
@@ -110,6 +133,8 @@ def run_streams(twin: Twin, mode: str, path: Commands, start: AutoState, tick0: 
                 rows = inj.edit_log(rows)
             st.row_time.append(rows.time)
             st.physical_mm.append(phys)
+            if row_detectors:
+                st.score_rows(rows, row_detectors)
             st.buffer = _cat(st.buffer, rows)
             n_win = len(st.buffer) // WINDOW_ROWS
             if n_win:
