@@ -6,17 +6,23 @@ row), checked as ``raven2-twin inspect`` checks it (columns, numbers, finite use
 time, plausible units), cut into non-overlapping detector windows of ``WINDOW_FRAMES x DECIMATION``
 rows (twin.timebase: 150 rows; frames are every 5th row, windows 30 frames, ``detectors.windows``),
 and each window is scored by every detector of a folder of saved detectors
-(``load_detectors``), with an alarm when a score exceeds that detector's threshold. Every window's
-scores are kept (``MonitorResult.per_window``, ``write_scores_csv``). Times are the log's own
-timestamps; the row rate is read from them (twin.timebase.row_rate).
+(``load_detectors``), with an alarm when a score exceeds that detector's threshold. A full-rate
+detector (detectors.full_rate: ``command_jerk``, ``response_jerk``, ``control_law_rows``) scores
+every row of the window, the three rows before it as its history (carried from the window before;
+a file's first three rows have none); its window score is its largest row score, and its alarm is
+at the first row above the threshold (``Alarm.t_end``: that row's stamp). Every window's scores are
+kept (``MonitorResult.per_window``, ``write_scores_csv``). Times are the log's own timestamps; the
+row rate is read from them (twin.timebase.row_rate), and a full-rate detector fitted at another
+rate is refused.
 
 A detector folder holds the detectors' own saved files (``Detector.save``) and ``thresholds.json``:
 
     {"format": 1, "trained_by": "<the command that trained them>",
      "detectors": {"<file>": {"type": "lstm", "threshold": 1.5}, ...}}
 
-with ``type`` a window detector's name in detectors.registry (``lstm``, ``torque_motion``, ``tracking``,
-``consistency``, ``predictive``); ``score_meaning`` says what each one's score is, with its unit.
+with ``type`` a window or full-rate detector's name in detectors.registry (``lstm``, ``torque_motion``,
+``tracking``, ``consistency``, ``control_law``, ``predictive``, ``command_jerk``, ...); ``score_meaning``
+says what each one's score is, with its unit.
 
 The LSTM fast path can run on another runtime than eager PyTorch (``FastLSTM``: TorchScript, or
 ONNX Runtime from the optional ``[onnx]`` extra), chosen by ``experiments.monitor`` 's benchmark
@@ -38,7 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from detectors.base import Detector
+from detectors.base import Detector, RowDetector
+from detectors.full_rate import Jerk, RowLaw, stream_scores
+from detectors.rows import LEAD, ROW_FIELDS, row_channels
 from detectors.windows import WINDOW, WINDOW_FIELDS, WindowSet, make_windows
 from twin.logformat import FIELD_COLUMNS, N_COLUMNS, TIME_COLUMN, UM_PER_M, LogFormatError, column_label, log_to_si
 from twin.logformat import _check_units as check_units  # inspect's units check, the same message
@@ -55,7 +63,7 @@ THRESHOLDS_FORMAT = 1
 RUNTIMES = ("onnxruntime", "torchscript", "eager")
 #: Largest |fast runtime score - detector score| accepted on the check window.
 RUNTIME_ATOL = 1e-4
-_FIELDS_NEEDED = WINDOW_FIELDS
+_FIELDS_NEEDED = tuple(dict.fromkeys(WINDOW_FIELDS + ROW_FIELDS))
 #: Bytes at the start of a followed log compared on every poll: a file rewritten in place shows there.
 HEAD_BYTES = 4096
 
@@ -65,10 +73,10 @@ class NoDetectorsError(FileNotFoundError):
 
 
 def _window_specs() -> dict[str, Any]:
-    """The window-scale detectors of detectors.registry, by name."""
+    """The detectors of detectors.registry a monitor runs (window and full-rate), by name."""
     from detectors.registry import REGISTRY
 
-    return {name: sp for name, sp in REGISTRY.items() if sp.scale == "window"}
+    return {name: sp for name, sp in REGISTRY.items() if sp.scale in ("window", "row")}
 
 
 @dataclass
@@ -81,6 +89,11 @@ class Loaded:
     scorer: Callable[[WindowSet], np.ndarray]
     runtime: str = "numpy"
     kind: str = ""
+
+    @property
+    def full_rate(self) -> bool:
+        """Whether the detector scores every row (detectors.full_rate) rather than the window."""
+        return isinstance(self.detector, RowDetector)
 
 
 def _declared(kind: str, field: str) -> str:
@@ -146,7 +159,7 @@ def load_detectors(folder: str | Path, runtime: str = "auto") -> tuple[list[Load
     for name, entry in doc["detectors"].items():
         where = f"{path}: detectors[{name!r}]"
         if not isinstance(entry, dict) or entry.get("type") not in types:
-            raise ValueError(f"{where}.type: expected a window detector of detectors.registry "
+            raise ValueError(f"{where}.type: expected a window or full-rate detector of detectors.registry "
                              f"({', '.join(types)}), got {entry!r}")
         th = entry.get("threshold")
         if isinstance(th, bool) or not isinstance(th, (int, float)) or not np.isfinite(th):
@@ -155,7 +168,8 @@ def load_detectors(folder: str | Path, runtime: str = "auto") -> tuple[list[Load
         if not file.is_file():
             raise ValueError(f"{where}: no such detector file {file}")
         det = types[entry["type"]].load(file)
-        out.append(Loaded(name, det, float(th), det.score, kind=entry["type"]))
+        out.append(Loaded(name, det, float(th), det.block_scores if isinstance(det, RowDetector) else det.score,
+                          kind=entry["type"]))
     for d in out:
         if d.kind == "lstm":
             d.runtime, d.scorer = _fast_scorer(d.detector, runtime)
@@ -447,7 +461,8 @@ def rows_to_telemetry(x: np.ndarray) -> Telemetry:
 class Alarm:
     """One alarm: a window's score above its detector's threshold. ``window`` counts the log's
     scored windows from 0; ``t_start``, ``t_end`` its first and last row's timestamps (s; the
-    decision is at ``t_end``); ``detector`` the detector's file in the folder; ``joint`` the
+    decision is at ``t_end``; a full-rate detector's at its first row above the threshold, whose
+    stamp ``t_end`` is then); ``detector`` the detector's file in the folder; ``joint`` the
     positioning joint whose residual made the score (``-`` for the LSTM: ``alarm_joint``)."""
 
     window: int
@@ -509,6 +524,7 @@ class MonitorResult:
     ended: str = "end of log"
     runtimes: dict[str, str] = field(default_factory=dict)
     trained_by: str = ""
+    row_tail: np.ndarray | None = None  #: the last rows' full-rate channels (the next window's history)
 
     def per_window(self) -> list[WindowDecision]:
         """One decision per scored window (``WindowDecision``)."""
@@ -606,7 +622,7 @@ def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, pol
             for r in tail.restarts[seen:]:
                 r = Restart(r.after_row, r.reason, r.dropped_partial_bytes, res.windows, len(pending))
                 res.restarts.append(r)
-                pending, res.times = np.zeros((0, N_COLUMNS)), []
+                pending, res.times, res.row_tail = np.zeros((0, N_COLUMNS)), [], None
                 if on_restart is not None:
                     on_restart(r)
             if len(new):
@@ -638,8 +654,24 @@ def monitor(path: str | Path, detectors: list[Loaded], follow: bool = False, pol
 def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult,
                   on_alarm: Callable[[Alarm], None] | None) -> None:
     t = time.perf_counter()
-    ws = make_windows(rows_to_telemetry(block), "monitor", starts=np.array([0]))
-    verdicts = [(d, float(d.scorer(ws)[0])) for d in detectors]
+    tel = rows_to_telemetry(block)
+    ws = make_windows(tel, "monitor", starts=np.array([0]))
+    rows = None
+    if any(d.full_rate for d in detectors):  # every row, the rows before the block as its history
+        ch = row_channels(tel)
+        rows = ch if res.row_tail is None else np.concatenate([res.row_tail, ch])
+        res.row_tail = rows[-LEAD:]
+    row_scores: dict[str, np.ndarray] = {}
+    verdicts = []
+    for d in detectors:
+        if d.full_rate:
+            if res.windows == 0 and len(block) > 1:
+                d.detector.check_rate(row_rate(block[:, TIME_COLUMN]), "the log")
+            s = stream_scores(d.detector, rows)[len(rows) - len(block):]
+            row_scores[d.name] = s
+            verdicts.append((d, float(s.max())))
+        else:
+            verdicts.append((d, float(d.scorer(ws)[0])))
     res.latency_s.append(time.perf_counter() - t)
     if res.windows == 0:
         res.runtime_check = check_runtime(detectors, ws)  # the fast runtime scores as the detector does
@@ -649,10 +681,24 @@ def _score_window(block: np.ndarray, detectors: list[Loaded], res: MonitorResult
     for d, score in verdicts:
         res.scores.setdefault(d.name, []).append(score)
         if score > d.threshold:
-            alarm = Alarm(res.windows - 1, t_start, t_end, d.name, score, d.threshold, alarm_joint(d.detector, ws))
+            if d.full_rate:  # the decision is at the first row above the threshold
+                k = int(np.argmax(row_scores[d.name] > d.threshold))
+                at, joint = float(block[k, TIME_COLUMN]), row_joint(d.detector, rows, len(rows) - len(block) + k)
+            else:
+                at, joint = t_end, alarm_joint(d.detector, ws)
+            alarm = Alarm(res.windows - 1, t_start, at, d.name, score, d.threshold, joint)
             res.alarms.append(alarm)
             if on_alarm is not None:
                 on_alarm(alarm)
+
+
+def row_joint(det: RowDetector, rows: np.ndarray, k: int) -> str:
+    """The positioning joint (or its motor's joint) whose term made full-rate detector ``det``'s score at row ``k``."""
+    if k < LEAD or not isinstance(det, (Jerk, RowLaw)):
+        return "-"
+    part = rows[k - LEAD: k + 1]
+    per = det.joint_scores(part) if isinstance(det, Jerk) else det.motor_scores(part)
+    return JOINTS[int(np.argmax(per[-1]))]
 
 
 def check_runtime(detectors: list[Loaded], windows: WindowSet) -> dict[str, float]:

@@ -12,7 +12,9 @@ What it does, in order (each stage is the campaign's own, experiments.campaign.r
 2. **Fit.** torque_motion, tracking, the consistency and control-law checks and the predictive detector on the clean training
    windows (predictive with early stopping on the validation sessions' clean windows), the LSTM on clean and
    injected training windows with early stopping on the validation sessions
-   (detectors.registry: each detector's own ``fit``).
+   (detectors.registry: each detector's own ``fit``); the full-rate detectors (detectors.full_rate) beside
+   them: the jerk statistics' scale from the real teleoperated run at the twin's row rate, the row
+   control-law check the fitted control-law check's law on every row (``DetectorSpec.fit_rows``).
 3. **Thresholds.** Two clean-hours splits of long clean sessions (experiments.campaign.hours),
    on different lanes with different seeds: the threshold at the alarm budget (alarms per
    procedure hour; a per-decision false-positive rate of budget / decisions_per_hour(rate),
@@ -22,7 +24,8 @@ What it does, in order (each stage is the campaign's own, experiments.campaign.r
    detectors.evaluation.MIN_EXPECTED_EXCEEDANCES exceedances at the budget (the rule holds on
    both sides): budget x hours exceedances, so hours = margin x 10 / budget.
 4. **Files.** Each detector's own ``save`` (``lstm.pt``, ``torque_motion.json``,
-   ``tracking.json``, ``consistency.json``, ``control_law.json``, ``predictive.pt``), ``thresholds.json`` in
+   ``tracking.json``, ``consistency.json``, ``control_law.json``, ``predictive.pt``, ``command_jerk.json``,
+   ``response_jerk.json``, ``control_law_rows.json``), ``thresholds.json`` in
    experiments.monitor's format, and
    ``provenance.json`` (command, git commit, twin parameter hash, seeds, time base, budgets set
    and measured, wall time).
@@ -48,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES, AlarmBudget
-from detectors.registry import SHIPPED_DETECTORS
+from detectors.registry import FULL_RATE_DETECTORS, SHIPPED_DETECTORS
 from detectors.registry import spec as detector_spec
 from detectors.windows import concat
 from experiments.campaign.config import LSTM_OPTIONS, CampaignConfig
@@ -61,8 +64,9 @@ from experiments.stages import progress_bar
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 from twin.timebase import DECIMATION, WINDOW_FRAMES, decisions_per_hour, window_seconds
 
-#: The shipped window detectors, in the order they are trained.
+#: The shipped window detectors, in the order they are trained, and the full-rate ones beside them.
 SHIPPED = SHIPPED_DETECTORS
+SHIPPED_FULL_RATE = FULL_RATE_DETECTORS
 PROVENANCE_FILE = "provenance.json"
 #: Clean hours per split above the bare MIN_EXPECTED_EXCEEDANCES / budget: windows at a segment's
 #: start or across its end are not scored, so a split holds a little less than its hours.
@@ -215,6 +219,10 @@ def train_detectors(out: str | Path = DEFAULT_DIR, cfg: TrainConfig | None = Non
             fit_s[name] = time.perf_counter() - t1
             bar.update(1)
         bar.close()
+        for name in SHIPPED_FULL_RATE:  # the jerk statistics from the real run, the row law from control_law
+            t1 = time.perf_counter()
+            fitted[name] = detector_spec(name).fit_rows(None, rate, fitted.get("control_law"))
+            fit_s[name] = time.perf_counter() - t1
         wall["fit_s"] = time.perf_counter() - t0
 
         # 3. clean hours and thresholds

@@ -7,6 +7,7 @@ with the rows before it; the row control-law check is the window check's law on 
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,7 +17,9 @@ from detectors.full_rate import EDGE_S, Jerk, RowLaw, real_jerk_scale, real_rows
 from detectors.registry import FULL_RATE_DETECTORS, spec
 from detectors.rows import LEAD, ROW_CHANNELS, ROW_JPOS_D, ROW_TAU, row_blocks, row_channels
 from detectors.windows import make_windows
+from experiments.monitor import load_detectors, monitor, save_thresholds
 from twin.commands import teleop, teleop_usable, usable_spans
+from twin.logformat import write_log
 from twin.telemetry import Telemetry, resample_hold
 from twin.timebase import TICKS_PER_S, WINDOW_ROWS
 from twin.trial import run_trials
@@ -159,3 +162,34 @@ def test_a_saved_full_rate_detector_reads_back(tmp_path):
     rows = row_channels(clean_log())[:400]
     np.testing.assert_array_equal(back.score_rows(rows), det.score_rows(rows))
     assert TICKS_PER_S % RATE == 0  # the real run is held at the log's rows without interpolation
+
+
+def test_the_monitor_decides_at_the_first_row_above_a_full_rate_threshold(tmp_path):
+    """A log (the 252-column format) whose set point steps by 0.5 deg at one row: the monitor's
+    set-point jerk alarms at that row's stamp, naming the shoulder, and scores every row of every
+    window with the rows before it as history (the offline stream's scores); a log at another rate
+    is refused by name."""
+    tel = clean_log()
+    det = spec("command_jerk").fit_rows(None, RATE)
+    det.save(tmp_path / "command_jerk.json")
+    clean_scores = stream_scores(det, row_channels(tel))
+    save_thresholds(tmp_path, {"command_jerk.json": ("command_jerk", float(clean_scores.max()) * 1.5)}, "tests")
+    k = 1234
+    jd = tel.jpos_d.copy()
+    jd[k:, 0] += np.radians(0.5)
+    attacked = replace(tel, jpos_d=jd)
+    log = tmp_path / "a.csv"
+    write_log(log, attacked)
+    dets, _ = load_detectors(tmp_path)
+    assert [d.full_rate for d in dets] == [True]
+    res = monitor(log, dets)
+    assert len(res.alarms) == 1
+    a = res.alarms[0]
+    assert a.t_end == pytest.approx(tel.time[k], abs=1e-6) and a.joint == "shoulder" and a.window == k // WINDOW_ROWS
+    offline = stream_scores(det, row_channels(attacked))  # float32 rows of the log as written
+    n = res.windows * WINDOW_ROWS
+    np.testing.assert_allclose(res.scores[dets[0].name], offline[:n].reshape(-1, WINDOW_ROWS).max(axis=1), rtol=1e-5)
+    fast = tmp_path / "fast.csv"
+    write_log(fast, resample_hold(run_trials(teleop(2.0, seed=1), [None], threads=1)[0].clean, 2 * RATE, origin=0.0))
+    with pytest.raises(ValueError, match="fitted at 100 rows/s"):
+        monitor(fast, dets)

@@ -150,12 +150,15 @@ def test_a_cell_that_is_not_a_number_is_named(logs: dict, tmp_path) -> None:
 def test_the_shipped_folder_holds_every_registered_window_detector_but_the_baselines() -> None:
     from detectors.registry import REGISTRY
     from experiments.monitor import DEFAULT_DIR, score_meaning
-    from experiments.train_detectors import SHIPPED
+    from experiments.train_detectors import SHIPPED, SHIPPED_FULL_RATE
 
     window = {name for name, sp in REGISTRY.items() if sp.scale == "window" and not sp.baseline_of}
+    rows = {name for name, sp in REGISTRY.items() if sp.scale == "row"}
     assert set(SHIPPED) == window  # a trivial baseline (tracking_raw) is a campaign's comparison, not shipped
+    assert set(SHIPPED_FULL_RATE) == rows
     dets, trained_by = load_detectors(DEFAULT_DIR, runtime="eager")
-    assert {d.kind for d in dets} == window and "consistency" in window
+    assert {d.kind for d in dets} == window | rows and "consistency" in window
+    assert all(d.full_rate == (d.kind in rows) for d in dets)
     assert "train-detectors" in trained_by
     assert all(score_meaning(d) and score_meaning(d) != "score" for d in dets)
     lstm = next(d for d in dets if d.kind == "lstm")

@@ -13,7 +13,7 @@ import torch
 from detectors.evaluation import MIN_EXPECTED_EXCEEDANCES
 from experiments.cli import main
 from experiments.monitor import load_detectors
-from experiments.train_detectors import PROVENANCE_FILE, SHIPPED, TrainConfig, sha256_file
+from experiments.train_detectors import PROVENANCE_FILE, SHIPPED, SHIPPED_FULL_RATE, TrainConfig, sha256_file
 from twin.params import DEFAULT_PARAMS_PATH, TwinParams
 from twin.timebase import decisions_per_hour
 
@@ -36,7 +36,7 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_writes_loadable_detectors_the_monitor_accepts(trained: Path) -> None:
     loaded, trained_by = load_detectors(trained, runtime="eager")
-    assert sorted(d.kind for d in loaded) == sorted(SHIPPED)
+    assert sorted(d.kind for d in loaded) == sorted(SHIPPED + SHIPPED_FULL_RATE)
     assert trained_by.startswith("raven2-twin train-detectors")
     prov = json.loads((trained / PROVENANCE_FILE).read_text())
     for d in loaded:
