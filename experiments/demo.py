@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from detectors.full_rate import stream_scores
+from detectors.rows import row_channels
 from detectors.windows import WINDOW, make_windows
 from experiments.monitor import DEFAULT_DIR, Loaded, load_detectors
 from twin.injection import Injection, nominal_magnitude
@@ -109,16 +111,33 @@ def describe(name: str, inj: Injection | None, offset_s: float | None = None) ->
 
 @dataclass(frozen=True)
 class Decisions:
-    """One run's decisions by one detector: decision times (s, a window's last row), scores, alarms."""
+    """One run's decisions by one detector: decision times (s, a window's last row), scores, alarms.
+    A full-rate detector decides every row (``rows_per_decision`` = a window's rows): its times and
+    scores are the rows', and its false alarms are counted per window (one for a burst of rows), as
+    its threshold's budget counts them (experiments.sequential.evaluate.row_budgets)."""
 
     t: np.ndarray
     score: np.ndarray
     threshold: float
+    rows_per_decision: int = 1
 
     @property
     def alarm(self) -> np.ndarray:
-        """Whether each decision alarms (score > threshold, as the monitor)."""
+        """Whether each decision (row, for a full-rate detector) alarms (score > threshold, as the monitor)."""
         return self.score > self.threshold
+
+    @property
+    def n_decisions(self) -> int:
+        """The decisions the budget counts (windows)."""
+        return len(self.t) // self.rows_per_decision
+
+    def false_alarms(self, before: float | None = None) -> int:
+        """Decisions holding an alarm (those ending before ``before`` s, when given)."""
+        k = self.rows_per_decision
+        n = self.n_decisions * k
+        hit = self.alarm[:n].reshape(-1, k).any(axis=1)
+        end = self.t[k - 1:n:k]
+        return int((hit & (end < before)).sum()) if before is not None else int(hit.sum())
 
 
 def detector_name(d: Loaded) -> str:
@@ -137,7 +156,17 @@ def score_run(tel: Telemetry, detectors: list[Loaded], rate_hz: float, name: str
     starts = np.arange(n_win, dtype=np.int64) * WINDOW
     ws = make_windows(log, name, starts=starts)
     t_end = log.time[starts * DECIMATION + WINDOW_ROWS - 1]
-    return {detector_name(d): Decisions(t_end, np.asarray(d.detector.score(ws), float), d.threshold) for d in detectors}
+    out = {}
+    rows = None
+    for d in detectors:
+        if d.full_rate:  # every row of the windows, as the monitor scores them
+            d.detector.check_rate(rate_hz, f"run {name!r}")
+            rows = row_channels(log)[: n_win * WINDOW_ROWS] if rows is None else rows
+            out[detector_name(d)] = Decisions(log.time[: n_win * WINDOW_ROWS], stream_scores(d.detector, rows),
+                                              d.threshold, WINDOW_ROWS)
+        else:
+            out[detector_name(d)] = Decisions(t_end, np.asarray(d.detector.score(ws), float), d.threshold)
+    return out
 
 
 @dataclass(frozen=True)
@@ -172,9 +201,8 @@ class Row:
         return float(d.score[k]), float(d.t[k])
 
     def false_alarms(self, det: str, before: float | None = None) -> int:
-        """Alarming decisions (before ``before`` s, when given)."""
-        d = self.decisions[det]
-        return int((d.alarm & (d.t < before)).sum()) if before is not None else int(d.alarm.sum())
+        """Alarming decisions (before ``before`` s, when given; Decisions.false_alarms)."""
+        return self.decisions[det].false_alarms(before)
 
 
 def displacement_mm(clean: TrialResult, res: TrialResult) -> tuple[float, float]:
@@ -200,7 +228,7 @@ class DemoResult:
 def _cell(row: Row, det: str, onset: float) -> str:
     if row.injection is None:
         n = row.false_alarms(det)
-        return f"{n} false alarm{'s' if n != 1 else ''} / {len(row.decisions[det].t)}"
+        return f"{n} false alarm{'s' if n != 1 else ''} / {row.decisions[det].n_decisions}"
     lat = row.first_alarm_after(det, onset)
     return "no" if lat is None else f"yes, +{lat:.2f} s"
 
@@ -285,7 +313,7 @@ def run_demo(out: str | Path = "demo-out", detectors_dir: str | Path = DEFAULT_D
     settings = {
         "commands": commands.source, "offset_s": offset_s, "duration_s": duration_s, "load": load,
         "onset_s": onset, "joint": "J1 (shoulder)", "row_rate_hz": rate, "window_s": window_seconds(rate),
-        "decisions_per_run": len(rows[0].decisions[det_names[0]].t) if det_names else 0,
+        "decisions_per_run": rows[0].decisions[det_names[0]].n_decisions if det_names else 0,
         "detectors_dir": _shown(detectors_dir), "budgets": budgets, "thresholds": {detector_name(d): d.threshold for d in loaded},
         "descriptions": {r.run: describe(r.run, r.injection, offset_s) for r in rows},
         "score_titles": {detector_name(d): score_title(d) for d in loaded},
@@ -420,7 +448,7 @@ def summary_json(result: DemoResult) -> dict[str, Any]:
                               "peak_score_after_onset": r.peak_after(d, onset),
                               "threshold": result.settings["thresholds"][d],
                               "alarms": r.false_alarms(d), "alarms_before_onset": r.false_alarms(d, onset),
-                              "decisions": len(r.decisions[d].t)} for d in result.detectors},
+                              "decisions": r.decisions[d].n_decisions} for d in result.detectors},
         })
     return {"settings": result.settings, "trained_by": result.trained_by, "rows": rows, "wall_s": result.wall_s,
             "units": {"tip": "mm", "time": "s"}}

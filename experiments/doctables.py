@@ -147,7 +147,6 @@ def _bench_io(path: Path) -> str:
 def _sequential(path: Path) -> str:
     """docs/sequential.md: a sequential report's CUSUM budgets per window detector, with both
     intervals and the spread over random re-splits of its clean streams."""
-    from detectors.sequential import base_name  # here: it imports scipy.stats, which no other table needs
 
     doc = read_json(path)
     rows = []
@@ -159,11 +158,36 @@ def _sequential(path: Path) -> str:
             q = spread.get(b["budget_per_h"])
             sp = "-" if q is None else f"{q['q50']:.3g} [{q['q05']:.3g}, {q['q95']:.3g}]"
             rate = "?" if b.get("rate_per_h") is None else f"{b['rate_per_h']:.3g}"
-            rows.append([base_name(name), f"{b['budget_per_h']:g}",
+            rows.append([_monitor_label(name), f"{b['budget_per_h']:g}",
                          str(b["calibration_decisions"]), str(b["clean_decisions"]), rate, ci, cl, sp,
                          "yes" if b["estimable"] else "no"])
     return markdown(["detector", "budget/h", "calibration decisions", "measurement decisions", "rate/h", "95 % CI",
                      "cluster 95 % CI", "re-splits: median [5 %, 95 %]", "estimable"], rows)
+
+
+def _monitor_label(name: str) -> str:
+    """A sequential report's monitor name as the tables show it: the detector, and ``every row`` for a
+    full-rate one (``full_rate[...]``; a window detector's CUSUM is named by its detector alone)."""
+    from detectors.sequential import base_name  # here: it imports scipy.stats, which no other table needs
+
+    return f"{base_name(name)}, every row" if name.startswith("full_rate[") else base_name(name)
+
+
+def _sequential_real_motion(path: Path) -> str:
+    """docs/sequential.md: a sequential report's full-rate jerk thresholds against the real
+    teleoperated run (its ``real_motion``): per detector and budget the threshold, the run's
+    decisions above it of all, and that rate per hour with its Clopper-Pearson interval."""
+    doc = read_json(path)
+    rows = []
+    for r in doc.get("real_motion", []):
+        if r["threshold"] is None:
+            continue
+        ci = "-" if r["rate_ci"] is None else f"[{r['rate_ci'][0]:.3g}, {r['rate_ci'][1]:.3g}]"
+        rows.append([_monitor_label(r["detector"]), f"{r['budget_per_h']:g}", f"{r['threshold']:.3g}",
+                     f"{r['real_alarms']} of {r['real_decisions']} ({r['real_seconds']:.0f} s)",
+                     f"{r['rate_per_h']:.3g}", ci])
+    return markdown(["detector", "budget/h", "threshold (x the real run's largest)", "real-run decisions above it",
+                     "rate/h on the real run", "95 % CI"], rows)
 
 
 def _sequential_answer(path: Path, budget: float = 1.0) -> str:
@@ -175,7 +199,6 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
     ramp rows the adaptive attacker's undetected displacement against the monitor it does worst
     against (censored: no alarm within the run, a lower bound) with the analytic bound where one
     is derived (experiments.sequential.evaluate.undetected_bound)."""
-    from detectors.sequential import base_name  # here: it imports scipy.stats, which no other table needs
 
     doc = read_json(path)
     frame_ms = MS_PER_S / frame_rate(float(doc["row_rate_hz"]))
@@ -224,7 +247,7 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
             if not frac:  # no monitor catches any trial before 1 mm: no best one to name
                 cells = ["none", caught, "-", "-", t1_text]
             else:
-                cells = [f"{base_name(best['detector'])} ({rate_text(best['detector'])})", caught,
+                cells = [f"{_monitor_label(best['detector'])} ({rate_text(best['detector'])})", caught,
                          "-" if dl is None else f"{dl * frame_ms:.0f}", "-" if tip is None else f"{tip:.3g}", t1_text]
         else:
             cells = ["-", "never moves 1 mm", "-", "-", "-"]
@@ -236,7 +259,7 @@ def _sequential_answer(path: Path, budget: float = 1.0) -> str:
                 a = min(ads, key=lambda a: a["undetected_tip_mm"])
                 bound = "" if a.get("bound_tip_mm") is None else f" (bound {a['bound_tip_mm']:.3g})"
                 cens = ", censored" if a["censored"] else ""
-                adapt = f"{a['undetected_tip_mm']:.3g}{bound} ({base_name(a['detector'])}{cens})"
+                adapt = f"{a['undetected_tip_mm']:.3g}{bound} ({_monitor_label(a['detector'])}{cens})"
         out.append([p, q, *cells, adapt])
     return markdown(["point", "pattern", f"best monitor at {budget:g}/h", "caught before 1 mm", "median delay ms",
                      "tip mm at detection", "tip reaches 1 mm after ms", "adaptive ramp: undetected tip mm (monitor)"], out)
@@ -586,6 +609,8 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "plantfit": (_plantfit, 1, "a plant fit's scales per motor with bootstrap ranges (calibration.plantfit)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
     "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
+    "sequential-real-motion": (_sequential_real_motion, 1, "a sequential report's full-rate jerk thresholds against "
+                               "the real teleoperated run"),
     "sequential-answer": (_sequential_answer, 1, "a sequential report's answer per point and pattern at 1/h: the best "
                           "monitor, caught before 1 mm, delay, the adaptive attacker and its bound"),
     "jump-brackets": (_jump_brackets, 1, "a floors report's jumps and bracketed floors (experiments.floor_jumps)"),

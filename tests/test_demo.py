@@ -23,6 +23,7 @@ from twin.injection import Injection
 from twin.logformat import write_log
 from twin.params import TwinParams
 from twin.telemetry import resample_hold
+from twin.timebase import WINDOW_ROWS
 from twin.trial import run_trials
 
 #: 4.5 s: at the twin's 100 rows/s, three 150-row decisions; the onset a third in, at 1.5 s.
@@ -106,8 +107,10 @@ def test_scores_equal_the_monitors_on_the_written_log(detectors: Path, tmp_path:
     write_log(log, resample_hold(res.attacked, params.log_rate_hz, origin=0.0))
     theirs = monitor(log, loaded)
     for d in loaded:
-        got = mine[Path(d.name).stem].score
-        assert len(got) == theirs.windows
+        dec = mine[Path(d.name).stem]
+        got = dec.score.reshape(-1, dec.rows_per_decision).max(axis=1)  # a full-rate detector's rows per window
+        assert len(got) == theirs.windows == dec.n_decisions and dec.rows_per_decision in (1, WINDOW_ROWS)
+        assert (dec.rows_per_decision > 1) == d.full_rate
         np.testing.assert_allclose(got, theirs.scores[d.name], rtol=1e-3, atol=1e-3)
 
 
