@@ -206,6 +206,11 @@ def test_command_line_refuses_bad_input(tmp_path):
     assert r.returncode == 2 and "3600" in r.stderr
     r = run("--json", str(tmp_path / "r.json"), "--detectors", "nonsense", "--out", str(tmp_path))
     assert r.returncode == 2 and "nonsense" in r.stderr
+    r = run("--json", str(tmp_path / "r.json"), "--full-rate", "tracking", "--out", str(tmp_path))
+    assert r.returncode == 2 and "not a full-rate detector" in r.stderr
+    r = run("--json", str(tmp_path / "r.json"), "--detectors", "tracking", "--full-rate", "control_law_rows", "--out",
+            str(tmp_path))
+    assert r.returncode == 2 and "add control_law" in r.stderr
     assert not (tmp_path / "r.json").exists()
 
 

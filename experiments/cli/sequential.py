@@ -32,6 +32,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--detectors", default=None, metavar="NAMES",
                    help="comma-separated window detectors of detectors.registry (default "
                    f"{','.join(source_constant('detectors.names', 'UNLEARNED_DETECTORS'))})")
+    p.add_argument("--full-rate", default=None, metavar="NAMES",
+                   help="comma-separated full-rate detectors, each a threshold on every row's score (default "
+                   f"{','.join(source_constant('detectors.names', 'FULL_RATE_DETECTORS'))}, without control_law_rows "
+                   "when --detectors has no control_law; 'none': no full-rate detector)")
     p.add_argument("--sessions", type=int, default=None, help="test sessions with persistent trials (default 4)")
     p.add_argument("--horizon", type=float, default=None, metavar="S", help="how long each attack persists, s (default 30)")
     p.add_argument("--magnitudes-deg", default=None, metavar="LIST",
@@ -85,6 +89,11 @@ def run(args: argparse.Namespace) -> int:
     kw: dict = {"mode": args.mode}
     if args.detectors is not None:
         kw["detectors"] = tuple(x.strip() for x in args.detectors.split(",") if x.strip())
+    if args.full_rate is not None:
+        kw["full_rate"] = () if args.full_rate.strip() == "none" else tuple(
+            x.strip() for x in args.full_rate.split(",") if x.strip())
+    elif "detectors" in kw and "control_law" not in kw["detectors"]:  # the row law needs the fitted window law
+        kw["full_rate"] = tuple(d for d in SequentialConfig().full_rate if d != "control_law_rows")
     for name, val in (("sessions", args.sessions), ("horizon_s", args.horizon), ("adaptive_seconds", args.adaptive_seconds),
                       ("magnitudes_deg", _floats(args.magnitudes_deg, "--magnitudes-deg")),
                       ("adaptive_final_deg", _floats(args.adaptive_final_deg, "--adaptive-final-deg"))):
@@ -112,7 +121,8 @@ def _reevaluate(args: argparse.Namespace) -> int:
     from experiments.sequential.evaluate import reevaluate, with_command
     from experiments.sequential.record import SequentialReport
 
-    given = [flag for flag, v in (("--detectors", args.detectors), ("--sessions", args.sessions), ("--horizon", args.horizon),
+    given = [flag for flag, v in (("--detectors", args.detectors), ("--full-rate", args.full_rate),
+                                  ("--sessions", args.sessions), ("--horizon", args.horizon),
                                   ("--magnitudes-deg", args.magnitudes_deg), ("--adaptive-seconds", args.adaptive_seconds),
                                   ("--adaptive-final-deg", args.adaptive_final_deg)) if v is not None]
     if given:
