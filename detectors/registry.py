@@ -118,6 +118,20 @@ class DetectorSpec:
 _ROW_NOTE = ("not run: a full-rate detector scores every log row and the campaign's windows hold every 5th row; "
              "it runs in `sequential` and `monitor`")
 
+
+
+def _jerk(name: str, channel: str, what: str, rows: str) -> DetectorSpec:
+    """A jerk statistic's declaration (detectors.full_rate.Jerk on ``channel``: the command stream's
+    set point or the observation stream's reported joints)."""
+    return DetectorSpec(
+        name, Jerk, JerkConfig, "real", ("command",) if channel == "command" else ("observation",), ".json",
+        scale="row", fixed_options={"channel": channel}, scale_note=_ROW_NOTE,
+        score_meaning=f"{what} jerk: largest |third difference of {rows}| row to row over J1-J3, in units of the real "
+        "teleoperated run's largest at the log's rate (1 = the real surgeon's jerkiest row)",
+        score_title=f"{what} jerk, x the real run's largest",
+    )
+
+
 REGISTRY: dict[str, DetectorSpec] = {
     "lstm": DetectorSpec("lstm", LSTMDetector, LSTMConfig, "labelled", STREAMS, ".pt", stops_early=True),
     "torque_motion": DetectorSpec(
@@ -161,20 +175,8 @@ REGISTRY: dict[str, DetectorSpec] = {
         score_meaning="tip forecast error: distance between forecast and realised tip displacement, mm",
         score_title="tip forecast error, mm",
     ),
-    "command_jerk": DetectorSpec(
-        "command_jerk", Jerk, JerkConfig, "real", ("command",), ".json", scale="row",
-        fixed_options={"channel": "command"}, scale_note=_ROW_NOTE,
-        score_meaning="set-point jerk: largest |third difference of jpos_d| row to row over J1-J3, in units of the "
-        "real teleoperated run's largest at the log's rate (1 = the real surgeon's jerkiest row)",
-        score_title="set-point jerk, x the real run's largest",
-    ),
-    "response_jerk": DetectorSpec(
-        "response_jerk", Jerk, JerkConfig, "real", ("observation",), ".json", scale="row",
-        fixed_options={"channel": "response"}, scale_note=_ROW_NOTE,
-        score_meaning="response jerk: largest |third difference of the reported jpos| row to row over J1-J3, in units "
-        "of the real teleoperated run's largest at the log's rate",
-        score_title="response jerk, x the real run's largest",
-    ),
+    "command_jerk": _jerk("command_jerk", "command", "set-point", "jpos_d"),
+    "response_jerk": _jerk("response_jerk", "response", "response", "the reported jpos"),
     "control_law_rows": DetectorSpec(
         "control_law_rows", RowLaw, RowLawConfig, "clean", ("observation",), ".json", scale="row", scale_note=_ROW_NOTE,
         score_meaning="control-law violation per row: |logged torque - the law| over the J1-J3 motors, in units of the "

@@ -264,6 +264,15 @@ def _rates_by_condition(conditions: np.ndarray, session: np.ndarray, t_start: np
     return out
 
 
+def _decision_meta(meta: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                   hours: HoursInputs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lane, start stamp s, split, lane condition) of every clean-hour decision, from the chunks'
+    (lane, start, split) in reading order."""
+    session = np.concatenate([m[0] for m in meta])
+    return (session, np.concatenate([m[1] for m in meta]), np.concatenate([m[2] for m in meta]),
+            _conditions(hours.conditions, session))
+
+
 def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[str, Standardiser],
                        budgets: tuple[float, ...], progress: bool = False) -> CleanHourBudgets:
     """Per detector: the CUSUM budgets (thresholds, measured rates) and the stream counts; per
@@ -284,10 +293,7 @@ def clean_hour_budgets(hours: HoursInputs, dets: dict[str, Detector], std: dict[
                 peaks[n] = np.maximum(peaks.get(n, 0.0), d.clean_peak(cal))
         bar.update(1)
     bar.close()
-    session = np.concatenate([m[0] for m in meta])
-    t_start = np.concatenate([m[1] for m in meta])
-    split = np.concatenate([m[2] for m in meta])
-    conditions = _conditions(hours.conditions, session)
+    session, t_start, split, conditions = _decision_meta(meta, hours)
     res: dict[str, DetectorBudgets] = {}
     zs = {n: np.concatenate(parts[n]) for n in dets}
     cal_parts = stream_parts(session, t_start, split, "calibration", window_seconds(rate), hours.stream_s)
@@ -352,10 +358,7 @@ def row_budgets(hours: HoursInputs, rdets: dict[str, RowDetector], budgets: tupl
                 peaks[n] = np.maximum(peaks.get(n, 0.0), d.clean_peak(rows[cal]))
         bar.update(1)
     bar.close()
-    session = np.concatenate([m[0] for m in meta])
-    t_start = np.concatenate([m[1] for m in meta])
-    split = np.concatenate([m[2] for m in meta])
-    conditions = _conditions(hours.conditions, session)
+    session, t_start, split, conditions = _decision_meta(meta, hours)
     cal_m, meas_m = split == "calibration", split == "measurement"
     clusters = {k: hour_clusters(hours.manifest, session[m], t_start[m]) for k, m in (("cal", cal_m), ("meas", meas_m))}
     n_streams = [len(stream_parts(session, t_start, split, want, window_seconds(rate), hours.stream_s))
