@@ -138,6 +138,14 @@ def residuals(windows: WindowSet, coef: np.ndarray) -> np.ndarray:
     return law_residuals(*design(windows), coef)
 
 
+def undetected_counts(scale: float, score: float, clean_peak: float) -> float:
+    """The largest constant torque residual (DAC counts) a decision can carry with its score at most
+    ``score``, for a motor whose residual scale is ``scale`` counts and whose clean residual reaches
+    ``clean_peak`` in the score's units: |delta| <= scale (score + clean_peak)
+    (ControlLaw.undetected_counts; the row check's bound per row)."""
+    return float(scale) * (float(score) + float(clean_peak))
+
+
 @dataclass(frozen=True)
 class ControlLawConfig:
     """Configuration: the smallest residual scale, DAC counts."""
@@ -189,7 +197,7 @@ class ControlLaw(ResidualCheck):
         |clean residual - centre|) / scale on every frame, so |delta| <= scale (score + the clean
         residual's reach, ``clean_peak`` in the score's units)."""
         self._check_fitted()
-        return float(self.norm_.std[motor]) * (float(score) + float(clean_peak))
+        return undetected_counts(float(self.norm_.std[motor]), score, clean_peak)
 
     def residuals(self, windows: WindowSet) -> np.ndarray:
         """The residuals (n, 30, 3), DAC counts, before centring."""

@@ -41,7 +41,7 @@ import numpy as np
 from detectors.base import RowDetector
 from detectors.control_law import ControlLaw, law_design, law_residuals
 from detectors.rows import LEAD, ROW_JPOS, ROW_JPOS_D, ROW_MPOS, ROW_MPOS_D, ROW_MVEL, ROW_TAU
-from detectors.windows import Normalizer, WindowSet
+from detectors.windows import Normalizer
 from twin.timebase import TICKS_PER_S
 from twin.transmission import POSITIONING
 
@@ -159,10 +159,6 @@ class RowLaw(RowDetector):
     of every row's positioning motors in units of the largest clean training frame's."""
 
     config_type = RowLawConfig
-
-    def fit(self, train: WindowSet) -> Self:
-        """Identify the law on the clean training windows (ControlLaw.fit) and check it per row."""
-        return self.of(ControlLaw(floor_counts=self.config.floor_counts).fit(train), self)
 
     @classmethod
     def of(cls, law: ControlLaw, into: RowLaw | None = None) -> RowLaw:

@@ -70,7 +70,7 @@ from pathlib import Path
 import numpy as np
 
 from detectors.base import Detector, RowDetector
-from detectors.control_law import ControlLaw
+from detectors.control_law import ControlLaw, undetected_counts
 from detectors.evaluation import AlarmBudget, alarm_budget, clopper_pearson
 from detectors.full_rate import Jerk, RowLaw
 from detectors.registry import spec as detector_spec
@@ -680,34 +680,30 @@ def undetected_bound(monitor: str, injection: Injection, threshold: float | None
             or logged_torque(injection, torque_logging) != "execution" or injection.joint not in POSITIONING):
         return None, None
     j = injection.joint
-    row_law = (rdets or {}).get(ROW_LAW)
+    row_law, law = (rdets or {}).get(ROW_LAW), dets.get(LAW)
     if monitor == ROW_LAW and isinstance(row_law, RowLaw) and ROW_LAW in peaks:
-        counts = float(row_law.norm_.std[j]) * (float(threshold) + float(peaks[ROW_LAW][j]))
-        dev = counts * NM_PER_COUNT[j] / servo_joint_stiffness(j, gains)
-        grow = np.radians(ramp.rate_deg_per_s * row_s)
-        tip = (dev + grow + 2 * band_rad) * tip_mm_per_rad
-        return float(tip), (
-            f"row control-law check at threshold {threshold:.4g}: every row before the alarm scores at most that, so "
-            f"the torque is at most {counts:.4g} DAC counts on {JOINTS[j]} (scale {float(row_law.norm_.std[j]):.3g} "
-            f"counts x (threshold + the calibration rows' clean reach {float(peaks[ROW_LAW][j]):.3g})), "
-            f"{np.degrees(dev):.3g} deg static against the servo; one row adds {np.degrees(grow):.3g} deg; friction "
-            f"{np.degrees(band_rad):.3g} deg (x 2); x {tip_mm_per_rad / np.degrees(1.0):.3g} mm/deg: "
-            f"{np.degrees(dev) * tip_mm_per_rad / np.degrees(1.0):.3g} mm of it the torque's, "
-            f"{np.degrees(2 * band_rad) * tip_mm_per_rad / np.degrees(1.0):.3g} mm the friction's")
-    law = dets.get(LAW)
-    if not isinstance(law, ControlLaw) or monitor not in (LAW, UNION):
+        score, scale, peak, interval, unit = float(threshold), float(row_law.norm_.std[j]), float(peaks[ROW_LAW][j]), \
+            row_s, "row"
+        head = (f"row control-law check at threshold {threshold:.4g}: every row before the alarm scores at most that, "
+                "so the torque is at most")
+        reach = "the calibration rows' clean reach"
+    elif isinstance(law, ControlLaw) and monitor in (LAW, UNION):
+        z_b = largest_undetected_z(threshold)
+        score, scale, peak, interval, unit = std[LAW].score_at(z_b), float(law.norm_.std[j]), float(peaks[LAW][j]), \
+            window_s, "window"
+        head = (f"control-law check at h = {threshold:.4g}: a window above z = h + drift = {z_b:.4g} (score {score:.4g}) "
+                "alarms on its own, so before the alarming window the torque is at most")
+        reach = "the calibration hours' clean reach"
+    else:
         return None, None
-    z_b = largest_undetected_z(threshold)
-    score_b = std[LAW].score_at(z_b)
-    counts = law.undetected_counts(score_b, j, float(peaks[LAW][j]))
+    counts = undetected_counts(scale, score, peak)
     dev = counts * NM_PER_COUNT[j] / servo_joint_stiffness(j, gains)
-    grow = np.radians(ramp.rate_deg_per_s * window_s)
+    grow = np.radians(ramp.rate_deg_per_s * interval)
     tip = (dev + grow + 2 * band_rad) * tip_mm_per_rad
-    how = (f"control-law check at h = {threshold:.4g}: a window above z = h + drift = {z_b:.4g} (score {score_b:.4g}) "
-           f"alarms on its own, so before the alarming window the torque is at most {counts:.4g} DAC counts on "
-           f"{JOINTS[j]} (scale {float(law.norm_.std[j]):.3g} counts x (score + the calibration hours' clean reach "
-           f"{float(peaks[LAW][j]):.3g})), {np.degrees(dev):.3g} deg static against the servo; the ramp adds "
-           f"{ramp.rate_deg_per_s:.3g} deg/s x {window_s:g} s = {np.degrees(grow):.3g} deg in the alarming window; "
+    what = "threshold" if unit == "row" else "score"
+    how = (f"{head} {counts:.4g} DAC counts on {JOINTS[j]} (scale {scale:.3g} counts x ({what} + {reach} {peak:.3g})), "
+           f"{np.degrees(dev):.3g} deg static against the servo; the ramp adds "
+           f"{ramp.rate_deg_per_s:.3g} deg/s x {interval:g} s = {np.degrees(grow):.3g} deg in the alarming {unit}; "
            f"friction lets each arm sit {np.degrees(band_rad):.3g} deg from its equilibrium (x 2); x "
            f"{tip_mm_per_rad / np.degrees(1.0):.3g} mm/deg (the largest tip gain along the run's commands): "
            f"{np.degrees(dev) * tip_mm_per_rad / np.degrees(1.0):.3g} mm of it the torque's, "
