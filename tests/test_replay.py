@@ -1,6 +1,7 @@
 """The replay engines: stability, agreement, determinism, and what each injection does."""
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -296,6 +297,88 @@ def test_a_shared_engine_gives_exactly_the_numbers_of_fresh_calls():
             assert np.array_equal(getattr(a, f.name), getattr(b, f.name)), f.name
     with pytest.raises(ValueError, match="engine was built for 2 trials"):
         run_batched(twin, [jobs[0]], engine=engine)
+
+
+def _same_runs(a: list, b: list) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        for f in dataclasses.fields(x):
+            u, v = getattr(x, f.name), getattr(y, f.name)
+            assert (u is None and v is None) or np.array_equal(u, v), f.name
+            if isinstance(u, np.ndarray):
+                assert u.dtype == v.dtype and u.tobytes() == v.tobytes(), f.name
+
+
+@pytest.mark.parametrize("rig", ["public-logs", "legacy"])
+def test_each_trial_is_the_same_bits_whatever_the_threads_and_the_trials_beside_it(rig):
+    # the engine splits the trials into a group per thread, each stepped and recorded on a thread of
+    # its own (issue 21): a trial's run may not depend on the split, the thread or its neighbours
+    params = dataclasses.replace(TwinParams.default(), rig=rig)
+    twin = Twin("500g", params, servo_in_engine=True)
+    m = 0.5 * DEG
+    injections = [None, Injection("A", "step", 0, m, 0.3), Injection("B", "ramp", 1, 0.01, 0.2, 0.6),
+                  Injection("C-loop", "step", 2, 0.001, 0.4), Injection("C", "step", 0, m, 0.5)]
+    trials = [(sweep(0.8, seed=s), inj) for s, inj in enumerate(injections)]
+    one = run_batched(twin, trials, threads=1)
+    for threads in (2, 3, 8):
+        _same_runs(one, run_batched(twin, trials, threads=threads))
+    _same_runs(one[3:4], run_batched(twin, trials[3:4], threads=2))
+    assert len(BatchedEngine(twin, 5, threads=2).groups) == 2 and len(BatchedEngine(twin, 2, threads=8).groups) == 2
+
+
+def test_segments_recorded_once_are_the_bits_of_the_runs_recorded_call_by_call():
+    # twin.autonomous steps one call per period and records the chain once (record_segments);
+    # it must give what recording every call and joining them (concat_runs) gave: the software's
+    # velocity and integral restart at each call's start state, the e-stop time on the first clock
+    from twin.autonomous import _chunk_commands, concat_runs, shifted
+    from twin.replay import record_segments, step_batched
+
+    twin = Twin("500g", TwinParams.default(), servo_in_engine=True)
+    path = sweep(0.6, seed=4).jpos_d
+    injs = [None, Injection("B", "step", 0, 40.0, 0.45)]  # the second trips the e-stop in a later call
+    cuts = [0, 230, 231, 400, 600]  # a one-tick call among them
+    engine = BatchedEngine(twin, 2, threads=2, split=False)
+    runs, chain, state, hist = [], [], None, None
+    for a, b in itertools.pairwise(cuts):
+        jobs = [(_chunk_commands(path[a:b], "p"), shifted(i, a / 1000)) for i in injs]
+        kwargs = dict(settle_s=0.5 if a == 0 else 0.0, start=state, history=hist)
+        runs.append(run_batched(twin, jobs, threads=2, **kwargs))
+        chain.extend(step_batched(twin, jobs, threads=2, engine=engine, **kwargs))
+        state = [(r.final_state.copy(), r.creep) for r in runs[-1]]
+        if b == 400:  # a start state whose velocity steps the encoders back off the last tick's reading
+            for st, _ in state:
+                st[1 + twin.model.nq + twin.dof_rotor] += 2.0
+        hist = [path[max(0, b - 3):b]] * 2
+    joined = [concat_runs([r[i] for r in runs], cuts[:-1]) for i in range(2)]
+    assert joined[0].estop_s is None and joined[1].estop_s is not None and joined[1].estop_s > 0.45
+    _same_runs(joined, record_segments(twin, chain))
+
+
+def test_the_servo_callback_stays_installed_until_its_last_holder_leaves():
+    # MuJoCo's control callback is one per process; threads stepping at once share its installation
+    import threading
+
+    import mujoco
+
+    from twin import engine_servo
+
+    before = mujoco.get_mjcb_control()
+    inside, leave = threading.Event(), threading.Event()
+
+    def hold_it() -> None:
+        with engine_servo.installed():
+            inside.set()
+            leave.wait(10)
+
+    t = threading.Thread(target=hold_it)
+    with engine_servo.installed():  # the first holder, left while the second is still inside
+        installed = mujoco.get_mjcb_control()
+        t.start()
+        inside.wait(10)
+    assert installed != before and mujoco.get_mjcb_control() == installed
+    leave.set()
+    t.join(10)
+    assert mujoco.get_mjcb_control() == before
 
 
 def test_c_loop_on_a_pid_motor_keeps_its_derivative_term_in_both_engines():

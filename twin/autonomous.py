@@ -50,7 +50,7 @@ from twin.control import TICK
 from twin.injection import Injection, nominal_magnitude
 from twin.kinematics import LOWER, MM_PER_M, UPPER, frames, point_jacobian, tip_position
 from twin.model import Twin
-from twin.replay import SETTLE_S, BatchedEngine, RawRun, run_batched
+from twin.replay import SETTLE_S, BatchedEngine, RawRun, Segment, record_segments, step_batched
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, twin_log_rate
 from twin.transmission import N_JOINTS, motors_to_joints, quantise_motor
@@ -302,10 +302,13 @@ def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection
         u_to = np.stack([s.u_to for s in start]).astype(float)
     paths = np.stack([c.jpos_d for c, _ in trials])  # (m, n, 7)
     period_s = period * TICK
-    pieces: list[list[RawRun]] = [[] for _ in range(m)]
+    # one call per period: its model copies and MjData are reused; its trials on one rollout over the
+    # threads (measured, docs/benchmarks.md: a chain per thread, or a group per thread in each call, cost
+    # more, the per-period Python of the chains contending for the interpreter)
+    engine = BatchedEngine(twin, m, threads, split=not auto)
+    pieces: list[list[Segment]] = [[] for _ in engine.groups]  # per engine group, its calls' stepped ticks
     corr: list[list[np.ndarray]] = [[] for _ in range(m)]
     keep: dict[int, list[AutoState]] = {}
-    engine = BatchedEngine(twin, m, threads)  # one call per period: its model copies and MjData are reused
     # the target tips at every correction instant, in one kinematics call (row by row the same arithmetic)
     instants = [a for a in bounds[:-1] if auto and (phase + a) % period == 0]
     targets = dict(zip(instants, np.swapaxes(tip_position(paths[:, instants]), 0, 1))) if instants else {}
@@ -327,24 +330,24 @@ def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection
             chunk.append((_chunk_commands(q_all[i], f"{c.source}[{a}:{b}]"), shifted(inj, a * TICK)))
             corr[i].append(u[i] if auto else np.zeros((b - a, CORRECTED)))
         fresh = physics is None
-        runs = run_batched(twin, chunk, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
-                           start=None if fresh else list(zip(physics, creep)),
-                           history=None if fresh else hist, engine=engine)
-        physics = np.stack([r.final_state for r in runs])
-        creep = np.stack([r.creep for r in runs])
-        hist = [(r.jpos_d if h is None else np.vstack([h, r.jpos_d]))[-(delay + 1):]
-                for r, h in zip(runs, hist or [None] * m)]
-        for i, r in enumerate(runs):
-            pieces[i].append(r)
+        segs = step_batched(twin, chunk, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
+                            start=None if fresh else list(zip(physics, creep)),
+                            history=None if fresh else hist, engine=engine)
+        physics = np.concatenate([g.state for g in segs])
+        creep = np.concatenate([g.creep for g in segs])
+        logged = [p.jpos_d[g.settle:] for g in segs for p in g.plans]
+        hist = [(j if h is None else np.vstack([h, j]))[-(delay + 1):] for j, h in zip(logged, hist or [None] * m)]
+        for k, g in enumerate(segs):
+            pieces[k].append(g)
         if b in snaps:  # mid-period, the period's end points are kept: a continued run interpolates on
             keep[b] = [AutoState(physics[i].copy(), creep[i].copy(), hist[i].copy(), u_from[i].copy(), u_to[i].copy())
                        for i in range(m)]
         if progress is not None:
             progress(b - a)
-    offsets = bounds[:-1]
+    raws = [run for chain in pieces for run in record_segments(twin, chain)]  # the engine's groups in trial order
     out = []
     for i in range(m):
-        raw = concat_runs(pieces[i], offsets)
+        raw = raws[i]
         state = AutoState(physics[i].copy(), creep[i].copy(), hist[i].copy(), u_from[i].copy(), u_to[i].copy())
         out.append(ContinuedRun(raw, state, {k: v[i] for k, v in keep.items()}, np.concatenate(corr[i])))
     return out

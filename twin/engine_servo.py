@@ -36,6 +36,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -159,14 +160,27 @@ def library() -> ctypes.CDLL:
     return _LIB
 
 
+_INSTALL_LOCK = threading.Lock()
+_installs: list[object] = [0, None]  # [how many holders, the callback before the first]
+
+
 @contextlib.contextmanager
 def installed() -> Iterator[None]:
     """Install the callback as MuJoCo's control callback for the duration, then restore the
-    previous one (the callback leaves untagged models alone)."""
+    previous one (the callback leaves untagged models alone). MuJoCo's callback is one per
+    process: holders on several threads (twin.autonomous runs a chain of trials per thread)
+    share one installation, made by the first and undone by the last, so none is uninstalled
+    under another's running rollout."""
     fn = library().raven_servo_control
-    previous = mujoco.get_mjcb_control()
-    mujoco.set_mjcb_control(fn)
+    with _INSTALL_LOCK:
+        if _installs[0] == 0:
+            _installs[1] = mujoco.get_mjcb_control()
+            mujoco.set_mjcb_control(fn)
+        _installs[0] = int(_installs[0]) + 1  # type: ignore[call-overload]
     try:
         yield
     finally:
-        mujoco.set_mjcb_control(previous)
+        with _INSTALL_LOCK:
+            _installs[0] = int(_installs[0]) - 1  # type: ignore[call-overload]
+            if _installs[0] == 0:
+                mujoco.set_mjcb_control(_installs[1])

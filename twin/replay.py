@@ -6,7 +6,7 @@ control path (twin.rig: the RAVEN software build; public-logs by default):
   twin.control (the software's motor angle estimate, first-difference velocity, gravity
   compensation at the reported joints, the float law, DAC truncation, e-stop test and soft clip,
   one tick from sample to actuation).
-- ``run_batched``: many trials in C through ``mujoco.rollout``, threads across trials, with
+- ``run_batched``: many trials in C through ``mujoco.rollout``, a thread per group of trials, with
   the RAVEN law inside the engine (twin.model), run by a C control callback (twin.engine_servo)
   on every motor: 4000-cpr encoder quantisation (and the UIUC build's low-pass), raw 1 ms
   first-difference velocity, the integral on the tool motors, DAC truncation and soft clip, the
@@ -30,6 +30,7 @@ import contextlib
 import copy
 import dataclasses
 import os
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -49,12 +50,6 @@ from twin.params import ServoGains
 from twin.rig import LEGACY, NO_CLIP, Rig, StateFilter, lowpass
 from twin.throughput import cores_available
 from twin.transmission import GEARBOX, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
-
-# A process forked after a batched run (mujoco.rollout's persistent thread pool, made
-# when a call holds more than one trial) inherits the pool's object without its threads and aborts
-# (thread::join) the first time it resizes it, or hangs: the pool is closed before every fork, in
-# the parent, where its threads exist (the next batched call makes a new one).
-os.register_at_fork(before=rollout.shutdown_persistent_pool)
 
 SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
 BATCH_CHUNK_S = 10.0  #: s of rollout per call when creep is off (bounds memory)
@@ -439,20 +434,34 @@ class BatchedEngine:
     """What run_batched needs besides the trials, built once for a chain of continued calls on
     one twin with the same number of trials: per trial a copy of the model (the cables' creep is
     per trial, in each copy's spring rest lengths; copied from ``twin.model`` at the first
-    creeping call), the rollout threads' MjData, a scratch MjData and the force sensors'
-    addresses. twin.autonomous continues its runs once per 50 ms correction period, and building
-    these every call was most of its cost. Each call sets everything it reads: the copies' rest
+    creeping call), the MjData it steps, a scratch MjData and the force sensors' addresses.
+    twin.autonomous continues its runs once per 50 ms correction period, and building these
+    every call was most of its cost. Each call sets everything it reads: the copies' rest
     lengths from the trials' creep, and every MjData is reset before use, so a call with an
-    engine returns exactly what the same call without one does (tests/test_replay.py)."""
+    engine returns exactly what the same call without one does (tests/test_replay.py).
 
-    def __init__(self, twin: Twin, n_trials: int, threads: int | None = None) -> None:
+    With more than one thread the trials are split into ``threads`` contiguous groups (``parts``),
+    each stepped by a thread of its own that runs its group's whole chunk loop: the rollout on one
+    MjData (MuJoCo steps it on that thread with the GIL released) and the Python between chunks
+    (controls, gravity, creep, checks). So one group's Python runs while the other groups' physics
+    does, where one rollout over all trials on a thread pool left a core idle during the Python
+    between chunks (docs/benchmarks.md, issue 21)."""
+
+    def __init__(self, twin: Twin, n_trials: int, threads: int | None = None, split: bool = True) -> None:
         if n_trials < 1:
             raise ValueError(f"BatchedEngine: need at least one trial, got {n_trials}")
         self.twin, self.n_trials = twin, n_trials
-        self.threads = threads or os.cpu_count() or 1
+        groups = thread_groups(n_trials, threads)
+        self.threads = len(groups)
         model = twin.model
-        self.datas = [mujoco.MjData(model) for _ in range(min(self.threads, n_trials))]
-        self.scratch = mujoco.MjData(model)
+        # split: a group (and an MjData) per thread; else one group whose rollout steps its trials
+        # on a pool of the threads (twin.autonomous: its Python per 50 ms call is not worth a thread)
+        self.groups = groups if split else [np.arange(n_trials)]
+        self.datas = [[mujoco.MjData(model) for _ in range(1 if split else self.threads)] for _ in self.groups]
+        self.scratch = [mujoco.MjData(model) for _ in self.groups]
+        # a rollout object per group, its own pool where it steps on several threads: MuJoCo's
+        # persistent pool is one per process, which concurrent callers would resize under each other
+        self.rollouts = [rollout.Rollout(nthread=0 if len(d) == 1 else len(d)) for d in self.datas]
         self.force_adr = {
             kind: np.array([model.sensor(f"{model.actuator(int(a)).name}_force").adr[0] for a in acts])
             for kind, acts in (("servo", twin.act_servo), ("motor", twin.act_motor))
@@ -467,21 +476,37 @@ class BatchedEngine:
 
     def reset(self) -> None:
         """Clear every MjData (a fresh call's starting point: no solver warm start carried)."""
-        for d in (*self.datas, self.scratch):
+        for d in (*(d for ds in self.datas for d in ds), *self.scratch):
             mujoco.mj_resetData(self.twin.model, d)
 
+    def close(self) -> None:
+        """Stop the rollout objects' (empty) pools; the engine is not used after this."""
+        for r in self.rollouts:
+            r.close()
 
-_ROLLOUT_THREAD: tuple[int, ThreadPoolExecutor] | None = None  # (the process that made it, the pool)
+
+def thread_groups(n_trials: int, threads: int | None = None) -> list[np.ndarray]:
+    """The trials' indices split into contiguous groups of near-equal size, one per thread
+    (``threads``: None for one per CPU; never more groups than trials)."""
+    count = max(1, min(threads or os.cpu_count() or 1, n_trials))
+    return list(np.array_split(np.arange(n_trials), count))
 
 
-def _rollout_thread() -> ThreadPoolExecutor:
-    """The one thread run_batched hands its rollouts to while it prepares the next chunk, made
-    once per process: a forked worker (the local executors) inherits the parent's pool object but
-    not its thread, so a pool from another process id is replaced instead of waited on forever."""
-    global _ROLLOUT_THREAD
-    if _ROLLOUT_THREAD is None or _ROLLOUT_THREAD[0] != os.getpid():
-        _ROLLOUT_THREAD = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="raven-rollout"))
-    return _ROLLOUT_THREAD[1]
+#: held while run_batched touches the twin's own model and MjData, which calls on several threads share
+_TWIN_LOCK = threading.Lock()
+_POOLS: dict[str, tuple[int, ThreadPoolExecutor]] = {}  # name: (the process that made it, the pool)
+
+
+def thread_pool(name: str, workers: int) -> ThreadPoolExecutor:
+    """A persistent thread pool of ``workers`` threads, made once per process and size: a forked
+    worker (the local executors) inherits the parent's pool object but not its threads, so a pool
+    from another process id is replaced instead of waited on forever."""
+    key = f"{name}-{workers}"
+    held = _POOLS.get(key)
+    if held is None or held[0] != os.getpid():
+        held = (os.getpid(), ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"raven-{name}"))
+        _POOLS[key] = held
+    return held[1]
 
 
 def run_batched(
@@ -496,18 +521,50 @@ def run_batched(
 ) -> list[RawRun]:
     """Replay many trials of equal length through ``mujoco.rollout`` across threads.
 
-    ``progress`` is called with the number of ticks (per trial) finished after each chunk.
+    ``progress`` is called with the number of ticks (per trial) finished after each chunk (by
+    the first group's thread when there are several, see ``BatchedEngine``).
     ``start`` continues earlier runs: per trial the full physics state and cable creep shift
     (``RawRun.final_state``, ``RawRun.creep``) to begin from instead of resting at the first
     command (pass ``settle_s=0`` with it). ``history`` gives, per continued trial, the desired
     poses (m, 7) logged before it, which a servo with a set-point delay is still acting on.
     ``engine``: reuse the model copies and MjData of earlier calls (see ``BatchedEngine``; built
-    here when None, with ``threads``).
+    here when None, with ``threads``). Each trial's run is the same bits whatever the threads
+    and whichever trials share its call.
+    """
+    if not trials:
+        return []
+    segments = step_batched(twin, trials, threads, settle_s, progress, start, history, engine)
+    return [run for seg in segments for run in record_segments(twin, [seg])]
+
+
+def step_batched(
+    twin: Twin,
+    trials: list[tuple[Commands, Injection | None]],
+    threads: int | None = None,
+    settle_s: float = SETTLE_S,
+    progress: Callable[[int], None] | None = None,
+    start: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    history: list[np.ndarray] | None = None,
+    engine: BatchedEngine | None = None,
+) -> list[Segment]:
+    """``run_batched`` without the record: the stepped ticks of each of the engine's groups
+    (``Segment``), for ``record_segments`` to turn into runs, at once or after later calls that
+    continue them (twin.autonomous chains one call per 50 ms period and records once).
+
+    ``progress`` is called with the number of ticks (per trial) finished after each chunk (by
+    the first group's thread when there are several, see ``BatchedEngine``).
+    ``start`` continues earlier runs: per trial the full physics state and cable creep shift
+    (``RawRun.final_state``, ``RawRun.creep``) to begin from instead of resting at the first
+    command (pass ``settle_s=0`` with it). ``history`` gives, per continued trial, the desired
+    poses (m, 7) logged before it, which a servo with a set-point delay is still acting on.
+    ``engine``: reuse the model copies and MjData of earlier calls (see ``BatchedEngine``; built
+    here when None, with ``threads``). Each trial's run is the same bits whatever the threads
+    and whichever trials share its call.
     """
     if not twin.servo_in_engine:
         raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
     if not trials:
-        return []
+        raise ValueError("step_batched: no trials")
     lengths = {c.n for c, _ in trials}
     if len(lengths) != 1:
         raise ValueError(f"run_batched needs trials of equal length, got lengths {sorted(lengths)} ticks")
@@ -518,7 +575,6 @@ def run_batched(
                          f"got {len(trials)} trials")
     else:
         engine.reset()
-    model, sub = twin.model, twin.substeps
     if history is not None and len(history) != len(trials):
         raise ValueError(f"run_batched: {len(history)} histories for {len(trials)} trials")
     delay = twin.params.gains.setpoint_delay_ticks
@@ -527,68 +583,94 @@ def run_batched(
     if rig.state_filter and start is not None:
         raise ValueError(f"run_batched: continued runs on the filtered rig {rig.name!r} are not supported (the tool "
                          f"motors' filter history is not in the physics state); run it in one call")
-    gains = twin.params.servo_gains
-    stacked = _Stacked.of(plans)
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
-    twin.set_creep(np.zeros(7))  # the shared model at rest length (creep lives in the copies)
     if start is None:
-        states = []
-        for c, _ in trials:
-            twin.set_pose(c.jpos_d[0])
-            states.append(twin.get_state())
+        with _TWIN_LOCK:  # the twin's own MjData poses each trial (calls on several threads share it)
+            states = []
+            for c, _ in trials:
+                twin.set_pose(c.jpos_d[0])
+                states.append(twin.get_state())
         state0 = np.stack(states)
     else:
         state0 = np.stack([np.asarray(st, float) for st, _ in start])
+    with _TWIN_LOCK:  # the shared model at rest length (creep lives in the copies); written only if not
+        if not np.array_equal(twin.model.tendon_lengthspring[twin.tendon], twin.springlength0):
+            twin.set_creep(np.zeros(7))
     if state0.shape[1] != twin.nstate:
         raise ValueError(f"run_batched: start states have {state0.shape[1]} values, the model's state has {twin.nstate}")
+    creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
+    # one chunk length for every group (it sets where the rollouts restart, hence the solver's warm start)
+    creeping = bool(np.asarray(twin.params.creep.rate).any()) or bool(creep.any())
+    chunk = int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
+    models = engine.copies() if creeping else None
+    quantised = bool(twin.servo_quantised.any())
+
+    def group(k: int) -> Segment:
+        idx = engine.groups[k]
+        return _step_group(twin, engine, k, [plans[i] for i in idx], state0[idx], creep[idx].copy(),
+                           None if models is None else [models[i] for i in idx], chunk, start is not None,
+                           progress if k == 0 else None, int(idx[0]))
+
+    with engine_servo.installed() if quantised else contextlib.nullcontext():
+        if len(engine.groups) == 1:
+            return [group(0)]
+        jobs = [thread_pool("groups", len(engine.groups)).submit(group, k) for k in range(len(engine.groups))]
+        return [job.result() for job in jobs]
+
+
+def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], state0: np.ndarray, creep: np.ndarray,
+               models: list[mujoco.MjModel] | None, chunk: int, continued: bool,
+               progress: Callable[[int], None] | None, first_trial: int) -> Segment:
+    """step_batched's chunk loop for the trials of ``engine.groups[k]``, on the calling thread.
+    ``models``: the group's model copies when the cables creep (None: the shared model);
+    ``continued``: the trials start from ``start`` states; ``first_trial``: the group's first
+    trial's index in the call (for the error message)."""
+    model, sub = twin.model, twin.substeps
+    rig, gains = twin.params.rig_spec, twin.params.servo_gains
+    stacked = _Stacked.of(plans)
+    m = len(plans)
     act0 = 1 + model.nq + model.nv  # FULLPHYSICS: time, qpos, qvel, act, ...
-    if start is None:
-        for k in np.flatnonzero(twin.filter_act >= 0):
+    if not continued:
+        for j in np.flatnonzero(twin.filter_act >= 0):
             # the filter starts at rest on the first encoder reading, as twin.rig.StateFilter does
-            first = quantise_motor(state0[:, 1 + twin.qpos_rotor[k]])
-            state0[:, act0 + twin.filter_act[k] : act0 + twin.filter_act[k] + FILTER_STATE] = first[:, None]
+            first = quantise_motor(state0[:, 1 + twin.qpos_rotor[j]])
+            state0[:, act0 + twin.filter_act[j] : act0 + twin.filter_act[j] + FILTER_STATE] = first[:, None]
     integral0 = np.where(twin.integral_act >= 0, state0[:, act0 + np.maximum(twin.integral_act, 0)], 0.0)
     # the rotor angles one tick before the start state, stepped back by its velocity
     stepped_back = state0[:, 1 + twin.qpos_rotor] - TICK * state0[:, 1 + model.nq + twin.dof_rotor]
     before0 = quantise_motor(stepped_back)
-    creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
-    creep_rate = np.asarray(twin.params.creep.rate)
-    creeping = bool(creep_rate.any()) or bool(creep.any())
-    chunk = int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
-    models = engine.copies() if creeping else model
-    if creeping:
-        for i, m in enumerate(models):
-            m.tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
-    quantised = bool(twin.servo_quantised.any())
-    datas, scratch, force_adr = engine.datas, engine.scratch, engine.force_adr
+    if models is not None:
+        for i, mc in enumerate(models):
+            mc.tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
+    datas, scratch, force_adr, roll = engine.datas[k], engine.scratch[k], engine.force_adr, engine.rollouts[k]
+    stepped = model if models is None else models
     t_init = state0[:, 0].copy()
     n_all = len(plans[0].time)
     qadr = 1 + np.concatenate([twin.qpos_link, twin.qpos_rotor])
-    q = np.empty((len(trials), n_all, 14))
-    f_servo = np.empty((len(trials), n_all, 7))
-    f_motor = np.empty((len(trials), n_all, 7))
-    # the controls chunk by chunk: where the rollout's threads leave a core free, the next chunk's
-    # are computed while the rollout (which releases the GIL) runs this one on the rollout thread,
-    # so this Python overlaps the physics (with every core stepping, a third thread slowed the
-    # rollout by more than the Python it hid: measured, docs/benchmarks.md)
-    overlap = len(datas) < cores_available()
-    ctrls = np.empty((len(trials), n_all, model.nu))
+    q = np.empty((m, n_all, 14))
+    f_servo = np.empty((m, n_all, 7))
+    f_motor = np.empty((m, n_all, 7))
+    ctrls = np.empty((m, n_all, model.nu))
+    # one group on a machine with a core free (one thread asked for): the next chunk's controls are
+    # computed while a rollout thread steps this one, so this Python overlaps the physics; with
+    # every core stepping a group of its own, a thread more slowed the rollouts by more than the
+    # Python it hid (measured, docs/benchmarks.md)
+    overlap = len(engine.groups) == 1 and len(datas) < cores_available()
     gravity = _ChunkedGravity(stacked.setpoint, rig, min(n_all, chunk))
     ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity.chunk(0, min(n_all, chunk)), gains, 0, min(n_all, chunk))
     for first in range(0, n_all, chunk):
         stop = min(n_all, first + chunk)
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
-        with engine_servo.installed() if quantised else contextlib.nullcontext():
-            nxt = min(n_all, stop + chunk)
-            if overlap and stop < n_all:
-                job = _rollout_thread().submit(rollout.rollout, models, datas, state0, control, persistent_pool=True)
+        nxt = min(n_all, stop + chunk)
+        if overlap and stop < n_all:
+            job = thread_pool("rollout", 1).submit(roll.rollout, stepped, datas, state0, control)
+            ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
+            state, sens = job.result()
+        else:
+            state, sens = roll.rollout(stepped, datas, state0, control)
+            if stop < n_all:
                 ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
-                state, sens = job.result()
-            else:
-                state, sens = rollout.rollout(models, datas, state0, control, persistent_pool=True)
-                if stop < n_all:
-                    ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
         q[:, first] = state0[:, qadr]
         q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
         f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
@@ -599,32 +681,88 @@ def run_batched(
         if bad.any():
             trial, step = np.argwhere(bad)[0]
             raise SimulationError(
-                f"batched replay: trial {trial} diverged (NaN state or a MuJoCo reset, unstable simulation) at "
-                f"t = {plans[trial].time[first] + (step + 1) * model.opt.timestep:.4f} s of the run"
+                f"batched replay: trial {first_trial + trial} diverged (NaN state or a MuJoCo reset, unstable "
+                f"simulation) at t = {plans[trial].time[first] + (step + 1) * model.opt.timestep:.4f} s of the run"
             )
         if progress is not None:
             progress(stop - first)
-        if creeping:
-            for i in range(len(trials)):
+        if models is not None:
+            for i in range(m):
                 mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
                 mujoco.mj_fwdPosition(models[i], scratch)
                 creep[i] += twin.params.creep.elongation_rate(_tension(models[i], scratch, twin.tendon)) * (stop - first) * TICK
                 models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
-    tau_w = f_servo + f_motor
-    tau_c = tau_w - stacked.torque  # the motor actuators carry B and the PID servos' feed-forward
-    mpos_sw, tau_law = _software_record(twin, rig, gains, q[:, :, 7:], ctrls, tau_c, before0, integral0)
+    return Segment(plans, stacked.torque, q, f_servo + f_motor, ctrls, before0, stepped_back, integral0, continued,
+                    state0, creep)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """The ticks one call stepped for a group of m trials (n ticks each, the settle included),
+    before the software record: their plans and injected torque (m, n, 7), the positions (m, n,
+    14: links then rotors, at the start of each tick), the torque written (m, n, 7), the controls
+    (m, n, nu); at the call's start the quantised rotor angle one tick earlier, that angle
+    unquantised and the integrals (m, 7 each; ``continued``: from a start state); at its end the
+    physics state (m, nstate) and the creep (m, 7)."""
+
+    plans: list[_Plan]
+    torque: np.ndarray
+    q: np.ndarray
+    tau_written: np.ndarray
+    ctrls: np.ndarray
+    before0: np.ndarray
+    stepped_back: np.ndarray
+    integral0: np.ndarray
+    continued: bool
+    state: np.ndarray
+    creep: np.ndarray
+
+    @property
+    def settle(self) -> int:
+        return self.plans[0].settle  # equal lengths and one settle_s: one settle for all
+
+
+def record_segments(twin: Twin, segments: list[Segment]) -> list[RawRun]:
+    """The runs of one group's consecutive segments (each continuing the one before; the first
+    may carry a settle hold), one per trial, time 0 at the first segment's first kept tick: the
+    bits ``twin.autonomous.concat_runs`` makes of the runs recorded call by call, computed in one
+    pass over all the ticks (the software record restarts at each segment where the calls did)."""
+    rig, gains = twin.params.rig_spec, twin.params.servo_gains
+    first = segments[0]
+    cat = (lambda f: getattr(first, f)) if len(segments) == 1 else (
+        lambda f: np.concatenate([getattr(g, f) for g in segments], axis=1))
+    tau_w, q, ctrls = cat("tau_written"), cat("q"), cat("ctrls")
+    tau_c = tau_w - cat("torque")  # the motor actuators carry B and the PID servos' feed-forward
+    starts = np.cumsum([0] + [g.q.shape[1] for g in segments[:-1]])
+    mpos_sw, tau_law = _software_record(twin, rig, gains, q[:, :, 7:], ctrls, tau_c, [g.before0 for g in segments],
+                                        [g.integral0 for g in segments], starts)
     dac_cmd = software_dac(rig, tau_law).astype(np.int64)
-    keep = slice(plans[0].settle, None)  # equal lengths and one settle_s: one settle for all
+    settle = first.settle
+    keep = slice(settle, None)
     dac = np.round(tau_w[:, keep] / NM_PER_COUNT).astype(np.int64)
-    settle = plans[0].settle
     # the tick before the first kept one: the settle's last, or the start state stepped back one
     # tick by its velocity (what before0 quantises; a run from rest without a settle has none)
-    before = q[:, settle - 1, 7:] if settle else (None if start is None else stepped_back)
-    return [RawRun(p.time[keep], q[i, keep, :7], q[i, keep, 7:], p.jpos_d[keep], tau_c[i, keep], tau_w[i, keep], dac[i],
-                   creep[i].copy(), state0[i].copy(), tau_law[i, keep], dac_cmd[i, keep], mpos_sw[i, keep], rig.name,
-                   _first_estop(rig, p.time, tau_law[i]), twin.params.sensor, n_all,
-                   None if before is None else before[i].copy())
-            for i, p in enumerate(plans)]
+    before = q[:, settle - 1, 7:] if settle else (first.stepped_back if first.continued else None)
+    # each segment's times on the first's clock, as concat_runs shifts them (offset ticks x TICK)
+    offsets = [0] + [int(o) for o in np.cumsum([g.q.shape[1] - g.settle for g in segments[:-1]])]
+    last, n_all = segments[-1], sum(g.q.shape[1] for g in segments)
+    out = []
+    for i, p in enumerate(first.plans):
+        times = [g.plans[i].time for g in segments]
+        time = times[0][keep] if len(segments) == 1 else np.concatenate(
+            [t[g.settle:] + o * TICK for t, g, o in zip(times, segments, offsets)])
+        jpos_d = p.jpos_d[keep] if len(segments) == 1 else np.concatenate([g.plans[i].jpos_d[g.settle:] for g in segments])
+        estop = None
+        for t, o, lo in zip(times, offsets, starts):
+            e = _first_estop(rig, t, tau_law[i, lo : lo + len(t)])
+            if e is not None:
+                estop = e if len(segments) == 1 else e + o * TICK
+                break
+        out.append(RawRun(time, q[i, keep, :7], q[i, keep, 7:], jpos_d, tau_c[i, keep], tau_w[i, keep], dac[i],
+                          last.creep[i].copy(), last.state[i].copy(), tau_law[i, keep], dac_cmd[i, keep],
+                          mpos_sw[i, keep], rig.name, estop, twin.params.sensor, n_all,
+                          None if before is None else before[i].copy()))
+    return out
 
 
 def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | None:
@@ -634,31 +772,41 @@ def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | Non
 
 
 def _software_record(twin: Twin, rig: Rig, gains: ServoGains, q_rotor: np.ndarray, ctrl: np.ndarray, tau_ctrl: np.ndarray,
-                     before: np.ndarray, integral0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     before: list[np.ndarray], integral0: list[np.ndarray],
+                     starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What the software read and computed each tick of m batched trials (n ticks incl. the
     settle): the motor angle estimate (rad) and the float law (capstan Nm), each (m, n, 7). The
     callback servos' law is recomputed from the rotor angles with the callback's own arithmetic
     (bit for bit without the filter; with it to the last bits, since the callback's filter history
     passes through an activation); the other motors' is their actuators' torque without the
-    injection. ``before``: (m, 7) the encoder angle one tick before the first (from the start
-    state's velocity); ``integral0``: (m, 7) each integral at the start (motor rad s). All trials
-    in one pass of elementwise arithmetic (a cumulative sum along each trial's ticks): each
-    trial's record is the bits a pass of its own would give."""
+    injection. The ticks are the segments of consecutive calls, each from ``starts`` (its first
+    tick); per segment ``before``: (m, 7) the encoder angle one tick before its first (from its
+    start state's velocity) and ``integral0``: (m, 7) each integral at its start (motor rad s),
+    where the call's own record began. All trials in one pass of elementwise arithmetic (a
+    cumulative sum along each segment's ticks): each trial's record is the bits a pass of its
+    own, call by call, would give."""
     raw = quantise_motor(q_rotor)
+    if rig.state_filter and len(starts) > 1:
+        raise ValueError(f"continued runs on the filtered rig {rig.name!r} are not supported")
     mpos = np.stack([lowpass(r) for r in raw]) if rig.state_filter else raw
     tau_law = tau_ctrl.copy()
     quant = np.flatnonzero(twin.servo_quantised)
     if len(quant):
         kp, kd, ki = np.asarray(gains.kp)[quant], np.asarray(gains.kd)[quant], np.asarray(gains.ki)[quant]
         m = mpos[:, :, quant]
-        first = m[:, :1] if rig.state_filter else before[:, None, quant]
+        first = m[:, :1] if rig.state_filter else before[0][:, None, quant]
         diff = np.diff(np.concatenate([first, m], axis=1), axis=1)
+        for lo, b in zip(starts[1:], before[1:]):  # each later segment differences from its own start
+            diff[:, lo] = m[:, lo] - b[:, quant]
         u = ctrl[:, :, twin.act_servo[quant]]
         law = u - kp * m - kd * diff / TICK
         integ = twin.servo_integral[quant]
         if integ.any():
             err = u[:, :, integ] - m[:, :, integ]
-            total = np.cumsum(np.concatenate([integral0[:, quant][:, None, integ], err * TICK], axis=1), axis=1)[:, 1:]
+            total = np.empty_like(err)
+            for lo, hi, i0 in zip(starts, [*starts[1:], err.shape[1]], integral0):
+                total[:, lo:hi] = np.cumsum(np.concatenate([i0[:, quant][:, None, integ], err[:, lo:hi] * TICK], axis=1),
+                                            axis=1)[:, 1:]
             extra = ctrl[:, :, twin.act_extra[quant][integ]]  # feed-forward and C-loop's derivative term
             law[:, :, integ] = kp[integ] * err - kd[integ] * diff[:, :, integ] / TICK + ki[integ] * total + extra
         tau_law[:, :, quant] = law
