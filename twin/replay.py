@@ -156,10 +156,16 @@ def _plan(commands: Commands, injection: Injection | None, settle_s: float, dela
 
 def _tension(model: mujoco.MjModel, data: mujoco.MjData, tendons: np.ndarray) -> np.ndarray:
     """Spring tension per cable (N, positive when stretched past the dead band)."""
-    length = data.ten_length[tendons]
-    lo, hi = model.tendon_lengthspring[tendons].T
+    return _spring_tension(data.ten_length[tendons], model.tendon_lengthspring[tendons], model.tendon_stiffness[tendons])
+
+
+def _spring_tension(length: np.ndarray, band: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """Spring tension (N) of cables of ``length`` (..., c) m with dead band ``band`` (..., c, 2)
+    m (low, high) and ``stiffness`` (c,) N/m: elementwise, so any stack of trials gives each
+    trial's bits."""
+    lo, hi = band[..., 0], band[..., 1]
     stretch = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
-    return model.tendon_stiffness[tendons] * stretch
+    return stiffness * stretch
 
 
 def _check(twin: Twin, data: mujoco.MjData, t_expected: float, where: str) -> None:
@@ -643,6 +649,8 @@ def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], s
     if models is not None:
         for i, mc in enumerate(models):
             mc.tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
+        lengths = np.empty((m, len(twin.tendon)))
+        stiffness = model.tendon_stiffness[twin.tendon]  # the copies' (only their rest lengths change)
     datas, scratch, force_adr, roll = engine.datas[k], engine.scratch[k], engine.force_adr, engine.rollouts[k]
     stepped = model if models is None else models
     t_init = state0[:, 0].copy()
@@ -687,10 +695,18 @@ def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], s
         if progress is not None:
             progress(stop - first)
         if models is not None:
+            # each trial's cable lengths at the chunk's end from its own copy (the start of MuJoCo's
+            # mj_fwdPosition, up to the tendons: the rest of it, inertia, contacts and constraints, the
+            # law does not read), then the creep law for all trials at once (elementwise: each trial's bits)
             for i in range(m):
                 mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
-                mujoco.mj_fwdPosition(models[i], scratch)
-                creep[i] += twin.params.creep.elongation_rate(_tension(models[i], scratch, twin.tendon)) * (stop - first) * TICK
+                mujoco.mj_kinematics(models[i], scratch)
+                mujoco.mj_comPos(models[i], scratch)
+                mujoco.mj_tendon(models[i], scratch)
+                lengths[i] = scratch.ten_length[twin.tendon]
+            band = twin.springlength0 + creep[:, :, None]  # what each copy's rest lengths hold
+            creep += twin.params.creep.elongation_rate(_spring_tension(lengths, band, stiffness)) * (stop - first) * TICK
+            for i in range(m):
                 models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
     return Segment(plans, stacked.torque, q, f_servo + f_motor, ctrls, before0, stepped_back, integral0, continued,
                     state0, creep)
@@ -743,26 +759,19 @@ def record_segments(twin: Twin, segments: list[Segment]) -> list[RawRun]:
     # the tick before the first kept one: the settle's last, or the start state stepped back one
     # tick by its velocity (what before0 quantises; a run from rest without a settle has none)
     before = q[:, settle - 1, 7:] if settle else (first.stepped_back if first.continued else None)
-    # each segment's times on the first's clock, as concat_runs shifts them (offset ticks x TICK)
+    # every trial's ticks are on one clock (equal lengths, one settle): each segment's times on the
+    # first's, as concat_runs shifts them (offset ticks x TICK), the settle included (an e-stop may trip in it)
     offsets = [0] + [int(o) for o in np.cumsum([g.q.shape[1] - g.settle for g in segments[:-1]])]
+    clock = first.plans[0].time if len(segments) == 1 else np.concatenate(
+        [g.plans[0].time + o * TICK for g, o in zip(segments, offsets)])
+    jpos_d = np.concatenate([np.stack([p.jpos_d[g.settle:] for p in g.plans]) for g in segments], axis=1)
+    tripped = estop_tripped(rig, tau_law)
     last, n_all = segments[-1], sum(g.q.shape[1] for g in segments)
-    out = []
-    for i, p in enumerate(first.plans):
-        times = [g.plans[i].time for g in segments]
-        time = times[0][keep] if len(segments) == 1 else np.concatenate(
-            [t[g.settle:] + o * TICK for t, g, o in zip(times, segments, offsets)])
-        jpos_d = p.jpos_d[keep] if len(segments) == 1 else np.concatenate([g.plans[i].jpos_d[g.settle:] for g in segments])
-        estop = None
-        for t, o, lo in zip(times, offsets, starts):
-            e = _first_estop(rig, t, tau_law[i, lo : lo + len(t)])
-            if e is not None:
-                estop = e if len(segments) == 1 else e + o * TICK
-                break
-        out.append(RawRun(time, q[i, keep, :7], q[i, keep, 7:], jpos_d, tau_c[i, keep], tau_w[i, keep], dac[i],
-                          last.creep[i].copy(), last.state[i].copy(), tau_law[i, keep], dac_cmd[i, keep],
-                          mpos_sw[i, keep], rig.name, estop, twin.params.sensor, n_all,
-                          None if before is None else before[i].copy()))
-    return out
+    return [RawRun(clock[keep].copy(), q[i, keep, :7], q[i, keep, 7:], jpos_d[i], tau_c[i, keep], tau_w[i, keep], dac[i],
+                   last.creep[i].copy(), last.state[i].copy(), tau_law[i, keep], dac_cmd[i, keep], mpos_sw[i, keep],
+                   rig.name, float(clock[int(np.argmax(tripped[i]))]) if tripped[i].any() else None, twin.params.sensor,
+                   n_all, None if before is None else before[i].copy())
+            for i in range(len(first.plans))]
 
 
 def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | None:
