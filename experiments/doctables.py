@@ -541,6 +541,16 @@ def _bench(path: Path) -> str:
          f"{eff['batched']['efficiency']:.2f}" + spread("batched_efficiency", ".2f")],
         ["`efficiency.batched_1_thread.efficiency` (the same trials on one thread, over `mj_step_per_s`)",
          f"{eff['batched_1_thread']['efficiency']:.2f}" + spread("batched_1_thread_efficiency", ".2f")],
+        *([["`mj_step_threads_per_s` / `threads_scaling` (raw `mj_step` on all threads at once; over `threads x mj_step_per_s`)",
+            f"{d['mj_step_threads_per_s']:,.0f} / {d['threads_scaling']:.2f}"],
+           ["`batched_efficiency_vs_threads_rate` (batched over the measured all-thread rate)",
+            f"{d['batched_efficiency_vs_threads_rate']:.2f}" + spread("batched_efficiency_vs_threads_rate", ".2f")]]
+          if "threads_scaling" in d and "batched_outside_rollout_s" in d else []),
+        *([["`batched_rollout_efficiency` (the slowest thread's time inside MuJoCo's rollouts alone, over the limit)",
+            f"{d['pair_medians']['batched_rollout_efficiency']:.2f}" + spread("batched_rollout_efficiency", ".2f")],
+           ["`batched_outside_rollout_s` (the batched run's wall less that: the Python around the rollouts)",
+            f"{d['batched_outside_rollout_s']:.3f} s" + spread("batched_outside_rollout_s", ".3f", " s")]]
+          if "batched_outside_rollout_s" in d else []),
         ["`cpu_efficiency.batched` (CPU seconds against `mj_step_per_cpu_s`)", f"{d['cpu_efficiency']['batched']:.2f}"],
         ["`autonomous_ticks_per_s` (the same trials in autonomous mode: the controller continues them every 50 ms)",
          f"{d['autonomous_ticks_per_s']:,.0f}"],

@@ -27,6 +27,12 @@ def test_benchmark_reports_every_engine_against_the_same_runs_physics_rate():
                                                    rel=1e-12)
     assert fig["batched_efficiency_vs_threads_rate"] == pytest.approx(
         fig["batched_ticks_per_s"] * fig["substeps"] / fig["mj_step_threads_per_s"], rel=1e-12)
+    # where the batched run's wall went: inside the rollouts (each thread's group) and around them
+    for r in fig["rounds"]:
+        inside = max(r["batched_rollout_s"])
+        assert len(r["batched_rollout_s"]) == 1 and 0 < inside <= r["batched_wall_s"]  # one thread: one group
+        assert r["batched_outside_rollout_s"] == pytest.approx(r["batched_wall_s"] - inside, rel=1e-12)
+        assert r["batched_rollout_efficiency"] >= r["batched_efficiency"]
 
 
 def test_benchmark_runs_the_rig_it_is_given():

@@ -31,6 +31,7 @@ import copy
 import dataclasses
 import os
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -473,6 +474,9 @@ class BatchedEngine:
             for kind, acts in (("servo", twin.act_servo), ("motor", twin.act_motor))
         }
         self._copies: list[mujoco.MjModel] | None = None
+        #: wall seconds each group's rollouts took, summed over this engine's calls (what MuJoCo
+        #: stepped; the rest of a call's wall time is the Python around it: ``raven2-twin bench``)
+        self.rollout_s = [0.0 for _ in self.groups]
 
     def copies(self) -> list[mujoco.MjModel]:
         """One model per trial (made on first use)."""
@@ -625,6 +629,15 @@ def step_batched(
         return [job.result() for job in jobs]
 
 
+def _timed_rollout(engine: BatchedEngine, k: int, models: mujoco.MjModel | list[mujoco.MjModel],
+                   datas: list[mujoco.MjData], state0: np.ndarray, control: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Group ``k``'s rollout of one chunk (states, sensor data), its wall time added to ``engine.rollout_s``."""
+    t = time.perf_counter()
+    out = engine.rollouts[k].rollout(models, datas, state0, control)
+    engine.rollout_s[k] += time.perf_counter() - t
+    return out
+
+
 def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], state0: np.ndarray, creep: np.ndarray,
                models: list[mujoco.MjModel] | None, chunk: int, continued: bool,
                progress: Callable[[int], None] | None, first_trial: int) -> Segment:
@@ -651,7 +664,7 @@ def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], s
             mc.tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
         lengths = np.empty((m, len(twin.tendon)))
         stiffness = model.tendon_stiffness[twin.tendon]  # the copies' (only their rest lengths change)
-    datas, scratch, force_adr, roll = engine.datas[k], engine.scratch[k], engine.force_adr, engine.rollouts[k]
+    datas, scratch, force_adr = engine.datas[k], engine.scratch[k], engine.force_adr
     stepped = model if models is None else models
     t_init = state0[:, 0].copy()
     n_all = len(plans[0].time)
@@ -672,11 +685,11 @@ def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], s
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
         nxt = min(n_all, stop + chunk)
         if overlap and stop < n_all:
-            job = thread_pool("rollout", 1).submit(roll.rollout, stepped, datas, state0, control)
+            job = thread_pool("rollout", 1).submit(_timed_rollout, engine, k, stepped, datas, state0, control)
             ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
             state, sens = job.result()
         else:
-            state, sens = roll.rollout(stepped, datas, state0, control)
+            state, sens = _timed_rollout(engine, k, stepped, datas, state0, control)
             if stop < n_all:
                 ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
         q[:, first] = state0[:, qadr]

@@ -60,7 +60,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     from twin.autonomous import run_continued
     from twin.commands import sweep
     from twin.model import Twin
-    from twin.replay import SETTLE_S, run_batched, run_reference
+    from twin.replay import SETTLE_S, BatchedEngine, run_batched, run_reference
 
     threads = threads or os.cpu_count() or 1
     params = TwinParams.default()
@@ -77,14 +77,18 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         # the machine's speed drifts between rounds; the figures below are the rounds' medians)
         rate, rate_cpu = mj_step_rates(load)
         rate_threads = mj_step_rate_threads(load, threads=threads)
-        wall, cpu = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=threads))
+        engine = BatchedEngine(twin, trials, threads)  # fresh: its rollout_s are this run's
+        wall, cpu = _timed(lambda e=engine: run_batched(twin, [(c, None) for c in cmds], threads=threads, engine=e))
+        rollout_s = max(engine.rollout_s)  # the slowest group's physics; the rest of the wall is Python
         # the same trials on one thread: what a thread costs, apart from how the threads scale
         wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
         # autonomous mode: the same trials with the task controller continuing them once per period
         auto_wall, auto_cpu = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds],
                                                            params.log_rate_hz, threads=threads))
         rounds.append({"mj_step_per_s": rate, "mj_step_per_cpu_s": rate_cpu, "mj_step_threads_per_s": rate_threads,
-                       "batched_wall_s": wall, "batched_cpu_s": cpu,
+                       "batched_wall_s": wall, "batched_cpu_s": cpu, "batched_rollout_s": list(engine.rollout_s),
+                       "batched_outside_rollout_s": wall - rollout_s,
+                       "batched_rollout_efficiency": ticks * params.substeps / (rate * threads * rollout_s),
                        "batched_1_thread_wall_s": wall1, "batched_1_thread_cpu_s": cpu1, "autonomous_wall_s": auto_wall,
                        "autonomous_cpu_s": auto_cpu,
                        "batched_efficiency": ticks * params.substeps / (rate * threads * wall),
@@ -140,7 +144,11 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "autonomous_over_batched_cpu": auto_cpu / cpu,
         "rounds": rounds,
         "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_efficiency_vs_threads_rate",
-                                             "batched_1_thread_efficiency", "batched_over_autonomous")},
+                                             "batched_1_thread_efficiency", "batched_over_autonomous",
+                                             "batched_rollout_efficiency")},
+        # where the batched run's wall time went: each thread's group inside MuJoCo's rollouts (the
+        # slowest one's) and the rest, the Python around them (twin.replay.BatchedEngine.rollout_s)
+        "batched_outside_rollout_s": med("batched_outside_rollout_s"),
         "trials": trials,
         "trial_seconds": seconds,
         "load": load,
