@@ -35,6 +35,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -543,8 +544,10 @@ def run_batched(
     """
     if not trials:
         return []
-    segments = step_batched(twin, trials, threads, settle_s, progress, start, history, engine)
-    return [run for seg in segments for run in record_segments(twin, [seg])]
+    # each group recorded on its own thread, as it finishes (the record is a fifth of the Python)
+    recorded = step_batched(twin, trials, threads, settle_s, progress, start, history, engine,
+                            finish=lambda seg: record_segments(twin, [seg]))
+    return [run for runs in recorded for run in runs]
 
 
 def step_batched(
@@ -556,10 +559,13 @@ def step_batched(
     start: list[tuple[np.ndarray, np.ndarray]] | None = None,
     history: list[np.ndarray] | None = None,
     engine: BatchedEngine | None = None,
-) -> list[Segment]:
+    finish: Callable[[Segment], Any] | None = None,
+) -> list[Any]:
     """``run_batched`` without the record: the stepped ticks of each of the engine's groups
     (``Segment``), for ``record_segments`` to turn into runs, at once or after later calls that
     continue them (twin.autonomous chains one call per 50 ms period and records once).
+    ``finish``: applied to each group's segment on that group's thread; its results are returned
+    in the segments' place.
 
     ``progress`` is called with the number of ticks (per trial) finished after each chunk (by
     the first group's thread when there are several, see ``BatchedEngine``).
@@ -616,11 +622,12 @@ def step_batched(
     models = engine.copies() if creeping else None
     quantised = bool(twin.servo_quantised.any())
 
-    def group(k: int) -> Segment:
+    def group(k: int) -> Any:
         idx = engine.groups[k]
-        return _step_group(twin, engine, k, [plans[i] for i in idx], state0[idx], creep[idx].copy(),
-                           None if models is None else [models[i] for i in idx], chunk, start is not None,
-                           progress if k == 0 else None, int(idx[0]))
+        seg = _step_group(twin, engine, k, [plans[i] for i in idx], state0[idx], creep[idx].copy(),
+                          None if models is None else [models[i] for i in idx], chunk, start is not None,
+                          progress if k == 0 else None, int(idx[0]))
+        return seg if finish is None else finish(seg)
 
     with engine_servo.installed() if quantised else contextlib.nullcontext():
         if len(engine.groups) == 1:
