@@ -562,6 +562,28 @@ def _bench(path: Path) -> str:
     return markdown(["key", "value"], rows)
 
 
+def _bench_ab(folder: Path) -> str:
+    """docs/benchmarks.md's before/after table of whole ``raven2-twin bench`` runs alternated on one
+    machine: ``folder``'s files ``COMMIT_runN.json``, in run order (N, then the file name), each
+    against its own run's raw mj_step; the efficiencies dimensionless, the ratio as a factor."""
+    files = sorted(Path(folder).glob("*_run*.json"), key=lambda f: (int(f.stem.rsplit("_run", 1)[1]), f.name))
+    if not files:
+        raise ValueError(f"{folder}: no COMMIT_runN.json files")
+    rows = []
+    for f in files:
+        d = read_json(f)
+        effs = [r["batched_efficiency"] for r in d.get("rounds", [])]
+        span = f" ({min(effs):.2f}-{max(effs):.2f})" if len(effs) > 1 else ""
+        inside = d.get("pair_medians", {}).get("batched_rollout_efficiency")
+        outside = d.get("batched_outside_rollout_s")
+        rows.append([f.stem.rsplit("_run", 1)[0], f"{d['mj_step_per_s']:,.0f}", f"{d['threads_scaling']:.2f}",
+                     f"{d['efficiency']['batched']['efficiency']:.2f}" + span,
+                     "-" if inside is None else f"{inside:.2f}", "-" if outside is None else f"{outside:.3f}",
+                     f"{d['efficiency']['autonomous']['efficiency']:.2f}", f"{d['batched_over_autonomous']:.2f}x"])
+    return markdown(["code", "`mj_step_per_s`", "`threads_scaling`", "batched efficiency (rounds)",
+                     "rollouts alone", "outside the rollouts, s", "autonomous efficiency", "autonomous / batched"], rows)
+
+
 def _e(x: float) -> str:
     """``x`` to 3 significant figures, an exponent without its padding zero (1.83e-7)."""
     return re.sub(r"e([+-])0*(\d)", lambda m: "e" + m.group(1).replace("+", "") + m.group(2), f"{x:.3g}")
@@ -618,6 +640,7 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "bench": (_bench, 1, "the twin's throughput against raw mj_step, medians of the rounds (raven2-twin bench)"),
     "plantfit": (_plantfit, 1, "a plant fit's scales per motor with bootstrap ranges (calibration.plantfit)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
+    "bench-ab": (_bench_ab, 1, "whole bench runs of two commits alternated, each against its own mj_step (a folder)"),
     "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
     "sequential-real-motion": (_sequential_real_motion, 1, "a sequential report's full-rate jerk thresholds against "
                                "the real teleoperated run"),
@@ -662,7 +685,7 @@ def render(name: str, files: list[str] | tuple[str, ...], root: Path = ROOT) -> 
     fn, n, _ = TABLES[name]
     if len(files) != n:
         raise ValueError(f"table {name!r} reads {n} result file(s), got {len(files)}: {' '.join(files) or 'none'}")
-    missing = [f for f in files if not (root / f).is_file()]
+    missing = [f for f in files if not ((root / f).is_file() or (name == "bench-ab" and (root / f).is_dir()))]
     if missing:
         raise ValueError(f"table {name!r}: no such result file {', '.join(missing)} (paths are relative to {root})")
     return fn(*(root / f for f in files))

@@ -41,3 +41,19 @@ def test_benchmark_runs_the_rig_it_is_given():
     # each round keeps its own rate and walls; the top-level figures are their medians
     assert len(fig["rounds"]) == 2
     assert fig["mj_step_per_s"] == sum(r["mj_step_per_s"] for r in fig["rounds"]) / 2
+
+
+def test_the_bit_check_finds_a_changed_last_bit_and_nothing_in_a_rerun(tmp_path):
+    # experiments.benchmarks.engine_bits backs every "byte-identical" claim of a speed change
+    import numpy as np
+
+    from experiments.benchmarks.engine_bits import differences, main, scenarios
+
+    saved = scenarios(quick=True)
+    assert len(saved) > 100 and not differences(saved, scenarios(quick=True))  # deterministic, same process
+    name = next(k for k in saved if k.endswith("/tau_law"))
+    nudged = dict(saved, **{name: np.nextafter(saved[name], np.inf)})
+    assert differences(saved, nudged) == [name]
+    assert differences(saved, {k: v for k, v in saved.items() if k != name}) == [name]
+    path = tmp_path / "bits.npz"
+    assert main(["save", str(path), "--quick"]) == 0 and main(["compare", str(path), "--quick"]) == 0
