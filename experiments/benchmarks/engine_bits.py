@@ -30,8 +30,10 @@ from twin.injection import Injection
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.replay import BatchedEngine, run_batched
+from twin.timebase import TICKS_PER_S
 
 DEG = np.pi / 180
+SNAP = TICKS_PER_S  #: the tick of the snapshot the continued chains start from (1 s into a 2 s run)
 
 
 def _keep(out: dict[str, np.ndarray], name: str, runs: list) -> None:
@@ -89,13 +91,13 @@ def scenarios(quick: bool = False) -> dict[str, np.ndarray]:
                 for mode in ("autonomous", "teleoperation"):
                     for th in (2, 1):
                         key = f"cont/{rig}/{pname}/{load}/{mode}/t{th}"
-                        first = run_continued(twin, mode, trials, 100.0, tick0=[0, 7, 0, 23, 7], snapshots=(333, 1000),
-                                              threads=th)
+                        first = run_continued(twin, mode, trials, 100.0, tick0=[0, 7, 0, 23, 7],
+                                              snapshots=(333, SNAP), threads=th)
                         _keep(out, key, first)
                         more = [(sweep(1.0, seed=70 + i), injs[(i + 3) % len(injs)]) for i in range(5)]
                         _keep(out, key + "/from_snap", run_continued(
-                            twin, mode, more, 100.0, start=[r.snapshots[1000] for r in first],
-                            tick0=[1000, 1007, 1000, 1023, 1007], threads=th))
+                            twin, mode, more, 100.0, start=[r.snapshots[SNAP] for r in first],
+                            tick0=[SNAP + t for t in (0, 7, 0, 23, 7)], threads=th))
                 _keep(out, f"teleop/{rig}/{pname}/{load}", run_batched(
                     Twin(load, params, servo_in_engine=True), [(teleop(2.0, seed=3), injs[1]), (teleop(2.0, seed=4), None)],
                     threads=2))
