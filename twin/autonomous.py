@@ -47,7 +47,7 @@ import numpy as np
 
 from twin.commands import Commands
 from twin.control import TICK
-from twin.injection import Injection, nominal_magnitude
+from twin.injection import OBSERVATION_POINTS, Injection, nominal_magnitude
 from twin.kinematics import LOWER, MM_PER_M, UPPER, frames, point_jacobian, tip_position
 from twin.model import Twin
 from twin.replay import SETTLE_S, BatchedEngine, RawRun, Segment, record_segments, step_batched
@@ -185,14 +185,16 @@ def reported_joints(twin: Twin, physics: np.ndarray, injection: Injection | None
 def _reported_all(twin: Twin, physics: np.ndarray, trials: Sequence[tuple[Commands, Injection | None]],
                   t: float) -> np.ndarray:
     """``reported_joints`` of each trial's state (m, nstate) under its own injection, (m, 7):
-    the trials without one in one stacked pass (one (1, 7) x (7, 7) product each, the bits of a
-    call of their own), the others one call each."""
+    the trials whose injection leaves the reported joints alone (none, or a point off the
+    observation path: ``Injection.edit_log`` returns their log as given) in one stacked pass (one
+    (1, 7) x (7, 7) product each, the bits of a call of their own), the others one call each."""
     out = np.empty((len(trials), N_JOINTS))
-    plain = [i for i, (_, inj) in enumerate(trials) if inj is None]
+    edits = [inj is not None and inj.point in OBSERVATION_POINTS for _, inj in trials]
+    plain = [i for i, e in enumerate(edits) if not e]
     if plain:
         out[plain] = motors_to_joints(quantise_motor(physics[plain][:, None, 1 + twin.qpos_rotor]))[:, 0]
     for i, (_, inj) in enumerate(trials):
-        if inj is not None:
+        if edits[i]:
             out[i] = reported_joints(twin, physics[i:i + 1], inj, t)[0]
     return out
 
