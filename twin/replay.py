@@ -564,18 +564,8 @@ def step_batched(
     """``run_batched`` without the record: the stepped ticks of each of the engine's groups
     (``Segment``), for ``record_segments`` to turn into runs, at once or after later calls that
     continue them (twin.autonomous chains one call per 50 ms period and records once).
-    ``finish``: applied to each group's segment on that group's thread; its results are returned
-    in the segments' place.
-
-    ``progress`` is called with the number of ticks (per trial) finished after each chunk (by
-    the first group's thread when there are several, see ``BatchedEngine``).
-    ``start`` continues earlier runs: per trial the full physics state and cable creep shift
-    (``RawRun.final_state``, ``RawRun.creep``) to begin from instead of resting at the first
-    command (pass ``settle_s=0`` with it). ``history`` gives, per continued trial, the desired
-    poses (m, 7) logged before it, which a servo with a set-point delay is still acting on.
-    ``engine``: reuse the model copies and MjData of earlier calls (see ``BatchedEngine``; built
-    here when None, with ``threads``). Each trial's run is the same bits whatever the threads
-    and whichever trials share its call.
+    The other arguments are ``run_batched``'s. ``finish``: applied to each group's segment on that
+    group's thread; its results are returned in the segments' place.
     """
     if not twin.servo_in_engine:
         raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
