@@ -150,6 +150,11 @@ def test_a_diverging_simulation_is_an_error_not_a_result():
         run_reference(Twin("unloaded", params), hold(0.2))
     with pytest.raises(SimulationError, match="diverged"):
         run_batched(Twin("unloaded", params, servo_in_engine=True), [(hold(0.2), None)])
+    # in a call of several trials on several threads the error names the trial, counted in the call
+    twin = Twin("unloaded", servo_in_engine=True)
+    blow_up = Injection("B", "step", 0, 1e6, 0.1)
+    with pytest.raises(SimulationError, match="trial 2 diverged"):
+        run_batched(twin, [(hold(0.3), None), (hold(0.3), None), (hold(0.3), blow_up)], threads=2)
 
 
 def test_a_huge_torque_injection_trips_the_estop():

@@ -33,6 +33,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
+from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -623,6 +624,7 @@ def step_batched(
         if len(engine.groups) == 1:
             return [group(0)]
         jobs = [thread_pool("groups", len(engine.groups)).submit(group, k) for k in range(len(engine.groups))]
+        futures.wait(jobs)  # every group done before any error is raised (the engine's data is theirs till then)
         return [job.result() for job in jobs]
 
 
