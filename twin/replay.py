@@ -460,7 +460,7 @@ class BatchedEngine:
         if n_trials < 1:
             raise ValueError(f"BatchedEngine: need at least one trial, got {n_trials}")
         self.twin, self.n_trials = twin, n_trials
-        groups = thread_groups(n_trials, threads)
+        groups = _thread_groups(n_trials, threads)
         self.threads = len(groups)
         model = twin.model
         # split: a group (and an MjData) per thread; else one group whose rollout steps its trials
@@ -491,13 +491,8 @@ class BatchedEngine:
         for d in (*(d for ds in self.datas for d in ds), *self.scratch):
             mujoco.mj_resetData(self.twin.model, d)
 
-    def close(self) -> None:
-        """Stop the rollout objects' (empty) pools; the engine is not used after this."""
-        for r in self.rollouts:
-            r.close()
 
-
-def thread_groups(n_trials: int, threads: int | None = None) -> list[np.ndarray]:
+def _thread_groups(n_trials: int, threads: int | None = None) -> list[np.ndarray]:
     """The trials' indices split into contiguous groups of near-equal size, one per thread
     (``threads``: None for one per CPU; never more groups than trials)."""
     count = max(1, min(threads or os.cpu_count() or 1, n_trials))
@@ -509,7 +504,7 @@ _TWIN_LOCK = threading.Lock()
 _POOLS: dict[str, tuple[int, ThreadPoolExecutor]] = {}  # name: (the process that made it, the pool)
 
 
-def thread_pool(name: str, workers: int) -> ThreadPoolExecutor:
+def _thread_pool(name: str, workers: int) -> ThreadPoolExecutor:
     """A persistent thread pool of ``workers`` threads, made once per process and size: a forked
     worker (the local executors) inherits the parent's pool object but not its threads, so a pool
     from another process id is replaced instead of waited on forever."""
@@ -623,7 +618,7 @@ def step_batched(
     with engine_servo.installed() if quantised else contextlib.nullcontext():
         if len(engine.groups) == 1:
             return [group(0)]
-        jobs = [thread_pool("groups", len(engine.groups)).submit(group, k) for k in range(len(engine.groups))]
+        jobs = [_thread_pool("groups", len(engine.groups)).submit(group, k) for k in range(len(engine.groups))]
         futures.wait(jobs)  # every group done before any error is raised (the engine's data is theirs till then)
         return [job.result() for job in jobs]
 
@@ -684,7 +679,7 @@ def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], s
         control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
         nxt = min(n_all, stop + chunk)
         if overlap and stop < n_all:
-            job = thread_pool("rollout", 1).submit(_timed_rollout, engine, k, stepped, datas, state0, control)
+            job = _thread_pool("rollout", 1).submit(_timed_rollout, engine, k, stepped, datas, state0, control)
             ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
             state, sens = job.result()
         else:
