@@ -119,7 +119,6 @@ _ROW_NOTE = ("not run: a full-rate detector scores every log row and the campaig
              "it runs in `sequential` and `monitor`")
 
 
-
 def _jerk(name: str, channel: str, what: str, rows: str) -> DetectorSpec:
     """A jerk statistic's declaration (detectors.full_rate.Jerk on ``channel``: the command stream's
     set point or the observation stream's reported joints)."""

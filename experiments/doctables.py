@@ -629,6 +629,8 @@ def markdown(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join([line(header), "|" + "---|" * len(header), *(line(r) for r in rows)])
 
 
+#: the tables that read a folder of result files where the others read files
+FOLDER_TABLES = frozenset({"bench-ab"})
 #: name -> (the table's function of the result files, how many files it reads, what it is).
 TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "floors": (_floors, 1, "a campaign's sustained floors, observation stream (experiments.campaign.tables.readme_table)"),
@@ -685,7 +687,7 @@ def render(name: str, files: list[str] | tuple[str, ...], root: Path = ROOT) -> 
     fn, n, _ = TABLES[name]
     if len(files) != n:
         raise ValueError(f"table {name!r} reads {n} result file(s), got {len(files)}: {' '.join(files) or 'none'}")
-    missing = [f for f in files if not ((root / f).is_file() or (name == "bench-ab" and (root / f).is_dir()))]
+    missing = [f for f in files if not ((root / f).is_dir() if name in FOLDER_TABLES else (root / f).is_file())]
     if missing:
         raise ValueError(f"table {name!r}: no such result file {', '.join(missing)} (paths are relative to {root})")
     return fn(*(root / f for f in files))

@@ -279,6 +279,16 @@ def test_a_continued_run_with_its_history_equals_the_whole_run(feedforward):
     assert np.abs(np.vstack([first.q_link, forgetful.q_link]) - whole.q_link).max() > 1e-5
 
 
+def _same_runs(a: list, b: list) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        for f in dataclasses.fields(x):
+            u, v = getattr(x, f.name), getattr(y, f.name)
+            assert (u is None and v is None) or np.array_equal(u, v), f.name
+            if isinstance(u, np.ndarray):
+                assert u.dtype == v.dtype and u.tobytes() == v.tobytes(), f.name
+
+
 def test_a_shared_engine_gives_exactly_the_numbers_of_fresh_calls():
     # twin.autonomous chains one call per 50 ms period through one BatchedEngine; the reused model
     # copies (creep in their cables) and MjData must not carry anything from call to call. Creep
@@ -297,21 +307,9 @@ def test_a_shared_engine_gives_exactly_the_numbers_of_fresh_calls():
         if shared is None:
             fresh = [*runs, *cont]
     assert fresh[0].creep[0] != 0 and fresh[0].creep[0] != fresh[1].creep[0]  # the shoulder cable creeps
-    for a, b in zip(fresh, [*runs, *cont]):
-        for f in dataclasses.fields(a):
-            assert np.array_equal(getattr(a, f.name), getattr(b, f.name)), f.name
+    _same_runs(fresh, [*runs, *cont])
     with pytest.raises(ValueError, match="engine was built for 2 trials"):
         run_batched(twin, [jobs[0]], engine=engine)
-
-
-def _same_runs(a: list, b: list) -> None:
-    assert len(a) == len(b)
-    for x, y in zip(a, b):
-        for f in dataclasses.fields(x):
-            u, v = getattr(x, f.name), getattr(y, f.name)
-            assert (u is None and v is None) or np.array_equal(u, v), f.name
-            if isinstance(u, np.ndarray):
-                assert u.dtype == v.dtype and u.tobytes() == v.tobytes(), f.name
 
 
 @pytest.mark.parametrize("rig", ["public-logs", "legacy"])

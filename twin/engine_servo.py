@@ -168,9 +168,9 @@ _installs: list[object] = [0, None]  # [how many holders, the callback before th
 def installed() -> Iterator[None]:
     """Install the callback as MuJoCo's control callback for the duration, then restore the
     previous one (the callback leaves untagged models alone). MuJoCo's callback is one per
-    process: holders on several threads (twin.autonomous runs a chain of trials per thread)
-    share one installation, made by the first and undone by the last, so none is uninstalled
-    under another's running rollout."""
+    process: holders on several threads (run_batched called from several threads at once; its own
+    groups share their call's one holder) share one installation, made by the first and undone by
+    the last, so none is uninstalled under another's running rollout."""
     fn = library().raven_servo_control
     with _INSTALL_LOCK:
         if _installs[0] == 0:

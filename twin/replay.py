@@ -243,8 +243,8 @@ def run_reference(twin: Twin, commands: Commands, injection: Injection | None = 
     before = q_rotor[plan.settle - 1].copy() if plan.settle else None
     return RawRun(
         plan.time[keep], q_link[keep], q_rotor[keep], plan.jpos_d[keep], tau_ctrl[keep], tau_written[keep], dac[keep], creep,
-        twin.get_state(), tau_law[keep], dac_cmd[keep], mpos_sw[keep], rig.name, _first_estop(rig, plan.time, tau_law),
-        twin.params.sensor, n_all, before,
+        twin.get_state(), tau_law[keep], dac_cmd[keep], mpos_sw[keep], rig.name,
+        _first_estop(plan.time, estop_tripped(rig, tau_law)), twin.params.sensor, n_all, before,
     )
 
 
@@ -499,7 +499,9 @@ def _thread_groups(n_trials: int, threads: int | None = None) -> list[np.ndarray
     return list(np.array_split(np.arange(n_trials), count))
 
 
-#: held while run_batched touches the twin's own model and MjData, which calls on several threads share
+#: held while run_batched touches the twin's own model and MjData, which calls of it made on several
+#: threads at once would share (nothing in the project makes such calls today; run_batched's own
+#: groups never touch them)
 _TWIN_LOCK = threading.Lock()
 _POOLS: dict[str, tuple[int, ThreadPoolExecutor]] = {}  # name: (the process that made it, the pool)
 
@@ -588,7 +590,7 @@ def step_batched(
     if start is not None and len(start) != len(trials):
         raise ValueError(f"run_batched: {len(start)} start states for {len(trials)} trials")
     if start is None:
-        with _TWIN_LOCK:  # the twin's own MjData poses each trial (calls on several threads share it)
+        with _TWIN_LOCK:  # the twin's own MjData poses each trial (_TWIN_LOCK)
             states = []
             for c, _ in trials:
                 twin.set_pose(c.jpos_d[0])
@@ -776,14 +778,14 @@ def record_segments(twin: Twin, segments: list[Segment]) -> list[RawRun]:
     last, n_all = segments[-1], sum(g.q.shape[1] for g in segments)
     return [RawRun(clock[keep].copy(), q[i, keep, :7], q[i, keep, 7:], jpos_d[i], tau_c[i, keep], tau_w[i, keep], dac[i],
                    last.creep[i].copy(), last.state[i].copy(), tau_law[i, keep], dac_cmd[i, keep], mpos_sw[i, keep],
-                   rig.name, float(clock[int(np.argmax(tripped[i]))]) if tripped[i].any() else None, twin.params.sensor,
+                   rig.name, _first_estop(clock, tripped[i]), twin.params.sensor,
                    n_all, None if before is None else before[i].copy())
             for i in range(len(first.plans))]
 
 
-def _first_estop(rig: Rig, time: np.ndarray, tau_law: np.ndarray) -> float | None:
-    """Run time (s) of the first tick whose command trips the rig's e-stop, None if none."""
-    tripped = estop_tripped(rig, tau_law)
+def _first_estop(time: np.ndarray, tripped: np.ndarray) -> float | None:
+    """Run time (s) of the first tick whose command trips the rig's e-stop (``tripped``: per tick,
+    twin.control.estop_tripped of the float law), None if none."""
     return float(time[int(np.argmax(tripped))]) if tripped.any() else None
 
 
