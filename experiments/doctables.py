@@ -113,13 +113,20 @@ def _efficiency(path: Path) -> str:
     sessions = sum(doc["session_counts"].values())
     lanes = _lanes(doc)
     names = {"sessions": f"sessions ({sessions})", "clean_hours": "clean hours ({h:.1f} h of ticks" + f"{lanes})"}
+    probed = any("efficiency_range" in e for e in eff.values())  # a run that probed each stage's two ends
     rows = []
     for stage, e in eff.items():
         label = names.get(stage, stage).format(h=e["ticks"] / TICKS_PER_S / 3600)
-        rows.append([label, f"{e['ticks']:,}", f"{e['wall_s']:.1f}", f"{e['limit_s']:.1f}", f"{e['efficiency']:.2f}"])
+        row = [label, f"{e['ticks']:,}", f"{e['wall_s']:.1f}", f"{e['limit_s']:.1f}", f"{e['efficiency']:.2f}"]
+        if probed:
+            lo, hi = e.get("efficiency_range") or (None, None)
+            row += ["-" if lo is None else " / ".join(f"{r:,.0f}" for r in e["mj_step_probes"]),
+                    "-" if lo is None else f"{lo:.2f}-{hi:.2f}"]
+        rows.append(row)
     parallel = {e["parallel"] for e in eff.values()}
     cores = f"{parallel.pop()} cores" if len(parallel) == 1 else "its jobs' cores"
-    return markdown(["stage", "ticks", "wall s", f"physics limit s ({cores})", "efficiency"], rows)
+    head = ["stage", "ticks", "wall s", f"physics limit s ({cores})", "efficiency"]
+    return markdown(head + (["mj_step/s before / after", "efficiency at each"] if probed else []), rows)
 
 
 def _lanes(doc: dict[str, Any]) -> str:

@@ -81,6 +81,15 @@ def test_a_campaign_reports_each_stage_efficiency_and_is_the_same_on_workers(tmp
         assert stage["ticks"] > 0 and 0.0 < stage["efficiency"] < 1.5
         assert stage["limit_s"] == pytest.approx(stage["ticks"] * stage["substeps"]
                                                  / (stage["mj_step_per_s"] * stage["parallel"]))
+        # probed at both ends: read against their mean, the range the efficiency at each probe
+        before, after = stage["mj_step_probes"]
+        assert stage["mj_step_per_s"] == pytest.approx((before + after) / 2)
+        lo, hi = stage["efficiency_range"]
+        assert lo <= stage["efficiency"] <= hi
+        assert lo == pytest.approx(stage["efficiency"] * stage["mj_step_per_s"] / max(before, after))
+    # the clean hours begin where the sessions' after-probe was taken: their before is that probe
+    assert eff["clean_hours"]["mj_step_probes"][0] == eff["sessions"]["mj_step_probes"][1]
+    assert eff["sessions"]["mj_step_probes"][0] == local.metadata.timings.mj_step_per_s
     workers = run_campaign(cfg, tmp_path / "workers", executor=LocalExecutor(2))
     assert workers.results == local.results
     assert workers.metadata.timings.efficiency["clean_hours"]["ticks"] == eff["clean_hours"]["ticks"]

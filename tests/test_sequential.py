@@ -114,6 +114,10 @@ def test_sequential_evaluation_end_to_end(tmp_path, mode):
     eff = rep.metadata.timings.efficiency  # every simulated stage against the mj_step rate of this run
     assert eff is not None and {"sessions", "clean_hours", "persistent_trials", "adaptive"} <= set(eff)
     assert all(e.ticks > 0 and e.efficiency is not None and 0.0 < e.efficiency < 1.5 for e in eff.values())
+    # each stage probed at both ends, and the report reads back what it wrote
+    assert all(e.mj_step_probes is not None and e.efficiency_range[0] <= e.efficiency <= e.efficiency_range[1]
+               for e in eff.values())
+    assert SequentialReport.from_json(rep.to_json()) == rep
     budgets = rep.results.sequential_budgets["sequential_cusum[control_law]"].budgets
     assert budgets[0].budget_per_h == 100.0 and budgets[0].threshold is not None
     assert all(not b.estimable for b in budgets)  # a minute of clean hours estimates nothing

@@ -8,6 +8,11 @@ import time
 
 import numpy as np
 
+#: Simulated seconds of a campaign's or sequential run's raw-rate probe, taken at its start and right
+#: after each simulated stage (about 0.2-0.4 s of wall each): long enough that one scheduling
+#: hiccup does not set a stage's denominator
+PROBE_S = 30.0
+
 
 def mj_step_rate(load: str = "500g", seconds: float = 20.0) -> float:
     """Raw single-thread ``mj_step`` rate of the model (steps/s), stepped in C by rollout."""
@@ -71,18 +76,34 @@ def cores_available() -> int:
         return os.cpu_count() or 1
 
 
-def stage_efficiency(ticks: int, wall_s: float, mj_step_per_s: float | None, parallel: int, substeps: int) -> dict:
+def stage_efficiency(ticks: int, wall_s: float, mj_step_per_s: float | None, parallel: int, substeps: int,
+                     mj_step_after: float | None = None) -> dict:
     """A stage's physics cost against the physics limit, both from the same run.
 
     ``ticks``: 1 kHz control ticks the stage stepped (each ``substeps`` mj_steps); ``wall_s``: its
     wall time (s); ``mj_step_per_s``: the raw single-thread rate measured in the same run
-    (``mj_step_rate``); ``parallel``: the cores the stage could use (threads x workers, at most
-    the machine's). ``limit_s`` = ticks x substeps / (mj_step_per_s x parallel) is the time MuJoCo
-    alone needs on those cores; ``efficiency`` = limit_s / wall_s (1: nothing but physics, at
-    full use of the cores). None where the rate was not measured or nothing was stepped.
+    (``mj_step_rate``) before the stage; ``mj_step_after``: the same probe right after it (None: not
+    probed). A shared machine's speed drifts over a long run (this one's 83k-163k steps/s within
+    minutes), so with both probes the stage is read against their mean (``mj_step_per_s``), and
+    ``efficiency_range`` gives its efficiency at each probe's rate (the faster probe first: the
+    lower efficiency); the machine may still have varied between them. ``parallel``: the cores the
+    stage could use (threads x workers, at most the machine's). ``limit_s`` = ticks x substeps /
+    (mj_step_per_s x parallel) is the time MuJoCo alone needs on those cores; ``efficiency`` =
+    limit_s / wall_s (1: nothing but physics, at full use of the cores). None where the rate was
+    not measured or nothing was stepped.
     """
-    limit = None if not mj_step_per_s or ticks <= 0 else ticks * substeps / (mj_step_per_s * parallel)
-    return {"ticks": int(ticks), "wall_s": float(wall_s), "parallel": int(parallel), "substeps": int(substeps),
-            "mj_step_per_s": mj_step_per_s, "limit_s": limit,
-            "efficiency": None if limit is None or wall_s <= 0 else limit / wall_s,
-            "mj_step_equivalents": None if not mj_step_per_s else float(wall_s * mj_step_per_s)}
+    probes = [r for r in (mj_step_per_s, mj_step_after) if r]
+    rate = None if not mj_step_per_s else float(np.mean(probes))
+
+    def eff(r: float | None) -> float | None:
+        return None if not r or ticks <= 0 or wall_s <= 0 else ticks * substeps / (r * parallel) / wall_s
+
+    limit = None if rate is None or ticks <= 0 else ticks * substeps / (rate * parallel)
+    out = {"ticks": int(ticks), "wall_s": float(wall_s), "parallel": int(parallel), "substeps": int(substeps),
+           "mj_step_per_s": rate, "limit_s": limit,
+           "efficiency": None if limit is None or wall_s <= 0 else limit / wall_s,
+           "mj_step_equivalents": None if rate is None else float(wall_s * rate)}
+    if mj_step_per_s and mj_step_after:
+        out["mj_step_probes"] = [float(mj_step_per_s), float(mj_step_after)]
+        out["efficiency_range"] = [eff(max(probes)), eff(min(probes))]
+    return out

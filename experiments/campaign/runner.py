@@ -176,8 +176,20 @@ def _provenance(data: str | Path | None, specs: list[SessionSpec], params: TwinP
 
 EFFICIENCY_NOTE = ("per simulated stage computed in this run: ticks stepped, wall s, the cores it could use (parallel), "
                    "limit_s = ticks x substeps / (mj_step_per_s x parallel), the time MuJoCo alone needs, and "
-                   "efficiency = limit_s / wall_s (twin.throughput.stage_efficiency); a stage resumed from its files "
-                   "counts only what this run computed")
+                   "efficiency = limit_s / wall_s (twin.throughput.stage_efficiency); mj_step_per_s is the mean of "
+                   "the raw single-thread probes right before and right after the stage (mj_step_probes), and "
+                   "efficiency_range the efficiency at each of them, the faster first (the machine's speed drifts "
+                   "over a run); a stage resumed from its files counts only what this run computed")
+
+
+def rate_probe(seconds: float) -> Callable[[], float] | None:
+    """The raw single-thread ``mj_step`` probe of a run (twin.throughput.mj_step_rate over ``seconds``
+    of simulated time at 500 g), None where ``seconds`` <= 0 (not measured)."""
+    if seconds <= 0:
+        return None
+    from twin.throughput import mj_step_rate
+
+    return lambda: mj_step_rate("500g", seconds)
 
 
 def job_parallelism(executor: Any, threads: int | None) -> tuple[int | None, int]:
@@ -200,8 +212,13 @@ def efficiency_line(stage: str, e: Efficiency) -> str:
     """One line of --progress output on a finished stage's physics efficiency."""
     if e["efficiency"] is None:
         return f"{stage}: {e['ticks']:,} ticks in {e['wall_s']:.1f} s (mj_step rate not measured: no efficiency)"
+    span = ""
+    if e.get("efficiency_range"):
+        lo, hi = e["efficiency_range"]
+        span = f", {lo:.2f}-{hi:.2f} at the probes {', '.join(f'{r:,.0f}' for r in e['mj_step_probes'])} before and after"
     return (f"{stage}: {e['ticks']:,} ticks in {e['wall_s']:.1f} s on {e['parallel']} core(s), "
-            f"{e['efficiency']:.2f} of the physics limit ({e['limit_s']:.1f} s at {e['mj_step_per_s']:,.0f} mj_step/s)")
+            f"{e['efficiency']:.2f} of the physics limit ({e['limit_s']:.1f} s at {e['mj_step_per_s']:,.0f} mj_step/s"
+            f"{span})")
 
 
 def _session_job(cfg: CampaignConfig, spec: SessionSpec, params: TwinParams, threads: int | None,
@@ -245,10 +262,10 @@ def run_campaign(
     write_text(st.root / "config.json", json.dumps({"keys": st.keys.to_json(), "campaign_version": CAMPAIGN_VERSION,
                                                      "config": cfg.to_dict()}, indent=1) + "\n")
     wall: dict[str, float] = {}
-    if step_rate is None and step_rate_seconds > 0:
-        from twin.throughput import mj_step_rate
-
-        step_rate = mj_step_rate("500g", step_rate_seconds)
+    probe = rate_probe(step_rate_seconds)
+    if step_rate is None and probe is not None:
+        step_rate = probe()
+    before = step_rate  # each simulated stage is read between the probe before it and one right after
     from experiments.executor import LocalExecutor
 
     executor = executor or LocalExecutor(1)
@@ -269,16 +286,19 @@ def run_campaign(
         gen_seconds[spec.split] += sd.seconds
     wall["sessions_s"] = time.perf_counter() - t0
     if data is None and computed:
+        after = None if probe is None else probe()
         efficiency["sessions"] = stage_efficiency(sum(sessions[i][1].ticks for i in computed), wall["sessions_s"],
-                                                  step_rate, parallel, params.substeps)
+                                                  before, parallel, params.substeps, after)
+        before = after or before
         tell(efficiency_line("sessions", efficiency["sessions"]))
     # -- 2. clean hours --
     t0 = time.perf_counter()
     manifest, simulated = hours_stage(st, cfg, params, job_threads, executor, progress, say)
     if simulated:
         timing = load_timing(st.hours_root) if st.hours_root is not None else None
-        efficiency["clean_hours"] = stage_efficiency(0 if timing is None else timing.computed_ticks,
-                                                     time.perf_counter() - t0, step_rate, parallel, params.substeps)
+        hours_s = time.perf_counter() - t0
+        efficiency["clean_hours"] = stage_efficiency(0 if timing is None else timing.computed_ticks, hours_s, before,
+                                                     parallel, params.substeps, None if probe is None else probe())
         tell(efficiency_line("clean hours", efficiency["clean_hours"]))
     wall["clean_hours_s"] = time.perf_counter() - t0
     # -- 3. evaluation --

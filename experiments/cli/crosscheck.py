@@ -36,11 +36,12 @@ def run(args: argparse.Namespace) -> int:
 
     params = clip_params(params, args.clip)
     from experiments.executor import close, make_executor
+    from twin.throughput import PROBE_S
 
     executor = make_executor(args.executor, args.workers)
     try:
         report = run_crosscheck(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
-                                executor=executor, step_rate_seconds=5.0 if args.data is None else 0.0,
+                                executor=executor, step_rate_seconds=PROBE_S if args.data is None else 0.0,
                                 command=command_line("crosscheck"),
                                 log=None if progress else lambda m: print(f"crosscheck: {m}", file=sys.stderr, flush=True))
     finally:

@@ -163,11 +163,12 @@ def run(args: argparse.Namespace) -> int:
     cfg, params, progress = campaign_inputs(args)
     from experiments.campaign import format_table, run_campaign
     from experiments.executor import close, make_executor
+    from twin.throughput import PROBE_S
 
     executor = make_executor(args.executor, args.workers)
     try:
         report = run_campaign(cfg, args.out, data=args.data, threads=args.threads, params=params, progress=progress,
-                              step_rate_seconds=5.0 if args.data is None else 0.0, executor=executor,
+                              step_rate_seconds=PROBE_S if args.data is None else 0.0, executor=executor,
                               log=None if progress else lambda msg: print(f"floors: {msg}", file=sys.stderr, flush=True))
     finally:
         close(executor)

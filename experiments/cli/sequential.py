@@ -52,8 +52,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("sequential-out"), metavar="DIR",
                    help="folder for stage files; a rerun resumes (default sequential-out)")
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all cores)")
-    p.add_argument("--step-rate-seconds", type=float, default=5.0, metavar="S",
-                   help="measure the raw mj_step rate over this much simulated time first (default 5; 0: skip)")
+    p.add_argument("--step-rate-seconds", type=float, default=None, metavar="S",
+                   help="probe the raw mj_step rate over this much simulated time at the start and after each "
+                        "simulated stage (default: twin.throughput.PROBE_S, 30; 0: skip)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bars on stderr (default: when stderr is a terminal)")
     add_mkdir_option(p)
@@ -104,8 +105,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
+    from twin.throughput import PROBE_S
+
+    probe_s = PROBE_S if args.step_rate_seconds is None else args.step_rate_seconds
     rep = run_sequential(cfg, args.out, threads=args.threads, progress=progress, log=lambda m: print(m, file=sys.stderr),
-                         step_rate_seconds=args.step_rate_seconds)
+                         step_rate_seconds=probe_s)
     from experiments.cli.floors import command_line
 
     rep = with_command(rep, command_line("sequential"))

@@ -92,7 +92,7 @@ from detectors.sequential import (
 from detectors.windows import concat
 from experiments.campaign import CampaignConfig, run_campaign
 from experiments.campaign.hours import MANIFEST, hour_clusters
-from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism
+from experiments.campaign.runner import EFFICIENCY_NOTE, efficiency_line, job_parallelism, rate_probe
 from experiments.campaign.sessions import SessionSpec, load_session, session_commands, twin_rate, twin_sessions
 from experiments.executor import LocalExecutor
 from experiments.jsonio import finite
@@ -852,19 +852,16 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     params = params or TwinParams.default()
     out = Path(out)
     store = StageStore(out)
-    step_rate = None
-    if step_rate_seconds > 0:
-        from twin.throughput import mj_step_rate
-
-        step_rate = mj_step_rate("500g", step_rate_seconds)
+    probe = rate_probe(step_rate_seconds)
+    step_rate = None if probe is None else probe()
     ccfg = cfg.campaign_config()
     t = time.perf_counter()
     say(f"campaign {ccfg.name}: sessions, clean hours, fitted detectors")
     camp = campaign_inputs(run_campaign(ccfg, out, threads=threads, params=params, progress=progress, log=say,
-                                        step_rate=step_rate))
+                                        step_rate=step_rate, step_rate_seconds=step_rate_seconds))
     campaign_s = time.perf_counter() - t
     keys = StageKeys(cfg.key("trials"), cfg.key("adaptive"))
-    results, wall, efficiency = _evaluate(cfg, ccfg, params, camp, store, keys, threads, progress, say, step_rate)
+    results, wall, efficiency = _evaluate(cfg, ccfg, params, camp, store, keys, threads, progress, say, step_rate, probe)
     wall = {"campaign_s": campaign_s, **wall, "this_run_wall_s": time.perf_counter() - t_run}
     timings = SequentialTimings(**wall, mj_step_per_s=step_rate, efficiency=efficiency, efficiency_note=EFFICIENCY_NOTE,
                                 note="this run's stages; a resumed stage takes only the time to load it")
@@ -886,9 +883,11 @@ def _written(store: StageStore, keys: StageKeys, results: SequentialResults, met
 
 def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, camp: CampaignInputs, store: StageStore,
               keys: StageKeys, threads: int | None, progress: bool, say: Callable[[str], None],
-              step_rate: float | None) -> tuple[SequentialResults, dict[str, float], dict[str, StageEfficiency]]:
+              step_rate: float | None, probe: Callable[[], float] | None = None
+              ) -> tuple[SequentialResults, dict[str, float], dict[str, StageEfficiency]]:
     """Every stage after the campaign's, on its stage files under ``keys`` (simulated where a file
-    is missing): the results, each stage's wall seconds and the simulated stages' efficiency."""
+    is missing): the results, each stage's wall seconds and the simulated stages' efficiency
+    (against ``probe``'s raw rate right before and after each stage; ``step_rate`` alone without one)."""
     out = store.out
     _, parallel = job_parallelism(LocalExecutor(1), threads)
     stepped = {"persistent_trials": 0, "adaptive": 0}  # ticks the engine stepped, per stage
@@ -911,11 +910,14 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
         rb, rpeaks = row_budgets(hours, rdets, cfg.budgets_per_hour, progress)
         budgets = replace(budgets, detectors={**budgets.detectors, **rb}, clean_peaks={**budgets.clean_peaks, **rpeaks})
     wall["budgets_s"] = time.perf_counter() - t
+    rates = {"persistent_trials": [step_rate if probe is None else probe()]}  # each stage's probes, before and after
     t = time.perf_counter()
     say("persistent trials")
     sessions = persistent_trials(cfg, ccfg, params, dets, store, root, threads, progress,
                                  tally=counter("persistent_trials"), rdets=rdets)
     wall["persistent_trials_s"] = time.perf_counter() - t
+    rates["persistent_trials"].append(None if probe is None else probe())
+    rates["adaptive"] = [rates["persistent_trials"][1] or step_rate]
     rows, clean_alarms = trial_rows(cfg, sessions, budgets.detectors, std, budgets.row_rate_hz)
     t = time.perf_counter()
     say("adaptive attacker")
@@ -923,10 +925,11 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
                      store.folder("sequential-adaptive", keys.adaptive), threads, progress, tally=counter("adaptive"),
                      peaks=budgets.clean_peaks, rdets=rdets)
     wall["adaptive_s"] = time.perf_counter() - t
+    rates["adaptive"].append(None if probe is None else probe())
     for stage, n in stepped.items():
         if n:
-            efficiency[stage] = StageEfficiency(**stage_efficiency(n, wall[f"{stage}_s"], step_rate, parallel,
-                                                                   params.substeps))
+            efficiency[stage] = StageEfficiency.from_json(stage_efficiency(n, wall[f"{stage}_s"], rates[stage][0],
+                                                                           parallel, params.substeps, rates[stage][1]))
             say(efficiency_line(stage.replace("_", " "), efficiency[stage].to_json()))
     results = SequentialResults(
         config=cfg, campaign_config=ccfg.to_dict(), campaign_keys=camp.keys, keys=keys, drift=DRIFT,

@@ -398,13 +398,21 @@ class StageEfficiency:
     limit_s: float | None
     efficiency: float | None
     mj_step_equivalents: float | None
+    #: the raw rate probed right before and right after the stage, and the efficiency at each (the
+    #: faster probe first); None in a report made before the stages were probed at both ends
+    mj_step_probes: tuple[float, float] | None = None
+    efficiency_range: tuple[float, float] | None = None
 
     def to_json(self) -> dict[str, Any]:
-        return _flat(self)
+        return {k: v for k, v in _flat(self).items() if k not in _PROBED or v is not None}
 
     @classmethod
     def from_json(cls, d: object, where: str = "efficiency") -> StageEfficiency:
-        return cls(**_keys(d, _names(cls), where))
+        d = _keys(d, [n for n in _names(cls) if n not in _PROBED], where, optional=_PROBED)
+        return cls(**{k: tuple(v) if k in _PROBED and v is not None else v for k, v in d.items()})
+
+
+_PROBED = ("mj_step_probes", "efficiency_range")  # StageEfficiency's fields a report made before them lacks
 
 
 @dataclass(frozen=True)
