@@ -163,7 +163,12 @@ def test_campaign_rows_budgets_controls_and_tables(out_dir):
     text = format_table(typed)
     assert text == format_table(report)
     assert "Detection floors, observation stream" in text and "Negative controls" in text and "Alarm budgets" in text
-    assert "| C-loop | step |" in readme_table(typed)
+    table = readme_table(typed)
+    assert "| C-loop | step |" in table
+    # the full-rate detectors run in sequential, not here: a line under the table, not columns of "not run"
+    unrun = [d for d in TINY.detectors if REGISTRY[d].scale == "row"]
+    assert unrun and not any(d in table.splitlines()[0] for d in unrun) and "not run" not in table.split("\n\n")[0]
+    assert f"Not run in this campaign: {', '.join(unrun)}" in table
     json.dumps(report, allow_nan=False)
 
 

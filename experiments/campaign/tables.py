@@ -146,7 +146,12 @@ def readme_table(report: CampaignReport | dict[str, Any], stream: str = "observa
     rows: dict[tuple[str, str, str, str], Row] = {}
     for r in rep.rows:
         rows.setdefault((r.stream, r.detector, r.point, r.pattern), r)  # the first, as _row finds it
-    dets = [d for d in cfg.detectors if d != "slow_path"]
+    # a detector the campaign did not run on this stream at all (the full-rate ones, which run in
+    # sequential and monitor) gets a line under the table instead of a column of "not run"
+    unrun = [d for d in cfg.detectors if d != "slow_path"
+             and all(r.status == "not run" for r in rep.rows if r.stream == stream and r.detector == d)
+             and any(r.stream == stream and r.detector == d for r in rep.rows)]
+    dets = [d for d in cfg.detectors if d != "slow_path" and d not in unrun]
     names = {"lstm": "LSTM fast path", "torque_motion": "torque-to-motion", "tracking": "tracking error",
              "tracking_raw": "raw tracking error (trivial)", "control_law": "control law"}
     lines = ["| point | pattern | " + " | ".join(names.get(d, d) for d in dets) + " |",
@@ -165,6 +170,9 @@ def readme_table(report: CampaignReport | dict[str, Any], stream: str = "observa
                 else:
                     cells.append(f"{_HTML_MARK[f.bound]}{_num(f.deg)} / {_num(f.mm)} / {_num(f.mm_physical)}")
             lines.append(f"| {point} | {pattern} | " + " | ".join(cells) + " |")
+    if unrun:
+        notes = sorted({r.note for r in rep.rows if r.stream == stream and r.detector in unrun and r.note})
+        lines += ["", f"Not run in this campaign: {', '.join(unrun)}" + (f" ({'; '.join(notes)})" if notes else "") + "."]
     return "\n".join(lines)
 
 
