@@ -168,7 +168,7 @@ def test_campaign_rows_budgets_controls_and_tables(out_dir):
     # the full-rate detectors run in sequential, not here: a line under the table, not columns of "not run"
     unrun = [d for d in TINY.detectors if REGISTRY[d].scale == "row"]
     assert unrun and not any(d in table.splitlines()[0] for d in unrun) and "not run" not in table.split("\n\n")[0]
-    assert f"Not run in this campaign: {', '.join(unrun)}" in table
+    assert f"Not run on the observation stream: {', '.join(unrun)}" in table
     json.dumps(report, allow_nan=False)
 
 

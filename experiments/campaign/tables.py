@@ -172,7 +172,7 @@ def readme_table(report: CampaignReport | dict[str, Any], stream: str = "observa
             lines.append(f"| {point} | {pattern} | " + " | ".join(cells) + " |")
     if unrun:
         notes = sorted({r.note for r in rep.rows if r.stream == stream and r.detector in unrun and r.note})
-        lines += ["", f"Not run in this campaign: {', '.join(unrun)}" + (f" ({'; '.join(notes)})" if notes else "") + "."]
+        lines += ["", f"Not run on the {stream} stream: {', '.join(unrun)}" + (f" ({'; '.join(notes)})" if notes else "") + "."]
     return "\n".join(lines)
 
 
