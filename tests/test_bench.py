@@ -57,3 +57,20 @@ def test_the_bit_check_finds_a_changed_last_bit_and_nothing_in_a_rerun(tmp_path)
     assert differences(saved, {k: v for k, v in saved.items() if k != name}) == [name]
     path = tmp_path / "bits.npz"
     assert main(["save", str(path), "--quick"]) == 0 and main(["compare", str(path), "--quick"]) == 0
+
+
+def test_the_autonomous_split_accounts_for_the_whole_run_and_restores_what_it_wrapped():
+    """The parts of autonomous mode's wall time (experiments.benchmarks.autonomous_split) on a small
+    budget: each measured (the rollouts and the engine's Python are the calls the run makes, not zero),
+    summing to the run's wall time, and the wrapped functions put back afterwards."""
+    import twin.autonomous as autonomous
+    import twin.replay as replay
+    from experiments.benchmarks.autonomous_split import PARTS, split
+
+    before = (replay._timed_rollout, autonomous.step_batched, autonomous.record_segments)
+    res = split(trials=2, seconds=0.3, rounds=1)
+    r = res["rounds"][0]
+    assert all(r[k] > 0 for k in PARTS)
+    assert sum(r[k] for k in PARTS) == pytest.approx(r["autonomous_wall_s"], rel=1e-9)
+    assert r["autonomous_over_batched"] == r["autonomous_wall_s"] / r["batched_wall_s"]
+    assert (replay._timed_rollout, autonomous.step_batched, autonomous.record_segments) == before
