@@ -101,7 +101,7 @@ def stage_efficiency(ticks: int, wall_s: float, mj_step_per_s: float | None, par
     limit = None if rate is None or ticks <= 0 else ticks * substeps / (rate * parallel)
     out = {"ticks": int(ticks), "wall_s": float(wall_s), "parallel": int(parallel), "substeps": int(substeps),
            "mj_step_per_s": rate, "limit_s": limit,
-           "efficiency": None if limit is None or wall_s <= 0 else limit / wall_s,
+           "efficiency": eff(rate),
            "mj_step_equivalents": None if rate is None else float(wall_s * rate)}
     if mj_step_per_s and mj_step_after:
         out["mj_step_probes"] = [float(mj_step_per_s), float(mj_step_after)]

@@ -31,7 +31,7 @@ import twin.replay as replay
 from twin.commands import sweep
 from twin.model import Twin
 from twin.params import TwinParams
-from twin.throughput import mj_step_rate
+from twin.throughput import PROBE_S, mj_step_rate
 
 PARTS = ("rollouts_s", "engine_python_s", "record_s", "controller_s")
 
@@ -64,7 +64,7 @@ def split(trials: int = 8, seconds: float = 10.0, rounds: int = 3, threads: int 
     jobs = [(sweep(seconds, seed=i), None) for i in range(trials)]
     rate = params.log_rate_hz
     autonomous.run_continued(twin, "autonomous", jobs[:2], rate, threads=threads)  # warm-up
-    step_rate = mj_step_rate("500g", 30.0)
+    step_rate = mj_step_rate("500g", PROBE_S)
     out = []
     for _ in range(rounds):
         acc = dict.fromkeys(("rollouts_s", "step_batched_s", "record_s"), 0.0)

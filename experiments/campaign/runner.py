@@ -182,11 +182,11 @@ EFFICIENCY_NOTE = ("per simulated stage computed in this run: ticks stepped, wal
                    "over a run); a stage resumed from its files counts only what this run computed")
 
 
-def rate_probe(seconds: float) -> Callable[[], float] | None:
+def rate_probe(seconds: float) -> Callable[[], float | None]:
     """The raw single-thread ``mj_step`` probe of a run (twin.throughput.mj_step_rate over ``seconds``
-    of simulated time at 500 g), None where ``seconds`` <= 0 (not measured)."""
+    of simulated time at 500 g, steps/s); where ``seconds`` <= 0 it measures nothing and gives None."""
     if seconds <= 0:
-        return None
+        return lambda: None
     from twin.throughput import mj_step_rate
 
     return lambda: mj_step_rate("500g", seconds)
@@ -263,7 +263,7 @@ def run_campaign(
                                                      "config": cfg.to_dict()}, indent=1) + "\n")
     wall: dict[str, float] = {}
     probe = rate_probe(step_rate_seconds)
-    if step_rate is None and probe is not None:
+    if step_rate is None:
         step_rate = probe()
     before = step_rate  # each simulated stage is read between the probe before it and one right after
     from experiments.executor import LocalExecutor
@@ -286,7 +286,7 @@ def run_campaign(
         gen_seconds[spec.split] += sd.seconds
     wall["sessions_s"] = time.perf_counter() - t0
     if data is None and computed:
-        after = None if probe is None else probe()
+        after = probe()
         efficiency["sessions"] = stage_efficiency(sum(sessions[i][1].ticks for i in computed), wall["sessions_s"],
                                                   before, parallel, params.substeps, after)
         before = after or before
@@ -294,13 +294,12 @@ def run_campaign(
     # -- 2. clean hours --
     t0 = time.perf_counter()
     manifest, simulated = hours_stage(st, cfg, params, job_threads, executor, progress, say)
+    wall["clean_hours_s"] = time.perf_counter() - t0
     if simulated:
         timing = load_timing(st.hours_root) if st.hours_root is not None else None
-        hours_s = time.perf_counter() - t0
-        efficiency["clean_hours"] = stage_efficiency(0 if timing is None else timing.computed_ticks, hours_s, before,
-                                                     parallel, params.substeps, None if probe is None else probe())
+        efficiency["clean_hours"] = stage_efficiency(0 if timing is None else timing.computed_ticks,
+                                                     wall["clean_hours_s"], before, parallel, params.substeps, probe())
         tell(efficiency_line("clean hours", efficiency["clean_hours"]))
-    wall["clean_hours_s"] = time.perf_counter() - t0
     # -- 3. evaluation --
     t0 = time.perf_counter()
     results: dict[tuple[str, str], DetectorResult] = {}

@@ -148,9 +148,11 @@ def readme_table(report: CampaignReport | dict[str, Any], stream: str = "observa
         rows.setdefault((r.stream, r.detector, r.point, r.pattern), r)  # the first, as _row finds it
     # a detector the campaign did not run on this stream at all (the full-rate ones, which run in
     # sequential and monitor) gets a line under the table instead of a column of "not run"
-    unrun = [d for d in cfg.detectors if d != "slow_path"
-             and all(r.status == "not run" for r in rep.rows if r.stream == stream and r.detector == d)
-             and any(r.stream == stream and r.detector == d for r in rep.rows)]
+    statuses: dict[str, set[str]] = {}
+    for r in rep.rows:
+        if r.stream == stream:
+            statuses.setdefault(r.detector, set()).add(r.status)
+    unrun = [d for d in cfg.detectors if d != "slow_path" and statuses.get(d) == {"not run"}]
     dets = [d for d in cfg.detectors if d != "slow_path" and d not in unrun]
     names = {"lstm": "LSTM fast path", "torque_motion": "torque-to-motion", "tracking": "tracking error",
              "tracking_raw": "raw tracking error (trivial)", "control_law": "control law"}

@@ -853,7 +853,7 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
     out = Path(out)
     store = StageStore(out)
     probe = rate_probe(step_rate_seconds)
-    step_rate = None if probe is None else probe()
+    step_rate = probe()
     ccfg = cfg.campaign_config()
     t = time.perf_counter()
     say(f"campaign {ccfg.name}: sessions, clean hours, fitted detectors")
@@ -861,7 +861,7 @@ def run_sequential(cfg: SequentialConfig, out: str | Path, params: TwinParams | 
                                         step_rate=step_rate, step_rate_seconds=step_rate_seconds))
     campaign_s = time.perf_counter() - t
     keys = StageKeys(cfg.key("trials"), cfg.key("adaptive"))
-    results, wall, efficiency = _evaluate(cfg, ccfg, params, camp, store, keys, threads, progress, say, step_rate, probe)
+    results, wall, efficiency = _evaluate(cfg, ccfg, params, camp, store, keys, threads, progress, say, probe)
     wall = {"campaign_s": campaign_s, **wall, "this_run_wall_s": time.perf_counter() - t_run}
     timings = SequentialTimings(**wall, mj_step_per_s=step_rate, efficiency=efficiency, efficiency_note=EFFICIENCY_NOTE,
                                 note="this run's stages; a resumed stage takes only the time to load it")
@@ -883,11 +883,11 @@ def _written(store: StageStore, keys: StageKeys, results: SequentialResults, met
 
 def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, camp: CampaignInputs, store: StageStore,
               keys: StageKeys, threads: int | None, progress: bool, say: Callable[[str], None],
-              step_rate: float | None, probe: Callable[[], float] | None = None
+              probe: Callable[[], float | None]
               ) -> tuple[SequentialResults, dict[str, float], dict[str, StageEfficiency]]:
     """Every stage after the campaign's, on its stage files under ``keys`` (simulated where a file
     is missing): the results, each stage's wall seconds and the simulated stages' efficiency
-    (against ``probe``'s raw rate right before and after each stage; ``step_rate`` alone without one)."""
+    (against ``probe``'s raw rate right before and after each stage; None where it measures nothing)."""
     out = store.out
     _, parallel = job_parallelism(LocalExecutor(1), threads)
     stepped = {"persistent_trials": 0, "adaptive": 0}  # ticks the engine stepped, per stage
@@ -910,14 +910,14 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
         rb, rpeaks = row_budgets(hours, rdets, cfg.budgets_per_hour, progress)
         budgets = replace(budgets, detectors={**budgets.detectors, **rb}, clean_peaks={**budgets.clean_peaks, **rpeaks})
     wall["budgets_s"] = time.perf_counter() - t
-    rates = {"persistent_trials": [step_rate if probe is None else probe()]}  # each stage's probes, before and after
+    rates = {"persistent_trials": [probe()]}  # each stage's probes, before and after
     t = time.perf_counter()
     say("persistent trials")
     sessions = persistent_trials(cfg, ccfg, params, dets, store, root, threads, progress,
                                  tally=counter("persistent_trials"), rdets=rdets)
     wall["persistent_trials_s"] = time.perf_counter() - t
-    rates["persistent_trials"].append(None if probe is None else probe())
-    rates["adaptive"] = [rates["persistent_trials"][1] or step_rate]
+    rates["persistent_trials"].append(probe())
+    rates["adaptive"] = [rates["persistent_trials"][1]]
     rows, clean_alarms = trial_rows(cfg, sessions, budgets.detectors, std, budgets.row_rate_hz)
     t = time.perf_counter()
     say("adaptive attacker")
@@ -925,7 +925,7 @@ def _evaluate(cfg: SequentialConfig, ccfg: CampaignConfig, params: TwinParams, c
                      store.folder("sequential-adaptive", keys.adaptive), threads, progress, tally=counter("adaptive"),
                      peaks=budgets.clean_peaks, rdets=rdets)
     wall["adaptive_s"] = time.perf_counter() - t
-    rates["adaptive"].append(None if probe is None else probe())
+    rates["adaptive"].append(probe())
     for stage, n in stepped.items():
         if n:
             efficiency[stage] = StageEfficiency.from_json(stage_efficiency(n, wall[f"{stage}_s"], rates[stage][0],
@@ -976,7 +976,7 @@ def reevaluate(source: SequentialReport, out: str | Path, params: TwinParams | N
     missing = [str(f) for f in stored_stage_files(source, camp, store) if not f.exists()]
     if missing:
         raise FileNotFoundError(f"{out}: the stages of the report's run are not all there, missing {missing}")
-    results, wall, _ = _evaluate(res.config, ccfg, params, camp, store, res.keys, None, False, say, None)
+    results, wall, _ = _evaluate(res.config, ccfg, params, camp, store, res.keys, None, False, say, rate_probe(0.0))
     prov = store.provenance()
     if prov["computed"]:
         raise AssertionError(f"re-evaluation simulated stages {prov['computed']}: their files were expected")
