@@ -559,9 +559,13 @@ def _bench(path: Path) -> str:
             f"{d['batched_outside_rollout_s']:.3f} s" + spread("batched_outside_rollout_s", ".3f", " s")]]
           if "batched_outside_rollout_s" in d else []),
         ["`cpu_efficiency.batched` (CPU seconds against `mj_step_per_cpu_s`)", f"{d['cpu_efficiency']['batched']:.2f}"],
-        ["`autonomous_ticks_per_s` (the same trials in autonomous mode: the controller continues them every 50 ms)",
+        ["`autonomous_ticks_per_s` (the same trials in autonomous mode: the controller corrects them every 50 ms"
+         + (f"; engine `{d['autonomous_engine']}`)" if "autonomous_engine" in d else ")"),
          f"{d['autonomous_ticks_per_s']:,.0f}"],
-        ["`batched_over_autonomous` (the controller's cost, as a ratio)", ratio],
+        ["`batched_over_autonomous` (autonomous mode's wall time over the batched engine's, as a ratio)", ratio],
+        *([["`autonomous_python_over_batched` (the same on the Python engine, `engine=\"python\"`)",
+            f"{d['autonomous_python_over_batched']:.2f}x" + spread("autonomous_python_over_batched", ".2f", "x")]]
+          if "autonomous_python_over_batched" in d else []),
         ["`python_ticks_per_s` (reference loop, one thread)", f"{d['python_ticks_per_s']:,.0f}"],
         [f"`cli_help_s` / `cli_simulate_help_s` (median of {d['cli_repeats']} fresh processes)",
          f"{d['cli_help_s']:.3f} / {d['cli_simulate_help_s']:.3f} s"],

@@ -12,8 +12,8 @@ import pytest
 
 from experiments.campaign import CampaignConfig
 from experiments.campaign.sessions import simulate_session, twin_sessions
-from twin.autonomous import correction_ticks, positioning_tip, run_continued, shifted, step_response
-from twin.commands import hold, teleop_fold, uiuc_teleop
+from twin.autonomous import correction_ticks, default_engine, positioning_tip, run_continued, shifted, step_response
+from twin.commands import hold, sweep, teleop_fold, uiuc_teleop
 from twin.injection import Injection
 from twin.kinematics import tip_mm_per_unit, tip_position
 from twin.model import Twin
@@ -141,3 +141,81 @@ def test_floors_mode_option_gives_the_autonomous_campaign(tmp_path):
     args = parser.parse_args(["floors", "--quick", "--json", str(tmp_path / "r.json"), "--out", str(tmp_path)])
     cfg, _, _ = floors_cmd.campaign_inputs(args)
     assert cfg == CampaignConfig.quick()  # the default mode is the unchanged preset
+
+
+# ---- the C engine (issue 21 item 4: the loop of periods in the callback) against the Python one ----
+
+def _tip_mm(raw) -> np.ndarray:
+    return tip_position(raw.q_link) * 1e3
+
+
+def test_c_engine_follows_the_python_engine(twin):
+    path = sweep(3.0, seed=3)
+    injs = [None, Injection("A", "step", 0, np.radians(1.0), 1.0), Injection("B", "step", 1, 0.5, 1.2),
+            Injection("C", "ramp", 1, np.radians(1.0), 0.8, end=2.0), Injection("C-consistent", "step", 0, np.radians(1.0), 1.0)]
+    jobs = [(path, i) for i in injs]
+    py = run_continued(twin, "autonomous", jobs, RATE, engine="python")
+    c = run_continued(twin, "autonomous", jobs, RATE, engine="c")
+    for inj, a, b in zip(injs, py, c):
+        # the same law in another discretisation: apart by encoder counts, not by the attack
+        assert np.abs(_tip_mm(a.raw) - _tip_mm(b.raw)).max() < 0.05, inj
+        assert np.abs(a.correction - b.correction).max() < 1e-4, inj
+        dev_py = np.linalg.norm(_tip_mm(a.raw) - _tip_mm(py[0].raw), axis=1).max()
+        dev_c = np.linalg.norm(_tip_mm(b.raw) - _tip_mm(c[0].raw), axis=1).max()
+        assert dev_c == pytest.approx(dev_py, rel=0.02, abs=0.02), inj
+        assert (a.raw.estop_s is None) == (b.raw.estop_s is None), inj
+        # the record: what the callback wrote is what the DAC applied one tick later (the rig's latency)
+        if inj is None or inj.point != "B":
+            np.testing.assert_array_equal(b.raw.dac[1:], b.raw.dac_cmd[:-1])
+    assert np.linalg.norm(_tip_mm(c[3].raw) - _tip_mm(c[0].raw), axis=1).max() > 1.0  # C moved the arm
+
+
+def test_c_engine_kicks_the_d_term_at_a_c_loop_step_as_the_replay_engines_do(twin):
+    # a C-loop step on a correction period's first tick: the controller's velocity estimate jumps
+    # there (twin.replay.run_reference and run_batched trip the e-stop on that tick); the Python
+    # engine restarts each period's offset rate at zero and misses it
+    path = sweep(2.0, seed=3)
+    inj = Injection("C-loop", "step", 0, np.radians(1.0), 1.0)
+    c = run_continued(twin, "autonomous", [(path, inj)], RATE, engine="c")[0].raw
+    tele = run_continued(twin, "teleoperation", [(path, inj)], RATE)[0].raw
+    assert tele.estop_s == pytest.approx(1.0) and c.estop_s == pytest.approx(1.0)
+    k = int(np.searchsorted(c.time, 1.0))
+    assert c.tau_law[k, 0] == pytest.approx(tele.tau_law[k, 0], rel=0.01)
+
+
+def test_c_engine_trials_are_their_own_bits(twin):
+    paths = [sweep(1.5, seed=i) for i in range(3)]
+    inj = Injection("C", "step", 0, np.radians(1.0), 0.7)
+    jobs = [(paths[0], None), (paths[1], inj), (paths[2], None)]
+    ref = run_continued(twin, "autonomous", jobs, RATE, threads=1, tick0=[0, 7, 0])
+    other = run_continued(twin, "autonomous", jobs, RATE, threads=3, tick0=[0, 7, 0])
+    alone = run_continued(twin, "autonomous", [jobs[1]], RATE, threads=1, tick0=7)
+    for a, b in zip(ref + [ref[1]], other + alone):
+        for field in ("q_link", "q_rotor", "jpos_d", "dac", "tau_law", "mpos_sw"):
+            np.testing.assert_array_equal(getattr(a.raw, field), getattr(b.raw, field))
+        np.testing.assert_array_equal(a.correction, b.correction)
+
+
+def test_c_engine_continues_from_a_snapshot_bit_for_bit(twin):
+    path = sweep(2.5, seed=5)
+    inj = Injection("C", "ramp", 0, np.radians(0.5), 0.6, end=1.8)
+    cut = 1000
+    whole = run_continued(twin, "autonomous", [(path, inj)], RATE, snapshots=[cut])[0]
+    tail = type(path)(path.jpos_d[cut:], "tail")
+    cont = run_continued(twin, "autonomous", [(tail, shifted(inj, cut / 1000))], RATE, start=[whole.snapshots[cut]],
+                         tick0=cut)[0]
+    for field in ("q_link", "q_rotor", "jpos_d", "dac"):
+        np.testing.assert_array_equal(getattr(cont.raw, field), getattr(whole.raw, field)[cut:])
+    np.testing.assert_array_equal(cont.correction, whole.correction[cut:])
+    np.testing.assert_array_equal(cont.state.physics, whole.state.physics)
+
+
+def test_c_engine_refuses_what_it_does_not_drive():
+    legacy = Twin("500g", replace(PARAMS, rig="legacy"), servo_in_engine=True)
+    with pytest.raises(ValueError, match="python"):
+        run_continued(legacy, "autonomous", [(hold(0.5), None)], RATE, engine="c")
+    # by default the legacy rig's PID plugin runs on the Python engine
+    assert default_engine(legacy) == "python" and default_engine(Twin("500g", PARAMS, servo_in_engine=True)) == "c"
+    assert len(run_continued(legacy, "autonomous", [(hold(0.2), None)], RATE)[0].raw.time) == 200
+    with pytest.raises(ValueError, match="engine"):
+        run_continued(legacy, "autonomous", [(hold(0.2), None)], RATE, engine="fortran")

@@ -38,22 +38,56 @@ corrupted span, and a continued run would redraw it each period).
 
 from __future__ import annotations
 
+import ctypes
+import dataclasses
 import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
+import mujoco
 import numpy as np
 
 from twin.commands import Commands
 from twin.control import TICK
-from twin.injection import OBSERVATION_POINTS, Injection, nominal_magnitude
-from twin.kinematics import LOWER, MM_PER_M, UPPER, frames, point_jacobian, tip_position
+from twin.engine_servo import AutoTrial
+from twin.injection import CONSISTENT_POINTS, OBSERVATION_POINTS, Injection, nominal_magnitude
+from twin.kinematics import (
+    CONTROLLER_LINK_COM,
+    CONTROLLER_LINK_MASS,
+    DH_ROWS,
+    LOWER,
+    MM_PER_M,
+    UPPER,
+    frames,
+    point_jacobian,
+    tip_position,
+)
 from twin.model import Twin
-from twin.replay import SETTLE_S, BatchedEngine, RawRun, Segment, record_segments, step_batched
+from twin.replay import (
+    BATCH_CHUNK_S,
+    SETTLE_S,
+    BatchedEngine,
+    CallbackControls,
+    RawRun,
+    Segment,
+    injected,
+    record_segments,
+    step_batched,
+)
 from twin.telemetry import Telemetry
 from twin.timebase import DECIMATION, twin_log_rate
-from twin.transmission import N_JOINTS, motors_to_joints, quantise_motor
+from twin.transmission import (
+    COUPLING,
+    COUPLING_INV,
+    GEARBOX,
+    MOTOR_ENCODER_CPR,
+    N_JOINTS,
+    TRANSMISSION,
+    joints_to_motors,
+    motors_to_joints,
+    quantise_motor,
+)
 
 if TYPE_CHECKING:
     from twin.params import TwinParams
@@ -72,6 +106,12 @@ GAIN_PER_S = 6.0
 ERROR_LIMIT = np.array([np.radians(0.5), np.radians(0.5), 0.5e-3])
 #: Corrected joints: the positioning joints J1-J3 (the tip position is theirs).
 CORRECTED = 3
+#: The engines of autonomous mode's loop of periods: ``c`` (the default), the controller and the
+#: period's controls in twin.engine_servo's callback, one rollout spanning many periods
+#: (``_run_group_c``), and ``python``, a continued run_batched call per period with the controller
+#: in numpy (the engine before issue 21 item 4, kept as the reference the C engine is tested
+#: against, and for the legacy rig's PID plugin, which the C engine does not drive).
+AUTO_ENGINES: tuple[str, ...] = ("python", "c")
 
 
 def correction_ticks(rate_hz: float) -> int:
@@ -83,6 +123,18 @@ def correction_ticks(rate_hz: float) -> int:
     if ticks < 1:
         raise ValueError(f"autonomous mode: {CORRECTION_ROWS} rows at {r} rows/s is shorter than one 1 ms tick")
     return ticks
+
+
+def c_engine_drives(twin: Twin) -> bool:
+    """Whether the C engine can run autonomous mode on ``twin``: every motor on the quantised
+    callback servo (not the legacy rig's PID plugin, nor sub-stepped physics)."""
+    return bool(twin.servo_quantised.all()) and not bool(twin.servo_is_pid.any())
+
+
+def default_engine(twin: Twin) -> str:
+    """The engine autonomous mode runs on ``twin`` by default: ``c`` where it drives the build
+    (``c_engine_drives``), else ``python`` (the legacy rig)."""
+    return "c" if c_engine_drives(twin) else "python"
 
 
 def check_mode(mode: str) -> str:
@@ -218,6 +270,7 @@ def run_continued(
     snapshots: Sequence[int] = (),
     threads: int | None = None,
     progress: Callable[[int], None] | None = None,
+    engine: str | None = None,
 ) -> list[ContinuedRun]:
     """Run trials of equal length in ``mode``, each from its ``start`` state (None: at rest at
     its first command, after the settle hold) or continued from an earlier run's ``state``.
@@ -227,9 +280,15 @@ def run_continued(
     (time 0 at its first tick). ``tick0`` is each trial's first tick counted from its session's
     start (the controller corrects at multiples of ``correction_ticks(rate_hz)`` of it).
     ``snapshots``: trial-local ticks (0 < k < n) at which to keep the state. Teleoperation is one
-    run_batched call; autonomous mode one per correction period, trials sharing a phase batched.
+    run_batched call; autonomous mode one per correction period, trials sharing a phase batched
+    (``engine="python"``), or with ``engine="c"`` (``AUTO_ENGINES``) the correction and the period's
+    controls in the C callback, one rollout spanning many periods (``_run_group_c``; None:
+    ``default_engine``).
     """
     check_mode(mode)
+    engine = default_engine(twin) if engine is None else engine
+    if engine not in AUTO_ENGINES:
+        raise ValueError(f"autonomous engine {engine!r}: expected one of {', '.join(AUTO_ENGINES)}")
     if not trials:
         return []
     n = {c.n for c, _ in trials}
@@ -248,19 +307,26 @@ def run_continued(
             raise ValueError("autonomous mode does not support the noise pattern: it is defined over a trial's whole "
                              "corrupted span, and the continued runs of the controller would redraw it every period")
     period = correction_ticks(rate_hz)
+    in_c = engine == "c" and mode == "autonomous"
+    # the C engine's rollouts end on its session's grid of chunks (rollout_chunk_ticks)
+    chunk = rollout_chunk_ticks(twin, start) if in_c else 1
     if mode == "teleoperation":
         groups = [list(range(len(trials)))]
     else:
-        phases: dict[int, list[int]] = {}
+        phases: dict[tuple[int, int], list[int]] = {}
         for i, t in enumerate(ticks0):
-            phases.setdefault(t % period, []).append(i)
+            phases.setdefault((t % period, t % chunk), []).append(i)
         groups = list(phases.values())
     out: list[ContinuedRun | None] = [None] * len(trials)
     for g in groups:
         sub = [trials[i] for i in g]
         st = None if start is None else [start[i] for i in g]
-        runs = _run_group(twin, mode, sub, st, ticks0[g[0]] % period, period, snaps, n_ticks, threads,
-                          progress if g is groups[0] else None)
+        if in_c:
+            runs = _run_group_c(twin, sub, st, ticks0[g[0]], period, chunk, snaps, n_ticks, threads,
+                                progress if g is groups[0] else None)
+        else:
+            runs = _run_group(twin, mode, sub, st, ticks0[g[0]] % period, period, snaps, n_ticks, threads,
+                              progress if g is groups[0] else None)
         for i, r in zip(g, runs):
             out[i] = r
     return out  # type: ignore[return-value]
@@ -352,6 +418,160 @@ def _run_group(twin: Twin, mode: str, trials: Sequence[tuple[Commands, Injection
         raw = raws[i]
         state = AutoState(physics[i].copy(), creep[i].copy(), hist[i].copy(), u_from[i].copy(), u_to[i].copy())
         out.append(ContinuedRun(raw, state, {k: v[i] for k, v in keep.items()}, np.concatenate(corr[i])))
+    return out
+
+
+def _auto_struct(twin: Twin, model: mujoco.MjModel, arrays: dict[str, np.ndarray], n: int, settle: int, phase: int,
+                 period: int, fresh: bool, obs_kind: int, t0: float, u_from: np.ndarray, u_to: np.ndarray) -> AutoTrial:
+    """One trial's registration for the callback (twin.engine_servo.AutoTrial): its model copy,
+    the law's constants and its per-tick arrays (``arrays``, C-contiguous float64, kept alive by
+    the caller)."""
+    rig, gains = twin.params.rig_spec, twin.params.servo_gains
+    t = AutoTrial()
+    t.model = model._address
+    t.n, t.settle, t.phase, t.period, t.fresh = n, settle, phase, period, int(fresh)
+    t.delay, t.obs_kind, t.last_tick, t.nu = twin.params.gains.setpoint_delay_ticks, obs_kind, -1, twin.model.nu
+    t.gravity_mode = 0 if rig.gravity == "off" else 1
+    t.qpos_rotor[:] = [int(a) for a in twin.qpos_rotor]
+    t.act_servo[:] = [int(a) for a in twin.act_servo]
+    t.act_extra[:] = [int(a) for a in twin.act_extra]
+    t.integral[:] = [int(b) for b in twin.servo_integral]
+    t.t0, t.h, t.period_s, t.gain = t0, TICK, period * TICK, GAIN_PER_S
+    t.step, t.g, t.vff = 2 * np.pi / MOTOR_ENCODER_CPR, rig.gravity_g, gains.velocity_feedforward
+    t.kp[:], t.kd[:] = [float(v) for v in gains.kp], [float(v) for v in gains.kd]
+    t.coupling[:] = COUPLING.ravel().tolist()
+    t.coupling_inv[:] = COUPLING_INV.ravel().tolist()
+    # the gravity feed-forward's joint-to-capstan map (Rig.gravity_to_capstan as a matrix)
+    out = np.diag(GEARBOX / TRANSMISSION) if rig.gravity == "diagonal" else np.diag(GEARBOX) @ COUPLING_INV.T
+    t.gravity_out[:] = out.ravel().tolist()
+    t.lower[:], t.upper[:], t.error_limit[:] = LOWER.tolist(), UPPER.tolist(), ERROR_LIMIT.tolist()
+    t.dh[:] = [float(v) for row in DH_ROWS for v in row[:4]]
+    t.dh_joint[:] = [-1 if row[4] is None else row[4] for row in DH_ROWS]
+    t.dh_kind[:] = [{"revolute": 0, "prismatic": 1, "fixed": 2}[row[5]] for row in DH_ROWS]
+    t.mass[:] = list(CONTROLLER_LINK_MASS)
+    t.com[:] = [v for c in CONTROLLER_LINK_COM for v in c]
+    t.u_from[:], t.u_to[:] = [float(v) for v in u_from], [float(v) for v in u_to]
+    for name, arr in arrays.items():
+        assert arr.dtype == np.float64 and arr.flags.c_contiguous, name
+        setattr(t, name, arr.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    return t
+
+
+def rollout_chunk_ticks(twin: Twin, start: Sequence[AutoState] | None) -> int:
+    """Ticks per rollout of the C engine: the creep law's update period where the cables creep,
+    else twin.replay's BATCH_CHUNK_S (as run_batched chunks its calls)."""
+    creeping = bool(np.asarray(twin.params.creep.rate).any()) or any(bool(np.any(s.creep)) for s in start or [])
+    return int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
+
+
+def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]], start: Sequence[AutoState] | None,
+                 tick0: int, period: int, chunk: int, snaps: list[int], n_ticks: int, threads: int | None,
+                 progress: Callable[[int], None] | None) -> list[ContinuedRun]:
+    """``_run_group`` of autonomous mode with the loop of periods in C: one step_batched call whose
+    rollouts each span many correction periods, the
+    callback making each tick's controls from the rollout's own state (twin.engine_servo's
+    ``auto_trial``): the correction at each instant from the encoders, the interpolated set points
+    saturated at the limits, the logged pose, the delayed set point and its velocity, the gravity
+    feed-forward and the servo's input. The same law as the Python engine in another
+    discretisation: the gravity feed-forward exact at every tick (the Python engine interpolates
+    it between knots 5 ticks apart), the kinematics in C loops (not numpy's matrix products), the
+    creep law once per rollout rather than once per period, the solver warm-started through the
+    periods and the C-loop offset's rate continuous across them (so a C-loop step on a period's first
+    tick kicks the D term as in twin.replay's engines, where the Python engine's call restarts it at
+    zero); so it parts from the Python
+    engine by encoder counts, as two runs from states a bit apart do (tests/test_autonomous.py
+    bounds the difference). Quantised callback servos only (not the legacy rig's PID plugin).
+
+    ``tick0``: the trials' first tick on their session's clock. The rollouts end at the session's
+    multiples of ``chunk`` ticks (the creep law's updates), at the settle's end and at each
+    snapshot, so a run continued from a snapshot is the same bits as the run that kept it."""
+    if not c_engine_drives(twin):
+        raise ValueError("autonomous engine 'c' needs every motor on the quantised callback servo (not the legacy "
+                         "rig's PID plugin, nor sub-stepped physics): run it with engine='python'")
+    delay = twin.params.gains.setpoint_delay_ticks
+    m = len(trials)
+    fresh = start is None
+    settle = int(round(SETTLE_S / TICK)) if fresh else 0
+    n_all = settle + n_ticks
+    phase = tick0 % period
+    bounds = tuple(sorted({0, settle, n_all, *(settle + k for k in snaps),
+                           *(settle + k for k in range(-tick0 % chunk, n_ticks, chunk))}))
+    paths = np.stack([c.jpos_d for c, _ in trials])  # (m, n, 7)
+    # the call's commands: the paths saturated at the limits (the first is where a fresh run rests)
+    first_cmds = [(_chunk_commands(np.clip(paths[i], LOWER, UPPER), f"{c.source}[0:{n_ticks}]"), inj)
+                  for i, (c, inj) in enumerate(trials)]
+    hist = None if fresh else [s.history for s in start]  # type: ignore[union-attr]
+    nu = twin.model.nu
+    time = (np.arange(n_all) - settle) * TICK
+    bufs: list[dict[str, np.ndarray]] = []
+    for i, (_c, inj) in enumerate(trials):
+        path = np.ascontiguousarray(np.vstack([np.repeat(paths[i, :1], settle, axis=0), paths[i]]))
+        obs = np.zeros((n_all, N_JOINTS))
+        if inj is not None and inj.point in OBSERVATION_POINTS:
+            obs = np.ascontiguousarray(inj.joint_offsets(np.where(time >= 0, time, -1.0)), float)
+        pre = np.zeros((delay + 1, N_JOINTS))
+        if not fresh:
+            h = np.asarray(hist[i], float)  # type: ignore[index]
+            pre = np.vstack([np.repeat(h[:1], max(0, delay + 1 - len(h)), axis=0), h])[-(delay + 1):]
+        bufs.append({"path": path, "obs": obs, "pre": np.ascontiguousarray(pre),
+                     "out_ctrl": np.zeros((n_all, nu)), "out_logged": np.zeros((n_all, N_JOINTS)),
+                     "out_u": np.zeros((n_all, CORRECTED))})
+    u0 = [(np.zeros(CORRECTED), np.zeros(CORRECTED)) if fresh else (np.asarray(s.u_from, float), np.asarray(s.u_to, float))
+          for s in start or [None] * m]  # type: ignore[list-item]
+    engine = BatchedEngine(twin, m, threads)
+    copies = engine.copies()
+    structs: list[AutoTrial | None] = [None] * m
+    keep: dict[int, list[AutoState | None]] = {k: [None] * m for k in snaps}
+    breaks = tuple(settle + k for k in snaps)
+
+    def controls(k: int, plans: list, state0: np.ndarray) -> CallbackControls:
+        idx = engine.groups[k]
+        control = np.zeros((len(idx), n_all, nu))
+        ctrl = np.zeros((len(idx), n_all, nu))
+        group = []
+        for j, (i, plan) in enumerate(zip(idx, plans)):
+            b = bufs[i]
+            control[j][:, twin.act_motor] = plan.torque
+            b["out_ctrl"] = ctrl[j]  # a view: the callback writes the group's buffer
+            b["a_off"] = np.ascontiguousarray(injected(trials[i][1], time)[0], float)
+            dm = joints_to_motors(plan.loop_offset)
+            b["dm"] = np.ascontiguousarray(dm)
+            b["dm_vel"] = np.ascontiguousarray(np.concatenate([np.zeros((1, N_JOINTS)), np.diff(dm, axis=0) / TICK]))
+            inj = trials[i][1]
+            kind = 0 if inj is None or inj.point not in OBSERVATION_POINTS else (2 if inj.point in CONSISTENT_POINTS else 1)
+            structs[i] = _auto_struct(twin, copies[i], b, n_all, settle, phase, period, fresh, kind, float(state0[j, 0]),
+                                      *u0[i])
+            group.append(structs[i])
+
+        def on_break(tick: int, physics: np.ndarray, creep: np.ndarray) -> None:
+            for j, i in enumerate(idx):
+                t = structs[i]
+                logged = bufs[i]["out_logged"][:tick]
+                keep[tick - settle][i] = AutoState(physics[j].copy(), creep[j].copy(), logged[-(delay + 1):].copy(),
+                                                   np.array(t.u_from[:]), np.array(t.u_to[:]))  # type: ignore[union-attr]
+
+        return CallbackControls(control, ctrl, group, bounds, breaks, on_break)
+
+    done = [0]
+
+    def counted(ticks: int) -> None:  # the call's ticks, the settle's not counted (as the Python engine)
+        before = done[0]
+        done[0] += ticks
+        if progress is not None and done[0] > settle:
+            progress(done[0] - max(before, settle))
+
+    segs = step_batched(twin, first_cmds, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
+                        start=None if fresh else [(s.physics, s.creep) for s in start],  # type: ignore[union-attr]
+                        history=hist, engine=engine, progress=counted, callback=controls)
+    out = []
+    for g, seg in zip(engine.groups, segs):
+        plans = [dataclasses.replace(p, jpos_d=bufs[i]["out_logged"]) for i, p in zip(g, seg.plans)]
+        raws = record_segments(twin, [dataclasses.replace(seg, plans=plans)])
+        for j, (i, raw) in enumerate(zip(g, raws)):
+            t = structs[i]
+            state = AutoState(seg.state[j].copy(), seg.creep[j].copy(), bufs[i]["out_logged"][-(delay + 1):].copy(),
+                              np.array(t.u_from[:]), np.array(t.u_to[:]))  # type: ignore[union-attr]
+            out.append(ContinuedRun(raw, state, {k: v[i] for k, v in keep.items()}, bufs[i]["out_u"][settle:].copy()))  # type: ignore[misc]
     return out
 
 

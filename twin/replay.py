@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
+import itertools
 import os
 import threading
 import time
@@ -52,7 +53,7 @@ from twin.model import Twin
 from twin.params import ServoGains
 from twin.rig import LEGACY, NO_CLIP, Rig, StateFilter, lowpass
 from twin.throughput import cores_available
-from twin.transmission import GEARBOX, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
+from twin.transmission import GEARBOX, N_JOINTS, NM_PER_COUNT, joints_to_motors, motors_to_joints, quantise_motor
 
 SETTLE_S = 0.5  #: s the arm holds the first command before recording starts
 BATCH_CHUNK_S = 10.0  #: s of rollout per call when creep is off (bounds memory)
@@ -129,14 +130,12 @@ class _Plan:
     previous: np.ndarray | None = None  # set point of the tick before a continued run's first
 
 
-def _plan(commands: Commands, injection: Injection | None, settle_s: float, delay_ticks: int = 0,
-          history: np.ndarray | None = None) -> _Plan:
-    """``history``: the logged desired poses of the ticks before these commands (a continued
-    run), from which the first ``delay_ticks`` set points come; else the first pose is held."""
-    settle = int(round(settle_s / TICK))
-    q = np.vstack([np.repeat(commands.jpos_d[:1], settle, axis=0), commands.jpos_d])
-    time = (np.arange(len(q)) - settle) * TICK
-    zero = np.zeros_like(q)
+def injected(injection: Injection | None, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What an injection adds on the command path at run times ``time`` (n,) s (negative: the
+    settle hold, before any onset): the logged desired pose's offsets (A), the torque (B points,
+    capstan Nm) and the C-loop's joint offsets the controller sees, each (n, 7), zero where the
+    injection acts elsewhere."""
+    zero = np.zeros((len(time), N_JOINTS))
     a = b = c = zero
     if injection is not None:
         offsets = injection.joint_offsets(np.where(time >= 0, time, -1.0))
@@ -146,6 +145,17 @@ def _plan(commands: Commands, injection: Injection | None, settle_s: float, dela
             b = offsets
         elif injection.point == "C-loop":
             c = offsets
+    return a, b, c
+
+
+def _plan(commands: Commands, injection: Injection | None, settle_s: float, delay_ticks: int = 0,
+          history: np.ndarray | None = None) -> _Plan:
+    """``history``: the logged desired poses of the ticks before these commands (a continued
+    run), from which the first ``delay_ticks`` set points come; else the first pose is held."""
+    settle = int(round(settle_s / TICK))
+    q = np.vstack([np.repeat(commands.jpos_d[:1], settle, axis=0), commands.jpos_d])
+    time = (np.arange(len(q)) - settle) * TICK
+    a, b, c = injected(injection, time)
     logged = q + a
     continued = history is not None and len(history) > 0
     h = np.asarray(history, float) if continued else logged[:1]
@@ -558,12 +568,15 @@ def step_batched(
     history: list[np.ndarray] | None = None,
     engine: BatchedEngine | None = None,
     finish: Callable[[Segment], Any] | None = None,
+    callback: Callable[[int, list[_Plan], np.ndarray], CallbackControls] | None = None,
 ) -> list[Any]:
     """``run_batched`` without the record: the stepped ticks of each of the engine's groups
     (``Segment``), for ``record_segments`` to turn into runs, at once or after later calls that
     continue them (twin.autonomous chains one call per 50 ms period and records once).
     The other arguments are ``run_batched``'s. ``finish``: applied to each group's segment on that
-    group's thread; its results are returned in the segments' place.
+    group's thread; its results are returned in the segments' place. ``callback``: the controls come
+    from the C callback, made per group by ``callback(k, plans, start states)`` (twin.autonomous's
+    loop of periods in C; every trial then steps its own model copy).
     """
     if not twin.servo_in_engine:
         raise ValueError("run_batched needs a Twin built with servo_in_engine=True")
@@ -607,14 +620,16 @@ def step_batched(
     # one chunk length for every group (it sets where the rollouts restart, hence the solver's warm start)
     creeping = bool(np.asarray(twin.params.creep.rate).any()) or bool(creep.any())
     chunk = int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
-    models = engine.copies() if creeping else None
+    models = engine.copies() if creeping or callback is not None else None
     quantised = bool(twin.servo_quantised.any())
 
     def group(k: int) -> Any:
         idx = engine.groups[k]
-        seg = _step_group(twin, engine, k, [plans[i] for i in idx], state0[idx], creep[idx].copy(),
+        sub = [plans[i] for i in idx]
+        seg = _step_group(twin, engine, k, sub, state0[idx], creep[idx].copy(),
                           None if models is None else [models[i] for i in idx], chunk, start is not None,
-                          progress if k == 0 else None, int(idx[0]))
+                          progress if k == 0 else None, int(idx[0]),
+                          None if callback is None else callback(k, sub, state0[idx]), creeping)
         return seg if finish is None else finish(seg)
 
     with engine_servo.installed() if quantised else contextlib.nullcontext():
@@ -634,13 +649,35 @@ def _timed_rollout(engine: BatchedEngine, k: int, models: mujoco.MjModel | list[
     return out
 
 
+@dataclass(frozen=True)
+class CallbackControls:
+    """A group's controls made by the C callback while the rollout steps (twin.autonomous's loop
+    of periods in C) instead of precomputed: the rollout's input (m, n, nu: the injected torque on
+    the plain motors, zeros elsewhere, which the callback overwrites), the buffer the callback
+    writes each tick's controls into (m, n, nu), the callback's registrations (``structs``, see
+    twin.engine_servo.registered), the ticks of the call at which the rollouts start and end
+    (``bounds``, 0 to n: they replace the engine's chunk grid, so a caller can keep them on its
+    session's clock) and those among them after which ``on_break`` is called (a snapshot)."""
+
+    control: np.ndarray
+    ctrl: np.ndarray
+    structs: list[Any]
+    bounds: tuple[int, ...]
+    breaks: tuple[int, ...] = ()
+    #: called at each break with the call tick, the physics states (m, nstate) and the creep (m, 7) there
+    on_break: Callable[[int, np.ndarray, np.ndarray], None] | None = None
+
+
 def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], state0: np.ndarray, creep: np.ndarray,
                models: list[mujoco.MjModel] | None, chunk: int, continued: bool,
-               progress: Callable[[int], None] | None, first_trial: int) -> Segment:
+               progress: Callable[[int], None] | None, first_trial: int,
+               callback: CallbackControls | None, creeping: bool) -> Segment:
     """step_batched's chunk loop for the trials of ``engine.groups[k]``, on the calling thread.
-    ``models``: the group's model copies when the cables creep (None: the shared model);
+    ``models``: the group's model copies (None: the shared model);
     ``continued``: the trials start from ``start`` states; ``first_trial``: the group's first
-    trial's index in the call (for the error message)."""
+    trial's index in the call (for the error message); ``callback``: the controls come from the
+    C callback (``CallbackControls``; ``models`` then holds the registered copies); ``creeping``:
+    the creep law runs after each rollout."""
     model, sub = twin.model, twin.substeps
     rig, gains = twin.params.rig_spec, twin.params.servo_gains
     stacked = _Stacked.of(plans)
@@ -668,55 +705,64 @@ def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], s
     q = np.empty((m, n_all, 14))
     f_servo = np.empty((m, n_all, 7))
     f_motor = np.empty((m, n_all, 7))
-    ctrls = np.empty((m, n_all, model.nu))
+    bounds = list(callback.bounds) if callback else sorted({*range(0, n_all, chunk), n_all})
+    if callback is not None:
+        ctrls = callback.ctrl  # written by the callback tick by tick as the rollouts step
+        registration: Any = engine_servo.registered(callback.structs)
+    else:
+        ctrls = np.empty((m, n_all, model.nu))
+        registration = contextlib.nullcontext()
+        gravity = _ChunkedGravity(stacked.setpoint, rig, min(n_all, chunk))
+        ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity.chunk(0, min(n_all, chunk)), gains, 0, min(n_all, chunk))
     # one group on a machine with a core free (one thread asked for): the next chunk's controls are
     # computed while a rollout thread steps this one, so this Python overlaps the physics; with
     # every core stepping a group of its own, a thread more slowed the rollouts by more than the
     # Python it hid (measured, docs/benchmarks.md)
-    overlap = len(engine.groups) == 1 and len(datas) < cores_available()
-    gravity = _ChunkedGravity(stacked.setpoint, rig, min(n_all, chunk))
-    ctrls[:, :chunk] = _servo_controls(twin, stacked, gravity.chunk(0, min(n_all, chunk)), gains, 0, min(n_all, chunk))
-    for first in range(0, n_all, chunk):
-        stop = min(n_all, first + chunk)
-        control = ctrls[:, first:stop] if sub == 1 else np.repeat(ctrls[:, first:stop], sub, axis=1)
-        nxt = min(n_all, stop + chunk)
-        if overlap and stop < n_all:
-            job = _thread_pool("rollout", 1).submit(_timed_rollout, engine, k, stepped, datas, state0, control)
-            ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
-            state, sens = job.result()
-        else:
-            state, sens = _timed_rollout(engine, k, stepped, datas, state0, control)
-            if stop < n_all:
-                ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)
-        q[:, first] = state0[:, qadr]
-        q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
-        f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
-        f_motor[:, first:stop] = sens[:, ::sub][:, :, force_adr["motor"]]
-        state0 = state[:, -1].copy()
-        expected = t_init[:, None] + (first * sub + 1 + np.arange(state.shape[1])) * model.opt.timestep
-        bad = ~np.isfinite(state).all(axis=2) | (np.abs(state[:, :, 0] - expected) > 1e-6)
-        if bad.any():
-            trial, step = np.argwhere(bad)[0]
-            raise SimulationError(
-                f"batched replay: trial {first_trial + trial} diverged (NaN state or a MuJoCo reset, unstable "
-                f"simulation) at t = {plans[trial].time[first] + (step + 1) * model.opt.timestep:.4f} s of the run"
-            )
-        if progress is not None:
-            progress(stop - first)
-        if models is not None:
-            # each trial's cable lengths at the chunk's end from its own copy (the start of MuJoCo's
-            # mj_fwdPosition, up to the tendons: the rest of it, inertia, contacts and constraints, the
-            # law does not read), then the creep law for all trials at once (elementwise: each trial's bits)
-            for i in range(m):
-                mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
-                mujoco.mj_kinematics(models[i], scratch)
-                mujoco.mj_comPos(models[i], scratch)
-                mujoco.mj_tendon(models[i], scratch)
-                lengths[i] = scratch.ten_length[twin.tendon]
-            band = twin.springlength0 + creep[:, :, None]  # what each copy's rest lengths hold
-            creep += twin.params.creep.elongation_rate(_spring_tension(lengths, band, stiffness)) * (stop - first) * TICK
-            for i in range(m):
-                models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
+    overlap = callback is None and len(engine.groups) == 1 and len(datas) < cores_available()
+    with registration:  # the callback's trials, while their rollouts step
+        for j, (first, stop) in enumerate(itertools.pairwise(bounds)):
+            nxt = bounds[j + 2] if stop < n_all else n_all
+            source = ctrls if callback is None else callback.control
+            control = source[:, first:stop] if sub == 1 else np.repeat(source[:, first:stop], sub, axis=1)
+            if overlap and stop < n_all:
+                job = _thread_pool("rollout", 1).submit(_timed_rollout, engine, k, stepped, datas, state0, control)
+                ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)  # type: ignore[union-attr]
+                state, sens = job.result()
+            else:
+                state, sens = _timed_rollout(engine, k, stepped, datas, state0, control)
+                if stop < n_all and callback is None:
+                    ctrls[:, stop:nxt] = _servo_controls(twin, stacked, gravity.chunk(stop, nxt), gains, stop, nxt)  # type: ignore[union-attr]
+            q[:, first] = state0[:, qadr]
+            q[:, first + 1 : stop] = state[:, sub - 1 : -1 : sub][:, : stop - first - 1, qadr]
+            f_servo[:, first:stop] = sens[:, ::sub][:, :, force_adr["servo"]]
+            f_motor[:, first:stop] = sens[:, ::sub][:, :, force_adr["motor"]]
+            state0 = state[:, -1].copy()
+            expected = t_init[:, None] + (first * sub + 1 + np.arange(state.shape[1])) * model.opt.timestep
+            bad = ~np.isfinite(state).all(axis=2) | (np.abs(state[:, :, 0] - expected) > 1e-6)
+            if bad.any():
+                trial, step = np.argwhere(bad)[0]
+                raise SimulationError(
+                    f"batched replay: trial {first_trial + trial} diverged (NaN state or a MuJoCo reset, unstable "
+                    f"simulation) at t = {plans[trial].time[first] + (step + 1) * model.opt.timestep:.4f} s of the run"
+                )
+            if progress is not None:
+                progress(stop - first)
+            if creeping:
+                # each trial's cable lengths at the chunk's end from its own copy (the start of MuJoCo's
+                # mj_fwdPosition, up to the tendons: the rest of it, inertia, contacts and constraints, the
+                # law does not read), then the creep law for all trials at once (elementwise: each trial's bits)
+                for i in range(m):
+                    mujoco.mj_setState(models[i], scratch, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+                    mujoco.mj_kinematics(models[i], scratch)
+                    mujoco.mj_comPos(models[i], scratch)
+                    mujoco.mj_tendon(models[i], scratch)
+                    lengths[i] = scratch.ten_length[twin.tendon]
+                band = twin.springlength0 + creep[:, :, None]  # what each copy's rest lengths hold
+                creep += twin.params.creep.elongation_rate(_spring_tension(lengths, band, stiffness)) * (stop - first) * TICK
+                for i in range(m):
+                    models[i].tendon_lengthspring[twin.tendon] = twin.springlength0 + creep[i][:, None]
+            if callback is not None and callback.on_break is not None and stop in callback.breaks:
+                callback.on_break(stop, state0, creep)
     return Segment(plans, stacked.torque, q, f_servo + f_motor, ctrls, before0, stepped_back, integral0, continued,
                     state0, creep)
 

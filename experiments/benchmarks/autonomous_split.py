@@ -1,7 +1,8 @@
 """Where autonomous mode's wall time goes, beside the batched engine on the same trials (issue 21
 item 4: autonomous within 1.3x of the batched engine).
 
-``twin.autonomous.run_continued`` continues its trials once per correction period (50 ms at 100
+The Python engine of ``twin.autonomous.run_continued`` (``engine="python"``, the reference since
+the C engine became the default) continues its trials once per correction period (50 ms at 100
 rows/s), each period one ``twin.replay.step_batched`` call. This splits the wall seconds of one
 autonomous run into MuJoCo's rollouts (``twin.replay._timed_rollout``), the engine's Python around
 them in each call (``step_batched`` less its rollouts: plans, gravity knots, controls, checks, creep),
@@ -63,7 +64,7 @@ def split(trials: int = 8, seconds: float = 10.0, rounds: int = 3, threads: int 
     twin = Twin("500g", params, servo_in_engine=True)
     jobs = [(sweep(seconds, seed=i), None) for i in range(trials)]
     rate = params.log_rate_hz
-    autonomous.run_continued(twin, "autonomous", jobs[:2], rate, threads=threads)  # warm-up
+    autonomous.run_continued(twin, "autonomous", jobs[:2], rate, threads=threads, engine="python")  # warm-up
     step_rate = mj_step_rate("500g", PROBE_S)
     out = []
     for _ in range(rounds):
@@ -72,7 +73,7 @@ def split(trials: int = 8, seconds: float = 10.0, rounds: int = 3, threads: int 
                 _timed(autonomous, "step_batched", acc, "step_batched_s"), \
                 _timed(autonomous, "record_segments", acc, "record_s"):
             t = time.perf_counter()
-            autonomous.run_continued(twin, "autonomous", jobs, rate, threads=threads)
+            autonomous.run_continued(twin, "autonomous", jobs, rate, threads=threads, engine="python")
             wall = time.perf_counter() - t
         t = time.perf_counter()
         replay.run_batched(twin, jobs, threads=threads)

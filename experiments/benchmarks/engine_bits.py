@@ -2,13 +2,13 @@
 "byte-identical" claim of a speed change (issue 21: keep results bit-identical).
 
 Runs a fixed set of scenarios through ``twin.replay.run_batched`` and
-``twin.autonomous.run_continued`` (three rigs, cable creep on and off, 1, 2 and 7 trials on 1, 2
-and 3 threads, every injection point, runs continued from their end, a shared engine, autonomous
-and teleoperation chains with staggered phases, snapshots and a run continued from one, the
-teleoperation generator) and keeps every array of every run (``RawRun`` fields, autonomous states,
-snapshots and corrections) under a name that says where it came from. ``save`` writes them to an
-``.npz``; ``compare`` recomputes them and lists each name whose dtype, shape or bytes differ, or
-that one side lacks.
+``twin.autonomous.run_continued`` (three rigs, cable creep on and off, 1, 2 and 7 trials on 1, 2 and
+3 threads, every injection point, runs continued from their end, a shared engine, autonomous chains
+on both engines (``python`` and ``c``, the latter named ``autonomous-c``) and teleoperation chains
+with staggered phases, snapshots and a run continued from one, the teleoperation generator) and
+keeps every array of every run (``RawRun`` fields, autonomous states, snapshots and corrections)
+under a name that says where it came from. ``save`` writes them to an ``.npz``; ``compare``
+recomputes them and lists each name whose dtype, shape or bytes differ, or that one side lacks.
 
 Not registered in the CLI. Run at the old commit and then at the new one (about 20 s each on 2 cores):
 ``python -m experiments.benchmarks.engine_bits save BITS.npz`` and
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.autonomous import run_continued
+from twin.autonomous import c_engine_drives, run_continued
 from twin.commands import sweep, teleop
 from twin.injection import Injection
 from twin.model import Twin
@@ -88,16 +88,20 @@ def scenarios(quick: bool = False) -> dict[str, np.ndarray]:
                 engine = BatchedEngine(twin, 5, threads=2)
                 for rep in range(2):
                     _keep(out, f"engine/{rig}/{pname}/{load}/rep{rep}", run_batched(twin, trials, threads=2, engine=engine))
-                for mode in ("autonomous", "teleoperation"):
+                # autonomous mode on both engines (the Python one under its name from before the C engine)
+                for mode, engine, label in (("autonomous", "python", "autonomous"), ("autonomous", "c", "autonomous-c"),
+                                            ("teleoperation", None, "teleoperation")):
+                    if engine == "c" and not c_engine_drives(twin):
+                        continue
                     for th in (2, 1):
-                        key = f"cont/{rig}/{pname}/{load}/{mode}/t{th}"
+                        key = f"cont/{rig}/{pname}/{load}/{label}/t{th}"
                         first = run_continued(twin, mode, trials, 100.0, tick0=[0, 7, 0, 23, 7],
-                                              snapshots=(333, SNAP), threads=th)
+                                              snapshots=(333, SNAP), threads=th, engine=engine)
                         _keep(out, key, first)
                         more = [(sweep(1.0, seed=70 + i), injs[(i + 3) % len(injs)]) for i in range(5)]
                         _keep(out, key + "/from_snap", run_continued(
                             twin, mode, more, 100.0, start=[r.snapshots[SNAP] for r in first],
-                            tick0=[SNAP + t for t in (0, 7, 0, 23, 7)], threads=th))
+                            tick0=[SNAP + t for t in (0, 7, 0, 23, 7)], threads=th, engine=engine))
                 _keep(out, f"teleop/{rig}/{pname}/{load}", run_batched(
                     Twin(load, params, servo_in_engine=True), [(teleop(2.0, seed=3), injs[1]), (teleop(2.0, seed=4), None)],
                     threads=2))

@@ -57,7 +57,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     ``pair_medians`` the medians of each round's own ratios (a shared machine's load drifts)."""
     import mujoco
 
-    from twin.autonomous import run_continued
+    from twin.autonomous import default_engine, run_continued
     from twin.commands import sweep
     from twin.model import Twin
     from twin.replay import SETTLE_S, BatchedEngine, run_batched, run_reference
@@ -82,19 +82,22 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         rollout_s = max(engine.rollout_s)  # the slowest group's physics; the rest of the wall is Python
         # the same trials on one thread: what a thread costs, apart from how the threads scale
         wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
-        # autonomous mode: the same trials with the task controller continuing them once per period
+        # autonomous mode: the same trials with the task controller correcting them once per period,
+        # on its default engine (the C loop of periods where it drives the build) and on the Python one
         auto_wall, auto_cpu = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds],
                                                            params.log_rate_hz, threads=threads))
+        auto_py_wall, _ = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds],
+                                                       params.log_rate_hz, threads=threads, engine="python"))
         rounds.append({"mj_step_per_s": rate, "mj_step_per_cpu_s": rate_cpu, "mj_step_threads_per_s": rate_threads,
                        "batched_wall_s": wall, "batched_cpu_s": cpu, "batched_rollout_s": list(engine.rollout_s),
                        "batched_outside_rollout_s": wall - rollout_s,
                        "batched_rollout_efficiency": ticks * params.substeps / (rate * threads * rollout_s),
                        "batched_1_thread_wall_s": wall1, "batched_1_thread_cpu_s": cpu1, "autonomous_wall_s": auto_wall,
-                       "autonomous_cpu_s": auto_cpu,
+                       "autonomous_cpu_s": auto_cpu, "autonomous_python_wall_s": auto_py_wall,
                        "batched_efficiency": ticks * params.substeps / (rate * threads * wall),
                        "batched_efficiency_vs_threads_rate": ticks * params.substeps / (rate_threads * wall),
                        "batched_1_thread_efficiency": ticks * params.substeps / (rate * wall1),
-                       "batched_over_autonomous": auto_wall / wall})
+                       "batched_over_autonomous": auto_wall / wall, "autonomous_python_over_batched": auto_py_wall / wall})
 
     def med(key: str) -> float:
         return statistics.median(r[key] for r in rounds)
@@ -123,6 +126,9 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "autonomous_ticks_per_s": ticks / auto_wall,
         "autonomous_realtime_factor": ticks / auto_wall / TICKS_PER_S,
         "batched_over_autonomous": auto_wall / wall,
+        # the engine autonomous mode ran on (twin.autonomous.default_engine), and the Python engine beside it
+        "autonomous_engine": default_engine(twin),
+        "autonomous_python_over_batched": med("autonomous_python_wall_s") / wall,
         "python_ticks_per_s": (python_seconds + SETTLE_S) * TICKS_PER_S / py_wall,
         "physics_limit_ticks_per_s": limit,
         # the physics on ``threads`` threads at once, measured (twin.throughput.mj_step_rate_threads): the
@@ -145,7 +151,7 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "rounds": rounds,
         "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_efficiency_vs_threads_rate",
                                              "batched_1_thread_efficiency", "batched_over_autonomous",
-                                             "batched_rollout_efficiency")},
+                                             "autonomous_python_over_batched", "batched_rollout_efficiency")},
         # where the batched run's wall time went: each thread's group inside MuJoCo's rollouts (the
         # slowest one's) and the rest, the Python around them (twin.replay.BatchedEngine.rollout_s)
         "batched_outside_rollout_s": med("batched_outside_rollout_s"),
