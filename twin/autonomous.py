@@ -23,17 +23,20 @@ limits as the RAVEN software does. Under an observation edit of d on a joint the
 drives the reported pose back onto the path, so the true joint moves by -d.
 
 Why this rate and gain: the detector frame is the slowest rate at which the controller still
-sees every frame a detector sees, and it keeps the number of continued engine calls (one per
-period) affordable for procedure hours; GAIN_PER_S = 6 /s (0.3 of the error per 50 ms) gives an
+sees every frame a detector sees (and the Python engine's continued calls, one per period,
+affordable for procedure hours); GAIN_PER_S = 6 /s (0.3 of the error per 50 ms) gives an
 integral loop that settles well under a second with the servo's own lag inside it. Measured by
 ``python -m experiments.cli.autonomous_step`` (a C step of 1 deg on J1 at 500 g on the uiuc-teleop path):
 see ``step_response``; tests/test_autonomous.py holds the settling time under 1 s and the clean
 tracking error small.
 
-Simulation: consecutive continued ``twin.replay.run_batched`` calls, one per period (start state,
-cable creep, desired-pose history carried), every trial of a batch in the same call.
-Limitation: the ``noise`` pattern is not supported here (it is defined over a trial's whole
-corrupted span, and a continued run would redraw it each period).
+Simulation, two engines (``AUTO_ENGINES``): ``c``, the default, runs the controller and each
+tick's servo input in twin.engine_servo's C callback, so one rollout spans many periods
+(``_run_group_c``); ``python`` makes consecutive continued ``twin.replay.run_batched`` calls, one
+per period (start state, cable creep, desired-pose history carried), every trial of a batch in the
+same call: the reference, and the legacy rig's engine. Limitation: the ``noise`` pattern is not
+supported (it is defined over a trial's whole corrupted span, and a continued run, the Python
+engine's periods or a session's cuts on either engine, would redraw it).
 """
 
 from __future__ import annotations
