@@ -219,3 +219,15 @@ def test_c_engine_refuses_what_it_does_not_drive():
     assert len(run_continued(legacy, "autonomous", [(hold(0.2), None)], RATE)[0].raw.time) == 200
     with pytest.raises(ValueError, match="engine"):
         run_continued(legacy, "autonomous", [(hold(0.2), None)], RATE, engine="fortran")
+
+
+def test_c_engine_runs_the_filtered_rig_in_one_call():
+    # the Python engine cannot continue a run on the state-filtered build (uiuc-2015) from one
+    # period to the next; the C engine steps the whole trial in one call, the filter in its activations
+    uiuc = Twin("500g", replace(PARAMS, rig="uiuc-2015"), servo_in_engine=True)
+    path = sweep(2.5, seed=2)
+    inj = Injection("C", "step", 0, np.radians(1.0), 1.0)
+    clean, att = run_continued(uiuc, "autonomous", [(path, None), (path, inj)], RATE)
+    assert np.degrees(np.mean(att.raw.q_link[-300:, 0] - clean.raw.q_link[-300:, 0])) == pytest.approx(-1.0, abs=0.05)
+    with pytest.raises(ValueError, match="filtered rig"):
+        run_continued(uiuc, "autonomous", [(path, None)], RATE, engine="python")

@@ -483,7 +483,9 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
     tick kicks the D term as in twin.replay's engines, where the Python engine's call restarts it at
     zero); so it parts from the Python
     engine by encoder counts, as two runs from states a bit apart do (tests/test_autonomous.py
-    bounds the difference). Quantised callback servos only (not the legacy rig's PID plugin).
+    bounds the difference). Quantised callback servos only (not the legacy rig's PID plugin); on the
+    state-filtered build a fresh run is one call, the filter's history in the callback's activations
+    (the Python engine cannot continue it past the first period).
 
     ``tick0``: the trials' first tick on their session's clock. The rollouts end at the session's
     multiples of ``chunk`` ticks (the creep law's updates), at the settle's end and at each
