@@ -470,22 +470,20 @@ def rollout_chunk_ticks(twin: Twin, start: Sequence[AutoState] | None) -> int:
 def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]], start: Sequence[AutoState] | None,
                  tick0: int, period: int, chunk: int, snaps: list[int], n_ticks: int, threads: int | None,
                  progress: Callable[[int], None] | None) -> list[ContinuedRun]:
-    """``_run_group`` of autonomous mode with the loop of periods in C: one step_batched call whose
-    rollouts each span many correction periods, the
-    callback making each tick's controls from the rollout's own state (twin.engine_servo's
-    ``auto_trial``): the correction at each instant from the encoders, the interpolated set points
-    saturated at the limits, the logged pose, the delayed set point and its velocity, the gravity
-    feed-forward and the servo's input. The same law as the Python engine in another
-    discretisation: the gravity feed-forward exact at every tick (the Python engine interpolates
-    it between knots 5 ticks apart), the kinematics in C loops (not numpy's matrix products), the
-    creep law once per rollout rather than once per period, the solver warm-started through the
-    periods and the C-loop offset's rate continuous across them (so a C-loop step on a period's first
-    tick kicks the D term as in twin.replay's engines, where the Python engine's call restarts it at
-    zero); so it parts from the Python
-    engine by encoder counts, as two runs from states a bit apart do (tests/test_autonomous.py
-    bounds the difference). Quantised callback servos only (not the legacy rig's PID plugin); on the
-    state-filtered build a fresh run is one call, the filter's history in the callback's activations
-    (the Python engine cannot continue it past the first period).
+    """``_run_group`` of autonomous mode with the loop of periods in C: one step_batched call whose rollouts
+    each span many correction periods, the callback making each tick's controls from the rollout's own
+    state (twin.engine_servo's ``auto_trial``): the correction at each instant from the encoders, the
+    interpolated set points saturated at the limits, the logged pose, the delayed set point and its
+    velocity, the gravity feed-forward and the servo's input. The same law as the Python engine in
+    another discretisation: the gravity feed-forward exact at every tick (the Python engine interpolates
+    it between knots 5 ticks apart), the kinematics in C loops (not numpy's matrix products), the creep
+    law once per rollout rather than once per period, the solver warm-started through the periods and
+    the C-loop offset's rate continuous across them (so a C-loop step on a period's first tick kicks the
+    D term as in twin.replay's engines, where the Python engine's call restarts it at zero); so it parts
+    from the Python engine by encoder counts, as two runs from states a bit apart do
+    (tests/test_autonomous.py bounds the difference). Quantised callback servos only (not the legacy
+    rig's PID plugin); on the state-filtered build a fresh run is one call, the filter's history in the
+    callback's activations (the Python engine cannot continue it past the first period).
 
     ``tick0``: the trials' first tick on their session's clock. The rollouts end at the session's
     multiples of ``chunk`` ticks (the creep law's updates), at the settle's end and at each
@@ -525,6 +523,7 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
           for s in start or [None] * m]  # type: ignore[list-item]
     engine = BatchedEngine(twin, m, threads)
     copies = engine.copies()
+    trial_of: dict[int, int] = {}  # id of a plan of the call: its trial
     structs: list[AutoTrial | None] = [None] * m
     keep: dict[int, list[AutoState | None]] = {k: [None] * m for k in snaps}
     breaks = tuple(settle + k for k in snaps)
@@ -535,6 +534,7 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
         ctrl = np.zeros((len(idx), n_all, nu))
         group = []
         for j, (i, plan) in enumerate(zip(idx, plans)):
+            trial_of[id(plan)] = i
             b = bufs[i]
             control[j][:, twin.act_motor] = plan.torque
             b["out_ctrl"] = ctrl[j]  # a view: the callback writes the group's buffer
@@ -565,13 +565,15 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
         if progress is not None and done[0] > settle:
             progress(done[0] - max(before, settle))
 
-    segs = step_batched(twin, first_cmds, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
-                        start=None if fresh else [(s.physics, s.creep) for s in start],  # type: ignore[union-attr]
-                        history=hist, engine=engine, progress=counted, callback=controls)
+    def record(seg: Segment) -> tuple[Segment, list[RawRun]]:  # on the group's own thread, as it finishes
+        plans = [dataclasses.replace(p, jpos_d=bufs[trial_of[id(p)]]["out_logged"]) for p in seg.plans]
+        return seg, record_segments(twin, [dataclasses.replace(seg, plans=plans)])
+
+    done_groups = step_batched(twin, first_cmds, threads=threads, settle_s=SETTLE_S if fresh else 0.0,
+                               start=None if fresh else [(s.physics, s.creep) for s in start],  # type: ignore[union-attr]
+                               history=hist, engine=engine, progress=counted, finish=record, callback=controls)
     out = []
-    for g, seg in zip(engine.groups, segs):
-        plans = [dataclasses.replace(p, jpos_d=bufs[i]["out_logged"]) for i, p in zip(g, seg.plans)]
-        raws = record_segments(twin, [dataclasses.replace(seg, plans=plans)])
+    for g, (seg, raws) in zip(engine.groups, done_groups):
         for j, (i, raw) in enumerate(zip(g, raws)):
             t = structs[i]
             state = AutoState(seg.state[j].copy(), seg.creep[j].copy(), bufs[i]["out_logged"][-(delay + 1):].copy(),
