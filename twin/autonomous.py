@@ -68,7 +68,6 @@ from twin.kinematics import (
 )
 from twin.model import Twin
 from twin.replay import (
-    BATCH_CHUNK_S,
     SETTLE_S,
     BatchedEngine,
     CallbackControls,
@@ -76,6 +75,7 @@ from twin.replay import (
     Segment,
     injected,
     record_segments,
+    rollout_chunk,
     step_batched,
 )
 from twin.telemetry import Telemetry
@@ -311,8 +311,8 @@ def run_continued(
                              "corrupted span, and the continued runs of the controller would redraw it every period")
     period = correction_ticks(rate_hz)
     in_c = engine == "c" and mode == "autonomous"
-    # the C engine's rollouts end on its session's grid of chunks (rollout_chunk_ticks)
-    chunk = rollout_chunk_ticks(twin, start) if in_c else 1
+    # the C engine's rollouts end on its session's grid of chunks (twin.replay.rollout_chunk)
+    chunk = rollout_chunk(twin, np.array([s.creep for s in start or []]))[1] if in_c else 1
     if mode == "teleoperation":
         groups = [list(range(len(trials)))]
     else:
@@ -460,13 +460,6 @@ def _auto_struct(twin: Twin, model: mujoco.MjModel, arrays: dict[str, np.ndarray
     return t
 
 
-def rollout_chunk_ticks(twin: Twin, start: Sequence[AutoState] | None) -> int:
-    """Ticks per rollout of the C engine: the creep law's update period where the cables creep,
-    else twin.replay's BATCH_CHUNK_S (as run_batched chunks its calls)."""
-    creeping = bool(np.asarray(twin.params.creep.rate).any()) or any(bool(np.any(s.creep)) for s in start or [])
-    return int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
-
-
 def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]], start: Sequence[AutoState] | None,
                  tick0: int, period: int, chunk: int, snaps: list[int], n_ticks: int, threads: int | None,
                  progress: Callable[[int], None] | None) -> list[ContinuedRun]:
@@ -528,6 +521,13 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
     keep: dict[int, list[AutoState | None]] = {k: [None] * m for k in snaps}
     breaks = tuple(settle + k for k in snaps)
 
+    def state_of(i: int, physics: np.ndarray, creep: np.ndarray, tick: int) -> AutoState:
+        """Trial i's state after ``tick`` call ticks: its physics and creep there, the logged poses its
+        delayed set point still needs and the callback's correction of the period then running."""
+        t = structs[i]
+        return AutoState(physics.copy(), creep.copy(), bufs[i]["out_logged"][:tick][-(delay + 1):].copy(),
+                         np.array(t.u_from[:]), np.array(t.u_to[:]))  # type: ignore[union-attr]
+
     def controls(k: int, plans: list, state0: np.ndarray) -> CallbackControls:
         idx = engine.groups[k]
         control = np.zeros((len(idx), n_all, nu))
@@ -550,10 +550,7 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
 
         def on_break(tick: int, physics: np.ndarray, creep: np.ndarray) -> None:
             for j, i in enumerate(idx):
-                t = structs[i]
-                logged = bufs[i]["out_logged"][:tick]
-                keep[tick - settle][i] = AutoState(physics[j].copy(), creep[j].copy(), logged[-(delay + 1):].copy(),
-                                                   np.array(t.u_from[:]), np.array(t.u_to[:]))  # type: ignore[union-attr]
+                keep[tick - settle][i] = state_of(i, physics[j], creep[j], tick)
 
         return CallbackControls(control, ctrl, group, bounds, breaks, on_break)
 
@@ -575,10 +572,8 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
     out = []
     for g, (seg, raws) in zip(engine.groups, done_groups):
         for j, (i, raw) in enumerate(zip(g, raws)):
-            t = structs[i]
-            state = AutoState(seg.state[j].copy(), seg.creep[j].copy(), bufs[i]["out_logged"][-(delay + 1):].copy(),
-                              np.array(t.u_from[:]), np.array(t.u_to[:]))  # type: ignore[union-attr]
-            out.append(ContinuedRun(raw, state, {k: v[i] for k, v in keep.items()}, bufs[i]["out_u"][settle:].copy()))  # type: ignore[misc]
+            out.append(ContinuedRun(raw, state_of(i, seg.state[j], seg.creep[j], n_all), {k: v[i] for k, v in keep.items()},  # type: ignore[misc]
+                                    bufs[i]["out_u"][settle:].copy()))
     return out
 
 

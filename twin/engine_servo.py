@@ -74,7 +74,7 @@ static void hold(mjData* d, int act, int ctrl, mjtNum value, mjtNum h) {
 /* ---- autonomous mode's loop of periods (twin.autonomous, engine "c") ----
    A registered model copy is one trial: at every tick the callback computes what twin.replay's
    _servo_controls and twin.autonomous's correction compute in Python, here from the rollout's own
-   state, so one rollout spans many 50 ms correction periods. Layout: AUTO_FIELDS in Python. */
+   state, so one rollout spans many 50 ms correction periods. Layout: AutoTrial._fields_ in Python. */
 #define AUTO_SLOTS 4096
 
 typedef struct {

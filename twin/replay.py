@@ -618,8 +618,7 @@ def step_batched(
         raise ValueError(f"run_batched: start states have {state0.shape[1]} values, the model's state has {twin.nstate}")
     creep = np.zeros((len(trials), 7)) if start is None else np.stack([np.asarray(cr, float) for _, cr in start])
     # one chunk length for every group (it sets where the rollouts restart, hence the solver's warm start)
-    creeping = bool(np.asarray(twin.params.creep.rate).any()) or bool(creep.any())
-    chunk = int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
+    creeping, chunk = rollout_chunk(twin, creep)
     models = engine.copies() if creeping or callback is not None else None
     quantised = bool(twin.servo_quantised.any())
 
@@ -638,6 +637,14 @@ def step_batched(
         jobs = [_thread_pool("groups", len(engine.groups)).submit(group, k) for k in range(len(engine.groups))]
         futures.wait(jobs)  # every group done before any error is raised (the engine's data is theirs till then)
         return [job.result() for job in jobs]
+
+
+def rollout_chunk(twin: Twin, creep: np.ndarray) -> tuple[bool, int]:
+    """Whether the cables creep (a nonzero creep rate, or a start ``creep`` (m, 7) m already
+    nonzero) and the ticks per rollout: the creep law's update period where they do, else
+    ``BATCH_CHUNK_S`` (bounded memory)."""
+    creeping = bool(np.asarray(twin.params.creep.rate).any()) or bool(np.any(creep))
+    return creeping, int(round((twin.params.creep.update_period if creeping else BATCH_CHUNK_S) / TICK))
 
 
 def _timed_rollout(engine: BatchedEngine, k: int, models: mujoco.MjModel | list[mujoco.MjModel],
@@ -719,10 +726,10 @@ def _step_group(twin: Twin, engine: BatchedEngine, k: int, plans: list[_Plan], s
     # every core stepping a group of its own, a thread more slowed the rollouts by more than the
     # Python it hid (measured, docs/benchmarks.md)
     overlap = callback is None and len(engine.groups) == 1 and len(datas) < cores_available()
+    source = ctrls if callback is None else callback.control  # the rollouts' control input
     with registration:  # the callback's trials, while their rollouts step
         for j, (first, stop) in enumerate(itertools.pairwise(bounds)):
             nxt = bounds[j + 2] if stop < n_all else n_all
-            source = ctrls if callback is None else callback.control
             control = source[:, first:stop] if sub == 1 else np.repeat(source[:, first:stop], sub, axis=1)
             if overlap and stop < n_all:
                 job = _thread_pool("rollout", 1).submit(_timed_rollout, engine, k, stepped, datas, state0, control)
