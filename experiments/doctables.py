@@ -544,8 +544,18 @@ def _bench(path: Path) -> str:
         ["`substeps` (physics steps per 1 kHz tick)", str(d["substeps"])],
         ["`threads`", str(d["threads"])],
         ["`batched_ticks_per_s` (all threads)", f"{d['batched_ticks_per_s']:,.0f}"],
-        ["`efficiency.batched.efficiency` (batched over `mj_step_per_s * threads / substeps`)",
+        *([["`mj_step_probes_per_s` (the raw rate probed at each round's start, right after the batched run and at "
+            "its end)", " / ".join(f"{d['mj_step_probes_per_s'][k]:,.0f}" for k in ("start", "after_batched", "end"))]]
+          if "mj_step_probes_per_s" in d else []),
+        ["`efficiency.batched.efficiency` (batched over `mj_step_per_s * threads / substeps`"
+         + (", the rate the mean of the probes before and after it; at each probe "
+            + "-".join(f"{e:.2f}" for e in eff["batched"]["efficiency_range"]) if "efficiency_range" in eff["batched"]
+            else "") + ")",
          f"{eff['batched']['efficiency']:.2f}" + spread("batched_efficiency", ".2f")],
+        *([["`batched_efficiency_at_start_probe` (the same against the round's first probe alone, the bench's "
+            "reading before its probes bracketed the run)",
+            f"{d['pair_medians']['batched_efficiency_at_start_probe']:.2f}" + spread("batched_efficiency_at_start_probe", ".2f")]]
+          if "batched_efficiency_at_start_probe" in d.get("pair_medians", {}) else []),
         ["`efficiency.batched_1_thread.efficiency` (the same trials on one thread, over `mj_step_per_s`)",
          f"{eff['batched_1_thread']['efficiency']:.2f}" + spread("batched_1_thread_efficiency", ".2f")],
         *([["`mj_step_threads_per_s` / `threads_scaling` (raw `mj_step` on all threads at once; over `threads x mj_step_per_s`)",

@@ -33,6 +33,18 @@ def test_benchmark_reports_every_engine_against_the_same_runs_physics_rate():
         assert len(r["batched_rollout_s"]) == 1 and 0 < inside <= r["batched_wall_s"]  # one thread: one group
         assert r["batched_outside_rollout_s"] == pytest.approx(r["batched_wall_s"] - inside, rel=1e-12)
         assert r["batched_rollout_efficiency"] >= r["batched_efficiency"]
+        # the batched run is read against the probes on either side of it, the later engines against the next two
+        assert r["batched_mj_step_per_s"] == pytest.approx((r["mj_step_per_s"] + r["mj_step_after_batched_per_s"]) / 2,
+                                                           rel=1e-12)
+        assert r["later_mj_step_per_s"] == pytest.approx((r["mj_step_after_batched_per_s"] + r["mj_step_end_per_s"]) / 2,
+                                                         rel=1e-12)
+        assert r["batched_efficiency"] == pytest.approx(
+            r["batched_efficiency_at_start_probe"] * r["mj_step_per_s"] / r["batched_mj_step_per_s"], rel=1e-12)
+    probes = fig["mj_step_probes_per_s"]
+    assert fig["efficiency"]["batched"]["mj_step_probes"] == [probes["start"], probes["after_batched"]]
+    assert fig["efficiency"]["autonomous"]["mj_step_probes"] == [probes["after_batched"], probes["end"]]
+    assert fig["physics_limit_ticks_per_s"] == pytest.approx(
+        fig["efficiency"]["batched"]["mj_step_per_s"] * fig["threads"] / fig["substeps"], rel=1e-12)
 
 
 def test_benchmark_runs_the_rig_it_is_given():

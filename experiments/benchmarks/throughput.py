@@ -52,9 +52,11 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     ``detector_latency`` also the fast path's single-thread batch-1 inference p50/p99 (ms),
     eager PyTorch beside the faster variants, measured in the same run; and the command line's
     start-up (``cli_help_seconds``). ``rig``: the software build the engines run (twin.rig; default:
-    the shipped parameter file's). ``repeats``: rounds of (mj_step rate, batched on all threads and
-    on one, autonomous), each kept under ``rounds``; the top-level figures are their medians, and
-    ``pair_medians`` the medians of each round's own ratios (a shared machine's load drifts)."""
+    the shipped parameter file's). ``repeats``: rounds of (mj_step rate, batched on all threads, mj_step
+    rate, batched on one, autonomous, mj_step rate), each kept under ``rounds``; each engine is read
+    against the mean of the raw-rate probes on either side of it (a shared machine's speed moves
+    between a probe and the run after it); the top-level figures are the rounds' medians, and
+    ``pair_medians`` the medians of each round's own ratios."""
     import mujoco
 
     from twin.autonomous import default_engine, run_continued
@@ -80,6 +82,11 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         engine = BatchedEngine(twin, trials, threads)  # fresh: its rollout_s are this run's
         wall, cpu = _timed(lambda e=engine: run_batched(twin, [(c, None) for c in cmds], threads=threads, engine=e))
         rollout_s = max(engine.rollout_s)  # the slowest group's physics; the rest of the wall is Python
+        # the raw rate again right after it: the batched run is read against the mean of the probes on
+        # either side (the floors' stages' way, twin.throughput.stage_efficiency; the machine's speed moves
+        # between a probe and the run after it), the later engines against this one and the round's last
+        rate_after, _ = mj_step_rates(load)
+        rate_b = (rate + rate_after) / 2
         # the same trials on one thread: what a thread costs, apart from how the threads scale
         wall1, cpu1 = _timed(lambda: run_batched(twin, [(c, None) for c in cmds], threads=1))
         # autonomous mode: the same trials with the task controller correcting them once per period,
@@ -88,21 +95,27 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
                                                            params.log_rate_hz, threads=threads))
         auto_py_wall, _ = _timed(lambda: run_continued(twin, "autonomous", [(c, None) for c in cmds],
                                                        params.log_rate_hz, threads=threads, engine="python"))
+        rate_end, _ = mj_step_rates(load)
+        rate_later = (rate_after + rate_end) / 2
         rounds.append({"mj_step_per_s": rate, "mj_step_per_cpu_s": rate_cpu, "mj_step_threads_per_s": rate_threads,
+                       "mj_step_after_batched_per_s": rate_after, "mj_step_end_per_s": rate_end,
+                       "batched_mj_step_per_s": rate_b, "later_mj_step_per_s": rate_later,
                        "batched_wall_s": wall, "batched_cpu_s": cpu, "batched_rollout_s": list(engine.rollout_s),
                        "batched_outside_rollout_s": wall - rollout_s,
-                       "batched_rollout_efficiency": ticks * params.substeps / (rate * threads * rollout_s),
+                       "batched_rollout_efficiency": ticks * params.substeps / (rate_b * threads * rollout_s),
                        "batched_1_thread_wall_s": wall1, "batched_1_thread_cpu_s": cpu1, "autonomous_wall_s": auto_wall,
                        "autonomous_cpu_s": auto_cpu, "autonomous_python_wall_s": auto_py_wall,
-                       "batched_efficiency": ticks * params.substeps / (rate * threads * wall),
+                       "batched_efficiency": ticks * params.substeps / (rate_b * threads * wall),
+                       "batched_efficiency_at_start_probe": ticks * params.substeps / (rate * threads * wall),
                        "batched_efficiency_vs_threads_rate": ticks * params.substeps / (rate_threads * wall),
-                       "batched_1_thread_efficiency": ticks * params.substeps / (rate * wall1),
+                       "batched_1_thread_efficiency": ticks * params.substeps / (rate_later * wall1),
                        "batched_over_autonomous": auto_wall / wall, "autonomous_python_over_batched": auto_py_wall / wall})
 
     def med(key: str) -> float:
         return statistics.median(r[key] for r in rounds)
 
     step_rate, step_rate_cpu = med("mj_step_per_s"), med("mj_step_per_cpu_s")
+    rate_after, rate_end = med("mj_step_after_batched_per_s"), med("mj_step_end_per_s")
     step_rate_threads = med("mj_step_threads_per_s")
     wall, wall1, auto_wall = med("batched_wall_s"), med("batched_1_thread_wall_s"), med("autonomous_wall_s")
     cpu, cpu1, auto_cpu = med("batched_cpu_s"), med("batched_1_thread_cpu_s"), med("autonomous_cpu_s")
@@ -116,7 +129,9 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
     latency = lstm_latency() if detector_latency else None
     substeps = params.substeps
     batched = ticks / wall
-    limit = step_rate * threads / substeps
+    # the batched run read against the probes on either side of it (their medians' mean)
+    eff_batched = stage_efficiency(int(ticks), wall, step_rate, threads, substeps, mj_step_after=rate_after)
+    limit = eff_batched["mj_step_per_s"] * threads / substeps
     return {
         "mj_step_per_s": step_rate,
         "substeps": substeps,
@@ -137,9 +152,14 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
         "threads_scaling": step_rate_threads / (step_rate * threads),
         "batched_efficiency_vs_threads_rate": ticks * substeps / (step_rate_threads * wall),
         "batched_vs_physics_limit": limit / batched,
-        "efficiency": {"batched": stage_efficiency(int(ticks), wall, step_rate, threads, substeps),
-                       "autonomous": stage_efficiency(int(ticks), auto_wall, step_rate, threads, substeps),
-                       "batched_1_thread": stage_efficiency(int(ticks), wall1, step_rate, 1, substeps)},
+        # each engine against the raw-rate probes on either side of it: the batched run between the round's
+        # first probe and the one right after it, the later engines between that one and the round's last
+        "mj_step_probes_per_s": {"start": step_rate, "after_batched": rate_after, "end": rate_end},
+        "efficiency": {"batched": eff_batched,
+                       "autonomous": stage_efficiency(int(ticks), auto_wall, rate_after, threads, substeps,
+                                                      mj_step_after=rate_end),
+                       "batched_1_thread": stage_efficiency(int(ticks), wall1, rate_after, 1, substeps,
+                                                            mj_step_after=rate_end)},
         # per CPU second of this process (all its threads) against mj_step's own CPU rate: what the
         # engines spend beyond the physics, whatever share of the cores other work left them
         "mj_step_per_cpu_s": step_rate_cpu,
@@ -149,7 +169,8 @@ def benchmark(load: str = "500g", seconds: float = 10.0, threads: int | None = N
                            "autonomous": ticks * substeps / (step_rate_cpu * auto_cpu)},
         "autonomous_over_batched_cpu": auto_cpu / cpu,
         "rounds": rounds,
-        "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_efficiency_vs_threads_rate",
+        "pair_medians": {k: med(k) for k in ("batched_efficiency", "batched_efficiency_at_start_probe",
+                                             "batched_efficiency_vs_threads_rate",
                                              "batched_1_thread_efficiency", "batched_over_autonomous",
                                              "autonomous_python_over_batched", "batched_rollout_efficiency")},
         # where the batched run's wall time went: each thread's group inside MuJoCo's rollouts (the
