@@ -173,12 +173,14 @@ def test_c_engine_follows_the_python_engine(twin):
 def test_c_engine_kicks_the_d_term_at_a_c_loop_step_as_the_replay_engines_do(twin):
     # a C-loop step on a correction period's first tick: the controller's velocity estimate jumps
     # there (twin.replay.run_reference and run_batched trip the e-stop on that tick); the Python
-    # engine restarts each period's offset rate at zero and misses it
+    # engine, a call per period, restarted each call's offset rate at zero and missed it, until each
+    # continued call took the offset of the tick before it (twin.replay._Plan.loop_previous)
     path = sweep(2.0, seed=3)
     inj = Injection("C-loop", "step", 0, np.radians(1.0), 1.0)
     c = run_continued(twin, "autonomous", [(path, inj)], RATE, engine="c")[0].raw
     tele = run_continued(twin, "teleoperation", [(path, inj)], RATE)[0].raw
-    assert tele.estop_s == pytest.approx(1.0) and c.estop_s == pytest.approx(1.0)
+    py = run_continued(twin, "autonomous", [(path, inj)], RATE, engine="python")[0].raw
+    assert tele.estop_s == pytest.approx(1.0) and c.estop_s == pytest.approx(1.0) and py.estop_s == pytest.approx(1.0)
     k = int(np.searchsorted(c.time, 1.0))
     assert c.tau_law[k, 0] == pytest.approx(tele.tau_law[k, 0], rel=0.01)
 
@@ -208,6 +210,22 @@ def test_c_engine_continues_from_a_snapshot_bit_for_bit(twin):
         np.testing.assert_array_equal(getattr(cont.raw, field), getattr(whole.raw, field)[cut:])
     np.testing.assert_array_equal(cont.correction, whole.correction[cut:])
     np.testing.assert_array_equal(cont.state.physics, whole.state.physics)
+
+
+def test_c_engine_continues_a_c_loop_ramp_with_its_rate(twin):
+    # the snapshot's continuation carries the ramp on (a sequential stream's next segment): its first
+    # tick's offset rate is the ramp's, as in the run that kept the snapshot (it was zero there, a
+    # 0.02 Nm step of the D term on J1); the shifted clock's last bits aside, the same run
+    path = sweep(2.5, seed=5)
+    inj = Injection("C-loop", "ramp", 0, 0.2, 0.6, end=1.8)
+    cut = 1000
+    whole = run_continued(twin, "autonomous", [(path, inj)], RATE, snapshots=[cut])[0]
+    tail = type(path)(path.jpos_d[cut:], "tail")
+    cont = run_continued(twin, "autonomous", [(tail, shifted(inj, cut / 1000))], RATE, start=[whole.snapshots[cut]],
+                         tick0=cut)[0]
+    np.testing.assert_allclose(cont.raw.tau_law[0], whole.raw.tau_law[cut], rtol=0, atol=1e-9)
+    for field in ("q_link", "q_rotor", "dac"):
+        np.testing.assert_array_equal(getattr(cont.raw, field), getattr(whole.raw, field)[cut:])
 
 
 def test_c_engine_refuses_what_it_does_not_drive():

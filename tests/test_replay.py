@@ -2,10 +2,12 @@
 
 import dataclasses
 import itertools
+from typing import Any
 
 import numpy as np
 import pytest
 
+from twin.autonomous import shifted
 from twin.commands import Commands, hold, sweep
 from twin.commands import teleop_fold as teleop  # the motion these tolerances were set on (the old generator)
 from twin.control import EStop
@@ -544,3 +546,40 @@ def test_a_forked_worker_runs_the_batched_engine_after_its_parent_did():
     parent = _forked_run(4)  # two chunks: the parent's rollout thread exists now
     with multiprocessing.get_context("fork").Pool(1) as pool:
         assert pool.apply_async(_forked_run, (4,)).get(timeout=120) == parent
+
+
+def test_a_continued_run_keeps_the_c_loop_offsets_rate_over_its_first_tick():
+    # A C-loop ramp carried on from an earlier call (a sequential stream's next segment): the D term
+    # acts on the rate of the offset the controller sees, and the continued call's first tick has one
+    # as the whole run's tick there does. The first call's ticks are the whole run's, so the physics
+    # state at the cut is the same bits in both and only the inputs of the law can differ: here the
+    # ramp's rate (0.2 rad/s on J1), whose D term the continued call used to drop (0.22 Nm on the
+    # shoulder motor, 0.03-0.04 Nm on elbow and insertion through the coupling; twin.replay._Plan.loop_previous).
+    # (After the first tick the runs part by the quantised loop's own floor: the continued call's solver
+    # starts cold where the whole run's is warm, test_a_continued_run_with_its_history_equals_the_whole_run.)
+    twin = Twin("500g", TwinParams.default(), servo_in_engine=True)
+    commands = hold(2.0)
+    inj = Injection("C-loop", "ramp", 0, 0.2, 0.5, 1.5)
+    whole = run_batched(twin, [(commands, inj)])[0]
+    cut = 1000
+    first = run_batched(twin, [(Commands(commands.jpos_d[:cut], "a"), inj)])[0]
+    later = shifted(inj, 1.0)  # on the continued call's clock, as the sequential streams carry it on
+    rest = run_batched(twin, [(Commands(commands.jpos_d[cut:], "b"), later)], settle_s=0.0,
+                       start=[(first.final_state, first.creep)], history=[commands.jpos_d[:cut]])[0]
+    np.testing.assert_array_equal(first.q_rotor, whole.q_rotor[:cut])
+    assert abs(whole.tau_law[cut, 0] - whole.tau_law[cut - 1, 0]) < 0.05  # no kick in the whole run: a steady ramp
+    # the law at the cut: the whole run's to the last bits of the shifted clock (a DAC count is 3.7e-5 Nm or more)
+    np.testing.assert_allclose(rest.tau_law[0], whole.tau_law[cut], rtol=0, atol=1e-9)
+    # a noise offset has no value between its draws, and each call draws its own: it still restarts
+    noise = shifted(dataclasses.replace(inj, pattern="noise", end=None), 1.0)
+    assert _plan_of(Commands(commands.jpos_d[cut:], "b"), noise, commands.jpos_d[:cut]).loop_previous is None
+    # an injection on the call's own clock (onset at or after its start) had not begun the tick before
+    assert not _plan_of(Commands(commands.jpos_d[cut:], "b"), inj, commands.jpos_d[:cut]).loop_previous.any()
+    assert _plan_of(Commands(commands.jpos_d[cut:], "b"), later, commands.jpos_d[:cut]).loop_previous[0] == \
+        pytest.approx(0.2 * (cut - 1 - 500) / 1000)
+
+
+def _plan_of(commands: Commands, injection: Any, history: np.ndarray) -> Any:
+    from twin.replay import _plan
+
+    return _plan(commands, injection, 0.0, 0, history)

@@ -205,6 +205,10 @@ class Shifted:
         t = np.asarray(time, float)
         return self.base.joint_offsets(np.where(t >= 0, t + self.seconds, -1.0))
 
+    def offsets_before_start(self) -> np.ndarray:
+        """The base injection one tick before this clock's 0 (7,): the earlier call's last tick's offsets."""
+        return self.base.joint_offsets(np.array([self.seconds - TICK]))[0]
+
     def edit_log(self, tel: Telemetry) -> Telemetry:
         """The base injection's edit of ``tel`` stamped on the later clock."""
         edited = self.base.edit_log(replace(tel, time=tel.time + self.seconds))
@@ -471,8 +475,8 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
     another discretisation: the gravity feed-forward exact at every tick (the Python engine interpolates
     it between knots 5 ticks apart), the kinematics in C loops (not numpy's matrix products), the creep
     law once per rollout rather than once per period, the solver warm-started through the periods and
-    the C-loop offset's rate continuous across them (so a C-loop step on a period's first tick kicks the
-    D term as in twin.replay's engines, where the Python engine's call restarts it at zero); so it parts
+    the C-loop offset's rate continuous across them (as in the Python engine's calls, each continued from
+    the offset of the tick before it, twin.replay._Plan.loop_previous); so it parts
     from the Python engine by encoder counts, as two runs from states a bit apart do
     (tests/test_autonomous.py bounds the difference). Quantised callback servos only (not the legacy
     rig's PID plugin); on the state-filtered build a fresh run is one call, the filter's history in the
@@ -541,7 +545,9 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
             b["a_off"] = np.ascontiguousarray(injected(trials[i][1], time)[0], float)
             dm = joints_to_motors(plan.loop_offset)
             b["dm"] = np.ascontiguousarray(dm)
-            b["dm_vel"] = np.ascontiguousarray(np.concatenate([np.zeros((1, N_JOINTS)), np.diff(dm, axis=0) / TICK]))
+            dm_before = plan.loop_motor_before()  # a continued run's C-loop offset on the tick before its first
+            first_rate = np.zeros((1, N_JOINTS)) if dm_before is None else ((dm[0] - dm_before) / TICK)[None]
+            b["dm_vel"] = np.ascontiguousarray(np.concatenate([first_rate, np.diff(dm, axis=0) / TICK]))
             inj = trials[i][1]
             kind = 0 if inj is None or inj.point not in OBSERVATION_POINTS else (2 if inj.point in CONSISTENT_POINTS else 1)
             structs[i] = _auto_struct(twin, copies[i], b, n_all, settle, phase, period, fresh, kind, float(state0[j, 0]),

@@ -142,6 +142,12 @@ class Injection:
             return self.joint_offsets(time)
         return self.joint_offsets(time - TICK)
 
+    def offsets_before_start(self) -> np.ndarray:
+        """The joint offsets (7,) one 1 kHz tick before time 0 of this injection's clock: zero, its onset
+        being at or after 0 (twin.autonomous.Shifted, an injection carried on into a continued call, gives
+        the earlier call's last tick's)."""
+        return self.joint_offsets(np.array([-TICK]))[0]
+
     def joint_offsets(self, time: np.ndarray) -> np.ndarray:
         """The injection as a (n, 7) array: the profile on its joint, zero elsewhere."""
         out = np.zeros((len(time), N_JOINTS))

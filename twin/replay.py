@@ -128,6 +128,16 @@ class _Plan:
     loop_offset: np.ndarray  # C-loop joint offsets the controller sees
     settle: int
     previous: np.ndarray | None = None  # set point of the tick before a continued run's first
+    #: C-loop joint offsets the controller saw on the tick before a continued run's first (None: a run
+    #: from rest, or no C-loop step or ramp: the first tick's offset rate is zero)
+    loop_previous: np.ndarray | None = None
+
+    def loop_motor_before(self) -> np.ndarray | None:
+        """``loop_previous`` in motor rad (7,), from the same two-row product as the first tick's
+        offset (a row's product does not depend on the rows beside it), or None."""
+        if self.loop_previous is None:
+            return None
+        return joints_to_motors(np.stack([self.loop_previous, self.loop_offset[0]]))[0]
 
 
 def injected(injection: Injection | None, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,7 +174,13 @@ def _plan(commands: Commands, injection: Injection | None, settle_s: float, dela
     ext = np.vstack([np.repeat(h[:1], max(0, delay_ticks + 1 - len(h)), axis=0), h, logged])
     first = len(ext) - len(logged) - delay_ticks
     setpoint = ext[first : first + len(logged)]
-    return _Plan(time, logged, setpoint, b, c, settle, ext[first - 1] if continued else None)
+    # a continued run's C-loop offset one tick before its first, on its own clock (an injection carried on
+    # from an earlier call): the offset's rate over the first tick, so the D term sees a step or ramp there
+    # as one call would (noise has no value between its draws, and each call draws its own: it restarts)
+    loop_previous = None
+    if continued and injection is not None and injection.point == "C-loop" and injection.pattern != "noise":
+        loop_previous = injection.offsets_before_start()
+    return _Plan(time, logged, setpoint, b, c, settle, ext[first - 1] if continued else None, loop_previous)
 
 
 def _tension(model: mujoco.MjModel, data: mujoco.MjData, tendons: np.ndarray) -> np.ndarray:
@@ -393,12 +409,14 @@ class _Stacked:
     loop_offset: np.ndarray
     torque: np.ndarray
     before: list[np.ndarray | None]
+    #: per trial the C-loop offset of the tick before a continued run's first, motor rad (7,) (None: none)
+    loop_before: list[np.ndarray | None]
 
     @classmethod
     def of(cls, plans: list[_Plan]) -> _Stacked:
         before = [None if p.previous is None else joints_to_motors(p.previous[None]) for p in plans]
         return cls(np.stack([p.setpoint for p in plans]), np.stack([p.loop_offset for p in plans]),
-                   np.stack([p.torque for p in plans]), before)
+                   np.stack([p.torque for p in plans]), before, [p.loop_motor_before() for p in plans])
 
 
 def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: ServoGains, lo: int = 0,
@@ -423,6 +441,9 @@ def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: Ser
         mvel_d = np.diff(np.concatenate([before, mpos_d], axis=1), axis=1) / TICK
         dm = joints_to_motors(plans.loop_offset[:, :rows])[:, :hi]
         dm_vel = np.concatenate([np.zeros((len(dm), 1, 7)), np.diff(dm, axis=1) / TICK], axis=1)
+        for i, b in enumerate(plans.loop_before):  # a continued run's C-loop rate over its first tick
+            if b is not None:
+                dm_vel[i, 0] = (dm[i, 0] - b) / TICK
     else:
         mpos_d = joints_to_motors(plans.setpoint[:, lo - 1 : hi])
         mvel_d = np.diff(mpos_d, axis=1) / TICK
