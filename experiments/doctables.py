@@ -583,6 +583,31 @@ def _bench(path: Path) -> str:
     return markdown(["key", "value"], rows)
 
 
+def _batched_split(path: Path) -> str:
+    """docs/benchmarks.md's profile of the batched engine (python -m experiments.benchmarks.batched_split):
+    the slowest group thread's seconds per part and their shares of the run's wall time, medians of the
+    rounds with their ranges."""
+    d = read_json(path)
+    rounds, med = d["rounds"], d["medians"]
+
+    def row(label: str, key: str) -> list[str]:
+        vals = [r[key] for r in rounds]
+        return [label, f"{med[key]:.3f}", f"{min(vals):.3f}-{max(vals):.3f}", f"{med[key] / med['wall_s']:.0%}"]
+
+    rows = [row("MuJoCo's rollouts (the trials' physics and the C servo callback)", "rollouts_s"),
+            row("gravity feed-forward (the knots' kinematics, the interpolation)", "gravity_s"),
+            row("servo controls (`_servo_controls`)", "controls_s"),
+            row("the rest of the chunk loop (slices, divergence check, creep law)", "loop_s"),
+            row("the group's record (`record_segments`)", "record_s"),
+            row("the calling thread before and after the groups", "outside_groups_s"),
+            row("the run's wall time", "wall_s"),
+            row("of the slowest thread's time, waited (its wall less its CPU)", "waited_s")]
+    effs = [r["efficiency"] for r in rounds]
+    rows.append(["efficiency (over the mean of the probes before and after)", f"{med['efficiency']:.2f}",
+                 f"{min(effs):.2f}-{max(effs):.2f}", ""])
+    return markdown(["part (slowest group thread)", "s, median", "rounds", "of the wall"], rows)
+
+
 def _bench_ab(folder: Path) -> str:
     """docs/benchmarks.md's before/after table of whole ``raven2-twin bench`` runs alternated on one
     machine: ``folder``'s files ``COMMIT_runN.json``, in run order (N, then the file name), each
@@ -664,6 +689,8 @@ TABLES: dict[str, tuple[Callable[..., str], int, str]] = {
     "plantfit": (_plantfit, 1, "a plant fit's scales per motor with bootstrap ranges (calibration.plantfit)"),
     "bench-io": (_bench_io, 1, "log reading against pandas (raven2-twin bench-io)"),
     "bench-ab": (_bench_ab, 1, "whole bench runs of two commits alternated, each against its own mj_step (a folder)"),
+    "batched-split": (_batched_split, 1, "where the batched engine's wall time goes, thread by thread "
+                      "(experiments.benchmarks.batched_split)"),
     "sequential": (_sequential, 1, "a sequential report's CUSUM budgets with both intervals and the re-split spread"),
     "sequential-real-motion": (_sequential_real_motion, 1, "a sequential report's full-rate jerk thresholds against "
                                "the real teleoperated run"),

@@ -86,3 +86,23 @@ def test_the_autonomous_split_accounts_for_the_whole_run_and_restores_what_it_wr
     assert sum(r[k] for k in PARTS) == pytest.approx(r["autonomous_wall_s"], rel=1e-9)
     assert r["autonomous_over_batched"] == r["autonomous_wall_s"] / r["batched_wall_s"]
     assert (replay._timed_rollout, autonomous.step_batched, autonomous.record_segments) == before
+
+
+def test_the_batched_split_accounts_for_each_thread_and_restores_what_it_wrapped():
+    """The parts of the batched engine's wall time per group thread (experiments.benchmarks.batched_split)
+    on a small budget: every part measured, the parts of a thread summing to its chunk loop and record,
+    and the wrapped functions put back afterwards."""
+    import twin.replay as replay
+    from experiments.benchmarks.batched_split import CALLS, PARTS, split
+
+    before = [getattr(where, name) for where, name, _ in CALLS]
+    res = split(trials=4, seconds=0.3, rounds=1, threads=2)
+    r = res["rounds"][0]
+    assert set(r["threads"]) == {"raven-groups_0", "raven-groups_1"}  # a group per thread
+    for parts in r["threads"].values():
+        assert all(parts["wall"][k] > 0 for k in PARTS) and parts["wall"]["loop"] > 0
+        assert all(parts["cpu"][k] <= parts["wall"][k] + 1e-3 for k in ("rollouts", "record"))
+    slow = r["threads"][r["slowest"]]["wall"]
+    assert sum(slow.values()) + r["outside_groups_s"] == pytest.approx(r["wall_s"], rel=1e-9)
+    assert [getattr(where, name) for where, name, _ in CALLS] == before
+    assert replay._ChunkedGravity.chunk is before[3]

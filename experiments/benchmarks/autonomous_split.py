@@ -22,6 +22,7 @@ import contextlib
 import json
 import statistics
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -38,16 +39,25 @@ PARTS = ("rollouts_s", "engine_python_s", "record_s", "controller_s")
 
 
 @contextlib.contextmanager
-def _timed(module: Any, name: str, acc: dict[str, float], key: str) -> Iterator[None]:
-    """``module.name`` wrapped so that its wall seconds add to ``acc[key]`` (restored on exit)."""
+def timed_calls(module: Any, name: str, acc: dict[str, float], key: str, per_thread: bool = False) -> Iterator[None]:
+    """``module.name`` (a function, or a method when ``module`` is a class) wrapped so that its wall
+    seconds add to ``acc[key]``, for the measurement only (restored on exit). ``per_thread``: to
+    ``acc[key@THREAD]`` instead, THREAD the calling thread's name, and its CPU seconds on that thread
+    (``time.thread_time``: the wall less the waits, for the interpreter's lock among them) to
+    ``acc[key_cpu@THREAD]``."""
     fn: Callable[..., Any] = getattr(module, name)
 
     def wrapped(*args: Any, **kwargs: Any) -> Any:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         try:
             return fn(*args, **kwargs)
         finally:
-            acc[key] += time.perf_counter() - t
+            if per_thread:
+                thread = threading.current_thread().name
+                acc[f"{key}@{thread}"] = acc.get(f"{key}@{thread}", 0.0) + time.perf_counter() - t
+                acc[f"{key}_cpu@{thread}"] = acc.get(f"{key}_cpu@{thread}", 0.0) + time.thread_time() - c
+            else:
+                acc[key] += time.perf_counter() - t
 
     setattr(module, name, wrapped)
     try:
@@ -69,9 +79,9 @@ def split(trials: int = 8, seconds: float = 10.0, rounds: int = 3, threads: int 
     out = []
     for _ in range(rounds):
         acc = dict.fromkeys(("rollouts_s", "step_batched_s", "record_s"), 0.0)
-        with _timed(replay, "_timed_rollout", acc, "rollouts_s"), \
-                _timed(autonomous, "step_batched", acc, "step_batched_s"), \
-                _timed(autonomous, "record_segments", acc, "record_s"):
+        with timed_calls(replay, "_timed_rollout", acc, "rollouts_s"), \
+                timed_calls(autonomous, "step_batched", acc, "step_batched_s"), \
+                timed_calls(autonomous, "record_segments", acc, "record_s"):
             t = time.perf_counter()
             autonomous.run_continued(twin, "autonomous", jobs, rate, threads=threads, engine="python")
             wall = time.perf_counter() - t
