@@ -17,53 +17,20 @@ Not registered in the CLI: ``python -m experiments.benchmarks.autonomous_split [
 
 from __future__ import annotations
 
-import argparse
-import contextlib
-import json
 import statistics
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import twin.autonomous as autonomous
 import twin.replay as replay
+from experiments.benchmarks.splits import split_main, timed_calls
 from twin.commands import sweep
 from twin.model import Twin
 from twin.params import TwinParams
 from twin.throughput import PROBE_S, mj_step_rate
 
 PARTS = ("rollouts_s", "engine_python_s", "record_s", "controller_s")
-
-
-@contextlib.contextmanager
-def timed_calls(module: Any, name: str, acc: dict[str, float], key: str, per_thread: bool = False) -> Iterator[None]:
-    """``module.name`` (a function, or a method when ``module`` is a class) wrapped so that its wall
-    seconds add to ``acc[key]``, for the measurement only (restored on exit). ``per_thread``: to
-    ``acc[key@THREAD]`` instead, THREAD the calling thread's name, and its CPU seconds on that thread
-    (``time.thread_time``: the wall less the waits, for the interpreter's lock among them) to
-    ``acc[key_cpu@THREAD]``."""
-    fn: Callable[..., Any] = getattr(module, name)
-
-    def wrapped(*args: Any, **kwargs: Any) -> Any:
-        t, c = time.perf_counter(), time.thread_time()
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            if per_thread:
-                thread = threading.current_thread().name
-                acc[f"{key}@{thread}"] = acc.get(f"{key}@{thread}", 0.0) + time.perf_counter() - t
-                acc[f"{key}_cpu@{thread}"] = acc.get(f"{key}_cpu@{thread}", 0.0) + time.thread_time() - c
-            else:
-                acc[key] += time.perf_counter() - t
-
-    setattr(module, name, wrapped)
-    try:
-        yield
-    finally:
-        setattr(module, name, fn)
 
 
 def split(trials: int = 8, seconds: float = 10.0, rounds: int = 3, threads: int = 2) -> dict[str, Any]:
@@ -98,23 +65,7 @@ def split(trials: int = 8, seconds: float = 10.0, rounds: int = 3, threads: int 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.benchmarks.autonomous_split", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--trials", type=int, default=8)
-    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per trial (default 10)")
-    ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
-    args = ap.parse_args(argv)
-    res = split(args.trials, args.seconds, args.rounds)
-    for r in res["rounds"]:
-        print(" ".join(f"{k} {v:.3f}" for k, v in r.items()))
-    print(f"medians: {json.dumps({k: round(v, 4) for k, v in res['medians'].items()})} "
-          f"(mj_step {res['mj_step_per_s']:,.0f}/s)")
-    if args.json is not None:
-        from experiments.jsonio import write_json
-
-        write_json(args.json, res)
-    return 0
-
+    return split_main("experiments.benchmarks.autonomous_split", __doc__, split, 3, argv)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -3,7 +3,7 @@ between ``twin.replay.run_batched`` and ``mj_step x threads``).
 
 ``raven2-twin bench``'s trials (8 sweep trials of 10 s, a group of trials per thread) run through
 ``run_batched`` with the functions it calls wrapped for the measurement only
-(``autonomous_split.timed_calls``, per thread: wall and CPU seconds): on each group's thread its
+(``splits.timed_calls``, per thread: wall and CPU seconds): on each group's thread its
 chunk loop (``_step_group``) split into MuJoCo's rollouts (``_timed_rollout``), the gravity
 feed-forward (``_ChunkedGravity``: the knots' kinematics and the interpolation), the servo controls
 (``_servo_controls``) and the rest of the loop (slices, the divergence check, the creep law), then
@@ -22,17 +22,14 @@ Not registered in the CLI: ``python -m experiments.benchmarks.batched_split [--t
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import json
 import statistics
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import twin.replay as replay
-from experiments.benchmarks.autonomous_split import timed_calls
+from experiments.benchmarks.splits import split_main, timed_calls
 from twin.commands import sweep
 from twin.model import Twin
 from twin.params import TwinParams
@@ -96,22 +93,7 @@ def split(trials: int = 8, seconds: float = 10.0, rounds: int = 5, threads: int 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.benchmarks.batched_split", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--trials", type=int, default=8)
-    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per trial (default 10)")
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
-    args = ap.parse_args(argv)
-    res = split(args.trials, args.seconds, args.rounds)
-    for r in res["rounds"]:
-        print(" ".join(f"{k} {r[k]:.3f}" for k in res["medians"]))
-    print(f"medians: {json.dumps({k: round(v, 4) for k, v in res['medians'].items()})}")
-    if args.json is not None:
-        from experiments.jsonio import write_json
-
-        write_json(args.json, res)
-    return 0
-
+    return split_main("experiments.benchmarks.batched_split", __doc__, split, 5, argv)
 
 if __name__ == "__main__":
     sys.exit(main())
