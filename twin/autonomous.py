@@ -73,6 +73,7 @@ from twin.replay import (
     CallbackControls,
     RawRun,
     Segment,
+    first_loop_rate,
     injected,
     record_segments,
     rollout_chunk,
@@ -545,8 +546,7 @@ def _run_group_c(twin: Twin, trials: Sequence[tuple[Commands, Injection | None]]
             b["a_off"] = np.ascontiguousarray(injected(trials[i][1], time)[0], float)
             dm = joints_to_motors(plan.loop_offset)
             b["dm"] = np.ascontiguousarray(dm)
-            dm_before = plan.loop_motor_before()  # a continued run's C-loop offset on the tick before its first
-            first_rate = np.zeros((1, N_JOINTS)) if dm_before is None else ((dm[0] - dm_before) / TICK)[None]
+            first_rate = first_loop_rate(dm[0], plan.loop_motor_before())[None]  # a continued run's, else zero
             b["dm_vel"] = np.ascontiguousarray(np.concatenate([first_rate, np.diff(dm, axis=0) / TICK]))
             inj = trials[i][1]
             kind = 0 if inj is None or inj.point not in OBSERVATION_POINTS else (2 if inj.point in CONSISTENT_POINTS else 1)

@@ -140,6 +140,13 @@ class _Plan:
         return joints_to_motors(np.stack([self.loop_previous, self.loop_offset[0]]))[0]
 
 
+def first_loop_rate(dm0: np.ndarray, before: np.ndarray | None) -> np.ndarray:
+    """The C-loop offset's rate over a call's first tick (motor rad/s, (7,)): from the offset of the tick
+    before it (``_Plan.loop_motor_before``; a continued run), else zero (a run from rest). ``dm0``: the
+    first tick's offset, motor rad. Both engines' one rule (``_servo_controls``, twin.autonomous's C engine)."""
+    return np.zeros_like(dm0) if before is None else (dm0 - before) / TICK
+
+
 def injected(injection: Injection | None, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What an injection adds on the command path at run times ``time`` (n,) s (negative: the
     settle hold, before any onset): the logged desired pose's offsets (A), the torque (B points,
@@ -442,8 +449,7 @@ def _servo_controls(twin: Twin, plans: _Stacked, gravity: np.ndarray, gains: Ser
         dm = joints_to_motors(plans.loop_offset[:, :rows])[:, :hi]
         dm_vel = np.concatenate([np.zeros((len(dm), 1, 7)), np.diff(dm, axis=1) / TICK], axis=1)
         for i, b in enumerate(plans.loop_before):  # a continued run's C-loop rate over its first tick
-            if b is not None:
-                dm_vel[i, 0] = (dm[i, 0] - b) / TICK
+            dm_vel[i, 0] = first_loop_rate(dm[i, 0], b)
     else:
         mpos_d = joints_to_motors(plans.setpoint[:, lo - 1 : hi])
         mvel_d = np.diff(mpos_d, axis=1) / TICK
